@@ -1,0 +1,33 @@
+# Two commands on a fresh machine: `make sitl` and `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv sitl test lint bench soak clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+
+$(STAMP): $(PY) pyproject.toml
+	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q --no-deps mavproxy pyserial
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+sitl: $(STAMP)
+	$(PY) -m tools sitl
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(PY) -m ruff check protocol plantsim companion tools tests
+
+bench: $(STAMP)
+	$(PY) -m tools bench
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,158 @@
+"""Sans-I/O MAVLink 2 framing over pymavlink: bytes in, frames out; messages in, bytes out.
+
+pymavlink does the framing, CRC and signing. What it does not do, and this module adds, is the
+datagram discipline hostile input needs: a UDP datagram is parsed whole and any partial frame left at
+its end is dropped, because a truncated junk frame otherwise leaves the stream parser out of step
+(a later 0xFD byte inside a valid payload then keeps it there). Stream links (TCP, serial) keep the
+remainder for the next read. Everything rejected is counted and returned, never raised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from protocol.mavlink import MAVLinkMessage, dialect
+
+__all__ = ["Codec", "CodecCounters", "Frame"]
+
+_IDLE_EXPECTED_LENGTH = dialect.HEADER_LEN_V1 + 2  # what pymavlink's parser starts from
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One thing the parser produced: a decoded message, or a rejected chunk with the reason."""
+
+    raw: bytes
+    msg: MAVLinkMessage | None
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    @property
+    def name(self) -> str:
+        return self.msg.get_type() if self.msg is not None else "BAD_DATA"
+
+
+@dataclass
+class CodecCounters:
+    """Running counts of what came in, by kind."""
+
+    frames_ok: int = 0
+    bad_data: int = 0  # junk bytes, bad CRC, bad signature: anything pymavlink refused
+    bad_crc: int = 0
+    bad_signature: int = 0
+    unknown_id: int = 0  # a well-formed frame of a message this dialect does not know
+    mavlink1: int = 0  # well-formed MAVLink 1 frames (accepted, but counted)
+    partial_dropped: int = 0  # datagrams that ended in the middle of a frame
+    bytes_in: int = 0
+    frames_out: int = 0
+    bytes_out: int = 0
+    by_reason: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def rejected(self) -> int:
+        return self.bad_data + self.unknown_id + self.partial_dropped
+
+    def as_dict(self) -> dict[str, int]:
+        d = {k: v for k, v in vars(self).items() if k != "by_reason"}
+        d["rejected"] = self.rejected
+        return d
+
+
+def _reason_key(reason: str) -> str:
+    r = reason.lower()
+    if "crc" in r:
+        return "bad_crc"
+    if "signature" in r or "signed" in r:
+        return "bad_signature"
+    if "prefix" in r:
+        return "bad_prefix"
+    return "other"
+
+
+class Codec:
+    """Frame and unframe MAVLink 2 for one link, as system/component ``source_system/source_component``.
+
+    Parameters
+    ----------
+    source_system, source_component
+        Our ids, stamped on every frame we encode.
+    datagram
+        True for packet links (UDP): each ``feed`` is one whole datagram and a partial frame at its end
+        is dropped. False for byte streams (TCP, serial).
+    """
+
+    def __init__(self, source_system: int, source_component: int, *, datagram: bool = True) -> None:
+        self.mav = dialect.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self.mav.robust_parsing = True
+        self.datagram = datagram
+        self.counters = CodecCounters()
+
+    # -- receive ---------------------------------------------------------------------------------
+    def feed(self, data: bytes) -> list[Frame]:
+        """Parse ``data`` and return every frame found, good or rejected, in order."""
+        self.counters.bytes_in += len(data)
+        out: list[Frame] = []
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception as exc:  # pymavlink can still raise on some malformed input
+            self._reset_parser()
+            self._count_bad(str(exc))
+            return [Frame(bytes(data), None, f"parser error: {exc}")]
+        for m in msgs:
+            out.append(self._classify(m))
+        if self.datagram and self.mav.buf_len() > 0:
+            tail = bytes(self.mav.buf[self.mav.buf_index :])
+            self._reset_parser()
+            self.counters.partial_dropped += 1
+            self.counters.by_reason["partial"] = self.counters.by_reason.get("partial", 0) + 1
+            out.append(Frame(tail, None, "partial frame at end of datagram"))
+        return out
+
+    def _classify(self, m: MAVLinkMessage) -> Frame:
+        raw = bytes(m.get_msgbuf()) if m.get_msgbuf() is not None else b""
+        name = m.get_type()
+        if name == "BAD_DATA":
+            reason = getattr(m, "reason", "bad data")
+            self._count_bad(reason)
+            return Frame(bytes(getattr(m, "data", raw)), None, reason)
+        if name.startswith("UNKNOWN_"):
+            self.counters.unknown_id += 1
+            self.counters.by_reason["unknown_id"] = self.counters.by_reason.get("unknown_id", 0) + 1
+            return Frame(raw, m, f"unknown message id {m.get_msgId()}")
+        self.counters.frames_ok += 1
+        if raw[:1] == b"\xfe":
+            self.counters.mavlink1 += 1
+        return Frame(raw, m)
+
+    def _count_bad(self, reason: str) -> None:
+        self.counters.bad_data += 1
+        key = _reason_key(reason)
+        if key == "bad_crc":
+            self.counters.bad_crc += 1
+        elif key == "bad_signature":
+            self.counters.bad_signature += 1
+        self.counters.by_reason[key] = self.counters.by_reason.get(key, 0) + 1
+
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = _IDLE_EXPECTED_LENGTH
+        self.mav.have_prefix_error = False
+
+    # -- send ------------------------------------------------------------------------------------
+    def encode(self, msg: MAVLinkMessage) -> bytes:
+        """Pack ``msg`` with our ids and the next sequence number (signed if signing is set up)."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.mav.total_packets_sent += 1
+        self.mav.total_bytes_sent += len(buf)
+        self.counters.frames_out += 1
+        self.counters.bytes_out += len(buf)
+        return bytes(buf)
+
+    @property
+    def seq(self) -> int:
+        return self.mav.seq

@@ -1,0 +1,21 @@
+"""The MAVLink 2 dialect this project speaks (ArduPilot's), imported once with MAVLINK20 set.
+
+``MAVLINK20=1`` must be in the environment before ``pymavlink.mavutil`` is first imported, or its
+connections silently frame MAVLink 1; importing this module first guarantees that.
+"""
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import ardupilotmega as dialect  # noqa: E402
+
+__all__ = ["dialect", "MAVLinkMessage", "message_class"]
+
+MAVLinkMessage = dialect.MAVLink_message
+
+
+def message_class(name: str) -> type:
+    """The pymavlink message class for a message NAME (e.g. ``"ATTITUDE"``)."""
+    msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}")
+    return dialect.mavlink_map[msg_id]
