@@ -5,6 +5,7 @@ __all__ = [
     "TX_PREFIX",
     "RAW_RX",
     "RAW_TX",
+    "REJECTED_RX",
     "CONTROL",
     "EVENTS",
     "LINK_STATS",
@@ -21,6 +22,7 @@ RX_PREFIX = "mavlink/rx/"
 TX_PREFIX = "mavlink/tx/"
 RAW_RX = "mavlink/raw/rx"
 RAW_TX = "mavlink/raw/tx"
+REJECTED_RX = "mavlink/rejected/rx"  # input that was not a valid frame: bytes (hex) and the reason
 CONTROL = "companion/control"
 EVENTS = "companion/events"
 LINK_STATS = "companion/link_stats"

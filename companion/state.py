@@ -1,0 +1,78 @@
+"""Engagement modes of the companion as one transition table (a missing entry raises, state unchanged)."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from protocol.errors import LocalProtocolError
+
+__all__ = ["Mode", "Event", "TRANSITIONS", "OWNS_CHANNEL", "EngagementState", "IllegalTransition"]
+
+
+class Mode(str, Enum):
+    CONNECTING = "CONNECTING"  # no autopilot heartbeat yet (or it went stale before engaging)
+    CONFIGURING = "CONFIGURING"  # heartbeat seen: requesting ATTITUDE rate, reading RC parameters
+    STANDBY = "STANDBY"  # configured; waiting for MANUAL mode and fresh ATTITUDE
+    ENGAGED = "ENGAGED"  # flying: one override per tick
+    FAILSAFE = "FAILSAFE"  # was engaged, link went stale: channel released, listening
+    STOPPED = "STOPPED"  # exit: channel released, no more overrides
+
+
+class Event(str, Enum):
+    HEARTBEAT = "HEARTBEAT"  # a valid autopilot heartbeat arrived
+    CONFIGURED = "CONFIGURED"  # interval acknowledged and RC mapping read
+    ENGAGE_OK = "ENGAGE_OK"  # mode is MANUAL and ATTITUDE is fresh
+    MODE_LEFT = "MODE_LEFT"  # the autopilot left MANUAL
+    LINK_STALE = "LINK_STALE"  # heartbeat or ATTITUDE older than its timeout
+    STOP = "STOP"  # exit, Ctrl-C, SIGTERM, end of run
+
+
+_ANY = tuple(m for m in Mode if m is not Mode.STOPPED)
+
+TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
+    (Mode.CONNECTING, Event.HEARTBEAT): Mode.CONFIGURING,
+    (Mode.CONFIGURING, Event.CONFIGURED): Mode.STANDBY,
+    (Mode.CONFIGURING, Event.LINK_STALE): Mode.CONNECTING,
+    (Mode.STANDBY, Event.ENGAGE_OK): Mode.ENGAGED,
+    (Mode.STANDBY, Event.LINK_STALE): Mode.CONNECTING,
+    (Mode.ENGAGED, Event.MODE_LEFT): Mode.STANDBY,
+    (Mode.ENGAGED, Event.LINK_STALE): Mode.FAILSAFE,
+    (Mode.FAILSAFE, Event.ENGAGE_OK): Mode.ENGAGED,
+    (Mode.FAILSAFE, Event.MODE_LEFT): Mode.STANDBY,
+    **{(m, Event.STOP): Mode.STOPPED for m in _ANY},
+}
+
+# Modes in which the companion owns the aileron channel (leaving them means: release it).
+OWNS_CHANNEL = frozenset({Mode.ENGAGED})
+
+
+class IllegalTransition(LocalProtocolError):
+    """An event that the current mode has no transition for."""
+
+
+class EngagementState:
+    """The current mode and the history of transitions (for the recording)."""
+
+    def __init__(self) -> None:
+        self.mode = Mode.CONNECTING
+        self.history: list[tuple[Mode, Event, Mode]] = []
+
+    def can(self, event: Event) -> bool:
+        return (self.mode, event) in TRANSITIONS
+
+    def fire(self, event: Event) -> Mode:
+        """Apply ``event``; return the new mode. Raise IllegalTransition (mode unchanged) if none."""
+        key = (self.mode, event)
+        if key not in TRANSITIONS:
+            raise IllegalTransition(f"no transition from {self.mode.value} on {event.value}")
+        old = self.mode
+        self.mode = TRANSITIONS[key]
+        self.history.append((old, event, self.mode))
+        return self.mode
+
+    def fire_if(self, event: Event) -> bool:
+        """Apply ``event`` when the current mode has a transition for it; True if it did."""
+        if not self.can(event):
+            return False
+        self.fire(event)
+        return True

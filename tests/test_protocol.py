@@ -1,0 +1,106 @@
+"""protocol: PWM mapping, codec datagram discipline and counters, JSON schema of every message we use."""
+
+import json
+import math
+
+import jsonschema
+import pytest
+
+from protocol.codec import Codec
+from protocol.errors import ConfigError
+from protocol.mavlink import dialect as d
+from protocol.pwm import RcChannelMap
+from protocol.schema import encode_message_json, json_schema_for
+
+
+def test_pwm_mapping_design_section5():
+    m = RcChannelMap(1100, 1500, 1900)
+    assert m.pwm_from_norm(0.0) == 1500
+    assert m.pwm_from_norm(1.0) == 1900
+    assert m.pwm_from_norm(-1.0) == 1100
+    assert m.pwm_from_norm(0.5) == 1700
+    assert m.pwm_from_norm(2.0) == 1900  # clipped
+    # asymmetric trim: each half scales on its own (TRIM + u (MAX-TRIM), TRIM + u (TRIM-MIN))
+    a = RcChannelMap(1000, 1400, 2000)
+    assert a.pwm_from_norm(0.5) == 1700
+    assert a.pwm_from_norm(-0.5) == 1200
+    for pwm in range(1000, 2001, 7):
+        assert a.pwm_from_norm(a.norm_from_pwm(pwm)) == pwm
+
+
+def test_pwm_reversed_flips_sign():
+    m = RcChannelMap(1100, 1500, 1900, reversed=True)
+    assert m.pwm_from_norm(0.5) == 1300
+    assert m.norm_from_pwm(1300) == pytest.approx(0.5)
+
+
+def test_pwm_rejects_nonsense_calibration():
+    with pytest.raises(ConfigError, match="MIN < TRIM < MAX"):
+        RcChannelMap(1500, 1500, 1900)
+
+
+def _att(t=0):
+    return d.MAVLink_attitude_message(t, 0.1, -0.2, 0.3, 0.01, 0.02, 0.03)
+
+
+def test_codec_round_trip_and_sequence():
+    a, b = Codec(1, 1), Codec(255, 191)
+    raws = [a.encode(_att(i)) for i in range(300)]
+    frames = [f for r in raws for f in b.feed(r)]
+    assert [f.msg.time_boot_ms for f in frames] == list(range(300))
+    assert [f.msg.get_seq() for f in frames] == [i % 256 for i in range(300)]
+    assert all(f.raw == r for f, r in zip(frames, raws))
+    assert frames[0].raw[0] == 0xFD  # MAVLink 2
+
+
+def test_codec_drops_partial_frame_and_recovers():
+    a, b = Codec(1, 1), Codec(255, 191)
+    good = a.encode(_att(5))
+    # a truncated frame at the end of one datagram must not eat the next datagram's frame
+    out = b.feed(good[: len(good) // 2])
+    assert [f.ok for f in out] == [False]
+    assert b.counters.partial_dropped == 1
+    out = b.feed(good)
+    assert [f.msg.time_boot_ms for f in out if f.ok] == [5]
+
+
+def test_codec_junk_with_magic_bytes_never_desyncs():
+    a, b = Codec(1, 1), Codec(255, 191)
+    for junk in (b"\xfd\xff\x00\x00", b"\xfe\x10" + b"\x00" * 3, b"\x00\xfd" * 20, bytes(range(256))):
+        b.feed(junk)
+        out = b.feed(a.encode(_att(7)))
+        assert [f.msg.time_boot_ms for f in out if f.ok] == [7], junk
+
+
+def test_codec_counts_bad_crc():
+    a, b = Codec(1, 1), Codec(255, 191)
+    raw = bytearray(a.encode(_att(1)))
+    raw[-1] ^= 0x55
+    out = b.feed(bytes(raw))
+    assert not out[0].ok and b.counters.bad_crc == 1 and b.counters.rejected == 1
+
+
+@pytest.mark.parametrize("msg", [
+    _att(),
+    d.MAVLink_heartbeat_message(1, 3, 81, 0, 3, 3),
+    d.MAVLink_rc_channels_override_message(1, 1, *([1500] + [65535] * 17)),
+    d.MAVLink_param_value_message(b"RC1_MIN", 1100.0, 9, 12, 3),
+    d.MAVLink_command_ack_message(511, 0, 0, 0, 0, 0),
+    d.MAVLink_statustext_message(4, b"warning text"),
+    d.MAVLink_servo_output_raw_message(123, 0, *[1500] * 16),
+    d.MAVLink_sys_status_message(0, 0, 0, 500, 12000, -1, -1, 0, 3, 0, 0, 0, 0),
+    d.MAVLink_system_time_message(1_700_000_000_000_000, 1234),
+])
+def test_json_validates_against_its_schema(msg):
+    a, b = Codec(1, 1), Codec(255, 191)
+    f = b.feed(a.encode(msg))[0]
+    doc = json.loads(encode_message_json(f.msg))
+    jsonschema.validate(doc, json_schema_for(f.name))
+
+
+def test_json_nan_becomes_null_and_still_validates():
+    a, b = Codec(1, 1), Codec(255, 191)
+    f = b.feed(a.encode(d.MAVLink_attitude_message(1, math.nan, math.inf, 0, 0, 0, 0)))[0]
+    doc = json.loads(encode_message_json(f.msg))
+    assert doc["roll"] is None and doc["pitch"] is None
+    jsonschema.validate(doc, json_schema_for("ATTITUDE"))
