@@ -1,0 +1,190 @@
+"""``companion``: fly an autopilot's roll axis with the thesis's PI / FFC loop over MAVLink."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+
+from companion.config import ClockKind, CompanionConfig
+from protocol.errors import ConfigError
+
+__all__ = ["build_parser", "config_from_args", "main"]
+
+_CONTROLLER_HELP = """\
+controller (default pi-ffc):
+  pi             PI, Kp 0.223 Ki 0.0143 (thesis section 3.2, MATLAB pidtune) on thesis-roll;
+                 gains tuned from the model for f16-lateral.
+  pi-ffc-thesis  the thesis's structure exactly: PI + Gc + feed-forward compensator G1 (G2 + L),
+                 parameters kp ki a1 a2 b1 b2 L (defaults 0.223 0.0143 5 1 6 10 100). NOTE: its
+                 "perfect tracking" is of the augmented signal y + L G1 v, not of the roll angle;
+                 on the true roll angle a step settles near 0.2 % of the reference (L = 100).
+  pi-ffc         PI + a parallel compensator with ZERO DC GAIN (a reflected-zero model minus the
+                 plant), so the true roll angle keeps integral action and tracks the reference.
+"""
+
+_EPILOG = """\
+examples:
+  companion --connect udpin:127.0.0.1:14550 --record flight.mcap
+  companion --clock lockstep --controller pi --reference step --amplitude 30 --duration 60
+  companion --connect /dev/ttyACM0 --baud 115200 --clock realtime --rate 50   # a real autopilot
+
+The companion engages only while the autopilot is in MANUAL, sends the aileron as
+RC_CHANNELS_OVERRIDE on RCMAP_ROLL (65535 on the channels it does not drive), and releases the
+channel (0) on exit, Ctrl-C, SIGTERM, a mode change away from MANUAL, or a stale link.
+Exit status: 0 done, 2 bad option, 3 no autopilot within --connect-timeout.
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="companion",
+        description="MAVLink roll-control companion: PI + feed-forward compensation over RC_CHANNELS_OVERRIDE, recorded to MCAP.\n\n"
+        + _CONTROLLER_HELP,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    g = p.add_argument_group("link")
+    g.add_argument("--connect", default="udpin:127.0.0.1:14550",
+                   help="pymavlink connection string: udpin:HOST:PORT (default udpin:127.0.0.1:14550), "
+                        "udpout:HOST:PORT, tcp:HOST:PORT, or a serial device (with --baud)")
+    g.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
+    g.add_argument("--sysid", type=int, default=255, help="our MAVLink system id; ArduPilot takes overrides only from SYSID_MYGCS (default 255)")
+    g.add_argument("--compid", type=int, default=191, help="our component id (default 191, onboard computer)")
+    g.add_argument("--target-sysid", type=int, default=None, help="the autopilot's system id (default: the first autopilot heard)")
+    g.add_argument("--connect-timeout", type=float, default=0.0, metavar="S",
+                   help="give up (exit 3) if no autopilot is configured within S seconds (default 0: wait forever)")
+    g = p.add_argument_group("loop")
+    g.add_argument("--clock", choices=[c.value for c in ClockKind], default="realtime",
+                   help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
+                        "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
+    g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
+    g.add_argument("--controller", choices=["pi", "pi-ffc-thesis", "pi-ffc"], default="pi-ffc", help="see above (default pi-ffc)")
+    g.add_argument("--model", choices=["thesis-roll", "f16-lateral"], default="thesis-roll",
+                   help="aircraft model the controller is designed for (default thesis-roll)")
+    g.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="controller parameter, repeatable (e.g. --param L=50 --param kp=0.2)")
+    g.add_argument("--aileron-limit", type=float, default=21.5, metavar="DEG", help="aileron deflection limit (default 21.5 deg, thesis Table 2.1.2)")
+    g = p.add_argument_group("reference")
+    g.add_argument("--reference", choices=["step", "ramp", "sine", "square", "complex"], default="step",
+                   help="reference shape, starting 1 s after engage (default step)")
+    g.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="reference amplitude (default 30 deg)")
+    g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
+    g.add_argument("--duration", type=float, default=120.0, metavar="S", help="seconds to fly after engaging, then release and exit (default 120; 0 = until stopped)")
+    g = p.add_argument_group("safety")
+    g.add_argument("--stale-ticks", type=int, default=3, help="ticks without a new ATTITUDE before a tick counts as stale (default 3); the last command is held")
+    g.add_argument("--stale-timeout", type=float, default=None, metavar="S",
+                   help="no ATTITUDE for S seconds: release and fail safe (default 0.5 s realtime, 2 s lockstep)")
+    g.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S", help="autopilot heartbeat loss: release and fail safe (default 3 s)")
+    g = p.add_argument_group("output")
+    g.add_argument("--record", metavar="PATH", default=None, help="write every frame and every tick to this MCAP file")
+    g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
+    g.add_argument("--quiet", action="store_true", help="no progress or event lines on stderr")
+    return p
+
+
+def _parse_params(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for it in items:
+        if "=" not in it:
+            raise ConfigError("--param", f"expected NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            val = float(v)
+        except ValueError:
+            raise ConfigError("--param", f"{k}: {v!r} is not a number") from None
+        if not math.isfinite(val):
+            raise ConfigError("--param", f"{k}: must be finite, got {v}")
+        out[k.strip()] = val
+    return out
+
+
+def config_from_args(args: argparse.Namespace) -> CompanionConfig:
+    return CompanionConfig(
+        connect=args.connect,
+        baud=args.baud,
+        sysid=args.sysid,
+        compid=args.compid,
+        target_sysid=args.target_sysid,
+        rate_hz=args.rate,
+        clock=ClockKind(args.clock),
+        controller=args.controller,
+        model=args.model,
+        params=_parse_params(args.param),
+        reference=args.reference,
+        amplitude_rad=math.radians(args.amplitude),
+        bank_limit_rad=math.radians(args.bank_limit),
+        aileron_limit_rad=math.radians(args.aileron_limit),
+        duration_s=args.duration,
+        heartbeat_timeout_s=args.heartbeat_timeout,
+        stale_ticks=args.stale_ticks,
+        stale_timeout_s=args.stale_timeout,
+        connect_timeout_s=args.connect_timeout,
+        record=args.record,
+    )
+
+
+def _print_summary(summary: dict) -> None:
+    t = summary["timing"]
+    p = summary["pilot"]
+    print(f"companion: {summary['reason']} (final mode {summary['final_mode']})")
+    print(f"  ticks {p['ticks']}, controller steps {p['controller_steps']}, held {p['held_ticks']}, "
+          f"engagements {p['engagements']}, stale events {p['stale_events']}")
+    for key in ("period_error", "latency", "tick_cost"):
+        s = t[key]
+        if s.get("n"):
+            print(f"  {key.replace('_', ' ')}: p50 {s['p50_us']:.1f} us, p99 {s['p99_us']:.1f} us, max {s['max_us']:.1f} us (n={s['n']})")
+    print(f"  missed deadlines {t['missed_deadlines']}")
+    link = summary["link"]
+    print(f"  link: {link['frames_ok']} frames in, {link['frames_out']} out, {link['rejected']} rejected")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+        from companion.controller import ControllerKind, ControllerSpec, build_controller
+
+        spec = ControllerSpec(kind=ControllerKind(config.controller), model=config.model, params=config.params)
+        build_controller(spec, config.period_s, u_limit_rad=config.aileron_limit_rad)  # fail early
+        from companion.link import Link
+
+        link = Link(config.connect, config.sysid, config.compid, config.baud)
+    except ConfigError as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return 2
+    if config.record:
+        try:
+            open(config.record, "ab").close()
+        except OSError as exc:
+            print(f"companion: error: --record: cannot write {config.record!r}: {exc.strerror}", file=sys.stderr)
+            link.close()
+            return 2
+
+    from companion.loop import run
+
+    stop = threading.Event()
+
+    def _on_signal(signum, _frame):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    if not args.quiet:
+        log(f"companion: {config.controller} on {config.model}, {config.clock.value} {config.rate_hz:g} Hz, {config.connect}")
+    result = run(config, stop=stop, log=log, link=link)
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    elif not args.quiet:
+        _print_summary(summary)
+    return result.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

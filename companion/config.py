@@ -1,0 +1,86 @@
+"""The companion's run configuration: one frozen dataclass, validated at start-up (options named)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+from typing import Any
+
+from protocol import ids
+from protocol.errors import ConfigError
+
+__all__ = ["ClockKind", "CompanionConfig"]
+
+
+class ClockKind(str, Enum):
+    REALTIME = "realtime"  # wall clock: fixed-rate deadline scheduling
+    LOCKSTEP = "lockstep"  # one tick per new ATTITUDE; the plant waits for us
+
+
+@dataclass(frozen=True)
+class CompanionConfig:
+    """Everything a run needs. Angles [rad], times [s], rates [Hz]."""
+
+    connect: str = "udpin:127.0.0.1:14550"
+    baud: int = 57600
+    sysid: int = ids.GCS_SYSID
+    compid: int = ids.COMPANION_COMPID
+    target_sysid: int | None = None  # None: the first autopilot that sends a heartbeat
+    rate_hz: float = 50.0
+    clock: ClockKind = ClockKind.REALTIME
+    controller: str = "pi-ffc"
+    model: str = "thesis-roll"
+    params: dict[str, float] = field(default_factory=dict)
+    reference: str = "step"
+    amplitude_rad: float = math.radians(30.0)
+    reference_start_s: float = 1.0  # after engage
+    bank_limit_rad: float = math.radians(45.0)
+    aileron_limit_rad: float = math.radians(21.5)
+    duration_s: float = 120.0  # after engage; <= 0 runs until stopped
+    heartbeat_timeout_s: float = 3.0
+    stale_ticks: int = 3
+    stale_timeout_s: float | None = None  # None: 0.5 s realtime, 2 s lockstep (plant re-sends after 0.5 s)
+    connect_timeout_s: float = 0.0  # <= 0: wait for the autopilot forever
+    spin_s: float = 0.0005  # realtime: busy-wait this long before each deadline for precision
+    record: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (0 < self.sysid < 256):
+            raise ConfigError("--sysid", f"must be 1..255, got {self.sysid}")
+        if not (0 <= self.compid < 256):
+            raise ConfigError("--compid", f"must be 0..255, got {self.compid}")
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 2000.0):
+            raise ConfigError("--rate", f"must be within 1..2000 Hz, got {self.rate_hz}")
+        if not (math.isfinite(self.amplitude_rad) and abs(self.amplitude_rad) <= math.radians(90)):
+            raise ConfigError("--amplitude", f"must be within +-90 deg, got {math.degrees(self.amplitude_rad):g}")
+        if not (0 < self.bank_limit_rad <= math.radians(90)):
+            raise ConfigError("--bank-limit", f"must be within (0, 90] deg, got {math.degrees(self.bank_limit_rad):g}")
+        if not (0 < self.aileron_limit_rad <= math.radians(60)):
+            raise ConfigError("--aileron-limit", f"must be within (0, 60] deg, got {math.degrees(self.aileron_limit_rad):g}")
+        if self.stale_ticks < 1:
+            raise ConfigError("--stale-ticks", f"must be >= 1, got {self.stale_ticks}")
+        if self.stale_timeout_s is not None and not (self.stale_timeout_s > 0):
+            raise ConfigError("--stale-timeout", f"must be > 0 s, got {self.stale_timeout_s}")
+        if not (self.heartbeat_timeout_s > 0):
+            raise ConfigError("--heartbeat-timeout", f"must be > 0 s, got {self.heartbeat_timeout_s}")
+        if self.stale_timeout_s is not None and self.stale_timeout_s < self.stale_ticks / self.rate_hz:
+            raise ConfigError(
+                "--stale-timeout",
+                f"{self.stale_timeout_s} s is shorter than --stale-ticks {self.stale_ticks} at {self.rate_hz:g} Hz",
+            )
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def effective_stale_timeout_s(self) -> float:
+        if self.stale_timeout_s is not None:
+            return self.stale_timeout_s
+        return 2.0 if self.clock is ClockKind.LOCKSTEP else 0.5
+
+    def as_json_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["clock"] = self.clock.value
+        return d

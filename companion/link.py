@@ -1,0 +1,135 @@
+"""The companion's MAVLink link: one pymavlink connection, framed by protocol.Codec.
+
+pymavlink's ``mavutil`` opens every kind of connection string (udpin/udpout/tcp/tcpin/serial); this
+module reads raw bytes from it and frames them with the project's codec, so hostile datagrams are
+handled whole and counted (see protocol.codec), and every raw frame is available for the recording.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from dataclasses import dataclass
+
+import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before mavutil is imported)
+from protocol.codec import Codec, Frame
+from protocol.errors import ConfigError
+from protocol.mavlink import MAVLinkMessage
+
+from pymavlink import mavutil  # noqa: E402  isort: skip
+
+__all__ = ["Link", "Received", "open_link", "validate_connect_string"]
+
+_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
+
+
+@dataclass(frozen=True)
+class Received:
+    """A frame and the host wall-clock time it was read [ns since the Unix epoch]."""
+
+    frame: Frame
+    log_time_ns: int
+    mono_ns: int
+
+
+def validate_connect_string(connect: str) -> None:
+    """Raise ConfigError naming ``--connect`` when ``connect`` cannot be a connection string."""
+    if connect.startswith(_PREFIXES):
+        hostport = connect.split(":", 1)[1]
+        parts = hostport.rsplit(":", 1)
+        if len(parts) != 2 or not parts[1].isdigit() or not (0 <= int(parts[1]) <= 65535):
+            raise ConfigError("--connect", f"{connect!r}: expected PREFIX:HOST:PORT, e.g. udpin:127.0.0.1:14550")
+        return
+    device = connect.split(",")[0]
+    if device.startswith("/dev/") or device.upper().startswith("COM"):
+        return
+    raise ConfigError(
+        "--connect",
+        f"{connect!r} is not a connection string: use udpin:HOST:PORT, udpout:HOST:PORT, "
+        "tcp:HOST:PORT, tcpin:HOST:PORT or a serial device such as /dev/ttyACM0 (with --baud)",
+    )
+
+
+class Link:
+    """A MAVLink connection that returns framed, timestamped input and sends packed messages.
+
+    Parameters
+    ----------
+    connect
+        Any pymavlink connection string.
+    source_system, source_component
+        Our MAVLink ids.
+    baud
+        Serial baud rate (ignored for network links).
+    """
+
+    def __init__(self, connect: str, source_system: int, source_component: int, baud: int = 57600) -> None:
+        validate_connect_string(connect)
+        self.connect = connect
+        try:
+            self.conn = mavutil.mavlink_connection(
+                connect, baud=baud, source_system=source_system, source_component=source_component,
+                autoreconnect=True,
+            )
+        except OSError as exc:
+            raise ConfigError("--connect", f"cannot open {connect!r}: {exc.strerror or exc}") from exc
+        except Exception as exc:  # pymavlink raises plain exceptions for bad serial devices etc.
+            raise ConfigError("--connect", f"cannot open {connect!r}: {exc}") from exc
+        self.datagram = isinstance(self.conn, (mavutil.mavudp, mavutil.mavmcast))
+        self.codec = Codec(source_system, source_component, datagram=self.datagram)
+        self.send_errors = 0
+
+    def fileno(self) -> int | None:
+        fd = getattr(self.conn, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Block until input may be ready or ``timeout_s`` passes; True if readable."""
+        fd = self.fileno()
+        if fd is None:
+            time.sleep(max(0.0, min(timeout_s, 0.001)))
+            return True
+        if timeout_s < 0:
+            timeout_s = 0.0
+        r, _, _ = select.select([fd], [], [], timeout_s)
+        return bool(r)
+
+    def poll(self, max_reads: int = 256) -> list[Received]:
+        """Read everything waiting (without blocking) and return it framed, in arrival order."""
+        out: list[Received] = []
+        for _ in range(max_reads):
+            try:
+                data = self.conn.recv(4096) if not self.datagram else self.conn.recv()
+            except OSError:
+                break
+            if not data:
+                break
+            if isinstance(data, str):
+                data = data.encode("latin-1")
+            t_ns = time.time_ns()
+            m_ns = time.monotonic_ns()
+            for frame in self.codec.feed(bytes(data)):
+                out.append(Received(frame, t_ns, m_ns))
+        return out
+
+    def send(self, msg: MAVLinkMessage) -> tuple[bytes, int]:
+        """Pack and send ``msg``; return the bytes sent and the wall time [ns] they left."""
+        buf = self.codec.encode(msg)
+        t_ns = time.time_ns()
+        try:
+            self.conn.write(buf)
+        except OSError:
+            self.send_errors += 1
+        return buf, t_ns
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+
+def open_link(connect: str, source_system: int, source_component: int, baud: int = 57600) -> Link:
+    return Link(connect, source_system, source_component, baud)
+
+

@@ -1,0 +1,326 @@
+"""The scheduler: the only part of the companion that reads the clock.
+
+Realtime: deadline scheduling on the monotonic clock (deadline k = t0 + k T, never ``sleep(T)``): wait
+in ``select`` on the link until shortly before the deadline, then spin, so wake-up lateness of the OS
+does not become period error. Lockstep: one tick per ATTITUDE from the plant, no wall clock in the
+control path.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata as importlib_metadata
+from typing import Any
+
+import numpy as np
+
+from companion.config import ClockKind, CompanionConfig
+from companion.link import Link, Received
+from companion.pilot import Pilot
+from companion.recorder import Recorder
+from companion.state import Mode
+from protocol import topics
+
+__all__ = ["RunResult", "TimingStats", "run", "versions"]
+
+
+def versions() -> dict[str, str]:
+    """Versions of the packages that decide the numbers, for the recording's metadata."""
+    out = {"python": platform.python_version()}
+    for pkg in ("rollpilot", "pymavlink", "control", "numpy", "scipy", "mcap"):
+        try:
+            out[pkg] = importlib_metadata.version(pkg)
+        except importlib_metadata.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out
+
+
+@dataclass
+class TimingStats:
+    """Per-tick timing figures [ns]."""
+
+    period_error_ns: list[int] = field(default_factory=list)
+    latency_ns: list[int] = field(default_factory=list)
+    tick_cost_ns: list[int] = field(default_factory=list)  # tick start to override sent
+    record_cost_ns: list[int] = field(default_factory=list)  # enqueueing the tick's records
+    missed_deadlines: int = 0
+
+    @staticmethod
+    def _pct(xs: list[int]) -> dict[str, float]:
+        if not xs:
+            return {"n": 0}
+        a = np.asarray(xs, dtype=float)
+        return {
+            "n": int(a.size),
+            "p50_us": float(np.percentile(a, 50) / 1e3),
+            "p99_us": float(np.percentile(a, 99) / 1e3),
+            "max_us": float(a.max() / 1e3),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        pe = [abs(x) for x in self.period_error_ns]
+        return {
+            "period_error": self._pct(pe),
+            "latency": self._pct(self.latency_ns),
+            "tick_cost": self._pct(self.tick_cost_ns),
+            "record_cost": self._pct(self.record_cost_ns),
+            "missed_deadlines": self.missed_deadlines,
+        }
+
+
+@dataclass
+class RunResult:
+    exit_code: int
+    reason: str
+    pilot: Pilot
+    timing: TimingStats
+    link_counters: dict[str, int]
+    recorder_stats: dict[str, Any] | None
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "exit_code": self.exit_code,
+            "reason": self.reason,
+            "final_mode": self.pilot.mode.value,
+            "pilot": vars(self.pilot.counters),
+            "timing": self.timing.summary(),
+            "link": self.link_counters,
+            "recorder": self.recorder_stats,
+        }
+
+
+class _Runner:
+    def __init__(
+        self,
+        config: CompanionConfig,
+        link: Link,
+        recorder: Recorder | None,
+        stop: threading.Event,
+        log: Callable[[str], None],
+    ) -> None:
+        self.cfg = config
+        self.link = link
+        self.rec = recorder
+        self.stop = stop
+        self.log = log
+        self.pilot = Pilot(config)
+        self.timing = TimingStats()
+        self._t0 = time.monotonic()
+        self._events_seen = 0
+        self._reported_rejects = 0
+
+    # -- plumbing -------------------------------------------------------------------------------
+    def now_s(self) -> float:
+        return time.monotonic() - self._t0
+
+    def send(self, msgs: list) -> int:
+        t = 0
+        for m in msgs:
+            raw, t = self.link.send(m)
+            if self.rec is not None:
+                self.rec.tx(m, raw, t)
+        return t
+
+    def flush_events(self) -> None:
+        evs = self.pilot.events
+        if not evs:
+            return
+        t = time.time_ns()
+        for kind, text in evs:
+            self.log(f"companion: {kind}: {text}")
+            if self.rec is not None:
+                self.rec.event(kind, text, t)
+        evs.clear()
+
+    def take_input(self) -> bool:
+        """Read and handle everything waiting; True if an ATTITUDE arrived."""
+        got_attitude = False
+        for r in self.link.poll():
+            self._handle(r)
+            if r.frame.ok and r.frame.msg is not None and r.frame.msg.get_type() == "ATTITUDE":
+                got_attitude = True
+        return got_attitude
+
+    def _handle(self, r: Received) -> None:
+        if self.rec is not None:
+            self.rec.rx(r.frame, r.log_time_ns)
+        if not r.frame.ok or r.frame.msg is None:
+            return
+        replies = self.pilot.on_message(r.frame.msg, self.now_s(), r.mono_ns)
+        if replies:
+            self.send(replies)
+
+    def housekeeping(self) -> None:
+        out = self.pilot.housekeeping(self.now_s())
+        if out:
+            self.send(out)
+        self.flush_events()
+        rej = self.link.codec.counters.rejected
+        if rej and rej != self._reported_rejects and self.pilot.counters.ticks % 500 == 0:
+            self._reported_rejects = rej
+            if self.rec is not None:
+                self.rec.event("input", f"{rej} rejected input frames so far", time.time_ns(),
+                               self.link.codec.counters.as_dict())
+
+    def do_tick(self, tick_start_mono_ns: int, period_error_ns: int | None) -> None:
+        res = self.pilot.tick(self.now_s(), period_error_ns=period_error_ns, missed=self.timing.missed_deadlines)
+        if not res.send:
+            return
+        t_send_wall = 0
+        for m in res.send:
+            raw, t_send_wall = self.link.send(m)
+            if self.rec is not None:
+                self.rec.tx(m, raw, t_send_wall)
+        sent_mono = time.monotonic_ns()
+        self.timing.tick_cost_ns.append(sent_mono - tick_start_mono_ns)
+        if res.record is not None:
+            a = self.pilot.attitude
+            lat = sent_mono - a.received_mono_ns if (a is not None and a.received_mono_ns) else None
+            if res.record.get("stepped") and lat is not None:
+                self.timing.latency_ns.append(lat)
+            res.record["latency_ns"] = lat
+            if period_error_ns is not None:
+                self.timing.period_error_ns.append(period_error_ns)
+            if self.rec is not None:
+                t0 = time.perf_counter_ns()
+                pub = (a.time_boot_ms * 1_000_000) if a is not None else t_send_wall
+                self.rec.control(res.record, t_send_wall, pub)
+                self.timing.record_cost_ns.append(time.perf_counter_ns() - t0)
+
+    def finish(self, reason: str) -> str:
+        out = self.pilot.stop()
+        if out:
+            self.send(out)
+        self.flush_events()
+        return reason
+
+    def check_connect_timeout(self) -> str | None:
+        if (
+            self.cfg.connect_timeout_s > 0
+            and self.pilot.mode in (Mode.CONNECTING, Mode.CONFIGURING)
+            and self.pilot.counters.engagements == 0
+            and self.now_s() > self.cfg.connect_timeout_s
+        ):
+            return f"no autopilot configured within {self.cfg.connect_timeout_s:g} s on {self.cfg.connect}"
+        return None
+
+    # -- schedulers -----------------------------------------------------------------------------
+    def run_realtime(self) -> str:
+        period_ns = int(round(1e9 / self.cfg.rate_hz))
+        spin_ns = int(self.cfg.spin_s * 1e9)
+        t0 = time.monotonic_ns()
+        deadline = t0 + period_ns
+        while not self.stop.is_set():
+            # wait for the deadline, serving input meanwhile
+            while True:
+                now = time.monotonic_ns()
+                remaining = deadline - now
+                if remaining <= spin_ns:
+                    break
+                if self.link.wait_readable((remaining - spin_ns) / 1e9):
+                    self.take_input()
+                self.housekeeping()
+                if self.stop.is_set():
+                    return self.finish("stopped by signal")
+            while time.monotonic_ns() < deadline:
+                pass
+            start = time.monotonic_ns()
+            self.take_input()
+            self.do_tick(start, start - deadline)
+            if self.pilot.finished:
+                return self.finish("duration reached")
+            why = self.check_connect_timeout()
+            if why:
+                return self.finish(why)
+            deadline += period_ns
+            now = time.monotonic_ns()
+            if now > deadline:  # we overran one or more whole periods: skip them, keep the phase
+                skipped = (now - deadline) // period_ns + 1
+                self.timing.missed_deadlines += int(skipped)
+                deadline += int(skipped) * period_ns
+        return self.finish("stopped by signal")
+
+    def run_lockstep(self) -> str:
+        while not self.stop.is_set():
+            got = False
+            if self.link.wait_readable(0.05):
+                got = self.take_input()
+            was_engaged = self.pilot.mode is Mode.ENGAGED
+            self.housekeeping()
+            just_engaged = not was_engaged and self.pilot.mode is Mode.ENGAGED
+            if (got or just_engaged) and self.pilot.mode is Mode.ENGAGED:
+                self.do_tick(time.monotonic_ns(), None)
+            if self.pilot.finished:
+                return self.finish("duration reached")
+            why = self.check_connect_timeout()
+            if why:
+                return self.finish(why)
+        return self.finish("stopped by signal")
+
+
+def run(
+    config: CompanionConfig,
+    *,
+    stop: threading.Event | None = None,
+    log: Callable[[str], None] | None = None,
+    link: Link | None = None,
+) -> RunResult:
+    """Open the link (and the recording), fly until the duration ends or ``stop`` is set, release."""
+    stop = stop or threading.Event()
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    link = link or Link(config.connect, config.sysid, config.compid, config.baud)
+    recorder = Recorder(config.record) if config.record else None
+    # The writer thread must not hold the GIL for long while the loop waits to run.
+    old_switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(old_switch, 0.0002))
+    runner = _Runner(config, link, recorder, stop, log)
+    if recorder is not None:
+        recorder.metadata(topics.CONFIG_METADATA, {
+            "config": json.dumps(config.as_json_dict()),
+            "versions": json.dumps(versions()),
+            "mavlink": "2.0",
+            "gcs_sysid": str(config.sysid),
+        })
+        recorder.metadata(topics.CONTROLLER_METADATA, {
+            "describe": json.dumps(runner.pilot.controller.describe(), default=_np_default),
+        })
+    code = 0
+    try:
+        if config.clock is ClockKind.LOCKSTEP:
+            reason = runner.run_lockstep()
+        else:
+            reason = runner.run_realtime()
+        if reason.startswith("no autopilot"):
+            code = 3
+    except KeyboardInterrupt:
+        reason = runner.finish("interrupted")
+    finally:
+        sys.setswitchinterval(old_switch)
+        link_counters = link.codec.counters.as_dict()
+        rstats = None
+        if recorder is not None:
+            recorder.event("summary", reason, time.time_ns(), {
+                "pilot": vars(runner.pilot.counters), "timing": runner.timing.summary(), "link": link_counters,
+            })
+            recorder.close()
+            s = recorder.stats
+            rstats = {k: v for k, v in vars(s).items() if k != "topics"}
+            rstats["topics"] = dict(s.topics)
+            if s.error:
+                log(f"companion: recording failed: {s.error} (the file is readable up to the failure)")
+        link.close()
+    return RunResult(code, reason, runner.pilot, runner.timing, link_counters, rstats)
+
+
+def _np_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -1,0 +1,1 @@
+"""Flight-log tools on the companion's MCAP files: columns, analysis, replay, tlog, recover."""

@@ -1,0 +1,125 @@
+"""MCAP -> numpy columns per topic (logs are data: analysis and plotting sit on top of this)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+
+from protocol import topics
+
+__all__ = ["Topic", "Flight", "read_flight", "DamagedFileError", "flatten"]
+
+
+class DamagedFileError(ValueError):
+    """The file has no valid summary/index (a writer that was killed): run ``tools recover`` first."""
+
+
+@dataclass
+class Topic:
+    """One topic's messages as columns: ``log_time_ns``, ``publish_time_ns`` and one per JSON field."""
+
+    name: str
+    log_time_ns: np.ndarray
+    publish_time_ns: np.ndarray
+    columns: dict[str, np.ndarray]
+    raw: list[bytes] = field(default_factory=list)  # kept for raw (non-JSON) topics only
+
+    def __len__(self) -> int:
+        return int(self.log_time_ns.size)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.columns[key]
+
+
+@dataclass
+class Flight:
+    path: str
+    topics: dict[str, Topic]
+    metadata: dict[str, dict[str, str]]
+
+    def topic(self, name: str) -> Topic | None:
+        return self.topics.get(name)
+
+    @property
+    def config(self) -> dict[str, Any]:
+        meta = self.metadata.get(topics.CONFIG_METADATA, {})
+        return json.loads(meta["config"]) if "config" in meta else {}
+
+    @property
+    def controller(self) -> dict[str, Any]:
+        meta = self.metadata.get(topics.CONTROLLER_METADATA, {})
+        return json.loads(meta["describe"]) if "describe" in meta else {}
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested dicts to dotted keys (``terms.p``); lists stay values."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _column(values: list[Any]) -> np.ndarray:
+    if all(isinstance(v, bool) for v in values if v is not None):
+        return np.array([bool(v) if v is not None else False for v in values])
+    if all(isinstance(v, (int, float)) or v is None for v in values):
+        return np.array([np.nan if v is None else float(v) for v in values], dtype=float)
+    return np.array(values, dtype=object)
+
+
+def _build(name: str, rows: list[dict[str, Any]], lt: list[int], pt: list[int], raw: list[bytes]) -> Topic:
+    keys: list[str] = []
+    seen: set[str] = set()
+    for r in rows:
+        for k in r:
+            if k not in seen:
+                seen.add(k)
+                keys.append(k)
+    cols = {k: _column([r.get(k) for r in rows]) for k in keys}
+    return Topic(name, np.array(lt, dtype=np.int64), np.array(pt, dtype=np.int64), cols, raw)
+
+
+def read_flight(path: str, topic_filter: Iterable[str] | None = None) -> Flight:
+    """Read a (complete, indexed) MCAP flight into columns.
+
+    Raises
+    ------
+    DamagedFileError
+        The file has no summary (its writer was killed): recover it first.
+    """
+    wanted = set(topic_filter) if topic_filter is not None else None
+    rows: dict[str, list[dict[str, Any]]] = {}
+    lts: dict[str, list[int]] = {}
+    pts: dict[str, list[int]] = {}
+    raws: dict[str, list[bytes]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            summary = reader.get_summary()
+        except (McapError, EOFError, ValueError) as exc:
+            raise DamagedFileError(f"{path}: not a complete MCAP file ({exc}); run 'python -m tools recover {path} FIXED.mcap'") from exc
+        if summary is None:
+            raise DamagedFileError(f"{path}: no summary section (the writer did not finish); run 'python -m tools recover {path} FIXED.mcap'")
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        for _schema, channel, message in reader.iter_messages(topics=list(wanted) if wanted else None):
+            t = channel.topic
+            lts.setdefault(t, []).append(message.log_time)
+            pts.setdefault(t, []).append(message.publish_time)
+            if channel.message_encoding == topics.JSON_ENCODING:
+                rows.setdefault(t, []).append(flatten(json.loads(message.data)))
+            else:
+                rows.setdefault(t, []).append({"length": len(message.data)})
+                raws.setdefault(t, []).append(bytes(message.data))
+    return Flight(path, {t: _build(t, rows[t], lts[t], pts[t], raws.get(t, [])) for t in rows}, metadata)
+
+

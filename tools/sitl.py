@@ -1,0 +1,182 @@
+"""``python -m tools sitl``: fly the bundled plant with the companion over real UDP, record, plot, summarise.
+
+Two real processes meet on a loopback UDP port, as they would in the field: the companion listens
+(udpin) and the plant sends to it (udpout), in lockstep by default so the run is deterministic and
+faster than real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "run_sitl", "format_summary"]
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m tools sitl",
+        description="Start plantsim and the companion on a loopback UDP port, fly one reference, "
+        "write runs/<timestamp>/flight.mcap, a PNG of reference / true roll / augmented output / "
+        "aileron, summary.json, and print step info of the TRUE roll angle (what ATTITUDE says) "
+        "beside that of the controller's augmented output, where it has one.",
+    )
+    p.add_argument("--controller", default="pi-ffc", choices=["pi", "pi-ffc-thesis", "pi-ffc"], help="default pi-ffc")
+    p.add_argument("--model", default="thesis-roll", choices=["thesis-roll", "f16-lateral"])
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
+    p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
+    p.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="default 30 deg")
+    p.add_argument("--duration", type=float, default=120.0, metavar="S", help="seconds flown after engage (default 120, simulated in lockstep)")
+    p.add_argument("--clock", default="lockstep", choices=["lockstep", "realtime"], help="default lockstep")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="plant seed (default 0)")
+    p.add_argument("--noise-deg", type=float, default=0.0, help="plant ATTITUDE roll noise, 1 sigma (default 0)")
+    p.add_argument("--out", default=None, metavar="DIR", help="run directory (default runs/<timestamp>)")
+    p.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--timeout", type=float, default=600.0, metavar="S", help="kill both processes after S wall seconds (default 600)")
+    return p
+
+
+def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
+    out_dir = Path(args.out or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mcap_path = out_dir / "flight.mcap"
+    port = _free_udp_port()
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    period = 1.0 / args.rate
+    comp_cmd = [
+        sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}",
+        "--clock", args.clock, "--rate", f"{args.rate:g}", "--controller", args.controller,
+        "--model", args.model, "--reference", args.reference, "--amplitude", f"{args.amplitude:g}",
+        "--duration", f"{args.duration:g}", "--record", str(mcap_path), "--json", "--connect-timeout", "30",
+    ]
+    for prm in args.param:
+        comp_cmd += ["--param", prm]
+    plant_cmd = [
+        sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}",
+        "--clock", args.clock, "--period", f"{period:g}", "--model", args.model, "--seed", str(args.seed),
+        "--quiet",
+    ]
+    if args.noise_deg:
+        plant_cmd += ["--noise-deg", f"{args.noise_deg:g}"]
+    log(f"sitl: {args.controller} on {args.model}, {args.clock}, {args.reference} {args.amplitude:g} deg, "
+        f"{args.duration:g} s; UDP 127.0.0.1:{port}; recording {mcap_path}")
+    t0 = time.monotonic()
+    comp = subprocess.Popen(comp_cmd, stdout=subprocess.PIPE, stderr=None, env=env, text=True)
+    time.sleep(0.3)  # the listener (udpin) must be up before the plant's first datagram matters
+    plant = subprocess.Popen(plant_cmd, stdout=subprocess.DEVNULL, stderr=None, env=env)
+    try:
+        comp_out, _ = comp.communicate(timeout=args.timeout)
+    except subprocess.TimeoutExpired:
+        comp.send_signal(signal.SIGTERM)
+        comp_out, _ = comp.communicate(timeout=20)
+        log("sitl: timed out; companion stopped")
+    finally:
+        if plant.poll() is None:
+            plant.send_signal(signal.SIGTERM)
+            try:
+                plant.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                plant.kill()
+    wall = time.monotonic() - t0
+    companion_summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {"raw": comp_out}
+
+    from tools.logs.columns import read_flight
+    from tools.logs.metrics import flight_step_metrics, timing_metrics
+
+    flight = read_flight(str(mcap_path))
+    summary: dict[str, Any] = {
+        "controller": args.controller,
+        "model": args.model,
+        "clock": args.clock,
+        "reference": args.reference,
+        "amplitude_deg": args.amplitude,
+        "duration_s": args.duration,
+        "wall_time_s": wall,
+        "companion_exit": comp.returncode,
+        "mcap": str(mcap_path),
+        "step": flight_step_metrics(flight) if args.reference == "step" else {},
+        "timing": timing_metrics(flight),
+        "companion": companion_summary,
+    }
+    if not args.no_plot:
+        from tools.plots import plot_flight
+
+        png = out_dir / "flight.png"
+        plot_flight(flight, str(png), title=f"{args.controller} on {args.model}: {args.reference} {args.amplitude:g} deg ({args.clock})")
+        summary["plot"] = str(png)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    return summary
+
+
+def _fmt_step(name: str, m: dict[str, float]) -> str:
+    if not m or "rise_time_s" not in m:
+        fv = m.get("final_value", float("nan")) if m else float("nan")
+        return f"  {name:<16} final {fv:.4f} of the step (no step info)"
+    return (f"  {name:<16} rise {m['rise_time_s']:6.2f} s  settling {m['settling_time_s']:6.2f} s  "
+            f"overshoot {m['overshoot_pct']:6.2f} %  undershoot {m['undershoot_pct']:6.2f} %  "
+            f"final {m['final_value']:.4f} of the step")
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    lines = [f"sitl: {s['controller']} on {s['model']}, {s['reference']} {s['amplitude_deg']:g} deg, "
+             f"{s['duration_s']:g} s {s['clock']} in {s['wall_time_s']:.1f} s wall"]
+    st = s.get("step") or {}
+    if st:
+        lines.append(f"step at t = {st['step_time_s']:.2f} s after engage (normalised to the step):")
+        lines.append(_fmt_step("TRUE roll", st["true_roll"]))
+        if "augmented" in st:
+            lines.append(_fmt_step("augmented output", st["augmented"]))
+            lines.append("  (the augmented output is the compensator's own signal, not the aircraft's roll)")
+        if "aileron_max_abs_deg" in st:
+            lines.append(f"  aileron max |{st['aileron_max_abs_deg']:.2f}| deg, saturated {st.get('aileron_saturated_s', 0):.2f} s")
+    tm = s.get("timing") or {}
+    if tm:
+        lat = tm.get("latency", {})
+        pe = tm.get("period_error", {})
+        parts = [f"{tm['ticks']} ticks"]
+        if lat:
+            parts.append(f"sense-to-send p50 {lat['p50_us']:.0f} us p99 {lat['p99_us']:.0f} us max {lat['max_us']:.0f} us")
+        if pe:
+            parts.append(f"period error p50 {pe['p50_us']:.0f} us p99 {pe['p99_us']:.0f} us max {pe['max_us']:.0f} us")
+        if "missed_deadlines" in tm:
+            parts.append(f"missed deadlines {tm['missed_deadlines']}")
+        lines.append("loop: " + ", ".join(parts))
+    comp = s.get("companion", {})
+    rec = comp.get("recorder") or {}
+    if rec:
+        lines.append(f"recording: {rec.get('written', 0)} messages, {rec.get('dropped', 0)} dropped, "
+                     f"enqueue max {rec.get('enqueue_ns_max', 0) / 1e3:.1f} us, writer worst {rec.get('write_ns_max', 0) / 1e3:.0f} us")
+    lines.append(f"files: {s['mcap']}" + (f", {s['plot']}" if s.get("plot") else ""))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    summary = run_sitl(args, log=lambda m: print(m, file=sys.stderr, flush=True))
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        print(format_summary(summary))
+    ok = summary["companion_exit"] == 0 and (summary.get("timing") or {}).get("ticks", 0) > 0
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
