@@ -17,8 +17,9 @@ $(STAMP): $(PY) pyproject.toml
 
 venv: $(STAMP)
 
+SITL_ARGS ?=
 sitl: $(STAMP)
-	$(PY) -m tools sitl
+	$(PY) -m tools sitl $(SITL_ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
