@@ -9,6 +9,7 @@ remainder for the next read. Everything rejected is counted and returned, never 
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 from protocol.mavlink import MAVLinkMessage, dialect
@@ -42,7 +43,9 @@ class CodecCounters:
     frames_ok: int = 0
     bad_data: int = 0  # junk bytes, bad CRC, bad signature: anything pymavlink refused
     bad_crc: int = 0
-    bad_signature: int = 0
+    bad_signature: int = 0  # signed, but the signature is wrong (wrong key, tampered)
+    unsigned_rejected: int = 0  # signing required and the frame was not signed
+    replay_rejected: int = 0  # correctly signed, but its timestamp is not newer (a replay)
     unknown_id: int = 0  # a well-formed frame of a message this dialect does not know
     mavlink1: int = 0  # well-formed MAVLink 1 frames (accepted, but counted)
     partial_dropped: int = 0  # datagrams that ended in the middle of a frame
@@ -116,8 +119,11 @@ class Codec:
         name = m.get_type()
         if name == "BAD_DATA":
             reason = getattr(m, "reason", "bad data")
+            data = bytes(getattr(m, "data", raw))
+            if reason == "Invalid signature":
+                reason = self._signature_reason(data)
             self._count_bad(reason)
-            return Frame(bytes(getattr(m, "data", raw)), None, reason)
+            return Frame(data, None, reason)
         if name.startswith("UNKNOWN_"):
             self.counters.unknown_id += 1
             self.counters.by_reason["unknown_id"] = self.counters.by_reason.get("unknown_id", 0) + 1
@@ -127,11 +133,27 @@ class Codec:
             self.counters.mavlink1 += 1
         return Frame(raw, m)
 
+    def _signature_reason(self, data: bytes) -> str:
+        """Why pymavlink refused a frame's signature: unsigned, replayed, or wrong."""
+        key = self.mav.signing.secret_key
+        if len(data) < 12 or data[0] != 0xFD or not (data[2] & dialect.MAVLINK_IFLAG_SIGNED):
+            return "unsigned frame (signing required)"
+        if key is not None and len(data) >= 13 + 12:
+            if hashlib.sha256(key + data[:-6]).digest()[:6] == data[-6:]:
+                return "replayed signature timestamp"
+        return "bad signature"
+
     def _count_bad(self, reason: str) -> None:
         self.counters.bad_data += 1
         key = _reason_key(reason)
         if key == "bad_crc":
             self.counters.bad_crc += 1
+        elif reason.startswith("unsigned"):
+            self.counters.unsigned_rejected += 1
+            key = "unsigned"
+        elif reason.startswith("replayed"):
+            self.counters.replay_rejected += 1
+            key = "replay"
         elif key == "bad_signature":
             self.counters.bad_signature += 1
         self.counters.by_reason[key] = self.counters.by_reason.get(key, 0) + 1
@@ -141,6 +163,66 @@ class Codec:
         self.mav.buf_index = 0
         self.mav.expected_length = _IDLE_EXPECTED_LENGTH
         self.mav.have_prefix_error = False
+
+    # -- signing -------------------------------------------------------------------------------
+    def setup_signing(
+        self,
+        key: bytes,
+        *,
+        link_id: int,
+        timestamp: int,
+        sign_outgoing: bool = True,
+        allow_unsigned: bool = False,
+    ) -> None:
+        """Sign what we send and check what we receive (pymavlink does both).
+
+        ``timestamp`` is the signing clock [10 us since 2015-01-01]; the caller (the link, which owns
+        the clock) advances it with :meth:`advance_signing_clock`. With ``allow_unsigned`` False,
+        unsigned and badly signed frames are rejected and counted, as ArduPilot does.
+        """
+        if len(key) != 32:
+            raise ValueError("a MAVLink signing key is 32 bytes")
+        s = self.mav.signing
+        s.secret_key = bytes(key)
+        s.sign_outgoing = sign_outgoing
+        s.link_id = link_id & 0xFF
+        s.timestamp = int(timestamp)
+        s.allow_unsigned_callback = (lambda _mav, _msg_id: True) if allow_unsigned else None
+        self.mav.check_signature = self._check_signature  # see _check_signature
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """pymavlink's check with the order fixed: signature first, then the replay window.
+
+        pymavlink records a stream's timestamp before comparing the signature, so one forged frame
+        with a far-future timestamp would make every later genuine frame of that stream look like a
+        replay. ArduPilot checks the signature first; so do we.
+        """
+        s = self.mav.signing
+        if s.secret_key is None or len(msgbuf) < 13:
+            return False
+        if hashlib.sha256(s.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = self.mav.mav_sign_unpacker.unpack(bytes(msgbuf[-12:-6]))
+        timestamp = tlow + (thigh << 32)
+        stream_key = (msgbuf[-13], src_system, src_component)
+        last = s.stream_timestamps.get(stream_key)
+        if last is not None and timestamp <= last:
+            return False
+        if last is None and timestamp + 6000 * 1000 < s.timestamp:  # a new stream over a minute old
+            return False
+        s.stream_timestamps[stream_key] = timestamp
+        s.timestamp = max(s.timestamp, timestamp)
+        return True
+
+    def advance_signing_clock(self, timestamp: int) -> None:
+        """Move the signing clock forward to ``timestamp`` (never back)."""
+        s = self.mav.signing
+        if s.secret_key is not None and timestamp > s.timestamp:
+            s.timestamp = int(timestamp)
+
+    @property
+    def signing(self) -> bool:
+        return self.mav.signing.secret_key is not None
 
     # -- send ------------------------------------------------------------------------------------
     def encode(self, msg: MAVLinkMessage) -> bytes:
