@@ -49,7 +49,7 @@ def test_codec_round_trip_and_sequence():
     frames = [f for r in raws for f in b.feed(r)]
     assert [f.msg.time_boot_ms for f in frames] == list(range(300))
     assert [f.msg.get_seq() for f in frames] == [i % 256 for i in range(300)]
-    assert all(f.raw == r for f, r in zip(frames, raws))
+    assert all(f.raw == r for f, r in zip(frames, raws, strict=True))
     assert frames[0].raw[0] == 0xFD  # MAVLink 2
 
 
