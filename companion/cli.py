@@ -79,6 +79,15 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stale-timeout", type=float, default=None, metavar="S",
                    help="no ATTITUDE for S seconds: release and fail safe (default 0.5 s realtime, 2 s lockstep)")
     g.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S", help="autopilot heartbeat loss: release and fail safe (default 3 s)")
+    g = p.add_argument_group("signing (MAVLink 2)")
+    g.add_argument("--signing-key-file", metavar="PATH", default=None,
+                   help="sign everything we send with the key in PATH (first line: 64 hex digits, or a passphrase "
+                        "hashed with SHA-256 as MAVProxy's 'signing setup' does)")
+    g.add_argument("--signing-key-env", metavar="VAR", default=None,
+                   help="as --signing-key-file, the key taken from environment variable VAR (keys are never "
+                        "taken on the command line, where the process list would show them)")
+    g.add_argument("--require-signing", action="store_true",
+                   help="drop unsigned, badly signed and replayed input (counted) instead of accepting it")
     g = p.add_argument_group("output")
     g.add_argument("--record", metavar="PATH", default=None, help="write every frame and every tick to this MCAP file")
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
@@ -124,6 +133,9 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         stale_timeout_s=args.stale_timeout,
         connect_timeout_s=args.connect_timeout,
         record=args.record,
+        signing_key_file=args.signing_key_file,
+        signing_key_env=args.signing_key_env,
+        require_signing=args.require_signing,
     )
 
 
@@ -152,8 +164,15 @@ def main(argv: list[str] | None = None) -> int:
         spec = ControllerSpec(kind=ControllerKind(config.controller), model=config.model, params=config.params)
         build_controller(spec, config.period_s, u_limit_rad=config.aileron_limit_rad)  # fail early
         from companion.link import Link
+        from protocol.signing import load_key
 
+        key = load_key(file=config.signing_key_file, env=config.signing_key_env)
+        if config.require_signing and key is None:
+            raise ConfigError("--require-signing", "needs a key: --signing-key-file or --signing-key-env")
         link = Link(config.connect, config.sysid, config.compid, config.baud)
+        if key is not None:
+            link.setup_signing(key, require_signed_input=config.require_signing)
+            del key
     except ConfigError as exc:
         print(f"companion: error: {exc}", file=sys.stderr)
         return 2

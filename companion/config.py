@@ -44,6 +44,9 @@ class CompanionConfig:
     connect_timeout_s: float = 0.0  # <= 0: wait for the autopilot forever
     spin_s: float = 0.0005  # realtime: busy-wait this long before each deadline for precision
     record: str | None = None
+    signing_key_file: str | None = None  # where the key comes from; the key itself is never in the config
+    signing_key_env: str | None = None
+    require_signing: bool = False  # drop unsigned or badly signed input
 
     def __post_init__(self) -> None:
         if not (0 < self.sysid < 256):

@@ -15,6 +15,7 @@ import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before mavutil is importe
 from protocol.codec import Codec, Frame
 from protocol.errors import ConfigError
 from protocol.mavlink import MAVLinkMessage
+from protocol.signing import signing_timestamp
 
 from pymavlink import mavutil  # noqa: E402  isort: skip
 
@@ -79,6 +80,12 @@ class Link:
         self.codec = Codec(source_system, source_component, datagram=self.datagram)
         self.send_errors = 0
 
+    def setup_signing(self, key: bytes, *, require_signed_input: bool = False, link_id: int = 1) -> None:
+        """Sign everything we send with ``key``; with ``require_signed_input``, drop unsigned input."""
+        self.codec.setup_signing(
+            key, link_id=link_id, timestamp=signing_timestamp(time.time()), allow_unsigned=not require_signed_input
+        )
+
     def fileno(self) -> int | None:
         fd = getattr(self.conn, "fd", None)
         return fd if isinstance(fd, int) and fd >= 0 else None
@@ -114,6 +121,8 @@ class Link:
 
     def send(self, msg: MAVLinkMessage) -> tuple[bytes, int]:
         """Pack and send ``msg``; return the bytes sent and the wall time [ns] they left."""
+        if self.codec.signing:
+            self.codec.advance_signing_clock(signing_timestamp(time.time()))
         buf = self.codec.encode(msg)
         t_ns = time.time_ns()
         try:

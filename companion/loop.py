@@ -286,6 +286,7 @@ def run(
             "versions": json.dumps(versions()),
             "mavlink": "2.0",
             "gcs_sysid": str(config.sysid),
+            "signing": "on" if link.codec.signing else "off",  # never the key
         })
         recorder.metadata(topics.CONTROLLER_METADATA, {
             "describe": json.dumps(runner.pilot.controller.describe(), default=_np_default),

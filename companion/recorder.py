@@ -26,6 +26,7 @@ from protocol.schema import json_schema_for, message_to_json_dict
 __all__ = ["Recorder", "RecorderStats", "CONTROL_SCHEMA", "vehicle_time_ns"]
 
 _STOP = object()
+_NEVER_RECORDED = frozenset({"SETUP_SIGNING"})  # carries a signing key: never written to the file
 
 CONTROL_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -95,6 +96,7 @@ class RecorderStats:
     dropped: int = 0  # queue full, or after a write error
     flushes: int = 0
     encode_errors: int = 0
+    redacted: int = 0  # messages never recorded because they carry a key (SETUP_SIGNING)
     error: str | None = None
     enqueue_ns_max: int = 0
     enqueue_ns_total: int = 0
@@ -213,6 +215,9 @@ class Recorder:
 
     def _write_msg(self, prefix: str, raw_topic: str, msg: MAVLinkMessage, raw: bytes, log_time_ns: int) -> None:
         name = msg.get_type()
+        if name in _NEVER_RECORDED:
+            self.stats.redacted += 1
+            return
         pub = vehicle_time_ns(msg) or log_time_ns
         if raw:
             cid = self._channel(raw_topic, None, None, topics.MAVLINK_ENCODING)
