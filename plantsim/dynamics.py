@@ -1,0 +1,325 @@
+"""The pure simulation core: a linear model behind its actuators, stepped by a time argument.
+
+No sockets, no clock: :meth:`Simulation.step` takes the surface commands and ``dt_s`` and returns
+an :class:`Observation`. A step is split into equal internal steps of at most
+``SimulationConfig.max_internal_step_s`` (1 ms). The linear model is integrated exactly over each
+internal step with the actuator output held (see :mod:`plantsim.actuator`), the actuator's rate
+limit is applied at each internal step, and whenever the actuators are provably linear for the rest
+of a step (no rate limiting from here on, since the lag's step change only shrinks) the remaining
+internal steps are taken at once with precomputed powers of the joint plant+actuator transition
+matrix. That is the same discrete system, so the result equals stepping one internal step at a time
+(to rounding), at a fraction of the cost.
+
+Optional and seeded, both off by default:
+
+- sensor noise: zero-mean Gaussian noise of standard deviation ``roll_noise_rad`` on the measured
+  roll (``Observation.roll_measured_rad``, what ATTITUDE reports), one sample per :meth:`step`;
+- the section 4.6 output disturbance ``N(s) = 0.5/(s+4)`` [deg], driven by zero-mean Gaussian white
+  noise ``w`` of two-sided spectral density ``disturbance_psd_deg2_s`` [deg^2 s] and added to the
+  roll angle (true and measured). It is propagated with the exact discrete-time equivalent over each
+  :meth:`step`, so its statistics do not depend on the step length: stationary standard deviation
+  ``0.5 sqrt(psd / 8)`` [deg] (0.177 deg at the default psd of 1), correlation time 0.25 s.
+
+Noise and disturbance draw from independent streams of one ``numpy`` generator seeded by
+:meth:`Simulation.reset`, so the same seed and the same inputs give the same run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import expm
+
+from plantsim.actuator import (
+    AILERON,
+    IDEAL,
+    RUDDER,
+    ActuatorSpec,
+    LagCoefficients,
+    actuator_step,
+    lag_coefficients,
+)
+from plantsim.models import LtiModel, ModelKind, lti_model
+from protocol.errors import ConfigError, LocalProtocolError
+from protocol.units import deg_from_rad, rad_from_deg
+
+__all__ = ["SimulationConfig", "Observation", "Simulation", "DISTURBANCE_POLE", "DISTURBANCE_GAIN"]
+
+DISTURBANCE_POLE = 4.0  # N(s) = 0.5/(s + 4), section 4.6 [1/s]
+DISTURBANCE_GAIN = 0.5
+_DEG_PER_RAD = 180.0 / math.pi
+_MAX_CACHED_STEPS = 4096  # longest run of internal steps whose fast-path matrices are kept
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """How the plant is simulated.
+
+    Parameters
+    ----------
+    model
+        Which linear model (:class:`~plantsim.models.ModelKind`).
+    max_internal_step_s
+        Longest internal step [s]; each :meth:`Simulation.step` is split into equal steps no longer.
+    actuators
+        False bypasses the actuators (surface = command, no lag, no limits): for checking the bare
+        model against its transfer function.
+    roll_noise_rad
+        Standard deviation of the sensor noise on the measured roll [rad]; 0 for none.
+    disturbance
+        Add the section 4.6 output disturbance ``0.5/(s+4)`` driven by white noise.
+    disturbance_psd_deg2_s
+        Two-sided spectral density of the white noise driving the disturbance [deg^2 s].
+    """
+
+    model: ModelKind = ModelKind.THESIS_ROLL
+    max_internal_step_s: float = 0.001
+    actuators: bool = True
+    roll_noise_rad: float = 0.0
+    disturbance: bool = False
+    disturbance_psd_deg2_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "model", ModelKind(self.model))
+        if not (0.0 < self.max_internal_step_s <= 0.01):
+            raise ConfigError("max_internal_step_s", f"must be in (0, 0.01] s, got {self.max_internal_step_s}")
+        if not (math.isfinite(self.roll_noise_rad) and self.roll_noise_rad >= 0.0):
+            raise ConfigError("roll_noise_rad", f"must be finite and >= 0, got {self.roll_noise_rad}")
+        if not (math.isfinite(self.disturbance_psd_deg2_s) and self.disturbance_psd_deg2_s >= 0.0):
+            raise ConfigError(
+                "disturbance_psd_deg2_s", f"must be finite and >= 0, got {self.disturbance_psd_deg2_s}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class Observation:
+    """The plant after a step. Angles [rad], rates [rad/s], time [s].
+
+    ``roll_rad`` is the true roll angle (model output plus disturbance); ``roll_measured_rad`` adds
+    the sensor noise and is what ATTITUDE reports. ``rollspeed_rad_s`` is the model's roll rate
+    (the derivative of the model roll for thesis-roll, the body rate p for f16-lateral) without the
+    disturbance. ``aileron_rad``/``rudder_rad`` are the surfaces' actual positions.
+    """
+
+    time_s: float
+    roll_rad: float
+    roll_measured_rad: float
+    rollspeed_rad_s: float
+    yaw_rad: float
+    yawspeed_rad_s: float
+    aileron_rad: float
+    rudder_rad: float
+    disturbance_rad: float
+
+
+class _StepData:
+    """Everything precomputed for one internal step length ``h``."""
+
+    def __init__(self, model: LtiModel, b_rad: NDArray[np.float64], specs: tuple[ActuatorSpec, ...], h: float):
+        n, m = model.n_states, b_rad.shape[1]
+        M = np.zeros((n + m, n + m))
+        M[:n, :n] = model.A * h
+        M[:n, n:] = b_rad * h
+        E = expm(M)
+        self.ad = E[:n, :n].copy()
+        self.bd = E[:n, n:].copy()
+        self.lags: tuple[LagCoefficients, ...] = tuple(lag_coefficients(s, h) for s in specs)
+        decay = np.array([lg.decay for lg in self.lags])
+        mean_w = np.array([lg.mean_w for lg in self.lags])
+        # joint linear step of z = [x; delta] with command c (valid while no rate limiting):
+        #   x'     = Ad x + Bd (mean_w delta + (1 - mean_w) c)
+        #   delta' = decay delta + (1 - decay) c
+        F = np.zeros((n + m, n + m))
+        F[:n, :n] = self.ad
+        F[:n, n:] = self.bd * mean_w
+        F[n:, n:] = np.diag(decay)
+        G = np.zeros((n + m, m))
+        G[:n, :] = self.bd * (1.0 - mean_w)
+        G[n:, :] = np.diag(1.0 - decay)
+        self._f = F
+        self._g = G
+        self._powers: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = [(F, G)]  # k = 1
+
+    def jump(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(F^k, sum_{i<k} F^i G)``: ``k`` linear internal steps at once."""
+        if k > _MAX_CACHED_STEPS:
+            Fk, Gk = self.jump(_MAX_CACHED_STEPS)
+            Fr, Gr = self.jump(k - _MAX_CACHED_STEPS)
+            return Fr @ Fk, Fr @ Gk + Gr
+        p = self._powers
+        while len(p) < k:
+            Fk, Gk = p[-1]
+            p.append((self._f @ Fk, self._f @ Gk + self._g))
+        return p[k - 1]
+
+
+class Simulation:
+    """The simulated aircraft: ``reset(seed=...)``, then ``step(aileron, rudder, dt_s)``.
+
+    Parameters
+    ----------
+    config
+        What to simulate; the defaults fly thesis-roll with the Table 2.1.2 actuators, no noise.
+    seed
+        Seed for the first :meth:`reset` (done by the constructor).
+
+    Examples
+    --------
+    >>> sim = Simulation(SimulationConfig(model="thesis-roll"), seed=1)
+    >>> obs = sim.step(aileron_cmd_rad=0.01, dt_s=0.02)
+    >>> round(obs.time_s, 6)
+    0.02
+    """
+
+    def __init__(self, config: SimulationConfig | None = None, *, seed: int | None = None) -> None:
+        self.config = config if config is not None else SimulationConfig()
+        self.model = lti_model(self.config.model)
+        n, m_model = self.model.n_states, self.model.n_inputs
+        # plant input in rad: B per deg * deg per rad; always two surfaces (aileron, rudder)
+        b = np.zeros((n, 2))
+        b[:, :m_model] = self.model.B * _DEG_PER_RAD
+        self._b_rad = b
+        att_u = np.zeros((4, 2))
+        att_u[:, :m_model] = self.model.attitude_u
+        self._att_x = np.array(self.model.attitude_x)
+        self._att_u = att_u
+        self.specs: tuple[ActuatorSpec, ActuatorSpec] = (
+            (AILERON, RUDDER) if self.config.actuators else (IDEAL, IDEAL)
+        )
+        self._n = n
+        self._step_cache: dict[float, _StepData] = {}
+        self._rng_noise: np.random.Generator | None = None
+        self._rng_dist: np.random.Generator | None = None
+        self._z = np.zeros(n + 2)
+        self._t = 0.0
+        self._d_deg = 0.0
+        self.internal_steps = 0
+        self.observation = self.reset(seed=seed)
+
+    # -- state -------------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the last reset [s]."""
+        return self._t
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """A copy of the model state ``x`` (thesis units, see :class:`~plantsim.models.LtiModel`)."""
+        return self._z[: self._n].copy()
+
+    @property
+    def surfaces_rad(self) -> tuple[float, float]:
+        """Actual (aileron, rudder) deflections [rad]."""
+        return float(self._z[self._n]), float(self._z[self._n + 1])
+
+    # -- Gymnasium-style API ---------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Observation:
+        """Back to rest at t = 0 (model state 0, surfaces at 0, disturbance 0).
+
+        A ``seed`` reseeds the noise and disturbance generators; ``None`` keeps them running (a fresh
+        unpredictable seed on the very first reset), as Gymnasium's ``reset`` does.
+        """
+        if seed is not None or self._rng_noise is None:
+            ss = np.random.SeedSequence(seed)
+            noise_ss, dist_ss = ss.spawn(2)
+            self._rng_noise = np.random.default_rng(noise_ss)
+            self._rng_dist = np.random.default_rng(dist_ss)
+        self._z[:] = 0.0
+        self._t = 0.0
+        self._d_deg = 0.0
+        self.internal_steps = 0
+        self.observation = self._observe()
+        return self.observation
+
+    def step(self, aileron_cmd_rad: float, rudder_cmd_rad: float = 0.0, dt_s: float = 0.02) -> Observation:
+        """Advance ``dt_s`` [s] with the surface commands [rad] held; return the new observation.
+
+        Commands beyond a surface's limit are clipped to it (the rudder command is ignored by
+        thesis-roll's dynamics but still moves the rudder actuator).
+
+        Raises
+        ------
+        LocalProtocolError
+            If a command is not finite or ``dt_s`` is not a finite positive number.
+        """
+        if not (math.isfinite(aileron_cmd_rad) and math.isfinite(rudder_cmd_rad)):
+            raise LocalProtocolError(f"surface commands must be finite, got {aileron_cmd_rad}, {rudder_cmd_rad}")
+        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+            raise LocalProtocolError(f"dt_s must be finite and > 0, got {dt_s}")
+        n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
+        h = dt_s / n_steps
+        data = self._step_cache.get(h)
+        if data is None:
+            data = _StepData(self.model, self._b_rad, self.specs, h)
+            self._step_cache[h] = data
+        spec_a, spec_r = self.specs
+        ca = spec_a.clip(aileron_cmd_rad)
+        cr = spec_r.clip(rudder_cmd_rad)
+        c = np.array((ca, cr))
+        lag_a, lag_r = data.lags
+        z = self._z
+        n = self._n
+        remaining = n_steps
+        while remaining:
+            da = float(z[n])
+            dr = float(z[n + 1])
+            if (
+                abs((da - ca) * (1.0 - lag_a.decay)) <= lag_a.max_step_rad
+                and abs((dr - cr) * (1.0 - lag_r.decay)) <= lag_r.max_step_rad
+            ):
+                Fk, Gk = data.jump(remaining)
+                z = Fk @ z + Gk @ c
+                remaining = 0
+            else:
+                da_end, da_mean = actuator_step(lag_a, da, ca)
+                dr_end, dr_mean = actuator_step(lag_r, dr, cr)
+                x = data.ad @ z[:n] + data.bd @ np.array((da_mean, dr_mean))
+                z = np.concatenate((x, (da_end, dr_end)))
+                remaining -= 1
+        self._z = z
+        self.internal_steps += n_steps
+        self._t += dt_s
+        if self.config.disturbance:
+            self._step_disturbance(dt_s)
+        self.observation = self._observe()
+        return self.observation
+
+    # -- internals ---------------------------------------------------------------------------------
+    def _step_disturbance(self, dt_s: float) -> None:
+        assert self._rng_dist is not None
+        phi = math.exp(-DISTURBANCE_POLE * dt_s)
+        q = self.config.disturbance_psd_deg2_s
+        var = DISTURBANCE_GAIN**2 * q * (-math.expm1(-2.0 * DISTURBANCE_POLE * dt_s)) / (2.0 * DISTURBANCE_POLE)
+        self._d_deg = phi * self._d_deg + math.sqrt(var) * float(self._rng_dist.standard_normal())
+
+    def _observe(self) -> Observation:
+        n = self._n
+        x = self._z[:n]
+        surf = self._z[n:]
+        roll, rollspeed, yaw, yawspeed = (self._att_x @ x + self._att_u @ surf).tolist()
+        d_rad = rad_from_deg(self._d_deg)
+        roll_true = roll + d_rad
+        noise = 0.0
+        if self.config.roll_noise_rad > 0.0:
+            assert self._rng_noise is not None
+            noise = self.config.roll_noise_rad * float(self._rng_noise.standard_normal())
+        return Observation(
+            time_s=self._t,
+            roll_rad=roll_true,
+            roll_measured_rad=roll_true + noise,
+            rollspeed_rad_s=rollspeed,
+            yaw_rad=yaw,
+            yawspeed_rad_s=yawspeed,
+            aileron_rad=float(surf[0]),
+            rudder_rad=float(surf[1]),
+            disturbance_rad=d_rad,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Simulation(model={self.config.model.value!r}, t={self._t:.6f} s, "
+            f"roll={deg_from_rad(self.observation.roll_rad):.4f} deg)"
+        )
