@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 
 from protocol import topics
 
-__all__ = ["Topic", "Flight", "read_flight", "DamagedFileError", "flatten"]
+__all__ = ["Topic", "Flight", "read_flight", "read_columns", "DamagedFileError", "flatten"]
 
 
 class DamagedFileError(ValueError):
@@ -70,6 +70,8 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def _column(values: list[Any]) -> np.ndarray:
+    if all(v is None for v in values):  # a field that is always null (e.g. no augmented output): NaN
+        return np.full(len(values), np.nan)
     if all(isinstance(v, bool) for v in values if v is not None):
         return np.array([bool(v) if v is not None else False for v in values])
     if all(isinstance(v, (int, float)) or v is None for v in values):
@@ -103,7 +105,7 @@ def read_flight(path: str, topic_filter: Iterable[str] | None = None) -> Flight:
     pts: dict[str, list[int]] = {}
     raws: dict[str, list[bytes]] = {}
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         try:
             summary = reader.get_summary()
         except (McapError, EOFError, ValueError) as exc:
@@ -111,7 +113,11 @@ def read_flight(path: str, topic_filter: Iterable[str] | None = None) -> Flight:
         if summary is None:
             raise DamagedFileError(f"{path}: no summary section (the writer did not finish); run 'python -m tools recover {path} FIXED.mcap'")
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        for _schema, channel, message in reader.iter_messages(topics=list(wanted) if wanted else None):
+        try:
+            items = list(reader.iter_messages(topics=list(wanted) if wanted else None))
+        except (McapError, EOFError, ValueError) as exc:  # CRCValidationError is a ValueError
+            raise DamagedFileError(f"{path}: damaged chunk ({exc}); run 'python -m tools recover {path} FIXED.mcap'") from exc
+        for _schema, channel, message in items:
             t = channel.topic
             lts.setdefault(t, []).append(message.log_time)
             pts.setdefault(t, []).append(message.publish_time)
@@ -123,3 +129,94 @@ def read_flight(path: str, topic_filter: Iterable[str] | None = None) -> Flight:
     return Flight(path, {t: _build(t, rows[t], lts[t], pts[t], raws.get(t, [])) for t in rows}, metadata)
 
 
+def _wants(decode: Iterable[str] | None) -> Callable[[str], bool]:
+    if decode is None:
+        return lambda _topic: True
+    names = set(decode)
+    prefixes = tuple(n for n in names if n.endswith("/"))
+    return lambda topic: topic in names or (bool(prefixes) and topic.startswith(prefixes))
+
+
+def read_columns(
+    path: str,
+    decode: Iterable[str] | None = None,
+    *,
+    topic_filter: Iterable[str] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Flight:
+    """Read an indexed MCAP flight into columns, decoding JSON only where asked; CRCs checked.
+
+    Faster than :func:`read_flight` on big files: messages are read straight out of the chunks,
+    and JSON is parsed only for the topics in ``decode``. Every topic read keeps its
+    ``log_time_ns`` and ``publish_time_ns`` (so counts and rates need no decoding); raw topics keep
+    their bytes in ``Topic.raw`` and a ``length`` column, as in :func:`read_flight`. Rows of each
+    topic are in log-time order (stable: file order among equal times).
+
+    Parameters
+    ----------
+    path
+        The MCAP file.
+    decode
+        Topics whose JSON fields become columns; a name ending in ``/`` is a prefix
+        (``"mavlink/rx/"``). None decodes every JSON topic.
+    topic_filter
+        Read only these topics (default: all).
+    progress
+        Called with (messages read, messages to read).
+
+    Raises
+    ------
+    DamagedFileError
+        No summary (the writer was killed), or a chunk fails its CRC or does not decompress.
+    """
+    from tools.logs._chunks import ChunkError, iter_raw_messages
+    from tools.logs._mcapio import LogInputError, open_indexed
+
+    want_decode = _wants(decode)
+    wanted = set(topic_filter) if topic_filter is not None else None
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise LogInputError(f"{path}: cannot open ({exc.strerror})") from exc
+    with f:
+        reader, summary = open_indexed(f, path)
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        channels = {cid: ch for cid, ch in summary.channels.items() if wanted is None or ch.topic in wanted}
+        per: dict[int, tuple[list[int], list[int], list[bytes]]] = {cid: ([], [], []) for cid in channels}
+        try:
+            if summary.chunk_indexes:
+                for cid, lt, pt, data in iter_raw_messages(f, summary, set(channels), progress):
+                    slot = per[cid]
+                    slot[0].append(lt)
+                    slot[1].append(pt)
+                    slot[2].append(data)
+            else:  # an unchunked file: mcap's reader walks it
+                for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                    if channel.id in per:
+                        slot = per[channel.id]
+                        slot[0].append(message.log_time)
+                        slot[1].append(message.publish_time)
+                        slot[2].append(bytes(message.data))
+        except (ChunkError, McapError, EOFError, ValueError) as exc:  # CRCValidationError is a ValueError
+            raise DamagedFileError(f"{path}: damaged chunk ({exc}); run 'python -m tools recover {path} FIXED.mcap'") from exc
+    out: dict[str, Topic] = {}
+    for cid, (lts, pts, datas) in per.items():
+        if not lts:
+            continue
+        ch = channels[cid]
+        lt = np.array(lts, dtype=np.int64)
+        pt = np.array(pts, dtype=np.int64)
+        order = np.argsort(lt, kind="stable")
+        if not np.all(order[1:] > order[:-1]):
+            lt, pt = lt[order], pt[order]
+            datas = [datas[i] for i in order]
+        if ch.message_encoding == topics.JSON_ENCODING:
+            if want_decode(ch.topic):
+                rows = [flatten(json.loads(b)) for b in datas]
+                t = _build(ch.topic, rows, [], [], [])
+                out[ch.topic] = Topic(ch.topic, lt, pt, t.columns, [])
+            else:
+                out[ch.topic] = Topic(ch.topic, lt, pt, {}, [])
+        else:
+            out[ch.topic] = Topic(ch.topic, lt, pt, {"length": np.array([len(b) for b in datas], dtype=float)}, list(datas))
+    return Flight(path, out, metadata)

@@ -1,0 +1,112 @@
+"""PNG figures of an analysed flight (plotting apart from analysis): roll, aileron, loop timing."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+__all__ = ["plot_roll", "plot_aileron", "plot_timing"]
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _segment_lines(ax: Any, bounds_s: list[float]) -> None:
+    for t in bounds_s:
+        ax.axvline(t, color="0.6", lw=0.8, ls=":")
+
+
+def plot_roll(path: str, series: dict[str, np.ndarray], bounds_s: list[float], title: str = "") -> str:
+    """Reference, true roll (ATTITUDE) and augmented output [deg] against time [s]; return ``path``.
+
+    ``series`` holds ``t_s`` and any of ``reference_deg``, ``roll_deg``, ``augmented_deg``.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    t = series["t_s"]
+    if "reference_deg" in series:
+        ax.plot(t, series["reference_deg"], "k--", lw=1.2, label="reference")
+    if "roll_deg" in series:
+        ax.plot(t, series["roll_deg"], "C0", lw=1.6, label="true roll (ATTITUDE)")
+    aug = series.get("augmented_deg")
+    if aug is not None and np.isfinite(aug).any():
+        ax.plot(t, aug, "C1", lw=1.2, alpha=0.9, label="augmented output (the compensator's own signal)")
+    _segment_lines(ax, bounds_s)
+    ax.set_xlabel(series.get("t_label", "time since engage [s]"))
+    ax.set_ylabel("roll [deg]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_aileron(path: str, series: dict[str, np.ndarray], limit_deg: float | None, bounds_s: list[float], title: str = "") -> str:
+    """Aileron command [deg] (or PWM [us] when only that is known) against time, saturation marked."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    t = series["t_s"]
+    if "aileron_deg" in series:
+        ax.plot(t, series["aileron_deg"], "C2", lw=1.2, label="aileron command")
+        sat = series.get("saturated")
+        if sat is not None and sat.any():
+            ax.plot(t[sat], series["aileron_deg"][sat], "r.", ms=2, label="saturated")
+        if limit_deg:
+            for s in (1, -1):
+                ax.axhline(s * limit_deg, color="r", lw=0.8, ls="--")
+        ax.set_ylabel("aileron [deg]")
+    elif "aileron_pwm" in series:
+        ax.plot(t, series["aileron_pwm"], "C2", lw=1.2, label=series.get("pwm_label", "aileron PWM"))
+        ax.set_ylabel("PWM [us]")
+    _segment_lines(ax, bounds_s)
+    ax.set_xlabel(series.get("t_label", "time since engage [s]"))
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_timing(path: str, samples_us: dict[str, np.ndarray], title: str = "") -> str | None:
+    """Histograms [us] of the loop's timing figures (period error, sense-to-send latency, ...)."""
+    items = [(k, v[np.isfinite(v)]) for k, v in samples_us.items() if v is not None and np.isfinite(v).any()]
+    if not items:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(items), figsize=(5 * len(items), 3.5), squeeze=False)
+    for ax, (name, v) in zip(axes[0], items, strict=True):
+        hi = float(np.percentile(v, 99.9)) if v.size > 10 else float(v.max())
+        lo = float(v.min())
+        lo = min(lo, 0.0) if lo < 0.5 * hi else 0.9 * lo
+        bins = np.linspace(lo, max(hi, lo + 1.0), 60)
+        counts, _, _ = ax.hist(np.clip(v, lo, bins[-1]), bins=bins, color="C0")
+        for q, ls in ((50, "-"), (99, "--")):
+            ax.axvline(float(np.percentile(v, q)), color="k", lw=0.8, ls=ls, label=f"p{q} {np.percentile(v, q):.0f} us")
+        ax.set_xlabel(f"{name} [us]")
+        ax.set_ylabel("ticks")
+        if counts.max() > 50 * max(1.0, np.median(counts[counts > 0])):
+            ax.set_yscale("log")
+        ax.xaxis.set_major_locator(plt.MaxNLocator(6))
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
