@@ -1,0 +1,357 @@
+"""``python -m tools tlog export|import``: MCAP <-> MAVProxy / QGroundControl telemetry log (tlog).
+
+A tlog is a plain sequence of records: 8 bytes of big-endian microseconds since the Unix epoch, then
+one MAVLink frame exactly as it was on the wire. There is no header and no direction.
+
+Export writes every raw frame of the flight (``mavlink/raw/rx`` and ``mavlink/raw/tx``) in log-time
+order (stable: file order among equal times), each stamped with its log time truncated to whole
+microseconds. Import reads the frames back byte for byte into an MCAP file laid out as the companion
+records (raw topics, JSON per message with its jsonschema, vehicle time as publish time), so
+``analyze`` reads it. A tlog carries no direction, so import classifies each frame by its sender:
+frames from a (sysid, compid) whose HEARTBEAT says ``autopilot = MAV_AUTOPILOT_INVALID`` (a GCS, a
+companion: us) are ``tx``, frames from autopilots are ``rx``; a sender that never sent a heartbeat
+is ``tx`` when its sysid is 255 (SYSID_MYGCS) or belongs to a system that is otherwise ``tx``.
+``--tx-sysid`` overrides the rule. Direction never changes the bytes or their order, so
+export -> import -> export is byte-identical whatever the classification.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import struct
+import sys
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import protocol.mavlink  # noqa: F401  (MAVLINK20 before anything imports mavutil)
+from companion.recorder import REJECTED_SCHEMA, vehicle_time_ns
+from protocol import ids, topics
+from protocol.codec import Codec, Frame
+from protocol.mavlink import dialect
+from protocol.schema import json_schema_for, message_to_json_dict
+from tools.logs._chunks import ChunkError, iter_raw_messages
+from tools.logs._frames import frame_length, parse_header
+from tools.logs._mcapio import LogInputError, open_indexed
+from tools.logs._progress import Progress, ProgressFn
+from tools.logs.analyze import IMPORT_METADATA
+from tools.logs.columns import DamagedFileError
+
+__all__ = [
+    "TlogRecord",
+    "ExportStats",
+    "ImportStats",
+    "read_tlog",
+    "mcap_frames",
+    "export_tlog",
+    "import_tlog",
+    "classify_senders",
+    "build_parser",
+    "main",
+]
+
+_TS = struct.Struct(">Q")
+
+
+@dataclass(frozen=True)
+class TlogRecord:
+    """One tlog record: the time [us since the Unix epoch] and one frame's bytes."""
+
+    time_us: int
+    frame: bytes
+
+
+@dataclass
+class ExportStats:
+    frames: int = 0
+    rx: int = 0
+    tx: int = 0
+    bytes: int = 0
+
+
+@dataclass
+class ImportStats:
+    frames: int = 0
+    rx: int = 0
+    tx: int = 0
+    undecodable: int = 0  # framed by length but refused by the parser (bad CRC, unknown id)
+    truncated_bytes: int = 0  # a last record cut short (not imported)
+    tx_senders: list[list[int]] = field(default_factory=list)
+
+
+# -- reading ------------------------------------------------------------------------------------
+def read_tlog(path: str) -> tuple[list[TlogRecord], int]:
+    """The records of tlog ``path`` and the number of trailing bytes that do not make a whole record.
+
+    Raises
+    ------
+    LogInputError
+        A record does not start with a MAVLink start byte after its timestamp (not a tlog, or a
+        tlog without timestamps).
+    """
+    try:
+        with open(path, "rb") as f:
+            buf = f.read()
+    except OSError as exc:
+        raise LogInputError(f"{path}: cannot read ({exc.strerror})") from exc
+    out: list[TlogRecord] = []
+    pos, n = 0, len(buf)
+    while pos < n:
+        if n - pos < _TS.size + 3:
+            break
+        length = frame_length(buf, pos + _TS.size)
+        if length is None:
+            raise LogInputError(
+                f"{path}: byte {pos + _TS.size}: 0x{buf[pos + _TS.size]:02x} is no MAVLink start byte after a "
+                f"timestamp; not a tlog (8-byte big-endian microseconds, then one frame, per record)")
+        end = pos + _TS.size + length
+        if end > n:
+            break
+        (ts,) = _TS.unpack_from(buf, pos)
+        out.append(TlogRecord(ts, bytes(buf[pos + _TS.size:end])))
+        pos = end
+    return out, n - pos
+
+
+def mcap_frames(path: str, progress: ProgressFn | None = None) -> list[tuple[int, str, bytes]]:
+    """Every raw frame of an MCAP flight as (log_time [ns], ``"rx"``/``"tx"``, bytes) in log-time order.
+
+    Equal log times keep file order (the recorder's order), so the result is deterministic.
+    """
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise LogInputError(f"{path}: cannot open ({exc.strerror})") from exc
+    with f:
+        _reader, summary = open_indexed(f, path)
+        dirs = {cid: ("rx" if ch.topic == topics.RAW_RX else "tx") for cid, ch in summary.channels.items()
+                if ch.topic in (topics.RAW_RX, topics.RAW_TX)}
+        items: list[tuple[int, str, bytes]] = []
+        if dirs:
+            try:
+                for cid, lt, _pt, data in iter_raw_messages(f, summary, set(dirs), progress):
+                    items.append((lt, dirs[cid], data))
+            except (ChunkError, ValueError) as exc:
+                raise DamagedFileError(f"{path}: damaged chunk ({exc}); run 'python -m tools recover {path} FIXED.mcap'") from exc
+    items.sort(key=lambda x: x[0])  # list.sort is stable
+    return items
+
+
+# -- export -------------------------------------------------------------------------------------
+def export_tlog(mcap_path: str, tlog_path: str, progress: ProgressFn | None = None) -> ExportStats:
+    """Write every raw frame of ``mcap_path`` to ``tlog_path`` (see the module docstring)."""
+    frames = mcap_frames(mcap_path, progress)
+    st = ExportStats()
+    parts: list[bytes] = []
+    for lt, direction, data in frames:
+        parts.append(_TS.pack(lt // 1000))
+        parts.append(data)
+        st.frames += 1
+        st.bytes += len(data)
+        if direction == "rx":
+            st.rx += 1
+        else:
+            st.tx += 1
+    with open(tlog_path, "wb") as out:
+        out.write(b"".join(parts))
+    return st
+
+
+# -- import -------------------------------------------------------------------------------------
+def classify_senders(records: list[TlogRecord], tx_sysids: set[int] | None = None) -> set[tuple[int, int]]:
+    """The (sysid, compid) senders whose frames are ``tx`` (ours), by the rule in the module docstring."""
+    senders: set[tuple[int, int]] = set()
+    hb_autopilot: dict[tuple[int, int], bool] = {}
+    for rec in records:
+        h = parse_header(rec.frame)
+        if h is None:
+            continue
+        key = (h.sysid, h.compid)
+        senders.add(key)
+        if h.msgid == dialect.MAVLINK_MSG_ID_HEARTBEAT and key not in hb_autopilot:
+            # HEARTBEAT payload: custom_mode u32, type u8, autopilot u8, ... (MAVLink 2 may trim zeros)
+            off = 10 if h.version == 2 else 6
+            payload = rec.frame[off:off + rec.frame[1]]
+            autopilot = payload[5] if len(payload) > 5 else 0
+            hb_autopilot[key] = autopilot != dialect.MAV_AUTOPILOT_INVALID
+    if tx_sysids is not None:
+        return {k for k in senders if k[0] in tx_sysids}
+    tx = {k for k, is_ap in hb_autopilot.items() if not is_ap}
+    tx_systems = {k[0] for k in tx}
+    rx_systems = {k[0] for k, is_ap in hb_autopilot.items() if is_ap}
+    for k in senders - hb_autopilot.keys():
+        if k[0] == ids.GCS_SYSID or (k[0] in tx_systems and k[0] not in rx_systems):
+            tx.add(k)
+    return tx
+
+
+class _McapOut:
+    """An MCAP file laid out as the companion's recorder lays it out (topics, schemas, encodings)."""
+
+    def __init__(self, path: str, library: str) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self._f = open(path, "wb")
+        self.w = Writer(self._f, chunk_size=1024 * 1024, compression=CompressionType.ZSTD)
+        self.w.start(profile="", library=library)
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+
+    def channel(self, topic: str, schema_name: str | None, schema: dict[str, Any] | None, encoding: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            sid = 0
+            if schema_name is not None and schema is not None:
+                sid = self._schemas.get(schema_name, 0)
+                if not sid:
+                    sid = self.w.register_schema(name=schema_name, encoding=topics.JSONSCHEMA_ENCODING,
+                                                 data=json.dumps(schema).encode())
+                    self._schemas[schema_name] = sid
+            cid = self.w.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
+            self._channels[topic] = cid
+        return cid
+
+    def close(self) -> None:
+        self.w.finish()
+        self._f.close()
+
+
+def import_tlog(
+    tlog_path: str,
+    mcap_path: str,
+    *,
+    tx_sysids: set[int] | None = None,
+    progress: ProgressFn | None = None,
+) -> ImportStats:
+    """Write the frames of ``tlog_path`` to a new MCAP file ``mcap_path`` (see the module docstring).
+
+    Every frame goes to ``mavlink/raw/rx`` or ``mavlink/raw/tx`` byte for byte, even one the parser
+    refuses (it is then also counted on ``mavlink/rejected/rx``), so nothing of the tlog is lost;
+    each decoded frame is also written as JSON on ``mavlink/<dir>/<NAME>``. log_time is the tlog's
+    time [us] in ns; publish_time the vehicle's own time when the message has one.
+    """
+    records, trailing = read_tlog(tlog_path)
+    tx_keys = classify_senders(records, tx_sysids)
+    st = ImportStats(truncated_bytes=trailing, tx_senders=[list(k) for k in sorted(tx_keys)])
+    codec = Codec(0, 0, datagram=True)
+    out = _McapOut(mcap_path, "rollpilot-tools tlog import")
+    w = out.w
+    raw_ids = {d: out.channel(t, None, None, topics.MAVLINK_ENCODING) for d, t in (("rx", topics.RAW_RX), ("tx", topics.RAW_TX))}
+    total = len(records)
+    try:
+        for i, rec in enumerate(records):
+            h = parse_header(rec.frame)
+            direction = "tx" if h is not None and (h.sysid, h.compid) in tx_keys else "rx"
+            t_ns = rec.time_us * 1000
+            frames: list[Frame] = codec.feed(rec.frame)
+            msg = next((fr.msg for fr in frames if fr.msg is not None), None)
+            pub = (vehicle_time_ns(msg) or t_ns) if msg is not None else t_ns
+            w.add_message(channel_id=raw_ids[direction], log_time=t_ns, data=rec.frame, publish_time=pub)
+            if msg is not None:
+                name = msg.get_type()
+                try:
+                    schema = json_schema_for(name)
+                except (AttributeError, KeyError):
+                    schema = {"type": "object", "title": f"mavlink.{name}"}
+                prefix = topics.TX_PREFIX if direction == "tx" else topics.RX_PREFIX
+                cid = out.channel(prefix + name, f"mavlink.{name}", schema, topics.JSON_ENCODING)
+                body = json.dumps(message_to_json_dict(msg), separators=(",", ":"), allow_nan=False).encode()
+                w.add_message(channel_id=cid, log_time=t_ns, data=body, publish_time=pub)
+            bad = [fr for fr in frames if not fr.ok]
+            if bad:
+                st.undecodable += 1
+                for fr in bad:
+                    cid = out.channel(topics.REJECTED_RX, "mavlink.rejected", REJECTED_SCHEMA, topics.JSON_ENCODING)
+                    doc = {"reason": fr.error or "", "length": len(fr.raw), "data_hex": fr.raw[:512].hex()}
+                    w.add_message(channel_id=cid, log_time=t_ns, data=json.dumps(doc).encode(), publish_time=t_ns)
+            st.frames += 1
+            if direction == "tx":
+                st.tx += 1
+            else:
+                st.rx += 1
+            if progress is not None and i % 4096 == 0:
+                progress(i, total)
+        w.add_metadata(IMPORT_METADATA, {
+            "source": os.path.basename(tlog_path),
+            "frames": str(st.frames),
+            "rx_frames": str(st.rx),
+            "tx_frames": str(st.tx),
+            "undecodable": str(st.undecodable),
+            "truncated_bytes": str(st.truncated_bytes),
+            "tx_senders": json.dumps(st.tx_senders),
+            "tx_sysids": ",".join(str(s) for s in sorted({k[0] for k in tx_keys})) or "none",
+            "direction_rule": "given by --tx-sysid" if tx_sysids is not None else
+            "tx: senders whose HEARTBEAT has autopilot=MAV_AUTOPILOT_INVALID (or sysid 255 without heartbeat)",
+        })
+    finally:
+        out.close()
+    if progress is not None:
+        progress(total, total)
+    return st
+
+
+# -- command line -------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m tools tlog",
+        description="Convert between the companion's MCAP recordings and MAVProxy / QGroundControl telemetry "
+        "logs (tlog: per frame, 8-byte big-endian microseconds since the Unix epoch, then the frame's exact bytes).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="export: every raw frame (rx and tx) in log-time order, byte for byte.\n"
+        "import: every frame byte for byte into mavlink/raw/rx|tx, plus decoded JSON per message, so\n"
+        "        'tools analyze' reads the result. A tlog has no direction: frames from senders whose\n"
+        "        HEARTBEAT says autopilot=INVALID (GCS, companion) become tx, autopilots' frames rx;\n"
+        "        senders without a heartbeat are tx when their sysid is 255. --tx-sysid overrides.\n"
+        "export -> import -> export is byte-identical. Exit status: 0 done, 2 bad input.",
+    )
+    sub = p.add_subparsers(dest="action", required=True, metavar="{export,import}")
+    e = sub.add_parser("export", help="MCAP -> tlog", description="Write every raw MAVLink frame of FLIGHT.mcap to OUT.tlog.")
+    e.add_argument("flight", metavar="FLIGHT.mcap")
+    e.add_argument("tlog", metavar="OUT.tlog")
+    e.add_argument("--json", action="store_true", help="print the counts as JSON")
+    e.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    i = sub.add_parser("import", help="tlog -> MCAP", description="Read IN.tlog into a new MCAP file OUT.mcap that 'tools analyze' reads.")
+    i.add_argument("tlog", metavar="IN.tlog")
+    i.add_argument("flight", metavar="OUT.mcap")
+    i.add_argument("--tx-sysid", type=int, action="append", default=None, metavar="SYSID",
+                   help="frames from this system id are tx (ours); repeatable; default: by heartbeat, see below")
+    i.add_argument("--json", action="store_true", help="print the counts as JSON")
+    i.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    prog = None if args.quiet else Progress(f"tlog {args.action}", unit="frames")
+    try:
+        if args.action == "export":
+            if os.path.abspath(args.flight) == os.path.abspath(args.tlog):
+                raise LogInputError("OUT.tlog is the input file")
+            stats: Any = export_tlog(args.flight, args.tlog, progress=prog)
+            text = f"tlog export: {stats.frames} frames ({stats.rx} rx, {stats.tx} tx, {stats.bytes} bytes) -> {args.tlog}"
+        else:
+            if os.path.abspath(args.flight) == os.path.abspath(args.tlog):
+                raise LogInputError("OUT.mcap is the input file")
+            tx = set(args.tx_sysid) if args.tx_sysid else None
+            stats = import_tlog(args.tlog, args.flight, tx_sysids=tx, progress=prog)
+            text = (f"tlog import: {stats.frames} frames ({stats.rx} rx, {stats.tx} tx from {stats.tx_senders}), "
+                    f"{stats.undecodable} undecodable, {stats.truncated_bytes} trailing bytes dropped -> {args.flight}")
+    except (LogInputError, DamagedFileError) as exc:
+        if prog is not None:
+            prog.close()
+        print(f"tlog {args.action}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if prog is not None:
+            prog.close()
+        print(f"tlog {args.action}: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    if prog is not None:
+        prog.close()
+    print(json.dumps(asdict(stats)) if args.json else text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
