@@ -1,0 +1,721 @@
+"""An ArduPilot Plane on the wire, sans-I/O: MAVLink messages and times in, MAVLink messages out.
+
+:class:`Autopilot` owns a :class:`~plantsim.dynamics.Simulation` and everything a ground station or
+companion sees of the vehicle: parameters, flight mode, arming, RC overrides, commands and the
+periodic telemetry. It never reads a clock: simulated time advances only through
+:meth:`Autopilot.advance_to`, and wall-clock time (HEARTBEAT, SYSTEM_TIME, STATUSTEXT rate limits)
+arrives as an argument. The pacers in :mod:`plantsim.pacing` decide when time advances.
+
+ArduPilot semantics followed (``GCS_Common.cpp``, ``MAVLink_routing.cpp``, ``RC_Channel.cpp``):
+
+- a message with a ``target_system`` is processed only if it is 0 (broadcast) or ours, and then only
+  if its ``target_component`` (when present) is 0 or ours;
+- RC_CHANNELS_OVERRIDE only from system SYSID_MYGCS (:mod:`plantsim.rc` for the channel rules);
+  override age is measured in simulated time, which in realtime runs with the wall clock;
+- MAV_CMD_DO_SET_MODE needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1 (else DENIED), a mode the
+  plant does not fly is FAILED; SET_MODE is answered with a COMMAND_ACK whose command is 11, the
+  SET_MODE message id, as ArduPilot does;
+- MAV_CMD_SET_MESSAGE_INTERVAL for a message the plant does not stream is DENIED; unknown commands
+  are UNSUPPORTED;
+- PARAM_REQUEST_READ uses ``param_index`` unless it is -1, then ``param_id``; unknown parameters get
+  no reply. A PARAM_SET the plant refuses (unknown, out of range, not finite, or breaking
+  MIN < TRIM < MAX) is answered with the current value and a STATUSTEXT.
+
+Surfaces: in MANUAL, aileron command = normalised roll input * 21.5 deg and rudder command =
+normalised yaw input * 30 deg (``RCMAP_ROLL``/``RCMAP_YAW`` pick the input channels, ``RCn_*`` their
+calibration); in FBWA the roll input is a bank demand of ``stick * LIM_ROLL_CD / 100`` deg flown by
+:class:`~plantsim.rollloop.RollLoop` at 50 Hz of simulated time. SERVO_OUTPUT_RAW reports the
+surfaces' actual positions through ``SERVOn_*`` (servo1 aileron, servo2 elevator, servo3 throttle,
+servo4 rudder; elevator and throttle pass their inputs straight through).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from plantsim.actuator import AILERON, RUDDER
+from plantsim.dynamics import Observation, Simulation, SimulationConfig
+from plantsim.parameters import ParameterStore
+from plantsim.rc import RcOverrides, override_values
+from plantsim.rollloop import RollLoop
+from plantsim.streams import (
+    DEFAULT_SIM_INTERVALS_US,
+    DEFAULT_WALL_INTERVALS_US,
+    DISABLED,
+    StreamSchedule,
+)
+from protocol.codec import CodecCounters
+from protocol.errors import ConfigError, LocalProtocolError
+from protocol.ids import (
+    AUTOPILOT_COMPID,
+    AUTOPILOT_SYSID,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    PlaneMode,
+)
+from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.params import (
+    LIM_ROLL_CD,
+    PARAM_ID_LEN,
+    RC_OVERRIDE_TIME,
+    RCMAP_PITCH,
+    RCMAP_ROLL,
+    RCMAP_THROTTLE,
+    RCMAP_YAW,
+    SYSID_MYGCS,
+    param_id_bytes,
+    param_id_str,
+)
+
+__all__ = [
+    "AutopilotConfig",
+    "AutopilotCounters",
+    "Autopilot",
+    "HandleResult",
+    "ModeError",
+    "SUPPORTED_MODES",
+    "MODE_TRANSITIONS",
+]
+
+ID_ATTITUDE = dialect.MAVLINK_MSG_ID_ATTITUDE
+ID_HEARTBEAT = dialect.MAVLINK_MSG_ID_HEARTBEAT
+ID_SERVO_OUTPUT_RAW = dialect.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW
+ID_SYS_STATUS = dialect.MAVLINK_MSG_ID_SYS_STATUS
+ID_SYSTEM_TIME = dialect.MAVLINK_MSG_ID_SYSTEM_TIME
+ID_SET_MODE = dialect.MAVLINK_MSG_ID_SET_MODE
+MAV_CMD_GET_MESSAGE_INTERVAL = dialect.MAV_CMD_GET_MESSAGE_INTERVAL
+MAV_CMD_COMPONENT_ARM_DISARM = dialect.MAV_CMD_COMPONENT_ARM_DISARM
+
+ACCEPTED = dialect.MAV_RESULT_ACCEPTED
+DENIED = dialect.MAV_RESULT_DENIED
+FAILED = dialect.MAV_RESULT_FAILED
+UNSUPPORTED = dialect.MAV_RESULT_UNSUPPORTED
+
+SUPPORTED_MODES = (PlaneMode.MANUAL, PlaneMode.FBWA)
+#: (from, to) -> what entering ``to`` does. A pair missing here is refused (:class:`ModeError`).
+MODE_TRANSITIONS: dict[tuple[PlaneMode, PlaneMode], str] = {
+    (PlaneMode.MANUAL, PlaneMode.MANUAL): "stay",
+    (PlaneMode.FBWA, PlaneMode.FBWA): "stay",
+    (PlaneMode.MANUAL, PlaneMode.FBWA): "engage roll loop (bumpless)",
+    (PlaneMode.FBWA, PlaneMode.MANUAL): "hand the surfaces to the sticks",
+}
+
+_SENSORS = (
+    dialect.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | dialect.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | dialect.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | dialect.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+)
+_STABILIZING = (
+    dialect.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | dialect.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+)
+_U16 = 65535
+_U32 = 2**32
+_TEXT_LEN = 50  # STATUSTEXT.text
+_REJECT_REPORT_S = 1.0  # at most one "bad frames" STATUSTEXT per second (wall clock)
+_TEXT_BURST = 5  # other STATUSTEXTs: a bucket of 5, refilled at 5 per second
+_TEXT_RATE_PER_S = 5.0
+
+
+class ModeError(LocalProtocolError):
+    """A mode change the plant does not make (unsupported mode or missing transition)."""
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    """How the autopilot behaves (everything else is parameters, changeable over MAVLink).
+
+    Parameters
+    ----------
+    sim
+        The simulation to fly.
+    seed
+        Seed of the simulation's noise and disturbance; None for an unpredictable one.
+    system_id, component_id
+        Our MAVLink ids.
+    grid_us
+        Simulated-time grid [us] on which the plant changes surface commands, runs its roll loop,
+        times out overrides and sends telemetry: the internal step (1 ms) in realtime, the period in
+        lockstep (so a lockstep period is one simulation step).
+    lockstep
+        ATTITUDE is sent once per step by the lockstep pacer instead of on its interval.
+    loop_rate_hz
+        Rate of the FBWA roll loop [Hz] (simulated time; rounded up onto the grid).
+    initial_mode
+        Mode at start (MANUAL, so a companion can fly at once).
+    armed
+        Armed at start.
+    params
+        ``(name, value)`` pairs to start from instead of the defaults.
+    """
+
+    sim: SimulationConfig = field(default_factory=SimulationConfig)
+    seed: int | None = None
+    system_id: int = AUTOPILOT_SYSID
+    component_id: int = AUTOPILOT_COMPID
+    grid_us: int = 1000
+    lockstep: bool = False
+    loop_rate_hz: float = 50.0
+    initial_mode: PlaneMode = PlaneMode.MANUAL
+    armed: bool = True
+    params: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.grid_us, int) and self.grid_us >= 1):
+            raise ConfigError("grid_us", f"must be an integer >= 1 us, got {self.grid_us!r}")
+        if not (0.1 <= self.loop_rate_hz <= 1000.0):
+            raise ConfigError("loop_rate_hz", f"must be in [0.1, 1000] Hz, got {self.loop_rate_hz}")
+        if PlaneMode(self.initial_mode) not in SUPPORTED_MODES:
+            raise ConfigError("initial_mode", f"{self.initial_mode!r} is not one of {SUPPORTED_MODES}")
+
+
+@dataclass
+class AutopilotCounters:
+    """What the autopilot did with the messages it was given."""
+
+    messages: int = 0
+    not_for_us: int = 0  # addressed to another system or component
+    overrides_accepted: int = 0
+    overrides_ignored: int = 0  # not from SYSID_MYGCS
+    commands: int = 0
+    values_rejected: int = 0  # well-formed messages carrying values we refused (NaN, out of range)
+    statustext_dropped: int = 0
+
+
+@dataclass(frozen=True)
+class HandleResult:
+    """Outcome of :meth:`Autopilot.handle`: the replies to send, and whether it was an accepted override."""
+
+    replies: list[MAVLinkMessage]
+    override_accepted: bool = False
+
+
+_NO_REPLY = HandleResult([])
+
+
+def _int_param(x: float, lo: int, hi: int) -> int:
+    """A command parameter that must be an integer in [lo, hi] (ValueError otherwise)."""
+    if not math.isfinite(x) or x != round(x) or not lo <= x <= hi:
+        raise ValueError(f"{x!r} is not an integer in [{lo}, {hi}]")
+    return int(x)
+
+
+class Autopilot:
+    """The vehicle: simulation + parameters + modes + RC + telemetry, driven by messages and time.
+
+    Parameters
+    ----------
+    config
+        Behaviour and simulation settings.
+    link_counters
+        The link's codec counters, reported in SYS_STATUS (``errors_comm`` and ``errors_count1-3``).
+    unix_offset_s
+        Unix time minus the wall-clock values passed in [s] (for SYSTEM_TIME.time_unix_usec).
+    """
+
+    def __init__(
+        self,
+        config: AutopilotConfig | None = None,
+        *,
+        link_counters: CodecCounters | None = None,
+        unix_offset_s: float = 0.0,
+    ) -> None:
+        self.config = config if config is not None else AutopilotConfig()
+        self.sysid = self.config.system_id
+        self.compid = self.config.component_id
+        self.sim = Simulation(self.config.sim, seed=self.config.seed)
+        self.params = ParameterStore(dict(self.config.params))
+        self.rc = RcOverrides()
+        self.mode = PlaneMode(self.config.initial_mode)
+        self.armed = self.config.armed
+        self.counters = AutopilotCounters()
+        self.link_counters = link_counters
+        self.unix_offset_s = unix_offset_s
+        self.roll_loop = RollLoop(self.sim.model.roll_loop, AILERON.limit_rad)
+        self.sim_streams = StreamSchedule(DEFAULT_SIM_INTERVALS_US)
+        self.wall_streams = StreamSchedule(DEFAULT_WALL_INTERVALS_US)
+        self.time_us = 0
+        self._grid = self.config.grid_us
+        self._loop_interval_us = max(1, round(1e6 / self.config.loop_rate_hz))
+        self._next_loop_us = 0
+        self._last_loop_us = 0
+        self._commands = (0.0, 0.0)
+        self._wall0: float | None = None
+        self._timed_ids = tuple(
+            i for i in self.sim_streams.ids if not (self.config.lockstep and i == ID_ATTITUDE)
+        )
+        self._pending_rejects = 0
+        self._last_reject_report: float | None = None
+        self._text_tokens = float(_TEXT_BURST)
+        self._text_wall = 0.0
+        self._handlers: dict[str, Callable[[MAVLinkMessage, float], HandleResult]] = {
+            "HEARTBEAT": self._on_heartbeat,
+            "RC_CHANNELS_OVERRIDE": self._on_rc_override,
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_SET": self._on_param_set,
+        }
+        self.last_gcs_heartbeat_wall_s: float | None = None
+
+    # ================================================================================ time ========
+    @property
+    def observation(self) -> Observation:
+        return self.sim.observation
+
+    @property
+    def time_s(self) -> float:
+        return self.time_us * 1e-6
+
+    @property
+    def attitude_enabled(self) -> bool:
+        return self.sim_streams.interval_us(ID_ATTITUDE) != DISABLED
+
+    def start(self, wall_s: float) -> list[MAVLinkMessage]:
+        """Begin at simulated t = 0 and wall time ``wall_s``: HEARTBEAT and every stream due at 0.
+
+        In lockstep the ATTITUDE is left to the pacer.
+        """
+        self._wall0 = wall_s
+        self._text_wall = wall_s
+        self.sim_streams.start(self.time_us)
+        self.wall_streams.start(0)
+        self._commands = self._surface_commands()
+        out = self.wall_due(wall_s)
+        out += self._due_streams(wall_s)
+        return out
+
+    def advance_to(self, target_us: int, wall_s: float) -> list[MAVLinkMessage]:
+        """Advance simulated time to ``target_us``; return the telemetry due at ``target_us``.
+
+        Time moves in chunks between the grid points where the surface commands can change (a roll
+        loop update, an override expiring). Streams are looked at once, at ``target_us``: each due
+        stream goes out once with the state at ``target_us`` (ATTITUDE last), so a caller that is
+        late gets the latest state, not a burst of stale ones. ``target_us`` should be on the grid.
+        """
+        g = self._grid
+        while self.time_us < target_us:
+            t = self.time_us
+            ail, rud = self._commands = self._surface_commands()  # may run the roll loop: first
+            nxt = target_us
+            candidates = []
+            if self.mode == PlaneMode.FBWA:
+                candidates.append(self._next_loop_us)
+            timeout = self.params.get(RC_OVERRIDE_TIME)
+            for ch in (self._roll_channel(), self._yaw_channel()):
+                e = self.rc.expiry_us(ch, timeout)
+                if e is not None:
+                    candidates.append(e)
+            for c in candidates:
+                c = -(-c // g) * g  # onto the grid, rounding up
+                if t < c < nxt:
+                    nxt = c
+            self.sim.step(ail, rud, (nxt - t) * 1e-6)
+            self.time_us = nxt
+        return self._due_streams(wall_s)
+
+    def wall_due(self, wall_s: float) -> list[MAVLinkMessage]:
+        """Wall-clock business due at ``wall_s``: HEARTBEAT, and the rate-limited bad-frames report."""
+        out: list[MAVLinkMessage] = []
+        wall_us = self._wall_us(wall_s)
+        for i in self.wall_streams.due(wall_us):
+            if i == ID_HEARTBEAT:
+                out.append(self.heartbeat())
+        if self._pending_rejects and (
+            self._last_reject_report is None or wall_s - self._last_reject_report >= _REJECT_REPORT_S
+        ):
+            total = self.link_counters.rejected if self.link_counters is not None else self._pending_rejects
+            out.append(self.statustext(f"plantsim: {self._pending_rejects} bad frames (total {total})"))
+            self._pending_rejects = 0
+            self._last_reject_report = wall_s
+        return out
+
+    def next_wall_deadline(self) -> float | None:
+        """Wall time [s] of the next :meth:`wall_due` business, None if there is none."""
+        if self._wall0 is None:
+            return None
+        times = []
+        hb = self.wall_streams.next_due_us()
+        if hb is not None:
+            times.append(self._wall0 + hb * 1e-6)
+        if self._pending_rejects:
+            last = self._last_reject_report
+            times.append(self._wall0 if last is None else last + _REJECT_REPORT_S)
+        return min(times) if times else None
+
+    def next_stream_due_us(self) -> int | None:
+        """Simulated time [us] when the next timed stream falls due, rounded up onto the grid."""
+        due = self.sim_streams.next_due_us(self._timed_ids)
+        if due is None:
+            return None
+        return -(-due // self._grid) * self._grid
+
+    def note_rejected(self, count: int = 1) -> None:
+        """Record ``count`` rejected input frames for the next rate-limited STATUSTEXT."""
+        self._pending_rejects += count
+
+    def _wall_us(self, wall_s: float) -> int:
+        if self._wall0 is None:
+            self._wall0 = wall_s
+        return int((wall_s - self._wall0) * 1e6)
+
+    def _due_streams(self, wall_s: float) -> list[MAVLinkMessage]:
+        ids = self.sim_streams.due(self.time_us, self._timed_ids)
+        if not ids:
+            return []
+        if ID_ATTITUDE in ids:  # last, so a peer that acts on ATTITUDE has the rest already
+            ids.remove(ID_ATTITUDE)
+            ids.append(ID_ATTITUDE)
+        return [self.build(i, wall_s) for i in ids]
+
+    # ============================================================================ surfaces ========
+    def _roll_channel(self) -> int:
+        return self.params.get_int(RCMAP_ROLL)
+
+    def _yaw_channel(self) -> int:
+        return self.params.get_int(RCMAP_YAW)
+
+    def rc_norm(self, channel: int) -> float:
+        """Normalised input of RC ``channel`` now, in [-1, 1] (trim, 0, when nothing overrides it)."""
+        pwm = self.rc.pwm(channel, self.time_us, self.params.get(RC_OVERRIDE_TIME))
+        if pwm is None:
+            return 0.0
+        return self.params.rc_map(channel).norm_from_pwm(pwm)
+
+    def _surface_commands(self) -> tuple[float, float]:
+        rudder = self.rc_norm(self._yaw_channel()) * RUDDER.limit_rad
+        stick = self.rc_norm(self._roll_channel())
+        if self.mode == PlaneMode.FBWA:
+            if self.time_us >= self._next_loop_us:
+                obs = self.sim.observation
+                dt = (self.time_us - self._last_loop_us) * 1e-6
+                self.roll_loop.update(self._bank_demand_rad(stick), obs.roll_measured_rad, obs.rollspeed_rad_s, dt)
+                self._last_loop_us = self.time_us
+                self._next_loop_us = self.time_us + self._loop_interval_us
+            return self.roll_loop.output_rad, rudder
+        return stick * AILERON.limit_rad, rudder
+
+    def _bank_demand_rad(self, stick: float) -> float:
+        return math.radians(stick * self.params.get(LIM_ROLL_CD) / 100.0)
+
+    @property
+    def surface_commands_rad(self) -> tuple[float, float]:
+        """The (aileron, rudder) commands [rad] the actuators are following."""
+        return self._commands
+
+    # =============================================================================== modes ========
+    def set_mode(self, mode: PlaneMode | int) -> None:
+        """Change flight mode through :data:`MODE_TRANSITIONS`.
+
+        Raises
+        ------
+        ModeError
+            For a mode number the plant does not fly, or a transition missing from the table; the
+            mode is then unchanged.
+        """
+        try:
+            new = PlaneMode(mode)
+        except ValueError:
+            raise ModeError(f"mode {mode!r} is not an ArduPlane mode") from None
+        if (self.mode, new) not in MODE_TRANSITIONS:
+            raise ModeError(f"no transition {self.mode.name} -> {new.name} (plantsim flies MANUAL and FBWA)")
+        if new == self.mode:
+            return
+        if new == PlaneMode.FBWA:
+            obs = self.sim.observation
+            demand = self._bank_demand_rad(self.rc_norm(self._roll_channel()))
+            self.roll_loop.engage(demand, obs.roll_measured_rad, obs.rollspeed_rad_s, self._commands[0])
+            self._last_loop_us = self.time_us
+            self._next_loop_us = self.time_us + self._loop_interval_us
+        self.mode = new
+        self._commands = self._surface_commands()
+
+    def _set_mode_common(self, base_mode: float, custom_mode: float) -> int:
+        base = _int_param(base_mode, 0, 255)
+        if not base & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return DENIED
+        custom = _int_param(custom_mode, 0, _U32 - 1)
+        try:
+            self.set_mode(custom)
+        except ModeError:
+            return FAILED
+        return ACCEPTED
+
+    # ============================================================================ messages ========
+    def handle(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        """Process one received message at wall time ``wall_s``; return the replies.
+
+        Never raises for anything in the message: nonsense values are counted
+        (``counters.values_rejected``) and answered as ArduPilot would.
+        """
+        self.counters.messages += 1
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+            return _NO_REPLY  # our own frames looped back
+        if not self._for_us(msg):
+            self.counters.not_for_us += 1
+            return _NO_REPLY
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            return _NO_REPLY
+        try:
+            return handler(msg, wall_s)
+        except (ValueError, TypeError, OverflowError, UnicodeError) as exc:
+            self.counters.values_rejected += 1
+            text = self.offer_text(f"plantsim: bad {msg.get_type()}: {exc}", wall_s)
+            return HandleResult([text] if text is not None else [])
+
+    def _for_us(self, msg: MAVLinkMessage) -> bool:
+        ts = getattr(msg, "target_system", None)
+        if ts is None:
+            return True
+        if ts not in (0, self.sysid):
+            return False
+        tc = getattr(msg, "target_component", None)
+        return ts == 0 or tc is None or tc in (0, self.compid)
+
+    def _on_heartbeat(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        if msg.get_srcSystem() == self.params.get_int(SYSID_MYGCS):
+            self.last_gcs_heartbeat_wall_s = wall_s
+        return _NO_REPLY
+
+    def _on_rc_override(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        if msg.get_srcSystem() != self.params.get_int(SYSID_MYGCS):
+            self.counters.overrides_ignored += 1
+            return _NO_REPLY
+        self.rc.apply(override_values(msg), self.time_us)
+        self.counters.overrides_accepted += 1
+        if self.mode == PlaneMode.MANUAL:
+            self._commands = self._surface_commands()
+        return HandleResult([], override_accepted=True)
+
+    def _on_command_long(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        return self._command(msg, int(msg.command), p, wall_s)
+
+    def _on_command_int(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z]
+        return self._command(msg, int(msg.command), p, wall_s)
+
+    def _command(self, msg: MAVLinkMessage, command: int, p: list[float], wall_s: float) -> HandleResult:
+        self.counters.commands += 1
+        before: list[MAVLinkMessage] = []
+        after: list[MAVLinkMessage] = []
+        try:
+            if command == MAV_CMD_SET_MESSAGE_INTERVAL:
+                result = self._set_message_interval(p[0], p[1], before, wall_s)
+            elif command == MAV_CMD_GET_MESSAGE_INTERVAL:
+                msg_id = _int_param(p[0], 0, 2**24 - 1)
+                before.append(dialect.MAVLink_message_interval_message(msg_id, self._interval_report(msg_id)))
+                result = ACCEPTED
+            elif command == MAV_CMD_REQUEST_MESSAGE:
+                msg_id = _int_param(p[0], 0, 2**24 - 1)
+                if msg_id in self.sim_streams or msg_id in self.wall_streams:
+                    after.append(self.build(msg_id, wall_s))
+                    result = ACCEPTED
+                else:
+                    result = DENIED
+            elif command == MAV_CMD_DO_SET_MODE:
+                result = self._set_mode_common(p[0], p[1])
+            elif command == MAV_CMD_COMPONENT_ARM_DISARM:
+                arm = _int_param(p[0], 0, 1)
+                self.armed = bool(arm)
+                result = ACCEPTED
+            else:
+                result = UNSUPPORTED
+        except ValueError:
+            self.counters.values_rejected += 1
+            result = DENIED
+        ack = self.command_ack(command, result, msg.get_srcSystem(), msg.get_srcComponent())
+        return HandleResult([*before, ack, *after])
+
+    def _set_message_interval(
+        self, msg_id_f: float, interval_f: float, out: list[MAVLinkMessage], wall_s: float
+    ) -> int:
+        msg_id = _int_param(msg_id_f, 0, 2**24 - 1)
+        if not math.isfinite(interval_f) or interval_f < -1:
+            raise ValueError(f"interval {interval_f!r} us")
+        interval = -1 if interval_f < 0 else int(round(interval_f))
+        if msg_id in self.sim_streams:
+            self.sim_streams.set_interval(msg_id, interval, self.time_us)
+            if self.config.lockstep and msg_id == ID_ATTITUDE and interval > 0:
+                period = self._grid
+                if interval != period:
+                    text = self.offer_text(f"plantsim: lockstep ATTITUDE follows the {period} us step", wall_s)
+                    if text is not None:
+                        out.append(text)
+            return ACCEPTED
+        if msg_id in self.wall_streams:
+            self.wall_streams.set_interval(msg_id, interval, self._wall_us(wall_s))
+            return ACCEPTED
+        text = self.offer_text(f"plantsim: no stream for message id {msg_id}", wall_s)
+        if text is not None:
+            out.append(text)
+        return DENIED
+
+    def _interval_report(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL.interval_us: -1 off, 0 not available, else the interval."""
+        for sched in (self.sim_streams, self.wall_streams):
+            if msg_id in sched:
+                iv = sched.interval_us(msg_id)
+                if self.config.lockstep and msg_id == ID_ATTITUDE and iv != DISABLED:
+                    return self._grid
+                return iv
+        return 0
+
+    def _on_set_mode(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        try:
+            result = self._set_mode_common(float(msg.base_mode), float(msg.custom_mode))
+        except ValueError:
+            self.counters.values_rejected += 1
+            result = DENIED
+        return HandleResult([self.command_ack(ID_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())])
+
+    def _on_param_request_read(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        index = int(msg.param_index)
+        if index != -1:
+            try:
+                name = self.params.name_at(index)
+            except IndexError:
+                return _NO_REPLY
+        else:
+            name = param_id_str(msg.param_id)
+            if name not in self.params:
+                return _NO_REPLY
+        return HandleResult([self.param_value(name)])
+
+    def _on_param_request_list(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        return HandleResult([self.param_value(name) for name in self.params])
+
+    def _on_param_set(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        name = param_id_str(msg.param_id)
+        if name not in self.params:
+            text = self.offer_text(f"plantsim: unknown parameter {name[:PARAM_ID_LEN]}", wall_s)
+            return HandleResult([text] if text is not None else [])
+        try:
+            self.params.set(name, float(msg.param_value))
+        except ConfigError as exc:
+            self.counters.values_rejected += 1
+            replies = [self.param_value(name)]
+            text = self.offer_text(f"plantsim: {exc}", wall_s)
+            if text is not None:
+                replies.append(text)
+            return HandleResult(replies)
+        if self.mode == PlaneMode.MANUAL:
+            self._commands = self._surface_commands()
+        return HandleResult([self.param_value(name)])
+
+    # ============================================================================ builders ========
+    def build(self, msg_id: int, wall_s: float) -> MAVLinkMessage:
+        """The current message ``msg_id`` (one of the streamed ones)."""
+        if msg_id == ID_ATTITUDE:
+            return self.attitude()
+        if msg_id == ID_SERVO_OUTPUT_RAW:
+            return self.servo_output_raw()
+        if msg_id == ID_SYS_STATUS:
+            return self.sys_status()
+        if msg_id == ID_SYSTEM_TIME:
+            return self.system_time(wall_s)
+        if msg_id == ID_HEARTBEAT:
+            return self.heartbeat()
+        raise KeyError(msg_id)
+
+    def heartbeat(self) -> MAVLinkMessage:
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | dialect.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self.mode != PlaneMode.MANUAL:
+            base |= dialect.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.armed:
+            base |= MAV_MODE_FLAG_SAFETY_ARMED
+        return dialect.MAVLink_heartbeat_message(
+            dialect.MAV_TYPE_FIXED_WING,
+            dialect.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base,
+            int(self.mode),
+            dialect.MAV_STATE_ACTIVE if self.armed else dialect.MAV_STATE_STANDBY,
+            3,
+        )
+
+    def attitude(self) -> MAVLinkMessage:
+        obs = self.sim.observation
+        return dialect.MAVLink_attitude_message(
+            (self.time_us // 1000) % _U32,
+            obs.roll_measured_rad,
+            0.0,
+            obs.yaw_rad,
+            obs.rollspeed_rad_s,
+            0.0,
+            obs.yawspeed_rad_s,
+        )
+
+    def servo_pwm(self) -> tuple[int, int, int, int]:
+        """SERVO1-4 PWM [us]: actual aileron, elevator and throttle inputs, actual rudder."""
+        ail, rud = self.sim.surfaces_rad
+        p = self.params
+        return (
+            p.servo_map(1).pwm_from_norm(ail / AILERON.limit_rad),
+            p.servo_map(2).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_PITCH))),
+            p.servo_map(3).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_THROTTLE))),
+            p.servo_map(4).pwm_from_norm(rud / RUDDER.limit_rad),
+        )
+
+    def servo_output_raw(self) -> MAVLinkMessage:
+        s1, s2, s3, s4 = self.servo_pwm()
+        return dialect.MAVLink_servo_output_raw_message(
+            self.time_us % _U32, 0, s1, s2, s3, s4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+
+    def sys_status(self) -> MAVLinkMessage:
+        lc = self.link_counters
+        bad_crc = lc.bad_crc if lc else 0
+        unknown = lc.unknown_id if lc else 0
+        partial = lc.partial_dropped if lc else 0
+        rejected = (lc.rejected if lc else 0) + self.counters.values_rejected
+        enabled = _SENSORS if self.mode != PlaneMode.MANUAL else _SENSORS & ~_STABILIZING
+        return dialect.MAVLink_sys_status_message(
+            _SENSORS,
+            enabled,
+            _SENSORS,
+            0,
+            12600,
+            -1,
+            -1,
+            0,
+            min(_U16, rejected),
+            min(_U16, bad_crc),
+            min(_U16, unknown),
+            min(_U16, partial),
+            min(_U16, self.counters.values_rejected),
+        )
+
+    def system_time(self, wall_s: float) -> MAVLinkMessage:
+        unix_us = max(0, int(round((wall_s + self.unix_offset_s) * 1e6)))
+        return dialect.MAVLink_system_time_message(unix_us, (self.time_us // 1000) % _U32)
+
+    def param_value(self, name: str) -> MAVLinkMessage:
+        spec = self.params.spec(name)
+        return dialect.MAVLink_param_value_message(
+            param_id_bytes(name), self.params.get(name), int(spec.type), len(self.params), self.params.index(name)
+        )
+
+    def command_ack(self, command: int, result: int, target_system: int, target_component: int) -> MAVLinkMessage:
+        return dialect.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
+
+    def statustext(self, text: str, severity: int = dialect.MAV_SEVERITY_WARNING) -> MAVLinkMessage:
+        raw = text.encode("ascii", errors="replace")[:_TEXT_LEN]
+        return dialect.MAVLink_statustext_message(severity, raw)
+
+    def offer_text(self, text: str, wall_s: float, severity: int = dialect.MAV_SEVERITY_WARNING) -> MAVLinkMessage | None:
+        """A STATUSTEXT, unless the rate limit (a bucket of 5, 5 per second) has run out."""
+        self._text_tokens = min(_TEXT_BURST, self._text_tokens + (wall_s - self._text_wall) * _TEXT_RATE_PER_S)
+        self._text_wall = wall_s
+        if self._text_tokens < 1.0:
+            self.counters.statustext_dropped += 1
+            return None
+        self._text_tokens -= 1.0
+        return self.statustext(text, severity)

@@ -1,0 +1,85 @@
+"""RC input as ArduPilot takes RC_CHANNELS_OVERRIDE: per-channel override values, sentinels, timeout.
+
+Rules (ArduPilot ``GCS_MAVLINK::handle_rc_channels_override`` and ``RC_Channel::has_override``):
+
+- channels 1-8: 65535 leaves the channel as it is; 0 releases it back to the radio; any other value
+  becomes the channel's override and restarts its timer;
+- channels 9-18: 0 and 65535 leave the channel as it is; 65534 releases it; any other value overrides;
+- only channels 1-16 exist (17 and 18 are parsed by the rules above and then have no effect);
+- an override is in force while ``RC_OVERRIDE_TIME`` > 0 and it is younger than that; with
+  ``RC_OVERRIDE_TIME`` = 0 overrides are disabled, with a negative value they never time out.
+
+Who may send the message (SYSID_MYGCS, addressing) is the autopilot's business, not this module's.
+Times are integers in [us] on whatever clock the caller uses (the plant uses simulated time, which in
+realtime runs with the wall clock). There is no radio: a channel without an override reads its trim.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from protocol.ids import RC_CHANNELS_ALL, RC_CHANNELS_LOW, RC_IGNORE, RC_RELEASE, RC_RELEASE_HIGH
+from protocol.params import RC_PARAM_CHANNELS
+
+__all__ = ["RcOverrides", "override_values"]
+
+
+def override_values(msg: object) -> list[int]:
+    """``chan1_raw .. chan18_raw`` of an RC_CHANNELS_OVERRIDE message, as ints (missing -> 0)."""
+    return [int(getattr(msg, f"chan{i}_raw", 0) or 0) for i in range(1, RC_CHANNELS_ALL + 1)]
+
+
+class RcOverrides:
+    """Override state of RC channels 1-16 (index 1-based)."""
+
+    def __init__(self) -> None:
+        self._value = [0] * (RC_PARAM_CHANNELS + 1)  # 0 = no override
+        self._time_us = [0] * (RC_PARAM_CHANNELS + 1)
+
+    def apply(self, values: Sequence[int], now_us: int) -> None:
+        """Apply the 18 channel values of one RC_CHANNELS_OVERRIDE received at ``now_us``."""
+        for i, v in enumerate(values[:RC_CHANNELS_ALL]):
+            ch = i + 1
+            if ch <= RC_CHANNELS_LOW:
+                if v == RC_IGNORE:
+                    continue
+                value = v  # 0 releases
+            else:
+                if v in (RC_RELEASE, RC_IGNORE):
+                    continue
+                value = RC_RELEASE if v == RC_RELEASE_HIGH else v
+            if ch <= RC_PARAM_CHANNELS:
+                self._value[ch] = value
+                self._time_us[ch] = now_us
+
+    def clear(self) -> None:
+        """Release every channel."""
+        for ch in range(len(self._value)):
+            self._value[ch] = 0
+            self._time_us[ch] = 0
+
+    def pwm(self, channel: int, now_us: int, timeout_s: float) -> int | None:
+        """The override PWM [us] in force on ``channel`` at ``now_us``, or None (the radio has it)."""
+        if not 1 <= channel <= RC_PARAM_CHANNELS:
+            return None
+        v = self._value[channel]
+        if v == 0:
+            return None
+        if timeout_s < 0.0:
+            return v
+        if timeout_s == 0.0:
+            return None
+        if now_us - self._time_us[channel] < timeout_s * 1e6:
+            return v
+        return None
+
+    def expiry_us(self, channel: int, timeout_s: float) -> int | None:
+        """When the override on ``channel`` stops being in force [us], or None if it never will."""
+        if not 1 <= channel <= RC_PARAM_CHANNELS or self._value[channel] == 0 or timeout_s <= 0.0:
+            return None
+        return self._time_us[channel] + math.ceil(timeout_s * 1e6)
+
+    def raw(self, channel: int) -> int:
+        """The stored override value of ``channel`` (0 = none), whatever its age."""
+        return self._value[channel] if 1 <= channel <= RC_PARAM_CHANNELS else 0
