@@ -1,0 +1,208 @@
+"""``plantsim``: run the simulated ArduPilot Plane on a MAVLink connection."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+from collections.abc import Sequence
+
+from plantsim.dynamics import SimulationConfig
+from plantsim.link import DEFAULT_CONNECT
+from plantsim.models import ModelKind
+from plantsim.server import ClockKind, ServerConfig, run
+from protocol.errors import ConfigError
+
+__all__ = ["build_parser", "config_from_args", "main"]
+
+_DESCRIPTION = """\
+A software-in-the-loop fixed-wing plant that behaves like an ArduPilot Plane over MAVLink 2:
+system 1 component 1, HEARTBEAT at 1 Hz (armed, MANUAL), ATTITUDE at 50 Hz, SERVO_OUTPUT_RAW at
+10 Hz, SYS_STATUS and SYSTEM_TIME at 1 Hz (MAV_CMD_SET_MESSAGE_INTERVAL changes them),
+RC_CHANNELS_OVERRIDE from SYSID_MYGCS drives the aileron (RCMAP_ROLL, RCn_MIN/TRIM/MAX/REVERSED),
+parameters over PARAM_REQUEST_*/PARAM_SET, MANUAL and FBWA modes.
+"""
+
+_EPILOG = """\
+clocks:
+  realtime   simulated time follows the wall clock (1 ms internal steps); streams go out on
+             their intervals; RC override timeout (RC_OVERRIDE_TIME) on the simulated clock,
+             which here is the wall clock.
+  lockstep   the plant sends ATTITUDE for t=0, then waits: the first RC_CHANNELS_OVERRIDE it
+             accepts after each ATTITUDE advances exactly one --period and the ATTITUDE for the
+             new state goes out (time_boot_ms + period), with the other streams that fell due in
+             simulated time. After 0.5 s of wall-clock silence the latest ATTITUDE is sent again,
+             unchanged. HEARTBEAT stays on the wall clock; override timeout on simulated time.
+
+exit status: 0 on --max-time, SIGINT or SIGTERM; 2 for bad options (bad connection string,
+port in use); a one-line summary goes to stderr at exit.
+"""
+
+
+def _positive_float(option: str):  # noqa: ANN202
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option}: {text!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0.0):
+            raise argparse.ArgumentTypeError(f"{option}: must be a positive number, got {text!r}")
+        return v
+
+    return parse
+
+
+def _nonnegative_float(option: str):  # noqa: ANN202
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option}: {text!r} is not a number") from None
+        if not (math.isfinite(v) and v >= 0.0):
+            raise argparse.ArgumentTypeError(f"{option}: must be a number >= 0, got {text!r}")
+        return v
+
+    return parse
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed: {text!r} is not an integer") from None
+    if not 0 <= v < 2**63:
+        raise argparse.ArgumentTypeError(f"--seed: must be in [0, 2**63), got {text}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``plantsim`` argument parser."""
+    p = argparse.ArgumentParser(
+        prog="plantsim",
+        description=_DESCRIPTION,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--connect",
+        default=DEFAULT_CONNECT,
+        metavar="CONN",
+        help="pymavlink connection string: udpout:HOST:PORT (send to a GCS/companion listening "
+        "there), udpin:HOST:PORT (listen; replies go to whoever sent last), tcp:HOST:PORT, "
+        "tcpin:HOST:PORT, or a serial device[,BAUD] (default: %(default)s)",
+    )
+    p.add_argument(
+        "--model",
+        choices=[k.value for k in ModelKind],
+        default=ModelKind.THESIS_ROLL.value,
+        help="plant model: thesis-roll is the thesis's G(s) (eq. 4.3.9, aileron deg -> roll deg); "
+        "f16-lateral is the lateral-directional state space (eq. 2.3.1-2.3.4, aileron and rudder "
+        "in, beta/phi/psi/p/r). Both fly behind the Table 2.1.2 actuators (default: %(default)s)",
+    )
+    p.add_argument(
+        "--clock",
+        choices=[k.value for k in ClockKind],
+        default=ClockKind.REALTIME.value,
+        help="realtime (wall clock) or lockstep (one --period per accepted RC override after each "
+        "ATTITUDE; see below) (default: %(default)s)",
+    )
+    p.add_argument(
+        "--period",
+        type=_positive_float("--period"),
+        default=0.02,
+        metavar="S",
+        help="lockstep step [s], a whole number of microseconds in [0.001, 1] (default: %(default)s)",
+    )
+    p.add_argument(
+        "--seed",
+        type=_seed,
+        default=None,
+        metavar="N",
+        help="seed of the sensor noise and disturbance; the same seed and inputs give the same "
+        "lockstep run (default: unpredictable)",
+    )
+    p.add_argument(
+        "--noise-deg",
+        type=_nonnegative_float("--noise-deg"),
+        default=0.0,
+        metavar="SIGMA",
+        help="standard deviation [deg] of Gaussian sensor noise on ATTITUDE.roll, one sample per "
+        "simulation step (default: %(default)s, none)",
+    )
+    p.add_argument(
+        "--disturbance",
+        action="store_true",
+        help="add the section 4.6 disturbance N(s) = 0.5/(s+4) [deg] to the roll angle, driven by "
+        "seeded Gaussian white noise of spectral density 1 deg^2 s (stationary std 0.177 deg, "
+        "correlation time 0.25 s) (default: off)",
+    )
+    p.add_argument(
+        "--max-time",
+        type=_positive_float("--max-time"),
+        default=None,
+        metavar="S",
+        help="exit cleanly (status 0) after S simulated seconds (default: run until SIGINT/SIGTERM)",
+    )
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="print nothing to stderr but errors (no ready line, no exit summary)",
+    )
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> ServerConfig:
+    """The :class:`~plantsim.server.ServerConfig` for parsed arguments (ConfigError if invalid)."""
+    sim = SimulationConfig(
+        model=ModelKind(args.model),
+        roll_noise_rad=math.radians(args.noise_deg),
+        disturbance=args.disturbance,
+    )
+    return ServerConfig(
+        connect=args.connect,
+        clock=ClockKind(args.clock),
+        period_s=args.period,
+        seed=args.seed,
+        sim=sim,
+        max_time_s=args.max_time,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run plantsim with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        config = config_from_args(args)
+    except ConfigError as exc:
+        parser.print_usage(sys.stderr)
+        print(f"plantsim: error: {exc}", file=sys.stderr)
+        return 2
+
+    stopping = {"signal": None}
+
+    def _on_signal(signum: int, _frame: object) -> None:
+        stopping["signal"] = signum
+
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def say(line: str) -> None:
+        if not args.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    try:
+        summary = run(config, stop=lambda: stopping["signal"] is not None, on_ready=say)
+    except ConfigError as exc:
+        parser.print_usage(sys.stderr)
+        print(f"plantsim: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    say(summary.line())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
