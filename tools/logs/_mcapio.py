@@ -20,6 +20,7 @@ from tools.logs._progress import ProgressFn
 from tools.logs.columns import DamagedFileError
 
 __all__ = [
+    "IMPORT_METADATA",
     "LogInputError",
     "recover_hint",
     "open_indexed",
@@ -28,6 +29,10 @@ __all__ = [
     "read_metadata",
     "message_total",
 ]
+
+
+IMPORT_METADATA = "tools.tlog_import"
+"""Metadata written by ``tools tlog import``: the file came from a tlog, not from the companion."""
 
 
 class LogInputError(ValueError):

@@ -95,7 +95,8 @@ def segment_reference(
         A change this many times larger than both neighbouring changes is a jump.
     min_len
         RAMP runs shorter than this [samples] inside a curve are part of the curve (a sine's
-        inflection looks straight for a sample or two).
+        inflection looks straight for a sample or two); curved runs this short at the end of a
+        ramp are part of the ramp (the corner where a clipped ramp meets its hold).
 
     Returns
     -------
@@ -123,11 +124,12 @@ def segment_reference(
     # short straight stretches inside a curve belong to the curve
     runs = _runs(lab)
     for i, (kind, a, b) in enumerate(runs):
-        if kind == _LINEAR and b - a < min_len:
-            prev_k = runs[i - 1][0] if i > 0 else None
-            next_k = runs[i + 1][0] if i + 1 < len(runs) else None
-            if _CURVED in (prev_k, next_k):
-                lab[a:b] = _CURVED
+        prev_k = runs[i - 1][0] if i > 0 else None
+        next_k = runs[i + 1][0] if i + 1 < len(runs) else None
+        if kind == _LINEAR and b - a < min_len and _CURVED in (prev_k, next_k):
+            lab[a:b] = _CURVED
+        elif kind == _CURVED and b - a < min_len and _LINEAR in (prev_k, next_k) and _CURVED not in (prev_k, next_k):
+            lab[a:b] = _LINEAR  # the corner where a ramp meets a hold (a clipped last step)
     # sample j >= 1 takes the label of interval j-1; sample 0 starts whatever follows it
     samples = np.empty(n, dtype=np.int8)
     samples[1:] = lab

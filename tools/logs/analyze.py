@@ -22,7 +22,7 @@ import numpy as np
 
 from protocol import topics
 from tools.logs._frames import parse_header
-from tools.logs._mcapio import LogInputError, check_indexed
+from tools.logs._mcapio import IMPORT_METADATA, LogInputError, check_indexed
 from tools.logs._progress import Progress, ProgressFn
 from tools.logs._segments import Segment, SegmentKind, segment_reference
 from tools.logs.columns import DamagedFileError, Flight, Topic, read_columns
@@ -45,9 +45,6 @@ __all__ = [
 
 PERIOD_ERROR_BINS_US = [0, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000, math.inf]
 """Bin edges [us] of the |period error| histogram in the report."""
-
-IMPORT_METADATA = "tools.tlog_import"
-"""Metadata written by ``tools tlog import``: the file came from a tlog, not from the companion."""
 
 _FALLBACK_DECODE = [
     topics.rx_topic("ATTITUDE"),

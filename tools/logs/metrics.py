@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import control as ct
 import numpy as np
 
 from protocol import topics
@@ -34,6 +33,8 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
     out: dict[str, float] = {"n": int(t.size), "final_value": yfinal, "steady_state_error": 1.0 - yfinal}
     if abs(yfinal) < 1e-9:
         return out
+    import control as ct  # imported here: python-control takes ~2 s to import, most log commands never need it
+
     info = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=settling_threshold)
     for k_out, k_in in (("rise_time_s", "RiseTime"), ("settling_time_s", "SettlingTime"),
                         ("settling_min", "SettlingMin"), ("settling_max", "SettlingMax"),

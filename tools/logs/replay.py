@@ -1,0 +1,602 @@
+"""``python -m tools replay``: a recorded flight replayed offline through a rebuilt controller, or live to an endpoint.
+
+Offline (:func:`replay_offline`): the controller is rebuilt from the file's ``companion.config``
+metadata exactly as the companion builds it (``companion.pilot.Pilot``), reset as the companion
+resets it at each engagement (``reset(u0)`` with ``u0`` from the last SERVO_OUTPUT_RAW of the
+autopilot before the engagement, else 0), and stepped with the recorded (reference, true roll) of
+every tick on which the companion stepped it. Its commands (aileron [rad], and the PWM through the
+RC mapping read from the recording's PARAM_VALUE messages) must equal the recorded ones exactly;
+the first divergence is reported. ``--param NAME=VALUE`` rebuilds a changed controller instead, to
+see where it would have differed.
+
+Live (:func:`replay_live`): the recorded vehicle side (``mavlink/raw/rx``) is re-sent byte for byte
+to a pymavlink connection with the original log-time spacing scaled by 1/speed; frames that arrived
+in one datagram (one log time) go out in one write.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from protocol import topics
+from protocol.errors import ConfigError
+from protocol.pwm import RcChannelMap
+from tools.logs._chunks import ChunkError, iter_raw_messages
+from tools.logs._mcapio import LogInputError, open_indexed
+from tools.logs._progress import Progress, ProgressFn
+from tools.logs.columns import DamagedFileError, Flight, read_columns
+
+__all__ = [
+    "COMPARED_COMMANDS",
+    "Divergence",
+    "Engagement",
+    "OfflineResult",
+    "LiveResult",
+    "rc_map_from_flight",
+    "engagements_from_flight",
+    "replay_offline",
+    "rx_datagrams",
+    "replay_live",
+    "build_parser",
+    "main",
+]
+
+COMPARED_COMMANDS = ("aileron_rad", "aileron_pwm")
+"""The recorded commands an offline replay must reproduce exactly (they decide the exit status)."""
+
+_ALSO_COMPARED = ("aileron_unsat_rad", "augmented_rad", "error_rad")
+_MAV_AUTOPILOT_INVALID = 8
+_MAV_TYPE_GCS = 6
+_ENGAGED = "-> ENGAGED"
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """The first tick at which a replayed value differs from the recorded one."""
+
+    tick: int
+    t_s: float
+    field: str
+    recorded: float | int | None
+    replayed: float | int | None
+    inputs: dict[str, float]
+
+
+@dataclass(frozen=True)
+class Engagement:
+    """One engagement: when it happened [ns, log time] and the aileron the controller was reset to."""
+
+    log_time_ns: int
+    u0_rad: float
+    servo_pwm: int | None  # the roll channel's SERVO_OUTPUT_RAW value u0 came from, None if none
+
+
+@dataclass
+class OfflineResult:
+    controller: str
+    model: str
+    rate_hz: float
+    params: dict[str, float]
+    overrides: dict[str, float]
+    roll_channel: int
+    rc: dict[str, Any]
+    engagements: list[Engagement]
+    steps: int = 0
+    equal: bool = True
+    first_divergence: Divergence | None = None
+    mismatched_ticks: dict[str, int] = field(default_factory=dict)  # field -> ticks that differ
+    first_mismatch: dict[str, Divergence] = field(default_factory=dict)
+    describe_matches_metadata: bool | None = None  # rebuilt controller's describe() vs companion.controller
+    attitude_checked: int = 0  # control records whose roll was found in the rx ATTITUDE stream
+    attitude_mismatches: int = 0
+    tick_gaps: int = 0  # tick numbers missing from the control records (a recorder that dropped records)
+    control_records: int = 0
+    messages_read: int = 0
+
+
+def _event_rows(flight: Flight) -> list[tuple[int, str, str]]:
+    ev = flight.topic(topics.EVENTS)
+    if ev is None or "kind" not in ev.columns:
+        return []
+    texts = ev["text"] if "text" in ev.columns else [""] * len(ev)
+    return [(int(t), str(k), str(x)) for t, k, x in zip(ev.log_time_ns, ev["kind"], texts, strict=True)]
+
+
+def _target_system(flight: Flight, cfg: dict[str, Any]) -> int | None:
+    if cfg.get("target_sysid") is not None:
+        return int(cfg["target_sysid"])
+    hb = flight.topic(topics.rx_topic("HEARTBEAT"))
+    if hb is None or "autopilot" not in hb.columns:
+        return None
+    for ap, ty, src in zip(hb["autopilot"], hb["type"], hb["_header.srcSystem"], strict=True):
+        if int(ap) != _MAV_AUTOPILOT_INVALID and int(ty) != _MAV_TYPE_GCS:
+            return int(src)
+    return None
+
+
+def _from_target(topic: Any, sysid: int | None) -> np.ndarray:
+    if sysid is None or "_header.srcSystem" not in topic.columns:
+        return np.ones(len(topic), bool)
+    return np.asarray(topic["_header.srcSystem"]) == sysid
+
+
+def rc_map_from_flight(flight: Flight, sysid: int | None, before_ns: int | None) -> tuple[int, RcChannelMap, dict[str, float]]:
+    """RCMAP_ROLL and the roll channel's RC<n>_MIN/TRIM/MAX/REVERSED from the recorded PARAM_VALUE messages.
+
+    As the companion's handshake does: values from the autopilot, the last one of each name received
+    before ``before_ns`` (the end of configuration) wins; integers by truncation.
+
+    Raises
+    ------
+    LogInputError
+        The parameters are not in the recording.
+    """
+    pv = flight.topic(topics.rx_topic("PARAM_VALUE"))
+    if pv is None or "param_id" not in pv.columns:
+        raise LogInputError(f"{flight.path}: no PARAM_VALUE messages recorded: the RC mapping (RCMAP_ROLL, RC<n>_MIN/TRIM/MAX) is unknown")
+    ok = _from_target(pv, sysid)
+    if before_ns is not None:
+        ok &= pv.log_time_ns <= before_ns
+    params: dict[str, float] = {}
+    for use, name, value in zip(ok, pv["param_id"], pv["param_value"], strict=True):
+        if use:
+            params[str(name).split("\x00", 1)[0]] = float(value)
+    if "RCMAP_ROLL" not in params:
+        raise LogInputError(f"{flight.path}: RCMAP_ROLL not among the recorded PARAM_VALUE messages")
+    ch = int(params["RCMAP_ROLL"])
+    need = [f"RC{ch}_{s}" for s in ("MIN", "TRIM", "MAX", "REVERSED")]
+    missing = [n for n in need if n not in params]
+    if missing:
+        raise LogInputError(f"{flight.path}: {', '.join(missing)} not among the recorded PARAM_VALUE messages")
+    rc = RcChannelMap(min_pwm=int(params[need[0]]), trim_pwm=int(params[need[1]]), max_pwm=int(params[need[2]]),
+                      reversed=bool(int(params[need[3]])))
+    return ch, rc, {n: params[n] for n in ["RCMAP_ROLL", *need]}
+
+
+def engagements_from_flight(flight: Flight, sysid: int | None, roll_channel: int, rc: RcChannelMap, limit_rad: float) -> list[Engagement]:
+    """Each engagement's time and reset value, as ``companion.pilot.Pilot._engage`` computes it.
+
+    The engagement time is the log time of its mode event ("... -> ENGAGED on ..."), written after
+    the pilot handled every frame received before it; the reset value comes from the autopilot's
+    last SERVO_OUTPUT_RAW received before that (0 when there is none, or the roll channel is above 8).
+    Without mode events, one engagement just before the first control record is assumed.
+    """
+    times = [t for t, k, x in _event_rows(flight) if k == "mode" and x.split(" on ")[0].endswith(_ENGAGED)]
+    if not times:
+        ctl = flight.topic(topics.CONTROL)
+        if ctl is None or len(ctl) == 0:
+            return []
+        times = [int(ctl.log_time_ns[0]) - 1]
+    so = flight.topic(topics.rx_topic("SERVO_OUTPUT_RAW"))
+    key = f"servo{roll_channel}_raw"
+    out: list[Engagement] = []
+    for t in times:
+        u0, pwm = 0.0, None
+        if so is not None and key in so.columns and 1 <= roll_channel <= 8:
+            ok = _from_target(so, sysid) & (so.log_time_ns <= t)
+            idx = np.nonzero(ok)[0]
+            if idx.size:
+                pwm = int(so[key][idx[-1]])
+                u0 = rc.norm_from_pwm(pwm) * limit_rad
+        out.append(Engagement(t, u0, pwm))
+    return out
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Exact equality, with None/NaN (not recorded) equal to None/NaN."""
+    an = a is None or (isinstance(a, float) and math.isnan(a))
+    bn = b is None or (isinstance(b, float) and math.isnan(b))
+    if an or bn:
+        return an and bn
+    return a == b
+
+
+def _jsonable_describe(d: dict[str, Any]) -> Any:
+    def default(o: Any) -> Any:
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.generic):
+            return o.item()
+        raise TypeError(type(o).__name__)
+
+    return json.loads(json.dumps(d, default=default))
+
+
+def _attitude_index(flight: Flight, sysid: int | None) -> dict[int, float]:
+    att = flight.topic(topics.rx_topic("ATTITUDE"))
+    if att is None or "roll" not in att.columns:
+        return {}
+    ok = _from_target(att, sysid)
+    return {int(tb): float(r) for use, tb, r in zip(ok, att["time_boot_ms"], att["roll"], strict=True) if use}
+
+
+def replay_offline(
+    path: str,
+    overrides: dict[str, float] | None = None,
+    *,
+    check_attitude: bool = True,
+    progress: ProgressFn | None = None,
+) -> OfflineResult:
+    """Replay the companion's controller over ``path`` and compare every command with the recording.
+
+    Parameters
+    ----------
+    path
+        A flight recorded by the companion.
+    overrides
+        Controller parameters to change (``{"kp": 0.3}``); the rest come from the recording.
+    check_attitude
+        Also check each control record's roll against the received ATTITUDE of the same
+        ``time_boot_ms`` (the controller's input is what came over the link).
+
+    Raises
+    ------
+    LogInputError
+        Not a companion recording, or one without what a replay needs (configuration, RC mapping).
+    DamagedFileError
+        The file was not finished or is corrupt: recover it first.
+    ConfigError
+        A parameter override the controller does not accept.
+    """
+    overrides = dict(overrides or {})
+    decode = [topics.CONTROL, topics.EVENTS, topics.rx_topic("HEARTBEAT"), topics.rx_topic("SERVO_OUTPUT_RAW"),
+              topics.rx_topic("PARAM_VALUE")]
+    if check_attitude:
+        decode.append(topics.rx_topic("ATTITUDE"))
+    flight = read_columns(path, decode=decode, topic_filter=decode, progress=progress)
+    cfg = flight.config
+    if not cfg:
+        raise LogInputError(f"{path}: no companion.config metadata: not a companion recording "
+                            "(an imported tlog has no controller to replay)")
+    for key in ("controller", "model", "params", "rate_hz", "aileron_limit_rad"):
+        if key not in cfg:
+            raise LogInputError(f"{path}: companion.config has no {key!r}")
+    ctl = flight.topic(topics.CONTROL)
+    if ctl is None or len(ctl) == 0:
+        raise LogInputError(f"{path}: no companion/control records: nothing to replay")
+    try:
+        from companion.controller import ControllerKind, ControllerSpec, build_controller
+    except ImportError as exc:  # pragma: no cover - depends on the build
+        raise LogInputError(f"the companion's controllers are not available in this build ({exc})") from exc
+
+    params = dict(cfg["params"])
+    params.update(overrides)
+    try:
+        kind = ControllerKind(cfg["controller"])
+    except ValueError as exc:
+        raise LogInputError(f"{path}: recorded controller {cfg['controller']!r} is not one this build knows") from exc
+    spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
+    limit = float(cfg["aileron_limit_rad"])
+    try:
+        controller = build_controller(spec, 1 / cfg["rate_hz"], u_limit_rad=limit)
+    except ConfigError:
+        raise
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError("--param", f"controller {cfg['controller']} rejects {params}: {exc}") from exc
+
+    sysid = _target_system(flight, cfg)
+    events = _event_rows(flight)
+    configured = [t for t, k, x in events if k == "mode" and "on CONFIGURED" in x]
+    engaged = [t for t, k, x in events if k == "mode" and x.split(" on ")[0].endswith(_ENGAGED)]
+    before = configured[0] if configured else (engaged[0] if engaged else None)
+    ch, rc, rc_params = rc_map_from_flight(flight, sysid, before)
+    engs = engagements_from_flight(flight, sysid, ch, rc, limit)
+
+    res = OfflineResult(
+        controller=cfg["controller"], model=cfg["model"], rate_hz=float(cfg["rate_hz"]), params=params,
+        overrides=overrides, roll_channel=ch, rc=rc_params, engagements=engs,
+        control_records=len(ctl), messages_read=sum(len(t) for t in flight.topics.values()),
+    )
+    if not overrides:
+        recorded_desc = flight.controller
+        if recorded_desc:
+            res.describe_matches_metadata = _jsonable_describe(controller.describe()) == recorded_desc
+
+    cols = ctl.columns
+    stepped = cols["stepped"].astype(bool) if "stepped" in cols else np.ones(len(ctl), bool)
+    idx = np.nonzero(stepped)[0]
+    lt = ctl.log_time_ns
+    tick = cols["tick"]
+    ref, roll, t_s = cols["reference_rad"], cols["roll_rad"], cols["t_s"]
+    rec_vals = {k: cols[k] for k in (*COMPARED_COMMANDS, *_ALSO_COMPARED) if k in cols}
+    att = _attitude_index(flight, sysid) if check_attitude else {}
+    tb = cols.get("attitude_time_boot_ms")
+    eng_times = [e.log_time_ns for e in engs]
+    ticks_seen = np.unique(tick[np.isfinite(tick)])
+    if ticks_seen.size:
+        res.tick_gaps = int(ticks_seen[-1] - ticks_seen[0] + 1 - ticks_seen.size)
+    eng_i: int | None = None
+    for n, i in enumerate(idx):
+        # the engagement this tick belongs to is the last one before it: reset when it changes
+        k = max(bisect.bisect_left(eng_times, int(lt[i])) - 1, 0)
+        if k != eng_i:
+            eng_i = k
+            controller.reset(engs[k].u0_rad if engs else 0.0)
+        ti = int(tick[i])
+        r, y = float(ref[i]), float(roll[i])
+        if att and tb is not None and np.isfinite(tb[i]):
+            a = att.get(int(tb[i]))
+            if a is not None:
+                res.attitude_checked += 1
+                if a != y:
+                    res.attitude_mismatches += 1
+        step = controller.step(r, y)
+        u = step.u_rad
+        replayed: dict[str, Any] = {
+            "aileron_rad": u,
+            "aileron_pwm": rc.pwm_from_norm(u / limit),
+            "aileron_unsat_rad": step.u_unsat_rad,
+            "augmented_rad": step.augmented_rad,
+            "error_rad": step.error_rad,
+        }
+        for name, col in rec_vals.items():
+            rv = col[i]
+            rec_v: Any = int(rv) if name == "aileron_pwm" and np.isfinite(rv) else (None if not np.isfinite(rv) else float(rv))
+            rep_v = replayed[name]
+            rep_v = None if rep_v is None or (isinstance(rep_v, float) and math.isnan(rep_v)) else rep_v
+            if not _same(rec_v, rep_v):
+                res.mismatched_ticks[name] = res.mismatched_ticks.get(name, 0) + 1
+                if name not in res.first_mismatch:
+                    res.first_mismatch[name] = Divergence(ti, float(t_s[i]), name, rec_v, rep_v,
+                                                          {"reference_rad": r, "roll_rad": y})
+        res.steps += 1
+        if progress is not None and n % 4096 == 0:
+            progress(n, idx.size)
+    firsts = [res.first_mismatch[k] for k in COMPARED_COMMANDS if k in res.first_mismatch]
+    if firsts:
+        res.equal = False
+        res.first_divergence = min(firsts, key=lambda d: (d.tick, COMPARED_COMMANDS.index(d.field)))
+    return res
+
+
+# -- live ---------------------------------------------------------------------------------------
+@dataclass
+class LiveResult:
+    frames: int = 0
+    datagrams: int = 0
+    bytes: int = 0
+    recorded_span_s: float = 0.0
+    wall_s: float = 0.0
+    speed: float = 1.0
+    max_late_us: float = 0.0  # worst lateness of a send against its schedule
+    send_errors: int = 0
+
+
+def rx_datagrams(path: str, progress: ProgressFn | None = None) -> list[tuple[int, bytes, int]]:
+    """The recorded rx frames as datagrams: (log_time [ns], bytes, frames), in log-time order.
+
+    Frames with equal log time arrived in one read (the companion stamps a whole datagram once),
+    so they are joined back into one datagram.
+    """
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise LogInputError(f"{path}: cannot open ({exc.strerror})") from exc
+    with f:
+        _reader, summary = open_indexed(f, path)
+        cids = {cid for cid, ch in summary.channels.items() if ch.topic == topics.RAW_RX}
+        frames: list[tuple[int, bytes]] = []
+        if cids:
+            try:
+                frames = [(lt, data) for _cid, lt, _pt, data in iter_raw_messages(f, summary, cids, progress)]
+            except (ChunkError, ValueError) as exc:
+                raise DamagedFileError(f"{path}: damaged chunk ({exc}); run 'python -m tools recover {path} FIXED.mcap'") from exc
+    frames.sort(key=lambda x: x[0])
+    out: list[tuple[int, bytes, int]] = []
+    for lt, data in frames:
+        if out and out[-1][0] == lt:
+            t, b, n = out[-1]
+            out[-1] = (t, b + data, n + 1)
+        else:
+            out.append((lt, data, 1))
+    return out
+
+
+def replay_live(
+    datagrams: list[tuple[int, bytes, int]],
+    write: Callable[[bytes], Any],
+    speed: float = 1.0,
+    *,
+    clock_ns: Callable[[], int] = time.monotonic_ns,
+    sleep: Callable[[float], None] = time.sleep,
+    spin_s: float = 0.002,
+    progress: ProgressFn | None = None,
+) -> LiveResult:
+    """Send ``datagrams`` with ``write`` on their recorded spacing divided by ``speed``.
+
+    Deadline scheduling on ``clock_ns`` (deadline k = start + (t_k - t_0) / speed, never a relative
+    sleep): sleep until ``spin_s`` before each deadline, then spin, so the OS's late wake-ups do not
+    become timing error.
+    """
+    if not speed > 0:
+        raise ConfigError("--speed", f"must be > 0, got {speed}")
+    res = LiveResult(speed=speed)
+    if not datagrams:
+        return res
+    t0_rec = datagrams[0][0]
+    res.recorded_span_s = (datagrams[-1][0] - t0_rec) / 1e9
+    spin_ns = int(spin_s * 1e9)
+    start = clock_ns()
+    total = len(datagrams)
+    for k, (lt, data, nframes) in enumerate(datagrams):
+        deadline = start + int((lt - t0_rec) / speed)
+        remaining = deadline - clock_ns()
+        if remaining > spin_ns:
+            sleep((remaining - spin_ns) / 1e9)
+        while clock_ns() < deadline:
+            pass
+        late = clock_ns() - deadline
+        try:
+            write(data)
+        except OSError:
+            res.send_errors += 1
+        res.max_late_us = max(res.max_late_us, late / 1e3)
+        res.frames += nframes
+        res.datagrams += 1
+        res.bytes += len(data)
+        if progress is not None and k % 256 == 0:
+            progress(k, total)
+    res.wall_s = (clock_ns() - start) / 1e9
+    if progress is not None:
+        progress(total, total)
+    return res
+
+
+def _open_endpoint(connect: str, wait_peer_s: float) -> Any:
+    import protocol.mavlink  # noqa: F401  (MAVLINK20 before mavutil)
+    from pymavlink import mavutil  # isort: skip  (after protocol.mavlink)
+
+    try:
+        conn = mavutil.mavlink_connection(connect, source_system=255, source_component=190, autoreconnect=True)
+    except Exception as exc:  # pymavlink raises plain exceptions for bad devices
+        raise ConfigError("--to", f"cannot open {connect!r}: {exc}") from exc
+    if connect.startswith("udpin:") or connect.startswith("udp:"):
+        # a listening UDP socket can only answer: wait for the peer's first datagram
+        deadline = time.monotonic() + wait_peer_s
+        while getattr(conn, "last_address", None) is None:
+            if time.monotonic() > deadline:
+                conn.close()
+                raise ConfigError("--to", f"{connect}: no peer sent anything within {wait_peer_s:g} s "
+                                  "(a udpin endpoint can only send back to a peer that has sent first; use udpout:)")
+            conn.recv_msg()
+            time.sleep(0.01)
+    return conn
+
+
+# -- command line -------------------------------------------------------------------------------
+def _parse_overrides(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for it in items:
+        if "=" not in it:
+            raise ConfigError("--param", f"expected NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            val = float(v)
+        except ValueError:
+            raise ConfigError("--param", f"{k}: {v!r} is not a number") from None
+        if not math.isfinite(val):
+            raise ConfigError("--param", f"{k}: must be finite, got {v}")
+        out[k.strip()] = val
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m tools replay",
+        description="Replay a flight recorded by the companion.\n\n"
+        "--offline: rebuild the controller from the file's metadata (controller, model, parameters, rate,\n"
+        "  aileron limit), reset it at each engagement as the companion did (from the last SERVO_OUTPUT_RAW),\n"
+        "  feed it the recorded reference and true roll of every tick it stepped on, and check that its\n"
+        "  commands (aileron rad, and PWM through the recorded RC mapping) equal the recorded ones EXACTLY.\n"
+        "  Reports the first divergent tick. --param NAME=VALUE changes the controller to see where it diverges.\n"
+        "--to CONNECTION: re-send the recorded vehicle side (rx frames) byte for byte to a live endpoint\n"
+        "  (any pymavlink connection string, e.g. udpout:127.0.0.1:14550), original timing / --speed.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Exit status: 0 replayed (offline: every command equal), 1 offline divergence, 2 bad input.",
+    )
+    p.add_argument("flight", metavar="FLIGHT.mcap")
+    mode = p.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--offline", action="store_true", help="replay through the rebuilt controller and compare")
+    mode.add_argument("--to", metavar="CONNECTION", help="send the recorded rx frames to this pymavlink connection")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="offline: override a controller parameter (repeatable), e.g. --param kp=0.3")
+    p.add_argument("--no-attitude-check", action="store_true",
+                   help="offline: skip checking each tick's roll against the received ATTITUDE stream")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X", help="live: time scale (2 = twice as fast; default 1)")
+    p.add_argument("--wait-peer", type=float, default=30.0, metavar="S",
+                   help="live, udpin: wait this long for the peer's first datagram (default 30 s)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    return p
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def format_offline(r: OfflineResult) -> str:
+    """The offline result for people."""
+    over = f" with {', '.join(f'{k}={v:g}' for k, v in r.overrides.items())}" if r.overrides else ""
+    lines = [f"replay: {r.controller}{over} on {r.model} at {r.rate_hz:g} Hz, RC{r.roll_channel} "
+             f"{int(r.rc[f'RC{r.roll_channel}_MIN'])}/{int(r.rc[f'RC{r.roll_channel}_TRIM'])}/{int(r.rc[f'RC{r.roll_channel}_MAX'])}"
+             f"{' reversed' if r.rc[f'RC{r.roll_channel}_REVERSED'] else ''}; {len(r.engagements)} engagement(s), "
+             f"reset to {', '.join(f'{e.u0_rad:.6g} rad' for e in r.engagements)}; {r.steps} controller steps"]
+    if r.equal:
+        lines.append("replay: every command equals the recorded one exactly (aileron_rad and aileron_pwm)")
+    else:
+        d = r.first_divergence
+        assert d is not None
+        lines.append(f"replay: FIRST DIVERGENCE at tick {d.tick} (t = {d.t_s:.3f} s): {d.field} recorded {_fmt(d.recorded)}, "
+                     f"replayed {_fmt(d.replayed)} (reference {d.inputs['reference_rad']!r} rad, roll {d.inputs['roll_rad']!r} rad)")
+        for k in COMPARED_COMMANDS:
+            if k in r.first_mismatch:
+                m = r.first_mismatch[k]
+                lines.append(f"replay:   {k}: {r.mismatched_ticks[k]} of {r.steps} ticks differ, first at tick {m.tick}: "
+                             f"recorded {_fmt(m.recorded)}, replayed {_fmt(m.replayed)}")
+    others = [k for k in _ALSO_COMPARED if k in r.mismatched_ticks]
+    if others:
+        lines.append("replay: also differ: " + ", ".join(f"{k} on {r.mismatched_ticks[k]} ticks (first tick {r.first_mismatch[k].tick})" for k in others))
+    if r.describe_matches_metadata is False:
+        lines.append("replay: NOTE the rebuilt controller's matrices differ from the recorded companion.controller metadata "
+                     "(a different version of the design code?)")
+    if r.attitude_checked:
+        lines.append(f"replay: {r.attitude_checked} ticks' roll checked against the received ATTITUDE: {r.attitude_mismatches} differ")
+    if r.tick_gaps:
+        lines.append(f"replay: WARNING {r.tick_gaps} ticks are missing from the recording (dropped control records)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    prog = None if args.quiet else Progress("replay: reading")
+    try:
+        if args.offline:
+            overrides = _parse_overrides(args.param)
+            res = replay_offline(args.flight, overrides, check_attitude=not args.no_attitude_check, progress=prog)
+            if prog is not None:
+                prog.close()
+            print(json.dumps(asdict(res) | {"equal": res.equal}, default=str) if args.json else format_offline(res))
+            return 0 if res.equal else 1
+        if args.param:
+            raise ConfigError("--param", "only with --offline")
+        if not (args.speed > 0 and math.isfinite(args.speed)):
+            raise ConfigError("--speed", f"must be a positive number, got {args.speed}")
+        grams = rx_datagrams(args.flight, progress=prog)
+        if prog is not None:
+            prog.close()
+        conn = _open_endpoint(args.to, args.wait_peer)
+        send = None if args.quiet else Progress(f"replay: sending to {args.to}", unit="datagrams")
+        try:
+            res_live = replay_live(grams, conn.write, args.speed, progress=send)
+        finally:
+            conn.close()
+            if send is not None:
+                send.close()
+        if args.json:
+            print(json.dumps(asdict(res_live)))
+        else:
+            print(f"replay: sent {res_live.frames} rx frames in {res_live.datagrams} datagrams ({res_live.bytes} bytes) to {args.to}: "
+                  f"{res_live.recorded_span_s:.3f} s recorded in {res_live.wall_s:.3f} s at --speed {args.speed:g}, "
+                  f"worst lateness {res_live.max_late_us:.0f} us, {res_live.send_errors} send errors")
+        return 0
+    except (LogInputError, DamagedFileError, ConfigError) as exc:
+        if prog is not None:
+            prog.close()
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
