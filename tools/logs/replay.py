@@ -267,7 +267,8 @@ def replay_offline(
     try:
         from companion.controller import ControllerKind, ControllerSpec, build_controller
     except ImportError as exc:  # pragma: no cover - depends on the build
-        raise LogInputError(f"the companion's controllers are not available in this build ({exc})") from exc
+        raise LogInputError(f"cannot rebuild controller {cfg['controller']!r}: the companion's controllers are "
+                            f"not available in this build ({exc})") from exc
 
     params = dict(cfg["params"])
     params.update(overrides)
