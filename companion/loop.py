@@ -275,10 +275,7 @@ def run(
     stop = stop or threading.Event()
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     link = link or Link(config.connect, config.sysid, config.compid, config.baud)
-    recorder = Recorder(config.record) if config.record else None
-    # The writer thread must not hold the GIL for long while the loop waits to run.
-    old_switch = sys.getswitchinterval()
-    sys.setswitchinterval(min(old_switch, 0.0002))
+    recorder = Recorder(config.record, drop_when_busy=True) if config.record else None
     runner = _Runner(config, link, recorder, stop, log)
     if recorder is not None:
         recorder.metadata(topics.CONFIG_METADATA, {
@@ -302,7 +299,6 @@ def run(
     except KeyboardInterrupt:
         reason = runner.finish("interrupted")
     finally:
-        sys.setswitchinterval(old_switch)
         link_counters = link.codec.counters.as_dict()
         rstats = None
         if recorder is not None:

@@ -4,6 +4,7 @@ NaN recorded as null, and a killed writer leaves what was flushed readable in fi
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -84,10 +85,11 @@ def test_killed_writer_keeps_flushed_data(tmp_path):
                 print("200", flush=True)
             time.sleep(0.001)
     """)
-    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    # the companion and its writer process both die (kill the process group): a crashed file
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, start_new_session=True)
     assert p.stdout.readline().strip() == "200"
     time.sleep(0.8)  # several flush intervals
-    p.kill()
+    os.killpg(p.pid, signal.SIGKILL)
     p.wait(5)
     n = 0
     with open(path, "rb") as f:
@@ -97,3 +99,34 @@ def test_killed_writer_keeps_flushed_data(tmp_path):
         except Exception:  # the file ends mid-record: everything before it was read
             pass
     assert n >= 200, n
+
+
+def test_parent_killed_alone_writer_finishes_the_file(tmp_path):
+    """SIGKILL of the companion alone: its writer sees the pipe close and writes a complete, indexed file."""
+    path = tmp_path / "p.mcap"
+    script = textwrap.dedent(f"""
+        import time, sys
+        sys.path.insert(0, {os.getcwd()!r})
+        from companion.recorder import Recorder
+        rec = Recorder({str(path)!r})
+        for i in range(500):
+            rec.control({{"tick": i, "t_s": 0.0, "mode": "ENGAGED", "aileron_pwm": 1500, "stepped": True}}, time.time_ns(), i)
+        print("done", flush=True)
+        time.sleep(60)
+    """)
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "done"
+    p.kill()
+    p.wait(5)
+    deadline = time.monotonic() + 10
+    summary = None
+    while time.monotonic() < deadline:
+        try:
+            with open(path, "rb") as f:
+                summary = make_reader(f).get_summary()
+            if summary is not None:
+                break
+        except Exception:
+            pass
+        time.sleep(0.1)
+    assert summary is not None and summary.statistics.message_count == 500

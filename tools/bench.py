@@ -73,7 +73,7 @@ def bench_controller(n: int = 20000) -> dict[str, Any]:
 
 
 def bench_recorder(ticks: int = 3000, pause_s: float = 0.001) -> dict[str, Any]:
-    """Per-tick recording cost on the loop's thread: our queue vs writing in the loop (1 MiB chunks).
+    """Per-tick recording cost on the loop's thread: our pipe to the writer process vs writing in the loop (1 MiB chunks).
 
     Ticks are paced (``pause_s`` idle between them, as a loop waiting for its deadline is), with the
     loop's GIL switch interval, so the writer thread runs when the loop would be idle.
@@ -94,7 +94,7 @@ def bench_recorder(ticks: int = 3000, pause_s: float = 0.001) -> dict[str, Any]:
                "error_rad": 0.4, "terms": {"p": 0.1, "i": 0.2}, "aileron_rad": 0.05, "aileron_deg": 2.8,
                "aileron_pwm": 1530, "stepped": True}
     with tempfile.TemporaryDirectory() as tmp:
-        rec = Recorder(os.path.join(tmp, "q.mcap"))
+        rec = Recorder(os.path.join(tmp, "q.mcap"), drop_when_busy=True)
         costs = []
         for i in range(ticks):
             t0 = time.perf_counter_ns()
@@ -104,6 +104,7 @@ def bench_recorder(ticks: int = 3000, pause_s: float = 0.001) -> dict[str, Any]:
             costs.append(time.perf_counter_ns() - t0)
             time.sleep(pause_s)
         rec.close()
+        dropped = rec.stats.dropped
         from protocol.schema import encode_message_json
 
         f = open(os.path.join(tmp, "s.mcap"), "wb")
@@ -130,7 +131,7 @@ def bench_recorder(ticks: int = 3000, pause_s: float = 0.001) -> dict[str, Any]:
     return {"queue_per_tick_us": {"p50": float(np.median(c)), "p99": float(np.percentile(c, 99)), "max": float(c.max())},
             "baseline_inline_1MiB_per_tick_us": {"p50": float(np.median(bse)), "p99": float(np.percentile(bse, 99)), "max": float(bse.max())},
             "ratio_worst_inline_over_worst_queue": float(bse.max() / c.max()),
-            "ticks": ticks, "pause_between_ticks_s": pause_s}
+            "ticks": ticks, "pause_between_ticks_s": pause_s, "queue_dropped": dropped}
 
 
 def bench_sitl(clock: str, rate: float, duration: float, controller: str = "pi-ffc") -> dict[str, Any]:
