@@ -45,7 +45,9 @@ class ActuatorSpec:
         if not self.rate_limit_rad_s > 0.0:
             raise ConfigError("actuator rate limit", f"must be > 0, got {self.rate_limit_rad_s}")
         if not (self.tau_s >= 0.0 and math.isfinite(self.tau_s)):
-            raise ConfigError("actuator time constant", f"must be finite and >= 0, got {self.tau_s}")
+            raise ConfigError(
+                "actuator time constant", f"must be finite and >= 0, got {self.tau_s}"
+            )
 
     def clip(self, command_rad: float) -> float:
         """``command_rad`` limited to the deflection range (NaN becomes 0)."""
@@ -88,7 +90,9 @@ def lag_coefficients(spec: ActuatorSpec, h_s: float) -> LagCoefficients:
     return LagCoefficients(h_s, decay, mean_w, spec.rate_limit_rad_s * h_s)
 
 
-def actuator_step(lag: LagCoefficients, position_rad: float, command_rad: float) -> tuple[float, float]:
+def actuator_step(
+    lag: LagCoefficients, position_rad: float, command_rad: float
+) -> tuple[float, float]:
     """One internal step of one actuator: ``(end position, mean position over the step)`` [rad].
 
     ``command_rad`` must already be clipped to the deflection limit (:meth:`ActuatorSpec.clip`).

@@ -71,6 +71,7 @@ from protocol.params import (
     param_id_bytes,
     param_id_str,
 )
+from protocol.units import ms_from_s
 
 __all__ = [
     "AutopilotConfig",
@@ -112,7 +113,8 @@ _SENSORS = (
     | dialect.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
 )
 _STABILIZING = (
-    dialect.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | dialect.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    dialect.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | dialect.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
 )
 _U16 = 65535
 _U32 = 2**32
@@ -171,7 +173,9 @@ class AutopilotConfig:
         if not (0.1 <= self.loop_rate_hz <= 1000.0):
             raise ConfigError("loop_rate_hz", f"must be in [0.1, 1000] Hz, got {self.loop_rate_hz}")
         if PlaneMode(self.initial_mode) not in SUPPORTED_MODES:
-            raise ConfigError("initial_mode", f"{self.initial_mode!r} is not one of {SUPPORTED_MODES}")
+            raise ConfigError(
+                "initial_mode", f"{self.initial_mode!r} is not one of {SUPPORTED_MODES}"
+            )
 
 
 @dataclass
@@ -275,6 +279,11 @@ class Autopilot:
         return self.time_us * 1e-6
 
     @property
+    def time_boot_ms(self) -> int:
+        """Simulated time in [ms] as ATTITUDE and SYSTEM_TIME carry it (rounded, as protocol.units)."""
+        return ms_from_s(self.time_us / 1e6) % _U32
+
+    @property
     def attitude_enabled(self) -> bool:
         return self.sim_streams.interval_us(ID_ATTITUDE) != DISABLED
 
@@ -329,10 +338,17 @@ class Autopilot:
             if i == ID_HEARTBEAT:
                 out.append(self.heartbeat())
         if self._pending_rejects and (
-            self._last_reject_report is None or wall_s - self._last_reject_report >= _REJECT_REPORT_S
+            self._last_reject_report is None
+            or wall_s - self._last_reject_report >= _REJECT_REPORT_S
         ):
-            total = self.link_counters.rejected if self.link_counters is not None else self._pending_rejects
-            out.append(self.statustext(f"plantsim: {self._pending_rejects} bad frames (total {total})"))
+            total = (
+                self.link_counters.rejected
+                if self.link_counters is not None
+                else self._pending_rejects
+            )
+            out.append(
+                self.statustext(f"plantsim: {self._pending_rejects} bad frames (total {total})")
+            )
             self._pending_rejects = 0
             self._last_reject_report = wall_s
         return out
@@ -396,7 +412,9 @@ class Autopilot:
             if self.time_us >= self._next_loop_us:
                 obs = self.sim.observation
                 dt = (self.time_us - self._last_loop_us) * 1e-6
-                self.roll_loop.update(self._bank_demand_rad(stick), obs.roll_measured_rad, obs.rollspeed_rad_s, dt)
+                self.roll_loop.update(
+                    self._bank_demand_rad(stick), obs.roll_measured_rad, obs.rollspeed_rad_s, dt
+                )
                 self._last_loop_us = self.time_us
                 self._next_loop_us = self.time_us + self._loop_interval_us
             return self.roll_loop.output_rad, rudder
@@ -425,13 +443,17 @@ class Autopilot:
         except ValueError:
             raise ModeError(f"mode {mode!r} is not an ArduPlane mode") from None
         if (self.mode, new) not in MODE_TRANSITIONS:
-            raise ModeError(f"no transition {self.mode.name} -> {new.name} (plantsim flies MANUAL and FBWA)")
+            raise ModeError(
+                f"no transition {self.mode.name} -> {new.name} (plantsim flies MANUAL and FBWA)"
+            )
         if new == self.mode:
             return
         if new == PlaneMode.FBWA:
             obs = self.sim.observation
             demand = self._bank_demand_rad(self.rc_norm(self._roll_channel()))
-            self.roll_loop.engage(demand, obs.roll_measured_rad, obs.rollspeed_rad_s, self._commands[0])
+            self.roll_loop.engage(
+                demand, obs.roll_measured_rad, obs.rollspeed_rad_s, self._commands[0]
+            )
             self._last_loop_us = self.time_us
             self._next_loop_us = self.time_us + self._loop_interval_us
         self.mode = new
@@ -503,7 +525,9 @@ class Autopilot:
         p = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z]
         return self._command(msg, int(msg.command), p, wall_s)
 
-    def _command(self, msg: MAVLinkMessage, command: int, p: list[float], wall_s: float) -> HandleResult:
+    def _command(
+        self, msg: MAVLinkMessage, command: int, p: list[float], wall_s: float
+    ) -> HandleResult:
         self.counters.commands += 1
         before: list[MAVLinkMessage] = []
         after: list[MAVLinkMessage] = []
@@ -512,7 +536,9 @@ class Autopilot:
                 result = self._set_message_interval(p[0], p[1], before, wall_s)
             elif command == MAV_CMD_GET_MESSAGE_INTERVAL:
                 msg_id = _int_param(p[0], 0, 2**24 - 1)
-                before.append(dialect.MAVLink_message_interval_message(msg_id, self._interval_report(msg_id)))
+                before.append(
+                    dialect.MAVLink_message_interval_message(msg_id, self._interval_report(msg_id))
+                )
                 result = ACCEPTED
             elif command == MAV_CMD_REQUEST_MESSAGE:
                 msg_id = _int_param(p[0], 0, 2**24 - 1)
@@ -547,7 +573,9 @@ class Autopilot:
             if self.config.lockstep and msg_id == ID_ATTITUDE and interval > 0:
                 period = self._grid
                 if interval != period:
-                    text = self.offer_text(f"plantsim: lockstep ATTITUDE follows the {period} us step", wall_s)
+                    text = self.offer_text(
+                        f"plantsim: lockstep ATTITUDE follows the {period} us step", wall_s
+                    )
                     if text is not None:
                         out.append(text)
             return ACCEPTED
@@ -575,7 +603,9 @@ class Autopilot:
         except ValueError:
             self.counters.values_rejected += 1
             result = DENIED
-        return HandleResult([self.command_ack(ID_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())])
+        return HandleResult(
+            [self.command_ack(ID_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())]
+        )
 
     def _on_param_request_read(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
         index = int(msg.param_index)
@@ -644,7 +674,7 @@ class Autopilot:
     def attitude(self) -> MAVLinkMessage:
         obs = self.sim.observation
         return dialect.MAVLink_attitude_message(
-            (self.time_us // 1000) % _U32,
+            self.time_boot_ms,
             obs.roll_measured_rad,
             0.0,
             obs.yaw_rad,
@@ -695,24 +725,36 @@ class Autopilot:
 
     def system_time(self, wall_s: float) -> MAVLinkMessage:
         unix_us = max(0, int(round((wall_s + self.unix_offset_s) * 1e6)))
-        return dialect.MAVLink_system_time_message(unix_us, (self.time_us // 1000) % _U32)
+        return dialect.MAVLink_system_time_message(unix_us, self.time_boot_ms)
 
     def param_value(self, name: str) -> MAVLinkMessage:
         spec = self.params.spec(name)
         return dialect.MAVLink_param_value_message(
-            param_id_bytes(name), self.params.get(name), int(spec.type), len(self.params), self.params.index(name)
+            param_id_bytes(name),
+            self.params.get(name),
+            int(spec.type),
+            len(self.params),
+            self.params.index(name),
         )
 
-    def command_ack(self, command: int, result: int, target_system: int, target_component: int) -> MAVLinkMessage:
-        return dialect.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
+    def command_ack(
+        self, command: int, result: int, target_system: int, target_component: int
+    ) -> MAVLinkMessage:
+        return dialect.MAVLink_command_ack_message(
+            command, result, 0, 0, target_system, target_component
+        )
 
     def statustext(self, text: str, severity: int = dialect.MAV_SEVERITY_WARNING) -> MAVLinkMessage:
         raw = text.encode("ascii", errors="replace")[:_TEXT_LEN]
         return dialect.MAVLink_statustext_message(severity, raw)
 
-    def offer_text(self, text: str, wall_s: float, severity: int = dialect.MAV_SEVERITY_WARNING) -> MAVLinkMessage | None:
+    def offer_text(
+        self, text: str, wall_s: float, severity: int = dialect.MAV_SEVERITY_WARNING
+    ) -> MAVLinkMessage | None:
         """A STATUSTEXT, unless the rate limit (a bucket of 5, 5 per second) has run out."""
-        self._text_tokens = min(_TEXT_BURST, self._text_tokens + (wall_s - self._text_wall) * _TEXT_RATE_PER_S)
+        self._text_tokens = min(
+            _TEXT_BURST, self._text_tokens + (wall_s - self._text_wall) * _TEXT_RATE_PER_S
+        )
         self._text_wall = wall_s
         if self._text_tokens < 1.0:
             self.counters.statustext_dropped += 1

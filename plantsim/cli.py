@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_float("--period"),
         default=0.02,
         metavar="S",
-        help="lockstep step [s], a whole number of microseconds in [0.001, 1] (default: %(default)s)",
+        help="lockstep step [s] in [0.001, 1], rounded to the microsecond (default: %(default)s)",
     )
     p.add_argument(
         "--seed",

@@ -85,12 +85,17 @@ class SimulationConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "model", ModelKind(self.model))
         if not (0.0 < self.max_internal_step_s <= 0.01):
-            raise ConfigError("max_internal_step_s", f"must be in (0, 0.01] s, got {self.max_internal_step_s}")
+            raise ConfigError(
+                "max_internal_step_s", f"must be in (0, 0.01] s, got {self.max_internal_step_s}"
+            )
         if not (math.isfinite(self.roll_noise_rad) and self.roll_noise_rad >= 0.0):
-            raise ConfigError("roll_noise_rad", f"must be finite and >= 0, got {self.roll_noise_rad}")
+            raise ConfigError(
+                "roll_noise_rad", f"must be finite and >= 0, got {self.roll_noise_rad}"
+            )
         if not (math.isfinite(self.disturbance_psd_deg2_s) and self.disturbance_psd_deg2_s >= 0.0):
             raise ConfigError(
-                "disturbance_psd_deg2_s", f"must be finite and >= 0, got {self.disturbance_psd_deg2_s}"
+                "disturbance_psd_deg2_s",
+                f"must be finite and >= 0, got {self.disturbance_psd_deg2_s}",
             )
 
 
@@ -118,7 +123,9 @@ class Observation:
 class _StepData:
     """Everything precomputed for one internal step length ``h``."""
 
-    def __init__(self, model: LtiModel, b_rad: NDArray[np.float64], specs: tuple[ActuatorSpec, ...], h: float):
+    def __init__(
+        self, model: LtiModel, b_rad: NDArray[np.float64], specs: tuple[ActuatorSpec, ...], h: float
+    ):
         n, m = model.n_states, b_rad.shape[1]
         M = np.zeros((n + m, n + m))
         M[:n, :n] = model.A * h
@@ -234,7 +241,9 @@ class Simulation:
         self.observation = self._observe()
         return self.observation
 
-    def step(self, aileron_cmd_rad: float, rudder_cmd_rad: float = 0.0, dt_s: float = 0.02) -> Observation:
+    def step(
+        self, aileron_cmd_rad: float, rudder_cmd_rad: float = 0.0, dt_s: float = 0.02
+    ) -> Observation:
         """Advance ``dt_s`` [s] with the surface commands [rad] held; return the new observation.
 
         Commands beyond a surface's limit are clipped to it (the rudder command is ignored by
@@ -246,7 +255,9 @@ class Simulation:
             If a command is not finite or ``dt_s`` is not a finite positive number.
         """
         if not (math.isfinite(aileron_cmd_rad) and math.isfinite(rudder_cmd_rad)):
-            raise LocalProtocolError(f"surface commands must be finite, got {aileron_cmd_rad}, {rudder_cmd_rad}")
+            raise LocalProtocolError(
+                f"surface commands must be finite, got {aileron_cmd_rad}, {rudder_cmd_rad}"
+            )
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
             raise LocalProtocolError(f"dt_s must be finite and > 0, got {dt_s}")
         n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
@@ -292,7 +303,12 @@ class Simulation:
         assert self._rng_dist is not None
         phi = math.exp(-DISTURBANCE_POLE * dt_s)
         q = self.config.disturbance_psd_deg2_s
-        var = DISTURBANCE_GAIN**2 * q * (-math.expm1(-2.0 * DISTURBANCE_POLE * dt_s)) / (2.0 * DISTURBANCE_POLE)
+        var = (
+            DISTURBANCE_GAIN**2
+            * q
+            * (-math.expm1(-2.0 * DISTURBANCE_POLE * dt_s))
+            / (2.0 * DISTURBANCE_POLE)
+        )
         self._d_deg = phi * self._d_deg + math.sqrt(var) * float(self._rng_dist.standard_normal())
 
     def _observe(self) -> Observation:

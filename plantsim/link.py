@@ -101,8 +101,12 @@ def _check_port_free(ep: Endpoint) -> None:
             s.bind((ep.host, ep.port))
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
-                raise ConfigError(_OPTION, f"{ep.text!r}: port {ep.port} is already in use") from None
-            raise ConfigError(_OPTION, f"{ep.text!r}: cannot listen on {ep.host}:{ep.port} ({exc})") from None
+                raise ConfigError(
+                    _OPTION, f"{ep.text!r}: port {ep.port} is already in use"
+                ) from None
+            raise ConfigError(
+                _OPTION, f"{ep.text!r}: cannot listen on {ep.host}:{ep.port} ({exc})"
+            ) from None
 
 
 class Link:
@@ -151,7 +155,11 @@ class Link:
                     self._peer_gone()
                 break
             if not data:
-                if i == 0 and not self.endpoint.datagram and getattr(self.conn, "port", None) is before:
+                if (
+                    i == 0
+                    and not self.endpoint.datagram
+                    and getattr(self.conn, "port", None) is before
+                ):
                     self._peer_gone()  # readable but empty: the stream peer closed
                 break
             frames += self.codec.feed(bytes(data))
@@ -214,7 +222,10 @@ def open_link(
     try:
         if ep.scheme == "serial":
             conn = mavutil.mavlink_connection(
-                ep.device, baud=ep.baud, source_system=source_system, source_component=source_component
+                ep.device,
+                baud=ep.baud,
+                source_system=source_system,
+                source_component=source_component,
             )
         else:
             conn = mavutil.mavlink_connection(

@@ -35,15 +35,21 @@ class RollLoop:
         self.integrator_deg = 0.0
         self.output_rad = 0.0
 
-    def engage(self, demand_rad: float, roll_rad: float, rollspeed_rad_s: float, aileron_rad: float) -> None:
+    def engage(
+        self, demand_rad: float, roll_rad: float, rollspeed_rad_s: float, aileron_rad: float
+    ) -> None:
         """Start from the current state so the first output equals ``aileron_rad`` (bumpless)."""
         g = self.gains
         e = (demand_rad - roll_rad) * _DEG
         u = aileron_rad * _DEG
-        self.integrator_deg = max(-self.limit_deg, min(self.limit_deg, u - g.kp * e + g.kd * rollspeed_rad_s * _DEG))
+        self.integrator_deg = max(
+            -self.limit_deg, min(self.limit_deg, u - g.kp * e + g.kd * rollspeed_rad_s * _DEG)
+        )
         self.output_rad = aileron_rad
 
-    def update(self, demand_rad: float, roll_rad: float, rollspeed_rad_s: float, dt_s: float) -> float:
+    def update(
+        self, demand_rad: float, roll_rad: float, rollspeed_rad_s: float, dt_s: float
+    ) -> float:
         """One controller update after ``dt_s`` [s]; return the aileron command [rad]."""
         g = self.gains
         e = (demand_rad - roll_rad) * _DEG

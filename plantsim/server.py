@@ -45,7 +45,7 @@ class ServerConfig:
     clock
         Realtime or lockstep (``--clock``).
     period_s
-        Lockstep step [s] (``--period``), a whole number of microseconds in [0.001, 1].
+        Lockstep step [s] (``--period``) in [0.001, 1], used rounded to the microsecond.
     seed
         Simulation seed (``--seed``); None for an unpredictable one.
     sim
@@ -72,8 +72,6 @@ class ServerConfig:
         p = self.period_s
         if not (math.isfinite(p) and 0.001 <= p <= 1.0):
             raise ConfigError("--period", f"must be between 0.001 and 1 s, got {p!r}")
-        if abs(p * 1e6 - round(p * 1e6)) > 1e-6:
-            raise ConfigError("--period", f"must be a whole number of microseconds, got {p!r}")
         m = self.max_time_s
         if m is not None and not (math.isfinite(m) and m > 0.0):
             raise ConfigError("--max-time", f"must be a positive number of seconds, got {m!r}")
@@ -113,7 +111,11 @@ class RunSummary:
 
 def describe(config: ServerConfig) -> str:
     """The one-line ready message, e.g. ``plantsim: thesis-roll, lockstep 0.02 s, udpout:127.0.0.1:14550``."""
-    clock = f"lockstep {config.period_s:g} s" if config.clock == ClockKind.LOCKSTEP else "realtime"
+    clock = (
+        f"lockstep {config.period_us / 1e6:g} s"
+        if config.clock == ClockKind.LOCKSTEP
+        else "realtime"
+    )
     extras = []
     if config.sim.roll_noise_rad > 0:
         extras.append(f"noise {math.degrees(config.sim.roll_noise_rad):g} deg")
@@ -170,7 +172,9 @@ def run(
         max_us = None if config.max_time_s is None else int(round(config.max_time_s * 1e6))
         pacer: LockstepPacer | RealtimePacer
         if lockstep:
-            pacer = LockstepPacer(ap, config.period_us, resend_after_s=config.resend_after_s, max_time_us=max_us)
+            pacer = LockstepPacer(
+                ap, config.period_us, resend_after_s=config.resend_after_s, max_time_us=max_us
+            )
         else:
             pacer = RealtimePacer(ap, max_time_us=max_us)
         spin = 0.0 if lockstep else config.spin_s

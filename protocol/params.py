@@ -79,7 +79,9 @@ class ParamSpec:
         if len(self.name) > PARAM_ID_LEN:
             raise ConfigError(self.name, f"parameter names are at most {PARAM_ID_LEN} characters")
         if not (self.minimum <= self.default <= self.maximum):
-            raise ConfigError(self.name, f"default {self.default} outside [{self.minimum}, {self.maximum}]")
+            raise ConfigError(
+                self.name, f"default {self.default} outside [{self.minimum}, {self.maximum}]"
+            )
 
 
 def rc_param(channel: int, suffix: str) -> str:
@@ -94,7 +96,9 @@ def servo_param(channel: int, suffix: str) -> str:
 
 def _build_table() -> tuple[ParamSpec, ...]:
     specs = [
-        ParamSpec(SYSID_MYGCS, ParamType.INT16, 255, 1, 255, "", "system id allowed to override RC"),
+        ParamSpec(
+            SYSID_MYGCS, ParamType.INT16, 255, 1, 255, "", "system id allowed to override RC"
+        ),
         ParamSpec(
             RC_OVERRIDE_TIME,
             ParamType.REAL32,
@@ -104,25 +108,73 @@ def _build_table() -> tuple[ParamSpec, ...]:
             "s",
             "RC override timeout; 0 disables overrides, negative never times out",
         ),
-        ParamSpec(LIM_ROLL_CD, ParamType.INT16, 4500, 0, 9000, "cdeg", "bank limit (FBWA demand at full stick)"),
-        ParamSpec(RCMAP_ROLL, ParamType.INT8, 1, 1, RC_PARAM_CHANNELS, "", "RC input channel for roll"),
-        ParamSpec(RCMAP_PITCH, ParamType.INT8, 2, 1, RC_PARAM_CHANNELS, "", "RC input channel for pitch"),
-        ParamSpec(RCMAP_THROTTLE, ParamType.INT8, 3, 1, RC_PARAM_CHANNELS, "", "RC input channel for throttle"),
-        ParamSpec(RCMAP_YAW, ParamType.INT8, 4, 1, RC_PARAM_CHANNELS, "", "RC input channel for yaw"),
+        ParamSpec(
+            LIM_ROLL_CD,
+            ParamType.INT16,
+            4500,
+            0,
+            9000,
+            "cdeg",
+            "bank limit (FBWA demand at full stick)",
+        ),
+        ParamSpec(
+            RCMAP_ROLL, ParamType.INT8, 1, 1, RC_PARAM_CHANNELS, "", "RC input channel for roll"
+        ),
+        ParamSpec(
+            RCMAP_PITCH, ParamType.INT8, 2, 1, RC_PARAM_CHANNELS, "", "RC input channel for pitch"
+        ),
+        ParamSpec(
+            RCMAP_THROTTLE,
+            ParamType.INT8,
+            3,
+            1,
+            RC_PARAM_CHANNELS,
+            "",
+            "RC input channel for throttle",
+        ),
+        ParamSpec(
+            RCMAP_YAW, ParamType.INT8, 4, 1, RC_PARAM_CHANNELS, "", "RC input channel for yaw"
+        ),
     ]
     for ch in range(1, RC_PARAM_CHANNELS + 1):
         specs += [
-            ParamSpec(rc_param(ch, "MIN"), ParamType.INT16, 1100, 800, 2200, "PWM", f"RC{ch} minimum"),
-            ParamSpec(rc_param(ch, "TRIM"), ParamType.INT16, 1500, 800, 2200, "PWM", f"RC{ch} trim"),
-            ParamSpec(rc_param(ch, "MAX"), ParamType.INT16, 1900, 800, 2200, "PWM", f"RC{ch} maximum"),
+            ParamSpec(
+                rc_param(ch, "MIN"), ParamType.INT16, 1100, 800, 2200, "PWM", f"RC{ch} minimum"
+            ),
+            ParamSpec(
+                rc_param(ch, "TRIM"), ParamType.INT16, 1500, 800, 2200, "PWM", f"RC{ch} trim"
+            ),
+            ParamSpec(
+                rc_param(ch, "MAX"), ParamType.INT16, 1900, 800, 2200, "PWM", f"RC{ch} maximum"
+            ),
             ParamSpec(rc_param(ch, "REVERSED"), ParamType.INT8, 0, 0, 1, "", f"RC{ch} reversed"),
         ]
     for ch in range(1, SERVO_PARAM_CHANNELS + 1):
         specs += [
-            ParamSpec(servo_param(ch, "MIN"), ParamType.INT16, 1100, 500, 2200, "PWM", f"SERVO{ch} minimum"),
-            ParamSpec(servo_param(ch, "TRIM"), ParamType.INT16, 1500, 500, 2200, "PWM", f"SERVO{ch} trim"),
-            ParamSpec(servo_param(ch, "MAX"), ParamType.INT16, 1900, 500, 2200, "PWM", f"SERVO{ch} maximum"),
-            ParamSpec(servo_param(ch, "REVERSED"), ParamType.INT8, 0, 0, 1, "", f"SERVO{ch} reversed"),
+            ParamSpec(
+                servo_param(ch, "MIN"),
+                ParamType.INT16,
+                1100,
+                500,
+                2200,
+                "PWM",
+                f"SERVO{ch} minimum",
+            ),
+            ParamSpec(
+                servo_param(ch, "TRIM"), ParamType.INT16, 1500, 500, 2200, "PWM", f"SERVO{ch} trim"
+            ),
+            ParamSpec(
+                servo_param(ch, "MAX"),
+                ParamType.INT16,
+                1900,
+                500,
+                2200,
+                "PWM",
+                f"SERVO{ch} maximum",
+            ),
+            ParamSpec(
+                servo_param(ch, "REVERSED"), ParamType.INT8, 0, 0, 1, "", f"SERVO{ch} reversed"
+            ),
         ]
     return tuple(specs)
 

@@ -44,7 +44,9 @@ def param_set(name: str, value: float, target: tuple[int, int] = (1, 1)) -> MAVL
     return dialect.MAVLink_param_set_message(*target, name.encode(), value, ParamType.REAL32)
 
 
-def send(ap: Autopilot, msg: MAVLinkMessage, src: int = GCS, wall_s: float = 0.0) -> list[MAVLinkMessage]:
+def send(
+    ap: Autopilot, msg: MAVLinkMessage, src: int = GCS, wall_s: float = 0.0
+) -> list[MAVLinkMessage]:
     frame = wire(msg, src)
     assert frame.msg is not None
     return ap.handle(frame.msg, wall_s).replies
@@ -95,7 +97,14 @@ def test_override_sysid_gate_and_sysid_mygcs(ap: Autopilot) -> None:
 
 @pytest.mark.parametrize(
     ("target", "accepted"),
-    [((1, 1), True), ((0, 0), True), ((1, 0), True), ((0, 7), True), ((2, 1), False), ((1, 5), False)],
+    [
+        ((1, 1), True),
+        ((0, 0), True),
+        ((1, 0), True),
+        ((0, 7), True),
+        ((2, 1), False),
+        ((1, 5), False),
+    ],
 )
 def test_override_addressing(ap: Autopilot, target: tuple[int, int], accepted: bool) -> None:
     # ArduPilot's routing: target_system 0 or ours, and then target_component 0 or ours
@@ -266,7 +275,13 @@ def test_param_set_rounds_integers(ap: Autopilot) -> None:
 
 @pytest.mark.parametrize(
     ("name", "value"),
-    [("RC1_MIN", 1600.0), ("RCMAP_ROLL", 0.0), ("SYSID_MYGCS", 300.0), ("RC1_TRIM", math.nan), ("RC1_MAX", math.inf)],
+    [
+        ("RC1_MIN", 1600.0),
+        ("RCMAP_ROLL", 0.0),
+        ("SYSID_MYGCS", 300.0),
+        ("RC1_TRIM", math.nan),
+        ("RC1_MAX", math.inf),
+    ],
 )
 def test_param_set_refused_answers_current_value(ap: Autopilot, name: str, value: float) -> None:
     before = ap.params.get(name)
@@ -317,7 +332,9 @@ def test_set_message_interval(ap: Autopilot) -> None:
         ((0, 500_000), dialect.MAV_RESULT_ACCEPTED),  # HEARTBEAT, on the wall clock
     ],
 )
-def test_set_message_interval_bad_values(ap: Autopilot, params: tuple[float, float], result: int) -> None:
+def test_set_message_interval_bad_values(
+    ap: Autopilot, params: tuple[float, float], result: int
+) -> None:
     assert _ack(send(ap, cmd(511, *params))).result == result
 
 
@@ -362,10 +379,16 @@ def test_do_set_mode(ap: Autopilot) -> None:
     assert ap.heartbeat().base_mode & dialect.MAV_MODE_FLAG_STABILIZE_ENABLED
     assert _ack(send(ap, cmd(176, custom, PlaneMode.AUTO))).result == dialect.MAV_RESULT_FAILED
     assert _ack(send(ap, cmd(176, custom, 99))).result == dialect.MAV_RESULT_FAILED
-    assert _ack(send(ap, cmd(176, dialect.MAV_MODE_MANUAL_ARMED, 0))).result == dialect.MAV_RESULT_DENIED
+    assert (
+        _ack(send(ap, cmd(176, dialect.MAV_MODE_MANUAL_ARMED, 0))).result
+        == dialect.MAV_RESULT_DENIED
+    )
     assert ap.mode == PlaneMode.FBWA
     a = _ack(send(ap, dialect.MAVLink_set_mode_message(1, custom, PlaneMode.MANUAL)))
-    assert (a.command, a.result) == (11, dialect.MAV_RESULT_ACCEPTED)  # ArduPilot acks SET_MODE as 11
+    assert (a.command, a.result) == (
+        11,
+        dialect.MAV_RESULT_ACCEPTED,
+    )  # ArduPilot acks SET_MODE as 11
     assert ap.mode == PlaneMode.MANUAL
 
 
@@ -384,7 +407,9 @@ def test_missing_transition_raises_and_keeps_mode(ap: Autopilot, mode: int) -> N
     assert ap.mode == PlaneMode.MANUAL
 
 
-@pytest.mark.parametrize(("model", "t_check", "tol_deg"), [("thesis-roll", 60.0, 0.25), ("f16-lateral", 30.0, 0.25)])
+@pytest.mark.parametrize(
+    ("model", "t_check", "tol_deg"), [("thesis-roll", 60.0, 0.25), ("f16-lateral", 30.0, 0.25)]
+)
 def test_fbwa_flies_the_bank_demand(model: str, t_check: float, tol_deg: float) -> None:
     ap = Autopilot(AutopilotConfig(sim=SimulationConfig(model=model), seed=0))
     ap.start(0.0)
@@ -549,7 +574,16 @@ def test_lockstep_other_streams_fall_due_in_simulated_time() -> None:
 def test_lockstep_period_accounting_for_an_odd_period() -> None:
     pacer, _ = lockstep(12_500)
     times = [att_times(pacer.on_frames([wire(rc(1500))], 0.0))[0] for _ in range(8)]
-    assert times == [12, 25, 37, 50, 62, 75, 87, 100]  # time_boot_ms = floor(k * 12.5 ms)
+    assert times == [
+        12,
+        25,
+        38,
+        50,
+        62,
+        75,
+        88,
+        100,
+    ]  # time_boot_ms rounded as protocol.units.ms_from_s
     assert pacer.autopilot.time_us == 100_000
     assert pacer.autopilot.sim.internal_steps == 8 * 13  # 13 internal steps of 0.96 ms
 

@@ -16,7 +16,9 @@ from protocol.errors import ConfigError, LocalProtocolError
 DT = 0.02
 
 
-def _roll_step_response(kind: ModelKind, actuators: bool, step_deg: float, t_end: float) -> np.ndarray:
+def _roll_step_response(
+    kind: ModelKind, actuators: bool, step_deg: float, t_end: float
+) -> np.ndarray:
     sim = Simulation(SimulationConfig(model=kind, actuators=actuators), seed=0)
     out = [sim.observation.roll_rad]
     for _ in range(int(round(t_end / DT))):
@@ -141,7 +143,9 @@ def test_same_seed_same_run_and_reset() -> None:
 def test_noise_statistics() -> None:
     sigma = math.radians(0.5)
     sim = Simulation(SimulationConfig(roll_noise_rad=sigma), seed=1)
-    d = np.array([(o.roll_measured_rad - o.roll_rad) for o in (sim.step(0.0, 0.0, DT) for _ in range(20000))])
+    d = np.array(
+        [(o.roll_measured_rad - o.roll_rad) for o in (sim.step(0.0, 0.0, DT) for _ in range(20000))]
+    )
     # oracle: N(0, sigma^2); the sample std of 20000 draws is within 3 % with overwhelming probability
     assert np.std(d) == pytest.approx(sigma, rel=0.03)
     assert abs(np.mean(d)) < 4 * sigma / math.sqrt(len(d))

@@ -39,7 +39,9 @@ def test_thesis_roll_matches_eq_4_3_9() -> None:
     assert ct.dcgain(sys) == pytest.approx(1.2685 / 0.199, abs=TOL)
     # printed values, DESIGN.md section 3 (to their printed precision)
     np.testing.assert_allclose(
-        _sorted(sys.poles()), _sorted([-0.393 + 2.011j, -0.393 - 2.011j, -0.6971, -0.0680]), atol=1e-3
+        _sorted(sys.poles()),
+        _sorted([-0.393 + 2.011j, -0.393 - 2.011j, -0.6971, -0.0680]),
+        atol=1e-3,
     )
     np.testing.assert_allclose(_sorted(sys.zeros()), _sorted([2.0846, 0.2497, -2.0278]), atol=1e-3)
     assert ct.dcgain(sys) == pytest.approx(6.374, abs=1e-3)
