@@ -111,7 +111,8 @@ def test_corrupt_chunk_is_skipped_and_the_rest_kept(flight, tmp_path):
 
 
 def test_killed_writer_keeps_everything_flushed(tmp_path):
-    """A Recorder killed with SIGKILL: every record older than its last flush comes back."""
+    """A recording process and its MCAP writer killed with SIGKILL: every record older than the last flush
+    comes back."""
     path = tmp_path / "k.mcap"
     script = textwrap.dedent(f"""
         import sys, time
@@ -128,16 +129,17 @@ def test_killed_writer_keeps_everything_flushed(tmp_path):
             i += 1
             time.sleep(0.0005)
     """)
-    p = subprocess.Popen([PY, "-c", script], stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen([PY, "-c", script], stdout=subprocess.PIPE, text=True, start_new_session=True)
     try:
         assert p.stdout.readline().strip() == "flushed"
         time.sleep(0.5)
         kill_ns = time.time_ns()
-        p.send_signal(signal.SIGKILL)
+        os.killpg(p.pid, signal.SIGKILL)  # the process and its writer child: nobody finishes the file
         p.wait(10)
     finally:
         if p.poll() is None:
-            p.kill()
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(10)
     r = subprocess.run([PY, "-m", "tools", "analyze", str(path)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "recover" in r.stderr
     out = tmp_path / "fixed.mcap"
