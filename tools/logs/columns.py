@@ -61,7 +61,7 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     """Nested dicts to dotted keys (``terms.p``); lists stay values."""
     out: dict[str, Any] = {}
     for k, v in d.items():
-        key = f"{prefix}{k}"
+        key = prefix + k if type(k) is str else f"{prefix}{k}"  # the common case without formatting
         if isinstance(v, dict):
             out.update(flatten(v, key + "."))
         else:
