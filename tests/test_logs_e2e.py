@@ -1,0 +1,235 @@
+"""The log tools on real lockstep SITL flights (plantsim and the companion over real UDP):
+
+- offline replay of each controller reproduces every recorded command exactly; a changed parameter
+  reports the first divergent tick;
+- analyze's step info on a ``pi`` flight equals step info computed directly from the recorded arrays,
+  and agrees with thesis Table 3.2.1 within 5 %;
+- the flight's tlog is read by pymavlink and mavlogdump with the recording's counts, and survives
+  export -> import -> export byte for byte;
+- recover on a file from a companion killed with SIGKILL mid-flight keeps everything older than the
+  last flush, and the result opens with the indexed reader.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+from mcap.reader import NonSeekingReader, make_reader
+
+try:
+    import companion.controller  # noqa: F401
+
+    import plantsim.cli  # noqa: F401
+except ImportError as exc:  # pragma: no cover - while the plant or the controllers are not in the build
+    pytest.skip(f"needs the SITL plant and the companion's controllers: {exc}", allow_module_level=True)
+
+from protocol import topics
+from protocol.codec import Codec
+from tools.logs import tlog
+from tools.logs.metrics import step_metrics
+
+PY = sys.executable
+ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+MAVLOGDUMP = shutil.which("mavlogdump.py", path=os.path.dirname(PY))
+DURATIONS = {"pi": 60.0, "pi-ffc-thesis": 15.0, "pi-ffc": 15.0}
+CHANGED = {"pi": "kp=0.3", "pi-ffc-thesis": "L=50", "pi-ffc": "kp=0.3"}
+TABLE_3_2_1 = {"rise_time_s": 8.39, "settling_time_s": 17.61, "undershoot_pct": 35.72}  # thesis, MATLAB stepinfo
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory) -> dict[str, str]:
+    """One lockstep flight per controller, flown in parallel by ``tools sitl``; name -> MCAP path."""
+    procs = {}
+    for name, dur in DURATIONS.items():
+        out = tmp_path_factory.mktemp(name)
+        cmd = [PY, "-m", "tools", "sitl", "--controller", name, "--duration", f"{dur:g}", "--no-plot", "--json",
+               "--out", str(out), "--timeout", "150"]
+        procs[name] = (subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV), out)
+    paths = {}
+    for name, (p, out) in procs.items():
+        try:
+            so, se = p.communicate(timeout=200)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            so, se = p.communicate()
+        assert p.returncode == 0, f"{name}: {se[-3000:]}"
+        paths[name] = str(out / "flight.mcap")
+    return paths
+
+
+def _tools(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "tools", *args], capture_output=True, text=True, timeout=timeout, env=ENV)
+
+
+def _control_rows(path: str) -> list[dict]:
+    """Oracle: the control records read with mcap's own reader and json."""
+    with open(path, "rb") as f:
+        return [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=[topics.CONTROL])]
+
+
+@pytest.mark.parametrize("controller", list(DURATIONS))
+def test_offline_replay_reproduces_every_command(flights, controller):
+    r = _tools("replay", flights[controller], "--offline", "--json", "--quiet")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    res = json.loads(r.stdout)
+    stepped = [x for x in _control_rows(flights[controller]) if x["stepped"]]
+    assert res["equal"] and res["first_divergence"] is None and res["mismatched_ticks"] == {}
+    assert res["steps"] == len(stepped) > 0.9 * DURATIONS[controller] * 50
+    assert res["describe_matches_metadata"] is True
+    assert res["attitude_checked"] == len(stepped) and res["attitude_mismatches"] == 0
+    assert res["tick_gaps"] == 0 and len(res["engagements"]) == 1
+
+
+@pytest.mark.parametrize("controller", list(DURATIONS))
+def test_changed_parameter_reports_the_first_divergent_tick(flights, controller):
+    r = _tools("replay", flights[controller], "--offline", "--param", CHANGED[controller], "--json", "--quiet")
+    assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
+    res = json.loads(r.stdout)
+    d = res["first_divergence"]
+    rows = {x["tick"]: x for x in _control_rows(flights[controller]) if x["stepped"]}
+    # a controller reset to rest sees zero error until the reference moves: every gain gives 0 there,
+    # so no tick before the step can differ (a property oracle)
+    onset = min(t for t, x in rows.items() if x["reference_rad"] != 0.0)
+    assert d["tick"] >= onset
+    assert d["recorded"] == rows[d["tick"]][d["field"]] and d["replayed"] != d["recorded"]
+    if controller == "pi":
+        assert d["tick"] == onset  # kp is direct feed-through: the very first nonzero error shows it
+    text = _tools("replay", flights[controller], "--offline", "--param", CHANGED[controller], "--quiet")
+    assert text.returncode == 1 and f"FIRST DIVERGENCE at tick {d['tick']}" in text.stdout
+
+
+def test_analyze_pi_step_info_matches_the_arrays_and_the_thesis(flights, tmp_path):
+    r = _tools("analyze", flights["pi"], "--json", "--out", str(tmp_path / "an"), "--quiet")
+    assert r.returncode == 0, r.stderr[-2000:]
+    rep = json.loads(r.stdout)
+    seg = next(s for s in rep["segments"] if s["kind"] == "step")
+    got = seg["step"]["true_roll"]
+    rows = [x for x in _control_rows(flights["pi"]) if x["stepped"]]
+    t = np.array([x["t_s"] for x in rows])
+    ref = np.array([x["reference_rad"] for x in rows])
+    roll = np.array([x["roll_rad"] for x in rows])
+    i0 = int(np.nonzero(ref)[0][0])
+    direct = step_metrics(t[i0:], roll[i0:], ref[i0])
+    for k in ("rise_time_s", "settling_time_s", "overshoot_pct", "undershoot_pct", "final_value"):
+        assert got[k] == direct[k], k
+    for k, v in TABLE_3_2_1.items():
+        assert got[k] == pytest.approx(v, rel=0.05), (k, got[k], v)
+    assert rep["links"] and all(k["lost"] == 0 for k in rep["links"])  # loopback lockstep loses nothing
+    assert rep["timing"]["period_error"]["n"] == 0  # lockstep: no deadlines
+    assert rep["timing"]["latency"]["n"] == len(rows)
+    for png in ("roll.png", "aileron.png", "timing.png"):
+        assert (tmp_path / "an" / png).stat().st_size > 1000
+
+
+def test_analyze_reports_the_augmented_output_apart(flights):
+    r = _tools("analyze", flights["pi-ffc-thesis"], "--json", "--quiet")
+    rep = json.loads(r.stdout)
+    seg = next(s for s in rep["segments"] if s["kind"] == "step")
+    assert "augmented" in seg["step"] and "true_roll" in seg["step"]
+    assert abs(seg["step"]["true_roll"]["final_value"]) < 0.05  # the thesis's trap: the aircraft barely rolls
+    assert "not the aircraft's roll angle" in rep["augmented_note"]
+
+
+def test_flight_tlog_read_by_pymavlink_and_mavlogdump_and_round_trips(flights, tmp_path):
+    a, b, c = tmp_path / "a.tlog", tmp_path / "b.mcap", tmp_path / "c.tlog"
+    assert _tools("tlog", "export", flights["pi-ffc"], str(a), "--quiet").returncode == 0
+    frames = [fr for _, _, fr in tlog.mcap_frames(flights["pi-ffc"])]
+    codec, expected = Codec(0, 0), Counter()
+    for fr in frames:
+        for x in codec.feed(fr):
+            expected[x.name] += 1
+    script = ("import sys, json, collections\nfrom pymavlink import mavutil\n"
+              "m = mavutil.mavlink_connection(sys.argv[1]); c = collections.Counter()\n"
+              "while True:\n    x = m.recv_msg()\n    if x is None: break\n    c[x.get_type()] += 1\n"
+              "print(json.dumps(c))\n")
+    r = subprocess.run([PY, "-c", script, str(a)], capture_output=True, text=True, timeout=60, env=ENV)
+    assert Counter(json.loads(r.stdout)) == expected
+    r = subprocess.run([PY, MAVLOGDUMP, "--format", "json", "--no-bad-data", str(a)], capture_output=True, text=True,
+                       timeout=60, env=ENV)
+    assert Counter(json.loads(x)["meta"]["type"] for x in r.stdout.splitlines() if x.strip()) == expected
+    assert _tools("tlog", "import", str(a), str(b), "--quiet").returncode == 0
+    assert _tools("tlog", "export", str(b), str(c), "--quiet").returncode == 0
+    assert a.read_bytes() == c.read_bytes()
+    rep = json.loads(_tools("analyze", str(b), "--json", "--quiet").stdout)
+    assert rep["file"]["source"] == "tlog import" and rep["unknown"]
+
+
+def _messages(path: str) -> list[tuple[str, int, bytes]]:
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        assert reader.get_summary() is not None
+        return [(c.topic, m.log_time, bytes(m.data)) for _s, c, m in reader.iter_messages(log_time_order=False)]
+
+
+@pytest.mark.parametrize("victim", ["companion and its writer", "companion alone"])
+def test_recover_after_sigkill_mid_flight(tmp_path, udp_port, victim):
+    port = udp_port
+    path = tmp_path / "killed.mcap"
+    comp = subprocess.Popen(
+        [PY, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep", "--controller", "pi",
+         "--duration", "3000", "--record", str(path), "--connect-timeout", "30", "--quiet"],
+        env=ENV, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    plant = None
+    try:
+        time.sleep(0.5)  # the listener must be up first
+        plant = subprocess.Popen([PY, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}", "--clock",
+                                  "lockstep", "--period", "0.02", "--model", "thesis-roll", "--seed", "0", "--quiet"],
+                                 env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 30
+        while (not path.exists() or path.stat().st_size < 200_000) and time.monotonic() < deadline:
+            assert comp.poll() is None, comp.stderr.read()
+            time.sleep(0.1)
+        time.sleep(0.7)  # mid-flight, more than a flush interval after the file has grown
+        kill_ns = time.time_ns()
+        if victim == "companion alone":
+            os.kill(comp.pid, signal.SIGKILL)
+        else:
+            os.killpg(comp.pid, signal.SIGKILL)
+        comp.wait(10)
+    finally:
+        if comp.poll() is None:
+            os.killpg(comp.pid, signal.SIGKILL)
+            comp.wait(10)
+        if plant is not None:
+            plant.terminate()
+            try:
+                plant.wait(10)
+            except subprocess.TimeoutExpired:
+                plant.kill()
+    # the companion's writer process (same process group) sees its pipe close and may still be finishing
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(comp.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    fixed = tmp_path / "fixed.mcap"
+    r = _tools("recover", str(path), str(fixed), "--json", "--quiet")
+    assert r.returncode in (0, 1), r.stderr
+    st = json.loads(r.stdout)
+    kept = _messages(str(fixed))  # opens with mcap's indexed reader
+    oracle = []
+    with open(path, "rb") as f:
+        try:
+            for _s, c, m in NonSeekingReader(f).iter_messages(log_time_order=False):
+                oracle.append((c.topic, m.log_time, bytes(m.data)))
+        except Exception:  # the crashed file ends mid-record
+            pass
+    assert kept == oracle and st["messages_kept"] == len(kept)
+    ticks = [json.loads(d)["tick"] for tp, _, d in kept if tp == topics.CONTROL]
+    assert ticks == list(range(1, len(ticks) + 1)) and len(ticks) > 100  # nothing missing before the cut
+    last = max(lt for _, lt, _ in kept)
+    assert last >= kill_ns - 1_000_000_000, (kill_ns - last) / 1e9  # flushed at least every 0.5 s
+    # and the recovered flight replays exactly, up to where it ends
+    r = _tools("replay", str(fixed), "--offline", "--json", "--quiet")
+    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
