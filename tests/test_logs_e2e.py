@@ -27,7 +27,6 @@ from mcap.reader import NonSeekingReader, make_reader
 
 try:
     import companion.controller  # noqa: F401
-
     import plantsim.cli  # noqa: F401
 except ImportError as exc:  # pragma: no cover - while the plant or the controllers are not in the build
     pytest.skip(f"needs the SITL plant and the companion's controllers: {exc}", allow_module_level=True)

@@ -138,15 +138,21 @@ def test_foreign_tlog_direction_and_damaged_frames(tmp_path):
     bad = bytearray(frames[10][1])
     bad[-1] ^= 0xFF  # a CRC error
     frames[10] = (frames[10][0], bytes(bad))
+    body = b"".join(struct.pack(">Q", ts) + fr for ts, fr in frames)
+    key = gcs.encode(d.MAVLink_setup_signing_message(1, 1, bytes(range(32)), 0))
     src = tmp_path / "mavproxy.tlog"
-    src.write_bytes(b"".join(struct.pack(">Q", ts) + fr for ts, fr in frames) + b"\x00\x01\x02")  # and a cut tail
+    src.write_bytes(body + struct.pack(">Q", t + 99_000) + key + b"\x00\x01\x02")  # a signing key, a cut tail
     out = tmp_path / "m.mcap"
     st = tlog.import_tlog(str(src), str(out))
     assert st.frames == 120 and st.tx == 60 and st.rx == 60 and st.tx_senders == [[255, 190]]
-    assert st.undecodable == 1 and st.truncated_bytes == 3
+    assert st.undecodable == 1 and st.truncated_bytes == 3 and st.redacted == 1
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        assert not any("SETUP_SIGNING" in c.topic for c in reader.get_summary().channels.values())
+        assert all(bytes(range(32)) not in m.data for _s, _c, m in reader.iter_messages())
     again = tmp_path / "again.tlog"
     tlog.export_tlog(str(out), str(again))
-    assert again.read_bytes() == src.read_bytes()[:-3]  # every frame byte for byte, the corrupt one too
+    assert again.read_bytes() == body  # every frame byte for byte, the corrupt one too; never the key
     report, _ = analyze.analyze_flight(str(out))
     assert report["rejected"]["recorded"] == 1
     assert report["messages"][topics.tx_topic("RC_CHANNELS_OVERRIDE")]["count"] == 30

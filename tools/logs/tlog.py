@@ -12,7 +12,8 @@ frames from a (sysid, compid) whose HEARTBEAT says ``autopilot = MAV_AUTOPILOT_I
 companion: us) are ``tx``, frames from autopilots are ``rx``; a sender that never sent a heartbeat
 is ``tx`` when its sysid is 255 (SYSID_MYGCS) or belongs to a system that is otherwise ``tx``.
 ``--tx-sysid`` overrides the rule. Direction never changes the bytes or their order, so
-export -> import -> export is byte-identical whatever the classification.
+export -> import -> export is byte-identical whatever the classification. The one frame import
+never writes is SETUP_SIGNING (it carries a signing key; the companion never records it either).
 """
 
 from __future__ import annotations
@@ -76,6 +77,7 @@ class ImportStats:
     tx: int = 0
     undecodable: int = 0  # framed by length but refused by the parser (bad CRC, unknown id)
     truncated_bytes: int = 0  # a last record cut short (not imported)
+    redacted: int = 0  # SETUP_SIGNING frames (they carry a signing key): never written
     tx_senders: list[list[int]] = field(default_factory=list)
 
 
@@ -241,6 +243,9 @@ def import_tlog(
     try:
         for i, rec in enumerate(records):
             h = parse_header(rec.frame)
+            if h is not None and h.msgid == dialect.MAVLINK_MSG_ID_SETUP_SIGNING:
+                st.redacted += 1  # DESIGN.md section 5: never record the key or SETUP_SIGNING
+                continue
             direction = "tx" if h is not None and (h.sysid, h.compid) in tx_keys else "rx"
             t_ns = rec.time_us * 1000
             frames: list[Frame] = codec.feed(rec.frame)
@@ -278,6 +283,7 @@ def import_tlog(
             "tx_frames": str(st.tx),
             "undecodable": str(st.undecodable),
             "truncated_bytes": str(st.truncated_bytes),
+            "redacted_setup_signing": str(st.redacted),
             "tx_senders": json.dumps(st.tx_senders),
             "tx_sysids": ",".join(str(s) for s in sorted({k[0] for k in tx_keys})) or "none",
             "direction_rule": "given by --tx-sysid" if tx_sysids is not None else
