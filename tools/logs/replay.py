@@ -300,8 +300,9 @@ def replay_offline(
     )
     if not overrides:
         recorded_desc = flight.controller
-        if recorded_desc:
-            res.describe_matches_metadata = _jsonable_describe(controller.describe()) == recorded_desc
+        if recorded_desc:  # the design (matrices, parameters, method), not the library versions
+            mine = {k: v for k, v in _jsonable_describe(controller.describe()).items() if k != "versions"}
+            res.describe_matches_metadata = mine == {k: v for k, v in recorded_desc.items() if k != "versions"}
 
     cols = ctl.columns
     stepped = cols["stepped"].astype(bool) if "stepped" in cols else np.ones(len(ctl), bool)
