@@ -1,0 +1,213 @@
+"""The aircraft models of the thesis: the roll loop G(s), the F-16 lateral state space, actuator, noise.
+
+Sign and unit conventions: control-surface inputs in degrees, roll angle out in degrees. A
+ratio deg/deg is the same as rad/rad, so every roll transfer function here can be used
+unchanged on radians.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import control as ct
+import numpy as np
+from numpy.typing import NDArray
+
+from ._poly import trim
+
+__all__ = [
+    "Model",
+    "THESIS_ROLL_NUM",
+    "THESIS_ROLL_DEN",
+    "F16_A",
+    "F16_B",
+    "F16_C",
+    "F16_D",
+    "F16_STATES",
+    "F16_INPUTS",
+    "RAD_TO_DEG",
+    "AILERON_LIMIT_DEG",
+    "AILERON_RATE_LIMIT_DEG_S",
+    "AILERON_TIME_CONSTANT_S",
+    "thesis_roll_tf",
+    "f16_lateral_ss",
+    "f16_lateral_tfs",
+    "f16_roll_tf",
+    "roll_tf",
+    "aileron_actuator_tf",
+    "noise_tf",
+]
+
+RAD_TO_DEG = 57.29578
+"""The thesis's rad -> deg factor (eq. 2.3.3), kept to its printed digits."""
+
+
+class Model(str, enum.Enum):
+    """The plant models a controller can be designed for."""
+
+    THESIS_ROLL = "thesis-roll"
+    F16_LATERAL = "f16-lateral"
+
+
+# Roll loop used throughout the thesis, eq. 4.3.9 and Appendix A (`num`, `den`):
+# aileron [deg] -> roll angle [deg]. Numerically it is the p/rudder transfer function of
+# eq. 2.3.7 with the constant 1.2685 (the script) in place of 0.2685 (the equation).
+THESIS_ROLL_NUM: tuple[float, ...] = (1.202, -0.3684, -5.064, 1.2685)
+THESIS_ROLL_DEN: tuple[float, ...] = (1.0, 1.551, 4.848, 3.25, 0.199)
+
+# Lateral-directional state space, eq. 2.3.1-2.3.4. States beta [rad], phi [rad],
+# psi [rad], p [rad/s], r [rad/s]; inputs aileron, rudder [deg]. The printed A has only
+# four entries in its third row. Row 2 is phi_dot = p + tan(theta) r (tan(theta) = 0.33976,
+# theta = 18.8 deg) and row 3 is psi_dot = r / cos(theta) = 1.0561 r: [0 0 0 0 1.0561].
+F16_STATES: tuple[str, ...] = ("beta", "phi", "psi", "p", "r")
+F16_INPUTS: tuple[str, ...] = ("aileron", "rudder")
+F16_A: NDArray[np.float64] = np.array(
+    [
+        [-0.13150, 0.1458, 0.0, 0.32434, -0.93964],
+        [0.0, 0.0, 0.0, 1.0, 0.33976],
+        [0.0, 0.0, 0.0, 0.0, 1.0561],
+        [-10.614, 0.0, 0.0, -1.1793, 1.0023],
+        [0.99655, 0.0, 0.0, -0.0018174, -0.25855],
+    ]
+)
+F16_B: NDArray[np.float64] = np.array(
+    [
+        [0.00012049, 0.00032897],
+        [0.0, 0.0],
+        [0.0, 0.0],
+        [-0.1031578, 0.020987],
+        [-0.0021330, -0.010715],
+    ]
+)
+# eq. 2.3.3: outputs p and r converted to deg/s.
+F16_C: NDArray[np.float64] = np.array(
+    [
+        [0.0, 0.0, 0.0, RAD_TO_DEG, 0.0],
+        [0.0, 0.0, 0.0, 0.0, RAD_TO_DEG],
+    ]
+)
+F16_D: NDArray[np.float64] = np.zeros((2, 2))
+
+# Table 2.1.2, aileron row.
+AILERON_LIMIT_DEG = 21.5
+AILERON_RATE_LIMIT_DEG_S = 80.0
+AILERON_TIME_CONSTANT_S = 0.0495
+
+for _arr in (F16_A, F16_B, F16_C, F16_D):
+    _arr.setflags(write=False)
+
+
+def thesis_roll_tf() -> ct.TransferFunction:
+    """The thesis's roll loop G(s) (eq. 4.3.9, Appendix A).
+
+    Returns
+    -------
+    control.TransferFunction
+        Aileron [deg] -> roll angle [deg]; two right-half-plane zeros (2.0846, 0.2497).
+    """
+    return ct.tf(list(THESIS_ROLL_NUM), list(THESIS_ROLL_DEN))
+
+
+def f16_lateral_ss() -> ct.StateSpace:
+    """The F-16 lateral-directional state space of eq. 2.3.1-2.3.4.
+
+    Returns
+    -------
+    control.StateSpace
+        Inputs aileron, rudder [deg]; outputs p, r [deg/s]; states beta, phi, psi [rad],
+        p, r [rad/s].
+    """
+    return ct.ss(
+        F16_A,
+        F16_B,
+        F16_C,
+        F16_D,
+        inputs=list(F16_INPUTS),
+        outputs=["p", "r"],
+        states=list(F16_STATES),
+    )
+
+
+def _without_psi(c: NDArray[np.float64], b: NDArray[np.float64]) -> ct.StateSpace:
+    # psi feeds no other state (its column of A is zero) and is not observed, so it is an
+    # unobservable integrator: deleting it is the exact form of "the psi pole at 0 cancels",
+    # with no numerical pole-zero cancellation.
+    keep = [0, 1, 3, 4]
+    return ct.ss(F16_A[np.ix_(keep, keep)], b[keep, :], c[:, keep], np.zeros((c.shape[0], b.shape[1])))
+
+
+def _siso_tf(sys: ct.StateSpace) -> ct.TransferFunction:
+    g = ct.ss2tf(sys)
+    return ct.tf(trim(g.num[0][0]), trim(g.den[0][0]))
+
+
+def f16_lateral_tfs() -> dict[str, ct.TransferFunction]:
+    """The four transfer functions of eq. 2.3.5-2.3.8, computed from the state space.
+
+    Returns
+    -------
+    dict of str to control.TransferFunction
+        Keys ``"p/aileron"``, ``"r/aileron"``, ``"p/rudder"``, ``"r/rudder"``:
+        rate [deg/s] per surface [deg], with the psi pole at 0 removed.
+    """
+    out: dict[str, ct.TransferFunction] = {}
+    for i, y in enumerate(("p", "r")):
+        for j, u in enumerate(F16_INPUTS):
+            out[f"{y}/{u}"] = _siso_tf(_without_psi(F16_C[[i], :], F16_B[:, [j]]))
+    return out
+
+
+def f16_roll_tf() -> ct.TransferFunction:
+    """Roll angle per aileron of the F-16 lateral model.
+
+    Returns
+    -------
+    control.TransferFunction
+        Aileron [deg] -> roll angle [deg] (``RAD_TO_DEG * phi[rad] / delta_a[deg]``);
+        minimum phase, DC gain about -39.8 (negative: positive aileron rolls left).
+    """
+    c_phi = np.zeros((1, 5))
+    c_phi[0, 1] = RAD_TO_DEG
+    return _siso_tf(_without_psi(c_phi, F16_B[:, [0]]))
+
+
+def roll_tf(model: str | Model) -> ct.TransferFunction:
+    """The roll transfer function a controller is designed on.
+
+    Parameters
+    ----------
+    model : str or Model
+        ``"thesis-roll"`` or ``"f16-lateral"``.
+
+    Returns
+    -------
+    control.TransferFunction
+        Aileron [deg] -> roll angle [deg], the same ratio in [rad/rad].
+
+    Raises
+    ------
+    ValueError
+        For an unknown model name (the message lists the known ones).
+    """
+    try:
+        m = Model(model)
+    except ValueError:
+        known = ", ".join(x.value for x in Model)
+        raise ValueError(f"unknown model {model!r}; known: {known}") from None
+    if m is Model.THESIS_ROLL:
+        return thesis_roll_tf()
+    return f16_roll_tf()
+
+
+def aileron_actuator_tf() -> ct.TransferFunction:
+    """Linear part of the aileron actuator (Table 2.1.2): ``1 / (0.0495 s + 1)``.
+
+    The +-21.5 deg limit and 80 deg/s rate limit are nonlinear; see the module constants.
+    """
+    return ct.tf([1.0], [AILERON_TIME_CONSTANT_S, 1.0])
+
+
+def noise_tf() -> ct.TransferFunction:
+    """The disturbance of section 4.6, ``N(s) = 0.5 / (s + 4)``, added to the loop output."""
+    return ct.tf([0.5], [1.0, 4.0])
+
