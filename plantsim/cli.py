@@ -6,7 +6,7 @@ import argparse
 import math
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from plantsim.dynamics import SimulationConfig
 from plantsim.link import DEFAULT_CONNECT
@@ -35,12 +35,13 @@ clocks:
              simulated time. After 0.5 s of wall-clock silence the latest ATTITUDE is sent again,
              unchanged. HEARTBEAT stays on the wall clock; override timeout on simulated time.
 
-exit status: 0 on --max-time, SIGINT or SIGTERM; 2 for bad options (bad connection string,
-port in use); a one-line summary goes to stderr at exit.
+exit status: 0 on --max-time, SIGINT or SIGTERM; 1 when a tcp: peer closes the connection;
+2 for bad options (bad connection string, port in use). A one-line summary goes to stderr at
+exit (steps, simulated and wall time, frames in/out, rejected input, overrides, resends).
 """
 
 
-def _positive_float(option: str):  # noqa: ANN202
+def _positive_float(option: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -53,7 +54,7 @@ def _positive_float(option: str):  # noqa: ANN202
     return parse
 
 
-def _nonnegative_float(option: str):  # noqa: ANN202
+def _nonnegative_float(option: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -89,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_CONNECT,
         metavar="CONN",
         help="pymavlink connection string: udpout:HOST:PORT (send to a GCS/companion listening "
-        "there), udpin:HOST:PORT (listen; replies go to whoever sent last), tcp:HOST:PORT, "
+        "there), udpin:HOST:PORT (listen; replies go to every peer that has sent to it), tcp:HOST:PORT, "
         "tcpin:HOST:PORT, or a serial device[,BAUD] (default: %(default)s)",
     )
     p.add_argument(
@@ -201,7 +202,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for s, h in previous.items():
             signal.signal(s, h)
     say(summary.line())
-    return 0
+    return 1 if summary.reason == "peer closed" else 0
 
 
 if __name__ == "__main__":

@@ -148,18 +148,22 @@ class _StepData:
         G[n:, :] = np.diag(1.0 - decay)
         self._f = F
         self._g = G
-        self._powers: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = [(F, G)]  # k = 1
+        # k = 1; each entry is H_k = [F^k | sum_{i<k} F^i G], applied to [z; c] in one product
+        self._powers: list[NDArray[np.float64]] = [np.hstack((F, G))]
 
-    def jump(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(F^k, sum_{i<k} F^i G)``: ``k`` linear internal steps at once."""
+    def jump(self, k: int) -> NDArray[np.float64]:
+        """``H_k = [F^k | sum_{i<k} F^i G]``: ``k`` linear internal steps at once, ``z' = H_k [z; c]``."""
         if k > _MAX_CACHED_STEPS:
-            Fk, Gk = self.jump(_MAX_CACHED_STEPS)
-            Fr, Gr = self.jump(k - _MAX_CACHED_STEPS)
-            return Fr @ Fk, Fr @ Gk + Gr
+            a = self.jump(_MAX_CACHED_STEPS)
+            b = self.jump(k - _MAX_CACHED_STEPS)
+            nz = a.shape[0]
+            fb, gb = b[:, :nz], b[:, nz:]
+            return np.hstack((fb @ a[:, :nz], fb @ a[:, nz:] + gb))
         p = self._powers
+        nz = self._f.shape[0]
         while len(p) < k:
-            Fk, Gk = p[-1]
-            p.append((self._f @ Fk, self._f @ Gk + self._g))
+            h = p[-1]
+            p.append(np.hstack((self._f @ h[:, :nz], self._f @ h[:, nz:] + self._g)))
         return p[k - 1]
 
 
@@ -200,7 +204,8 @@ class Simulation:
         self._step_cache: dict[float, _StepData] = {}
         self._rng_noise: np.random.Generator | None = None
         self._rng_dist: np.random.Generator | None = None
-        self._z = np.zeros(n + 2)
+        self._w = np.zeros(n + 4)  # state x, surfaces, then the held commands
+        self._att = np.hstack((self._att_x, self._att_u))
         self._t = 0.0
         self._d_deg = 0.0
         self.internal_steps = 0
@@ -215,12 +220,12 @@ class Simulation:
     @property
     def state(self) -> NDArray[np.float64]:
         """A copy of the model state ``x`` (thesis units, see :class:`~plantsim.models.LtiModel`)."""
-        return self._z[: self._n].copy()
+        return self._w[: self._n].copy()
 
     @property
     def surfaces_rad(self) -> tuple[float, float]:
         """Actual (aileron, rudder) deflections [rad]."""
-        return float(self._z[self._n]), float(self._z[self._n + 1])
+        return float(self._w[self._n]), float(self._w[self._n + 1])
 
     # -- Gymnasium-style API ---------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> Observation:
@@ -234,7 +239,7 @@ class Simulation:
             noise_ss, dist_ss = ss.spawn(2)
             self._rng_noise = np.random.default_rng(noise_ss)
             self._rng_dist = np.random.default_rng(dist_ss)
-        self._z[:] = 0.0
+        self._w[:] = 0.0
         self._t = 0.0
         self._d_deg = 0.0
         self.internal_steps = 0
@@ -269,28 +274,28 @@ class Simulation:
         spec_a, spec_r = self.specs
         ca = spec_a.clip(aileron_cmd_rad)
         cr = spec_r.clip(rudder_cmd_rad)
-        c = np.array((ca, cr))
         lag_a, lag_r = data.lags
-        z = self._z
+        w = self._w  # [x; delta_a; delta_r; c_a; c_r]
         n = self._n
+        w[n + 2] = ca
+        w[n + 3] = cr
         remaining = n_steps
         while remaining:
-            da = float(z[n])
-            dr = float(z[n + 1])
+            da = float(w[n])
+            dr = float(w[n + 1])
             if (
                 abs((da - ca) * (1.0 - lag_a.decay)) <= lag_a.max_step_rad
                 and abs((dr - cr) * (1.0 - lag_r.decay)) <= lag_r.max_step_rad
             ):
-                Fk, Gk = data.jump(remaining)
-                z = Fk @ z + Gk @ c
+                w[: n + 2] = data.jump(remaining) @ w
                 remaining = 0
             else:
                 da_end, da_mean = actuator_step(lag_a, da, ca)
                 dr_end, dr_mean = actuator_step(lag_r, dr, cr)
-                x = data.ad @ z[:n] + data.bd @ np.array((da_mean, dr_mean))
-                z = np.concatenate((x, (da_end, dr_end)))
+                w[:n] = data.ad @ w[:n] + data.bd @ np.array((da_mean, dr_mean))
+                w[n] = da_end
+                w[n + 1] = dr_end
                 remaining -= 1
-        self._z = z
         self.internal_steps += n_steps
         self._t += dt_s
         if self.config.disturbance:
@@ -313,9 +318,8 @@ class Simulation:
 
     def _observe(self) -> Observation:
         n = self._n
-        x = self._z[:n]
-        surf = self._z[n:]
-        roll, rollspeed, yaw, yawspeed = (self._att_x @ x + self._att_u @ surf).tolist()
+        roll, rollspeed, yaw, yawspeed = (self._att @ self._w[: n + 2]).tolist()
+        aileron, rudder = self._w[n : n + 2].tolist()
         d_rad = rad_from_deg(self._d_deg)
         roll_true = roll + d_rad
         noise = 0.0
@@ -329,8 +333,8 @@ class Simulation:
             rollspeed_rad_s=rollspeed,
             yaw_rad=yaw,
             yawspeed_rad_s=yawspeed,
-            aileron_rad=float(surf[0]),
-            rudder_rad=float(surf[1]),
+            aileron_rad=aileron,
+            rudder_rad=rudder,
             disturbance_rad=d_rad,
         )
 

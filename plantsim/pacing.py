@@ -6,10 +6,11 @@ reads the clock, owns the link and calls them.
 :class:`LockstepPacer` (DESIGN.md section 7): the plant sends ATTITUDE for t = 0 at start, and the
 first RC_CHANNELS_OVERRIDE it accepts after sending an ATTITUDE advances the simulation by exactly one
 period, after which it sends what fell due in simulated time and the ATTITUDE of the new state
-(time_boot_ms advanced by the period). The pacer is stop-and-wait: the ATTITUDE goes out as soon as
-the step is taken, so "later overrides before the next ATTITUDE" reduce to overrides handled in the
-same call before the step. If no step happens for ``resend_after_s`` of wall time, the latest
-ATTITUDE is sent again, unchanged, and does not allow a second step; a lost datagram either way never
+(time_boot_ms advanced by the period). The pacer is stop-and-wait: the new ATTITUDE goes out after
+the batch of frames that contained the stepping override, so later overrides in that batch (those
+that arrived before the next ATTITUDE) only update the command for the next step. If no step happens
+for ``resend_after_s`` of wall time, the latest ATTITUDE is sent again, unchanged; a resend does not
+grant another step (at most one step per distinct ATTITUDE), and a lost datagram either way never
 stalls the pair. Disabling ATTITUDE (interval -1) stops the stepping until it is enabled again.
 
 :class:`RealtimePacer`: simulated time follows the wall clock from :meth:`RealtimePacer.start`, on the

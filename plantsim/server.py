@@ -4,7 +4,8 @@
 chosen clock, and loops: wait for input or the pacer's next deadline, hand frames and the time to the
 pacer, send what it returns. In realtime the wait sleeps until ``spin_s`` before a deadline and then
 polls the link without sleeping, because this kind of VM wakes sleepers 0.05-3 ms late (DESIGN.md
-section 8); lockstep never spins, it only waits for input.
+section 8); in lockstep it polls for ``lockstep_poll_s`` after each send (the answer is usually that
+quick), then blocks until input or the next wall-clock deadline.
 """
 
 from __future__ import annotations
@@ -56,6 +57,10 @@ class ServerConfig:
         Lockstep: resend the latest ATTITUDE after this much wall-clock silence [s].
     spin_s
         Realtime: busy-wait this long [s] before each deadline instead of sleeping.
+    lockstep_poll_s
+        Lockstep: after sending, poll the link without sleeping for this long [s] before
+        blocking, since the peer's answer usually comes sooner than a sleeping wake-up
+        (measured: about 100 instead of 70 simulated s per wall s at 50 Hz).
     """
 
     connect: str = DEFAULT_CONNECT
@@ -66,6 +71,7 @@ class ServerConfig:
     max_time_s: float | None = None
     resend_after_s: float = DEFAULT_RESEND_AFTER_S
     spin_s: float = 0.001
+    lockstep_poll_s: float = 0.0005
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clock", ClockKind(self.clock))
@@ -79,6 +85,10 @@ class ServerConfig:
             raise ConfigError("--seed", f"must be in [0, 2**63), got {self.seed}")
         if not (math.isfinite(self.spin_s) and 0.0 <= self.spin_s <= 0.01):
             raise ConfigError("spin_s", f"must be in [0, 0.01] s, got {self.spin_s}")
+        if not (math.isfinite(self.lockstep_poll_s) and 0.0 <= self.lockstep_poll_s <= 0.01):
+            raise ConfigError(
+                "lockstep_poll_s", f"must be in [0, 0.01] s, got {self.lockstep_poll_s}"
+            )
         parse_connect(self.connect)
 
     @property
@@ -183,6 +193,8 @@ def run(
         if on_ready is not None:
             on_ready(describe(config))
         reason = "stopped"
+        busy_s = config.lockstep_poll_s if lockstep else 0.0
+        busy_until = wall0 + busy_s
         while True:
             if pacer.finished:
                 reason = "max-time"
@@ -195,12 +207,16 @@ def run(
             now = clock()
             deadline = pacer.next_deadline()
             wait = _MAX_WAIT_S if deadline is None else min(_MAX_WAIT_S, deadline - now)
-            readable = link.wait(wait - spin if wait > spin else 0.0)
+            if now < busy_until:
+                readable = link.wait(0.0)  # lockstep: the answer usually comes within microseconds
+            else:
+                readable = link.wait(wait - spin if wait > spin else 0.0)
             now = clock()
             if readable:
                 frames = link.read()
                 if frames:
                     link.send(pacer.on_frames(frames, now))
+                    busy_until = now + busy_s
                     continue
             if deadline is not None and now >= deadline:
                 link.send(pacer.poll(now))

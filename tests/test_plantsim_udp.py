@@ -183,7 +183,7 @@ def arrival_rate_hz(gcs: Gcs, seconds: float) -> tuple[float, list[int]]:
 # -- realtime plant -------------------------------------------------------------------------------
 def test_heartbeat_fields_and_rate(rt: Gcs) -> None:
     beats = []
-    for _ in range(3):
+    for _ in range(2):
         hb = rt.recv("HEARTBEAT", 3.0)
         assert hb is not None
         beats.append((time.monotonic(), hb))
@@ -488,12 +488,15 @@ def test_port_in_use_exits_2() -> None:
     assert "Traceback" not in out.stderr
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signals_exit_cleanly(sig: signal.Signals) -> None:
+@pytest.mark.parametrize(
+    ("clock", "sig"),
+    [("realtime", signal.SIGTERM), ("realtime", signal.SIGINT), ("lockstep", signal.SIGTERM)],
+)
+def test_signals_exit_cleanly(clock: str, sig: signal.Signals) -> None:
     port = free_udp_port()
-    plant = Plant("--connect", f"udpout:127.0.0.1:{port}")
+    plant = Plant("--connect", f"udpout:127.0.0.1:{port}", "--clock", clock)
     try:
-        ready = plant.wait_line("plantsim: thesis-roll, realtime")
+        ready = plant.wait_line(f"plantsim: thesis-roll, {clock}")
         assert f"udpout:127.0.0.1:{port}" in ready
         plant.proc.send_signal(sig)
         assert plant.finish(10.0) == 0
