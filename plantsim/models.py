@@ -199,7 +199,9 @@ def _f16_lateral() -> LtiModel:
         attitude_u=_readonly(np.zeros((4, 2))),
         roll_output=1,
         roll_output_deg_per_unit=_DEG,
-        # positive aileron rolls this airframe left (DC gain of phi/aileron is -39.8 deg/deg)
+        # positive aileron rolls this airframe left (DC gain of phi/aileron is -39.8 deg/deg), so
+        # the gains are negative; chosen on the continuous loop with the Table 2.1.2 lag: 2 %
+        # settling in 7.4 s, 0.2 % overshoot (tests fly it through the plant's FBWA mode)
         roll_loop=RollLoopGains(kp=-0.2, ki=-0.005, kd=-0.2),
     )
 
