@@ -23,6 +23,17 @@ from .models import (
     roll_tf,
     thesis_roll_tf,
 )
+from .pi import (
+    F16_PI,
+    THESIS_PI,
+    TUNING_RULE,
+    PIGains,
+    PITuning,
+    pi_gains,
+    pi_tf,
+    plant_sign,
+    tune_pi,
+)
 
 __all__ = [
     "Margins", "has_rhp_zeros", "is_stable", "loop_margins", "step_metrics",
@@ -30,4 +41,6 @@ __all__ = [
     "F16_A", "F16_B", "F16_C", "F16_D", "F16_INPUTS", "F16_STATES", "RAD_TO_DEG",
     "THESIS_ROLL_DEN", "THESIS_ROLL_NUM", "Model", "aileron_actuator_tf", "f16_lateral_ss",
     "f16_lateral_tfs", "f16_roll_tf", "noise_tf", "roll_tf", "thesis_roll_tf",
+    "F16_PI", "THESIS_PI", "TUNING_RULE", "PIGains", "PITuning", "pi_gains", "pi_tf",
+    "plant_sign", "tune_pi",
 ]
