@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from plantsim.actuator import AILERON
@@ -640,3 +641,72 @@ def test_realtime_pacer_applies_overrides_at_the_current_time() -> None:
     assert servo1(ap) == 1900
     pacer.poll(5.0)
     assert pacer.finished and ap.time_us == 2_000_000
+
+
+# -- hostile values ---------------------------------------------------------------------------------
+_INT_RANGES = {
+    "uint8_t": (0, 255),
+    "int8_t": (-128, 127),
+    "uint16_t": (0, 65535),
+    "int16_t": (-32768, 32767),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "uint8_t_mavlink_version": (0, 255),
+}
+_FLOATS = [math.nan, math.inf, -math.inf, 0.0, -1.0, 1e30, -1e-30, 3.0, 511.0, 176.0, 20_000.0]
+
+
+def _random_message(name: str, rng: np.random.Generator) -> MAVLinkMessage:
+    cls = dialect.mavlink_map[getattr(dialect, f"MAVLINK_MSG_ID_{name}")]
+    alens = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    args = []
+    for fname, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        if ftype == "char":
+            args.append(bytes(rng.integers(0, 256, size=alens[fname], dtype=np.uint8)))
+        elif ftype in ("float", "double"):
+            args.append(
+                _FLOATS[int(rng.integers(len(_FLOATS)))]
+                if rng.random() < 0.7
+                else float(rng.normal() * 1e4)
+            )
+        else:
+            lo, hi = _INT_RANGES[ftype]
+            special = [lo, hi, 0, 1, 65534, 65535, 511, 176, 30, 1500]
+            v = (
+                special[int(rng.integers(len(special)))]
+                if rng.random() < 0.5
+                else int(rng.integers(lo, hi, endpoint=True))
+            )
+            args.append(min(hi, max(lo, v)))
+    return cls(*args)
+
+
+def test_fuzzed_messages_never_raise() -> None:
+    rng = np.random.default_rng(11)
+    ap = Autopilot(AutopilotConfig(seed=0, sim=SimulationConfig(model="f16-lateral")))
+    pacer = LockstepPacer(ap, 20_000)
+    pacer.start(0.0)
+    names = [
+        "RC_CHANNELS_OVERRIDE", "COMMAND_LONG", "COMMAND_INT", "SET_MODE", "PARAM_REQUEST_READ",
+        "PARAM_REQUEST_LIST", "PARAM_SET", "HEARTBEAT",
+    ]  # fmt: skip
+    for k in range(3000):
+        msg = _random_message(names[k % len(names)], rng)
+        if hasattr(msg, "target_system") and rng.random() < 0.8:
+            msg.target_system = 1
+        if hasattr(msg, "param_id") and rng.random() < 0.5:
+            msg.param_id = PARAMS[int(rng.integers(len(PARAMS)))].name.encode()
+        frame = wire(msg, src=GCS if rng.random() < 0.8 else int(rng.integers(1, 255)))
+        pacer.on_frames([frame], 0.001 * k)
+        pacer.poll(0.001 * k)
+    for m in ap.advance_to(ap.time_us + 1_000_000, 10.0) + [
+        ap.sys_status(),
+        ap.heartbeat(),
+        ap.attitude(),
+    ]:
+        m.pack(dialect.MAVLink(None, 1, 1))  # everything we built is still sendable
+    obs = ap.observation
+    assert all(math.isfinite(v) for v in (obs.roll_rad, obs.rollspeed_rad_s, obs.yaw_rad))
+    assert ap.counters.messages == 3000
+    assert ap.counters.values_rejected > 0 and pacer.steps > 0  # the fuzz reached the handlers
