@@ -1,6 +1,22 @@
 """Control design math for the roll loop: models, PI, FFC, compensators, realisation (no I/O)."""
 
 from .analysis import Margins, has_rhp_zeros, is_stable, loop_margins, step_metrics
+from .compensators import (
+    PI_FFC_F16,
+    PI_FFC_RULE,
+    PI_FFC_THESIS_ROLL,
+    PIFFCDesign,
+    PIFFCParams,
+    evaluate_pi_ffc,
+    parallel_compensator,
+    pi_ffc_closed_form,
+    pi_ffc_controller_tfs,
+    pi_ffc_params,
+    pi_ffc_true_roll,
+    reflect_rhp_zeros,
+    slowest_real_pole,
+    tune_pi_ffc,
+)
 from .ffc import (
     THESIS_FFC,
     FFCSplit,
@@ -56,4 +72,7 @@ __all__ = [
     "plant_sign", "tune_pi",
     "THESIS_FFC", "FFCSplit", "augmentation_tf", "ffc_closed_form", "ffc_controller_tfs",
     "ffc_loop", "ffc_split", "ffc_true_roll_dc", "thesis_printed_split",
+    "PI_FFC_F16", "PI_FFC_RULE", "PI_FFC_THESIS_ROLL", "PIFFCDesign", "PIFFCParams",
+    "evaluate_pi_ffc", "parallel_compensator", "pi_ffc_closed_form", "pi_ffc_controller_tfs",
+    "pi_ffc_params", "pi_ffc_true_roll", "reflect_rhp_zeros", "slowest_real_pole", "tune_pi_ffc",
 ]
