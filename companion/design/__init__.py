@@ -61,18 +61,30 @@ from .pi import (
     plant_sign,
     tune_pi,
 )
+from .realise import (
+    DiscretisationMethod,
+    Realisation,
+    antiwindup_gain,
+    bumpless_direction,
+    continuous_ss,
+    properise,
+    realise,
+    zoh_plant,
+)
 
 __all__ = [
     "Margins", "has_rhp_zeros", "is_stable", "loop_margins", "step_metrics",
+    "PI_FFC_F16", "PI_FFC_RULE", "PI_FFC_THESIS_ROLL", "PIFFCDesign", "PIFFCParams",
+    "evaluate_pi_ffc", "parallel_compensator", "pi_ffc_closed_form", "pi_ffc_controller_tfs",
+    "pi_ffc_params", "pi_ffc_true_roll", "reflect_rhp_zeros", "slowest_real_pole", "tune_pi_ffc",
+    "THESIS_FFC", "FFCSplit", "augmentation_tf", "ffc_closed_form", "ffc_controller_tfs",
+    "ffc_loop", "ffc_split", "ffc_true_roll_dc", "thesis_printed_split",
     "AILERON_LIMIT_DEG", "AILERON_RATE_LIMIT_DEG_S", "AILERON_TIME_CONSTANT_S",
     "F16_A", "F16_B", "F16_C", "F16_D", "F16_INPUTS", "F16_STATES", "RAD_TO_DEG",
     "THESIS_ROLL_DEN", "THESIS_ROLL_NUM", "Model", "aileron_actuator_tf", "f16_lateral_ss",
     "f16_lateral_tfs", "f16_roll_tf", "noise_tf", "roll_tf", "thesis_roll_tf",
     "F16_PI", "THESIS_PI", "TUNING_RULE", "PIGains", "PITuning", "pi_gains", "pi_tf",
     "plant_sign", "tune_pi",
-    "THESIS_FFC", "FFCSplit", "augmentation_tf", "ffc_closed_form", "ffc_controller_tfs",
-    "ffc_loop", "ffc_split", "ffc_true_roll_dc", "thesis_printed_split",
-    "PI_FFC_F16", "PI_FFC_RULE", "PI_FFC_THESIS_ROLL", "PIFFCDesign", "PIFFCParams",
-    "evaluate_pi_ffc", "parallel_compensator", "pi_ffc_closed_form", "pi_ffc_controller_tfs",
-    "pi_ffc_params", "pi_ffc_true_roll", "reflect_rhp_zeros", "slowest_real_pole", "tune_pi_ffc",
+    "DiscretisationMethod", "Realisation", "antiwindup_gain", "bumpless_direction",
+    "continuous_ss", "properise", "realise", "zoh_plant",
 ]
