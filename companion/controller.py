@@ -1,0 +1,431 @@
+"""Run-time roll controllers: spec, build once at the loop period, step at run time.
+
+Every controller is one continuous SIMO state space on the TRUE error ``e = r - y``
+[rad] with outputs the aileron ``u`` [rad] and the augmentation ``w`` [rad] (0 for
+``pi``), built in closed form from the design math in :mod:`companion.design`,
+discretised once (Tustin) and stepped as ``x+ = M [x; e; sat(u)]`` into preallocated
+buffers. No I/O, no clock: the caller supplies ``r`` and ``y`` once per period.
+
+Non-finite input: the caller treats NaN as a missing sample, but ``step`` guards anyway.
+If ``r`` or ``y`` is not finite, or the update would make the state non-finite, the state
+is left unchanged and the previous aileron command is returned (``terms["held"] = 1``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import platform
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import control as ct
+import numpy as np
+import scipy
+from numpy.typing import NDArray
+
+from protocol.errors import ConfigError
+
+from .design.compensators import pi_ffc_closed_form, pi_ffc_params
+from .design.ffc import THESIS_FFC, ffc_closed_form, ffc_split
+from .design.models import AILERON_LIMIT_DEG, Model, roll_tf
+from .design.pi import pi_gains
+from .design.realise import DiscretisationMethod, Realisation, realise, zoh_plant
+
+__all__ = [
+    "ControllerKind",
+    "ControllerSpec",
+    "ControlStep",
+    "DiscreteController",
+    "default_params",
+    "build_controller",
+    "simulate_discrete_loop",
+    "zoh_plant",
+]
+
+
+class ControllerKind(str, enum.Enum):
+    """The controllers the companion can fly."""
+
+    PI = "pi"
+    """PI on the true error (thesis section 3.2)."""
+    PI_FFC_THESIS = "pi-ffc-thesis"
+    """The thesis's FFC exactly (section 4.4): tracks its own augmented output, not the roll."""
+    PI_FFC = "pi-ffc"
+    """PI plus a zero-DC-gain parallel compensator: the true roll keeps integral action."""
+
+
+_PARAM_KEYS: dict[ControllerKind, tuple[str, ...]] = {
+    ControllerKind.PI: ("kp", "ki"),
+    ControllerKind.PI_FFC_THESIS: ("kp", "ki", "a1", "a2", "b1", "b2", "L"),
+    ControllerKind.PI_FFC: ("kp", "ki", "beta"),
+}
+_POSITIVE = ("a1", "a2", "b1", "b2", "L")
+
+
+def _kind(kind: ControllerKind | str) -> ControllerKind:
+    try:
+        return ControllerKind(kind)
+    except ValueError:
+        known = ", ".join(k.value for k in ControllerKind)
+        raise ConfigError("controller", f"unknown controller {kind!r}; known: {known}") from None
+
+
+def _model(model: str) -> Model:
+    try:
+        return Model(model)
+    except ValueError:
+        known = ", ".join(m.value for m in Model)
+        raise ConfigError("model", f"unknown model {model!r}; known: {known}") from None
+
+
+def default_params(kind: ControllerKind | str, model: str = "thesis-roll") -> dict[str, float]:
+    """Default parameters of a controller designed for a model.
+
+    Parameters
+    ----------
+    kind : ControllerKind or str
+    model : str
+        ``"thesis-roll"`` or ``"f16-lateral"``.
+
+    Returns
+    -------
+    dict of str to float
+        ``pi``: kp [rad/rad], ki [1/s] (thesis-roll: 0.223, 0.0143; f16-lateral: tuned from
+        that model, negative like its roll gain). ``pi-ffc-thesis``: kp, ki, a1, a2, b1, b2
+        [rad/s], L [-] (0.223 0.0143 5 1 6 10 100 on thesis-roll). ``pi-ffc``: kp, ki,
+        beta [-] (see ``companion.design.compensators``).
+    """
+    k = _kind(kind)
+    m = _model(model)
+    g = pi_gains(m)
+    if k is ControllerKind.PI:
+        return {"kp": g.kp, "ki": g.ki}
+    if k is ControllerKind.PI_FFC_THESIS:
+        return {"kp": g.kp, "ki": g.ki, **THESIS_FFC}
+    p = pi_ffc_params(m)
+    return {"kp": p.kp, "ki": p.ki, "beta": p.beta}
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """What to build: a controller kind, the model it is designed on, parameter overrides.
+
+    Attributes
+    ----------
+    kind : ControllerKind
+    model : str
+        ``"thesis-roll"`` (default) or ``"f16-lateral"``.
+    params : mapping of str to float
+        Overrides of :func:`default_params`; an unknown key, a non-finite value, or a
+        non-positive a1, a2, b1, b2, L raises ``ConfigError`` naming the key.
+    """
+
+    kind: ControllerKind
+    model: str = "thesis-roll"
+    params: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        kind = _kind(self.kind)
+        model = _model(self.model)
+        allowed = _PARAM_KEYS[kind]
+        clean: dict[str, float] = {}
+        for key, value in dict(self.params).items():
+            if key not in allowed:
+                raise ConfigError(key, f"unknown parameter for {kind.value}; allowed: {', '.join(allowed)}")
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                raise ConfigError(key, f"must be a number, got {value!r}") from None
+            if not math.isfinite(v):
+                raise ConfigError(key, f"must be finite, got {v}")
+            if key in _POSITIVE and not v > 0.0:
+                raise ConfigError(key, f"must be > 0, got {v}")
+            if key == "beta" and not 0.0 <= v <= 1.0:
+                raise ConfigError(key, f"must be in [0, 1], got {v}")
+            clean[key] = v
+        object.__setattr__(self, "kind", kind)
+        object.__setattr__(self, "model", model.value)
+        object.__setattr__(self, "params", MappingProxyType(clean))
+
+    def effective_params(self) -> dict[str, float]:
+        """Defaults for (kind, model) updated with the overrides."""
+        out = default_params(self.kind, self.model)
+        out.update(self.params)
+        return out
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """One controller step.
+
+    Attributes
+    ----------
+    u_rad : float
+        Aileron command, saturated to +-u_limit_rad, always finite [rad].
+    u_unsat_rad : float
+        The linear controller's output before the limit [rad].
+    error_rad : float
+        True error ``r - y`` [rad] (NaN when the input was not finite).
+    augmented_rad : float
+        ``y + w`` for the FFC kinds [rad]; NaN for ``pi`` or a non-finite input.
+    terms : dict of str to float
+        What the controller did: ``pi``: p, i; ``pi-ffc-thesis``: v (the PI's output),
+        w; ``pi-ffc``: e_aug (the PI's input, e - w), p, i, w; always ``saturated`` and
+        ``held`` (0 or 1).
+    """
+
+    u_rad: float
+    u_unsat_rad: float
+    error_rad: float
+    augmented_rad: float
+    terms: dict[str, float]
+
+
+def _closed_form(kind: ControllerKind, model: str, p: Mapping[str, float]) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
+    if kind is ControllerKind.PI:
+        nc = np.array([p["kp"], p["ki"]])
+        den = np.array([1.0, 0.0])
+        return {"u": nc, "w": np.zeros(1), "p": p["kp"] * den}, den
+    plant = roll_tf(model)
+    if kind is ControllerKind.PI_FFC_THESIS:
+        split = ffc_split(plant, (p["a1"], p["a2"]), (p["b1"], p["b2"]))
+        cf = ffc_closed_form([p["kp"], p["ki"]], [1.0, 0.0], split, p["L"])
+        return {"u": cf["u"], "w": cf["w"], "v": cf["v"]}, cf["den"]
+    cf = pi_ffc_closed_form(p["kp"], p["ki"], plant, p["beta"])
+    return {"u": cf["u"], "w": cf["w"], "e_aug": cf["e_aug"]}, cf["den"]
+
+
+class DiscreteController:
+    """A controller realised at a fixed period; build it with :func:`build_controller`.
+
+    Attributes
+    ----------
+    spec : ControllerSpec
+    dt_s : float
+        Loop period [s].
+    u_limit_rad : float
+        Aileron limit [rad]; the output is clipped to +-u_limit_rad and the state follows
+        the clipped value (observer-form anti-windup, see
+        ``companion.design.realise.antiwindup_gain``).
+    params : dict of str to float
+        The parameters actually used (defaults plus overrides).
+    realisation : Realisation
+    """
+
+    def __init__(self, spec: ControllerSpec, realisation: Realisation, u_limit_rad: float,
+                 params: Mapping[str, float]) -> None:
+        self.spec = spec
+        self.dt_s = realisation.dt_s
+        self.u_limit_rad = float(u_limit_rad)
+        self.params = dict(params)
+        self.realisation = realisation
+        r = realisation
+        n = r.a.shape[0]
+        self._n = n
+        c_u = r.c[[0], :]
+        d_u = r.d[[0], :]
+        # x+ = [A - H C_u, B - H D_u, H] [x; e; sat(u)], one product per step.
+        self._m = np.ascontiguousarray(np.hstack([r.a - r.h @ c_u, r.b - r.h @ d_u, r.h]))
+        self._cd = np.ascontiguousarray(np.hstack([r.c, r.d]))
+        self._z = np.zeros(n + 2)
+        self._xnew = np.zeros(n)
+        self._out = np.zeros(r.c.shape[0])
+        self._names = r.outputs
+        self._has_w = spec.kind is not ControllerKind.PI
+        self._kp = float(self.params["kp"])
+        self._last_u = 0.0
+        self.reset(0.0)
+
+    def reset(self, u0_rad: float = 0.0) -> None:
+        """Bumpless reset: set the state so that the output is ``u0_rad`` at zero error.
+
+        ``u0_rad`` (e.g. the surface position when the companion engages) is clipped to
+        the limits; a non-finite value counts as 0. For controllers with an integrator
+        (``pi``, ``pi-ffc``) this is a steady state that holds ``u0`` for ever; the
+        thesis's FFC has none, so its output starts at ``u0`` and relaxes.
+        """
+        u0 = float(u0_rad)
+        if not math.isfinite(u0):
+            u0 = 0.0
+        u0 = min(max(u0, -self.u_limit_rad), self.u_limit_rad)
+        n = self._n
+        self._z[:n] = self.realisation.x1 * u0
+        self._z[n:] = 0.0
+        self._last_u = u0
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """A copy of the controller state."""
+        return self._z[: self._n].copy()
+
+    def step(self, r_rad: float, y_rad: float) -> ControlStep:
+        """Advance one period.
+
+        Parameters
+        ----------
+        r_rad : float
+            Reference roll angle [rad].
+        y_rad : float
+            Measured (true) roll angle [rad].
+
+        Returns
+        -------
+        ControlStep
+            The aileron command to apply for this period and the controller's signals.
+        """
+        n = self._n
+        e = r_rad - y_rad
+        if not math.isfinite(e):
+            return self._held()
+        z = self._z
+        z[n] = e
+        np.dot(self._cd, z[: n + 1], out=self._out)
+        u_unsat = float(self._out[0])
+        if not math.isfinite(u_unsat):
+            return self._held()
+        lim = self.u_limit_rad
+        u = lim if u_unsat > lim else (-lim if u_unsat < -lim else u_unsat)
+        z[n + 1] = u
+        np.dot(self._m, z, out=self._xnew)
+        if not np.isfinite(self._xnew).all():
+            return self._held()
+        z[:n] = self._xnew
+        self._last_u = u
+        out = self._out
+        terms = {name: float(out[i]) for i, name in enumerate(self._names) if i > 0}
+        kind = self.spec.kind
+        if kind is ControllerKind.PI:
+            terms.pop("w")
+            terms["i"] = u_unsat - terms["p"]
+        elif kind is ControllerKind.PI_FFC:
+            terms["p"] = self._kp * terms["e_aug"]
+            terms["i"] = u_unsat - terms["p"]
+        terms["saturated"] = 1.0 if u != u_unsat else 0.0
+        terms["held"] = 0.0
+        aug = y_rad + float(out[1]) if self._has_w else math.nan
+        return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=e, augmented_rad=aug, terms=terms)
+
+    def _held(self) -> ControlStep:
+        terms = {name: math.nan for name in self._names[1:]}
+        if self.spec.kind is ControllerKind.PI:
+            terms.pop("w")
+            terms["i"] = math.nan
+        elif self.spec.kind is ControllerKind.PI_FFC:
+            terms["p"] = math.nan
+            terms["i"] = math.nan
+        terms["saturated"] = 0.0
+        terms["held"] = 1.0
+        return ControlStep(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
+                           augmented_rad=math.nan, terms=terms)
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able description: what was built, its discrete matrices, library versions."""
+        r = self.realisation
+        a_c, b_c, c_c, d_c = (np.asarray(m, dtype=float) for m in ct.ssdata(r.continuous))
+        return {
+            "kind": self.spec.kind.value,
+            "model": self.spec.model,
+            "params": dict(self.params),
+            "dt_s": self.dt_s,
+            "method": "tustin" if r.method is DiscretisationMethod.TUSTIN else "zoh",
+            "u_limit_rad": self.u_limit_rad,
+            "input": "e_rad = r_rad - y_rad (true error)",
+            "outputs": ["u_rad", "w_rad"],
+            "A": r.a.tolist(),
+            "B": r.b.tolist(),
+            "C": r.c[:2].tolist(),
+            "D": r.d[:2].tolist(),
+            "H_antiwindup": r.h.tolist(),
+            "x_reset_per_rad": r.x1.tolist(),
+            "terms": {name: {"C": r.c[i].tolist(), "D": r.d[i].tolist()}
+                      for i, name in enumerate(r.outputs) if i >= 2},
+            "continuous": {"A": a_c.tolist(), "B": b_c.tolist(), "C": c_c[:2].tolist(), "D": d_c[:2].tolist()},
+            "versions": {
+                "python": platform.python_version(),
+                "numpy": np.__version__,
+                "scipy": scipy.__version__,
+                "control": ct.__version__,
+            },
+        }
+
+
+def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> DiscreteController:
+    """Build a controller for a loop period.
+
+    Parameters
+    ----------
+    spec : ControllerSpec
+    dt_s : float
+        Loop period [s] (e.g. 0.02 at 50 Hz).
+    u_limit_rad : float
+        Aileron limit [rad] (Table 2.1.2: 21.5 deg).
+
+    Returns
+    -------
+    DiscreteController
+        Reset to zero output.
+
+    Raises
+    ------
+    ConfigError
+        For a non-positive or non-finite ``dt_s`` or ``u_limit_rad``.
+    """
+    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s > 0.0):
+        raise ConfigError("dt_s", f"must be a positive finite period, got {dt_s!r}")
+    if not (math.isfinite(u_limit_rad) and u_limit_rad > 0.0):
+        raise ConfigError("u_limit_rad", f"must be positive and finite, got {u_limit_rad!r}")
+    params = spec.effective_params()
+    outputs, den = _closed_form(spec.kind, spec.model, params)
+    real = realise(outputs, den, float(dt_s), DiscretisationMethod.TUSTIN)
+    return DiscreteController(spec, real, u_limit_rad, params)
+
+
+def simulate_discrete_loop(
+    controller: DiscreteController,
+    plant_d: tuple[NDArray[np.float64], ...],
+    r_rad: NDArray[np.float64],
+    *,
+    output_noise_rad: NDArray[np.float64] | None = None,
+) -> dict[str, NDArray[np.float64]]:
+    """Simulate the sampled loop: controller against a discrete (ZOH) plant.
+
+    At tick k the plant's output ``y_k`` is measured, the controller computes ``u_k``
+    and the plant holds it for one period. The controller is used as it is (reset it
+    first for a run from rest); the plant starts at rest.
+
+    Parameters
+    ----------
+    controller : DiscreteController
+    plant_d : tuple of ndarray
+        ``(A, B, C, D)`` of a strictly proper SISO plant at the controller's period
+        (see :func:`zoh_plant`), aileron [rad] -> roll [rad].
+    r_rad : ndarray
+        Reference per tick [rad].
+    output_noise_rad : ndarray, optional
+        Added to the measured roll per tick [rad].
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``y`` (true roll), ``u``, ``u_unsat``, ``e``, ``aug`` per tick [rad].
+    """
+    a, b, c, d = (np.asarray(m, dtype=float) for m in plant_d)
+    if np.any(d != 0.0):
+        raise ValueError("the plant must be strictly proper (no direct feed-through)")
+    r = np.asarray(r_rad, dtype=float)
+    noise = np.zeros_like(r) if output_noise_rad is None else np.asarray(output_noise_rad, dtype=float)
+    x = np.zeros(a.shape[0])
+    out = {k: np.empty(r.size) for k in ("y", "u", "u_unsat", "e", "aug")}
+    for k in range(r.size):
+        y = float(c[0] @ x)
+        s = controller.step(float(r[k]), y + float(noise[k]))
+        out["y"][k] = y
+        out["u"][k] = s.u_rad
+        out["u_unsat"][k] = s.u_unsat_rad
+        out["e"][k] = s.error_rad
+        out["aug"][k] = s.augmented_rad
+        x = a @ x + b[:, 0] * s.u_rad
+    return out

@@ -1,0 +1,239 @@
+"""Run-time controllers: API, discrete loop vs continuous loop, limits, anti-windup, bumpless, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import control as ct
+import numpy as np
+import pytest
+
+from companion.controller import (
+    ControllerKind,
+    ControllerSpec,
+    ControlStep,
+    DiscreteController,
+    _closed_form,
+    build_controller,
+    default_params,
+    simulate_discrete_loop,
+)
+from companion.design.analysis import step_metrics
+from companion.design.ffc import ffc_split, ffc_true_roll_dc
+from companion.design.models import roll_tf
+from companion.design.realise import zoh_plant
+from protocol.errors import ConfigError
+
+DT = 0.02  # 50 Hz
+STEP_TOL = 0.03
+LIMIT = math.radians(21.5)
+
+
+@pytest.fixture(scope="module")
+def plant_d() -> tuple[np.ndarray, ...]:
+    return zoh_plant(roll_tf("thesis-roll"), DT)
+
+
+def _run(kind: ControllerKind, amp_rad: float, t_end_s: float, plant_d: tuple[np.ndarray, ...],
+         model: str = "thesis-roll", **params: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    c = build_controller(ControllerSpec(kind, model, params), DT)
+    n = int(round(t_end_s / DT)) + 1
+    return np.arange(n) * DT, simulate_discrete_loop(c, plant_d, np.full(n, amp_rad))
+
+
+# --- API -------------------------------------------------------------------------------
+
+
+def test_kinds_and_defaults() -> None:
+    assert [k.value for k in ControllerKind] == ["pi", "pi-ffc-thesis", "pi-ffc"]
+    assert default_params("pi") == {"kp": 0.223, "ki": 0.0143}
+    assert default_params(ControllerKind.PI_FFC_THESIS) == {
+        "kp": 0.223, "ki": 0.0143, "a1": 5.0, "a2": 1.0, "b1": 6.0, "b2": 10.0, "L": 100.0}
+    assert set(default_params("pi-ffc")) == {"kp", "ki", "beta"}
+    f16 = default_params("pi", "f16-lateral")
+    assert f16["kp"] < 0 and f16["ki"] < 0
+
+
+def test_spec_rejects_unknown_and_bad_params() -> None:
+    with pytest.raises(ConfigError) as e:
+        ControllerSpec(ControllerKind.PI, params={"kd": 1.0})
+    assert e.value.option == "kd" and "kd" in str(e.value)
+    with pytest.raises(ConfigError, match="L"):
+        ControllerSpec(ControllerKind.PI_FFC_THESIS, params={"L": -1.0})
+    with pytest.raises(ConfigError, match="ki"):
+        ControllerSpec(ControllerKind.PI, params={"ki": float("nan")})
+    with pytest.raises(ConfigError, match="model"):
+        ControllerSpec(ControllerKind.PI, model="cessna")
+    with pytest.raises(ConfigError, match="controller"):
+        ControllerSpec("pid")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="dt_s"):
+        build_controller(ControllerSpec(ControllerKind.PI), 0.0)
+    s = ControllerSpec("pi-ffc", params={"beta": 1})  # type: ignore[arg-type]
+    assert s.kind is ControllerKind.PI_FFC and s.params == {"beta": 1.0}
+    with pytest.raises(TypeError):
+        s.params["beta"] = 0.5  # type: ignore[index]
+
+
+def test_describe_is_json_and_complete() -> None:
+    c = build_controller(ControllerSpec(ControllerKind.PI_FFC_THESIS), DT)
+    d = json.loads(json.dumps(c.describe()))
+    assert d["kind"] == "pi-ffc-thesis" and d["model"] == "thesis-roll" and d["method"] == "tustin"
+    assert d["dt_s"] == DT and d["u_limit_rad"] == pytest.approx(LIMIT)
+    assert d["params"]["L"] == 100.0
+    n = len(d["A"])
+    assert n == 6 and len(d["B"]) == n and len(d["C"]) == 2 and len(d["D"]) == 2
+    assert set(d["versions"]) >= {"numpy", "scipy", "control"}
+
+
+# --- the discrete loop against the continuous one ------------------------------------
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_discrete_loop_matches_continuous_at_50_hz(kind: ControllerKind, plant_d: tuple[np.ndarray, ...]) -> None:
+    # Tustin controller + ZOH plant at 50 Hz vs the continuous loop, small step (no
+    # saturation): within 0.5 % of the step (measured: 0.12 % pi, 2e-5 % pi-ffc-thesis,
+    # 0.37 % pi-ffc; ZOH would give 0.14 %, 4e-4 %, 0.22 %).
+    g = roll_tf("thesis-roll")
+    spec = ControllerSpec(kind)
+    outs, den = _closed_form(kind, "thesis-roll", spec.effective_params())
+    t_cl = ct.feedback(ct.tf(outs["u"], den) * g, 1)
+    t, sim = _run(kind, 1e-3, 150.0, plant_d)
+    y_c = ct.step_response(t_cl, T=t).outputs.ravel()
+    assert np.max(np.abs(sim["y"] / 1e-3 - y_c)) < 5e-3
+
+
+def test_pi_true_roll_step_info(plant_d: tuple[np.ndarray, ...]) -> None:
+    # DESIGN.md section 4 (python-control on the continuous loop): rise 8.26 s,
+    # settling 18.14 s, undershoot 35.86 %; here on the 50 Hz sampled loop, 30 deg step.
+    amp = math.radians(30.0)
+    t, sim = _run(ControllerKind.PI, amp, 150.0, plant_d)
+    info = ct.step_info(sim["y"] / amp, T=t, yfinal=1.0)
+    assert info["RiseTime"] == pytest.approx(8.26, rel=STEP_TOL)
+    assert info["SettlingTime"] == pytest.approx(18.14, rel=STEP_TOL)
+    assert info["Undershoot"] == pytest.approx(35.86, rel=STEP_TOL)
+    assert np.max(np.abs(sim["u"])) < LIMIT, "30 deg step: no saturation"
+    assert np.all(np.isnan(sim["aug"])), "pi has no augmented output"
+
+
+def test_ffc_thesis_augmented_tracks_true_roll_does_not(plant_d: tuple[np.ndarray, ...]) -> None:
+    # Table 4.4.1 (augmented output, L = 100): settling min 0.9886, undershoot 0; the true
+    # roll settles at G2(0) / (L + G2(0)) = 0.00183 of the step (DESIGN.md: the trap).
+    amp = math.radians(30.0)
+    t, sim = _run(ControllerKind.PI_FFC_THESIS, amp, 300.0, plant_d)
+    aug = sim["aug"] / amp
+    info = ct.step_info(aug[1:], T=t[1:], yfinal=1.0)
+    assert info["SettlingMin"] == pytest.approx(0.9886, rel=STEP_TOL)
+    assert aug.min() >= 0.0
+    want = ffc_true_roll_dc(ffc_split(roll_tf("thesis-roll")), 100.0)
+    assert sim["y"][-1] / amp == pytest.approx(want, rel=0.02)
+    assert np.max(np.abs(sim["y"])) / amp < 0.01
+
+
+def test_pi_ffc_true_roll_settles_with_no_steady_state_error(plant_d: tuple[np.ndarray, ...]) -> None:
+    amp = math.radians(30.0)
+    t, sim = _run(ControllerKind.PI_FFC, amp, 200.0, plant_d)
+    y = sim["y"] / amp
+    assert y[-1] == pytest.approx(1.0, abs=1e-4)
+    info = ct.step_info(y, T=t, yfinal=1.0)
+    assert info["SettlingTime"] < 18.1 and info["SettlingTime"] == pytest.approx(14.37, rel=STEP_TOL)
+    assert sim["aug"][-1] / amp == pytest.approx(1.0, abs=1e-4)
+
+
+def test_f16_pi_flies_its_own_model() -> None:
+    pd = zoh_plant(roll_tf("f16-lateral"), DT)
+    amp = math.radians(10.0)
+    t, sim = _run(ControllerKind.PI, amp, 120.0, pd, model="f16-lateral")
+    assert sim["y"][-1] / amp == pytest.approx(1.0, abs=1e-3)
+    info = step_metrics(ct.feedback(ct.tf([-0.2115, -0.01783], [1, 0]) * roll_tf("f16-lateral"), 1))
+    assert ct.step_info(sim["y"] / amp, T=t, yfinal=1.0)["SettlingTime"] == pytest.approx(info["SettlingTime"], rel=STEP_TOL)
+
+
+# --- limits, anti-windup, bumpless, non-finite input, determinism -----------------------
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_output_limited_and_no_windup(kind: ControllerKind, plant_d: tuple[np.ndarray, ...]) -> None:
+    amp = math.radians(90.0)  # saturates the aileron for a long time
+    t, sim = _run(kind, amp, 200.0, plant_d)
+    assert np.all(np.abs(sim["u"]) <= LIMIT) and np.all(np.isfinite(sim["u"]))
+    if kind is not ControllerKind.PI_FFC_THESIS:
+        assert np.any(np.abs(sim["u_unsat"]) > LIMIT)
+    c = build_controller(ControllerSpec(kind), DT)
+    naive = DiscreteController(c.spec, dataclasses.replace(c.realisation, h=np.zeros_like(c.realisation.h)),
+                               c.u_limit_rad, c.params)
+    sim_naive = simulate_discrete_loop(naive, plant_d, np.full(t.size, amp))
+    if kind is ControllerKind.PI_FFC_THESIS:
+        return  # never reaches the limit for long: nothing to wind up
+    # With a winding integrator the roll overshoots further and stays out longer.
+    over = np.max(sim["y"]) / amp - 1.0
+    over_naive = np.max(sim_naive["y"]) / amp - 1.0
+    assert over < over_naive - 0.05
+    assert abs(sim["y"][-1] / amp - 1.0) < 2e-2
+
+
+def test_pi_first_step_is_tustin_pi() -> None:
+    c = build_controller(ControllerSpec(ControllerKind.PI), DT)
+    s = c.step(0.1, 0.0)
+    assert s.u_rad == pytest.approx((0.223 + 0.0143 * DT / 2) * 0.1, rel=1e-12)
+    assert s.terms["p"] == pytest.approx(0.0223) and s.terms["i"] == pytest.approx(0.0143 * DT / 2 * 0.1)
+    assert s.terms["saturated"] == 0.0 and s.terms["held"] == 0.0
+    assert s.error_rad == pytest.approx(0.1) and math.isnan(s.augmented_rad)
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_bumpless_reset(kind: ControllerKind) -> None:
+    c = build_controller(ControllerSpec(kind), DT)
+    u0 = math.radians(3.0)
+    c.reset(u0)
+    s = c.step(0.2, 0.2)
+    assert s.u_rad == pytest.approx(u0, abs=1e-12)
+    for _ in range(500):
+        s = c.step(0.2, 0.2)
+    if kind is not ControllerKind.PI_FFC_THESIS:  # integrating controllers hold u0
+        assert s.u_rad == pytest.approx(u0, abs=1e-9)
+    c.reset(1.0)  # beyond the limit: clipped
+    assert c.step(0.0, 0.0).u_rad == pytest.approx(LIMIT, abs=1e-12)
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_non_finite_input_holds_and_does_not_poison(kind: ControllerKind) -> None:
+    a = build_controller(ControllerSpec(kind), DT)
+    b = build_controller(ControllerSpec(kind), DT)
+    seq = [(0.3, 0.0), (0.3, 0.01), (0.3, 0.02)]
+    for r, y in seq[:2]:
+        a.step(r, y)
+        b.step(r, y)
+    last = a.step(0.3, 0.015)
+    b.step(0.3, 0.015)
+    for bad in [(math.nan, 0.0), (0.3, math.inf), (0.3, -math.inf)]:
+        h = a.step(*bad)
+        assert h.u_rad == last.u_rad and h.terms["held"] == 1.0
+        assert math.isnan(h.error_rad) and math.isnan(h.augmented_rad)
+    assert a.step(0.3, 0.02) == b.step(0.3, 0.02), "as if the bad samples were skipped"
+    huge = a.step(1e308, -1e308)
+    assert math.isfinite(huge.u_rad) and abs(huge.u_rad) <= LIMIT
+    assert np.all(np.isfinite(a.state))
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_deterministic_rebuild_is_bit_identical(kind: ControllerKind) -> None:
+    rng = np.random.default_rng(7)
+    r = rng.normal(0.0, 0.5, 400)
+    y = rng.normal(0.0, 0.5, 400)
+    y[50] = math.nan
+    runs = []
+    for _ in range(2):
+        c = build_controller(ControllerSpec(kind), DT)
+        c.reset(0.01)
+        runs.append([c.step(float(ri), float(yi)) for ri, yi in zip(r, y, strict=True)])
+    for s1, s2 in zip(*runs, strict=True):
+        assert isinstance(s1, ControlStep)
+        assert s1.u_rad == s2.u_rad and s1.u_unsat_rad == s2.u_unsat_rad
+        assert s1.terms.keys() == s2.terms.keys()
+        for k in s1.terms:
+            assert s1.terms[k] == s2.terms[k] or (math.isnan(s1.terms[k]) and math.isnan(s2.terms[k]))
+    d1 = build_controller(ControllerSpec(kind), DT).describe()
+    d2 = build_controller(ControllerSpec(kind), DT).describe()
+    assert d1 == d2
