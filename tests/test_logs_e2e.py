@@ -33,7 +33,7 @@ except ImportError as exc:  # pragma: no cover - while the plant or the controll
 
 from protocol import topics
 from protocol.codec import Codec
-from tools.logs import tlog
+from tools.logs import recover, replay, tlog
 from tools.logs.metrics import step_metrics
 
 PY = sys.executable
@@ -77,33 +77,34 @@ def _control_rows(path: str) -> list[dict]:
 
 @pytest.mark.parametrize("controller", list(DURATIONS))
 def test_offline_replay_reproduces_every_command(flights, controller):
-    r = _tools("replay", flights[controller], "--offline", "--json", "--quiet")
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    res = json.loads(r.stdout)
+    res = replay.replay_offline(flights[controller])
     stepped = [x for x in _control_rows(flights[controller]) if x["stepped"]]
-    assert res["equal"] and res["first_divergence"] is None and res["mismatched_ticks"] == {}
-    assert res["steps"] == len(stepped) > 0.9 * DURATIONS[controller] * 50
-    assert res["describe_matches_metadata"] is True
-    assert res["attitude_checked"] == len(stepped) and res["attitude_mismatches"] == 0
-    assert res["tick_gaps"] == 0 and len(res["engagements"]) == 1
+    assert res.equal and res.first_divergence is None and res.mismatched_ticks == {}
+    assert res.steps == len(stepped) > 0.9 * DURATIONS[controller] * 50
+    assert res.describe_matches_metadata is True
+    assert res.attitude_checked == len(stepped) and res.attitude_mismatches == 0
+    assert res.tick_gaps == 0 and len(res.engagements) == 1
+    if controller == "pi":  # and the command line says so, with exit status 0
+        r = _tools("replay", flights[controller], "--offline", "--quiet")
+        assert r.returncode == 0 and "every command equals the recorded one exactly" in r.stdout, r.stdout + r.stderr
 
 
 @pytest.mark.parametrize("controller", list(DURATIONS))
 def test_changed_parameter_reports_the_first_divergent_tick(flights, controller):
-    r = _tools("replay", flights[controller], "--offline", "--param", CHANGED[controller], "--json", "--quiet")
-    assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
-    res = json.loads(r.stdout)
-    d = res["first_divergence"]
+    name, value = CHANGED[controller].split("=")
+    res = replay.replay_offline(flights[controller], {name: float(value)})
+    assert not res.equal
+    d = res.first_divergence
     rows = {x["tick"]: x for x in _control_rows(flights[controller]) if x["stepped"]}
     # a controller reset to rest sees zero error until the reference moves: every gain gives 0 there,
     # so no tick before the step can differ (a property oracle)
     onset = min(t for t, x in rows.items() if x["reference_rad"] != 0.0)
-    assert d["tick"] >= onset
-    assert d["recorded"] == rows[d["tick"]][d["field"]] and d["replayed"] != d["recorded"]
+    assert d.tick >= onset
+    assert d.recorded == rows[d.tick][d.field] and d.replayed != d.recorded
     if controller == "pi":
-        assert d["tick"] == onset  # kp is direct feed-through: the very first nonzero error shows it
-    text = _tools("replay", flights[controller], "--offline", "--param", CHANGED[controller], "--quiet")
-    assert text.returncode == 1 and f"FIRST DIVERGENCE at tick {d['tick']}" in text.stdout
+        assert d.tick == onset  # kp is direct feed-through: the very first nonzero error shows it
+        r = _tools("replay", flights[controller], "--offline", "--param", CHANGED[controller], "--quiet")
+        assert r.returncode == 1 and f"FIRST DIVERGENCE at tick {d.tick}" in r.stdout, r.stdout + r.stderr
 
 
 def test_analyze_pi_step_info_matches_the_arrays_and_the_thesis(flights, tmp_path):
@@ -184,7 +185,7 @@ def test_recover_after_sigkill_mid_flight(tmp_path, udp_port, victim):
                                   "lockstep", "--period", "0.02", "--model", "thesis-roll", "--seed", "0", "--quiet"],
                                  env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 30
-        while (not path.exists() or path.stat().st_size < 200_000) and time.monotonic() < deadline:
+        while (not path.exists() or path.stat().st_size < 100_000) and time.monotonic() < deadline:
             assert comp.poll() is None, comp.stderr.read()
             time.sleep(0.1)
         time.sleep(0.7)  # mid-flight, more than a flush interval after the file has grown
@@ -213,9 +214,7 @@ def test_recover_after_sigkill_mid_flight(tmp_path, udp_port, victim):
             break
         time.sleep(0.05)
     fixed = tmp_path / "fixed.mcap"
-    r = _tools("recover", str(path), str(fixed), "--json", "--quiet")
-    assert r.returncode in (0, 1), r.stderr
-    st = json.loads(r.stdout)
+    st = recover.recover(str(path), str(fixed))
     kept = _messages(str(fixed))  # opens with mcap's indexed reader
     oracle = []
     with open(path, "rb") as f:
@@ -224,11 +223,13 @@ def test_recover_after_sigkill_mid_flight(tmp_path, udp_port, victim):
                 oracle.append((c.topic, m.log_time, bytes(m.data)))
         except Exception:  # the crashed file ends mid-record
             pass
-    assert kept == oracle and st["messages_kept"] == len(kept)
+    assert kept == oracle and st.messages_kept == len(kept)
     ticks = [json.loads(d)["tick"] for tp, _, d in kept if tp == topics.CONTROL]
     assert ticks == list(range(1, len(ticks) + 1)) and len(ticks) > 100  # nothing missing before the cut
     last = max(lt for _, lt, _ in kept)
     assert last >= kill_ns - 1_000_000_000, (kill_ns - last) / 1e9  # flushed at least every 0.5 s
+    if victim == "companion alone":  # its writer finished the file: nothing lost at all
+        assert st.complete_input and not st.lost_anything
     # and the recovered flight replays exactly, up to where it ends
-    r = _tools("replay", str(fixed), "--offline", "--json", "--quiet")
-    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
+    res = replay.replay_offline(str(fixed))
+    assert res.equal and res.steps == len(ticks)

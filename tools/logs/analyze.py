@@ -259,12 +259,21 @@ def link_report(flight: Flight) -> list[dict[str, Any]]:
 
 
 def _rates(flight: Flight) -> dict[str, dict[str, Any]]:
+    """Per topic: count, rate on the wall clock (log time) and, for messages that carry the vehicle's
+    own time, rate on that clock (in lockstep the two differ by the speed-up)."""
     out: dict[str, dict[str, Any]] = {}
     for name in sorted(flight.topics):
         tp = flight.topics[name]
         n = len(tp)
         span = (int(tp.log_time_ns[-1]) - int(tp.log_time_ns[0])) / 1e9 if n > 1 else 0.0
-        out[name] = {"count": n, "rate_hz": (n - 1) / span if span > 0 else None}
+        row: dict[str, Any] = {"count": n, "rate_hz": (n - 1) / span if span > 0 else None}
+        has_vt = tp.publish_time_ns != tp.log_time_ns  # (time_boot_ms 0 is recorded as the log time)
+        nv = int(has_vt.sum())
+        if name.startswith(topics.RX_PREFIX) and nv > 1 and nv >= 0.9 * n:
+            pt = tp.publish_time_ns[has_vt]
+            vspan = (int(pt.max()) - int(pt.min())) / 1e9
+            row["rate_hz_vehicle_time"] = (nv - 1) / vspan if vspan > 0 else None
+        out[name] = row
     return out
 
 
@@ -547,9 +556,9 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
     msgs = report.get("messages") or {}
     mav = {k: v for k, v in msgs.items() if k.startswith(("mavlink/rx/", "mavlink/tx/")) and not k.startswith("mavlink/raw/")}
     if mav:
-        L += ["## Messages", "", "| topic | count | rate [Hz] |", "|---|---|---|"]
+        L += ["## Messages", "", "| topic | count | rate [Hz] (wall clock) | rate [Hz] (vehicle time) |", "|---|---|---|---|"]
         for k, v in mav.items():
-            L.append(f"| `{k}` | {v['count']} | {_f(v.get('rate_hz'), '.2f')} |")
+            L.append(f"| `{k}` | {v['count']} | {_f(v.get('rate_hz'), '.2f')} | {_f(v.get('rate_hz_vehicle_time'), '.2f')} |")
         L.append("")
     rj = report.get("rejected") or {}
     L += ["## Rejected input", ""]

@@ -318,7 +318,7 @@ def replay_offline(
     if ticks_seen.size:
         res.tick_gaps = int(ticks_seen[-1] - ticks_seen[0] + 1 - ticks_seen.size)
     eng_i: int | None = None
-    for n, i in enumerate(idx):
+    for i in idx:
         # the engagement this tick belongs to is the last one before it: reset when it changes
         k = max(bisect.bisect_left(eng_times, int(lt[i])) - 1, 0)
         if k != eng_i:
@@ -352,8 +352,6 @@ def replay_offline(
                     res.first_mismatch[name] = Divergence(ti, float(t_s[i]), name, rec_v, rep_v,
                                                           {"reference_rad": r, "roll_rad": y})
         res.steps += 1
-        if progress is not None and n % 4096 == 0:
-            progress(n, idx.size)
     firsts = [res.first_mismatch[k] for k in COMPARED_COMMANDS if k in res.first_mismatch]
     if firsts:
         res.equal = False
