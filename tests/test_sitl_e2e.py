@@ -48,7 +48,7 @@ def ffc_thesis_flight(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ffc_flight(tmp_path_factory):
-    return _sitl(tmp_path_factory, "pi-ffc", 120.0)
+    return _sitl(tmp_path_factory, "pi-ffc", 60.0)
 
 
 def test_pi_true_roll_matches_thesis_table_3_2_1(pi_flight):
