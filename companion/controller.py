@@ -41,6 +41,7 @@ __all__ = [
     "DiscreteController",
     "default_params",
     "build_controller",
+    "closed_form",
     "simulate_discrete_loop",
     "zoh_plant",
 ]
@@ -182,6 +183,25 @@ class ControlStep:
     error_rad: float
     augmented_rad: float
     terms: dict[str, float]
+
+
+def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
+    """The continuous controller of a spec, on the true error, as polynomials.
+
+    Parameters
+    ----------
+    spec : ControllerSpec
+
+    Returns
+    -------
+    outputs : dict of str to ndarray
+        Numerators (highest power first) over the common denominator: ``"u"`` (aileron),
+        ``"w"`` (augmentation), then the term signals (``"p"``; ``"v"``; ``"e_aug"``).
+    den : ndarray
+        The common denominator. ``ct.tf(outputs["u"], den)`` is the K whose loop K G is
+        the one that flies (margins, true-roll response).
+    """
+    return _closed_form(spec.kind, spec.model, spec.effective_params())
 
 
 def _closed_form(kind: ControllerKind, model: str, p: Mapping[str, float]) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:

@@ -15,8 +15,8 @@ from companion.controller import (
     ControllerSpec,
     ControlStep,
     DiscreteController,
-    _closed_form,
     build_controller,
+    closed_form,
     default_params,
     simulate_discrete_loop,
 )
@@ -96,8 +96,7 @@ def test_discrete_loop_matches_continuous_at_50_hz(kind: ControllerKind, plant_d
     # saturation): within 0.5 % of the step (measured: 0.12 % pi, 2e-5 % pi-ffc-thesis,
     # 0.37 % pi-ffc; ZOH would give 0.14 %, 4e-4 %, 0.22 %).
     g = roll_tf("thesis-roll")
-    spec = ControllerSpec(kind)
-    outs, den = _closed_form(kind, "thesis-roll", spec.effective_params())
+    outs, den = closed_form(ControllerSpec(kind))
     t_cl = ct.feedback(ct.tf(outs["u"], den) * g, 1)
     t, sim = _run(kind, 1e-3, 150.0, plant_d)
     y_c = ct.step_response(t_cl, T=t).outputs.ravel()

@@ -79,9 +79,9 @@ def continuous_ss(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> ct.StateS
     num2 = np.vstack([pad_to(trim(n), d.size) for n in nums])
     a, b, c, dd = sig.tf2ss(num2, d)
     _, (scale, _perm) = sla.matrix_balance(a, permute=False, separate=True)
-    a = (a * scale) / scale[:, None]  # T^-1 A T with T = diag(scale)
-    b = b / scale[:, None]
-    c = c * scale[None, :]
+    a = (a * scale) / scale[:, None] + 0.0  # T^-1 A T with T = diag(scale); + 0.0 drops -0.0
+    b = b / scale[:, None] + 0.0
+    c = c * scale[None, :] + 0.0
     return ct.ss(a, b, c, dd, outputs=names, inputs=["e"])
 
 
