@@ -81,6 +81,18 @@ def test_losses_rates_and_rejects_equal_what_was_injected(flight):
     assert tm["period_error"]["n"] == 0 and "lockstep" in tm["period_error"]["not_applicable"]
     assert tm["latency"]["p50_us"] == pytest.approx(180.0) and tm["latency"]["max_us"] == pytest.approx(210.0)
     assert report["events"]["engagements"] == 1 and report["events"]["end_reason"] == "duration reached"
+    assert report["recording"]["complete"] is True and report["recording"]["missing"] == {}
+
+
+def test_records_the_recorder_dropped_are_reported(tmp_path):
+    f = write_synthetic_flight(str(tmp_path / "drop.mcap"), duration_s=4.0, unrecorded_ticks=frozenset(range(100, 110)))
+    report, _ = analyze.analyze_flight(f.path)
+    rc = report["recording"]
+    assert rc["complete"] is False and rc["ticks_missing_between_records"] == 10
+    assert rc["missing"]["ticks"] == 10 and rc["missing"]["tx_frames"] == 10
+    tx = next(k for k in report["links"] if k["direction"] == "tx")
+    assert tx["lost"] == 10  # our own frames are numbered consecutively: their gaps are unrecorded sends
+    assert "INCOMPLETE" in analyze.format_markdown(report)
 
 
 def test_period_error_histogram_counts_every_tick(tmp_path):

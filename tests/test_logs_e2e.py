@@ -33,7 +33,7 @@ except ImportError as exc:  # pragma: no cover - while the plant or the controll
 
 from protocol import topics
 from protocol.codec import Codec
-from tools.logs import recover, replay, tlog
+from tools.logs import analyze, recover, replay, tlog
 from tools.logs.metrics import step_metrics
 
 PY = sys.executable
@@ -44,24 +44,41 @@ CHANGED = {"pi": "kp=0.3", "pi-ffc-thesis": "L=50", "pi-ffc": "kp=0.3"}
 TABLE_3_2_1 = {"rise_time_s": 8.39, "settling_time_s": 17.61, "undershoot_pct": 35.72}  # thesis, MATLAB stepinfo
 
 
+def _start_flight(tmp_path_factory, name: str) -> tuple[subprocess.Popen, object]:
+    out = tmp_path_factory.mktemp(name)
+    cmd = [PY, "-m", "tools", "sitl", "--controller", name, "--duration", f"{DURATIONS[name]:g}", "--no-plot",
+           "--json", "--out", str(out), "--timeout", "150"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV), out
+
+
+def _finish_flight(name: str, p: subprocess.Popen, out: object) -> tuple[str, int]:
+    """The flight's MCAP path and how many records its recorder dropped."""
+    try:
+        so, se = p.communicate(timeout=200)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        so, se = p.communicate()
+    assert p.returncode == 0, f"{name}: {se[-3000:]}"
+    dropped = int(((json.loads(so).get("companion") or {}).get("recorder") or {}).get("dropped", 0))
+    return str(out / "flight.mcap"), dropped  # type: ignore[operator]
+
+
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory) -> dict[str, str]:
-    """One lockstep flight per controller, flown in parallel by ``tools sitl``; name -> MCAP path."""
-    procs = {}
-    for name, dur in DURATIONS.items():
-        out = tmp_path_factory.mktemp(name)
-        cmd = [PY, "-m", "tools", "sitl", "--controller", name, "--duration", f"{dur:g}", "--no-plot", "--json",
-               "--out", str(out), "--timeout", "150"]
-        procs[name] = (subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV), out)
+    """One lockstep flight per controller, flown in parallel by ``tools sitl``; name -> MCAP path.
+
+    The companion's recorder drops records rather than stall the loop when its writer falls behind
+    (``drop_when_busy``); a flight with drops cannot be replayed exactly past the first one, which
+    is not what these tests are about, so such a flight is flown once more on its own.
+    """
+    started = {name: _start_flight(tmp_path_factory, name) for name in DURATIONS}
     paths = {}
-    for name, (p, out) in procs.items():
-        try:
-            so, se = p.communicate(timeout=200)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            so, se = p.communicate()
-        assert p.returncode == 0, f"{name}: {se[-3000:]}"
-        paths[name] = str(out / "flight.mcap")
+    for name, (p, out) in started.items():
+        path, dropped = _finish_flight(name, p, out)
+        if dropped:
+            path, dropped = _finish_flight(name, *_start_flight(tmp_path_factory, name))
+            assert dropped == 0, f"{name}: the companion's recorder dropped {dropped} records twice"
+        paths[name] = path
     return paths
 
 
@@ -105,6 +122,33 @@ def test_changed_parameter_reports_the_first_divergent_tick(flights, controller)
         assert d.tick == onset  # kp is direct feed-through: the very first nonzero error shows it
         r = _tools("replay", flights[controller], "--offline", "--param", CHANGED[controller], "--quiet")
         assert r.returncode == 1 and f"FIRST DIVERGENCE at tick {d.tick}" in r.stdout, r.stdout + r.stderr
+
+
+def test_replay_of_a_recording_with_dropped_ticks_says_where_exactness_ends(flights, tmp_path):
+    """A copy of the pi flight without ten control records (as a recorder that dropped them leaves it)."""
+    from mcap.writer import Writer
+
+    src, dst = flights["pi"], tmp_path / "dropped.mcap"
+    gone = set(range(1000, 1010))
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        w = Writer(out)
+        w.start()
+        sid = {s.id: w.register_schema(s.name, s.encoding, s.data) for s in summary.schemas.values()}
+        cid = {c.id: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0)) for c in summary.channels.values()}
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, m.metadata)
+        for _s, c, m in reader.iter_messages(log_time_order=False):
+            if c.topic == topics.CONTROL and json.loads(m.data)["tick"] in gone:
+                continue
+            w.add_message(cid[c.id], m.log_time, m.data, m.publish_time)
+        w.finish()
+    res = replay.replay_offline(str(dst))
+    assert res.tick_gaps == 10 and res.first_missing_tick == 1000
+    assert not res.equal and res.first_divergence.tick > 1000 and res.diverged_only_after_missing
+    rep, _ = analyze.analyze_flight(str(dst))
+    assert rep["recording"]["complete"] is False and rep["recording"]["missing"]["ticks"] == 10
 
 
 def test_analyze_pi_step_info_matches_the_arrays_and_the_thesis(flights, tmp_path):

@@ -66,6 +66,7 @@ def write_synthetic_flight(
     junk_every: int = 0,
     tick_wall_ns: int | None = None,
     reference: str = "step",
+    unrecorded_ticks: frozenset[int] = frozenset(),
 ) -> SyntheticFlight:
     """Record a lockstep-like PI flight of the thesis roll model to ``path``.
 
@@ -91,6 +92,9 @@ def write_synthetic_flight(
         Wall-clock spacing of ticks [ns] (default: the loop period, as in real time).
     reference
         ``"step"``, or ``"square"`` (steps of +-amplitude every 10 s after ``step_at_s``).
+    unrecorded_ticks
+        Ticks whose control record and override are not recorded (a recorder that dropped them);
+        the companion's own counters still count them.
     """
     dt = 1.0 / rate_hz
     tick_ns = int(round(1e9 * dt)) if tick_wall_ns is None else tick_wall_ns
@@ -113,8 +117,10 @@ def write_synthetic_flight(
                 out.rx_frames += 1
                 out.rx_counts[fr.name] = out.rx_counts.get(fr.name, 0) + 1
 
-    def tx(msg: Any) -> None:
+    def tx(msg: Any, *, unrecorded: bool = False) -> None:
         raw = comp_c.encode(msg)
+        if unrecorded:
+            return
         rec.tx(msg, raw, now[0])
         out.tx_frames += 1
         out.tx_counts[msg.get_type()] = out.tx_counts.get(msg.get_type(), 0) + 1
@@ -191,7 +197,8 @@ def write_synthetic_flight(
             if u == u_unsat:
                 integ += ki * e * dt
             pwm = rc.pwm_from_norm(u / limit)
-            rec.control({
+            record = rec.control if k + 1 not in unrecorded_ticks else (lambda *_a: None)
+            record({
                 "tick": k + 1, "t_s": t, "mode": "ENGAGED", "reference_rad": r, "roll_rad": roll,
                 "augmented_rad": None, "error_rad": e, "terms": {"p": kp * e, "i": integ},
                 "aileron_rad": u, "aileron_deg": math.degrees(u), "aileron_unsat_rad": u_unsat,
@@ -200,7 +207,7 @@ def write_synthetic_flight(
                 "latency_ns": 150_000 + (k % 7) * 10_000, "missed_deadlines": 0,
             }, now[0] + 50_000, boot_ms * 1_000_000)
             now[0] += 50_000
-            tx(_override(pwm))
+            tx(_override(pwm), unrecorded=k + 1 in unrecorded_ticks)
             now[0] -= 50_000
         rx(d.MAVLink_servo_output_raw_message(boot_ms * 1000 % 2**32, 0, pwm, 1500, 1500, 1500, 0, 0, 0, 0))
         u_applied = rc.norm_from_pwm(pwm) * limit

@@ -37,6 +37,7 @@ __all__ = [
     "link_report",
     "timing_report",
     "rejected_report",
+    "recording_report",
     "format_markdown",
     "write_report",
     "build_parser",
@@ -307,6 +308,53 @@ def rejected_report(flight: Flight) -> dict[str, Any]:
     return out
 
 
+def recording_report(flight: Flight) -> dict[str, Any]:
+    """Whether the file holds everything the companion counted: ticks, received and sent frames.
+
+    The companion's closing summary event carries its own counters; the file's counts are compared
+    with them. Missing control ticks, or gaps in our own (consecutively numbered) sent frames, can
+    only be records the recorder dropped, not link losses.
+    """
+    out: dict[str, Any] = {}
+    ctl = flight.topic(topics.CONTROL)
+    if ctl is not None and "tick" in ctl.columns and len(ctl):
+        ticks = np.unique(ctl["tick"][np.isfinite(ctl["tick"])])
+        out["control_records"] = len(ctl)
+        out["ticks_missing_between_records"] = int(ticks[-1] - ticks[0] + 1 - ticks.size) if ticks.size else 0
+    ev = flight.topic(topics.EVENTS)
+    i = _last_summary_event(ev)
+
+    def counter(key: str) -> int | None:
+        if ev is None or i is None or key not in ev.columns:
+            return None
+        v = ev[key][i]
+        return int(v) if isinstance(v, (int, float, np.floating)) and np.isfinite(v) else None
+
+    raw_rx, raw_tx = flight.topic(topics.RAW_RX), flight.topic(topics.RAW_TX)
+    att = flight.topic(topics.rx_topic("ATTITUDE"))
+    pairs = {
+        "ticks": (counter("data.pilot.ticks"), len(ctl) if ctl is not None else 0),
+        "attitude": (counter("data.pilot.attitude_rx"), len(att) if att is not None else 0),
+        "rx_frames": (None if counter("data.link.frames_ok") is None else
+                      counter("data.link.frames_ok") + (counter("data.link.unknown_id") or 0),
+                      len(raw_rx) if raw_rx is not None else 0),
+        "tx_frames": (counter("data.link.frames_out"), len(raw_tx) if raw_tx is not None else 0),
+    }
+    missing: dict[str, int] = {}
+    for name, (counted, recorded) in pairs.items():
+        if counted is None:
+            continue
+        out[f"{name}_counted_by_companion"] = counted
+        out[f"{name}_recorded"] = recorded
+        if counted > recorded:
+            missing[name] = counted - recorded
+    if out.get("ticks_missing_between_records"):
+        missing.setdefault("ticks", out["ticks_missing_between_records"])
+    out["missing"] = missing
+    out["complete"] = not missing if i is not None else None
+    return out
+
+
 def _events(flight: Flight) -> dict[str, Any]:
     ev = flight.topic(topics.EVENTS)
     if ev is None or "kind" not in ev.columns:
@@ -424,6 +472,7 @@ def analyze_columns(flight: Flight) -> tuple[dict[str, Any], dict[str, Any]]:
         report["unknown"].append("sequence-number losses: no raw frames in the file")
     report["messages"] = _rates(flight)
     report["rejected"] = rejected_report(flight)
+    report["recording"] = recording_report(flight)
     if imported is not None:
         report["unknown"].append("rejected input: a tlog holds only frames, not what a parser refused")
         report["unknown"].append("direction of each frame was inferred from its source system "
@@ -547,7 +596,8 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
         L.append("")
     links = report.get("links") or []
     if links:
-        L += ["## Links (from the raw frames)", "", "| dir | sysid | compid | frames | rate [Hz] | lost | duplicates | loss [%] |",
+        L += ["## Links (from the raw frames; gaps = sequence numbers never seen: lost on the link, or not recorded)", "",
+              "| dir | sysid | compid | frames | rate [Hz] | gaps | duplicates | gaps [%] |",
               "|---|---|---|---|---|---|---|---|"]
         for k in links:
             L.append(f"| {k['direction']} | {k.get('sysid')} | {k.get('compid')} | {k['frames']} | {_f(k.get('rate_hz'), '.1f')} | "
@@ -570,6 +620,13 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
         L.append("- companion's link counters: " + ", ".join(f"{k} {v}" for k, v in lc.items()
                                                               if k in ("frames_ok", "rejected", "bad_data", "bad_crc", "bad_signature", "unknown_id", "partial_dropped")))
     L.append("")
+    rc = report.get("recording") or {}
+    if rc.get("complete") is True:
+        L += ["Recording: complete (every tick, frame and ATTITUDE the companion counted is in the file).", ""]
+    elif rc.get("complete") is False:
+        parts = [f"{v} {k.replace('_', ' ')}" for k, v in rc["missing"].items()]
+        L += [f"Recording: INCOMPLETE, missing {', '.join(parts)} that the companion counted (the recorder dropped "
+              "them; gaps in our own sent frames' sequence numbers are such drops, not link losses).", ""]
     ev = report.get("events") or {}
     if ev:
         L += [f"Events: {ev.get('by_kind')}; engagements {ev.get('engagements')}, failsafes {ev.get('failsafes')}"

@@ -100,6 +100,8 @@ class OfflineResult:
     attitude_checked: int = 0  # control records whose roll was found in the rx ATTITUDE stream
     attitude_mismatches: int = 0
     tick_gaps: int = 0  # tick numbers missing from the control records (a recorder that dropped records)
+    first_missing_tick: int | None = None
+    diverged_only_after_missing: bool = False  # every command before the first missing tick was equal
     control_records: int = 0
     messages_read: int = 0
 
@@ -317,6 +319,9 @@ def replay_offline(
     ticks_seen = np.unique(tick[np.isfinite(tick)])
     if ticks_seen.size:
         res.tick_gaps = int(ticks_seen[-1] - ticks_seen[0] + 1 - ticks_seen.size)
+        jumps = np.nonzero(np.diff(ticks_seen) > 1)[0]
+        if jumps.size:
+            res.first_missing_tick = int(ticks_seen[jumps[0]]) + 1
     eng_i: int | None = None
     for i in idx:
         # the engagement this tick belongs to is the last one before it: reset when it changes
@@ -356,6 +361,8 @@ def replay_offline(
     if firsts:
         res.equal = False
         res.first_divergence = min(firsts, key=lambda d: (d.tick, COMPARED_COMMANDS.index(d.field)))
+        if res.first_missing_tick is not None and res.first_divergence.tick > res.first_missing_tick:
+            res.diverged_only_after_missing = True
     return res
 
 
@@ -554,7 +561,12 @@ def format_offline(r: OfflineResult) -> str:
     if r.attitude_checked:
         lines.append(f"replay: {r.attitude_checked} ticks' roll checked against the received ATTITUDE: {r.attitude_mismatches} differ")
     if r.tick_gaps:
-        lines.append(f"replay: WARNING {r.tick_gaps} ticks are missing from the recording (dropped control records)")
+        lines.append(f"replay: WARNING {r.tick_gaps} ticks are missing from the recording (the recorder dropped their "
+                     f"control records), the first at tick {r.first_missing_tick}: the controller's state cannot be "
+                     "reproduced past it")
+        if r.diverged_only_after_missing:
+            lines.append(f"replay: every command before tick {r.first_missing_tick} equals the recorded one; the "
+                         "divergence comes after the missing ticks, not from the controller")
     return "\n".join(lines)
 
 
