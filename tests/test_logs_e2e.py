@@ -20,6 +20,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -44,14 +45,14 @@ CHANGED = {"pi": "kp=0.3", "pi-ffc-thesis": "L=50", "pi-ffc": "kp=0.3"}
 TABLE_3_2_1 = {"rise_time_s": 8.39, "settling_time_s": 17.61, "undershoot_pct": 35.72}  # thesis, MATLAB stepinfo
 
 
-def _start_flight(tmp_path_factory, name: str) -> tuple[subprocess.Popen, object]:
+def _start_flight(tmp_path_factory, name: str) -> tuple[subprocess.Popen, Path]:
     out = tmp_path_factory.mktemp(name)
     cmd = [PY, "-m", "tools", "sitl", "--controller", name, "--duration", f"{DURATIONS[name]:g}", "--no-plot",
            "--json", "--out", str(out), "--timeout", "150"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV), out
 
 
-def _finish_flight(name: str, p: subprocess.Popen, out: object) -> tuple[str, int]:
+def _finish_flight(name: str, p: subprocess.Popen, out: Path) -> tuple[str, int]:
     """The flight's MCAP path and how many records its recorder dropped."""
     try:
         so, se = p.communicate(timeout=200)
@@ -60,7 +61,7 @@ def _finish_flight(name: str, p: subprocess.Popen, out: object) -> tuple[str, in
         so, se = p.communicate()
     assert p.returncode == 0, f"{name}: {se[-3000:]}"
     dropped = int(((json.loads(so).get("companion") or {}).get("recorder") or {}).get("dropped", 0))
-    return str(out / "flight.mcap"), dropped  # type: ignore[operator]
+    return str(out / "flight.mcap"), dropped
 
 
 @pytest.fixture(scope="module")

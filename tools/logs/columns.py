@@ -69,13 +69,25 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+_NONE = type(None)
+_NUMBER_TYPES = frozenset({int, float, bool, _NONE})
+
+
 def _column(values: list[Any]) -> np.ndarray:
-    if all(v is None for v in values):  # a field that is always null (e.g. no augmented output): NaN
+    types = set(map(type, values))  # one C-level pass decides the column's kind
+    if types <= {_NONE}:  # a field that is always null (e.g. no augmented output): NaN
         return np.full(len(values), np.nan)
-    if all(isinstance(v, bool) for v in values if v is not None):
-        return np.array([bool(v) if v is not None else False for v in values])
-    if all(isinstance(v, (int, float)) or v is None for v in values):
-        return np.array([np.nan if v is None else float(v) for v in values], dtype=float)
+    if types <= {bool, _NONE}:
+        if _NONE in types:
+            return np.array([bool(v) if v is not None else False for v in values])
+        return np.array(values, dtype=bool)
+    if types <= _NUMBER_TYPES:
+        if _NONE in types:
+            return np.array([np.nan if v is None else float(v) for v in values], dtype=float)
+        try:
+            return np.array(values, dtype=float)
+        except OverflowError:  # an integer beyond float range: as float() rounds it
+            return np.array([float(v) for v in values], dtype=float)
     return np.array(values, dtype=object)
 
 
