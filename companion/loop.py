@@ -275,7 +275,11 @@ def run(
     stop = stop or threading.Event()
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     link = link or Link(config.connect, config.sysid, config.compid, config.baud)
-    recorder = Recorder(config.record, drop_when_busy=True) if config.record else None
+    # realtime: never block the loop (a full pipe drops and counts); lockstep: the plant waits for
+    # us, so the recording is lossless
+    recorder = (
+        Recorder(config.record, drop_when_busy=config.clock is ClockKind.REALTIME) if config.record else None
+    )
     runner = _Runner(config, link, recorder, stop, log)
     if recorder is not None:
         recorder.metadata(topics.CONFIG_METADATA, {

@@ -96,6 +96,9 @@ class Pilot:
         self._last_pwm: int | None = None
         self._last_record: dict[str, Any] | None = None
         self._stale_ticks = 0
+        self._heartbeat_lost = False
+        self._t_rel_last = 0.0
+        self._resume = False
         self.finished = False
 
     # -- helpers --------------------------------------------------------------------------------
@@ -154,7 +157,11 @@ class Pilot:
             self.last_heartbeat_s = now_s
             self.custom_mode = int(msg.custom_mode)
             out: list[MAVLinkMessage] = []
-            if self._fire(Event.HEARTBEAT):
+            back = self._heartbeat_lost
+            self._heartbeat_lost = False
+            if back:
+                self._event("link", "autopilot heartbeat is back")
+            if self._fire(Event.HEARTBEAT) or (back and self._fire(Event.LINK_BACK)):
                 self.handshake = Handshake(
                     self.target_system, self.target_component, int(round(1e6 / self.config.rate_hz))
                 )
@@ -194,14 +201,14 @@ class Pilot:
         hs.warnings.clear()
         if hs.failed:
             self._event("error", f"configuration failed: {hs.failed}")
-            self._fire(Event.LINK_STALE)
+            self._fire(Event.CONFIG_FAILED)
             return
         if hs.done:
             try:
                 self.rc = hs.result()
             except ProtocolError as exc:
                 self._event("error", f"autopilot RC parameters unusable: {exc}")
-                self._fire(Event.LINK_STALE)
+                self._fire(Event.CONFIG_FAILED)
                 return
             self._event(
                 "config",
@@ -225,18 +232,21 @@ class Pilot:
         if mode is Mode.CONFIGURING and self.handshake is not None:
             out += self.handshake.poll(now_s)
             self._check_handshake()
-        if mode in (Mode.CONFIGURING, Mode.STANDBY, Mode.ENGAGED) and hb_stale:
+        if hb_stale and self.last_heartbeat_s is not None and not self._heartbeat_lost:
+            self._heartbeat_lost = True
             self.counters.stale_events += 1
-            self._event("failsafe", f"autopilot heartbeat older than {self.config.heartbeat_timeout_s} s")
             owned = self.state.mode in OWNS_CHANNEL
-            self._fire(Event.LINK_STALE)
+            self._event("failsafe" if owned else "link",
+                        f"autopilot heartbeat older than {self.config.heartbeat_timeout_s:g} s"
+                        + ("; aileron released" if owned else ""))
+            self._fire(Event.HEARTBEAT_LOST)
             if owned:
                 out.append(self._release())
             return out
         if self.state.mode is Mode.ENGAGED and not self._attitude_fresh(now_s):
             self.counters.stale_events += 1
-            self._event("failsafe", f"no ATTITUDE for {self.config.effective_stale_timeout_s} s")
-            self._fire(Event.LINK_STALE)
+            self._event("failsafe", f"no ATTITUDE for {self.config.effective_stale_timeout_s:g} s; aileron released")
+            self._fire(Event.ATTITUDE_STALE)
             out.append(self._release())
             return out
         if (
@@ -256,6 +266,7 @@ class Pilot:
         if self.rc is not None and self.rc.roll_channel in self.servo_pwm:
             u0 = self.rc.rc_map.norm_from_pwm(self.servo_pwm[self.rc.roll_channel]) * self.config.aileron_limit_rad
         self.controller.reset(u0)
+        self._resume = self.counters.engagements > 1
         self._last_stepped_ms = None
         self._stale_ticks = 0
         self._engaged_at_s = now_s
@@ -282,7 +293,13 @@ class Pilot:
         t = self.loop_time_s(now_s)
         if self._engage_t_s is None:
             self._engage_t_s = t
+        elif self._resume:
+            # re-engaged after a failsafe: the reference goes on from where it stopped (the vehicle
+            # clock may have jumped, e.g. a restarted autopilot's time_boot_ms starts again at 0)
+            self._engage_t_s = t - self._t_rel_last
+        self._resume = False
         t_rel = t - self._engage_t_s
+        self._t_rel_last = t_rel
         if self.config.duration_s > 0 and t_rel >= self.config.duration_s:
             res.send += self.stop()
             self.finished = True

@@ -19,11 +19,14 @@ class Mode(str, Enum):
 
 
 class Event(str, Enum):
-    HEARTBEAT = "HEARTBEAT"  # a valid autopilot heartbeat arrived
-    CONFIGURED = "CONFIGURED"  # interval acknowledged and RC mapping read
+    HEARTBEAT = "HEARTBEAT"  # the first valid autopilot heartbeat arrived
+    CONFIGURED = "CONFIGURED"  # interval acknowledged (or given up on) and RC mapping read
+    CONFIG_FAILED = "CONFIG_FAILED"  # parameters unanswered or unusable: start over
     ENGAGE_OK = "ENGAGE_OK"  # mode is MANUAL and ATTITUDE is fresh
     MODE_LEFT = "MODE_LEFT"  # the autopilot left MANUAL
-    LINK_STALE = "LINK_STALE"  # heartbeat or ATTITUDE older than its timeout
+    ATTITUDE_STALE = "ATTITUDE_STALE"  # no new ATTITUDE for --stale-timeout
+    HEARTBEAT_LOST = "HEARTBEAT_LOST"  # no autopilot heartbeat for --heartbeat-timeout
+    LINK_BACK = "LINK_BACK"  # heartbeats again after a loss (maybe a restarted autopilot)
     STOP = "STOP"  # exit, Ctrl-C, SIGTERM, end of run
 
 
@@ -32,13 +35,18 @@ _ANY = tuple(m for m in Mode if m is not Mode.STOPPED)
 TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (Mode.CONNECTING, Event.HEARTBEAT): Mode.CONFIGURING,
     (Mode.CONFIGURING, Event.CONFIGURED): Mode.STANDBY,
-    (Mode.CONFIGURING, Event.LINK_STALE): Mode.CONNECTING,
+    (Mode.CONFIGURING, Event.CONFIG_FAILED): Mode.CONNECTING,
+    (Mode.CONFIGURING, Event.HEARTBEAT_LOST): Mode.CONNECTING,
     (Mode.STANDBY, Event.ENGAGE_OK): Mode.ENGAGED,
-    (Mode.STANDBY, Event.LINK_STALE): Mode.CONNECTING,
+    (Mode.STANDBY, Event.HEARTBEAT_LOST): Mode.CONNECTING,
     (Mode.ENGAGED, Event.MODE_LEFT): Mode.STANDBY,
-    (Mode.ENGAGED, Event.LINK_STALE): Mode.FAILSAFE,
+    (Mode.ENGAGED, Event.ATTITUDE_STALE): Mode.FAILSAFE,
+    (Mode.ENGAGED, Event.HEARTBEAT_LOST): Mode.FAILSAFE,
+    # failsafe: channel released, listening; fresh ATTITUDE in MANUAL flies again, and an autopilot
+    # whose heartbeat comes back after a loss is configured afresh (a restarted one forgets intervals)
     (Mode.FAILSAFE, Event.ENGAGE_OK): Mode.ENGAGED,
     (Mode.FAILSAFE, Event.MODE_LEFT): Mode.STANDBY,
+    (Mode.FAILSAFE, Event.LINK_BACK): Mode.CONFIGURING,
     **{(m, Event.STOP): Mode.STOPPED for m in _ANY},
 }
 

@@ -40,7 +40,9 @@ def test_missing_entry_raises_and_keeps_mode(start, event):
 def test_channel_released_paths_exist():
     # leaving ENGAGED is possible on every reason the issue names: mode change, stale link, exit
     assert TRANSITIONS[(Mode.ENGAGED, Event.MODE_LEFT)] is Mode.STANDBY
-    assert TRANSITIONS[(Mode.ENGAGED, Event.LINK_STALE)] is Mode.FAILSAFE
+    assert TRANSITIONS[(Mode.ENGAGED, Event.ATTITUDE_STALE)] is Mode.FAILSAFE
+    assert TRANSITIONS[(Mode.ENGAGED, Event.HEARTBEAT_LOST)] is Mode.FAILSAFE
     assert TRANSITIONS[(Mode.ENGAGED, Event.STOP)] is Mode.STOPPED
     # failsafe re-engages only through ENGAGE_OK (fresh data in MANUAL)
     assert TRANSITIONS[(Mode.FAILSAFE, Event.ENGAGE_OK)] is Mode.ENGAGED
+    assert TRANSITIONS[(Mode.FAILSAFE, Event.LINK_BACK)] is Mode.CONFIGURING

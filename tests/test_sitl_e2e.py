@@ -131,6 +131,7 @@ def test_mcap_valid_schemas_and_counts_add_up(pi_flight):
                     ticks_recorded.append(doc["tick"])
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     comp = pi_flight["companion"]
+    assert comp["recorder"]["dropped"] == 0 and comp["recorder"]["error"] is None
     ticks = comp["pilot"]["ticks"]
     # one control record per tick, numbered 1..N, and one override sent per tick (+1 release at exit)
     assert ticks_recorded == list(range(1, ticks + 1))
