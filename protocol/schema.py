@@ -52,8 +52,8 @@ def json_schema_for(name: str) -> dict[str, Any]:
     cls = message_class(name)
     props: dict[str, Any] = {"mavpackettype": {"const": name}}
     units = getattr(cls, "fieldunits_by_name", {}) or {}
-    alens = dict(zip(cls.ordered_fieldnames, cls.array_lengths))  # wire order, unlike fieldtypes
-    for fname, ftype in zip(cls.fieldnames, cls.fieldtypes):
+    alens = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=False))  # wire order, unlike fieldtypes
+    for fname, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=False):
         props[fname] = _field_schema(ftype, alens[fname], "", units.get(fname, ""))
     props["_header"] = {
         "type": "object",
@@ -87,7 +87,7 @@ def _jsonable(v: Any) -> Any:
 def message_to_json_dict(msg: MAVLinkMessage) -> dict[str, Any]:
     """The message's fields as plain JSON values, plus its header (ids, sequence, signed)."""
     d: dict[str, Any] = {"mavpackettype": msg.get_type()}
-    for fname, ftype in zip(msg.fieldnames, msg.fieldtypes):
+    for fname, ftype in zip(msg.fieldnames, msg.fieldtypes, strict=False):
         v = getattr(msg, fname)
         if isinstance(v, bytes) and ftype == "char":
             v = v.decode("utf-8", errors="replace")

@@ -5,13 +5,11 @@ from __future__ import annotations
 import math
 import threading
 
-import pytest
+from scripted_autopilot import ScriptedAutopilot
 
 from companion.config import CompanionConfig
 from companion.loop import run
 from protocol import ids
-from scripted_autopilot import ScriptedAutopilot
-
 
 
 def _fly(ap: ScriptedAutopilot, **kw):

@@ -22,7 +22,7 @@ from plantsim.dynamics import Simulation, SimulationConfig
 from protocol import topics
 from protocol.pwm import RcChannelMap
 from tools.logs.columns import read_flight
-from tools.logs.metrics import control_arrays, flight_step_metrics
+from tools.logs.metrics import control_arrays
 
 STEP_DEG = 30.0
 
