@@ -10,6 +10,7 @@ import sys
 import threading
 
 from companion.config import ClockKind, CompanionConfig
+from companion.controller import ControllerKind
 from protocol.errors import ConfigError
 
 __all__ = ["build_parser", "config_from_args", "main"]
@@ -62,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
-    g.add_argument("--controller", choices=["pi", "pi-ffc-thesis", "pi-ffc"], default="pi-ffc", help="see above (default pi-ffc)")
+    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default="pi-ffc", help="see above (default pi-ffc)")
     g.add_argument("--model", choices=["thesis-roll", "f16-lateral"], default="thesis-roll",
                    help="aircraft model the controller is designed for (default thesis-roll)")
     g.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -159,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config = config_from_args(args)
-        from companion.controller import ControllerKind, ControllerSpec, build_controller
+        from companion.controller import ControllerSpec, build_controller
 
         spec = ControllerSpec(kind=ControllerKind(config.controller), model=config.model, params=config.params)
         build_controller(spec, config.period_s, u_limit_rad=config.aileron_limit_rad)  # fail early

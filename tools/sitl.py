@@ -36,7 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
         "aileron, summary.json, and print step info of the TRUE roll angle (what ATTITUDE says) "
         "beside that of the controller's augmented output, where it has one.",
     )
-    p.add_argument("--controller", default="pi-ffc", choices=["pi", "pi-ffc-thesis", "pi-ffc"], help="default pi-ffc")
+    from companion.controller import ControllerKind
+
+    p.add_argument("--controller", default="pi-ffc", choices=[k.value for k in ControllerKind], help="default pi-ffc")
     p.add_argument("--model", default="thesis-roll", choices=["thesis-roll", "f16-lateral"])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
