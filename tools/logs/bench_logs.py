@@ -5,8 +5,8 @@
 flight: ``analyze`` (the report, without figures), ``replay --offline`` (every controller step
 compared), and pymavlink's own reading of the tlog (``mavutil.mavlink_connection(tlog)`` and
 ``recv_msg`` until the end). Figures are messages per second of wall time, the median of
-``--repeat`` runs; MCAP messages include the JSON and raw copy of each frame and the controller
-records, the tlog's are frames.
+``--repeat`` runs: MCAP messages of the whole file (the JSON and the raw copy of each frame, the
+controller records, events) for analyze and replay, frames for the tlog.
 """
 
 from __future__ import annotations
@@ -75,9 +75,11 @@ def bench(flight: str, repeat: int = 3, workdir: str | None = None) -> dict[str,
     out["ticks"] = ctl.get("ticks")
     try:
         t_replay, res = measure(lambda: replay_offline(flight), repeat)
-        out["replay_offline"] = {"s": t_replay, "messages_per_s": res.messages_read / t_replay,
-                                 "messages_read": res.messages_read, "steps": res.steps,
-                                 "steps_per_s": res.steps / t_replay, "equal": res.equal}
+        out["replay_offline"] = {"s": t_replay, "messages_per_s": n_mcap / t_replay,
+                                 "decoded_messages_per_s": res.messages_read / t_replay,
+                                 "messages_decoded": res.messages_read, "steps": res.steps,
+                                 "steps_per_s": res.steps / t_replay, "equal": res.equal,
+                                 "ticks_missing_from_recording": res.tick_gaps}
     except Exception as exc:  # a recording the companion's controllers cannot rebuild (synthetic)
         out["replay_offline"] = {"error": f"{type(exc).__name__}: {exc}"}
     t_pm, n_pm = measure(lambda: _pymavlink_read(tlog_path), repeat)
@@ -122,8 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     if "error" in ro:
         print(f"  replay --offline   n/a ({ro['error']})")
     else:
-        print(f"  replay --offline   {ro['s']:7.2f} s  {ro['messages_per_s']:10.0f} MCAP messages/s read "
-              f"({ro['messages_read']}), {ro['steps_per_s']:.0f} controller steps/s, equal={ro['equal']}")
+        print(f"  replay --offline   {ro['s']:7.2f} s  {ro['messages_per_s']:10.0f} MCAP messages/s "
+              f"({ro['decoded_messages_per_s']:.0f}/s of the {ro['messages_decoded']} it decodes), "
+              f"{ro['steps_per_s']:.0f} controller steps/s, every command equal: {ro['equal']}"
+              + (f" ({ro['ticks_missing_from_recording']} ticks missing from the recording)"
+                 if ro["ticks_missing_from_recording"] else ""))
     pm = r["pymavlink_tlog_read"]
     print(f"  pymavlink tlog     {pm['s']:7.2f} s  {pm['messages_per_s']:10.0f} frames/s ({pm['messages']} messages)")
     print(f"  tlog export        {r['tlog_export']['s']:7.2f} s  {r['tlog_export']['frames_per_s']:10.0f} frames/s")
