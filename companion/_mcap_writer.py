@@ -13,6 +13,7 @@ import json
 import marshal
 import math
 import os
+import resource
 import select
 import signal
 import struct
@@ -214,7 +215,12 @@ def _read_exact(fd: int, n: int, buf: bytearray) -> bool:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     path, chunk_size, flush_interval_s = argv[0], int(argv[1]), float(argv[2])
+    max_bytes = int(argv[3]) if len(argv) > 3 else 0
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if max_bytes > 0:
+        # a size cap (an SD card's worth, say): past it writes fail with EFBIG, handled like a full disk
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (max_bytes, max_bytes))
     out = sys.stdout
     try:
         fw = _FileWriter(path, chunk_size)

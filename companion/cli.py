@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="drop unsigned, badly signed and replayed input (counted) instead of accepting it")
     g = p.add_argument_group("output")
     g.add_argument("--record", metavar="PATH", default=None, help="write every frame and every tick to this MCAP file")
+    g.add_argument("--record-max-mb", type=float, default=0.0, metavar="MB",
+                   help="stop recording (not flying) when the file reaches MB megabytes (default 0: no cap)")
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
     g.add_argument("--quiet", action="store_true", help="no progress or event lines on stderr")
     return p
@@ -134,6 +136,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         stale_timeout_s=args.stale_timeout,
         connect_timeout_s=args.connect_timeout,
         record=args.record,
+        record_max_bytes=int(args.record_max_mb * 1e6),
         signing_key_file=args.signing_key_file,
         signing_key_env=args.signing_key_env,
         require_signing=args.require_signing,

@@ -44,6 +44,7 @@ class CompanionConfig:
     connect_timeout_s: float = 0.0  # <= 0: wait for the autopilot forever
     spin_s: float = 0.0005  # realtime: busy-wait this long before each deadline for precision
     record: str | None = None
+    record_max_bytes: int = 0  # 0: no cap
     signing_key_file: str | None = None  # where the key comes from; the key itself is never in the config
     signing_key_env: str | None = None
     require_signing: bool = False  # drop unsigned or badly signed input
@@ -61,6 +62,8 @@ class CompanionConfig:
             raise ConfigError("--bank-limit", f"must be within (0, 90] deg, got {math.degrees(self.bank_limit_rad):g}")
         if not (0 < self.aileron_limit_rad <= math.radians(60)):
             raise ConfigError("--aileron-limit", f"must be within (0, 60] deg, got {math.degrees(self.aileron_limit_rad):g}")
+        if self.record_max_bytes < 0:
+            raise ConfigError("--record-max-mb", f"must be >= 0, got {self.record_max_bytes / 1e6:g}")
         if self.stale_ticks < 1:
             raise ConfigError("--stale-ticks", f"must be >= 1, got {self.stale_ticks}")
         if self.stale_timeout_s is not None and not (self.stale_timeout_s > 0):

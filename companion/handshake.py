@@ -5,6 +5,7 @@ Sans-I/O: messages and the time go in, messages to send come out; retries run on
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from protocol import ids
@@ -129,7 +130,11 @@ class Handshake:
         if name == "PARAM_VALUE":
             pname = param_name(msg.param_id)
             if pname == "RCMAP_ROLL" or (pname.startswith("RC") and "_" in pname):
-                self.params[pname] = float(msg.param_value)
+                value = float(msg.param_value)
+                if not math.isfinite(value) or (pname == "RCMAP_ROLL" and not 1 <= value <= 18):
+                    self.warnings.append(f"ignored {pname} = {value!r} from the autopilot")
+                    return []
+                self.params[pname] = value
                 self._pending.pop(pname, None)
                 return self.poll(now_s)
         return []

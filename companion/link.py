@@ -8,6 +8,7 @@ handled whole and counted (see protocol.codec), and every raw frame is available
 from __future__ import annotations
 
 import select
+import socket
 import time
 from dataclasses import dataclass
 
@@ -51,6 +52,24 @@ def validate_connect_string(connect: str) -> None:
     )
 
 
+def _check_port_free(connect: str) -> None:
+    """Fail with a clear message when a listening port is taken.
+
+    pymavlink binds udpin with SO_REUSEADDR, which on Linux lets a second process bind the same UDP
+    port and silently split the traffic; a probe bind without it tells whether anyone holds the port.
+    """
+    kind = connect.split(":", 1)[0]
+    if kind not in ("udpin", "tcpin"):
+        return
+    host, port = connect.split(":", 1)[1].rsplit(":", 1)
+    stype = socket.SOCK_DGRAM if kind == "udpin" else socket.SOCK_STREAM
+    with socket.socket(socket.AF_INET, stype) as probe:
+        try:
+            probe.bind((host, int(port)))
+        except OSError as exc:
+            raise ConfigError("--connect", f"cannot listen on {host}:{port}: {exc.strerror} (is another companion or GCS using it?)") from None
+
+
 class Link:
     """A MAVLink connection that returns framed, timestamped input and sends packed messages.
 
@@ -67,6 +86,7 @@ class Link:
     def __init__(self, connect: str, source_system: int, source_component: int, baud: int = 57600) -> None:
         validate_connect_string(connect)
         self.connect = connect
+        _check_port_free(connect)
         try:
             self.conn = mavutil.mavlink_connection(
                 connect, baud=baud, source_system=source_system, source_component=source_component,

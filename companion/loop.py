@@ -278,7 +278,9 @@ def run(
     # realtime: never block the loop (a full pipe drops and counts); lockstep: the plant waits for
     # us, so the recording is lossless
     recorder = (
-        Recorder(config.record, drop_when_busy=config.clock is ClockKind.REALTIME) if config.record else None
+        Recorder(config.record, drop_when_busy=config.clock is ClockKind.REALTIME, max_bytes=config.record_max_bytes)
+        if config.record
+        else None
     )
     runner = _Runner(config, link, recorder, stop, log)
     if recorder is not None:

@@ -73,6 +73,9 @@ class Recorder:
     drop_when_busy
         True for a control loop: never block; if the pipe is full the record is dropped and counted.
         False (tools, tests): block until the writer takes it, lose nothing.
+    max_bytes
+        Stop recording when the file would grow past this size [bytes] (0: no cap); the file stays
+        readable up to there (``tools recover`` indexes it) and the loop is not affected.
     """
 
     def __init__(
@@ -82,6 +85,7 @@ class Recorder:
         chunk_size: int = 64 * 1024,
         flush_interval_s: float = 0.5,
         drop_when_busy: bool = False,
+        max_bytes: int = 0,
     ) -> None:
         self.path = path
         self.stats = RecorderStats()
@@ -89,7 +93,8 @@ class Recorder:
         self._closed = False
         self._failed = False
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "companion._mcap_writer", path, str(chunk_size), str(flush_interval_s)],
+            [sys.executable, "-m", "companion._mcap_writer", path, str(chunk_size), str(flush_interval_s),
+             str(int(max_bytes))],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, close_fds=True,
         )
         ready = self._proc.stdout.readline()

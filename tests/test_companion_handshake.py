@@ -59,3 +59,14 @@ def test_ignores_other_systems():
     foreign = b.feed(a.encode(d.MAVLink_param_value_message(b"RCMAP_ROLL", 3, 9, 1, 0)))[0].msg
     hs.on_message(foreign, 0.0)
     assert "RCMAP_ROLL" not in hs.params
+
+
+def test_nonfinite_or_impossible_values_are_ignored():
+    hs = Handshake(1, 1, 20000)
+    hs.poll(0.0)
+    hs.on_message(_pv("RCMAP_ROLL", float("nan")), 0.0)
+    hs.on_message(_pv("RCMAP_ROLL", 40), 0.0)
+    assert "RCMAP_ROLL" not in hs.params and len(hs.warnings) == 2
+    hs.on_message(_pv("RCMAP_ROLL", 1), 0.0)
+    hs.on_message(_pv("RC1_MIN", float("inf")), 0.0)
+    assert "RC1_MIN" not in hs.params

@@ -90,9 +90,11 @@ def hostile_datagrams(
     """``n`` hostile datagrams as (kind, bytes), reproducible from ``seed``.
 
     ``peer_sysid`` is the system the receiver trusts (its GCS or autopilot): "wrong_sysid" frames come
-    from any other id, "wrong_target" frames from the trusted id but addressed to another system.
-    Frames of the other kinds come from ids neither side trusts, so that only well-formed input
-    from the trusted peer could be acted on, and none of that is sent.
+    from any other id, "wrong_target" frames from the trusted id but addressed to another system,
+    "nonfinite" frames from the trusted id with NaN/inf values (which the receiver must refuse by
+    value), "bad_crc" frames from the trusted id with a flipped bit. The other kinds come from ids
+    neither side trusts. Nothing plausible is ever sent from the trusted id: without signing, a
+    receiver cannot tell such a frame from its peer's.
     """
     rng = random.Random(seed)
     stranger = Codec(rng.choice([s for s in range(2, 250) if s not in (peer_sysid, target_sysid)]), 77)
@@ -133,7 +135,7 @@ def hostile_datagrams(
                 msg = d.MAVLink_rc_channels_override_message(42, 1, *([1900] + [65535] * 17))
             data = trusted.encode(msg)
         elif kind == "nonfinite":
-            data = stranger.encode(rng.choice(_nonfinite(rng, target_sysid)))
+            data = trusted.encode(rng.choice(_nonfinite(rng, target_sysid)))
         elif kind == "extreme":
             data = stranger.encode(rng.choice(_extreme(rng, target_sysid)))
         elif kind == "mavlink1":
