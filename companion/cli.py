@@ -156,6 +156,12 @@ def _print_summary(summary: dict) -> None:
     print(f"  missed deadlines {t['missed_deadlines']}")
     link = summary["link"]
     print(f"  link: {link['frames_ok']} frames in, {link['frames_out']} out, {link['rejected']} rejected")
+    rec = summary.get("recorder")
+    if rec:
+        line = f"  recording: {rec['written']} messages, {rec['dropped']} dropped"
+        if rec.get("error"):
+            line += f"; stopped early ({rec['error']}); the file is readable up to there: 'python -m tools recover'"
+        print(line)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -315,8 +315,6 @@ def run(
             s = recorder.stats
             rstats = {k: v for k, v in vars(s).items() if k != "topics"}
             rstats["topics"] = dict(s.topics)
-            if s.error:
-                log(f"companion: recording failed: {s.error} (the file is readable up to the failure)")
         link.close()
     return RunResult(code, reason, runner.pilot, runner.timing, link_counters, rstats)
 
