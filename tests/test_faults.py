@@ -103,7 +103,7 @@ def test_plant_restarted_companion_reengages_same_file(tmp_path):
         comp.stop()
     _summary, msgs = _read_indexed(rec)
     ctl = [(m.log_time, json.loads(m.data)) for t, m in msgs if t == topics.CONTROL]
-    gaps = [(b[0] - a[0]) / 1e9 for a, b in zip(ctl, ctl[1:])]
+    gaps = [(b[0] - a[0]) / 1e9 for a, b in zip(ctl, ctl[1:], strict=False)]
     assert max(gaps) > 0.5  # the outage is visible as a gap in the controller records
     n_int = sum(1 for t, m in msgs if t == "mavlink/tx/COMMAND_LONG")
     assert n_int >= 2  # the ATTITUDE interval was asked again of the restarted autopilot
