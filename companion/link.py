@@ -97,6 +97,13 @@ class Link:
         except Exception as exc:  # pymavlink raises plain exceptions for bad serial devices etc.
             raise ConfigError("--connect", f"cannot open {connect!r}: {exc}") from exc
         self.datagram = isinstance(self.conn, (mavutil.mavudp, mavutil.mavmcast))
+        if self.datagram:
+            # a burst (or a flood) should wait in the kernel rather than be dropped there unseen;
+            # the kernel caps this at net.core.rmem_max
+            try:
+                self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+            except OSError:
+                pass
         self.codec = Codec(source_system, source_component, datagram=self.datagram)
         self.send_errors = 0
 

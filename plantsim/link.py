@@ -235,4 +235,20 @@ def open_link(
         raise ConfigError(_OPTION, f"{connect!r}: {exc.strerror or exc}") from None
     except Exception as exc:  # whatever else pymavlink raises for a string it cannot open
         raise ConfigError(_OPTION, f"{connect!r}: {exc}") from None
+    if ep.datagram:
+        grow_receive_buffer(conn)
     return Link(conn, ep, Codec(source_system, source_component, datagram=ep.datagram))
+
+
+def grow_receive_buffer(conn: mavutil.mavfile, size: int = 4 << 20) -> None:
+    """Ask for a large UDP receive buffer, so a burst (or a flood) waits in the kernel, not dropped.
+
+    The default (about 200 KiB) holds only a couple of hundred small datagrams; the kernel caps the
+    request at ``net.core.rmem_max``.
+    """
+    port = getattr(conn, "port", None)
+    if port is not None:
+        try:
+            port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+        except OSError:
+            pass

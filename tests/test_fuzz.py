@@ -1,0 +1,104 @@
+"""Hostile input during a live lockstep flight: at least 10,000 datagrams at each process.
+
+The flight goes on, the control output stays finite and within limits, every rejected input is
+counted and recorded, and the MCAP file is valid.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import threading
+import time
+
+import jsonschema
+from conftest import free_udp_port
+from mcap.reader import make_reader
+from procs import companion, plant
+
+from protocol import topics
+from tools.fuzz import send_hostile
+
+N_HOSTILE = 10_000
+
+
+def _fly_and_fuzz(tmp_path, *, fuzz_companion: bool):
+    port = free_udp_port()
+    rec = tmp_path / "f.mcap"
+    common = ["--clock", "lockstep", "--duration", "0", "--record", str(rec), "--controller", "pi", "--json"]
+    if fuzz_companion:
+        comp = companion(port, *common)
+        time.sleep(0.3)
+        pl = plant(port, "--clock", "lockstep")
+        target, peer, tgt = port, 1, 255
+    else:
+        pl = plant(port, "--clock", "lockstep", connect=f"udpin:127.0.0.1:{port}")
+        time.sleep(0.3)
+        comp = companion(port, *common, connect=f"udpout:127.0.0.1:{port}")
+        target, peer, tgt = port, 255, 1
+    sent = {}
+    try:
+        comp.wait_line("ENGAGED", 30)
+        th = threading.Thread(target=lambda: sent.update(send_hostile(
+            "127.0.0.1", target, N_HOSTILE, rate_hz=4000, seed=7, peer_sysid=peer, target_sysid=tgt,
+            flood_every=2000, flood_size=500)))
+        th.start()
+        th.join(120)
+        time.sleep(1.0)  # keep flying after the storm
+        comp.signal(signal.SIGTERM)
+        assert comp.wait(30) == 0
+        summary = json.loads(comp.stdout())
+    finally:
+        comp.stop()
+        pl.stop()
+    return rec, summary, sent, pl
+
+
+def _check_file(rec, summary):
+    counts: dict[str, int] = {}
+    outputs = []
+    schemas: dict[int, dict] = {}
+    with open(rec, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        for i, (schema, channel, message) in enumerate(reader.iter_messages()):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.message_encoding != "json":
+                continue
+            doc = json.loads(message.data)
+            if channel.topic == topics.CONTROL:
+                outputs.append(doc["aileron_rad"])
+            if i % 7 == 0 or channel.topic in (topics.REJECTED_RX, topics.CONTROL):
+                jsonschema.validate(doc, schemas.setdefault(schema.id, json.loads(schema.data)))
+    lim = math.radians(21.5)
+    assert outputs and all(u is not None and math.isfinite(u) and abs(u) <= lim + 1e-12 for u in outputs)
+    return counts
+
+
+def test_companion_survives_hostile_input(tmp_path):
+    rec, summary, sent, _pl = _fly_and_fuzz(tmp_path, fuzz_companion=True)
+    assert sum(v for k, v in sent.items() if k != "send_error") >= N_HOSTILE
+    counts = _check_file(rec, summary)
+    link = summary["link"]
+    assert link["rejected"] > 0.5 * N_HOSTILE
+    # every rejected input is in the recording, with its reason
+    assert counts[topics.REJECTED_RX] == link["rejected"] == (
+        link["bad_data"] + link["partial_dropped"] + link["unknown_id"])
+    # frames of unknown ids are also kept as frames (they are well formed), under their own topic
+    assert sum(v for k, v in counts.items() if k.startswith("mavlink/rx/UNKNOWN_")) == link["unknown_id"]
+    # the flight went on through the storm: still engaged at the end, no failsafe
+    assert summary["pilot"]["engagements"] == 1 and summary["pilot"]["stale_events"] == 0
+    assert summary["pilot"]["attitude_invalid"] > 0  # NaN/inf ATTITUDE from the autopilot's id refused
+
+
+def test_plant_survives_hostile_input(tmp_path):
+    rec, summary, sent, pl = _fly_and_fuzz(tmp_path, fuzz_companion=False)
+    assert sum(v for k, v in sent.items() if k != "send_error") >= N_HOSTILE
+    _check_file(rec, summary)
+    assert summary["pilot"]["engagements"] == 1 and summary["pilot"]["stale_events"] == 0
+    # the plant counted what it refused: SYS_STATUS.errors_comm as the companion recorded it
+    with open(rec, "rb") as f:
+        errs = [json.loads(m.data)["errors_comm"] for _s, c, m in make_reader(f).iter_messages(
+            topics=["mavlink/rx/SYS_STATUS"])]
+    assert errs and max(errs) > 0.5 * N_HOSTILE
