@@ -13,6 +13,7 @@ from plantsim.link import DEFAULT_CONNECT
 from plantsim.models import ModelKind
 from plantsim.server import ClockKind, ServerConfig, run
 from protocol.errors import ConfigError
+from protocol.signing import load_key
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -146,6 +147,26 @@ def build_parser() -> argparse.ArgumentParser:
         help="exit cleanly (status 0) after S simulated seconds (default: run until SIGINT/SIGTERM)",
     )
     p.add_argument(
+        "--signing-key-file",
+        metavar="PATH",
+        default=None,
+        help="MAVLink 2 signing: sign everything we send with the key in PATH (first line: 64 hex "
+        "digits, or a passphrase hashed with SHA-256 as MAVProxy's 'signing setup' does)",
+    )
+    p.add_argument(
+        "--signing-key-env",
+        metavar="VAR",
+        default=None,
+        help="as --signing-key-file, the key from environment variable VAR (keys are never taken on "
+        "the command line, where the process list shows them)",
+    )
+    p.add_argument(
+        "--require-signing",
+        action="store_true",
+        help="with a key: reject and count unsigned, badly signed and replayed (old timestamp) input, "
+        "overrides included, as ArduPilot does once signing is set up",
+    )
+    p.add_argument(
         "--quiet",
         action="store_true",
         help="print nothing to stderr but errors (no ready line, no exit summary)",
@@ -167,6 +188,8 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         seed=args.seed,
         sim=sim,
         max_time_s=args.max_time,
+        signing_key=load_key(file=args.signing_key_file, env=args.signing_key_env),
+        require_signing=args.require_signing,
     )
 
 

@@ -13,6 +13,7 @@ import errno
 import os
 import select
 import socket
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -25,6 +26,7 @@ from protocol.codec import Codec, Frame
 from protocol.errors import ConfigError
 from protocol.ids import AUTOPILOT_COMPID, AUTOPILOT_SYSID
 from protocol.mavlink import MAVLinkMessage
+from protocol.signing import signing_timestamp
 
 __all__ = ["Endpoint", "Link", "parse_connect", "open_link", "DEFAULT_CONNECT"]
 
@@ -169,6 +171,8 @@ class Link:
         """Encode and write each message (one write, so one datagram, per frame)."""
         if self.closed:
             return
+        if self.codec.signing:
+            self.codec.advance_signing_clock(signing_timestamp(time.time()))
         for m in msgs:
             buf = self.codec.encode(m)
             try:

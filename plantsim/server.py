@@ -21,6 +21,7 @@ from plantsim.dynamics import SimulationConfig
 from plantsim.link import DEFAULT_CONNECT, Link, open_link, parse_connect
 from plantsim.pacing import DEFAULT_RESEND_AFTER_S, LockstepPacer, RealtimePacer
 from protocol.errors import ConfigError
+from protocol.signing import signing_timestamp
 
 __all__ = ["ClockKind", "ServerConfig", "RunSummary", "run", "describe"]
 
@@ -72,6 +73,8 @@ class ServerConfig:
     resend_after_s: float = DEFAULT_RESEND_AFTER_S
     spin_s: float = 0.001
     lockstep_poll_s: float = 0.0005
+    signing_key: bytes | None = field(default=None, repr=False)  # never printed
+    require_signing: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clock", ClockKind(self.clock))
@@ -90,6 +93,10 @@ class ServerConfig:
                 "lockstep_poll_s", f"must be in [0, 0.01] s, got {self.lockstep_poll_s}"
             )
         parse_connect(self.connect)
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ConfigError("--signing-key-file", "a MAVLink signing key is 32 bytes")
+        if self.require_signing and self.signing_key is None:
+            raise ConfigError("--require-signing", "needs a key: --signing-key-file or --signing-key-env")
 
     @property
     def period_us(self) -> int:
@@ -110,12 +117,18 @@ class RunSummary:
     rejected: int
     resends: int
     overrides_accepted: int
+    signing: bool = False
+    unsigned_rejected: int = 0
+    bad_signature: int = 0
+    replay_rejected: int = 0
 
     def line(self) -> str:
         return (
             f"plantsim: exit ({self.reason}): {self.steps} steps, {self.sim_time_s:.3f} s simulated in "
             f"{self.wall_time_s:.3f} s, frames in {self.frames_in} (rejected {self.rejected}), "
             f"frames out {self.frames_out}, overrides {self.overrides_accepted}, resends {self.resends}"
+            + (f", signing: unsigned {self.unsigned_rejected} / bad {self.bad_signature} / replayed "
+               f"{self.replay_rejected} rejected" if self.signing else "")
         )
 
 
@@ -167,6 +180,13 @@ def run(
     """
     own_link = link is None
     link = open_link(config.connect) if link is None else link
+    if config.signing_key is not None:
+        # sign what we send; with require_signing, drop unsigned, badly signed and replayed input
+        # (counted in SYS_STATUS errors_comm), as ArduPilot does once signing is set up
+        link.codec.setup_signing(
+            config.signing_key, link_id=0, timestamp=signing_timestamp(time.time()),
+            allow_unsigned=not config.require_signing,
+        )
     lockstep = config.clock == ClockKind.LOCKSTEP
     try:
         ap = Autopilot(
@@ -233,6 +253,10 @@ def run(
             rejected=c.rejected + ap.counters.values_rejected,
             resends=getattr(pacer, "resends", 0),
             overrides_accepted=ap.counters.overrides_accepted,
+            signing=link.codec.signing,
+            unsigned_rejected=c.unsigned_rejected,
+            bad_signature=c.bad_signature,
+            replay_rejected=c.replay_rejected,
         )
     finally:
         if own_link:
