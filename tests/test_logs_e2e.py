@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -278,3 +279,48 @@ def test_recover_after_sigkill_mid_flight(tmp_path, udp_port, victim):
     # and the recovered flight replays exactly, up to where it ends
     res = replay.replay_offline(str(fixed))
     assert res.equal and res.steps == len(ticks)
+
+
+def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
+    """The plant stalls (SIGSTOP) longer than the ATTITUDE timeout: the companion releases, the autopilot
+    comes back, is configured afresh, and the companion re-engages from the aileron's position. The
+    replay resets at both engagements as the companion did and reproduces every command."""
+    path = tmp_path / "reengaged.mcap"
+    comp = subprocess.Popen(
+        [PY, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{udp_port}", "--clock", "lockstep", "--controller",
+         "pi", "--duration", "40", "--record", str(path), "--connect-timeout", "30"],
+        env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    plant = None
+    try:
+        time.sleep(0.5)
+        plant = subprocess.Popen([PY, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{udp_port}", "--clock",
+                                  "lockstep", "--period", "0.02", "--seed", "0", "--quiet"], env=ENV)
+        deadline = time.monotonic() + 30
+        for line in comp.stderr:  # bounded: the companion gives up after --connect-timeout 30 s
+            if "-> ENGAGED" in line or time.monotonic() > deadline:
+                break
+        time.sleep(0.4)  # flying, past the step
+        plant.send_signal(signal.SIGSTOP)
+        time.sleep(2.5)  # > the 2 s lockstep ATTITUDE timeout
+        plant.send_signal(signal.SIGCONT)
+        _, err = comp.communicate(timeout=60)
+    finally:
+        if comp.poll() is None:
+            comp.kill()
+            comp.wait(10)
+        if plant is not None:
+            plant.send_signal(signal.SIGCONT)
+            plant.terminate()
+            try:
+                plant.wait(10)
+            except subprocess.TimeoutExpired:
+                plant.kill()
+    assert comp.returncode == 0, err[-2000:]
+    res = replay.replay_offline(str(path))
+    assert len(res.engagements) == 2, [e.log_time_ns for e in res.engagements]
+    first, second = res.engagements
+    assert first.u0_rad == 0.0 and second.servo_pwm is not None and second.servo_pwm != 1500
+    assert second.u0_rad == second.rc.norm_from_pwm(second.servo_pwm) * math.radians(21.5)
+    assert res.equal and res.tick_gaps == 0, res.first_divergence
+    rep, _ = analyze.analyze_flight(str(path))
+    assert rep["events"]["engagements"] == 2 and rep["events"]["failsafes"] >= 1

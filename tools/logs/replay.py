@@ -74,11 +74,14 @@ class Divergence:
 
 @dataclass(frozen=True)
 class Engagement:
-    """One engagement: when it happened [ns, log time] and the aileron the controller was reset to."""
+    """One engagement: when it happened [ns, log time], the RC mapping then in force (read in the
+    configuration before it) and the aileron the controller was reset to."""
 
     log_time_ns: int
     u0_rad: float
     servo_pwm: int | None  # the roll channel's SERVO_OUTPUT_RAW value u0 came from, None if none
+    roll_channel: int = 1
+    rc: RcChannelMap = field(default_factory=RcChannelMap)
 
 
 @dataclass
@@ -165,32 +168,44 @@ def rc_map_from_flight(flight: Flight, sysid: int | None, before_ns: int | None)
     return ch, rc, {n: params[n] for n in ["RCMAP_ROLL", *need]}
 
 
-def engagements_from_flight(flight: Flight, sysid: int | None, roll_channel: int, rc: RcChannelMap, limit_rad: float) -> list[Engagement]:
-    """Each engagement's time and reset value, as ``companion.pilot.Pilot._engage`` computes it.
+def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float) -> list[Engagement]:
+    """Each engagement's time, RC mapping and reset value, as ``companion.pilot.Pilot`` has them.
 
     The engagement time is the log time of its mode event ("... -> ENGAGED on ..."), written after
-    the pilot handled every frame received before it; the reset value comes from the autopilot's
-    last SERVO_OUTPUT_RAW received before that (0 when there is none, or the roll channel is above 8).
-    Without mode events, one engagement just before the first control record is assumed.
+    the pilot handled every frame received before it. The RC mapping is the one read in the last
+    configuration before it (the companion configures afresh when an autopilot comes back): the
+    PARAM_VALUE messages up to the "... on CONFIGURED" event before the engagement. The reset value
+    comes from the autopilot's last SERVO_OUTPUT_RAW before the engagement (0 when there is none,
+    or the roll channel is above 8). Without mode events, one engagement just before the first
+    control record is assumed.
+
+    Raises
+    ------
+    LogInputError
+        The RC parameters are not in the recording.
     """
-    times = [t for t, k, x in _event_rows(flight) if k == "mode" and x.split(" on ")[0].endswith(_ENGAGED)]
+    events = _event_rows(flight)
+    configured = [t for t, k, x in events if k == "mode" and x.endswith("on CONFIGURED")]
+    times = [t for t, k, x in events if k == "mode" and x.split(" on ")[0].endswith(_ENGAGED)]
     if not times:
         ctl = flight.topic(topics.CONTROL)
         if ctl is None or len(ctl) == 0:
             return []
         times = [int(ctl.log_time_ns[0]) - 1]
     so = flight.topic(topics.rx_topic("SERVO_OUTPUT_RAW"))
-    key = f"servo{roll_channel}_raw"
     out: list[Engagement] = []
     for t in times:
+        before = [c for c in configured if c <= t]
+        ch, rc, _params = rc_map_from_flight(flight, sysid, before[-1] if before else t)
+        key = f"servo{ch}_raw"
         u0, pwm = 0.0, None
-        if so is not None and key in so.columns and 1 <= roll_channel <= 8:
+        if so is not None and key in so.columns and 1 <= ch <= 8:
             ok = _from_target(so, sysid) & (so.log_time_ns <= t)
             idx = np.nonzero(ok)[0]
             if idx.size:
                 pwm = int(so[key][idx[-1]])
                 u0 = rc.norm_from_pwm(pwm) * limit_rad
-        out.append(Engagement(t, u0, pwm))
+        out.append(Engagement(t, u0, pwm, ch, rc))
     return out
 
 
@@ -288,12 +303,11 @@ def replay_offline(
         raise ConfigError("--param", f"controller {cfg['controller']} rejects {params}: {exc}") from exc
 
     sysid = _target_system(flight, cfg)
+    engs = engagements_from_flight(flight, sysid, limit)
+    first = engs[0].log_time_ns if engs else None
     events = _event_rows(flight)
-    configured = [t for t, k, x in events if k == "mode" and "on CONFIGURED" in x]
-    engaged = [t for t, k, x in events if k == "mode" and x.split(" on ")[0].endswith(_ENGAGED)]
-    before = configured[0] if configured else (engaged[0] if engaged else None)
-    ch, rc, rc_params = rc_map_from_flight(flight, sysid, before)
-    engs = engagements_from_flight(flight, sysid, ch, rc, limit)
+    configured = [t for t, k, x in events if k == "mode" and x.endswith("on CONFIGURED") and (first is None or t <= first)]
+    ch, rc, rc_params = rc_map_from_flight(flight, sysid, configured[-1] if configured else first)
 
     res = OfflineResult(
         controller=cfg["controller"], model=cfg["model"], rate_hz=float(cfg["rate_hz"]), params=params,
@@ -329,6 +343,8 @@ def replay_offline(
         if k != eng_i:
             eng_i = k
             controller.reset(engs[k].u0_rad if engs else 0.0)
+            if engs:
+                rc = engs[k].rc
         ti = int(tick[i])
         r, y = float(ref[i]), float(roll[i])
         if att and tb is not None and np.isfinite(tb[i]):
