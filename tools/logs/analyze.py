@@ -49,6 +49,7 @@ PERIOD_ERROR_BINS_US = [0, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 2
 
 _FALLBACK_DECODE = [
     topics.rx_topic("ATTITUDE"),
+    topics.rx_topic("PARAM_VALUE"),
     topics.rx_topic("SERVO_OUTPUT_RAW"),
     topics.rx_topic("HEARTBEAT"),
     topics.tx_topic("RC_CHANNELS_OVERRIDE"),
@@ -405,12 +406,20 @@ def _without_control(flight: Flight, report: dict[str, Any]) -> dict[str, Any]:
                 "final_deg": float(np.degrees(fin[-1])),
             }
     ov = flight.topic(topics.tx_topic("RC_CHANNELS_OVERRIDE"))
-    if ov is not None and len(ov) and "chan1_raw" in ov.columns and series:
-        pwm = np.asarray(ov["chan1_raw"], float)
+    ch = 1  # the aileron's RC channel: RCMAP_ROLL when the recording holds it
+    pv = flight.topic(topics.rx_topic("PARAM_VALUE"))
+    if pv is not None and "param_id" in pv.columns:
+        vals = [float(v) for n, v in zip(pv["param_id"], pv["param_value"], strict=True) if str(n).rstrip("\x00") == "RCMAP_ROLL"]
+        if vals and 1 <= int(vals[-1]) <= 18:
+            ch = int(vals[-1])
+    key = f"chan{ch}_raw"
+    if ov is not None and len(ov) and key in ov.columns and series:
+        pwm = np.asarray(ov[key], float)
         active = (pwm > 0) & (pwm < 65534)
         if active.any():
             t0 = att.log_time_ns[0]
-            report["override_pwm"] = {"frames": int(active.sum()), "min": int(pwm[active].min()), "max": int(pwm[active].max())}
+            report["override_pwm"] = {"channel": ch, "frames": int(active.sum()), "min": int(pwm[active].min()),
+                                      "max": int(pwm[active].max())}
             series["aileron_pwm_t_s"] = (ov.log_time_ns[active] - t0) / 1e9
             series["aileron_pwm"] = pwm[active]
     return series
