@@ -5,6 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: venv sitl test lint bench soak clean
+SOAK_MINUTES ?= 30
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +30,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m tools bench
+
+soak: $(STAMP)
+	$(PY) -m tools soak --minutes $(SOAK_MINUTES) --rate 100
 
 clean:
 	rm -rf $(VENV) build *.egg-info
