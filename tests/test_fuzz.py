@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import signal
 import threading
 import time
@@ -78,10 +79,12 @@ def _check_file(rec, summary):
 
 def test_companion_survives_hostile_input(tmp_path):
     rec, summary, sent, _pl = _fly_and_fuzz(tmp_path, fuzz_companion=True)
-    assert sum(v for k, v in sent.items() if k != "send_error") >= N_HOSTILE
+    assert sum(sent[k] for k in sent if k not in ("send_error", "expected_rejected")) >= N_HOSTILE
     counts = _check_file(rec, summary)
     link = summary["link"]
-    assert link["rejected"] > 0.5 * N_HOSTILE
+    # what framing must reject (the oracle frames every datagram sent); a datagram the kernel dropped
+    # under the flood never reached the process, so allow a few percent less, never more
+    assert 0.95 * sent["expected_rejected"] <= link["rejected"] <= sent["expected_rejected"]
     # every rejected input is in the recording, with its reason
     assert counts[topics.REJECTED_RX] == link["rejected"] == (
         link["bad_data"] + link["partial_dropped"] + link["unknown_id"])
@@ -94,11 +97,17 @@ def test_companion_survives_hostile_input(tmp_path):
 
 def test_plant_survives_hostile_input(tmp_path):
     rec, summary, sent, pl = _fly_and_fuzz(tmp_path, fuzz_companion=False)
-    assert sum(v for k, v in sent.items() if k != "send_error") >= N_HOSTILE
+    assert sum(sent[k] for k in sent if k not in ("send_error", "expected_rejected")) >= N_HOSTILE
     _check_file(rec, summary)
     assert summary["pilot"]["engagements"] == 1 and summary["pilot"]["stale_events"] == 0
-    # the plant counted what it refused: SYS_STATUS.errors_comm as the companion recorded it
+    # the plant counted what it refused, and told the GCS as it went (SYS_STATUS.errors_comm, as the
+    # companion recorded it, rising through the storm)
     with open(rec, "rb") as f:
         errs = [json.loads(m.data)["errors_comm"] for _s, c, m in make_reader(f).iter_messages(
             topics=["mavlink/rx/SYS_STATUS"])]
-    assert errs and max(errs) > 0.5 * N_HOSTILE
+    assert errs == sorted(errs) and errs[-1] > 1000
+    # at exit: framing rejects (the oracle) + refused values; allow for kernel drops as above
+    pl.wait(10)
+    m = re.search(r"rejected (\d+)\)", "\n".join(pl.lines))
+    assert m, pl.lines
+    assert int(m.group(1)) >= 0.95 * sent["expected_rejected"]

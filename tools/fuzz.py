@@ -130,7 +130,7 @@ def hostile_datagrams(
         elif kind == "wrong_sysid":
             data = stranger.encode(tpl)
         elif kind == "wrong_target":
-            msg = rng.choice(_templates(peer_sysid, rng.choice([0, 2, 3, 42, 254])))
+            msg = rng.choice(_templates(peer_sysid, rng.choice([2, 3, 42, 254])))  # 0 is broadcast: legitimate
             if not hasattr(msg, "target_system") or msg.target_system == target_sysid:
                 msg = d.MAVLink_rc_channels_override_message(42, 1, *([1900] + [65535] * 17))
             data = trusted.encode(msg)
@@ -175,11 +175,14 @@ def send_hostile(
     """Send ``n`` hostile datagrams to ``host:port`` (loopback only); return counts by kind.
 
     Every ``flood_every`` datagrams a burst of ``flood_size`` is sent back to back (a flood at many
-    times the normal rate). Bounded in count and in time (``max_seconds``).
+    times the normal rate). Bounded in count and in time (``max_seconds``). The counts also carry the
+    oracle ``expected_rejected``: what a receiver framing each datagram with ``protocol.Codec`` must
+    reject, computed here by doing exactly that.
     """
     if not ipaddress.ip_address(socket.gethostbyname(host)).is_loopback:
         raise ValueError(f"send_hostile targets loopback only, not {host}")
     sent: Counter = Counter()
+    oracle = Codec(target_sysid, 1, datagram=True)
     t_end = time.monotonic() + max_seconds
     period = 1.0 / rate_hz
     next_t = time.monotonic()
@@ -189,20 +192,15 @@ def send_hostile(
             if time.monotonic() > t_end:
                 break
             burst = flood_every and i % flood_every == flood_every - 1
-            try:
-                s.sendto(data, (host, port))
-                sent[kind] += 1
-            except OSError:
-                sent["send_error"] += 1
-            if burst:
-                for j in range(flood_size):
-                    try:
-                        s.sendto(data, (host, port))
-                        sent["flood"] += 1
-                    except OSError:
-                        sent["send_error"] += 1
-                    _ = j
+            for _j in range(1 + (flood_size if burst else 0)):
+                try:
+                    s.sendto(data, (host, port))
+                    sent[kind if _j == 0 else "flood"] += 1
+                    oracle.feed(data)
+                except OSError:
+                    sent["send_error"] += 1
             next_t += period
+            sent["expected_rejected"] = oracle.counters.rejected
             delay = next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
