@@ -59,19 +59,21 @@ def _fly_and_fuzz(tmp_path, *, fuzz_companion: bool):
 def _check_file(rec, summary):
     counts: dict[str, int] = {}
     outputs = []
-    schemas: dict[int, dict] = {}
+    validators: dict[int, jsonschema.Draft202012Validator] = {}
     with open(rec, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None
-        for i, (schema, channel, message) in enumerate(reader.iter_messages()):
+        for schema, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.message_encoding != "json":
                 continue
             doc = json.loads(message.data)
             if channel.topic == topics.CONTROL:
                 outputs.append(doc["aileron_rad"])
-            if i % 7 == 0 or channel.topic in (topics.REJECTED_RX, topics.CONTROL):
-                jsonschema.validate(doc, schemas.setdefault(schema.id, json.loads(schema.data)))
+            v = validators.get(schema.id)
+            if v is None:
+                v = validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+            v.validate(doc)  # every JSON message against its own schema
     lim = math.radians(21.5)
     assert outputs and all(u is not None and math.isfinite(u) and abs(u) <= lim + 1e-12 for u in outputs)
     return counts

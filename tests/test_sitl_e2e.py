@@ -120,13 +120,17 @@ def test_mcap_valid_schemas_and_counts_add_up(pi_flight):
     with open(path, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None
-        schemas: dict[int, dict] = {}
+        validators: dict[int, jsonschema.Draft202012Validator] = {}
         for schema, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.message_encoding == "json":
-                sc = schemas.setdefault(schema.id, json.loads(schema.data))
+                v = validators.get(schema.id)
+                if v is None:
+                    sc = json.loads(schema.data)
+                    jsonschema.Draft202012Validator.check_schema(sc)
+                    v = validators[schema.id] = jsonschema.Draft202012Validator(sc)
                 doc = json.loads(message.data)
-                jsonschema.validate(doc, sc)
+                v.validate(doc)
                 if channel.topic == topics.CONTROL:
                     ticks_recorded.append(doc["tick"])
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
