@@ -60,7 +60,7 @@ class ScriptedAutopilot:
                 for f in self.codec.feed(data):
                     if f.ok:
                         self._handle(f.msg, now)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 pass
             if self.peer is None:
                 continue
