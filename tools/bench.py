@@ -54,16 +54,16 @@ def bench_controller(n: int = 20000) -> dict[str, Any]:
     for kind in ControllerKind:
         c = build_controller(ControllerSpec(kind=kind), 0.02)
         c.reset(0.0)
-        step_us = _per_call_us(lambda: c.step(0.1, 0.05), n)
+        step_us = _per_call_us(lambda c=c: c.step(0.1, 0.05), n)
         d = c.describe()
         A, B, C, D = (np.asarray(d[k], float) for k in ("A", "B", "C", "D"))
-        x = np.zeros(A.shape[0])
+        state = {"x": np.zeros(A.shape[0])}
+        e = np.full(B.shape[1], 0.05)
 
-        def plain():
-            nonlocal x
-            e = np.array([0.05])
+        def plain(A=A, B=B, C=C, D=D, e=e, state=state):
+            x = state["x"]
             y = C @ x + D @ e
-            x = A @ x + B @ e
+            state["x"] = A @ x + B @ e
             return y
 
         base_us = _per_call_us(plain, n)
