@@ -6,6 +6,10 @@ Every controller is one continuous SIMO state space on the TRUE error ``e = r - 
 discretised once (Tustin) and stepped as ``x+ = M [x; e; sat(u)]`` into preallocated
 buffers. No I/O, no clock: the caller supplies ``r`` and ``y`` once per period.
 
+The two-degree-of-freedom kind (``pi-ffc-2dof``) needs ``r`` and ``y`` separately (its
+pre-filter acts on the reference only): it is one state space with two inputs ``[r, y]``,
+stepped as ``x+ = M [x; r; y; sat(u)]``, with the same anti-windup and limits.
+
 Non-finite input: the caller treats NaN as a missing sample, but ``step`` guards anyway.
 If ``r`` or ``y`` is not finite, or the update would make the state non-finite, the state
 is left unchanged and the previous aileron command is returned (``terms["held"] = 1``).
@@ -30,9 +34,11 @@ from protocol.errors import ConfigError
 
 from .design.compensators import pi_ffc_closed_form, pi_ffc_params
 from .design.ffc import THESIS_FFC, ffc_closed_form, ffc_split
+from .design.frontier import FRONTIER_THESIS_ROLL
 from .design.models import AILERON_LIMIT_DEG, Model, roll_tf
 from .design.pi import pi_gains
 from .design.realise import DiscretisationMethod, Realisation, realise, zoh_plant
+from .design.twodof import TwoDOFParams, TwoInputRealisation, realise_two_dof, two_dof_closed_form
 
 __all__ = [
     "ControllerKind",
@@ -56,14 +62,19 @@ class ControllerKind(str, enum.Enum):
     """The thesis's FFC exactly (section 4.4): tracks its own augmented output, not the roll."""
     PI_FFC = "pi-ffc"
     """PI plus a zero-DC-gain parallel compensator: the true roll keeps integral action."""
+    PI_FFC_2DOF = "pi-ffc-2dof"
+    """``pi-ffc`` with a reference pre-filter, ``u = K (F r - y)``: the design on the
+    settling-undershoot front that beats the thesis PI on both (``companion.design.frontier``)."""
 
 
 _PARAM_KEYS: dict[ControllerKind, tuple[str, ...]] = {
     ControllerKind.PI: ("kp", "ki"),
     ControllerKind.PI_FFC_THESIS: ("kp", "ki", "a1", "a2", "b1", "b2", "L"),
     ControllerKind.PI_FFC: ("kp", "ki", "beta"),
+    ControllerKind.PI_FFC_2DOF: ("kp", "ki", "beta", "tz", "tp", "zeta"),
 }
-_POSITIVE = ("a1", "a2", "b1", "b2", "L")
+_POSITIVE = ("a1", "a2", "b1", "b2", "L", "zeta")
+_NON_NEGATIVE = ("tz", "tp")
 
 
 def _kind(kind: ControllerKind | str) -> ControllerKind:
@@ -97,7 +108,10 @@ def default_params(kind: ControllerKind | str, model: str = "thesis-roll") -> di
         ``pi``: kp [rad/rad], ki [1/s] (thesis-roll: 0.223, 0.0143; f16-lateral: tuned from
         that model, negative like its roll gain). ``pi-ffc-thesis``: kp, ki, a1, a2, b1, b2
         [rad/s], L [-] (0.223 0.0143 5 1 6 10 100 on thesis-roll). ``pi-ffc``: kp, ki,
-        beta [-] (see ``companion.design.compensators``).
+        beta [-] (see ``companion.design.compensators``). ``pi-ffc-2dof``: kp, ki, beta and
+        the pre-filter's tz [s], tp [s], zeta [-] (thesis-roll: the frontier design,
+        ``companion.design.frontier.FRONTIER_THESIS_ROLL``; f16-lateral, whose roll loop is
+        minimum phase: its pi-ffc with no pre-filter, tz = tp = 0).
     """
     k = _kind(kind)
     m = _model(model)
@@ -107,6 +121,10 @@ def default_params(kind: ControllerKind | str, model: str = "thesis-roll") -> di
     if k is ControllerKind.PI_FFC_THESIS:
         return {"kp": g.kp, "ki": g.ki, **THESIS_FFC}
     p = pi_ffc_params(m)
+    if k is ControllerKind.PI_FFC_2DOF:
+        if m is Model.THESIS_ROLL:
+            return FRONTIER_THESIS_ROLL.as_dict()
+        return {"kp": p.kp, "ki": p.ki, "beta": p.beta, "tz": 0.0, "tp": 0.0, "zeta": 1.0}
     return {"kp": p.kp, "ki": p.ki, "beta": p.beta}
 
 
@@ -120,8 +138,9 @@ class ControllerSpec:
     model : str
         ``"thesis-roll"`` (default) or ``"f16-lateral"``.
     params : mapping of str to float
-        Overrides of :func:`default_params`; an unknown key, a non-finite value, or a
-        non-positive a1, a2, b1, b2, L raises ``ConfigError`` naming the key.
+        Overrides of :func:`default_params`; an unknown key, a non-finite value, a
+        non-positive a1, a2, b1, b2, L, zeta, or a negative tz, tp raises ``ConfigError``
+        naming the key (so does a pre-filter with tp = 0 < tz, which is improper).
     """
 
     kind: ControllerKind
@@ -144,12 +163,18 @@ class ControllerSpec:
                 raise ConfigError(key, f"must be finite, got {v}")
             if key in _POSITIVE and not v > 0.0:
                 raise ConfigError(key, f"must be > 0, got {v}")
+            if key in _NON_NEGATIVE and not v >= 0.0:
+                raise ConfigError(key, f"must be >= 0, got {v}")
             if key == "beta" and not 0.0 <= v <= 1.0:
                 raise ConfigError(key, f"must be in [0, 1], got {v}")
             clean[key] = v
         object.__setattr__(self, "kind", kind)
         object.__setattr__(self, "model", model.value)
         object.__setattr__(self, "params", MappingProxyType(clean))
+        if kind is ControllerKind.PI_FFC_2DOF:
+            p = self.effective_params()
+            if p["tp"] == 0.0 and p["tz"] != 0.0:
+                raise ConfigError("tz", f"must be 0 when tp = 0 (the pre-filter would be improper), got {p['tz']}")
 
     def effective_params(self) -> dict[str, float]:
         """Defaults for (kind, model) updated with the overrides."""
@@ -174,8 +199,9 @@ class ControlStep:
         ``y + w`` for the FFC kinds [rad]; NaN for ``pi`` or a non-finite input.
     terms : dict of str to float
         What the controller did: ``pi``: p, i; ``pi-ffc-thesis``: v (the PI's output),
-        w; ``pi-ffc``: e_aug (the PI's input, e - w), p, i, w; always ``saturated`` and
-        ``held`` (0 or 1).
+        w; ``pi-ffc``: e_aug (the PI's input, e - w), p, i, w; ``pi-ffc-2dof``: the same
+        and r_f (the pre-filtered reference; e_aug = r_f - y - w); always ``saturated``
+        and ``held`` (0 or 1).
     """
 
     u_rad: float
@@ -197,9 +223,12 @@ def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], N
     outputs : dict of str to ndarray
         Numerators (highest power first) over the common denominator: ``"u"`` (aileron),
         ``"w"`` (augmentation), then the term signals (``"p"``; ``"v"``; ``"e_aug"``).
+        ``pi-ffc-2dof`` adds ``"u_r"``: its aileron is ``u = K e + K_r r`` with
+        ``K_r = u_r / den = K (F - 1)``, the pre-filter's feed-forward path.
     den : ndarray
         The common denominator. ``ct.tf(outputs["u"], den)`` is the K whose loop K G is
-        the one that flies (margins, true-roll response).
+        the one that flies (margins; the true-roll response too, except for
+        ``pi-ffc-2dof``, whose reference response is ``(K + K_r) G / (1 + K G)``).
     """
     return _closed_form(spec.kind, spec.model, spec.effective_params())
 
@@ -214,8 +243,15 @@ def _closed_form(kind: ControllerKind, model: str, p: Mapping[str, float]) -> tu
         split = ffc_split(plant, (p["a1"], p["a2"]), (p["b1"], p["b2"]))
         cf = ffc_closed_form([p["kp"], p["ki"]], [1.0, 0.0], split, p["L"])
         return {"u": cf["u"], "w": cf["w"], "v": cf["v"]}, cf["den"]
+    if kind is ControllerKind.PI_FFC_2DOF:
+        tf2 = two_dof_closed_form(_two_dof_params(p), plant)
+        return {"u": tf2["u"], "w": tf2["w"], "e_aug": tf2["e_aug"], "u_r": tf2["u_r"]}, tf2["den"]
     cf = pi_ffc_closed_form(p["kp"], p["ki"], plant, p["beta"])
     return {"u": cf["u"], "w": cf["w"], "e_aug": cf["e_aug"]}, cf["den"]
+
+
+def _two_dof_params(p: Mapping[str, float]) -> TwoDOFParams:
+    return TwoDOFParams(kp=p["kp"], ki=p["ki"], beta=p["beta"], tz=p["tz"], tp=p["tp"], zeta=p["zeta"])
 
 
 class DiscreteController:
@@ -233,6 +269,8 @@ class DiscreteController:
     params : dict of str to float
         The parameters actually used (defaults plus overrides).
     realisation : Realisation
+        One input (the true error) or, for ``pi-ffc-2dof``, a
+        :class:`~companion.design.twodof.TwoInputRealisation` with inputs ``[r, y]``.
     """
 
     def __init__(self, spec: ControllerSpec, realisation: Realisation, u_limit_rad: float,
@@ -245,27 +283,34 @@ class DiscreteController:
         r = realisation
         n = r.a.shape[0]
         self._n = n
+        self._n_in = int(r.b.shape[1])
+        self._x_ref = r.x_ref if isinstance(r, TwoInputRealisation) else None
         c_u = r.c[[0], :]
         d_u = r.d[[0], :]
-        # x+ = [A - H C_u, B - H D_u, H] [x; e; sat(u)], one product per step.
+        # x+ = [A - H C_u, B - H D_u, H] [x; e; sat(u)] (or [x; r; y; sat(u)]), one product per step.
         self._m = np.ascontiguousarray(np.hstack([r.a - r.h @ c_u, r.b - r.h @ d_u, r.h]))
         self._cd = np.ascontiguousarray(np.hstack([r.c, r.d]))
-        self._z = np.zeros(n + 2)
+        self._z = np.zeros(n + self._n_in + 1)
         self._xnew = np.zeros(n)
         self._out = np.zeros(r.c.shape[0])
         self._names = r.outputs
         self._has_w = spec.kind is not ControllerKind.PI
         self._kp = float(self.params["kp"])
         self._last_u = 0.0
+        self._ref_pending = False
         self.reset(0.0)
 
-    def reset(self, u0_rad: float = 0.0) -> None:
+    def reset(self, u0_rad: float = 0.0, y0_rad: float | None = None) -> None:
         """Bumpless reset: set the state so that the output is ``u0_rad`` at zero error.
 
         ``u0_rad`` (e.g. the surface position when the companion engages) is clipped to
         the limits; a non-finite value counts as 0. For controllers with an integrator
-        (``pi``, ``pi-ffc``) this is a steady state that holds ``u0`` for ever; the
-        thesis's FFC has none, so its output starts at ``u0`` and relaxes.
+        (``pi``, ``pi-ffc``, ``pi-ffc-2dof``) this is a steady state that holds ``u0`` for
+        ever; the thesis's FFC has none, so its output starts at ``u0`` and relaxes.
+
+        ``pi-ffc-2dof`` also starts its pre-filter settled on a reference equal to the roll
+        ``y0_rad``, so that the filtered reference leaves from where the aircraft is; by
+        default (None) on the roll measured at the next step. Other kinds ignore it.
         """
         u0 = float(u0_rad)
         if not math.isfinite(u0):
@@ -275,6 +320,13 @@ class DiscreteController:
         self._z[:n] = self.realisation.x1 * u0
         self._z[n:] = 0.0
         self._last_u = u0
+        self._ref_pending = False
+        if self._x_ref is not None:
+            y0 = None if y0_rad is None else float(y0_rad)
+            if y0 is not None and math.isfinite(y0):
+                self._z[:n] += self._x_ref * y0
+            else:
+                self._ref_pending = True
 
     @property
     def state(self) -> NDArray[np.float64]:
@@ -301,14 +353,25 @@ class DiscreteController:
         if not math.isfinite(e):
             return self._held()
         z = self._z
-        z[n] = e
-        np.dot(self._cd, z[: n + 1], out=self._out)
+        if self._n_in == 1:
+            z[n] = e
+        else:
+            if self._ref_pending:
+                x0 = z[:n] + self._x_ref * y_rad
+                if not np.isfinite(x0).all():
+                    return self._held()
+                z[:n] = x0
+                self._ref_pending = False
+            z[n] = r_rad
+            z[n + 1] = y_rad
+        k = n + self._n_in
+        np.dot(self._cd, z[:k], out=self._out)
         u_unsat = float(self._out[0])
         if not math.isfinite(u_unsat):
             return self._held()
         lim = self.u_limit_rad
         u = lim if u_unsat > lim else (-lim if u_unsat < -lim else u_unsat)
-        z[n + 1] = u
+        z[k] = u
         np.dot(self._m, z, out=self._xnew)
         if not np.isfinite(self._xnew).all():
             return self._held()
@@ -320,7 +383,7 @@ class DiscreteController:
         if kind is ControllerKind.PI:
             terms.pop("w")
             terms["i"] = u_unsat - terms["p"]
-        elif kind is ControllerKind.PI_FFC:
+        elif kind in (ControllerKind.PI_FFC, ControllerKind.PI_FFC_2DOF):
             terms["p"] = self._kp * terms["e_aug"]
             terms["i"] = u_unsat - terms["p"]
         terms["saturated"] = 1.0 if u != u_unsat else 0.0
@@ -333,7 +396,7 @@ class DiscreteController:
         if self.spec.kind is ControllerKind.PI:
             terms.pop("w")
             terms["i"] = math.nan
-        elif self.spec.kind is ControllerKind.PI_FFC:
+        elif self.spec.kind in (ControllerKind.PI_FFC, ControllerKind.PI_FFC_2DOF):
             terms["p"] = math.nan
             terms["i"] = math.nan
         terms["saturated"] = 0.0
@@ -345,14 +408,16 @@ class DiscreteController:
         """JSON-able description: what was built, its discrete matrices, library versions."""
         r = self.realisation
         a_c, b_c, c_c, d_c = (np.asarray(m, dtype=float) for m in ct.ssdata(r.continuous))
-        return {
+        two = isinstance(r, TwoInputRealisation)
+        out: dict[str, Any] = {
             "kind": self.spec.kind.value,
             "model": self.spec.model,
             "params": dict(self.params),
             "dt_s": self.dt_s,
             "method": "tustin" if r.method is DiscretisationMethod.TUSTIN else "zoh",
             "u_limit_rad": self.u_limit_rad,
-            "input": "e_rad = r_rad - y_rad (true error)",
+            "input": ("[r_rad, y_rad] (reference, measured roll; the pre-filter acts on r)" if two
+                      else "e_rad = r_rad - y_rad (true error)"),
             "outputs": ["u_rad", "w_rad"],
             "A": r.a.tolist(),
             "B": r.b.tolist(),
@@ -370,6 +435,9 @@ class DiscreteController:
                 "control": ct.__version__,
             },
         }
+        if two:
+            out["x_reference_per_rad"] = r.x_ref.tolist()
+        return out
 
 
 def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> DiscreteController:
@@ -398,8 +466,14 @@ def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = 
     if not (math.isfinite(u_limit_rad) and u_limit_rad > 0.0):
         raise ConfigError("u_limit_rad", f"must be positive and finite, got {u_limit_rad!r}")
     params = spec.effective_params()
-    outputs, den = _closed_form(spec.kind, spec.model, params)
-    real = realise(outputs, den, float(dt_s), DiscretisationMethod.TUSTIN)
+    real: Realisation
+    if spec.kind is ControllerKind.PI_FFC_2DOF:
+        tf2 = two_dof_closed_form(_two_dof_params(params), roll_tf(spec.model))
+        k_outputs = {"u": tf2["k_u"], "w": tf2["k_w"], "e_aug": tf2["k_e_aug"]}
+        real = realise_two_dof(k_outputs, tf2["k_den"], tf2["f_num"], tf2["f_den"], float(dt_s))
+    else:
+        outputs, den = _closed_form(spec.kind, spec.model, params)
+        real = realise(outputs, den, float(dt_s), DiscretisationMethod.TUSTIN)
     return DiscreteController(spec, real, u_limit_rad, params)
 
 

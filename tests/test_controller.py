@@ -47,7 +47,7 @@ def _run(kind: ControllerKind, amp_rad: float, t_end_s: float, plant_d: tuple[np
 
 
 def test_kinds_and_defaults() -> None:
-    assert [k.value for k in ControllerKind] == ["pi", "pi-ffc-thesis", "pi-ffc"]
+    assert [k.value for k in ControllerKind] == ["pi", "pi-ffc-thesis", "pi-ffc", "pi-ffc-2dof"]
     assert default_params("pi") == {"kp": 0.223, "ki": 0.0143}
     assert default_params(ControllerKind.PI_FFC_THESIS) == {
         "kp": 0.223, "ki": 0.0143, "a1": 5.0, "a2": 1.0, "b1": 6.0, "b2": 10.0, "L": 100.0}
@@ -97,7 +97,10 @@ def test_discrete_loop_matches_continuous_at_50_hz(kind: ControllerKind, plant_d
     # 0.37 % pi-ffc; ZOH would give 0.14 %, 4e-4 %, 0.22 %).
     g = roll_tf("thesis-roll")
     outs, den = closed_form(ControllerSpec(kind))
-    t_cl = ct.feedback(ct.tf(outs["u"], den) * g, 1)
+    k = ct.tf(outs["u"], den)
+    t_cl = ct.feedback(k * g, 1)
+    if "u_r" in outs:  # two degrees of freedom, u = K e + K_r r: see test_controller_frontier.py
+        t_cl = ct.feedback(g, k) * (k + ct.tf(outs["u_r"], den))
     t, sim = _run(kind, 1e-3, 150.0, plant_d)
     y_c = ct.step_response(t_cl, T=t).outputs.ravel()
     assert np.max(np.abs(sim["y"] / 1e-3 - y_c)) < 5e-3
