@@ -1,0 +1,196 @@
+"""P and PID controllers of Appendix A (``pidtune(G, 'P')``, ``pidtune(G, 'PID')``), by stated rules.
+
+MATLAB's ``pidtune`` targets a 60 deg phase margin and the highest bandwidth it can get; its
+exact algorithm is not published. Our rules, in the spirit of :func:`companion.design.pi.tune_pi`
+(whose PI lands within 0.4 % of pidtune's):
+
+- **P**: the largest ``kp`` whose loop is stable with a phase margin of at least 60 deg at
+  every gain crossover (a P controller leaves a steady-state error ``1 / (1 + kp G(0))``);
+- **PID**: ``C = kp + ki / s + kd s / (tf s + 1)`` with ``Td = kd / kp = Ti / 4`` (the classical
+  double-zero PID) and the derivative filtered at ``tf = Td / N`` (N = 10); the PI rule
+  (60 deg at the crossover that maximises ``ki``, the Astrom-Hagglund load-disturbance
+  criterion) with that fixed shape.
+
+Appendix A's figure 3.2.2 shows pidtune's PI and PID on top of each other ("they have common
+coefficients P and I"); whether ours agree is reported by ``python -m tools design pi``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+from numpy.typing import NDArray
+
+from . import batch
+from ._poly import trim
+from .analysis import Margins, loop_margins
+from .pi import plant_sign
+
+__all__ = ["PIDGains", "PIDTuning", "P_RULE", "PID_RULE", "pid_tf", "tune_p", "tune_pid"]
+
+P_RULE = "largest kp with a stable loop and phase margin >= 60 deg at every gain crossover"
+PID_RULE = (
+    "phase margin 60 deg at the crossover that maximises ki, as the PI rule, with Td = Ti/4 "
+    "(a double zero) and the derivative filtered at tf = Td/10; loop verified: closed loop "
+    "stable and the smallest phase margin over all crossovers within 0.5 deg of the target"
+)
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """``C(s) = kp + ki / s + kd s / (tf_s s + 1)``.
+
+    Attributes
+    ----------
+    kp : float
+        [rad/rad].
+    ki : float
+        [1/s].
+    kd : float
+        [s].
+    tf_s : float
+        Derivative filter time constant [s] (0 when kd = 0).
+    """
+
+    kp: float
+    ki: float = 0.0
+    kd: float = 0.0
+    tf_s: float = 0.0
+
+    def tf(self) -> ct.TransferFunction:
+        """The controller as a transfer function."""
+        return pid_tf(self.kp, self.ki, self.kd, self.tf_s)
+
+
+@dataclass(frozen=True)
+class PIDTuning:
+    """Result of :func:`tune_p` or :func:`tune_pid`.
+
+    Attributes
+    ----------
+    gains : PIDGains
+    margins : Margins
+        Of the loop ``C G`` (python-control, verified).
+    rule : str
+    """
+
+    gains: PIDGains
+    margins: Margins
+    rule: str
+
+
+def _polys(kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64],
+           tf: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    # C = [(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s]  (a P has ki = kd = tf = 0;
+    # with tf > 0 the leading coefficients are non-zero, as the batched roots need)
+    num = np.stack([kp * tf + kd, kp + ki * tf, ki], axis=1)
+    den = np.stack([tf, np.ones_like(kp), np.zeros_like(kp)], axis=1)
+    return num, den
+
+
+def pid_tf(kp: float, ki: float = 0.0, kd: float = 0.0, tf_s: float = 0.0) -> ct.TransferFunction:
+    """``kp + ki / s + kd s / (tf_s s + 1)`` in reduced form (a P is a constant, a PI ``(kp s + ki) / s``)."""
+    num, den = _polys(*(np.array([float(v)]) for v in (kp, ki, kd, tf_s)))
+    n, d = trim(num[0]), trim(den[0])
+    if ki == 0.0 and kd == 0.0:
+        return ct.tf([float(kp)], [1.0])
+    return ct.tf(n, d)
+
+
+def tune_p(plant: ct.TransferFunction, phase_margin_deg: float = 60.0) -> PIDTuning:
+    """P controller by :data:`P_RULE` (sign-corrected for a plant of negative gain).
+
+    Raises
+    ------
+    ValueError
+        When no gain on the scan (1e-4 to 1e2) gives a verified loop.
+    """
+    sign = plant_sign(plant)
+    g = sign * plant
+    w = np.geomspace(1e-3, 1e3, 4000)
+    kp = np.geomspace(1e-4, 1e2, 1200)
+    zeros = np.zeros_like(kp)
+    # A P's loop L = kp G; its closed loop D + kp N is stable on the scan's stable stretch.
+    gn, gd = trim(g.num[0][0]), trim(g.den[0][0])
+    m = batch.margins(kp[:, None] * gn[None, :], np.broadcast_to(gd, (kp.size, gd.size)), w)
+    stable = batch.max_real_part(batch.polyadd(gd, kp[:, None] * gn[None, :])) < 0.0
+    ok = stable & (m.phase_margin_deg >= phase_margin_deg)
+    del zeros
+    # the first stretch of feasible gains from the bottom of the scan
+    if not ok[0]:
+        raise ValueError("even the smallest gain of the scan is not a verified P loop")
+    last = int(np.argmin(ok)) - 1 if not ok.all() else kp.size - 1
+    lo, hi = kp[last], kp[min(last + 1, kp.size - 1)]
+    for _ in range(30):  # bisection on the edge of the first feasible stretch
+        mid = 0.5 * (lo + hi)
+        mm = loop_margins(mid * g)
+        good = bool(np.all(ct.feedback(mid * g, 1).poles().real < 0)) and mm.phase_margin_deg >= phase_margin_deg
+        lo, hi = (mid, hi) if good else (lo, mid)
+    gains = PIDGains(kp=float(sign * lo))
+    return PIDTuning(gains=gains, margins=loop_margins(gains.tf() * plant), rule=P_RULE)
+
+
+def _pid_shape(x: NDArray[np.float64], n_filter: float) -> NDArray[np.complex128]:
+    # C(jw) / kp with Ti = x / w, Td = Ti / 4, tf = Td / N: a function of x = w Ti alone.
+    return 1.0 - 1j / x + 1j * (x / 4.0) / (1.0 + 1j * x / (4.0 * n_filter))
+
+
+def tune_pid(plant: ct.TransferFunction, phase_margin_deg: float = 60.0, *, n_filter: float = 10.0,
+             n_grid: int = 3000) -> PIDTuning:
+    """PID controller by :data:`PID_RULE` (sign-corrected for a plant of negative gain).
+
+    For every candidate crossover ``wc`` the PID that puts the loop at exactly
+    ``phase_margin_deg`` there is found in closed form: with ``Td = Ti / 4`` and the filter
+    ``tf = Td / N``, ``C(j wc) / kp`` depends on ``x = wc Ti`` only, so the required phase
+    fixes ``x`` (on the lag side of the PID's phase curve, where it is monotonic) and the
+    magnitude fixes ``kp``. Among the crossovers whose loop is verified (stable, phase margin
+    within 0.5 deg of the target at every crossover) the one with the largest ``ki = kp / Ti``
+    is taken, as :func:`companion.design.pi.tune_pi` does for the PI.
+
+    Raises
+    ------
+    ValueError
+        When no crossover gives a verified loop.
+    """
+    sign = plant_sign(plant)
+    g = sign * plant
+    pz = np.concatenate([np.atleast_1d(g.poles()), np.atleast_1d(g.zeros())])
+    mags = np.abs(pz[np.abs(pz) > 0])
+    w = np.geomspace(0.01 * float(mags.min()), 100.0 * float(mags.max()), n_grid)
+    xs = np.geomspace(1e-2, 1e3, 20000)
+    ph = np.angle(_pid_shape(xs, n_filter))
+    top = int(np.argmax(ph))
+    xs, ph = xs[: top + 1], ph[: top + 1]  # increasing from -90 deg to the largest lead
+    gj = np.asarray(g(1j * w), dtype=complex).reshape(w.shape)
+    need = np.deg2rad(-180.0 + phase_margin_deg) - np.angle(gj)
+    need = (need + np.pi) % (2.0 * np.pi) - np.pi
+    inside = (need > ph[0]) & (need < ph[-1])
+    x = np.interp(need, ph, xs)
+    kp = 1.0 / np.abs(_pid_shape(x, n_filter) * gj)
+    ki = np.where(inside, kp * w / x, -np.inf)
+    # Screen every candidate at once (margins on a grid, closed-loop roots), verify the best.
+    ti = x / w
+    td = ti / 4.0
+    num, den = _polys(kp, kp / ti, kp * td, td / n_filter)
+    gn, gd = trim(g.num[0][0]), trim(g.den[0][0])
+    ln, ld = batch.polymul(num, gn), batch.polymul(den, gd)
+    m = batch.margins(ln, ld, np.geomspace(1e-4, 1e3, 2000))
+    stable = batch.max_real_part(batch.polyadd(ld, ln)) < 0.0
+    ki = np.where(stable & (m.phase_margin_deg >= phase_margin_deg - 0.5), ki, -np.inf)
+    for i in np.argsort(-ki):
+        if not np.isfinite(ki[i]):
+            break
+        ti = float(x[i] / w[i])
+        td = ti / 4.0
+        cand = PIDGains(kp=float(kp[i]), ki=float(kp[i] / ti), kd=float(kp[i] * td), tf_s=td / n_filter)
+        loop = cand.tf() * g
+        if not np.all(ct.feedback(loop, 1).poles().real < 0):
+            continue
+        m = loop_margins(loop)
+        if m.phase_margin_deg < phase_margin_deg - 0.5:
+            continue
+        gains = PIDGains(kp=sign * cand.kp, ki=sign * cand.ki, kd=sign * cand.kd, tf_s=cand.tf_s)
+        return PIDTuning(gains=gains, margins=loop_margins(gains.tf() * plant), rule=PID_RULE)
+    raise ValueError(f"no PID reaches a verified {phase_margin_deg} deg phase margin")
