@@ -217,6 +217,10 @@ def main(argv: list[str] | None = None) -> int:
     path, chunk_size, flush_interval_s = argv[0], int(argv[1]), float(argv[2])
     max_bytes = int(argv[3]) if len(argv) > 3 else 0
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(10)  # below the control loop: woken by its writes, it must not preempt it
+    except OSError:
+        pass
     if max_bytes > 0:
         # a size cap (an SD card's worth, say): past it writes fail with EFBIG, handled like a full disk
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)

@@ -25,6 +25,7 @@ from companion.link import Link, Received
 from companion.pilot import Pilot
 from companion.recorder import Recorder
 from companion.state import Mode
+from companion.timing import Histogram
 from protocol import topics
 
 __all__ = ["RunResult", "TimingStats", "run", "versions"]
@@ -43,34 +44,22 @@ def versions() -> dict[str, str]:
 
 @dataclass
 class TimingStats:
-    """Per-tick timing figures [ns]."""
+    """Per-tick timing figures, in fixed memory (histograms; exact values are in the recording)."""
 
-    period_error_ns: list[int] = field(default_factory=list)
-    latency_ns: list[int] = field(default_factory=list)
-    tick_cost_ns: list[int] = field(default_factory=list)  # tick start to override sent
-    record_cost_ns: list[int] = field(default_factory=list)  # enqueueing the tick's records
+    period_error: Histogram = field(default_factory=Histogram)  # |tick start - deadline|
+    latency: Histogram = field(default_factory=Histogram)  # ATTITUDE receipt to override sent
+    tick_cost: Histogram = field(default_factory=Histogram)  # tick start to override sent
+    record_cost: Histogram = field(default_factory=Histogram)  # handing the tick's records over
     missed_deadlines: int = 0
 
-    @staticmethod
-    def _pct(xs: list[int]) -> dict[str, float]:
-        if not xs:
-            return {"n": 0}
-        a = np.asarray(xs, dtype=float)
-        return {
-            "n": int(a.size),
-            "p50_us": float(np.percentile(a, 50) / 1e3),
-            "p99_us": float(np.percentile(a, 99) / 1e3),
-            "max_us": float(a.max() / 1e3),
-        }
-
     def summary(self) -> dict[str, Any]:
-        pe = [abs(x) for x in self.period_error_ns]
         return {
-            "period_error": self._pct(pe),
-            "latency": self._pct(self.latency_ns),
-            "tick_cost": self._pct(self.tick_cost_ns),
-            "record_cost": self._pct(self.record_cost_ns),
+            "period_error": self.period_error.summary(),
+            "latency": self.latency.summary(),
+            "tick_cost": self.tick_cost.summary(),
+            "record_cost": self.record_cost.summary(),
             "missed_deadlines": self.missed_deadlines,
+            "resolution": "percentiles to about 6 % (log bins); max exact",
         }
 
 
@@ -156,11 +145,16 @@ class _Runner:
         if replies:
             self.send(replies)
 
+    def commit(self) -> None:
+        if self.rec is not None:
+            self.rec.commit()
+
     def housekeeping(self) -> None:
         out = self.pilot.housekeeping(self.now_s())
         if out:
             self.send(out)
         self.flush_events()
+        self.commit()
         rej = self.link.codec.counters.rejected
         if rej and rej != self._reported_rejects and self.pilot.counters.ticks % 500 == 0:
             self._reported_rejects = rej
@@ -178,20 +172,21 @@ class _Runner:
             if self.rec is not None:
                 self.rec.tx(m, raw, t_send_wall)
         sent_mono = time.monotonic_ns()
-        self.timing.tick_cost_ns.append(sent_mono - tick_start_mono_ns)
+        self.timing.tick_cost.add(sent_mono - tick_start_mono_ns)
         if res.record is not None:
             a = self.pilot.attitude
             lat = sent_mono - a.received_mono_ns if (a is not None and a.received_mono_ns) else None
             if res.record.get("stepped") and lat is not None:
-                self.timing.latency_ns.append(lat)
+                self.timing.latency.add(lat)
             res.record["latency_ns"] = lat
             if period_error_ns is not None:
-                self.timing.period_error_ns.append(period_error_ns)
+                self.timing.period_error.add(period_error_ns)
             if self.rec is not None:
                 t0 = time.perf_counter_ns()
                 pub = (a.time_boot_ms * 1_000_000) if a is not None else t_send_wall
                 self.rec.control(res.record, t_send_wall, pub)
-                self.timing.record_cost_ns.append(time.perf_counter_ns() - t0)
+                self.rec.commit()
+                self.timing.record_cost.add(time.perf_counter_ns() - t0)
 
     def finish(self, reason: str) -> str:
         out = self.pilot.stop()

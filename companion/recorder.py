@@ -90,6 +90,8 @@ class Recorder:
         self.path = path
         self.stats = RecorderStats()
         self._drop = drop_when_busy
+        self._batch = bytearray()  # drop_when_busy: records gathered until commit(), one write each
+        self._batch_records = 0
         self._closed = False
         self._failed = False
         self._proc = subprocess.Popen(
@@ -120,26 +122,50 @@ class Recorder:
             self.stats.dropped += 1
             return
         rec = HEADER.pack(len(payload), kind) + payload
-        try:
-            if self._drop and len(rec) > _PIPE_BUF:
-                os.set_blocking(self._fd, True)  # rare (metadata): a big record must not be split
-                try:
-                    self._write_all(rec)
-                finally:
-                    os.set_blocking(self._fd, False)
-            else:
-                self._write_all(rec) if not self._drop else self._write_once(rec)
-            self.stats.queued += 1
-        except BlockingIOError:
-            self.stats.dropped += 1
-        except (BrokenPipeError, OSError) as exc:
-            self._failed = True
-            self.stats.dropped += 1
-            self.stats.error = self.stats.error or f"writer process gone: {exc}"
+        if not self._drop:
+            self._guarded(self._write_all, rec, 1)
+        elif len(rec) > _PIPE_BUF:
+            self.commit()
+            os.set_blocking(self._fd, True)  # rare (metadata): a big record must not be split
+            try:
+                self._guarded(self._write_all, rec, 1)
+            finally:
+                os.set_blocking(self._fd, False)
+        else:
+            if len(self._batch) + len(rec) > _PIPE_BUF:
+                self.commit()
+            self._batch += rec
+            self._batch_records += 1
         dt = time.perf_counter_ns() - t0
         self.stats.enqueue_ns_total += dt
         if dt > self.stats.enqueue_ns_max:
             self.stats.enqueue_ns_max = dt
+
+    def commit(self) -> None:
+        """Hand the gathered records to the writer in one write (one wake-up of the writer per tick).
+
+        With ``drop_when_busy`` the loop calls this once per tick; a full pipe drops the batch (counted).
+        """
+        if not self._batch:
+            return
+        batch, n = bytes(self._batch), self._batch_records
+        self._batch.clear()
+        self._batch_records = 0
+        if self._closed or self._failed:
+            self.stats.dropped += n
+            return
+        self._guarded(self._write_once, batch, n)
+
+    def _guarded(self, write, data: bytes, n: int) -> None:
+        try:
+            write(data)
+            self.stats.queued += n
+        except BlockingIOError:
+            self.stats.dropped += n
+        except OSError as exc:  # BrokenPipeError: the writer process is gone
+            self._failed = True
+            self.stats.dropped += n
+            self.stats.error = self.stats.error or f"writer process gone: {exc}"
 
     def _write_once(self, rec: bytes) -> None:
         n = os.write(self._fd, rec)  # <= PIPE_BUF: all or nothing
@@ -185,6 +211,11 @@ class Recorder:
         """Finish the file (summary and index), wait for the writer, collect its figures."""
         if self._closed:
             return
+        if self._batch:
+            os.set_blocking(self._fd, True)
+            batch, n = bytes(self._batch), self._batch_records
+            self._batch.clear()
+            self._guarded(self._write_all, batch, n)
         self._closed = True
         try:
             os.set_blocking(self._fd, True)

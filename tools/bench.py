@@ -101,6 +101,7 @@ def bench_recorder(ticks: int = 3000, pause_s: float = 0.001) -> dict[str, Any]:
             rec.rx(frames[i], time.time_ns())
             rec.tx(ov, ov_raw, time.time_ns())
             rec.control(dict(rec_row, tick=i), time.time_ns(), i)
+            rec.commit()  # one write per tick, as the loop does
             costs.append(time.perf_counter_ns() - t0)
             time.sleep(pause_s)
         rec.close()
