@@ -9,7 +9,7 @@ import signal
 import sys
 import threading
 
-from companion.config import ClockKind, CompanionConfig
+from companion.config import ClockKind, CompanionConfig, parse_params
 from companion.controller import ControllerKind
 from protocol.errors import ConfigError
 
@@ -98,22 +98,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_params(items: list[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for it in items:
-        if "=" not in it:
-            raise ConfigError("--param", f"expected NAME=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        try:
-            val = float(v)
-        except ValueError:
-            raise ConfigError("--param", f"{k}: {v!r} is not a number") from None
-        if not math.isfinite(val):
-            raise ConfigError("--param", f"{k}: must be finite, got {v}")
-        out[k.strip()] = val
-    return out
-
-
 def config_from_args(args: argparse.Namespace) -> CompanionConfig:
     return CompanionConfig(
         connect=args.connect,
@@ -125,7 +109,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         clock=ClockKind(args.clock),
         controller=args.controller,
         model=args.model,
-        params=_parse_params(args.param),
+        params=parse_params(args.param),
         reference=args.reference,
         amplitude_rad=math.radians(args.amplitude),
         bank_limit_rad=math.radians(args.bank_limit),

@@ -10,7 +10,7 @@ from typing import Any
 from protocol import ids
 from protocol.errors import ConfigError
 
-__all__ = ["ClockKind", "CompanionConfig"]
+__all__ = ["ClockKind", "CompanionConfig", "parse_params"]
 
 
 class ClockKind(str, Enum):
@@ -90,3 +90,20 @@ class CompanionConfig:
         d = asdict(self)
         d["clock"] = self.clock.value
         return d
+
+
+def parse_params(items: list[str]) -> dict[str, float]:
+    """``["kp=0.3", "L=50"]`` -> ``{"kp": 0.3, "L": 50.0}``; ConfigError naming ``--param`` otherwise."""
+    out: dict[str, float] = {}
+    for it in items:
+        if "=" not in it:
+            raise ConfigError("--param", f"expected NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        try:
+            val = float(v)
+        except ValueError:
+            raise ConfigError("--param", f"{k}: {v!r} is not a number") from None
+        if not math.isfinite(val):
+            raise ConfigError("--param", f"{k}: must be finite, got {v}")
+        out[k.strip()] = val
+    return out

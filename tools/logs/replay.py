@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.config import parse_params
 from protocol import topics
 from protocol.errors import ConfigError
 from protocol.pwm import RcChannelMap
@@ -497,22 +498,6 @@ def _open_endpoint(connect: str, wait_peer_s: float) -> Any:
 
 
 # -- command line -------------------------------------------------------------------------------
-def _parse_overrides(items: list[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for it in items:
-        if "=" not in it:
-            raise ConfigError("--param", f"expected NAME=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        try:
-            val = float(v)
-        except ValueError:
-            raise ConfigError("--param", f"{k}: {v!r} is not a number") from None
-        if not math.isfinite(val):
-            raise ConfigError("--param", f"{k}: must be finite, got {v}")
-        out[k.strip()] = val
-    return out
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m tools replay",
@@ -591,7 +576,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = None if args.quiet else Progress("replay: reading")
     try:
         if args.offline:
-            overrides = _parse_overrides(args.param)
+            overrides = parse_params(args.param)
             res = replay_offline(args.flight, overrides, check_attitude=not args.no_attitude_check, progress=prog)
             if prog is not None:
                 prog.close()
