@@ -7,7 +7,19 @@ import numpy as np
 from tools.logs.columns import Flight
 from tools.logs.metrics import control_arrays
 
-__all__ = ["plot_flight"]
+__all__ = ["plot_flight", "draw_roll"]
+
+
+def draw_roll(ax, t, reference_deg=None, roll_deg=None, augmented_deg=None) -> None:
+    """Reference, true roll and (where finite) augmented output on ``ax``, labelled as such [deg]."""
+    if reference_deg is not None:
+        ax.plot(t, reference_deg, "k--", lw=1.2, label="reference")
+    if roll_deg is not None:
+        ax.plot(t, roll_deg, "C0", lw=1.6, label="true roll (ATTITUDE)")
+    if augmented_deg is not None and np.isfinite(augmented_deg).any():
+        ax.plot(t, augmented_deg, "C1", lw=1.2, alpha=0.9, label="augmented output (the compensator's own signal)")
+    ax.set_ylabel("roll [deg]")
+    ax.grid(True, alpha=0.3)
 
 
 def plot_flight(flight: Flight, path: str, title: str = "") -> str:
@@ -21,14 +33,10 @@ def plot_flight(flight: Flight, path: str, title: str = "") -> str:
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(10, 6.5), height_ratios=(2, 1))
     if c:
         t = c["t_s"]
-        ax1.plot(t, np.degrees(c["reference_rad"]), "k--", lw=1.2, label="reference")
-        ax1.plot(t, np.degrees(c["roll_rad"]), "C0", lw=1.6, label="true roll (ATTITUDE)")
         aug = c.get("augmented_rad")
-        if aug is not None and np.isfinite(aug).any():
-            ax1.plot(t, np.degrees(aug), "C1", lw=1.2, alpha=0.9, label="augmented output (compensator's own signal)")
+        draw_roll(ax1, t, np.degrees(c["reference_rad"]), np.degrees(c["roll_rad"]),
+                  np.degrees(aug) if aug is not None else None)
         ax2.plot(t, c["aileron_deg"], "C2", lw=1.2, label="aileron command")
-    ax1.set_ylabel("roll [deg]")
-    ax1.grid(True, alpha=0.3)
     ax1.legend(loc="best", fontsize=9)
     ax2.set_ylabel("aileron [deg]")
     ax2.set_xlabel("time since engage [s]")

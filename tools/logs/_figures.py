@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from tools.plots import draw_roll
+
 __all__ = ["plot_roll", "plot_aileron", "plot_timing"]
 
 
@@ -31,18 +33,9 @@ def plot_roll(path: str, series: dict[str, np.ndarray], bounds_s: list[float], t
     """
     plt = _plt()
     fig, ax = plt.subplots(figsize=(10, 4.5))
-    t = series["t_s"]
-    if "reference_deg" in series:
-        ax.plot(t, series["reference_deg"], "k--", lw=1.2, label="reference")
-    if "roll_deg" in series:
-        ax.plot(t, series["roll_deg"], "C0", lw=1.6, label="true roll (ATTITUDE)")
-    aug = series.get("augmented_deg")
-    if aug is not None and np.isfinite(aug).any():
-        ax.plot(t, aug, "C1", lw=1.2, alpha=0.9, label="augmented output (the compensator's own signal)")
+    draw_roll(ax, series["t_s"], series.get("reference_deg"), series.get("roll_deg"), series.get("augmented_deg"))
     _segment_lines(ax, bounds_s)
     ax.set_xlabel(series.get("t_label", "time since engage [s]"))
-    ax.set_ylabel("roll [deg]")
-    ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=9)
     if title:
         ax.set_title(title)
