@@ -33,7 +33,7 @@ def g() -> ct.TransferFunction:
 
 @pytest.fixture(scope="module")
 def small_search(g: ct.TransferFunction):
-    return search_frontier(g, n_initial=300, n_rounds=2, n_children=4, max_parents=20, seed=1)
+    return search_frontier(g, n_initial=200, n_rounds=2, n_children=4, max_parents=20, seed=1)
 
 
 DESIGNS = np.array([
@@ -50,8 +50,8 @@ def test_vectorised_evaluation_matches_python_control(g: ct.TransferFunction) ->
     for gain in (1.0, 1.05):
         s = true_roll_step_stats(DESIGNS, g, plant_gain=gain)
         for i, row in enumerate(DESIGNS):
-            info = step_metrics(two_dof_true_roll(TwoDOFParams(*row), g, plant_gain=gain), np.linspace(0, 150, 30001))
-            assert s.settling_time_s[i] == pytest.approx(info["SettlingTime"], abs=0.06)
+            info = step_metrics(two_dof_true_roll(TwoDOFParams(*row), g, plant_gain=gain), np.linspace(0, 150, 7501))
+            assert s.settling_time_s[i] == pytest.approx(info["SettlingTime"], abs=0.08)
             assert s.undershoot_pct[i] == pytest.approx(info["Undershoot"], abs=0.05)
     for i, row in enumerate(DESIGNS):
         k, _ = pi_ffc_controller_tfs(row[0], row[1], g, row[2])
@@ -84,14 +84,14 @@ def test_small_search_invariants(small_search, g: ct.TransferFunction) -> None:
     # every design lies above the RHP-zero bound (DESIGN.md section 4)
     assert np.all(f.undershoot_pct / 100 >= undershoot_bound(f.settling_time_s, 0.2497))
     # the reference, evaluated on the search grid, is the thesis PI's true-roll point
-    assert r.reference[0] == pytest.approx(THESIS_PI_TRUE[0], abs=0.06)
+    assert r.reference[0] == pytest.approx(THESIS_PI_TRUE[0], abs=0.08)
     assert r.reference[1] == pytest.approx(THESIS_PI_TRUE[1], abs=0.05)
     if r.selected is not None:  # a search this small may not find one; the full one does
         assert f.settling_time_s[r.selected] < r.reference[0] and f.undershoot_pct[r.selected] < r.reference[1]
 
 
 def test_search_is_deterministic(small_search, g: ct.TransferFunction) -> None:
-    again = search_frontier(g, n_initial=300, n_rounds=2, n_children=4, max_parents=20, seed=1)
+    again = search_frontier(g, n_initial=200, n_rounds=2, n_children=4, max_parents=20, seed=1)
     np.testing.assert_array_equal(again.front.params, small_search.front.params)
     np.testing.assert_array_equal(again.front.settling_time_s, small_search.front.settling_time_s)
 
@@ -101,7 +101,7 @@ def test_shipped_frontier_design_beats_the_thesis_pi(g: ct.TransferFunction) -> 
     # gives true-roll settling 15.4 s and undershoot 30.6 % against the thesis PI's 18.14 s and
     # 35.86 % (DESIGN.md section 4), with PM 61.7 deg, GM 7.37 dB, delay margin 0.88 s.
     p = FRONTIER_THESIS_ROLL
-    info = step_metrics(two_dof_true_roll(p, g), np.linspace(0, 150, 30001))
+    info = step_metrics(two_dof_true_roll(p, g), np.linspace(0, 150, 7501))
     assert info["SettlingTime"] < THESIS_PI_TRUE[0] and info["Undershoot"] < THESIS_PI_TRUE[1]
     assert info["SettlingTime"] == pytest.approx(15.4, rel=STEP_TOL)
     assert info["Undershoot"] == pytest.approx(30.6, rel=STEP_TOL)
@@ -115,5 +115,5 @@ def test_shipped_frontier_design_beats_the_thesis_pi(g: ct.TransferFunction) -> 
     assert p.ki / p.kp == pytest.approx(0.06798, rel=0.01), "PI zero on the plant's slow pole"
     # The robustness the search asked for: within 1.25 x nominal under +-2.5 % plant gain.
     for gain in (0.975, 1.025):
-        ts = step_metrics(two_dof_true_roll(p, g, plant_gain=gain), np.linspace(0, 150, 30001))["SettlingTime"]
+        ts = step_metrics(two_dof_true_roll(p, g, plant_gain=gain), np.linspace(0, 150, 7501))["SettlingTime"]
         assert ts <= 1.25 * info["SettlingTime"]

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -142,14 +141,33 @@ def _companion_ss(num: NDArray[np.float64], den: NDArray[np.float64]) -> tuple[N
     return a, b, c, d
 
 
+def _expm(m: NDArray[np.float64]) -> NDArray[np.float64]:
+    # Matrix exponential of a stack: scaling and squaring with a degree-18 Taylor polynomial,
+    # all matrices at once (scipy's expm loops over the stack in Python: ~1 ms a matrix).
+    # One scaling for the whole stack, from the largest 1-norm: |M / 2^k| <= 1/2 bounds the
+    # truncation error by 0.5^19 / 19! ~ 1e-23 relative.
+    norm = float(np.max(np.abs(m).sum(axis=-2))) if m.size else 0.0
+    k = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    a = m / 2.0**k
+    eye = np.broadcast_to(np.eye(m.shape[-1]), m.shape)
+    out = eye + a
+    term = a
+    for j in range(2, 19):
+        term = term @ a / j
+        out = out + term
+    for _ in range(k):
+        out = out @ out
+    return out
+
+
 def step_responses(num: ArrayLike, den: ArrayLike, dt_s: float, n_samples: int,
                    chunk: int = 2048) -> NDArray[np.float64]:
     """Unit-step responses of a stack of SISO systems on the grid ``k dt_s``, k = 0..n_samples-1.
 
     Exact at the samples for a step (zero-order hold of a constant input), repeated poles
     included: each row is put in controllable canonical form, ``[[A, B], [0, 0]] dt`` is
-    exponentiated once (scipy's ``expm`` on the whole stack) and the state is stepped for all
-    rows together.
+    exponentiated once (scaling and squaring on the whole stack) and the state is stepped for
+    all rows together.
 
     Parameters
     ----------
@@ -186,7 +204,7 @@ def step_responses(num: ArrayLike, den: ArrayLike, dt_s: float, n_samples: int,
         m = np.zeros((hi - lo, n + 1, n + 1))
         m[:, :n, :n] = a * dt_s
         m[:, :n, n] = b * dt_s
-        e = sla.expm(m)
+        e = _expm(m)
         ad = np.ascontiguousarray(np.swapaxes(e[:, :n, :n], 1, 2))  # x @ Ad^T, row-vector form
         bd = e[:, :n, n]
         x = np.zeros((hi - lo, 1, n))
