@@ -223,8 +223,8 @@ def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], N
     outputs : dict of str to ndarray
         Numerators (highest power first) over the common denominator: ``"u"`` (aileron),
         ``"w"`` (augmentation), then the term signals (``"p"``; ``"v"``; ``"e_aug"``).
-        ``pi-ffc-2dof`` adds ``"u_r"``: its aileron is ``u = K e + K_r r`` with
-        ``K_r = u_r / den = K (F - 1)``, the pre-filter's feed-forward path.
+        ``pi-ffc-2dof`` adds ``"u_r"`` and ``"w_r"``: its aileron is ``u = K e + K_r r`` with
+        ``K_r = u_r / den = K (F - 1)``, the pre-filter's feed-forward path (``w`` likewise).
     den : ndarray
         The common denominator. ``ct.tf(outputs["u"], den)`` is the K whose loop K G is
         the one that flies (margins; the true-roll response too, except for
@@ -245,7 +245,7 @@ def _closed_form(kind: ControllerKind, model: str, p: Mapping[str, float]) -> tu
         return {"u": cf["u"], "w": cf["w"], "v": cf["v"]}, cf["den"]
     if kind is ControllerKind.PI_FFC_2DOF:
         tf2 = two_dof_closed_form(_two_dof_params(p), plant)
-        return {"u": tf2["u"], "w": tf2["w"], "e_aug": tf2["e_aug"], "u_r": tf2["u_r"]}, tf2["den"]
+        return {"u": tf2["u"], "w": tf2["w"], "e_aug": tf2["e_aug"], "u_r": tf2["u_r"], "w_r": tf2["w_r"]}, tf2["den"]
     cf = pi_ffc_closed_form(p["kp"], p["ki"], plant, p["beta"])
     return {"u": cf["u"], "w": cf["w"], "e_aug": cf["e_aug"]}, cf["den"]
 
