@@ -1,0 +1,118 @@
+"""``python -m tools design <step>``: reproduce the thesis's design math, correct it, and go past it.
+
+Each step prints a table (ours, the thesis's, the difference); ``--json`` prints the same as JSON;
+``--out DIR`` also writes PNG figures and a Markdown report (``DIR/report.md``). Progress of the
+long parts goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from ._result import Options, Progress, StepResult, dumps
+
+__all__ = ["STEPS", "build_parser", "run_steps", "main"]
+
+
+def _step(module: str) -> Callable[[Options, Progress], StepResult]:
+    def run(opts: Options, progress: Progress) -> StepResult:
+        import importlib
+
+        return importlib.import_module(f"tools.design.{module}").run(opts, progress)
+
+    return run
+
+
+STEPS: dict[str, tuple[Callable[[Options, Progress], StepResult], str]] = {
+    "model": (_step("model"), "chapter 2: transfer functions from the state space, G(s), the open loop closed"),
+    "pi": (_step("pi"), "chapter 3: PI step info and margins, eq. 4.2.1, our auto-tuner, P and PID"),
+    "ffc": (_step("ffc"), "section 4.3-4.4: the FFC split, Table 4.4.1, the L sweep, the true roll"),
+    "compensator": (_step("compensator"), "the zero-DC-gain compensator (pi-ffc) and every controller's true roll"),
+    "robustness": (_step("robustness"), "section 4.5 done right: Monte-Carlo, vertices, worst case, margins"),
+    "noise": (_step("noise"), "section 4.6: N(s) = 0.5/(s + 4)"),
+    "frontier": (_step("frontier"), "the RHP-zero undershoot bound and the Pareto front of settling vs undershoot"),
+}
+"""Step name -> (runner, one-line help), in the order ``all`` runs them."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line."""
+    steps = "\n".join(f"  {k:<12} {h}" for k, (_f, h) in STEPS.items())
+    p = argparse.ArgumentParser(
+        prog="python -m tools design",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Reproduce, correct and extend the thesis's control design (chapters 2-4, Appendices A-B).",
+        epilog=f"steps:\n{steps}\n  {'all':<12} every step above, in this order",
+    )
+    p.add_argument("step", choices=[*STEPS, "all"], help="what to compute")
+    p.add_argument("--json", action="store_true", help="print machine-readable results instead of tables")
+    p.add_argument("--out", metavar="DIR", default=None, help="write PNG figures and DIR/report.md")
+    p.add_argument("--samples", type=int, default=10_000, metavar="N", help="Monte-Carlo samples per box (default 10000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--quick", action="store_true", help="smaller frontier search and fewer samples (a first look)")
+    return p
+
+
+def run_steps(names: list[str], opts: Options, progress: Progress) -> list[StepResult]:
+    """Run the named steps in order."""
+    out = []
+    for i, name in enumerate(names, 1):
+        if len(names) > 1:
+            progress(f"[{i}/{len(names)}] {name}")
+        out.append(STEPS[name][0](opts, progress))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status (0 ok, 2 bad arguments)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.samples < 100:
+        parser.error(f"--samples must be at least 100, got {args.samples}")
+    samples = min(args.samples, 2000) if args.quick and args.samples == 10_000 else args.samples
+    opts = Options(samples=samples, seed=args.seed, quick=args.quick)
+    names = list(STEPS) if args.step == "all" else [args.step]
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        print(f"design: {msg}", file=sys.stderr, flush=True)
+
+    results = run_steps(names, opts, progress)
+    if args.out:
+        from . import figures as figs
+        from .report import markdown_report
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        written: dict[str, list[tuple[str, str]]] = {}
+        for r in results:
+            progress(f"figures for {r.step}")
+            written[r.step] = figs.render(r, out)
+        import control
+        import matplotlib
+        import numpy
+        import scipy
+
+        versions = {"numpy": numpy.__version__, "scipy": scipy.__version__, "control": control.__version__,
+                    "matplotlib": matplotlib.__version__}
+        cmd = "python -m tools design " + " ".join(argv if argv is not None else sys.argv[1:])
+        (out / "report.md").write_text(markdown_report(results, written, command=cmd, quick=args.quick,
+                                                       versions=versions))
+        (out / "results.json").write_text(dumps(results) + "\n")
+        progress(f"wrote {out / 'report.md'}, {out / 'results.json'} and {sum(len(v) for v in written.values())} figures")
+    if args.json:
+        print(dumps(results))
+    else:
+        from .report import format_text
+
+        print("\n\n".join(format_text(r) for r in results))
+    progress(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
