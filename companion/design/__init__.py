@@ -1,4 +1,4 @@
-"""Control design math for the roll loop: models, PI, FFC, compensators, realisation (no I/O)."""
+"""Control design math for the roll loop: models, PI and PID, FFC, compensators, 2-DOF, limits, robustness, frontier (no I/O)."""
 
 from .analysis import Margins, has_rhp_zeros, is_stable, loop_margins, step_metrics
 from .compensators import (
@@ -28,6 +28,16 @@ from .ffc import (
     ffc_true_roll_dc,
     thesis_printed_split,
 )
+from .frontier import (
+    FRONTIER_RULE,
+    FRONTIER_THESIS_ROLL,
+    FeasibilityLimits,
+    FrontierResult,
+    SearchSpace,
+    Structure,
+    search_frontier,
+)
+from .limits import plant_undershoot_bound, rhp_real_zeros, undershoot_bound
 from .models import (
     AILERON_LIMIT_DEG,
     AILERON_RATE_LIMIT_DEG_S,
@@ -61,6 +71,7 @@ from .pi import (
     plant_sign,
     tune_pi,
 )
+from .pid import P_RULE, PID_RULE, PIDGains, PIDTuning, pid_tf, tune_p, tune_pid
 from .realise import (
     DiscretisationMethod,
     Realisation,
@@ -70,6 +81,27 @@ from .realise import (
     properise,
     realise,
     zoh_plant,
+)
+from .robustness import (
+    APPENDIX_B_BOX,
+    THESIS_BOX,
+    MonteCarloResult,
+    ParameterBox,
+    ffc_characteristic,
+    monte_carlo,
+    plant_characteristic,
+    plant_coefficient_box,
+    stability_margin_factor,
+    vertex_check,
+    worst_case,
+)
+from .twodof import (
+    TwoDOFParams,
+    TwoInputRealisation,
+    prefilter_tf,
+    realise_two_dof,
+    two_dof_closed_form,
+    two_dof_true_roll,
 )
 
 __all__ = [
@@ -87,4 +119,12 @@ __all__ = [
     "plant_sign", "tune_pi",
     "DiscretisationMethod", "Realisation", "antiwindup_gain", "bumpless_direction",
     "continuous_ss", "properise", "realise", "zoh_plant",
+    "FRONTIER_RULE", "FRONTIER_THESIS_ROLL", "FeasibilityLimits", "FrontierResult", "SearchSpace", "Structure",
+    "search_frontier",
+    "plant_undershoot_bound", "rhp_real_zeros", "undershoot_bound",
+    "P_RULE", "PID_RULE", "PIDGains", "PIDTuning", "pid_tf", "tune_p", "tune_pid",
+    "APPENDIX_B_BOX", "THESIS_BOX", "MonteCarloResult", "ParameterBox", "ffc_characteristic", "monte_carlo",
+    "plant_characteristic", "plant_coefficient_box", "stability_margin_factor", "vertex_check", "worst_case",
+    "TwoDOFParams", "TwoInputRealisation", "prefilter_tf", "realise_two_dof", "two_dof_closed_form",
+    "two_dof_true_roll",
 ]
