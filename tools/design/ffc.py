@@ -103,6 +103,21 @@ def run(opts: Options, progress: Progress) -> StepResult:
                                 "Table 4.4.1 (Peak 1: 'perfectly follows'; of the augmented output)",
                                 f"G2(0) / (L + G2(0)) = {ffc_true_roll_dc(s, LL):.5f}; DESIGN.md section 4: "
                                 "0.00168 / 0.144 printed split, 0.00183 / 0.155 exact"))
+    for which, s in (("printed", printed), ("exact", exact)):
+        a1, _t1 = _loops(g, s, 1.0)
+        res.rows.append(Row(f"L = 1 augmented output: settling time ({which} split)",
+                            step_metrics(a1, np.linspace(0.0, 400.0, 40001))["SettlingTime"], 126.0, "s",
+                            "section 4.4, after Figure 4.4.3 ('around 126 seconds', read off the plot)"))
+    h = complex(np.asarray(ct.feedback(THESIS_PI.tf() * g, 1)(1j * 1.0)).ravel()[0])
+    res.rows += [
+        Row("PI, sine reference (1 rad/s): lag behind the reference", float(-(np.angle(h) % (-2 * np.pi))), 5.0, "s",
+            "section 4.4, after Figure 4.4.4 ('a phase shift of approximately 5 seconds')",
+            "phase lag / frequency, the lag taken in (0, 2 pi)"),
+        Row("PI, sine reference (1 rad/s): amplitude ratio", abs(h), None, "-", "ours"),
+        Row("augmented output L = 1, sine reference (1 rad/s): amplitude ratio",
+            abs(complex(np.asarray(_loops(g, exact, 1.0)[0](1j * 1.0)).ravel()[0])), None, "-",
+            "Figure 4.4.4 ('the issue with an amplitude exists')", "in phase, but short of the reference"),
+    ]
     aug, true = _loops(g, exact, L)
     c = THESIS_PI.tf()
     t_bd = g * exact.gc * c / (1 + c * g * exact.gc + L * c * exact.g1)

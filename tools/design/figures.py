@@ -147,16 +147,18 @@ def _ffc(r: StepResult, out: Path) -> list[Figure]:
     fig, ax = plt.subplots(len(refs), 1, figsize=(10, 2.6 * len(refs)))
     for a, (name, d) in zip(ax, refs.items(), strict=True):
         a.plot(d["t"], d["r"], "k--", lw=1.2, label="reference")
+        a.plot(d["t"], d["augmented L=1"], "C4", lw=0.9, alpha=0.8, label="augmented, L = 1")
         a.plot(d["t"], d["augmented L=100"], "C1", lw=1.4, label="augmented, L = 100")
         a.plot(d["t"], d["true roll L=100"], "C3", lw=1.6, label="TRUE roll, L = 100")
         a.plot(d["t"], d["PI"], "C0", lw=1, alpha=0.8, label="PI (true roll)")
         a.set_title(f"{name} reference")
         a.grid(True, alpha=0.3)
-    ax[0].legend(fontsize=8, ncol=4)
+    ax[0].legend(fontsize=8, ncol=5)
     ax[-1].set_xlabel("time [s]")
     figs.append((_save(fig, out, "ffc_references.png"),
-                 "Step, sine, square, ramp and complex references at L = 100 (thesis Figures 4.4.3-4.4.10): "
-                 "the augmented output follows, the aircraft's true roll stays near zero; the PI for comparison."))
+                 "Step, sine, square, ramp and complex (ramp + sine + hold) references (thesis Figures 4.4.3-4.4.10: "
+                 "L = 1 for the step and sine of 4.4.3-4.4.4, L = 100 for the rest): the augmented output follows, "
+                 "the aircraft's true roll stays near zero; the PI's true roll for comparison."))
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     for L, h in s["nyquist"].items():
         ax[0].plot(h.real, h.imag, lw=1, label=f"L = {L:g}")
