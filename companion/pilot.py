@@ -43,7 +43,7 @@ class Attitude:
 
 @dataclass
 class PilotCounters:
-    attitude_rx: int = 0
+    attitude_rx: int = 0  # valid ATTITUDE frames received (from any system, engaged or not)
     attitude_invalid: int = 0  # non-finite or out-of-range roll: treated as missing
     attitude_repeats: int = 0  # same time_boot_ms again (lockstep re-send)
     heartbeats_rx: int = 0
@@ -144,6 +144,8 @@ class Pilot:
         """Take one valid message from the link; return what to send in answer."""
         name = msg.get_type()
         src = msg.get_srcSystem()
+        if name == "ATTITUDE":
+            self.counters.attitude_rx += 1  # every valid ATTITUDE frame, whoever sent it, whenever
         if name == "HEARTBEAT":
             if msg.autopilot == dialect.MAV_AUTOPILOT_INVALID or msg.type == dialect.MAV_TYPE_GCS:
                 return []
@@ -174,7 +176,6 @@ class Pilot:
             self.counters.foreign_rx += 1
             return []
         if name == "ATTITUDE":
-            self.counters.attitude_rx += 1
             roll = float(msg.roll)
             if not math.isfinite(roll) or abs(roll) > math.pi or not math.isfinite(float(msg.rollspeed)):
                 self.counters.attitude_invalid += 1
