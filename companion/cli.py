@@ -64,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
     g.add_argument("--controller", choices=[k.value for k in ControllerKind], default="pi-ffc", help="see above (default pi-ffc)")
+    g.add_argument("--no-phase-lock", action="store_true",
+                   help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
+                        "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
+                        "cutting the sense-to-send latency from up to a period to about a millisecond")
     g.add_argument("--model", choices=["thesis-roll", "f16-lateral"], default="thesis-roll",
                    help="aircraft model the controller is designed for (default thesis-roll)")
     g.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -119,6 +123,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         stale_ticks=args.stale_ticks,
         stale_timeout_s=args.stale_timeout,
         connect_timeout_s=args.connect_timeout,
+        phase_lock=not args.no_phase_lock,
         record=args.record,
         record_max_bytes=int(args.record_max_mb * 1e6),
         signing_key_file=args.signing_key_file,

@@ -43,6 +43,7 @@ class CompanionConfig:
     stale_timeout_s: float | None = None  # None: 0.5 s realtime, 2 s lockstep (plant re-sends after 0.5 s)
     connect_timeout_s: float = 0.0  # <= 0: wait for the autopilot forever
     spin_s: float = 0.0005  # realtime: busy-wait this long before each deadline for precision
+    phase_lock: bool = True  # realtime: shift the schedule's phase to just after ATTITUDE arrivals
     record: str | None = None
     record_max_bytes: int = 0  # 0: no cap
     signing_key_file: str | None = None  # where the key comes from; the key itself is never in the config

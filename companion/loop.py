@@ -25,7 +25,7 @@ from companion.link import Link, Received
 from companion.pilot import Pilot
 from companion.recorder import Recorder
 from companion.state import Mode
-from companion.timing import Histogram
+from companion.timing import Histogram, PhaseLock
 from protocol import topics
 
 __all__ = ["RunResult", "TimingStats", "run", "versions"]
@@ -162,10 +162,11 @@ class _Runner:
                 self.rec.event("input", f"{rej} rejected input frames so far", time.time_ns(),
                                self.link.codec.counters.as_dict())
 
-    def do_tick(self, tick_start_mono_ns: int, period_error_ns: int | None) -> None:
+    def do_tick(self, tick_start_mono_ns: int, period_error_ns: int | None) -> int | None | bool:
+        """One tick; returns how long its sample had waited [ns], None if it had no new one, False if idle."""
         res = self.pilot.tick(self.now_s(), period_error_ns=period_error_ns, missed=self.timing.missed_deadlines)
         if not res.send:
-            return
+            return False
         t_send_wall = 0
         for m in res.send:
             raw, t_send_wall = self.link.send(m)
@@ -187,6 +188,11 @@ class _Runner:
                 self.rec.control(res.record, t_send_wall, pub)
                 self.rec.commit()
                 self.timing.record_cost.add(time.perf_counter_ns() - t0)
+            a = self.pilot.attitude
+            if res.record.get("stepped") and a is not None and a.received_mono_ns:
+                return tick_start_mono_ns - a.received_mono_ns
+            return None
+        return False
 
     def finish(self, reason: str) -> str:
         out = self.pilot.stop()
@@ -209,6 +215,7 @@ class _Runner:
     def run_realtime(self) -> str:
         period_ns = int(round(1e9 / self.cfg.rate_hz))
         spin_ns = int(self.cfg.spin_s * 1e9)
+        lock = PhaseLock(period_ns) if self.cfg.phase_lock else None
         t0 = time.monotonic_ns()
         deadline = t0 + period_ns
         while not self.stop.is_set():
@@ -227,13 +234,15 @@ class _Runner:
                 pass
             start = time.monotonic_ns()
             self.take_input()
-            self.do_tick(start, start - deadline)
+            waited = self.do_tick(start, start - deadline)
             if self.pilot.finished:
                 return self.finish("duration reached")
             why = self.check_connect_timeout()
             if why:
                 return self.finish(why)
             deadline += period_ns
+            if lock is not None and waited is not False:
+                deadline += lock.update(waited)
             now = time.monotonic_ns()
             if now > deadline:  # we overran one or more whole periods: skip them, keep the phase
                 skipped = (now - deadline) // period_ns + 1
