@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import marshal
-import math
 import os
 import resource
 import select
@@ -26,7 +25,7 @@ from mcap.writer import CompressionType, Writer
 from protocol import topics
 from protocol.codec import Codec
 from protocol.mavlink import MAVLinkMessage
-from protocol.schema import json_schema_for, message_to_json_dict
+from protocol.schema import json_schema_for, jsonable, message_to_json_dict
 
 __all__ = ["KIND_RX", "KIND_REJECTED", "KIND_TX", "KIND_JSON", "KIND_META", "KIND_FLUSH", "HEADER", "main"]
 
@@ -97,17 +96,6 @@ def vehicle_time_ns(msg: MAVLinkMessage) -> int | None:
     return None
 
 
-def finite(v: Any) -> Any:
-    """``v`` with every non-finite float replaced by None (JSON has no NaN)."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [finite(x) for x in v]
-    return v
-
-
 class _FileWriter:
     def __init__(self, path: str, chunk_size: int) -> None:
         self.file = open(path, "wb")
@@ -169,7 +157,7 @@ class _FileWriter:
     def json_record(self, topic: str, rec: dict[str, Any], log_time_ns: int, publish_time_ns: int) -> None:
         schema_name, schema = JSON_TOPICS.get(topic, (topic, {"type": "object"}))
         cid = self._channel(topic, schema_name, schema, topics.JSON_ENCODING)
-        body = json.dumps(finite(rec), separators=(",", ":"), allow_nan=False).encode()
+        body = json.dumps(jsonable(rec), separators=(",", ":"), allow_nan=False).encode()
         self._add(topic, cid, body, log_time_ns, publish_time_ns or log_time_ns)
 
     def handle(self, kind: int, payload: bytes) -> None:

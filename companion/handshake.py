@@ -10,9 +10,10 @@ from dataclasses import dataclass, field
 
 from protocol import ids
 from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.params import param_id_str
 from protocol.pwm import RcChannelMap
 
-__all__ = ["Handshake", "RcConfig", "param_name"]
+__all__ = ["Handshake", "RcConfig"]
 
 
 @dataclass(frozen=True)
@@ -21,12 +22,6 @@ class RcConfig:
 
     roll_channel: int = 1
     rc_map: RcChannelMap = RcChannelMap()
-
-
-def param_name(raw: bytes | str) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return raw.split("\x00", 1)[0]
 
 
 @dataclass
@@ -128,7 +123,7 @@ class Handshake:
                 )
             return []
         if name == "PARAM_VALUE":
-            pname = param_name(msg.param_id)
+            pname = param_id_str(msg.param_id)
             if pname == "RCMAP_ROLL" or (pname.startswith("RC") and "_" in pname):
                 value = float(msg.param_value)
                 if not math.isfinite(value) or (pname == "RCMAP_ROLL" and not 1 <= value <= 18):

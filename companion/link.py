@@ -20,7 +20,7 @@ from protocol.signing import signing_timestamp
 
 from pymavlink import mavutil  # noqa: E402  isort: skip
 
-__all__ = ["Link", "Received", "open_link", "validate_connect_string"]
+__all__ = ["Link", "Received", "validate_connect_string"]
 
 _PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
 
@@ -164,8 +164,5 @@ class Link:
         except OSError:
             pass
 
-
-def open_link(connect: str, source_system: int, source_component: int, baud: int = 57600) -> Link:
-    return Link(connect, source_system, source_component, baud)
 
 

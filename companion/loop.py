@@ -167,11 +167,7 @@ class _Runner:
         res = self.pilot.tick(self.now_s(), period_error_ns=period_error_ns, missed=self.timing.missed_deadlines)
         if not res.send:
             return False
-        t_send_wall = 0
-        for m in res.send:
-            raw, t_send_wall = self.link.send(m)
-            if self.rec is not None:
-                self.rec.tx(m, raw, t_send_wall)
+        t_send_wall = self.send(res.send)
         sent_mono = time.monotonic_ns()
         self.timing.tick_cost.add(sent_mono - tick_start_mono_ns)
         if res.record is not None:

@@ -12,7 +12,7 @@ from typing import Any
 
 from protocol.mavlink import MAVLinkMessage, message_class
 
-__all__ = ["json_schema_for", "message_to_json_dict", "encode_message_json"]
+__all__ = ["json_schema_for", "message_to_json_dict", "encode_message_json", "jsonable"]
 
 _INT_RANGES = {
     "int8_t": (-(2**7), 2**7 - 1),
@@ -74,13 +74,16 @@ def json_schema_for(name: str) -> dict[str, Any]:
     }
 
 
-def _jsonable(v: Any) -> Any:
+def jsonable(v: Any) -> Any:
+    """``v`` as plain JSON values: non-finite floats -> None, bytes -> lists of ints, recursively."""
     if isinstance(v, float):
         return v if math.isfinite(v) else None
     if isinstance(v, (bytes, bytearray)):
         return list(v)
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
     return v
 
 
@@ -91,7 +94,7 @@ def message_to_json_dict(msg: MAVLinkMessage) -> dict[str, Any]:
         v = getattr(msg, fname)
         if isinstance(v, bytes) and ftype == "char":
             v = v.decode("utf-8", errors="replace")
-        d[fname] = _jsonable(v)
+        d[fname] = jsonable(v)
     d["_header"] = {
         "srcSystem": msg.get_srcSystem(),
         "srcComponent": msg.get_srcComponent(),

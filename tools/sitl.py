@@ -19,10 +19,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "run_sitl", "format_summary"]
+__all__ = ["main", "run_sitl", "format_summary", "free_udp_port"]
 
 
-def _free_udp_port() -> int:
+def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -59,7 +59,7 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
     out_dir = Path(args.out or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
     out_dir.mkdir(parents=True, exist_ok=True)
     mcap_path = out_dir / "flight.mcap"
-    port = _free_udp_port()
+    port = free_udp_port()
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     period = 1.0 / args.rate
     comp_cmd = [

@@ -11,13 +11,14 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from tools.sitl import free_udp_port
 
 __all__ = ["main", "run_soak"]
 
@@ -32,14 +33,8 @@ def _rss_kib(pid: int) -> int | None:
     return None
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def run_soak(minutes: float, rate_hz: float, out_dir: str, reference: str = "sine", log=print) -> dict[str, Any]:
-    port = _free_port()
+    port = free_udp_port()
     rec = os.path.join(out_dir, "soak.mcap")
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     duration = minutes * 60.0
