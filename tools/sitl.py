@@ -19,13 +19,47 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "run_sitl", "format_summary", "free_udp_port"]
+__all__ = ["main", "run_sitl", "format_summary", "free_udp_port", "flight_commands", "wait_udp_bound"]
 
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _udp_bound_ports() -> set[int] | None:
+    """Local ports of the UDP sockets bound on 127.0.0.1 or any address (Linux), None elsewhere."""
+    try:
+        with open("/proc/net/udp") as f:
+            lines = f.readlines()[1:]
+    except OSError:
+        return None
+    out = set()
+    for line in lines:
+        local = line.split()[1]  # HEXADDR:HEXPORT
+        addr, port = local.split(":")
+        if addr in ("0100007F", "00000000"):
+            out.add(int(port, 16))
+    return out
+
+
+def wait_udp_bound(port: int, timeout_s: float, alive=lambda: True) -> bool:
+    """Wait until some process listens on UDP ``port`` (True), or ``timeout_s`` passes / ``alive()`` fails.
+
+    Read from /proc/net/udp, not by a probe bind, which could itself make the listener's bind
+    fail. Where that table does not exist, waits a fixed 0.3 s.
+    """
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and alive():
+        ports = _udp_bound_ports()
+        if ports is None:
+            time.sleep(0.3)
+            return True
+        if port in ports:
+            return True
+        time.sleep(0.002)
+    return False
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,15 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
-    out_dir = Path(args.out or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    mcap_path = out_dir / "flight.mcap"
-    port = free_udp_port()
-    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) -> tuple[list[str], list[str]]:
+    """The companion's and the plant's command lines for ``args`` (with ``-m companion.cli`` / ``-m plantsim.cli``)."""
     period = 1.0 / args.rate
     comp_cmd = [
-        sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}",
+        "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}",
         "--clock", args.clock, "--rate", f"{args.rate:g}", "--controller", args.controller,
         "--model", args.model, "--reference", args.reference, "--amplitude", f"{args.amplitude:g}",
         "--duration", f"{args.duration:g}", "--record", str(mcap_path), "--json", "--connect-timeout", "30",
@@ -71,18 +101,29 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
     for prm in args.param:
         comp_cmd += ["--param", prm]
     plant_cmd = [
-        sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}",
+        "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}",
         "--clock", args.clock, "--period", f"{period:g}", "--model", args.model, "--seed", str(args.seed),
         "--quiet",
     ]
     if args.noise_deg:
         plant_cmd += ["--noise-deg", f"{args.noise_deg:g}"]
+    return comp_cmd, plant_cmd
+
+
+def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
+    out_dir = Path(args.out or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mcap_path = out_dir / "flight.mcap"
+    port = free_udp_port()
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    comp_cmd, plant_cmd = flight_commands(args, port, mcap_path)
     log(f"sitl: {args.controller} on {args.model}, {args.clock}, {args.reference} {args.amplitude:g} deg, "
         f"{args.duration:g} s; UDP 127.0.0.1:{port}; recording {mcap_path}")
     t0 = time.monotonic()
-    comp = subprocess.Popen(comp_cmd, stdout=subprocess.PIPE, stderr=None, env=env, text=True)
-    time.sleep(0.3)  # the listener (udpin) must be up before the plant's first datagram matters
-    plant = subprocess.Popen(plant_cmd, stdout=subprocess.DEVNULL, stderr=None, env=env)
+    comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, stderr=None, env=env, text=True)
+    # the listener (udpin) must be up before the plant's first datagram (its HEARTBEAT) matters
+    wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
+    plant = subprocess.Popen([sys.executable, *plant_cmd], stdout=subprocess.DEVNULL, stderr=None, env=env)
     try:
         comp_out, _ = comp.communicate(timeout=args.timeout)
     except subprocess.TimeoutExpired:
