@@ -236,29 +236,30 @@ def run_id(run: dict[str, Any]) -> str:
 
 
 def _dist(key: str, v: Any) -> _Dist:
+    name = f"monte_carlo.{key}"
     if not isinstance(v, dict) or "dist" not in v:
-        raise SpecError(key, f"must be a distribution table such as {{dist = \"uniform\", low = 0.8, high = 1.2}}, got {v!r}")
+        raise SpecError(name, f"must be a distribution table such as {{dist = \"uniform\", low = 0.8, high = 1.2}}, got {v!r}")
     kind = v["dist"]
     if kind not in DISTRIBUTIONS:
-        raise SpecError(f"{key}.dist", f"{kind!r} is not one of {', '.join(DISTRIBUTIONS)}")
+        raise SpecError(f"{name}.dist", f"{kind!r} is not one of {', '.join(DISTRIBUTIONS)}")
     need = DISTRIBUTIONS[kind]
     allowed = set(need) | ({"low", "high"} if kind in ("normal", "lognormal") else set())
     for k in v:
         if k != "dist" and k not in allowed:
-            raise SpecError(f"{key}.{k}", f"unknown field for {kind}; fields: {', '.join(need)}")
+            raise SpecError(f"{name}.{k}", f"unknown field for {kind}; fields: {', '.join(need)}")
     for k in need:
         if k not in v:
-            raise SpecError(f"{key}.{k}", f"missing (a {kind} distribution needs {', '.join(need)})")
+            raise SpecError(f"{name}.{k}", f"missing (a {kind} distribution needs {', '.join(need)})")
     args = {k: x for k, x in v.items() if k != "dist"}
     if kind == "choice":
         if not isinstance(args["values"], list) or not args["values"]:
-            raise SpecError(f"{key}.values", "must be a non-empty list")
+            raise SpecError(f"{name}.values", "must be a non-empty list")
     else:
-        args = {k: _num(f"{key}.{k}", x) for k, x in args.items()}
+        args = {k: _num(f"{name}.{k}", x) for k, x in args.items()}
     if kind in ("uniform", "integers") and not args["low"] < args["high"]:
-        raise SpecError(f"{key}.high", f"must be above low ({args['low']:g}), got {args['high']:g}")
+        raise SpecError(f"{name}.high", f"must be above low ({args['low']:g}), got {args['high']:g}")
     if kind == "normal" and args["sd"] < 0 or kind == "lognormal" and args["sigma"] < 0:
-        raise SpecError(f"{key}.{need[1]}", "must be >= 0")
+        raise SpecError(f"{name}.{need[1]}", "must be >= 0")
     return _Dist(key, kind, args)
 
 
