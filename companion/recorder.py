@@ -14,8 +14,11 @@ import fcntl
 import json
 import marshal
 import os
+import select
+import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,6 +43,12 @@ from protocol.mavlink import MAVLinkMessage
 
 __all__ = ["Recorder", "RecorderStats", "CONTROL_SCHEMA", "EVENT_SCHEMA", "REJECTED_SCHEMA", "vehicle_time_ns"]
 
+WRITER_START = "exec"
+"""How the writer process starts: ``"exec"``, a fresh ``python -m companion._mcap_writer`` (about
+0.15 s of interpreter start and imports), or ``"fork"``, a fork of this process, which has imported
+the writer's code already (milliseconds). Fork is used only while this process is single-threaded;
+a flight launcher (``tools.campaign``) sets it for the companions it forks."""
+
 _PIPE_BUF = 4096  # writes up to this size are atomic on a pipe
 _F_SETPIPE_SZ = 1031  # Linux fcntl: grow the pipe so bursts fit
 
@@ -57,6 +66,74 @@ class RecorderStats:
     enqueue_ns_total: int = 0
     write_ns_max: int = 0  # worst single record in the writer process
     topics: dict[str, int] = field(default_factory=dict)
+
+
+class _ForkedWriter:
+    """The writer as a fork of this process, with the part of ``subprocess.Popen`` the recorder uses."""
+
+    def __init__(self, argv: list[str]) -> None:
+        from companion import _mcap_writer
+
+        in_r, in_w = os.pipe()
+        out_r, out_w = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the writer: stdin/stdout are the pipes, nothing else of the companion's kept open
+            code = 1
+            try:
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                os.dup2(in_r, 0)
+                os.dup2(out_w, 1)
+                os.closerange(3, 1 << 16)
+                code = _mcap_writer.main(argv)
+            finally:
+                try:
+                    sys.stdout.flush()
+                finally:
+                    os._exit(code)
+        os.close(in_r)
+        os.close(out_w)
+        self.pid = pid
+        self.returncode: int | None = None
+        self.stdin = os.fdopen(in_w, "wb")
+        self.stdout = os.fdopen(out_r, "rb")
+
+    def wait(self, timeout: float | None = None) -> int:
+        t_end = None if timeout is None else time.monotonic() + timeout
+        while self.returncode is None:
+            done, status = os.waitpid(self.pid, 0 if t_end is None else os.WNOHANG)
+            if done:
+                self.returncode = os.waitstatus_to_exitcode(status)
+            elif time.monotonic() > t_end:
+                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout)
+            else:
+                time.sleep(0.002)
+        return self.returncode
+
+    def communicate(self, timeout: float | None = None) -> tuple[bytes, None]:
+        t_end = None if timeout is None else time.monotonic() + timeout
+        out = bytearray()
+        fd = self.stdout.fileno()
+        while True:
+            left = None if t_end is None else max(0.0, t_end - time.monotonic())
+            r, _, _ = select.select([fd], [], [], left)
+            if not r:
+                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout)
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            out += chunk
+        self.stdout.close()
+        self.wait(None if t_end is None else max(0.1, t_end - time.monotonic()))
+        return bytes(out), None
+
+    def kill(self) -> None:
+        if self.returncode is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
 
 
 class Recorder:
@@ -94,11 +171,14 @@ class Recorder:
         self._batch_records = 0
         self._closed = False
         self._failed = False
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "companion._mcap_writer", path, str(chunk_size), str(flush_interval_s),
-             str(int(max_bytes))],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, close_fds=True,
-        )
+        writer_argv = [path, str(chunk_size), str(flush_interval_s), str(int(max_bytes))]
+        if WRITER_START == "fork" and threading.active_count() == 1:
+            self._proc = _ForkedWriter(writer_argv)
+        else:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "companion._mcap_writer", *writer_argv],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, close_fds=True,
+            )
         ready = self._proc.stdout.readline()
         try:
             status = json.loads(ready) if ready else {"ready": False, "error": "writer did not start"}

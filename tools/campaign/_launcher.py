@@ -41,6 +41,7 @@ PRELOAD = (
     "companion.controller",
     "companion.link",
     "companion.loop",
+    "companion.recorder",
     "protocol.signing",
     "plantsim.cli",
     "plantsim.server",
@@ -61,6 +62,10 @@ def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> None:
         os.dup2(log, 2)
         for fd in (null, out, log):
             os.close(fd)
+        if entry == "companion.cli":
+            import companion.recorder
+
+            companion.recorder.WRITER_START = "fork"  # the recorder's writer: a fork of this warm child too
         module = sys.modules[entry]
         try:
             code = module.main(argv)
