@@ -148,13 +148,91 @@ def bench_sitl(clock: str, rate: float, duration: float, controller: str = "pi-f
     return out
 
 
+def _campaign_spec(path: str, n: int, duration: float) -> None:
+    seeds = list(range((n + 1) // 2))
+    with open(path, "w") as f:
+        f.write(f"duration_s = {duration:g}\nnoise_deg = 0.05\n[grid]\ncontroller = [\"pi\", \"pi-ffc\"]\nseed = {seeds}\n")
+
+
+def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights: int = 4) -> dict[str, Any]:
+    """Flights per minute on one worker, the local pool and a local Dask cluster, side by side, and
+    what one flight costs end to end: started as two ``python -m`` processes (as ``tools sitl``
+    does; the baseline) against forked by the warm launcher."""
+    from tools.campaign.cli import run_campaign
+    from tools.campaign.executors import default_workers
+    from tools.campaign.flight import Launcher, fly_run
+    from tools.campaign.spec import parse_spec
+
+    out: dict[str, Any] = {"duration_s": duration, "cores": default_workers()}
+    run = parse_spec({"duration_s": duration}).runs()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        per: dict[str, dict[str, float]] = {}
+        for mode in ("exec", "fork"):
+            if mode == "fork":
+                fly_run(run, tmp, launch="fork")  # the launcher's own start, paid once per worker
+            walls, starts = [], []
+            for _ in range(startup_flights):
+                t0 = time.monotonic()
+                row = fly_run(run, tmp, launch=mode)
+                walls.append(time.monotonic() - t0)
+                starts.append(row["startup_s"] if row["status"] == "ok" else math.nan)
+            per[mode] = {"flight_wall_s_median": float(np.median(walls)), "startup_s_median": float(np.nanmedian(starts)),
+                         "flight_wall_s_min": float(np.min(walls))}
+        Launcher.for_thread().close()
+        out["per_flight"] = per
+        out["ratio_exec_over_fork_wall"] = per["exec"]["flight_wall_s_median"] / per["fork"]["flight_wall_s_median"]
+        spec = os.path.join(tmp, "bench.toml")
+        _campaign_spec(spec, n_flights, duration)
+        rates: dict[str, Any] = {}
+        quiet = lambda s: None  # noqa: E731
+        for name, kw in (("one_worker", {"workers": 1}), ("pool", {"workers": None})):
+            print(f"bench: campaign of {n_flights} x {duration:g} s on {name} ...", file=sys.stderr)
+            t0 = time.monotonic()
+            res = run_campaign(spec, os.path.join(tmp, name), plots=False, log=quiet, **kw)
+            wall = time.monotonic() - t0
+            rates[name] = {"flights": len(res["flown"]), "wall_s": wall, "flights_per_min": len(res["flown"]) / wall * 60,
+                           "failed": sum(r["status"] != "ok" for r in res["rows"]), "workers": res["workers"]}
+        try:
+            from distributed import LocalCluster
+        except ImportError:
+            rates["dask_local"] = {"skipped": "dask[distributed] is not installed"}
+        else:
+            print(f"bench: campaign of {n_flights} x {duration:g} s on a local Dask cluster ...", file=sys.stderr)
+            with LocalCluster(n_workers=default_workers(), threads_per_worker=1, processes=True,
+                              dashboard_address=None) as cluster:
+                t0 = time.monotonic()
+                res = run_campaign(spec, os.path.join(tmp, "dask"), scheduler=cluster.scheduler_address,
+                                   plots=False, log=quiet)
+                wall = time.monotonic() - t0
+            rates["dask_local"] = {"flights": len(res["flown"]), "wall_s": wall,
+                                   "flights_per_min": len(res["flown"]) / wall * 60,
+                                   "failed": sum(r["status"] != "ok" for r in res["rows"]), "workers": res["workers"]}
+        out["campaign"] = rates
+    lines = [f"campaign bench: {n_flights} lockstep flights of {duration:g} s, {out['cores']} cores "
+             "(wall includes each executor's own start: pool spawn, launchers; the Dask cluster was up before)"]
+    for name, r in rates.items():
+        if "skipped" in r:
+            lines.append(f"  {name:<11} skipped: {r['skipped']}")
+        else:
+            lines.append(f"  {name:<11} {r['flights_per_min']:6.1f} flights/min  ({r['flights']} in {r['wall_s']:.1f} s, "
+                         f"{r['failed']} failed)")
+    for mode, p in per.items():
+        label = "python -m (as tools sitl)" if mode == "exec" else "forked by the launcher"
+        lines.append(f"  one {duration:g} s flight, {label:<26}: {p['flight_wall_s_median']:.2f} s end to end "
+                     f"(min {p['flight_wall_s_min']:.2f}), start-up to first tick {p['startup_s_median']:.2f} s")
+    print("\n".join(lines), file=sys.stderr)
+    out["table"] = lines
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools bench", description=__doc__)
     p.add_argument("--quick", action="store_true", help="shorter runs (for a smoke check)")
-    p.add_argument("--only", choices=["codec", "controller", "recorder", "sitl"], action="append", help="run only these (repeatable)")
+    p.add_argument("--only", choices=["codec", "controller", "recorder", "sitl", "campaign"], action="append",
+                   help="run only these (repeatable)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    only = set(a.only or ["codec", "controller", "recorder", "sitl"])
+    only = set(a.only or ["codec", "controller", "recorder", "sitl", "campaign"])
     res: dict[str, Any] = {}
     dur = 5.0 if a.quick else 20.0
     if "codec" in only:
@@ -172,6 +250,9 @@ def main(argv: list[str] | None = None) -> int:
         for rate in (50.0, 250.0):
             print(f"bench: realtime SITL {dur:g} s at {rate:g} Hz ...", file=sys.stderr)
             res[f"realtime_{int(rate)}hz"] = bench_sitl("realtime", rate, dur)
+    if "campaign" in only:
+        print("bench: campaign flights/min and per-flight start-up ...", file=sys.stderr)
+        res["campaign"] = bench_campaign(6 if a.quick else 12, 10.0 if a.quick else 30.0, 2 if a.quick else 4)
     print(json.dumps(res, indent=2, default=lambda o: o if not isinstance(o, float) or math.isfinite(o) else None))
     return 0
 
