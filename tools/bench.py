@@ -163,7 +163,7 @@ def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights:
     from tools.campaign.flight import Launcher, fly_run
     from tools.campaign.spec import parse_spec
 
-    out: dict[str, Any] = {"duration_s": duration, "cores": default_workers()}
+    out: dict[str, Any] = {"duration_s": duration, "cores": default_workers(), "load_average_1min_before": os.getloadavg()[0]}
     run = parse_spec({"duration_s": duration}).runs()[0]
     with tempfile.TemporaryDirectory() as tmp:
         per: dict[str, dict[str, float]] = {}
@@ -208,7 +208,9 @@ def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights:
                                    "flights_per_min": len(res["flown"]) / wall * 60,
                                    "failed": sum(r["status"] != "ok" for r in res["rows"]), "workers": res["workers"]}
         out["campaign"] = rates
-    lines = [f"campaign bench: {n_flights} lockstep flights of {duration:g} s, {out['cores']} cores "
+    out["load_average_1min_after"] = os.getloadavg()[0]
+    lines = [f"campaign bench: {n_flights} lockstep flights of {duration:g} s, {out['cores']} cores, load average "
+             f"{out['load_average_1min_before']:.1f} before / {out['load_average_1min_after']:.1f} after "
              "(wall includes each executor's own start: pool spawn, launchers; the Dask cluster was up before)"]
     for name, r in rates.items():
         if "skipped" in r:

@@ -48,10 +48,24 @@ PRELOAD = (
 )
 
 
+def _die_with_parent() -> None:
+    """Linux: SIGTERM this process when the launcher dies (a plant in lockstep would wait forever)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> None:
     """In the forked child: stdio to files, run ``entry``'s ``main(argv)``, exit with its status."""
     code = 1
     try:
+        # a session of its own: Ctrl-C in the campaign's terminal stops the campaign, not a flight
+        # halfway (which would end early and look like a short flight); the launcher stops it if needed
+        os.setsid()
+        _die_with_parent()
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         null = os.open(os.devnull, os.O_RDONLY)

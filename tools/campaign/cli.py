@@ -126,7 +126,7 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     spec = load_spec(spec_path)
     runs = spec.runs()
-    out_dir = Path(out)
+    out_dir = Path(out).resolve()  # absolute: a Dask worker's working directory is its own
     journal_exists = (out_dir / "results.jsonl").exists()
     if journal_exists and not resume:
         raise FileExistsError(f"{out_dir} already holds a campaign: --resume to continue it, or another --out")
@@ -215,6 +215,10 @@ def main(argv: list[str] | None = None) -> int:
     except FileExistsError as exc:
         print(f"campaign: error: --out: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"\ncampaign: interrupted; the finished runs are kept in {a.out}: --resume flies the rest",
+              file=sys.stderr)
+        return 130
     rows, flown = res["rows"], res["flown"]
     n_fail = sum(r["status"] != "ok" for r in rows)
     rate = len(flown) / res["wall_s"] * 60.0 if flown and res["wall_s"] > 0 else math.nan

@@ -290,6 +290,8 @@ def fly_run(run: dict[str, Any], out_dir: str | Path, *, index: int = 0, timeout
         problems.append(f"no end within {timeout_s:g} s wall; both processes stopped")
     elif rep.get("companion_exit") not in (0, None):
         problems.append(f"companion exit {rep['companion_exit']}")
+    elif summary and summary.get("reason") != "duration reached":
+        problems.append(f"the flight ended early: {summary.get('reason')}")
     if not problems:
         try:
             figs = _figures(mcap, run)
