@@ -109,6 +109,64 @@ def test_dask_cluster_gives_identical_results(one_worker, dask_cluster, tmp_path
     assert _deterministic(read_csv(tmp_path / "out" / "results.csv")) == _deterministic(one_worker)
 
 
+def test_a_lost_dask_worker_s_flights_are_flown_again(tmp_path):
+    """Two `dask worker` processes; one is killed (with its launcher) while it flies: every run still
+    ends as an ok row, flown by the worker that is left."""
+    import os
+    import signal
+    import threading
+
+    distributed = pytest.importorskip("distributed")
+    port = _free_tcp_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    dask = str(Path(sys.executable).parent / "dask")
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)]
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen([dask, "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
+                                          start_new_session=True))
+        with distributed.Client(addr, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=60)
+        victim = procs[1]
+        journal = tmp_path / "out" / "results.jsonl"
+        killed = threading.Event()
+
+        def kill_when_flying() -> None:  # once one flight is done, both workers are busy with the next
+            end = time.monotonic() + 120
+            while time.monotonic() < end and not (journal.exists() and journal.read_text().strip()):
+                time.sleep(0.05)
+            time.sleep(0.3)
+            os.killpg(victim.pid, signal.SIGKILL)
+            killed.set()
+
+        t = threading.Thread(target=kill_when_flying, daemon=True)
+        t.start()
+        spec = _write(tmp_path, "grid.toml", "duration_s = 10\n[grid]\nseed = [0, 1, 2, 3, 4, 5]\n")
+        assert campaign_main([str(spec), "--out", str(tmp_path / "out"), "--scheduler", addr, "--no-plots"]) == 0
+        t.join(5)
+        assert killed.is_set()
+        rows = read_csv(tmp_path / "out" / "results.csv")
+        assert [r["status"] for r in rows] == ["ok"] * 6
+        assert {r["ticks"] for r in rows} == {"500"}
+        from tools.logs.columns import read_flight
+
+        for r in rows:  # each row's recording is its own attempt's, complete
+            assert len(read_flight(str(tmp_path / "out" / r["mcap"])).topic("companion/control")) >= 500
+        # the lost attempt (one thread on the killed worker) kept its own file name, apart from its retry's
+        assert len(list((tmp_path / "out" / "runs").glob(".*.mcap"))) <= 1
+    finally:
+        for p in procs[::-1]:
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+
 def test_failed_run_is_a_row_and_resume_flies_only_what_is_missing(tmp_path, capsys):
     out = tmp_path / "out"
     # L must be > 0 (companion.controller): the second run cannot start; the campaign goes on

@@ -246,15 +246,20 @@ def fly_run(run: dict[str, Any], out_dir: str | Path, *, index: int = 0, timeout
     Never raises for a flight that goes wrong: the row says ``status`` and carries the tail of the
     logs in ``error``. The MCAP file and both logs are in ``out_dir/runs/<run_id>.*``.
     """
+    import uuid
+
     out_dir = Path(out_dir)
     rid = run_id(run)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    base = runs_dir / rid
-    mcap = base.with_suffix(".mcap")
+    final = runs_dir / rid
+    # this attempt's own file names, renamed when it ends: the flight of a worker that was lost
+    # (and is still finishing) never writes into the file of its retry
+    base = runs_dir / f".{rid}.{os.getpid()}-{uuid.uuid4().hex[:6]}"
+    mcap = Path(str(base) + ".mcap")
     row: dict[str, Any] = {k: None for k in ROW_COLUMNS}
     row.update({k: run.get(k) for k in (*RUN_KEYS, "draw")}, run_index=index, run_id=rid,
-               mcap=str(mcap.relative_to(out_dir)))
+               mcap=str(final.with_suffix(".mcap").relative_to(out_dir)))
     row["params"] = json.dumps(run["params"], sort_keys=True)
     from tools.sitl import free_udp_port
 
@@ -305,9 +310,15 @@ def fly_run(run: dict[str, Any], out_dir: str | Path, *, index: int = 0, timeout
             first_tick_ns = _first_control_ns(mcap)
             if first_tick_ns:
                 row["startup_s"] = (first_tick_ns - wall0_ns) / 1e9
+    for suffix in (".mcap", ".companion.json", ".companion.log", ".plant.log"):
+        try:
+            os.replace(str(base) + suffix, str(final) + suffix)
+        except FileNotFoundError:
+            pass
     if problems:
         row["status"] = "timeout" if rep.get("timed_out") else "failed"
-        tails = [f"[companion] {_tail(Path(req['companion_log']))}", f"[plant] {_tail(Path(req['plant_log']))}"]
+        tails = [f"[companion] {_tail(Path(str(final) + '.companion.log'))}",
+                 f"[plant] {_tail(Path(str(final) + '.plant.log'))}"]
         row["error"] = "; ".join(problems) + "\n" + "\n".join(t for t in tails if t.strip() not in ("[companion]", "[plant]"))
     else:
         row["status"] = "ok"
