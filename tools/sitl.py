@@ -107,6 +107,10 @@ def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) 
     ]
     if args.noise_deg:
         plant_cmd += ["--noise-deg", f"{args.noise_deg:g}"]
+    if getattr(args, "gain_scale", 1.0) != 1.0:
+        plant_cmd += ["--gain-scale", f"{args.gain_scale:g}"]
+    if getattr(args, "disturbance", False):
+        plant_cmd += ["--disturbance"]
     return comp_cmd, plant_cmd
 
 

@@ -35,7 +35,7 @@ FIGURE_COLUMNS: tuple[str, ...] = (
     "companion_exit",
     "plant_exit",
     "rise_s",  # true roll, 10-90 % of the step (python-control step_info)
-    "settling_s",  # true roll, 2 % band about its own final value
+    "settling_s",  # true roll, 2 % band about its own final value; empty (nan) when not settled
     "settled",  # verdict: final within 2 % of the step and inside the band for the last 10 % of the window
     "overshoot_pct",
     "undershoot_pct",
@@ -74,18 +74,15 @@ def sitl_namespace(run: dict[str, Any], timeout_s: float) -> argparse.Namespace:
             "--timeout", f"{timeout_s:g}", "--no-plot"]
     for k, v in run["params"].items():
         argv += ["--param", f"{k}={v:g}"]
-    return build_parser().parse_args(argv)
+    ns = build_parser().parse_args(argv)
+    ns.gain_scale, ns.disturbance = run["gain_scale"], run["disturbance"]  # plant options flight_commands passes on
+    return ns
 
 
 def _commands(run: dict[str, Any], port: int, mcap: Path, timeout_s: float) -> tuple[list[str], list[str]]:
     from tools.sitl import flight_commands
 
-    comp, plant = flight_commands(sitl_namespace(run, timeout_s), port, mcap)
-    if run["disturbance"]:
-        plant.append("--disturbance")
-    if run["gain_scale"] != 1.0:
-        plant += ["--gain-scale", f"{run['gain_scale']:g}"]
-    return comp, plant
+    return flight_commands(sitl_namespace(run, timeout_s), port, mcap)
 
 
 class Launcher:
@@ -236,6 +233,8 @@ def _figures(mcap: Path, run: dict[str, Any]) -> dict[str, Any]:
             math.isfinite(out["final"]) and abs(out["final"] - 1.0) <= 0.02
             and math.isfinite(out["settling_s"]) and out["settling_s"] <= 0.9 * window
         )
+        if not out["settled"]:
+            out["settling_s"] = float("nan")  # a step that never settled has no settling time
     return out
 
 
