@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("spec", metavar="SPEC.toml", help="the campaign specification")
-    p.add_argument("--out", required=True, metavar="DIR", help="campaign directory (results, MCAP files, figures)")
+    p.add_argument("--out", metavar="DIR", help="campaign directory (results, MCAP files, figures); required but with --dry-run")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes (default: the number of cores; 1 flies in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -193,6 +193,8 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
+    if a.out is None and not a.dry_run:
+        parser.error("--out: required (the campaign directory)")
     if a.workers is not None and a.workers < 1:
         parser.error("--workers: must be >= 1")
     if a.scheduler is not None and a.workers is not None:

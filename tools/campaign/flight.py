@@ -85,6 +85,13 @@ def _commands(run: dict[str, Any], port: int, mcap: Path, timeout_s: float) -> t
     return flight_commands(sitl_namespace(run, timeout_s), port, mcap)
 
 
+def flight_env() -> dict[str, str]:
+    """The flight processes' environment: MAVLink 2, unbuffered output, one BLAS thread (their
+    matrices are tiny; a BLAS thread pool per process only competes for the cores)."""
+    return dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", OPENBLAS_NUM_THREADS="1",
+                OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+
+
 class Launcher:
     """A client of one :mod:`~tools.campaign._launcher` process, started on first use.
 
@@ -105,7 +112,7 @@ class Launcher:
         return la
 
     def _start(self) -> subprocess.Popen:
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        env = flight_env()
         proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher"], stdin=subprocess.PIPE,
                                 stdout=subprocess.PIPE, stderr=None, env=env, text=True, bufsize=1)
         ready = proc.stdout.readline()
@@ -150,7 +157,7 @@ def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
     """What the launcher does, with two ``python -m`` processes (``launch="exec"``)."""
     from tools.sitl import wait_udp_bound
 
-    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    env = flight_env()
     t0 = time.monotonic()
     marks: dict[str, float] = {}
     with open(req["companion_out"], "wb") as out, open(req["companion_log"], "wb") as clog, \
