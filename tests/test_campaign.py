@@ -275,6 +275,6 @@ def test_launcher_flight_starts_fast(tmp_path):
     t0 = time.monotonic()
     row = fly_run(run, tmp_path, launch="fork")
     wall = time.monotonic() - t0
-    Launcher.for_thread().close()
+    Launcher.close_pair()
     assert row["status"] == "ok", row["error"]
     assert 0.0 < row["startup_s"] < wall

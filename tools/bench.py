@@ -178,7 +178,7 @@ def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights:
                 starts.append(row["startup_s"] if row["status"] == "ok" else math.nan)
             per[mode] = {"flight_wall_s_median": float(np.median(walls)), "startup_s_median": float(np.nanmedian(starts)),
                          "flight_wall_s_min": float(np.min(walls))}
-        Launcher.for_thread().close()
+        Launcher.close_pair()
         out["per_flight"] = per
         out["ratio_exec_over_fork_wall"] = per["exec"]["flight_wall_s_median"] / per["fork"]["flight_wall_s_median"]
         spec = os.path.join(tmp, "bench.toml")

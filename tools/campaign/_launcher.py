@@ -1,25 +1,23 @@
-"""A flight launcher: one long-lived process that has imported the companion and the plant once and
-forks both as fresh processes for every flight.
+"""A flight launcher: a long-lived process that has imported one program (the companion or the plant)
+once and forks it as a fresh process for every flight.
 
 Most of a short lockstep flight's wall time used to be start-up: two interpreters importing numpy,
-scipy, pymavlink and the controller code. This process pays that once; each flight is then two
-``os.fork()`` calls (a few milliseconds), after which the companion and the plant are separate
-processes that meet only on a loopback UDP port, as with ``python -m companion.cli`` and
-``python -m plantsim.cli``, with the same ``main(argv)`` and the same options.
+scipy, pymavlink and the controller code. A launcher pays that once; each flight's process is then
+an ``os.fork()`` (a few milliseconds) running the program's own ``main(argv)`` with the same options
+as ``python -m companion.cli`` / ``python -m plantsim.cli``. There is one launcher per program, so
+a forked companion holds only the companion's code and a forked plant only the plant's: the two
+meet only on their loopback UDP port, as they do when started by hand.
 
 The launcher is single-threaded (forking a threaded process is unsafe, which is why a pool or Dask
-worker does not fork the flights itself but talks to a launcher it starts with ``subprocess``).
+worker does not fork flights itself but talks to launchers it starts with ``subprocess``).
 
-Protocol: one JSON request per line on stdin, one JSON reply per line on stdout; the first line
-out is ``{"ready": true, ...}``.
+Usage: ``python -m tools.campaign._launcher companion|plant``. Protocol: one JSON request per line
+on stdin, one JSON reply per line on stdout; the first line out is ``{"ready": true, ...}``.
 
-request: ``{"companion": CMD, "plant": CMD, "port": P, "companion_out": PATH,
-"companion_log": PATH, "plant_log": PATH, "timeout_s": S}`` (CMD: ``["-m", MODULE, *argv]``, what
-would follow ``python``)
-
-reply: ``{"companion_exit": N, "plant_exit": N, "timed_out": BOOL, "t": {...}}`` with wall-clock
-marks [s] since the request arrived (``bound``: the companion's socket is listening, ``plant``:
-the plant forked, ``companion_done``, ``plant_done``).
+- ``{"op": "spawn", "argv": [...], "out": PATH, "log": PATH}`` -> ``{"pid": N}``: fork ``main(argv)``
+  with stdout to ``out`` and stderr to ``log``
+- ``{"op": "wait", "pid": N, "timeout_s": S}`` -> ``{"exit": CODE or null}`` (null: still running)
+- ``{"op": "stop", "pid": N}`` -> ``{"exit": CODE}``: SIGTERM, SIGKILL after 5 s
 """
 
 from __future__ import annotations
@@ -32,20 +30,14 @@ import sys
 import time
 import traceback
 
-__all__ = ["main", "PRELOAD"]
+__all__ = ["main", "PROGRAMS"]
 
-# what the flight processes import; loaded here once so that each forked flight starts warm
-PRELOAD = (
-    "protocol.mavlink",
-    "companion.cli",
-    "companion.controller",
-    "companion.link",
-    "companion.loop",
-    "companion.recorder",
-    "protocol.signing",
-    "plantsim.cli",
-    "plantsim.server",
-)
+# program -> (module whose main(argv) runs, modules to load once so each fork starts warm)
+PROGRAMS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "companion": ("companion.cli", ("protocol.mavlink", "companion.cli", "companion.controller", "companion.link",
+                                    "companion.loop", "companion.recorder", "protocol.signing")),
+    "plant": ("plantsim.cli", ("protocol.mavlink", "plantsim.cli", "plantsim.server")),
+}
 
 
 def _die_with_parent() -> None:
@@ -99,20 +91,11 @@ def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> None:
             os._exit(code)
 
 
-def _fork(entry: str, argv: list[str], out_path: str, log_path: str) -> int:
-    sys.stdout.flush()
-    sys.stderr.flush()
-    pid = os.fork()
-    if pid == 0:
-        _child(entry, argv, out_path, log_path)
-    return pid
-
-
 def _wait(pid: int, timeout_s: float) -> int | None:
     """Exit status of ``pid`` within ``timeout_s`` (negative: killed by that signal), None on timeout."""
-    fd = os.pidfd_open(pid) if hasattr(os, "pidfd_open") else None
+    t_end = time.monotonic() + timeout_s
+    fd = os.pidfd_open(pid) if hasattr(os, "pidfd_open") and timeout_s > 0 else None
     try:
-        t_end = time.monotonic() + timeout_s
         while True:
             done, status = os.waitpid(pid, os.WNOHANG)
             if done:
@@ -130,7 +113,6 @@ def _wait(pid: int, timeout_s: float) -> int | None:
 
 
 def _stop(pid: int) -> int:
-    """SIGTERM, then SIGKILL after 5 s; the exit status."""
     try:
         os.kill(pid, signal.SIGTERM)
     except ProcessLookupError:
@@ -142,55 +124,42 @@ def _stop(pid: int) -> int:
     return -9 if code is None else code
 
 
-def _module_argv(cmd: list[str]) -> tuple[str, list[str]]:
-    """``["-m", "companion.cli", *argv]`` -> ``("companion.cli", argv)``, for a preloaded module only."""
-    if len(cmd) < 2 or cmd[0] != "-m" or cmd[1] not in PRELOAD:
-        raise ValueError(f"not a preloaded 'python -m' command line: {cmd[:2]}")
-    return cmd[1], cmd[2:]
+class _Server:
+    def __init__(self, entry: str) -> None:
+        self.entry = entry
+
+    def handle(self, req: dict) -> dict:
+        op = req.get("op")
+        if op == "spawn":
+            sys.stdout.flush()
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:
+                _child(self.entry, list(req["argv"]), req["out"], req["log"])
+            return {"pid": pid}
+        pid = int(req["pid"])  # a child of ours, not yet reaped (the client keeps the status it got)
+        if op == "wait":
+            code = _wait(pid, float(req.get("timeout_s", 0.0)))
+            return {"exit": code}
+        if op == "stop":
+            return {"exit": _stop(pid)}
+        raise ValueError(f"unknown op {op!r}")
 
 
-def fly(req: dict) -> dict:
-    """Fork the companion, wait for its socket, fork the plant, wait for the companion to finish."""
-    from tools.sitl import wait_udp_bound
-
-    t0 = time.monotonic()
-    marks: dict[str, float] = {}
-    timeout_s = float(req.get("timeout_s", 120.0))
-    comp = _fork(*_module_argv(req["companion"]), req["companion_out"], req["companion_log"])
-    comp_code: int | None = None
-
-    def alive() -> bool:
-        nonlocal comp_code
-        if comp_code is None:
-            done, status = os.waitpid(comp, os.WNOHANG)
-            if done:
-                comp_code = os.waitstatus_to_exitcode(status)
-        return comp_code is None
-
-    wait_udp_bound(int(req["port"]), min(30.0, timeout_s), alive=alive)
-    marks["bound"] = time.monotonic() - t0
-    plant = _fork(*_module_argv(req["plant"]), os.devnull, req["plant_log"])
-    marks["plant"] = time.monotonic() - t0
-    timed_out = False
-    if comp_code is None:
-        comp_code = _wait(comp, max(0.0, timeout_s - (time.monotonic() - t0)))
-        if comp_code is None:
-            timed_out = True
-            comp_code = _stop(comp)
-    marks["companion_done"] = time.monotonic() - t0
-    plant_code = _stop(plant)
-    marks["plant_done"] = time.monotonic() - t0
-    return {"companion_exit": comp_code, "plant_exit": plant_code, "timed_out": timed_out, "t": marks}
-
-
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if len(argv) != 1 or argv[0] not in PROGRAMS:
+        print(f"usage: python -m tools.campaign._launcher {'|'.join(PROGRAMS)}", file=sys.stderr)
+        return 2
     os.environ["MAVLINK20"] = "1"  # before pymavlink is first imported (protocol.mavlink sets it too)
     import importlib
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the process group: the parent decides
+    entry, preload = PROGRAMS[argv[0]]
     t0 = time.monotonic()
-    for name in PRELOAD:
+    for name in preload:
         importlib.import_module(name)
+    server = _Server(entry)
     out = sys.stdout
     out.write(json.dumps({"ready": True, "pid": os.getpid(), "preload_s": time.monotonic() - t0}) + "\n")
     out.flush()
@@ -198,7 +167,7 @@ def main() -> int:
         if not line.strip():
             continue
         try:
-            reply = fly(json.loads(line))
+            reply = server.handle(json.loads(line))
         except Exception as exc:  # a bad request or a fork failure: answer, stay up
             reply = {"error": f"{type(exc).__name__}: {exc}"}
         out.write(json.dumps(reply) + "\n")

@@ -59,7 +59,7 @@ def run_serial(jobs: list[Job], out_dir: Path, timeout_s: float, launch: str = "
         for index, run in jobs:
             yield index, flight_task(index, run, str(out_dir), timeout_s, launch)
     finally:
-        Launcher.for_thread().close()
+        Launcher.close_pair()
 
 
 def _pool_init() -> None:

@@ -3,9 +3,9 @@ UDP, recorded to its own MCAP file) and its row of figures.
 
 The command lines are ``tools.sitl``'s (:func:`tools.sitl.flight_commands`), the figures are
 ``tools.logs.metrics``' step and timing metrics of the recording, so a campaign row and a
-``python -m tools sitl`` summary of the same settings agree. The processes are forked by a
-:mod:`~tools.campaign._launcher` that has imported both once (``launch="fork"``, the default
-on Linux), or started as ``python -m companion.cli`` / ``python -m plantsim.cli``
+``python -m tools sitl`` summary of the same settings agree. The processes are forked by two
+:mod:`~tools.campaign._launcher` processes that have imported the companion and the plant once
+(``launch="fork"``, the default), or started as ``python -m companion.cli`` / ``python -m plantsim.cli``
 (``launch="exec"``, as ``tools sitl`` does).
 """
 
@@ -93,28 +93,38 @@ def flight_env() -> dict[str, str]:
 
 
 class Launcher:
-    """A client of one :mod:`~tools.campaign._launcher` process, started on first use.
-
-    One per thread (:meth:`for_thread`): a request is answered before the next goes out.
-    """
+    """A client of one :mod:`~tools.campaign._launcher` process (``program``: companion or plant),
+    started on first use; :meth:`pair` gives this thread's pair (a request is answered before the
+    next goes out, so each thread has its own)."""
 
     _local = threading.local()
 
-    def __init__(self) -> None:
+    def __init__(self, program: str) -> None:
+        self.program = program
         self._proc: subprocess.Popen | None = None
         self.preload_s: float | None = None
 
     @classmethod
-    def for_thread(cls) -> Launcher:
-        la = getattr(cls._local, "launcher", None)
-        if la is None:
-            la = cls._local.launcher = cls()
-        return la
+    def pair(cls) -> tuple[Launcher, Launcher]:
+        p = getattr(cls._local, "pair", None)
+        if p is None:
+            p = cls._local.pair = (cls("companion"), cls("plant"))
+        return p
 
-    def _start(self) -> subprocess.Popen:
-        env = flight_env()
-        proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher"], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, stderr=None, env=env, text=True, bufsize=1)
+    @classmethod
+    def close_pair(cls) -> None:
+        p = getattr(cls._local, "pair", None)
+        if p is not None:
+            for la in p:
+                la.close()
+
+    def start(self) -> None:
+        """Start the launcher process now (else on the first request)."""
+        if self._proc is not None and self._proc.poll() is None:
+            return
+        proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=flight_env(),
+                                text=True, bufsize=1)
         ready = proc.stdout.readline()
         try:
             status = json.loads(ready)
@@ -122,26 +132,25 @@ class Launcher:
             status = {}
         if not status.get("ready"):
             proc.kill()
-            raise RuntimeError(f"the flight launcher did not start: {ready!r}")
+            raise RuntimeError(f"the {self.program} launcher did not start: {ready!r}")
         self.preload_s = status.get("preload_s")
-        return proc
+        self._proc = proc
 
-    def request(self, req: dict[str, Any]) -> dict[str, Any]:
-        for attempt in (1, 2):  # a launcher that died (killed, out of memory) is started afresh once
-            if self._proc is None or self._proc.poll() is not None:
-                self._proc = self._start()
-            try:
-                self._proc.stdin.write(json.dumps(req) + "\n")
-                self._proc.stdin.flush()
-                line = self._proc.stdout.readline()
-                if line:
-                    return json.loads(line)
-            except (BrokenPipeError, OSError):
-                pass
+    def call(self, **req: Any) -> dict[str, Any]:
+        self.start()
+        try:
+            self._proc.stdin.write(json.dumps(req) + "\n")
+            self._proc.stdin.flush()
+            line = self._proc.stdout.readline()
+        except OSError:
+            line = ""
+        if not line:
             self.close()
-            if attempt == 2:
-                raise RuntimeError("the flight launcher died during a flight")
-        raise AssertionError("unreachable")
+            raise RuntimeError(f"the {self.program} launcher died")
+        rep = json.loads(line)
+        if "error" in rep:
+            raise RuntimeError(f"{self.program} launcher: {rep['error']}")
+        return rep
 
     def close(self) -> None:
         p, self._proc = self._proc, None
@@ -151,6 +160,58 @@ class Launcher:
                 p.wait(5)
             except (OSError, subprocess.TimeoutExpired):
                 p.kill()
+                p.wait()
+
+
+def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
+    """The companion forked by its launcher, the plant by its own once the companion listens."""
+    from tools.sitl import wait_udp_bound
+
+    comp_l, plant_l = Launcher.pair()
+    comp_l.start()
+    plant_l.start()
+    t0 = time.monotonic()
+    marks: dict[str, float] = {}
+    comp = comp_l.call(op="spawn", argv=req["companion"][2:], out=req["companion_out"], log=req["companion_log"])["pid"]
+    comp_exit: list[int] = []
+
+    last_check = [0.0]
+
+    def alive() -> bool:  # asked every 2 ms while waiting for the socket; the launcher every 20 ms
+        now = time.monotonic()
+        if not comp_exit and now - last_check[0] >= 0.02:
+            last_check[0] = now
+            code = comp_l.call(op="wait", pid=comp, timeout_s=0.0)["exit"]
+            if code is not None:
+                comp_exit.append(code)
+        return not comp_exit
+
+    plant: int | None = None
+    plant_exit: int | None = None
+    try:
+        wait_udp_bound(req["port"], min(30.0, req["timeout_s"]), alive=alive)
+        marks["bound"] = time.monotonic() - t0
+        plant = plant_l.call(op="spawn", argv=req["plant"][2:], out=os.devnull, log=req["plant_log"])["pid"]
+        marks["plant"] = time.monotonic() - t0
+        timed_out = False
+        if not comp_exit:
+            left = max(0.0, req["timeout_s"] - (time.monotonic() - t0))
+            code = comp_l.call(op="wait", pid=comp, timeout_s=left)["exit"]
+            if code is None:
+                timed_out = True
+                code = comp_l.call(op="stop", pid=comp)["exit"]
+            comp_exit.append(code)
+        marks["companion_done"] = time.monotonic() - t0
+    finally:
+        if plant is not None:  # whatever happened to the companion, the plant is stopped
+            plant_exit = plant_l.call(op="stop", pid=plant)["exit"]
+        if not comp_exit:  # failed half-way (a launcher died): leave no companion behind either
+            try:
+                comp_l.call(op="stop", pid=comp)
+            except RuntimeError:
+                pass
+    marks["plant_done"] = time.monotonic() - t0
+    return {"companion_exit": comp_exit[0], "plant_exit": plant_exit, "timed_out": timed_out, "t": marks}
 
 
 def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
@@ -277,7 +338,7 @@ def fly_run(run: dict[str, Any], out_dir: str | Path, *, index: int = 0, timeout
     wall0_ns = time.time_ns()
     t0 = time.monotonic()
     try:
-        rep = Launcher.for_thread().request(req) if launch == "fork" else _exec_flight(req)
+        rep = _fork_flight(req) if launch == "fork" else _exec_flight(req)
     except Exception as exc:  # the launcher itself failed: the row says so, the campaign goes on
         rep = {"error": f"{type(exc).__name__}: {exc}"}
     row["flight_wall_s"] = time.monotonic() - t0
