@@ -25,20 +25,31 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-import control as ct
 import numpy as np
 import scipy
 from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
 
-from .design.compensators import pi_ffc_closed_form, pi_ffc_params
-from .design.ffc import THESIS_FFC, ffc_closed_form, ffc_split
-from .design.frontier import FRONTIER_THESIS_ROLL
-from .design.models import AILERON_LIMIT_DEG, Model, roll_tf
-from .design.pi import pi_gains
-from .design.realise import DiscretisationMethod, Realisation, realise, zoh_plant
-from .design.twodof import TwoDOFParams, TwoInputRealisation, realise_two_dof, two_dof_closed_form
+from .design.closed_forms import ffc_closed_form, ffc_split_polys, pi_ffc_polys, two_dof_polys
+from .design.models import AILERON_LIMIT_DEG, Model, roll_model
+from .design.params import (
+    F16_PI,
+    FRONTIER_THESIS_ROLL,
+    PI_FFC_F16,
+    PI_FFC_THESIS_ROLL,
+    THESIS_FFC,
+    THESIS_PI,
+    TwoDOFParams,
+)
+from .design.realise import (
+    DiscretisationMethod,
+    Realisation,
+    TwoInputRealisation,
+    realise,
+    realise_two_dof,
+    zoh_plant,
+)
 
 __all__ = [
     "ControllerKind",
@@ -115,12 +126,12 @@ def default_params(kind: ControllerKind | str, model: str = "thesis-roll") -> di
     """
     k = _kind(kind)
     m = _model(model)
-    g = pi_gains(m)
+    g = THESIS_PI if m is Model.THESIS_ROLL else F16_PI
     if k is ControllerKind.PI:
         return {"kp": g.kp, "ki": g.ki}
     if k is ControllerKind.PI_FFC_THESIS:
         return {"kp": g.kp, "ki": g.ki, **THESIS_FFC}
-    p = pi_ffc_params(m)
+    p = PI_FFC_THESIS_ROLL if m is Model.THESIS_ROLL else PI_FFC_F16
     if k is ControllerKind.PI_FFC_2DOF:
         if m is Model.THESIS_ROLL:
             return FRONTIER_THESIS_ROLL.as_dict()
@@ -238,15 +249,15 @@ def _closed_form(kind: ControllerKind, model: str, p: Mapping[str, float]) -> tu
         nc = np.array([p["kp"], p["ki"]])
         den = np.array([1.0, 0.0])
         return {"u": nc, "w": np.zeros(1), "p": p["kp"] * den}, den
-    plant = roll_tf(model)
+    plant = roll_model(model)
     if kind is ControllerKind.PI_FFC_THESIS:
-        split = ffc_split(plant, (p["a1"], p["a2"]), (p["b1"], p["b2"]))
+        split = ffc_split_polys(plant.num, plant.den, (p["a1"], p["a2"]), (p["b1"], p["b2"]))
         cf = ffc_closed_form([p["kp"], p["ki"]], [1.0, 0.0], split, p["L"])
         return {"u": cf["u"], "w": cf["w"], "v": cf["v"]}, cf["den"]
     if kind is ControllerKind.PI_FFC_2DOF:
-        tf2 = two_dof_closed_form(_two_dof_params(p), plant)
+        tf2 = two_dof_polys(_two_dof_params(p), plant.num, plant.den)
         return {"u": tf2["u"], "w": tf2["w"], "e_aug": tf2["e_aug"], "u_r": tf2["u_r"], "w_r": tf2["w_r"]}, tf2["den"]
-    cf = pi_ffc_closed_form(p["kp"], p["ki"], plant, p["beta"])
+    cf = pi_ffc_polys(p["kp"], p["ki"], plant.num, plant.den, p["beta"])
     return {"u": cf["u"], "w": cf["w"], "e_aug": cf["e_aug"]}, cf["den"]
 
 
@@ -407,7 +418,7 @@ class DiscreteController:
     def describe(self) -> dict[str, Any]:
         """JSON-able description: what was built, its discrete matrices, library versions."""
         r = self.realisation
-        a_c, b_c, c_c, d_c = (np.asarray(m, dtype=float) for m in ct.ssdata(r.continuous))
+        a_c, b_c, c_c, d_c = r.continuous_abcd
         two = isinstance(r, TwoInputRealisation)
         out: dict[str, Any] = {
             "kind": self.spec.kind.value,
@@ -432,7 +443,6 @@ class DiscreteController:
                 "python": platform.python_version(),
                 "numpy": np.__version__,
                 "scipy": scipy.__version__,
-                "control": ct.__version__,
             },
         }
         if two:
@@ -468,7 +478,8 @@ def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = 
     params = spec.effective_params()
     real: Realisation
     if spec.kind is ControllerKind.PI_FFC_2DOF:
-        tf2 = two_dof_closed_form(_two_dof_params(params), roll_tf(spec.model))
+        plant = roll_model(spec.model)
+        tf2 = two_dof_polys(_two_dof_params(params), plant.num, plant.den)
         k_outputs = {"u": tf2["k_u"], "w": tf2["k_w"], "e_aug": tf2["k_e_aug"]}
         real = realise_two_dof(k_outputs, tf2["k_den"], tf2["f_num"], tf2["f_den"], float(dt_s))
     else:

@@ -84,7 +84,7 @@ def test_describe_is_json_and_complete() -> None:
     assert d["params"]["L"] == 100.0
     n = len(d["A"])
     assert n == 6 and len(d["B"]) == n and len(d["C"]) == 2 and len(d["D"]) == 2
-    assert set(d["versions"]) >= {"numpy", "scipy", "control"}
+    assert set(d["versions"]) >= {"numpy", "scipy"} and "control" not in d["versions"]
 
 
 # --- the discrete loop against the continuous one ------------------------------------

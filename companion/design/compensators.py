@@ -30,10 +30,14 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from ._poly import pad_to, poly_from_roots, trim
+from ._poly import pad_to, trim
 from .analysis import Margins, loop_margins
+from .closed_forms import gp_num as _gp_num
+from .closed_forms import pi_ffc_polys
+from .closed_forms import reflected_num as _reflected_num
 from .models import Model
-from .pi import F16_PI, tune_pi
+from .params import PI_FFC_F16, PI_FFC_THESIS_ROLL, PIFFCParams
+from .pi import tune_pi
 
 __all__ = [
     "PIFFCParams",
@@ -60,35 +64,6 @@ PI_FFC_RULE = (
 )
 
 
-@dataclass(frozen=True)
-class PIFFCParams:
-    """Parameters of ``pi-ffc``.
-
-    Attributes
-    ----------
-    kp : float
-        PI proportional gain [rad/rad].
-    ki : float
-        PI integral gain [1/s].
-    beta : float
-        Weight of the parallel compensator ``Gp = beta (Gmp - G)`` [-]; 0 is a plain PI,
-        1 the full reflection of the RHP zeros.
-    """
-
-    kp: float
-    ki: float
-    beta: float
-
-
-PI_FFC_THESIS_ROLL = PIFFCParams(kp=0.5, ki=0.034, beta=0.5)
-"""``tune_pi_ffc`` on thesis-roll (kp 0.513, ki 0.0349, beta 0.5), kp rounded down to 0.5
-and ki = 0.068 kp, which keeps the gain margin off its 6 dB constraint (6.16 dB).
-True roll: 2 % settling 14.3 s, undershoot 57 %; the thesis PI: 18.1 s, 35.9 %."""
-
-PI_FFC_F16 = PIFFCParams(kp=F16_PI.kp, ki=F16_PI.ki, beta=1.0)
-"""f16-lateral's roll loop is minimum phase: ``Gmp = G``, ``Gp = 0``, pi-ffc is its PI."""
-
-
 def reflect_rhp_zeros(plant: ct.TransferFunction) -> ct.TransferFunction:
     """``Gmp``: the plant with every right-half-plane zero ``z`` moved to ``-conj(z)``.
 
@@ -105,19 +80,6 @@ def reflect_rhp_zeros(plant: ct.TransferFunction) -> ct.TransferFunction:
     return ct.tf(_reflected_num(num), den)
 
 
-def _reflected_num(num: NDArray[np.float64]) -> NDArray[np.float64]:
-    if num.size <= 1:
-        return num.copy()
-    zeros = np.roots(num)
-    rhp = zeros.real >= 0.0
-    refl = np.where(rhp, -np.conj(zeros), zeros)
-    # (s - z) -> (s + conj z): a real zero changes the sign of the constant term, a
-    # conjugate pair does not.
-    n_real = int(np.sum(rhp & (np.abs(zeros.imag) <= 1e-12 * np.maximum(1.0, np.abs(zeros)))))
-    sign = -1.0 if n_real % 2 else 1.0
-    return sign * poly_from_roots(list(refl), num[0])
-
-
 def parallel_compensator(plant: ct.TransferFunction, beta: float = 1.0) -> ct.TransferFunction:
     """``Gp = beta (Gmp - G)``, zero DC gain (the numerator's constant is exactly 0).
 
@@ -130,13 +92,6 @@ def parallel_compensator(plant: ct.TransferFunction, beta: float = 1.0) -> ct.Tr
     num = trim(plant.num[0][0])
     den = trim(plant.den[0][0])
     return ct.tf(_gp_num(num, beta), den)
-
-
-def _gp_num(num: NDArray[np.float64], beta: float) -> NDArray[np.float64]:
-    nmp = _reflected_num(num)
-    diff = pad_to(nmp, num.size) - num
-    diff[-1] = 0.0  # same DC gain by construction: remove the round-off residue
-    return float(beta) * diff
 
 
 def pi_ffc_closed_form(
@@ -159,20 +114,7 @@ def pi_ffc_closed_form(
     dict
         ``{"den": ..., "u": ..., "w": ..., "e_aug": ...}`` coefficient arrays.
     """
-    nc = np.array([float(kp), float(ki)])
-    num = trim(plant.num[0][0])
-    den_g = trim(plant.den[0][0])
-    np_ = _gp_num(num, beta)
-    if not np.any(np_):
-        return {"den": np.array([1.0, 0.0]), "u": nc, "w": np.zeros(1), "e_aug": np.array([1.0, 0.0])}
-    s_d = np.polymul([1.0, 0.0], den_g)
-    den = trim(np.polyadd(s_d, np.polymul(nc, np_)))
-    return {
-        "den": den,
-        "u": trim(np.polymul(nc, den_g)),
-        "w": trim(np.polymul(nc, np_)),
-        "e_aug": trim(s_d),
-    }
+    return pi_ffc_polys(kp, ki, plant.num[0][0], plant.den[0][0], beta)
 
 
 def pi_ffc_controller_tfs(

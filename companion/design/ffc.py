@@ -15,13 +15,14 @@ error: ``y/r -> G2(0) / (L + G2(0))`` (the trap, DESIGN.md section 4).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import control as ct
 import numpy as np
-from numpy.typing import NDArray
 
-from ._poly import poly_from_roots, trim
+from ._poly import poly_from_roots
+from .closed_forms import FFCSplit, ffc_closed_form, ffc_split_polys
+from .closed_forms import gc_polys as _gc_polys
+from .params import THESIS_FFC
 
 __all__ = [
     "FFCSplit",
@@ -35,57 +36,6 @@ __all__ = [
     "ffc_true_roll_dc",
 ]
 
-THESIS_FFC: dict[str, float] = {"a1": 5.0, "a2": 1.0, "b1": 6.0, "b2": 10.0, "L": 100.0}
-"""Section 4.4's Gc zeros a1, a2, poles b1, b2 [rad/s] and L (Table 4.4.1's L = 100)."""
-
-
-def _is_rhp(z: complex) -> bool:
-    # Zeros on the imaginary axis are not minimum phase either: they go to G2.
-    return z.real >= -1e-12 * max(1.0, abs(z))
-
-
-@dataclass(frozen=True)
-class FFCSplit:
-    """A plant augmented with Gc and split as ``G Gc = G1 G2``.
-
-    Polynomials are numpy coefficient arrays, highest power first.
-
-    Attributes
-    ----------
-    g1_num, g1_den : ndarray
-        G1: the plant's gain, its left-half-plane zeros, Gc's zeros; over the poles chosen
-        for G1 (by default the plant's complex poles, as the thesis does). Minimum phase;
-        may be improper.
-    g2_num, g2_den : ndarray
-        G2: every right-half-plane zero of the plant (monic); over the remaining plant
-        poles and Gc's poles.
-    gc_num, gc_den : ndarray
-        Gc = prod(s + a_i) / prod(s + b_i).
-    """
-
-    g1_num: NDArray[np.float64]
-    g1_den: NDArray[np.float64]
-    g2_num: NDArray[np.float64]
-    g2_den: NDArray[np.float64]
-    gc_num: NDArray[np.float64]
-    gc_den: NDArray[np.float64]
-
-    @property
-    def g1(self) -> ct.TransferFunction:
-        """G1 as a (possibly improper) transfer function."""
-        return ct.tf(self.g1_num, self.g1_den)
-
-    @property
-    def g2(self) -> ct.TransferFunction:
-        """G2 as a transfer function."""
-        return ct.tf(self.g2_num, self.g2_den)
-
-    @property
-    def gc(self) -> ct.TransferFunction:
-        """The augmentation Gc."""
-        return ct.tf(self.gc_num, self.gc_den)
-
-
 def augmentation_tf(a: Sequence[float], b: Sequence[float]) -> ct.TransferFunction:
     """``Gc(s) = prod(s + a_i) / prod(s + b_i)`` (eq. 4.3.11 / 4.4.1).
 
@@ -97,12 +47,6 @@ def augmentation_tf(a: Sequence[float], b: Sequence[float]) -> ct.TransferFuncti
     """
     num, den = _gc_polys(a, b)
     return ct.tf(num, den)
-
-
-def _gc_polys(a: Sequence[float], b: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    if len(a) != len(b):
-        raise ValueError(f"Gc needs as many zeros as poles, got a={list(a)} b={list(b)}")
-    return poly_from_roots([-x for x in a]), poly_from_roots([-x for x in b])
 
 
 def ffc_split(
@@ -129,31 +73,7 @@ def ffc_split(
     FFCSplit
         With ``G Gc = G1 G2`` exactly up to round-off in the roots.
     """
-    num = trim(plant.num[0][0])
-    den = trim(plant.den[0][0])
-    gain = num[0] / den[0]
-    zeros = np.roots(num) if num.size > 1 else np.zeros(0, dtype=complex)
-    poles = np.roots(den) if den.size > 1 else np.zeros(0, dtype=complex)
-    rhp = [z for z in zeros if _is_rhp(z)]
-    lhp = [z for z in zeros if not _is_rhp(z)]
-    if g1_poles is None:
-        p1 = [p for p in poles if abs(p.imag) > 1e-12 * max(1.0, abs(p))]
-    else:
-        p1 = []
-        for q in g1_poles:
-            i = int(np.argmin(np.abs(poles - q)))
-            if abs(poles[i] - q) > 1e-6 * max(1.0, abs(q)):
-                raise ValueError(f"{q} is not a pole of the plant (poles {poles})")
-            p1.append(poles[i])
-    rest = list(poles)
-    for q in p1:
-        rest.pop(int(np.argmin(np.abs(np.asarray(rest) - q))))
-    gc_num, gc_den = _gc_polys(a, b)
-    g1_num = np.polymul(poly_from_roots(lhp, gain), gc_num)
-    g1_den = poly_from_roots(p1)
-    g2_num = poly_from_roots(rhp)
-    g2_den = np.polymul(poly_from_roots(rest), gc_den)
-    return FFCSplit(g1_num, g1_den, g2_num, g2_den, gc_num, gc_den)
+    return ffc_split_polys(plant.num[0][0], plant.den[0][0], a, b, g1_poles=g1_poles)
 
 
 def thesis_printed_split(a1: float = 5.0, a2: float = 1.0, b1: float = 6.0, b2: float = 10.0) -> FFCSplit:
@@ -190,37 +110,6 @@ def ffc_loop(controller: ct.TransferFunction, split: FFCSplit, L: float) -> ct.T
         ``y_aug / r``; biproper (direct feed-through), so its "rise time" is 0.
     """
     return ct.feedback(controller * split.g1 * (split.g2 + L), 1)
-
-
-def ffc_closed_form(
-    c_num: Sequence[float], c_den: Sequence[float], split: FFCSplit, L: float
-) -> dict[str, NDArray[np.float64]]:
-    """Closed form of the FFC controller on the true error, as polynomials.
-
-    With ``C = Nc/Dc``, ``G1 = N1/D1``, ``Gc = Na/Db``::
-
-        den = Db (Dc D1 + L Nc N1)
-        u = Na Nc D1 / den          (aileron: Gc C / (1 + L C G1))
-        w = L N1 Nc Db / den        (augmentation: L G1 C / (1 + L C G1))
-        v = Nc D1 Db / den          (the PI's output: C / (1 + L C G1))
-
-    Dc (the integrator) cancels structurally, so no numerical cancellation is needed.
-    Both outputs are proper even though G1 is improper: ``deg den`` exceeds ``deg u``
-    by ``1 + deg N1 - deg D1 >= 1`` and equals ``deg w``.
-
-    Returns
-    -------
-    dict
-        ``{"den": ..., "u": ..., "w": ..., "v": ...}`` coefficient arrays.
-    """
-    nc = np.asarray(c_num, dtype=float)
-    dc = np.asarray(c_den, dtype=float)
-    inner = np.polyadd(np.polymul(dc, split.g1_den), L * np.polymul(nc, split.g1_num))
-    den = trim(np.polymul(split.gc_den, inner))
-    u = np.polymul(np.polymul(split.gc_num, nc), split.g1_den)
-    w = L * np.polymul(np.polymul(split.g1_num, nc), split.gc_den)
-    v = np.polymul(np.polymul(nc, split.g1_den), split.gc_den)
-    return {"den": den, "u": trim(u), "w": trim(w), "v": trim(v)}
 
 
 def ffc_controller_tfs(

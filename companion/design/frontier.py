@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from . import batch
 from ._poly import trim
 from .compensators import _gp_num
-from .twodof import TwoDOFParams
+from .params import FRONTIER_THESIS_ROLL, TwoDOFParams
 
 __all__ = [
     "Structure",
@@ -54,16 +54,6 @@ FRONTIER_RULE = (
     "maximises the smaller of its two relative improvements (1 - ts/ts_PI, 1 - us/us_PI); "
     "parameters then rounded to 3 significant digits and re-verified with python-control"
 )
-
-FRONTIER_THESIS_ROLL = TwoDOFParams(kp=0.499, ki=0.0339, beta=0.651, tz=3.37, tp=2.58, zeta=0.694)
-"""``search_frontier(thesis_roll_tf())`` (seed 0) selected by :data:`FRONTIER_RULE`
-(kp 0.4985, ki 0.03387, beta 0.6512, tz 3.369 s, tp 2.575 s, zeta 0.6945), rounded. ki/kp =
-0.0679: the search rediscovered the PI zero on the plant's slow pole (0.06798 rad/s). With
-python-control on the continuous loop, true roll: 2 % settling 15.4 s, undershoot 30.6 %,
-overshoot 0.5 % (thesis PI: 18.1 s, 35.9 %); loop K G: PM 61.7 deg, GM 7.37 dB, delay margin
-0.88 s (set by a gain crossover at 2.9 rad/s, where the compensator lifts the loop over 1
-near the plant's lightly damped poles, as ``pi-ffc``'s does; the thesis PI has 10.3 s)."""
-
 
 class Structure(str, enum.Enum):
     """Controller structures on the front."""

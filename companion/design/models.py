@@ -8,17 +8,26 @@ unchanged on radians.
 from __future__ import annotations
 
 import enum
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
 from ._poly import trim
 
+if TYPE_CHECKING:  # python-control is imported inside the functions that build its objects
+    import control as ct
+
 __all__ = [
     "Model",
+    "RollModel",
+    "ROLL_MODELS",
+    "roll_model",
     "THESIS_ROLL_NUM",
     "THESIS_ROLL_DEN",
+    "F16_ROLL_NUM",
+    "F16_ROLL_DEN",
     "F16_A",
     "F16_B",
     "F16_C",
@@ -96,6 +105,71 @@ AILERON_TIME_CONSTANT_S = 0.0495
 for _arr in (F16_A, F16_B, F16_C, F16_D):
     _arr.setflags(write=False)
 
+# f16_roll_tf() (python-control's ss2tf of the state space above, psi removed), stored to full
+# precision so that a flight needs no state-space conversion; the tests check it against the
+# computation.
+F16_ROLL_NUM: tuple[float, ...] = (-5.952029328799905, -2.549601458922352, -7.7777381275705055)
+F16_ROLL_DEN: tuple[float, ...] = (1.0, 1.5693500000000002, 4.8747498720200015, 3.2270155417751334,
+                                   0.19530742205808135)
+
+
+@dataclass(frozen=True)
+class RollModel:
+    """A roll transfer function a controller is designed on, as plain polynomials.
+
+    Attributes
+    ----------
+    name : str
+        The model's key (``"thesis-roll"``, ``"f16-lateral"``, or a model file's name).
+    num, den : tuple of float
+        Aileron [deg] -> roll angle [deg] (the same ratio in [rad/rad]), highest power first.
+    """
+
+    name: str
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        num = tuple(float(c) for c in self.num)
+        den = tuple(float(c) for c in self.den)
+        if not (num and den and any(den) and all(np.isfinite(num + den))):
+            raise ValueError(f"model {self.name!r}: numerator and denominator must be finite, den non-zero")
+        if trim(num).size > trim(den).size:
+            raise ValueError(f"model {self.name!r}: the roll transfer function must be proper")
+        object.__setattr__(self, "num", num)
+        object.__setattr__(self, "den", den)
+
+    def tf(self) -> ct.TransferFunction:
+        """As a python-control transfer function (imports python-control)."""
+        import control as ct
+
+        return ct.tf(list(self.num), list(self.den))
+
+
+ROLL_MODELS: dict[Model, RollModel] = {
+    Model.THESIS_ROLL: RollModel(Model.THESIS_ROLL.value, THESIS_ROLL_NUM, THESIS_ROLL_DEN),
+    Model.F16_LATERAL: RollModel(Model.F16_LATERAL.value, F16_ROLL_NUM, F16_ROLL_DEN),
+}
+"""The built-in models' roll transfer functions (no python-control needed)."""
+
+
+def roll_model(model: str | Model | RollModel) -> RollModel:
+    """The :class:`RollModel` for a built-in model's key (a ``RollModel`` is returned as is).
+
+    Raises
+    ------
+    ValueError
+        For an unknown model name (the message lists the known ones).
+    """
+    if isinstance(model, RollModel):
+        return model
+    try:
+        m = Model(model)
+    except ValueError:
+        known = ", ".join(x.value for x in Model)
+        raise ValueError(f"unknown model {model!r}; known: {known}") from None
+    return ROLL_MODELS[m]
+
 
 def thesis_roll_tf() -> ct.TransferFunction:
     """The thesis's roll loop G(s) (eq. 4.3.9, Appendix A).
@@ -105,6 +179,8 @@ def thesis_roll_tf() -> ct.TransferFunction:
     control.TransferFunction
         Aileron [deg] -> roll angle [deg]; two right-half-plane zeros (2.0846, 0.2497).
     """
+    import control as ct
+
     return ct.tf(list(THESIS_ROLL_NUM), list(THESIS_ROLL_DEN))
 
 
@@ -117,6 +193,8 @@ def f16_lateral_ss() -> ct.StateSpace:
         Inputs aileron, rudder [deg]; outputs p, r [deg/s]; states beta, phi, psi [rad],
         p, r [rad/s].
     """
+    import control as ct
+
     return ct.ss(
         F16_A,
         F16_B,
@@ -132,11 +210,15 @@ def _without_psi(c: NDArray[np.float64], b: NDArray[np.float64]) -> ct.StateSpac
     # psi feeds no other state (its column of A is zero) and is not observed, so it is an
     # unobservable integrator: deleting it is the exact form of "the psi pole at 0 cancels",
     # with no numerical pole-zero cancellation.
+    import control as ct
+
     keep = [0, 1, 3, 4]
     return ct.ss(F16_A[np.ix_(keep, keep)], b[keep, :], c[:, keep], np.zeros((c.shape[0], b.shape[1])))
 
 
 def _siso_tf(sys: ct.StateSpace) -> ct.TransferFunction:
+    import control as ct
+
     g = ct.ss2tf(sys)
     return ct.tf(trim(g.num[0][0]), trim(g.den[0][0]))
 
@@ -189,14 +271,7 @@ def roll_tf(model: str | Model) -> ct.TransferFunction:
     ValueError
         For an unknown model name (the message lists the known ones).
     """
-    try:
-        m = Model(model)
-    except ValueError:
-        known = ", ".join(x.value for x in Model)
-        raise ValueError(f"unknown model {model!r}; known: {known}") from None
-    if m is Model.THESIS_ROLL:
-        return thesis_roll_tf()
-    return f16_roll_tf()
+    return roll_model(model).tf()
 
 
 def aileron_actuator_tf() -> ct.TransferFunction:
@@ -204,10 +279,14 @@ def aileron_actuator_tf() -> ct.TransferFunction:
 
     The +-21.5 deg limit and 80 deg/s rate limit are nonlinear; see the module constants.
     """
+    import control as ct
+
     return ct.tf([1.0], [AILERON_TIME_CONSTANT_S, 1.0])
 
 
 def noise_tf() -> ct.TransferFunction:
     """The disturbance of section 4.6, ``N(s) = 0.5 / (s + 4)``, added to the loop output."""
+    import control as ct
+
     return ct.tf([0.5], [1.0, 4.0])
 

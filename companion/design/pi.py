@@ -11,6 +11,7 @@ from scipy.optimize import minimize_scalar
 from ._poly import trim
 from .analysis import loop_margins
 from .models import Model
+from .params import F16_PI, THESIS_PI, PIGains
 
 __all__ = [
     "PIGains",
@@ -30,26 +31,6 @@ TUNING_RULE = (
     "and the smallest phase margin over all crossovers within 0.5 deg of the target; "
     "for a plant of negative gain the gains are tuned on -G and negated"
 )
-
-
-@dataclass(frozen=True)
-class PIGains:
-    """A PI controller ``C(s) = kp + ki / s``.
-
-    Attributes
-    ----------
-    kp : float
-        Proportional gain [rad/rad] (aileron per roll error).
-    ki : float
-        Integral gain [1/s].
-    """
-
-    kp: float
-    ki: float
-
-    def tf(self) -> ct.TransferFunction:
-        """``(kp s + ki) / s``."""
-        return pi_tf(self.kp, self.ki)
 
 
 @dataclass(frozen=True)
@@ -78,13 +59,6 @@ class PITuning:
     gain_margin: float
     delay_margin_s: float
     rule: str = TUNING_RULE
-
-
-THESIS_PI = PIGains(kp=0.223, ki=0.0143)
-"""Thesis section 3.2 (MATLAB pidtune on the thesis-roll G)."""
-
-F16_PI = PIGains(kp=-0.2115, ki=-0.01783)
-"""``tune_pi(f16_roll_tf())`` rounded to 4 significant digits (crossover 0.436 rad/s)."""
 
 
 def pi_tf(kp: float, ki: float) -> ct.TransferFunction:

@@ -4,7 +4,15 @@ A controller arrives as polynomials over one common denominator, one numerator p
 output (error ``e = r - y`` [rad] in; aileron ``u`` [rad], augmentation ``w`` [rad] and any
 term signals out). It is realised once as a continuous state space, discretised once at
 the loop period, and given the anti-windup gain and the bumpless-reset direction that the
-run-time step needs.
+run-time step needs. The two-degree-of-freedom controllers (inputs ``[r, y]``) are realised
+here too (:func:`realise_two_dof`).
+
+A flight builds its controller with this module, so it needs numpy and scipy.linalg only:
+the controllable canonical form and the discretisations are written out (they are the
+formulas of scipy.signal's ``tf2ss`` and ``cont2discrete``, which would import
+scipy.signal's whole filter-design stack into the flight process), and python-control is
+imported only when a caller asks for a ``control.StateSpace`` (:func:`continuous_ss`,
+``Realisation.continuous``, :func:`zoh_plant`). The tests check both against the libraries.
 """
 
 from __future__ import annotations
@@ -12,25 +20,36 @@ from __future__ import annotations
 import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as sig
 from numpy.typing import ArrayLike, NDArray
 
 from ._poly import pad_to, strip_common_origin_roots, trim
 
+if TYPE_CHECKING:
+    import control as ct
+
 __all__ = [
     "DiscretisationMethod",
     "Realisation",
+    "TwoInputRealisation",
+    "StateSpaceArrays",
     "continuous_ss",
+    "continuous_arrays",
+    "tf2ss",
+    "discretise",
     "realise",
+    "realise_two_dof",
     "antiwindup_gain",
     "bumpless_direction",
     "zoh_plant",
     "properise",
 ]
+
+StateSpaceArrays = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+"""``(A, B, C, D)`` as float arrays."""
 
 
 class DiscretisationMethod(str, enum.Enum):
@@ -40,22 +59,50 @@ class DiscretisationMethod(str, enum.Enum):
     ZOH = "zoh"
 
 
-def continuous_ss(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> ct.StateSpace:
-    """Continuous SIMO state space of ``{name: num / den}``.
+def tf2ss(nums: ArrayLike, den: ArrayLike) -> StateSpaceArrays:
+    """Controllable canonical form of several numerators over one denominator.
+
+    The formula of ``scipy.signal.tf2ss`` (the same matrices to the last bit, which the
+    tests check), without importing scipy.signal.
+
+    Parameters
+    ----------
+    nums : array_like
+        Shape (p, m) or (m,): numerators, highest power first, each at most as long as ``den``.
+    den : array_like
+        Denominator, leading coefficient non-zero.
+    """
+    num = np.atleast_2d(np.asarray(nums, dtype=float))
+    d = trim(den)
+    num, d = num / d[0], d / d[0]
+    k = d.size
+    if num.shape[1] > k:
+        raise ValueError(f"improper: numerator length {num.shape[1]} > denominator length {k}")
+    num = np.hstack([np.zeros((num.shape[0], k - num.shape[1])), num])
+    if k == 1:
+        return np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((num.shape[0], 1)), num[:, :1].copy()
+    a = np.r_[-np.array([d[1:]]), np.eye(k - 2, k - 1)]
+    b = np.eye(k - 1, 1)
+    c = num[:, 1:] - np.outer(num[:, 0], d[1:])
+    return a, b, c, num[:, :1].copy()
+
+
+def continuous_arrays(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> StateSpaceArrays:
+    """Continuous SIMO state space of ``{name: num / den}`` as ``(A, B, C, D)`` arrays.
 
     Parameters
     ----------
     outputs : mapping of str to array_like
         Numerator coefficients per output, highest power first; every one proper over
-        ``den``. The order of the mapping is the order of the outputs.
+        ``den``. The order of the mapping is the order of the outputs (rows of C, D).
     den : array_like
         Common denominator.
 
     Returns
     -------
-    control.StateSpace
-        One input, ``len(outputs)`` outputs named after the keys; order ``deg den`` (after
-        cancelling factors of ``s`` common to everything, e.g. a PI with ki = 0).
+    tuple of ndarray
+        One input; order ``deg den`` (after cancelling factors of ``s`` common to
+        everything, e.g. a PI with ki = 0).
 
     Raises
     ------
@@ -70,19 +117,52 @@ def continuous_ss(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> ct.StateS
             raise ValueError(f"output {k!r} is improper: numerator degree {trim(n).size - 1} > {d.size - 1}")
     if d.size == 1:
         gain = np.array([[float(trim(n)[0]) / d[0]] for n in nums])
-        return ct.ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((len(names), 0)), gain,
-                     outputs=names, inputs=["e"])
-    # python-control 0.10 cannot realise a multi-output transfer function without slycot;
-    # scipy's tf2ss takes several numerators over one denominator (controllable canonical
-    # form). A diagonal similarity (matrix_balance) then evens out the companion matrix's
-    # scaling before it is discretised.
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((len(names), 0)), gain
+    # Several numerators over one denominator (python-control 0.10 cannot realise a
+    # multi-output transfer function without slycot). A diagonal similarity
+    # (matrix_balance) then evens out the companion matrix's scaling before it is discretised.
     num2 = np.vstack([pad_to(trim(n), d.size) for n in nums])
-    a, b, c, dd = sig.tf2ss(num2, d)
+    a, b, c, dd = tf2ss(num2, d)
     _, (scale, _perm) = sla.matrix_balance(a, permute=False, separate=True)
     a = (a * scale) / scale[:, None] + 0.0  # T^-1 A T with T = diag(scale); + 0.0 drops -0.0
     b = b / scale[:, None] + 0.0
     c = c * scale[None, :] + 0.0
-    return ct.ss(a, b, c, dd, outputs=names, inputs=["e"])
+    return a, b, c, dd
+
+
+def continuous_ss(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> ct.StateSpace:
+    """:func:`continuous_arrays` as a ``control.StateSpace`` (outputs named after the keys, input ``e``)."""
+    import control as ct
+
+    return ct.ss(*continuous_arrays(outputs, den), outputs=list(outputs), inputs=["e"])
+
+
+def discretise(sys_c: StateSpaceArrays, dt_s: float, method: DiscretisationMethod) -> StateSpaceArrays:
+    """Discretise ``(A, B, C, D)`` at ``dt_s`` [s], once.
+
+    Tustin: ``Ad = (I - A T/2)^-1 (I + A T/2)``, ``Bd = (I - A T/2)^-1 B T``,
+    ``Cd = C (I - A T/2)^-1``, ``Dd = D + C Bd / 2``; ZOH: ``[Ad Bd; 0 I] = expm([A B; 0 0] T)``,
+    ``Cd = C``, ``Dd = D``. Both are ``scipy.signal.cont2discrete``'s formulas, evaluated
+    the same way (the tests compare them bit for bit).
+    """
+    a, b, c, d = (np.asarray(m, dtype=float) for m in sys_c)
+    n = a.shape[0]
+    if n == 0:
+        return a, b, c, d
+    if method is DiscretisationMethod.TUSTIN:
+        alpha = 0.5
+        ima = np.eye(n) - alpha * dt_s * a
+        ad = sla.solve(ima, np.eye(n) + (1.0 - alpha) * dt_s * a)
+        bd = sla.solve(ima, dt_s * b)
+        cd = sla.solve(ima.transpose(), c.transpose()).transpose()
+        dd = d + alpha * np.dot(c, bd)
+        return ad, bd, cd, dd
+    if method is DiscretisationMethod.ZOH:
+        m = b.shape[1]
+        em = np.vstack([np.hstack([a, b]), np.zeros((m, n + m))])
+        ms = sla.expm(dt_s * em)[:n, :]
+        return ms[:, :n], ms[:, n:], c, d
+    raise ValueError(f"unknown discretisation method {method!r}")
 
 
 def properise(
@@ -181,8 +261,9 @@ class Realisation:
 
     Attributes
     ----------
-    continuous : control.StateSpace
-        The continuous SIMO state space (outputs named as given).
+    continuous_abcd : tuple of ndarray
+        The continuous state space ``(A, B, C, D)`` (rows of C, D follow ``outputs``);
+        ``continuous`` gives it as a ``control.StateSpace``.
     a, b, c, d : ndarray
         Discrete matrices at ``dt_s``; rows of ``c``, ``d`` follow ``outputs``.
     h : ndarray
@@ -194,9 +275,11 @@ class Realisation:
     method : DiscretisationMethod
     outputs : tuple of str
         Output names; the first is the aileron ``u``.
+    inputs : tuple of str
+        Input names: ``("e",)`` (the true error) or ``("r", "y")``.
     """
 
-    continuous: ct.StateSpace
+    continuous_abcd: StateSpaceArrays
     a: NDArray[np.float64]
     b: NDArray[np.float64]
     c: NDArray[np.float64]
@@ -206,6 +289,14 @@ class Realisation:
     dt_s: float
     method: DiscretisationMethod
     outputs: tuple[str, ...]
+    inputs: tuple[str, ...]
+
+    @property
+    def continuous(self) -> ct.StateSpace:
+        """The continuous state space as a ``control.StateSpace`` (imports python-control)."""
+        import control as ct
+
+        return ct.ss(*self.continuous_abcd, inputs=list(self.inputs), outputs=list(self.outputs))
 
 
 def realise(
@@ -237,20 +328,125 @@ def realise(
     """
     if not (dt_s > 0.0 and np.isfinite(dt_s)):
         raise ValueError(f"dt_s must be a positive finite period, got {dt_s}")
-    sys_c = continuous_ss(outputs, den)
-    a_c, b_c, c_c, d_c = (np.asarray(m, dtype=float) for m in ct.ssdata(sys_c))
-    n = a_c.shape[0]
-    if n == 0:
-        a, b, c, d = a_c, b_c, c_c, d_c
-    else:
-        a, b, c, d, _ = sig.cont2discrete((a_c, b_c, c_c, d_c), dt_s, method=method.value)
+    sys_c = continuous_arrays(outputs, den)
+    a, b, c, d = discretise(sys_c, float(dt_s), method)
     h = antiwindup_gain(a, b, c[[0], :], d[[0], :])
     x1 = bumpless_direction(a, c[[0], :])
     return Realisation(
-        continuous=sys_c,
+        continuous_abcd=sys_c,
         a=np.ascontiguousarray(a), b=np.ascontiguousarray(b),
         c=np.ascontiguousarray(c), d=np.ascontiguousarray(d),
-        h=h, x1=x1, dt_s=float(dt_s), method=method, outputs=tuple(outputs),
+        h=h, x1=x1, dt_s=float(dt_s), method=method, outputs=tuple(outputs), inputs=("e",),
+    )
+
+
+@dataclass(frozen=True)
+class TwoInputRealisation(Realisation):
+    """A :class:`Realisation` with two inputs ``[r, y]``.
+
+    ``b`` and ``d`` have two columns (reference, measured roll). The state is
+    ``[x_F; x_K]``: pre-filter first, then the feedback controller.
+
+    Attributes
+    ----------
+    x_ref : ndarray
+        Shape (n,): the steady state per unit of a constant reference equal to the measured
+        roll (pre-filter settled, feedback controller at rest, zero output). ``x = u0 x1 +
+        y0 x_ref`` holds aileron ``u0`` for ever at ``r = y = y0``: the bumpless start.
+    n_prefilter : int
+        Number of pre-filter states (the first ones).
+    """
+
+    x_ref: NDArray[np.float64]
+    n_prefilter: int
+
+
+def _prefilter_ss(f_num: ArrayLike, f_den: ArrayLike) -> StateSpaceArrays:
+    # SISO controllable canonical form of the pre-filter.
+    fn, fd = trim(f_num), trim(f_den)
+    if fd.size == 1:
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[float(fn[0] / fd[0])]])
+    if fn.size > fd.size:
+        raise ValueError(f"pre-filter is improper: numerator degree {fn.size - 1} > {fd.size - 1}")
+    return tf2ss(fn, fd)
+
+
+def _cascade(f: StateSpaceArrays, k: StateSpaceArrays) -> StateSpaceArrays:
+    # r_f = Cf xf + Df r; e_f = r_f - y; out = Ck xk + Dk e_f; outputs: K's rows then r_f.
+    af, bf, cf, df = f
+    ak, bk, ck, dk = k
+    nf, nk = af.shape[0], ak.shape[0]
+    a = np.zeros((nf + nk, nf + nk))
+    a[:nf, :nf] = af
+    a[nf:, :nf] = bk @ cf
+    a[nf:, nf:] = ak
+    b = np.zeros((nf + nk, 2))
+    b[:nf, 0] = bf[:, 0]
+    b[nf:, 0] = (bk @ df)[:, 0]
+    b[nf:, 1] = -bk[:, 0]
+    rows = ck.shape[0] + 1
+    c = np.zeros((rows, nf + nk))
+    c[:-1, :nf] = dk @ cf
+    c[:-1, nf:] = ck
+    c[-1, :nf] = cf[0]
+    d = np.zeros((rows, 2))
+    d[:-1, 0] = (dk @ df)[:, 0]
+    d[:-1, 1] = -dk[:, 0]
+    d[-1, 0] = df[0, 0]
+    return a + 0.0, b + 0.0, c + 0.0, d + 0.0
+
+
+def realise_two_dof(
+    k_outputs: Mapping[str, ArrayLike],
+    k_den: ArrayLike,
+    f_num: ArrayLike,
+    f_den: ArrayLike,
+    dt_s: float,
+    method: DiscretisationMethod = DiscretisationMethod.TUSTIN,
+) -> TwoInputRealisation:
+    """Realise ``u = K (F r - y)`` as one state space with inputs ``[r, y]``.
+
+    ``F`` and ``K`` are each realised and discretised once (Tustin by default, so the
+    cascade is the Tustin image of ``K F``), then stacked. Anti-windup acts on K's states
+    only (``H = [0; H_K]``, with ``H_K`` from :func:`realise`): the
+    pre-filter is outside the loop and has nothing to wind up, so ``A - H C_u`` is block
+    triangular with the pre-filter's poles and K's observer poles.
+
+    Parameters
+    ----------
+    k_outputs : mapping of str to array_like
+        K's numerators on its input ``e_f = F r - y`` (first: the aileron ``u``).
+    k_den : array_like
+        K's denominator.
+    f_num, f_den : array_like
+        The pre-filter (unit DC gain, stable, proper).
+    dt_s : float
+        Loop period [s].
+    method : DiscretisationMethod
+
+    Returns
+    -------
+    TwoInputRealisation
+        Outputs: K's outputs in order, then ``"r_f"`` (the filtered reference).
+    """
+    rk = realise(k_outputs, k_den, dt_s, method)
+    sys_f = _prefilter_ss(f_num, f_den)
+    fd = discretise(sys_f, float(dt_s), method)
+    a, b, c, d = _cascade(fd, (rk.a, rk.b, rk.c, rk.d))
+    cont = _cascade(sys_f, rk.continuous_abcd)
+    names = (*rk.outputs, "r_f")
+    nf = fd[0].shape[0]
+    h = np.vstack([np.zeros((nf, 1)), rk.h])
+    x1 = np.concatenate([np.zeros(nf), rk.x1])
+    x_ref = np.zeros(a.shape[0])
+    if nf:
+        x_ref[:nf] = np.linalg.solve(np.eye(nf) - fd[0], fd[1][:, 0])
+    return TwoInputRealisation(
+        continuous_abcd=cont,
+        a=np.ascontiguousarray(a), b=np.ascontiguousarray(b),
+        c=np.ascontiguousarray(c), d=np.ascontiguousarray(d),
+        h=h, x1=x1, dt_s=float(dt_s), method=method, outputs=names, inputs=("r", "y"),
+        x_ref=x_ref, n_prefilter=nf,
     )
 
 
@@ -258,7 +454,9 @@ def zoh_plant(plant: ct.TransferFunction, dt_s: float) -> tuple[NDArray[np.float
     """Zero-order-hold discretisation of a SISO plant, ``(A, B, C, D)`` at ``dt_s`` [s].
 
     This is exact for a piecewise-constant aileron, i.e. what the loop applies.
+    (The plant's realisation is python-control's; a test and design helper, not used in flight.)
     """
+    import control as ct
+
     a, b, c, d = (np.asarray(m, dtype=float) for m in ct.ssdata(ct.ss(plant)))
-    ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), dt_s, method="zoh")
-    return ad, bd, cd, dd
+    return discretise((a, b, c, d), dt_s, DiscretisationMethod.ZOH)

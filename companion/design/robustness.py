@@ -34,7 +34,8 @@ from scipy.optimize import differential_evolution
 
 from . import batch
 from ._poly import poly_from_roots, trim
-from .ffc import THESIS_FFC, _is_rhp
+from .closed_forms import is_rhp as _is_rhp
+from .ffc import THESIS_FFC
 
 __all__ = [
     "ParameterBox",

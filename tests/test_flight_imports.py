@@ -1,0 +1,177 @@
+"""The flight processes import only what they fly with; the flight's controllers equal python-control's.
+
+A real lockstep flight (companion and plantsim as two processes over UDP) is run through a
+wrapper that calls each program's ``main`` and then reports what is in ``sys.modules``:
+neither process may have loaded python-control or matplotlib (nor scipy.signal, which the
+controller's realisation replaces by its formulas). The second half checks that those formulas
+give the discrete controllers that python-control and scipy.signal build, to 1e-9.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.signal as sig
+from conftest import free_udp_port
+from procs import Proc
+
+from companion.controller import ControllerKind, ControllerSpec, build_controller, closed_form
+from companion.design.compensators import pi_ffc_closed_form
+from companion.design.ffc import ffc_closed_form, ffc_split
+from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model, f16_roll_tf, roll_tf
+from companion.design.realise import DiscretisationMethod, discretise, tf2ss, zoh_plant
+from companion.design.twodof import two_dof_closed_form
+
+# Runs a program's main(argv), then writes one JSON line of sys.modules facts to stdout.
+_WRAPPER = """\
+import json, sys
+from importlib import import_module
+main = import_module(sys.argv[1]).main
+rc = main(sys.argv[2:])
+mods = sorted(sys.modules)
+print(json.dumps({"rc": rc, "n_modules": len(mods),
+                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib")
+                                or m.startswith(("scipy.signal", "scipy.optimize"))]}))
+"""
+
+
+def _wrapped(module: str, *args: str) -> Proc:
+    return Proc([sys.executable, "-c", _WRAPPER, module, *args])
+
+
+def _facts(proc: Proc) -> dict:
+    out = proc.stdout().strip().splitlines()
+    assert out, "no report on stdout; stderr:\n" + "\n".join(proc.lines[-20:])
+    return json.loads(out[-1])
+
+
+@pytest.mark.parametrize("controller", ["pi-ffc-2dof", "pi-ffc-thesis"])
+def test_a_lockstep_flight_imports_neither_control_nor_matplotlib(tmp_path, controller):
+    port = free_udp_port()
+    rec = tmp_path / "f.mcap"
+    comp = _wrapped("companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
+                    "--duration", "20", "--controller", controller, "--record", str(rec), "--quiet")
+    time.sleep(0.3)
+    pl = _wrapped("plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}", "--clock", "lockstep", "--quiet")
+    try:
+        assert comp.wait(60) == 0, "\n".join(comp.lines[-20:])
+        c = _facts(comp)
+        pl.stop()
+        p = _facts(pl)
+    finally:
+        pl.stop()
+        comp.stop()
+    assert c["rc"] == 0 and c["forbidden"] == [], c
+    assert p["forbidden"] == [], p
+    assert rec.stat().st_size > 0
+
+
+# --- the flight's realisation against python-control and scipy.signal -------------------------
+
+DT = 0.02
+Z = np.exp(1j * np.array([0.001, 0.01, 0.1, 0.5, 1.0, 2.0, 3.0]))  # points on the unit circle
+
+
+def _frd(a, b, c, d, z):
+    n = a.shape[0]
+    return np.array([c @ np.linalg.solve(zz * np.eye(n) - a, b) + d if n else d for zz in z])
+
+
+def _design_closed_form(kind: ControllerKind, model: str, p: dict[str, float]):
+    """The same controller from the python-control side of the design layer."""
+    g = roll_tf(model)
+    if kind is ControllerKind.PI:
+        return {"u": np.array([p["kp"], p["ki"]])}, np.array([1.0, 0.0])
+    if kind is ControllerKind.PI_FFC_THESIS:
+        cf = ffc_closed_form([p["kp"], p["ki"]], [1.0, 0.0], ffc_split(g, (p["a1"], p["a2"]), (p["b1"], p["b2"])), p["L"])
+        return {"u": cf["u"], "w": cf["w"]}, cf["den"]
+    if kind is ControllerKind.PI_FFC:
+        cf = pi_ffc_closed_form(p["kp"], p["ki"], g, p["beta"])
+        return {"u": cf["u"], "w": cf["w"]}, cf["den"]
+    from companion.design.twodof import TwoDOFParams
+
+    cf = two_dof_closed_form(TwoDOFParams(**p), g)
+    return {"u": cf["u"], "u_r": cf["u_r"], "w": cf["w"], "w_r": cf["w_r"]}, cf["den"]
+
+
+def _tustin(num, den, z):
+    # Tustin's definition: H_d(z) = H(s) at s = (2/T)(z - 1)/(z + 1), H evaluated by python-control.
+    # (Not sample_system(tf): its tf -> ss -> tf round trip loses 3e-4 at 0.05 rad/s on the
+    # 7th-order thesis FFC, measured; the realisation here agrees with the definition to 1e-14.)
+    return np.asarray(ct.tf(num, den)(2.0 / DT * (z - 1.0) / (z + 1.0))).ravel()
+
+
+@pytest.mark.parametrize("model", [m.value for m in Model])
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_flight_controller_equals_python_control_tustin(kind, model):
+    # oracle 1: the closed form from the python-control design functions, Tustin by definition,
+    # frequency responses on the unit circle to 1e-9 (relative)
+    spec = ControllerSpec(kind, model=model)
+    r = build_controller(spec, DT).realisation
+    outputs, den = _design_closed_form(kind, model, spec.effective_params())
+    for name in ("u", "w"):
+        if name not in outputs:
+            continue
+        row = r.outputs.index(name)
+        if kind is ControllerKind.PI_FFC_2DOF:
+            # inputs [r, y]: y -> out is -num/den; r -> out is (num + num_r)/den
+            want_r = _tustin(np.polyadd(outputs[name], outputs[f"{name}_r"]), den, Z)
+            got_r = _frd(r.a, r.b[:, 0], r.c[row], r.d[row, 0], Z)
+            got_y = _frd(r.a, r.b[:, 1], r.c[row], r.d[row, 1], Z)
+            np.testing.assert_allclose(got_r, want_r, rtol=1e-9, atol=1e-12, err_msg=f"{name} from r")
+            np.testing.assert_allclose(got_y, -_tustin(outputs[name], den, Z), rtol=1e-9, atol=1e-12,
+                                       err_msg=f"{name} from y")
+        else:
+            got = _frd(r.a, r.b[:, 0], r.c[row], r.d[row, 0], Z)
+            np.testing.assert_allclose(got, _tustin(outputs[name], den, Z), rtol=1e-9, atol=1e-12, err_msg=name)
+    # oracle 2: python-control's own discretisation of the same continuous realisation, to 1e-9
+    sys_d = ct.sample_system(r.continuous, DT, method="tustin")
+    for got, want in zip((r.a, r.b, r.c, r.d), ct.ssdata(sys_d), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * max(1.0, float(np.abs(want).max())))
+
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_closed_form_equals_the_python_control_design_functions(kind):
+    # oracle: the ct.TransferFunction-taking design functions; same polynomials to 1e-12
+    spec = ControllerSpec(kind)
+    outputs, den = closed_form(spec)
+    want, want_den = _design_closed_form(kind, "thesis-roll", spec.effective_params())
+    np.testing.assert_allclose(den, want_den, rtol=1e-12)
+    for name, num in want.items():
+        np.testing.assert_allclose(outputs[name], num, rtol=1e-12, atol=1e-15, err_msg=name)
+
+
+def test_tf2ss_and_discretise_are_scipy_signal_bit_for_bit():
+    # oracle: scipy.signal.tf2ss and cont2discrete (the formulas written out, evaluated the same way)
+    cf = pi_ffc_closed_form(0.5, 0.034, roll_tf("thesis-roll"), 0.5)
+    nums = np.vstack([np.concatenate([np.zeros(len(cf["den"]) - len(cf[k])), cf[k]]) for k in ("u", "w", "e_aug")])
+    mine = tf2ss(nums, cf["den"])
+    theirs = sig.tf2ss(nums, cf["den"])
+    for m, t in zip(mine, theirs, strict=True):
+        np.testing.assert_array_equal(m, t)
+    for method in DiscretisationMethod:
+        got = discretise(mine, DT, method)
+        want = sig.cont2discrete(theirs, DT, method=method.value)[:4]
+        for m, t in zip(got, want, strict=True):
+            np.testing.assert_array_equal(m, t)
+
+
+def test_zoh_plant_equals_python_control_zoh():
+    # oracle: python-control's sample_system(ss(G), dt, "zoh"): the same matrices to 1e-12
+    g = roll_tf("thesis-roll")
+    got = zoh_plant(g, DT)
+    want = ct.ssdata(ct.sample_system(ct.ss(g), DT, method="zoh"))
+    for m, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(m, w, rtol=1e-12, atol=1e-15)
+
+
+def test_f16_roll_constants_are_the_state_space_computation():
+    # oracle: f16_roll_tf() (python-control ss2tf of eq. 2.3.1-2.3.4); the stored constants to 1e-12
+    g = f16_roll_tf()
+    np.testing.assert_allclose(F16_ROLL_NUM, g.num[0][0], rtol=1e-12)
+    np.testing.assert_allclose(F16_ROLL_DEN, g.den[0][0], rtol=1e-12)
