@@ -7,25 +7,25 @@ import json
 import math
 import signal
 import sys
+import textwrap
 import threading
 
 from companion.config import ClockKind, CompanionConfig, parse_params
-from companion.controller import ControllerKind
+from companion.design.models import Model
+from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
 from protocol.errors import ConfigError
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
-_CONTROLLER_HELP = """\
-controller (default pi-ffc):
-  pi             PI, Kp 0.223 Ki 0.0143 (thesis section 3.2, MATLAB pidtune) on thesis-roll;
-                 gains tuned from the model for f16-lateral.
-  pi-ffc-thesis  the thesis's structure exactly: PI + Gc + feed-forward compensator G1 (G2 + L),
-                 parameters kp ki a1 a2 b1 b2 L (defaults 0.223 0.0143 5 1 6 10 100). NOTE: its
-                 "perfect tracking" is of the augmented signal y + L G1 v, not of the roll angle;
-                 on the true roll angle a step settles near 0.2 % of the reference (L = 100).
-  pi-ffc         PI + a parallel compensator with ZERO DC GAIN (a reflected-zero model minus the
-                 plant), so the true roll angle keeps integral action and tracks the reference.
-"""
+def _controller_help() -> str:
+    # One paragraph per registry entry: adding a kind adds its help.
+    lines = [f"controller (default {DEFAULT_KIND.value}):"]
+    for kind, e in ENTRIES.items():
+        text = textwrap.wrap(e.summary, 84)
+        lines.append(f"  {kind.value:<14} {text[0]}")
+        lines.extend(f"  {'':<14} {t}" for t in text[1:])
+    return "\n".join(lines) + "\n"
+
 
 _EPILOG = """\
 examples:
@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="companion",
         description="MAVLink roll-control companion: PI + feed-forward compensation over RC_CHANNELS_OVERRIDE, recorded to MCAP.\n\n"
-        + _CONTROLLER_HELP,
+        + _controller_help(),
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -63,12 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
-    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default="pi-ffc", help="see above (default pi-ffc)")
+    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=DEFAULT_KIND.value,
+                   help=f"see above (default {DEFAULT_KIND.value})")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
                         "cutting the sense-to-send latency from up to a period to about a millisecond")
-    g.add_argument("--model", choices=["thesis-roll", "f16-lateral"], default="thesis-roll",
+    g.add_argument("--model", choices=[m.value for m in Model], default=Model.THESIS_ROLL.value,
                    help="aircraft model the controller is designed for (default thesis-roll)")
     g.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter, repeatable (e.g. --param L=50 --param kp=0.2)")
@@ -111,8 +112,8 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         target_sysid=args.target_sysid,
         rate_hz=args.rate,
         clock=ClockKind(args.clock),
-        controller=args.controller,
-        model=args.model,
+        controller=ControllerKind(args.controller),
+        model=Model(args.model),
         params=parse_params(args.param),
         reference=args.reference,
         amplitude_rad=math.radians(args.amplitude),
@@ -158,10 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config = config_from_args(args)
-        from companion.controller import ControllerSpec, build_controller
+        from companion.controller import build_controller
 
-        spec = ControllerSpec(kind=ControllerKind(config.controller), model=config.model, params=config.params)
-        build_controller(spec, config.period_s, u_limit_rad=config.aileron_limit_rad)  # fail early
+        # built once, here (a bad parameter fails before the link opens), and flown by run()
+        controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
         from companion.link import Link
         from protocol.signing import load_key
 
@@ -194,8 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _on_signal)
     log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     if not args.quiet:
-        log(f"companion: {config.controller} on {config.model}, {config.clock.value} {config.rate_hz:g} Hz, {config.connect}")
-    result = run(config, stop=stop, log=log, link=link)
+        log(f"companion: {config.controller.value} on {config.model.value}, {config.clock.value} "
+            f"{config.rate_hz:g} Hz, {config.connect}")
+    result = run(config, stop=stop, log=log, link=link, controller=controller)
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2, default=str))

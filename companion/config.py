@@ -5,10 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from companion.design.models import Model
+from companion.design.registry import DEFAULT_KIND, ControllerKind
 from protocol import ids
 from protocol.errors import ConfigError
+
+if TYPE_CHECKING:
+    from companion.controller import ControllerSpec
 
 __all__ = ["ClockKind", "CompanionConfig", "parse_params"]
 
@@ -29,8 +34,8 @@ class CompanionConfig:
     target_sysid: int | None = None  # None: the first autopilot that sends a heartbeat
     rate_hz: float = 50.0
     clock: ClockKind = ClockKind.REALTIME
-    controller: str = "pi-ffc"
-    model: str = "thesis-roll"
+    controller: ControllerKind = DEFAULT_KIND  # a kind's name is accepted and converted
+    model: Model = Model.THESIS_ROLL  # likewise
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
     amplitude_rad: float = math.radians(30.0)
@@ -51,6 +56,16 @@ class CompanionConfig:
     require_signing: bool = False  # drop unsigned or badly signed input
 
     def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "controller", ControllerKind(self.controller))
+        except ValueError:
+            known = ", ".join(k.value for k in ControllerKind)
+            raise ConfigError("--controller", f"unknown controller {self.controller!r}; known: {known}") from None
+        try:
+            object.__setattr__(self, "model", Model(self.model))
+        except ValueError:
+            known = ", ".join(m.value for m in Model)
+            raise ConfigError("--model", f"unknown model {self.model!r}; known: {known}") from None
         if not (0 < self.sysid < 256):
             raise ConfigError("--sysid", f"must be 1..255, got {self.sysid}")
         if not (0 <= self.compid < 256):
@@ -87,9 +102,17 @@ class CompanionConfig:
             return self.stale_timeout_s
         return 2.0 if self.clock is ClockKind.LOCKSTEP else 0.5
 
+    def controller_spec(self) -> ControllerSpec:
+        """The controller this configuration flies (kind, model, ``--param`` overrides), validated."""
+        from companion.controller import ControllerSpec
+
+        return ControllerSpec(kind=self.controller, model=self.model, params=self.params)
+
     def as_json_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["clock"] = self.clock.value
+        d["controller"] = self.controller.value
+        d["model"] = self.model.value
         return d
 
 

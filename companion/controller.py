@@ -1,14 +1,13 @@
 """Run-time roll controllers: spec, build once at the loop period, step at run time.
 
-Every controller is one continuous SIMO state space on the TRUE error ``e = r - y``
-[rad] with outputs the aileron ``u`` [rad] and the augmentation ``w`` [rad] (0 for
-``pi``), built in closed form from the design math in :mod:`companion.design`,
-discretised once (Tustin) and stepped as ``x+ = M [x; e; sat(u)]`` into preallocated
-buffers. No I/O, no clock: the caller supplies ``r`` and ``y`` once per period.
-
-The two-degree-of-freedom kind (``pi-ffc-2dof``) needs ``r`` and ``y`` separately (its
-pre-filter acts on the reference only): it is one state space with two inputs ``[r, y]``,
-stepped as ``x+ = M [x; r; y; sat(u)]``, with the same anti-windup and limits.
+What a controller kind is (its parameters, defaults, checks, closed form and recorded terms)
+is one entry of :mod:`companion.design.registry`. Here a :class:`ControllerSpec` picks a
+kind, a model and parameter overrides (validated at once), :func:`build_controller` realises
+the entry's closed form at the loop period (Tustin, once), and :class:`DiscreteController`
+steps that realisation as ``x+ = M [x; e; sat(u)]`` (or ``M [x; r; y; sat(u)]`` when the kind
+has a reference pre-filter) into preallocated buffers, reporting the terms the entry named.
+The step knows nothing of kinds. No I/O, no clock: the caller supplies ``r`` and ``y`` once
+per period. Numpy and scipy.linalg only: python-control is not imported.
 
 Non-finite input: the caller treats NaN as a missing sample, but ``step`` guards anyway.
 If ``r`` or ``y`` is not finite, or the update would make the state non-finite, the state
@@ -17,7 +16,6 @@ is left unchanged and the previous aileron command is returned (``terms["held"] 
 
 from __future__ import annotations
 
-import enum
 import math
 import platform
 from collections.abc import Mapping
@@ -31,25 +29,10 @@ from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
 
-from .design.closed_forms import ffc_closed_form, ffc_split_polys, pi_ffc_polys, two_dof_polys
-from .design.models import AILERON_LIMIT_DEG, Model, roll_model
-from .design.params import (
-    F16_PI,
-    FRONTIER_THESIS_ROLL,
-    PI_FFC_F16,
-    PI_FFC_THESIS_ROLL,
-    THESIS_FFC,
-    THESIS_PI,
-    TwoDOFParams,
-)
-from .design.realise import (
-    DiscretisationMethod,
-    Realisation,
-    TwoInputRealisation,
-    realise,
-    realise_two_dof,
-    zoh_plant,
-)
+from .design._poly import trim
+from .design.models import AILERON_LIMIT_DEG, Model, RollModel, roll_model
+from .design.realise import DiscretisationMethod, Realisation, TwoInputRealisation, zoh_plant
+from .design.registry import ControllerKind, controller_kind, entry, parameters, realise_closed_form
 
 __all__ = [
     "ControllerKind",
@@ -64,54 +47,21 @@ __all__ = [
 ]
 
 
-class ControllerKind(str, enum.Enum):
-    """The controllers the companion can fly."""
-
-    PI = "pi"
-    """PI on the true error (thesis section 3.2)."""
-    PI_FFC_THESIS = "pi-ffc-thesis"
-    """The thesis's FFC exactly (section 4.4): tracks its own augmented output, not the roll."""
-    PI_FFC = "pi-ffc"
-    """PI plus a zero-DC-gain parallel compensator: the true roll keeps integral action."""
-    PI_FFC_2DOF = "pi-ffc-2dof"
-    """``pi-ffc`` with a reference pre-filter, ``u = K (F r - y)``: the design on the
-    settling-undershoot front that beats the thesis PI on both (``companion.design.frontier``)."""
-
-
-_PARAM_KEYS: dict[ControllerKind, tuple[str, ...]] = {
-    ControllerKind.PI: ("kp", "ki"),
-    ControllerKind.PI_FFC_THESIS: ("kp", "ki", "a1", "a2", "b1", "b2", "L"),
-    ControllerKind.PI_FFC: ("kp", "ki", "beta"),
-    ControllerKind.PI_FFC_2DOF: ("kp", "ki", "beta", "tz", "tp", "zeta"),
-}
-_POSITIVE = ("a1", "a2", "b1", "b2", "L", "zeta")
-_NON_NEGATIVE = ("tz", "tp")
-
-
-def _kind(kind: ControllerKind | str) -> ControllerKind:
+def _model(model: str | Model | RollModel) -> RollModel:
     try:
-        return ControllerKind(kind)
-    except ValueError:
-        known = ", ".join(k.value for k in ControllerKind)
-        raise ConfigError("controller", f"unknown controller {kind!r}; known: {known}") from None
+        return roll_model(model)
+    except ValueError as exc:
+        raise ConfigError("model", str(exc)) from None
 
 
-def _model(model: str) -> Model:
-    try:
-        return Model(model)
-    except ValueError:
-        known = ", ".join(m.value for m in Model)
-        raise ConfigError("model", f"unknown model {model!r}; known: {known}") from None
-
-
-def default_params(kind: ControllerKind | str, model: str = "thesis-roll") -> dict[str, float]:
-    """Default parameters of a controller designed for a model.
+def default_params(kind: ControllerKind | str, model: str | Model | RollModel = Model.THESIS_ROLL) -> dict[str, float]:
+    """Default parameters of a controller designed for a model (the registry entry's defaults).
 
     Parameters
     ----------
     kind : ControllerKind or str
-    model : str
-        ``"thesis-roll"`` or ``"f16-lateral"``.
+    model : str, Model or RollModel
+        ``"thesis-roll"`` (default), ``"f16-lateral"``, or a model's transfer function.
 
     Returns
     -------
@@ -121,77 +71,56 @@ def default_params(kind: ControllerKind | str, model: str = "thesis-roll") -> di
         [rad/s], L [-] (0.223 0.0143 5 1 6 10 100 on thesis-roll). ``pi-ffc``: kp, ki,
         beta [-] (see ``companion.design.compensators``). ``pi-ffc-2dof``: kp, ki, beta and
         the pre-filter's tz [s], tp [s], zeta [-] (thesis-roll: the frontier design,
-        ``companion.design.frontier.FRONTIER_THESIS_ROLL``; f16-lateral, whose roll loop is
+        ``companion.design.params.FRONTIER_THESIS_ROLL``; f16-lateral, whose roll loop is
         minimum phase: its pi-ffc with no pre-filter, tz = tp = 0).
     """
-    k = _kind(kind)
-    m = _model(model)
-    g = THESIS_PI if m is Model.THESIS_ROLL else F16_PI
-    if k is ControllerKind.PI:
-        return {"kp": g.kp, "ki": g.ki}
-    if k is ControllerKind.PI_FFC_THESIS:
-        return {"kp": g.kp, "ki": g.ki, **THESIS_FFC}
-    p = PI_FFC_THESIS_ROLL if m is Model.THESIS_ROLL else PI_FFC_F16
-    if k is ControllerKind.PI_FFC_2DOF:
-        if m is Model.THESIS_ROLL:
-            return FRONTIER_THESIS_ROLL.as_dict()
-        return {"kp": p.kp, "ki": p.ki, "beta": p.beta, "tz": 0.0, "tp": 0.0, "zeta": 1.0}
-    return {"kp": p.kp, "ki": p.ki, "beta": p.beta}
+    return parameters(kind, _model(model)).as_dict()
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
     """What to build: a controller kind, the model it is designed on, parameter overrides.
 
+    Validated when made (the registry entry's checks): an unknown kind, model or parameter
+    name, a non-finite value or one the entry refuses raises ``ConfigError`` naming it.
+
     Attributes
     ----------
     kind : ControllerKind
-    model : str
-        ``"thesis-roll"`` (default) or ``"f16-lateral"``.
+        (A kind's name is accepted and converted.)
+    model : RollModel
+        The model's transfer function; ``"thesis-roll"`` (default) or ``"f16-lateral"``
+        (or a :class:`~companion.design.models.Model`) is accepted and converted.
     params : mapping of str to float
-        Overrides of :func:`default_params`; an unknown key, a non-finite value, a
-        non-positive a1, a2, b1, b2, L, zeta, or a negative tz, tp raises ``ConfigError``
-        naming the key (so does a pre-filter with tp = 0 < tz, which is improper).
+        Overrides of the entry's defaults (read-only).
+    parameters : dataclass
+        The typed parameters in effect (defaults updated with ``params``).
     """
 
     kind: ControllerKind
-    model: str = "thesis-roll"
+    model: RollModel | Model | str = Model.THESIS_ROLL
     params: Mapping[str, float] = field(default_factory=dict)
+    parameters: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        kind = _kind(self.kind)
+        kind = controller_kind(self.kind)
         model = _model(self.model)
-        allowed = _PARAM_KEYS[kind]
-        clean: dict[str, float] = {}
-        for key, value in dict(self.params).items():
-            if key not in allowed:
-                raise ConfigError(key, f"unknown parameter for {kind.value}; allowed: {', '.join(allowed)}")
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(key, f"must be a number, got {value!r}") from None
-            if not math.isfinite(v):
-                raise ConfigError(key, f"must be finite, got {v}")
-            if key in _POSITIVE and not v > 0.0:
-                raise ConfigError(key, f"must be > 0, got {v}")
-            if key in _NON_NEGATIVE and not v >= 0.0:
-                raise ConfigError(key, f"must be >= 0, got {v}")
-            if key == "beta" and not 0.0 <= v <= 1.0:
-                raise ConfigError(key, f"must be in [0, 1], got {v}")
-            clean[key] = v
+        overrides = dict(self.params)
+        typed = parameters(kind, model, overrides)
         object.__setattr__(self, "kind", kind)
-        object.__setattr__(self, "model", model.value)
-        object.__setattr__(self, "params", MappingProxyType(clean))
-        if kind is ControllerKind.PI_FFC_2DOF:
-            p = self.effective_params()
-            if p["tp"] == 0.0 and p["tz"] != 0.0:
-                raise ConfigError("tz", f"must be 0 when tp = 0 (the pre-filter would be improper), got {p['tz']}")
+        object.__setattr__(self, "model", model)
+        object.__setattr__(self, "params", MappingProxyType({k: float(v) for k, v in overrides.items()}))
+        object.__setattr__(self, "parameters", typed)
+
+    @property
+    def model_name(self) -> str:
+        """The model's key, as recorded."""
+        assert isinstance(self.model, RollModel)
+        return self.model.name
 
     def effective_params(self) -> dict[str, float]:
-        """Defaults for (kind, model) updated with the overrides."""
-        out = default_params(self.kind, self.model)
-        out.update(self.params)
-        return out
+        """Defaults for (kind, model) updated with the overrides, as plain floats."""
+        return self.parameters.as_dict()
 
 
 @dataclass(frozen=True)
@@ -207,12 +136,13 @@ class ControlStep:
     error_rad : float
         True error ``r - y`` [rad] (NaN when the input was not finite).
     augmented_rad : float
-        ``y + w`` for the FFC kinds [rad]; NaN for ``pi`` or a non-finite input.
+        ``y + w`` for kinds with an augmentation ``w`` [rad]; NaN otherwise or for a
+        non-finite input.
     terms : dict of str to float
-        What the controller did: ``pi``: p, i; ``pi-ffc-thesis``: v (the PI's output),
-        w; ``pi-ffc``: e_aug (the PI's input, e - w), p, i, w; ``pi-ffc-2dof``: the same
-        and r_f (the pre-filtered reference; e_aug = r_f - y - w); always ``saturated``
-        and ``held`` (0 or 1).
+        The signals the registry entry names (``pi``: p, i; ``pi-ffc-thesis``: v, the PI's
+        output, and w; ``pi-ffc``: e_aug, the PI's input e - w, p, i, w; ``pi-ffc-2dof``: the
+        same and r_f, the pre-filtered reference, e_aug = r_f - y - w); always
+        ``saturated`` and ``held`` (0 or 1).
     """
 
     u_rad: float
@@ -233,44 +163,38 @@ def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], N
     -------
     outputs : dict of str to ndarray
         Numerators (highest power first) over the common denominator: ``"u"`` (aileron),
-        ``"w"`` (augmentation), then the term signals (``"p"``; ``"v"``; ``"e_aug"``).
-        ``pi-ffc-2dof`` adds ``"u_r"`` and ``"w_r"``: its aileron is ``u = K e + K_r r`` with
-        ``K_r = u_r / den = K (F - 1)``, the pre-filter's feed-forward path (``w`` likewise).
+        ``"w"`` (augmentation, 0 where the kind has none), then the term signals. A kind
+        with a reference pre-filter F adds ``"u_r"`` and ``"w_r"``: its aileron is
+        ``u = K e + K_r r`` with ``K_r = u_r / den = K (F - 1)``, the pre-filter's
+        feed-forward path (``w`` likewise).
     den : ndarray
         The common denominator. ``ct.tf(outputs["u"], den)`` is the K whose loop K G is
-        the one that flies (margins; the true-roll response too, except for
-        ``pi-ffc-2dof``, whose reference response is ``(K + K_r) G / (1 + K G)``).
+        the one that flies (margins; the true-roll response too, except with a pre-filter,
+        whose reference response is ``(K + K_r) G / (1 + K G)``).
     """
-    return _closed_form(spec.kind, spec.model, spec.effective_params())
-
-
-def _closed_form(kind: ControllerKind, model: str, p: Mapping[str, float]) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
-    if kind is ControllerKind.PI:
-        nc = np.array([p["kp"], p["ki"]])
-        den = np.array([1.0, 0.0])
-        return {"u": nc, "w": np.zeros(1), "p": p["kp"] * den}, den
-    plant = roll_model(model)
-    if kind is ControllerKind.PI_FFC_THESIS:
-        split = ffc_split_polys(plant.num, plant.den, (p["a1"], p["a2"]), (p["b1"], p["b2"]))
-        cf = ffc_closed_form([p["kp"], p["ki"]], [1.0, 0.0], split, p["L"])
-        return {"u": cf["u"], "w": cf["w"], "v": cf["v"]}, cf["den"]
-    if kind is ControllerKind.PI_FFC_2DOF:
-        tf2 = two_dof_polys(_two_dof_params(p), plant.num, plant.den)
-        return {"u": tf2["u"], "w": tf2["w"], "e_aug": tf2["e_aug"], "u_r": tf2["u_r"], "w_r": tf2["w_r"]}, tf2["den"]
-    cf = pi_ffc_polys(p["kp"], p["ki"], plant.num, plant.den, p["beta"])
-    return {"u": cf["u"], "w": cf["w"], "e_aug": cf["e_aug"]}, cf["den"]
-
-
-def _two_dof_params(p: Mapping[str, float]) -> TwoDOFParams:
-    return TwoDOFParams(kp=p["kp"], ki=p["ki"], beta=p["beta"], tz=p["tz"], tp=p["tp"], zeta=p["zeta"])
+    cf = entry(spec.kind).closed_form(spec.parameters, spec.model)
+    outputs = dict(cf.outputs)
+    outputs.setdefault("w", np.zeros(1))
+    if cf.prefilter is None:
+        return outputs, cf.den
+    fn, fd = cf.prefilter
+    diff = np.polysub(np.concatenate([np.zeros(fd.size - fn.size), fn]), fd)
+    out = {k: trim(np.polymul(v, fd)) for k, v in outputs.items()}
+    for k in ("u", "w"):
+        out[f"{k}_r"] = trim(np.polymul(outputs[k], diff)) if np.any(diff) else np.zeros(1)
+    return out, trim(np.polymul(cf.den, fd))
 
 
 class DiscreteController:
     """A controller realised at a fixed period; build it with :func:`build_controller`.
 
+    It steps a realisation and reports the terms it was told to: nothing here depends on
+    the controller's kind.
+
     Attributes
     ----------
     spec : ControllerSpec
+        What was built (for :meth:`describe`).
     dt_s : float
         Loop period [s].
     u_limit_rad : float
@@ -280,17 +204,20 @@ class DiscreteController:
     params : dict of str to float
         The parameters actually used (defaults plus overrides).
     realisation : Realisation
-        One input (the true error) or, for ``pi-ffc-2dof``, a
-        :class:`~companion.design.twodof.TwoInputRealisation` with inputs ``[r, y]``.
+        One input (the true error) or a
+        :class:`~companion.design.realise.TwoInputRealisation` with inputs ``[r, y]``.
+    terms : tuple of str
+        The realisation's outputs reported in ``ControlStep.terms``.
     """
 
     def __init__(self, spec: ControllerSpec, realisation: Realisation, u_limit_rad: float,
-                 params: Mapping[str, float]) -> None:
+                 terms: tuple[str, ...]) -> None:
         self.spec = spec
         self.dt_s = realisation.dt_s
         self.u_limit_rad = float(u_limit_rad)
-        self.params = dict(params)
+        self.params = spec.effective_params()
         self.realisation = realisation
+        self.terms = tuple(terms)
         r = realisation
         n = r.a.shape[0]
         self._n = n
@@ -304,9 +231,8 @@ class DiscreteController:
         self._z = np.zeros(n + self._n_in + 1)
         self._xnew = np.zeros(n)
         self._out = np.zeros(r.c.shape[0])
-        self._names = r.outputs
-        self._has_w = spec.kind is not ControllerKind.PI
-        self._kp = float(self.params["kp"])
+        self._term_rows = tuple((name, r.outputs.index(name)) for name in self.terms)
+        self._w_row = r.outputs.index("w") if "w" in r.outputs else None
         self._last_u = 0.0
         self._ref_pending = False
         self.reset(0.0)
@@ -319,9 +245,9 @@ class DiscreteController:
         (``pi``, ``pi-ffc``, ``pi-ffc-2dof``) this is a steady state that holds ``u0`` for
         ever; the thesis's FFC has none, so its output starts at ``u0`` and relaxes.
 
-        ``pi-ffc-2dof`` also starts its pre-filter settled on a reference equal to the roll
-        ``y0_rad``, so that the filtered reference leaves from where the aircraft is; by
-        default (None) on the roll measured at the next step. Other kinds ignore it.
+        A controller with a reference pre-filter also starts it settled on a reference equal
+        to the roll ``y0_rad``, so that the filtered reference leaves from where the aircraft
+        is; by default (None) on the roll measured at the next step. Others ignore it.
         """
         u0 = float(u0_rad)
         if not math.isfinite(u0):
@@ -389,27 +315,14 @@ class DiscreteController:
         z[:n] = self._xnew
         self._last_u = u
         out = self._out
-        terms = {name: float(out[i]) for i, name in enumerate(self._names) if i > 0}
-        kind = self.spec.kind
-        if kind is ControllerKind.PI:
-            terms.pop("w")
-            terms["i"] = u_unsat - terms["p"]
-        elif kind in (ControllerKind.PI_FFC, ControllerKind.PI_FFC_2DOF):
-            terms["p"] = self._kp * terms["e_aug"]
-            terms["i"] = u_unsat - terms["p"]
+        terms = {name: float(out[i]) for name, i in self._term_rows}
         terms["saturated"] = 1.0 if u != u_unsat else 0.0
         terms["held"] = 0.0
-        aug = y_rad + float(out[1]) if self._has_w else math.nan
+        aug = y_rad + float(out[self._w_row]) if self._w_row is not None else math.nan
         return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=e, augmented_rad=aug, terms=terms)
 
     def _held(self) -> ControlStep:
-        terms = {name: math.nan for name in self._names[1:]}
-        if self.spec.kind is ControllerKind.PI:
-            terms.pop("w")
-            terms["i"] = math.nan
-        elif self.spec.kind in (ControllerKind.PI_FFC, ControllerKind.PI_FFC_2DOF):
-            terms["p"] = math.nan
-            terms["i"] = math.nan
+        terms = {name: math.nan for name in self.terms}
         terms["saturated"] = 0.0
         terms["held"] = 1.0
         return ControlStep(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
@@ -420,25 +333,25 @@ class DiscreteController:
         r = self.realisation
         a_c, b_c, c_c, d_c = r.continuous_abcd
         two = isinstance(r, TwoInputRealisation)
+        rows = [0] if self._w_row is None else [0, self._w_row]
         out: dict[str, Any] = {
             "kind": self.spec.kind.value,
-            "model": self.spec.model,
+            "model": self.spec.model_name,
             "params": dict(self.params),
             "dt_s": self.dt_s,
             "method": "tustin" if r.method is DiscretisationMethod.TUSTIN else "zoh",
             "u_limit_rad": self.u_limit_rad,
             "input": ("[r_rad, y_rad] (reference, measured roll; the pre-filter acts on r)" if two
                       else "e_rad = r_rad - y_rad (true error)"),
-            "outputs": ["u_rad", "w_rad"],
+            "outputs": ["u_rad", "w_rad"][: len(rows)],
             "A": r.a.tolist(),
             "B": r.b.tolist(),
-            "C": r.c[:2].tolist(),
-            "D": r.d[:2].tolist(),
+            "C": r.c[rows].tolist(),
+            "D": r.d[rows].tolist(),
             "H_antiwindup": r.h.tolist(),
             "x_reset_per_rad": r.x1.tolist(),
-            "terms": {name: {"C": r.c[i].tolist(), "D": r.d[i].tolist()}
-                      for i, name in enumerate(r.outputs) if i >= 2},
-            "continuous": {"A": a_c.tolist(), "B": b_c.tolist(), "C": c_c[:2].tolist(), "D": d_c[:2].tolist()},
+            "terms": {name: {"C": r.c[i].tolist(), "D": r.d[i].tolist()} for name, i in self._term_rows},
+            "continuous": {"A": a_c.tolist(), "B": b_c.tolist(), "C": c_c[rows].tolist(), "D": d_c[rows].tolist()},
             "versions": {
                 "python": platform.python_version(),
                 "numpy": np.__version__,
@@ -451,7 +364,7 @@ class DiscreteController:
 
 
 def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> DiscreteController:
-    """Build a controller for a loop period.
+    """Build a controller for a loop period: the registry entry's closed form, realised once.
 
     Parameters
     ----------
@@ -475,17 +388,10 @@ def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = 
         raise ConfigError("dt_s", f"must be a positive finite period, got {dt_s!r}")
     if not (math.isfinite(u_limit_rad) and u_limit_rad > 0.0):
         raise ConfigError("u_limit_rad", f"must be positive and finite, got {u_limit_rad!r}")
-    params = spec.effective_params()
-    real: Realisation
-    if spec.kind is ControllerKind.PI_FFC_2DOF:
-        plant = roll_model(spec.model)
-        tf2 = two_dof_polys(_two_dof_params(params), plant.num, plant.den)
-        k_outputs = {"u": tf2["k_u"], "w": tf2["k_w"], "e_aug": tf2["k_e_aug"]}
-        real = realise_two_dof(k_outputs, tf2["k_den"], tf2["f_num"], tf2["f_den"], float(dt_s))
-    else:
-        outputs, den = _closed_form(spec.kind, spec.model, params)
-        real = realise(outputs, den, float(dt_s), DiscretisationMethod.TUSTIN)
-    return DiscreteController(spec, real, u_limit_rad, params)
+    e = entry(spec.kind)
+    assert isinstance(spec.model, RollModel)
+    real = realise_closed_form(e.closed_form(spec.parameters, spec.model), float(dt_s))
+    return DiscreteController(spec, real, u_limit_rad, e.terms)
 
 
 def simulate_discrete_loop(

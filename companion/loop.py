@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import ClockKind, CompanionConfig
+from companion.controller import DiscreteController
 from companion.link import Link, Received
 from companion.pilot import Pilot
 from companion.recorder import Recorder
@@ -92,13 +93,14 @@ class _Runner:
         recorder: Recorder | None,
         stop: threading.Event,
         log: Callable[[str], None],
+        controller: DiscreteController | None = None,
     ) -> None:
         self.cfg = config
         self.link = link
         self.rec = recorder
         self.stop = stop
         self.log = log
-        self.pilot = Pilot(config)
+        self.pilot = Pilot(config, controller)
         self.timing = TimingStats()
         self._t0 = time.monotonic()
         self._events_seen = 0
@@ -270,8 +272,13 @@ def run(
     stop: threading.Event | None = None,
     log: Callable[[str], None] | None = None,
     link: Link | None = None,
+    controller: DiscreteController | None = None,
 ) -> RunResult:
-    """Open the link (and the recording), fly until the duration ends or ``stop`` is set, release."""
+    """Open the link (and the recording), fly until the duration ends or ``stop`` is set, release.
+
+    ``controller`` is the one the CLI built (and so validated) at start-up; by default it is
+    built from ``config``.
+    """
     stop = stop or threading.Event()
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     link = link or Link(config.connect, config.sysid, config.compid, config.baud)
@@ -282,7 +289,7 @@ def run(
         if config.record
         else None
     )
-    runner = _Runner(config, link, recorder, stop, log)
+    runner = _Runner(config, link, recorder, stop, log, controller)
     if recorder is not None:
         recorder.metadata(topics.CONFIG_METADATA, {
             "config": json.dumps(config.as_json_dict()),

@@ -12,12 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
-from companion.controller import (
-    ControllerKind,
-    ControllerSpec,
-    DiscreteController,
-    build_controller,
-)
+from companion.controller import DiscreteController, build_controller
 from companion.handshake import Handshake, RcConfig
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
@@ -77,8 +72,9 @@ class Pilot:
         self.config = config
         self.state = EngagementState()
         self.counters = PilotCounters()
-        spec = ControllerSpec(kind=ControllerKind(config.controller), model=config.model, params=dict(config.params))
-        self.controller = controller or build_controller(spec, config.period_s, u_limit_rad=config.aileron_limit_rad)
+        if controller is None:
+            controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
+        self.controller = controller
         self.reference_kind = ReferenceKind(config.reference)
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID

@@ -10,6 +10,7 @@ import control as ct
 import numpy as np
 import pytest
 
+from companion.config import CompanionConfig
 from companion.controller import (
     ControllerKind,
     ControllerSpec,
@@ -20,9 +21,17 @@ from companion.controller import (
     default_params,
     simulate_discrete_loop,
 )
+from companion.design import registry
 from companion.design.analysis import step_metrics
 from companion.design.ffc import ffc_split, ffc_true_roll_dc
-from companion.design.models import roll_tf
+from companion.design.models import (
+    THESIS_ROLL_DEN,
+    THESIS_ROLL_NUM,
+    Model,
+    RollModel,
+    roll_model,
+    roll_tf,
+)
 from companion.design.realise import zoh_plant
 from protocol.errors import ConfigError
 
@@ -164,7 +173,7 @@ def test_output_limited_and_no_windup(kind: ControllerKind, plant_d: tuple[np.nd
         assert np.any(np.abs(sim["u_unsat"]) > LIMIT)
     c = build_controller(ControllerSpec(kind), DT)
     naive = DiscreteController(c.spec, dataclasses.replace(c.realisation, h=np.zeros_like(c.realisation.h)),
-                               c.u_limit_rad, c.params)
+                               c.u_limit_rad, c.terms)
     sim_naive = simulate_discrete_loop(naive, plant_d, np.full(t.size, amp))
     if kind is ControllerKind.PI_FFC_THESIS:
         return  # never reaches the limit for long: nothing to wind up
@@ -239,3 +248,73 @@ def test_deterministic_rebuild_is_bit_identical(kind: ControllerKind) -> None:
     d1 = build_controller(ControllerSpec(kind), DT).describe()
     d2 = build_controller(ControllerSpec(kind), DT).describe()
     assert d1 == d2
+
+
+# --- the registry: one entry per kind ---------------------------------------------------
+
+@pytest.mark.parametrize("kind", list(ControllerKind))
+def test_every_kind_is_one_registry_entry(kind: ControllerKind) -> None:
+    e = registry.entry(kind)
+    assert e.kind is kind and e.summary
+    assert set(default_params(kind)) == set(e.param_names)
+    c = build_controller(ControllerSpec(kind), DT)
+    s = c.step(0.1, 0.0)
+    assert list(s.terms) == [*e.terms, "saturated", "held"], "the step reports exactly the terms the entry names"
+    assert list(c.step(math.nan, 0.0).terms) == list(s.terms)
+    # property: the recorded augmentation is y + w exactly where the entry has a "w" term
+    assert math.isnan(s.augmented_rad) == ("w" not in e.terms)
+
+
+def test_a_model_given_by_its_transfer_function() -> None:
+    # A model that is not built in (e.g. from a model file): no shipped design, so every
+    # parameter must be given; with them, the controller equals the built-in model's (same G).
+    copy = RollModel("my-aircraft", THESIS_ROLL_NUM, THESIS_ROLL_DEN)
+    with pytest.raises(ConfigError, match="model") as e:
+        ControllerSpec(ControllerKind.PI_FFC, model=copy, params={"kp": 0.5})
+    assert "missing: ki, beta" in str(e.value)
+    p = default_params(ControllerKind.PI_FFC)
+    mine = build_controller(ControllerSpec(ControllerKind.PI_FFC, model=copy, params=p), DT)
+    ref = build_controller(ControllerSpec(ControllerKind.PI_FFC), DT)
+    np.testing.assert_array_equal(mine.realisation.a, ref.realisation.a)
+    np.testing.assert_array_equal(mine.realisation.c, ref.realisation.c)
+    assert mine.describe()["model"] == "my-aircraft"
+
+
+def test_config_holds_enums() -> None:
+    cfg = CompanionConfig(controller="pi", model="f16-lateral")
+    assert cfg.controller is ControllerKind.PI and cfg.model is Model.F16_LATERAL
+    d = cfg.as_json_dict()
+    assert d["controller"] == "pi" and d["model"] == "f16-lateral"
+    assert cfg.controller_spec().parameters == registry.parameters("pi", roll_model("f16-lateral"))
+    with pytest.raises(ConfigError, match="--controller"):
+        CompanionConfig(controller="pid")
+    with pytest.raises(ConfigError, match="--model"):
+        CompanionConfig(model="cessna")
+
+
+def test_cli_builds_the_controller_once(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    # Counted at the one place every controller is made; the run ends with no autopilot (exit 3).
+    import signal
+    import socket
+
+    from companion import cli
+
+    built = []
+    init = DiscreteController.__init__
+
+    def counting(self, *args, **kwargs):
+        built.append(1)
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(DiscreteController, "__init__", counting)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        rc = cli.main(["--connect", f"udpin:127.0.0.1:{port}", "--connect-timeout", "0.05", "--quiet",
+                       "--controller", "pi-ffc-2dof"])
+    finally:  # main() installs its own
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+    assert rc == 3 and len(built) == 1

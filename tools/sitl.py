@@ -36,10 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
         "aileron, summary.json, and print step info of the TRUE roll angle (what ATTITUDE says) "
         "beside that of the controller's augmented output, where it has one.",
     )
-    from companion.controller import ControllerKind
+    from companion.design.models import Model
+    from companion.design.registry import DEFAULT_KIND, ControllerKind
 
-    p.add_argument("--controller", default="pi-ffc", choices=[k.value for k in ControllerKind], help="default pi-ffc")
-    p.add_argument("--model", default="thesis-roll", choices=["thesis-roll", "f16-lateral"])
+    p.add_argument("--controller", default=DEFAULT_KIND.value, choices=[k.value for k in ControllerKind],
+                   help=f"see 'companion --help' (default {DEFAULT_KIND.value})")
+    p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
     p.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="default 30 deg")

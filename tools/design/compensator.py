@@ -19,6 +19,7 @@ from companion.design.analysis import loop_margins, step_metrics
 from companion.design.compensators import PI_FFC_RULE, PI_FFC_THESIS_ROLL
 from companion.design.models import roll_tf
 from companion.design.realise import zoh_plant
+from companion.design.registry import entry
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -47,7 +48,7 @@ def augmented_tf(kind: ControllerKind) -> ct.TransferFunction | None:
     With ``w = K_w e + K_wr r`` (``K_wr = 0`` but for ``pi-ffc-2dof``) and ``e = (1 - T) r``:
     ``y + w = T + K_w (1 - T) + K_wr``.
     """
-    if kind is ControllerKind.PI:
+    if "w" not in entry(kind).terms:  # no augmentation
         return None
     outs, den = closed_form(ControllerSpec(kind))
     kw = ct.tf(outs["w"], den)

@@ -294,11 +294,13 @@ def replay_offline(
         kind = ControllerKind(cfg["controller"])
     except ValueError as exc:
         raise LogInputError(f"{path}: recorded controller {cfg['controller']!r} is not one this build knows") from exc
-    spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
     limit = float(cfg["aileron_limit_rad"])
     try:
+        spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
         controller = build_controller(spec, 1 / cfg["rate_hz"], u_limit_rad=limit)
-    except ConfigError:
+    except ConfigError as exc:
+        if exc.option == "model":
+            raise LogInputError(f"{path}: recorded model {cfg['model']!r} is not one this build knows") from exc
         raise
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError("--param", f"controller {cfg['controller']} rejects {params}: {exc}") from exc

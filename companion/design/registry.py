@@ -1,0 +1,347 @@
+"""The controller registry: one entry per controller kind (parameters, defaults, checks, closed form, terms).
+
+Every controller the companion can fly is one :class:`ControllerEntry` in :data:`ENTRIES`,
+keyed by its :class:`ControllerKind`. The rest of the program reads the entry and never
+compares kinds: the CLI's ``--controller`` choices and help, the parameter validation of
+``--param``, the closed form the tools analyse, the realisation that flies
+(:func:`realise_closed_form`, stepped by ``companion.controller.DiscreteController``, which
+knows nothing of kinds) and the terms recorded each tick. Numpy only: no python-control.
+
+A controller is a closed form (:class:`ClosedForm`): outputs over one denominator on the
+feedback input, the first the aileron ``u``, optionally ``w`` (the augmentation; the
+recorded ``augmented_rad`` is ``y + w``) and the term signals; and optionally a reference
+pre-filter ``F``, in which case ``u = K (F r - y)`` and the realisation takes ``[r, y]``
+(its extra output ``r_f`` is the filtered reference). Without one, ``u = K (r - y)``.
+
+How to add a kind
+-----------------
+1. Add a member to :class:`ControllerKind` (its value is the ``--controller`` name).
+2. Write its parameter record: a frozen dataclass of floats, the field names being the
+   ``--param`` names (e.g. in :mod:`companion.design.params`, with its shipped designs as
+   constants).
+3. Add one :class:`ControllerEntry` to :data:`ENTRIES`: ``summary`` (one line for
+   ``--help``), ``params_type``, ``defaults(model) -> params`` (a model is a
+   :class:`~companion.design.models.RollModel`: its name and its transfer function's
+   ``num``/``den``, so a model loaded from a file works as well as a built-in one; raise
+   :class:`NoDefaults` where there is no design, and the user must give every parameter),
+   ``check(params)`` (raise ``ConfigError(name, message)``; finiteness and unknown names
+   are checked for you), ``closed_form(params, model) -> ClosedForm`` (polynomials, see
+   :mod:`companion.design.closed_forms`), and ``terms``: the closed form's outputs
+   recorded each tick (besides ``u``; ``saturated`` and ``held`` are always added).
+Nothing else changes; the registry checks at import that every kind has its entry, and the
+tests of ``companion.controller`` run over every kind.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Generic, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.errors import ConfigError
+
+from ._poly import trim
+from .closed_forms import ffc_closed_form, ffc_split_polys, pi_ffc_polys, prefilter_polys
+from .models import Model, RollModel
+from .params import (
+    F16_PI,
+    FRONTIER_THESIS_ROLL,
+    PI_FFC_F16,
+    PI_FFC_THESIS_ROLL,
+    THESIS_FFC,
+    THESIS_PI,
+    FFCParams,
+    PIFFCParams,
+    PIGains,
+    TwoDOFParams,
+)
+from .realise import DiscretisationMethod, Realisation, realise, realise_two_dof
+
+__all__ = [
+    "ControllerKind",
+    "DEFAULT_KIND",
+    "ClosedForm",
+    "ControllerEntry",
+    "NoDefaults",
+    "ENTRIES",
+    "entry",
+    "controller_kind",
+    "parameters",
+    "realise_closed_form",
+]
+
+
+class ControllerKind(str, enum.Enum):
+    """The controllers the companion can fly (values are the ``--controller`` names)."""
+
+    PI = "pi"
+    """PI on the true error (thesis section 3.2)."""
+    PI_FFC_THESIS = "pi-ffc-thesis"
+    """The thesis's FFC exactly (section 4.4): tracks its own augmented output, not the roll."""
+    PI_FFC = "pi-ffc"
+    """PI plus a zero-DC-gain parallel compensator: the true roll keeps integral action."""
+    PI_FFC_2DOF = "pi-ffc-2dof"
+    """``pi-ffc`` with a reference pre-filter, ``u = K (F r - y)``: the design on the
+    settling-undershoot front that beats the thesis PI on both (``companion.design.frontier``)."""
+
+
+DEFAULT_KIND = ControllerKind.PI_FFC
+"""What the companion flies when no ``--controller`` is given."""
+
+
+class NoDefaults(LookupError):
+    """An entry has no shipped design for a model: every parameter must be given."""
+
+
+@dataclass(frozen=True)
+class ClosedForm:
+    """A controller as polynomials (highest power first).
+
+    Attributes
+    ----------
+    outputs : dict of str to ndarray
+        Numerators over ``den`` on the feedback input (``r - y``, or ``F r - y`` with a
+        pre-filter); the first is the aileron ``"u"``; ``"w"`` is the augmentation where
+        the kind has one; the others are term signals. All proper over ``den``.
+    den : ndarray
+        The common denominator.
+    prefilter : (ndarray, ndarray) or None
+        ``(num, den)`` of a reference pre-filter ``F`` (stable, unit DC gain), or None.
+    """
+
+    outputs: dict[str, NDArray[np.float64]]
+    den: NDArray[np.float64]
+    prefilter: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+
+
+P = TypeVar("P")
+
+
+@dataclass(frozen=True)
+class ControllerEntry(Generic[P]):
+    """One controller kind: see the module docstring for each field."""
+
+    kind: ControllerKind
+    summary: str
+    params_type: type[P]
+    defaults: Callable[[RollModel], P]
+    check: Callable[[P], None]
+    closed_form: Callable[[P, RollModel], ClosedForm]
+    terms: tuple[str, ...]
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """The ``--param`` names, in the record's order."""
+        return tuple(f.name for f in fields(self.params_type))  # type: ignore[arg-type]
+
+
+# --- shared pieces ----------------------------------------------------------------------------
+
+def _shipped(table: Mapping[Model, Any]) -> Callable[[RollModel], Any]:
+    def defaults(model: RollModel) -> Any:
+        for m, design in table.items():
+            if model.name == m.value:
+                return design
+        raise NoDefaults(model.name)
+
+    return defaults
+
+
+def _positive(p: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(p, n)
+        if not v > 0.0:
+            raise ConfigError(n, f"must be > 0, got {v}")
+
+
+def _unit_interval(p: Any, name: str) -> None:
+    v = getattr(p, name)
+    if not 0.0 <= v <= 1.0:
+        raise ConfigError(name, f"must be in [0, 1], got {v}")
+
+
+def _no_check(_p: Any) -> None:
+    return None
+
+
+def _with_pi_terms(kp: float, cf: dict[str, NDArray[np.float64]]) -> dict[str, NDArray[np.float64]]:
+    # The PI's proportional and integral parts of u, on the PI's own input e_aug:
+    # p = kp e_aug, i = u - p (exact polynomials: the integral part is what remains of u).
+    p = kp * cf["e_aug"]
+    return {"u": cf["u"], "w": cf["w"], "e_aug": cf["e_aug"], "p": p, "i": trim(np.polysub(cf["u"], p))}
+
+
+# --- the entries ------------------------------------------------------------------------------
+
+def _pi_closed_form(p: PIGains, _model: RollModel) -> ClosedForm:
+    den = np.array([1.0, 0.0])
+    return ClosedForm({"u": np.array([p.kp, p.ki]), "p": p.kp * den, "i": np.array([p.ki])}, den)
+
+
+def _ffc_defaults(model: RollModel) -> FFCParams:
+    g = _shipped({Model.THESIS_ROLL: THESIS_PI, Model.F16_LATERAL: F16_PI})(model)
+    return FFCParams(kp=g.kp, ki=g.ki, **THESIS_FFC)
+
+
+def _ffc_check(p: FFCParams) -> None:
+    _positive(p, "a1", "a2", "b1", "b2", "L")
+
+
+def _ffc_closed_form(p: FFCParams, model: RollModel) -> ClosedForm:
+    split = ffc_split_polys(model.num, model.den, (p.a1, p.a2), (p.b1, p.b2))
+    cf = ffc_closed_form([p.kp, p.ki], [1.0, 0.0], split, p.L)
+    return ClosedForm({"u": cf["u"], "w": cf["w"], "v": cf["v"]}, cf["den"])
+
+
+def _pi_ffc_check(p: PIFFCParams) -> None:
+    _unit_interval(p, "beta")
+
+
+def _pi_ffc_closed_form(p: PIFFCParams, model: RollModel) -> ClosedForm:
+    cf = pi_ffc_polys(p.kp, p.ki, model.num, model.den, p.beta)
+    return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"])
+
+
+def _two_dof_defaults(model: RollModel) -> TwoDOFParams:
+    if model.name == Model.THESIS_ROLL.value:
+        return FRONTIER_THESIS_ROLL
+    # f16-lateral's roll loop is minimum phase: its pi-ffc, no pre-filter.
+    k = _shipped({Model.F16_LATERAL: PI_FFC_F16})(model)
+    return TwoDOFParams(kp=k.kp, ki=k.ki, beta=k.beta, tz=0.0, tp=0.0, zeta=1.0)
+
+
+def _two_dof_check(p: TwoDOFParams) -> None:
+    _unit_interval(p, "beta")
+    _positive(p, "zeta")
+    for n in ("tz", "tp"):
+        if not getattr(p, n) >= 0.0:
+            raise ConfigError(n, f"must be >= 0, got {getattr(p, n)}")
+    if p.tp == 0.0 and p.tz != 0.0:
+        raise ConfigError("tz", f"must be 0 when tp = 0 (the pre-filter would be improper), got {p.tz}")
+
+
+def _two_dof_closed_form(p: TwoDOFParams, model: RollModel) -> ClosedForm:
+    cf = pi_ffc_polys(p.kp, p.ki, model.num, model.den, p.beta)
+    return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"], prefilter_polys(p.tz, p.tp, p.zeta))
+
+
+ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
+    e.kind: e
+    for e in (
+        ControllerEntry(
+            kind=ControllerKind.PI,
+            summary="PI, kp 0.223 ki 0.0143 (thesis section 3.2, MATLAB pidtune) on thesis-roll; "
+                    "gains tuned from the model for f16-lateral.",
+            params_type=PIGains,
+            defaults=_shipped({Model.THESIS_ROLL: THESIS_PI, Model.F16_LATERAL: F16_PI}),
+            check=_no_check,
+            closed_form=_pi_closed_form,
+            terms=("p", "i"),
+        ),
+        ControllerEntry(
+            kind=ControllerKind.PI_FFC_THESIS,
+            summary="the thesis's structure exactly: PI + Gc + feed-forward compensator G1 (G2 + L), "
+                    "parameters kp ki a1 a2 b1 b2 L (defaults 0.223 0.0143 5 1 6 10 100). NOTE: its "
+                    '"perfect tracking" is of the augmented signal y + L G1 v, not of the roll angle; '
+                    "on the true roll angle a step settles near 0.2 % of the reference (L = 100).",
+            params_type=FFCParams,
+            defaults=_ffc_defaults,
+            check=_ffc_check,
+            closed_form=_ffc_closed_form,
+            terms=("v", "w"),
+        ),
+        ControllerEntry(
+            kind=ControllerKind.PI_FFC,
+            summary="PI + a parallel compensator with ZERO DC GAIN (a reflected-zero model minus the "
+                    "plant), so the true roll angle keeps integral action and tracks the reference; "
+                    "parameters kp ki beta.",
+            params_type=PIFFCParams,
+            defaults=_shipped({Model.THESIS_ROLL: PI_FFC_THESIS_ROLL, Model.F16_LATERAL: PI_FFC_F16}),
+            check=_pi_ffc_check,
+            closed_form=_pi_ffc_closed_form,
+            terms=("e_aug", "p", "i", "w"),
+        ),
+        ControllerEntry(
+            kind=ControllerKind.PI_FFC_2DOF,
+            summary="pi-ffc with a reference pre-filter F, u = K (F r - y): parameters kp ki beta "
+                    "and F's tz tp zeta (thesis-roll: the settling-undershoot front's design, which "
+                    "beats the thesis PI on both).",
+            params_type=TwoDOFParams,
+            defaults=_two_dof_defaults,
+            check=_two_dof_check,
+            closed_form=_two_dof_closed_form,
+            terms=("e_aug", "p", "i", "w", "r_f"),
+        ),
+    )
+}
+"""One entry per kind."""
+
+_missing = [k.value for k in ControllerKind if k not in ENTRIES]
+if _missing:  # pragma: no cover - a programming error, caught by any test run
+    raise RuntimeError(f"controller kinds without a registry entry: {', '.join(_missing)}")
+
+
+# --- using the registry -----------------------------------------------------------------------
+
+def controller_kind(kind: ControllerKind | str) -> ControllerKind:
+    """``kind`` as a :class:`ControllerKind`; ``ConfigError`` naming ``controller`` otherwise."""
+    try:
+        return ControllerKind(kind)
+    except ValueError:
+        known = ", ".join(k.value for k in ControllerKind)
+        raise ConfigError("controller", f"unknown controller {kind!r}; known: {known}") from None
+
+
+def entry(kind: ControllerKind | str) -> ControllerEntry[Any]:
+    """The registry entry of a kind."""
+    return ENTRIES[controller_kind(kind)]
+
+
+def parameters(kind: ControllerKind | str, model: RollModel, overrides: Mapping[str, Any] | None = None) -> Any:
+    """The typed, validated parameters of a kind for a model: its defaults updated with ``overrides``.
+
+    Raises
+    ------
+    ConfigError
+        Naming the parameter: unknown for the kind (the message lists the allowed ones), not
+        a finite number, or refused by the entry's check; naming ``model`` when the entry
+        has no design for the model and not every parameter was given.
+    """
+    e = entry(kind)
+    names = e.param_names
+    clean: dict[str, float] = {}
+    for key, value in dict(overrides or {}).items():
+        if key not in names:
+            raise ConfigError(key, f"unknown parameter for {e.kind.value}; allowed: {', '.join(names)}")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(key, f"must be a number, got {value!r}") from None
+        if not math.isfinite(v):
+            raise ConfigError(key, f"must be finite, got {v}")
+        clean[key] = v
+    try:
+        base = {f.name: float(getattr(e.defaults(model), f.name)) for f in fields(e.params_type)}
+    except NoDefaults:
+        missing = [n for n in names if n not in clean]
+        if missing:
+            raise ConfigError("model", f"{e.kind.value} has no shipped design for model {model.name!r}; "
+                                       f"give every parameter (missing: {', '.join(missing)})") from None
+        base = {}
+    base.update(clean)
+    p = e.params_type(**base)
+    e.check(p)
+    return p
+
+
+def realise_closed_form(cf: ClosedForm, dt_s: float,
+                        method: DiscretisationMethod = DiscretisationMethod.TUSTIN) -> Realisation:
+    """Realise a closed form at a loop period: input ``e = r - y``, or ``[r, y]`` with a pre-filter."""
+    if cf.prefilter is None:
+        return realise(cf.outputs, cf.den, dt_s, method)
+    return realise_two_dof(cf.outputs, cf.den, cf.prefilter[0], cf.prefilter[1], dt_s, method)
