@@ -50,10 +50,10 @@ class PIGains:
     ki: float
 
     def tf(self) -> ct.TransferFunction:
-        """``(kp s + ki) / s``."""
-        from .pi import pi_tf  # python-control, on demand
+        """``(kp s + ki) / s`` (imports python-control)."""
+        import control as ct
 
-        return pi_tf(self.kp, self.ki)
+        return ct.tf([float(self.kp), float(self.ki)], [1.0, 0.0])
 
     def as_dict(self) -> dict[str, float]:
         """Plain floats keyed like the companion's ``--param`` names."""
