@@ -266,6 +266,28 @@ def test_gain_scale_is_passed_to_the_plant_or_refused():
     assert plant[plant.index("--gain-scale") + 1] == "0.8"
 
 
+def test_each_launcher_holds_only_its_own_program():
+    """The forked companion starts with the companion's modules and the plant with the plant's
+    (they never import each other), and neither with python-control or matplotlib."""
+    from tools.campaign.flight import Launcher
+
+    comp, plant = Launcher("companion"), Launcher("plant")
+    try:
+        cm, pm = set(comp.call(op="modules")["modules"]), set(plant.call(op="modules")["modules"])
+    finally:
+        comp.close()
+        plant.close()
+
+    def top(mods: set[str]) -> set[str]:
+        return {m.split(".")[0] for m in mods}
+
+    assert {"companion", "protocol", "pymavlink", "mcap"} <= top(cm) and "plantsim" not in top(cm)
+    assert {"plantsim", "protocol", "pymavlink"} <= top(pm) and "companion" not in top(pm)
+    for mods in (cm, pm):
+        assert not top(mods) & {"control", "matplotlib", "distributed", "dask"}
+        assert not any(m.startswith("scipy.signal") for m in mods)
+
+
 def test_launcher_flight_starts_fast(tmp_path):
     """Behaviour, not a timed assertion: a forked flight reports where its start-up went."""
     from tools.campaign.flight import Launcher, fly_run

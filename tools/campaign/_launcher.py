@@ -18,6 +18,7 @@ on stdin, one JSON reply per line on stdout; the first line out is ``{"ready": t
   with stdout to ``out`` and stderr to ``log``
 - ``{"op": "wait", "pid": N, "timeout_s": S}`` -> ``{"exit": CODE or null}`` (null: still running)
 - ``{"op": "stop", "pid": N}`` -> ``{"exit": CODE}``: SIGTERM, SIGKILL after 5 s
+- ``{"op": "modules"}`` -> ``{"modules": [...]}``: what is loaded here, so in every fork at its start
 """
 
 from __future__ import annotations
@@ -130,6 +131,8 @@ class _Server:
 
     def handle(self, req: dict) -> dict:
         op = req.get("op")
+        if op == "modules":  # what every forked flight process starts with
+            return {"modules": sorted(sys.modules)}
         if op == "spawn":
             sys.stdout.flush()
             sys.stderr.flush()
