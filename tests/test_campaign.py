@@ -1,6 +1,6 @@
 """Campaigns end to end: real lockstep flights (plantsim + companion processes on loopback UDP, one
 MCAP each) on one worker, a process pool and a real Dask scheduler + worker pair; failed runs,
---resume, malformed specs. Flights are 10 s of simulated time so the module stays lean."""
+--resume, malformed specs. Flights are 10-20 s of simulated time so the module stays lean."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from tools.campaign.results import read_csv
 from tools.campaign.spec import SpecError, parse_spec, plant_has_option, run_id
 
 GRID = """\
-duration_s = 10
+duration_s = 20
 noise_deg = 0.05
 
 [grid]
@@ -55,8 +55,8 @@ def test_one_worker_rows_are_real_flights(one_worker, tmp_path_factory):
     for r in rows:
         assert r["status"] == "ok", r["error"]
         assert r["companion_exit"] == "0"
-        # 10 s after engage at 50 Hz: 500 controller steps (property of lockstep: one per ATTITUDE)
-        assert int(r["ticks"]) == 500
+        # 20 s after engage at 50 Hz: 1000 controller steps (property of lockstep: one per ATTITUDE)
+        assert int(r["ticks"]) == 1000
         assert 0.0 < float(r["aileron_peak_deg"]) <= 21.5  # thesis Table 2.1.2 limit
     # the true roll of either controller dips the wrong way first (RHP zero at 0.2497): undershoot > 0
     assert all(float(r["undershoot_pct"]) > 5.0 for r in rows)
@@ -175,6 +175,11 @@ def test_failed_run_is_a_row_and_resume_flies_only_what_is_missing(tmp_path, cap
     assert campaign_main([str(spec), "--out", str(out), "--workers", "1"]) == 1
     rows = read_csv(out / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "failed"]
+    # the thesis's FFC: its true roll stays near 0 of the step (README: 0.0000, analytically 0.0018),
+    # so the verdict is "not settled" and no shape figure relative to its own final value is given
+    thesis = rows[0]
+    assert abs(float(thesis["final"])) < 0.01 and thesis["settled"] == "false"
+    assert thesis["settling_s"] == thesis["undershoot_pct"] == "nan"
     bad = rows[1]
     assert bad["companion_exit"] == "2" and "L: must be > 0" in bad["error"]
     assert bad["undershoot_pct"] == "" and bad["run_id"]

@@ -91,18 +91,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _median(rows: list[dict[str, Any]], key: str) -> float:
+    v = [r[key] for r in rows if isinstance(r.get(key), (int, float)) and math.isfinite(r[key])]
+    return statistics.median(v) if v else math.nan
+
+
 def _summary_lines(rows: list[dict[str, Any]]) -> list[str]:
-    lines = [f"{'controller':<16}{'runs':>6}{'ok':>5}{'settled':>9}{'settling median [s]':>21}"
-             f"{'undershoot median / max [%]':>30}"]
+    """Per controller: runs, ok, settled, and medians of the true roll's figures."""
+    lines = [f"{'controller':<16}{'runs':>5}{'ok':>5}{'settled':>8}{'settling [s]':>14}{'undershoot [%]':>16}"
+             f"{'undershoot max':>16}{'final':>8}{'aileron peak [deg]':>20}"]
     for c in sorted({r["controller"] for r in rows}):
         rs = [r for r in rows if r["controller"] == c]
         ok = [r for r in rs if r["status"] == "ok"]
         st = [r for r in ok if r.get("settled") is True]
-        s_med = statistics.median([r["settling_s"] for r in st]) if st else math.nan
         us = [r["undershoot_pct"] for r in ok if isinstance(r.get("undershoot_pct"), float) and math.isfinite(r["undershoot_pct"])]
-        u_med = statistics.median(us) if us else math.nan
-        u_max = max(us) if us else math.nan
-        lines.append(f"{c:<16}{len(rs):>6}{len(ok):>5}{len(st):>9}{s_med:>21.2f}{u_med:>19.2f} / {u_max:.2f}")
+        lines.append(f"{c:<16}{len(rs):>5}{len(ok):>5}{len(st):>8}{_median(st, 'settling_s'):>14.2f}"
+                     f"{_median(ok, 'undershoot_pct'):>16.2f}{(max(us) if us else math.nan):>16.2f}"
+                     f"{_median(ok, 'final'):>8.4f}{_median(ok, 'aileron_peak_deg'):>20.2f}")
+    lines.append("(medians over the ok runs; settling over the settled ones; all of the TRUE roll)")
     return lines
 
 

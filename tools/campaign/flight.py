@@ -34,7 +34,8 @@ FIGURE_COLUMNS: tuple[str, ...] = (
     "reason",  # the companion's own word on how the run ended
     "companion_exit",
     "plant_exit",
-    "rise_s",  # true roll, 10-90 % of the step (python-control step_info)
+    "rise_s",  # true roll, 10-90 % of the step (python-control step_info); rise, overshoot and
+    # undershoot are left empty when the final value is not within 10 % of the step
     "settling_s",  # true roll, 2 % band about its own final value; empty (nan) when not settled
     "settled",  # verdict: final within 2 % of the step and inside the band for the last 10 % of the window
     "overshoot_pct",
@@ -303,6 +304,12 @@ def _figures(mcap: Path, run: dict[str, Any]) -> dict[str, Any]:
         )
         if not out["settled"]:
             out["settling_s"] = float("nan")  # a step that never settled has no settling time
+        if not (math.isfinite(out["final"]) and abs(out["final"] - 1.0) <= 0.1):
+            # the shape figures are relative to the response's own final value (as MATLAB's
+            # stepinfo): for a roll that does not follow the step (pi-ffc-thesis ends at 0.2 % of
+            # it) they describe another response, so they are left out; `final` says why
+            for k in ("rise_s", "overshoot_pct", "undershoot_pct"):
+                out[k] = float("nan")
     return out
 
 
