@@ -10,8 +10,18 @@ ArduPilot semantics followed (``GCS_Common.cpp``, ``MAVLink_routing.cpp``, ``RC_
 
 - a message with a ``target_system`` is processed only if it is 0 (broadcast) or ours, and then only
   if its ``target_component`` (when present) is 0 or ours;
-- RC_CHANNELS_OVERRIDE only from system SYSID_MYGCS (:mod:`plantsim.rc` for the channel rules);
-  override age is measured in simulated time, which in realtime runs with the wall clock;
+- the ground station is the system SYSID_MYGCS (4.6), or any system in MAV_GCS_SYSID..MAV_GCS_SYSID_HI
+  when HI is above MAV_GCS_SYSID, else MAV_GCS_SYSID alone (4.7, ``GCS::sysid_is_gcs``);
+- RC_CHANNELS_OVERRIDE only from the ground station (:mod:`plantsim.rc` for the channel rules);
+  RC_OPTIONS bit 1 stores overrides but ignores them; override age is measured in simulated time,
+  which in realtime runs with the wall clock;
+- MANUAL_CONTROL only from the ground station and addressed to our system id (``target`` 0 is not
+  ours): y onto the roll channel, x (reversed) pitch, z throttle, r rudder, through the same override
+  path (``manual_override``: RCn_MIN + (RCn_MAX - RCn_MIN) (v + 1000) / 2000, INT16_MAX releases);
+- HEARTBEAT, RC_CHANNELS_OVERRIDE and MANUAL_CONTROL from the ground station count as seeing it
+  (GCS failsafe), and the RC and GCS failsafe chain of :mod:`plantsim.failsafe` runs at 50 Hz;
+- a mode change (commanded or by a failsafe) sends a HEARTBEAT at once, as ``Plane::set_mode`` does,
+  and so does the first message from a system/component not heard before;
 - MAV_CMD_DO_SET_MODE needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1 (else DENIED), a mode the
   plant does not fly is FAILED; SET_MODE is answered with a COMMAND_ACK whose command is 11, the
   SET_MODE message id, as ArduPilot does;
@@ -23,8 +33,11 @@ ArduPilot semantics followed (``GCS_Common.cpp``, ``MAVLink_routing.cpp``, ``RC_
 
 Surfaces: in MANUAL, aileron command = normalised roll input * 21.5 deg and rudder command =
 normalised yaw input * 30 deg (``RCMAP_ROLL``/``RCMAP_YAW`` pick the input channels, ``RCn_*`` their
-calibration); in FBWA the roll input is a bank demand of ``stick * LIM_ROLL_CD / 100`` deg flown by
-:class:`~plantsim.rollloop.RollLoop` at 50 Hz of simulated time. SERVO_OUTPUT_RAW reports the
+calibration); in FBWA and FBWB the roll input is a bank demand of ``stick * LIM_ROLL_CD / 100`` deg
+flown by :class:`~plantsim.rollloop.RollLoop` at 50 Hz of simulated time; CIRCLE and RTL (the
+failsafe modes) fly a constant bank of ``LIM_ROLL_CD / 3`` to the right, as ArduPlane's CIRCLE does
+without a position fix (the plant has none), and ignore the sticks. While RC failsafe is active every
+stick reads trim. SERVO_OUTPUT_RAW reports the
 surfaces' actual positions through ``SERVOn_*`` (servo1 aileron, servo2 elevator, servo3 throttle,
 servo4 rudder; elevator and throttle pass their inputs straight through).
 """
@@ -37,8 +50,10 @@ from dataclasses import dataclass, field
 
 from plantsim.actuator import AILERON, RUDDER
 from plantsim.dynamics import Observation, Simulation, SimulationConfig
+from plantsim.failsafe import FailsafeEvent, FailsafeState, RadioFailsafe, ReceiverWindow
+from plantsim.models import TRIM_PITCH_RAD
 from plantsim.parameters import ParameterStore
-from plantsim.rc import RcOverrides, override_values
+from plantsim.rc import MANUAL_CONTROL_AXES, RcOverrides, manual_control_pwm, override_values
 from plantsim.rollloop import RollLoop
 from plantsim.streams import (
     DEFAULT_SIM_INTERVALS_US,
@@ -60,14 +75,21 @@ from protocol.ids import (
 )
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.params import (
+    DEFAULT_FIRMWARE,
     LIM_ROLL_CD,
+    MAV_SYSID,
     PARAM_ID_LEN,
+    RC_OPTION_IGNORE_OVERRIDES,
+    RC_OPTION_IGNORE_RECEIVER,
+    RC_OPTIONS,
     RC_OVERRIDE_TIME,
     RCMAP_PITCH,
     RCMAP_ROLL,
     RCMAP_THROTTLE,
     RCMAP_YAW,
-    SYSID_MYGCS,
+    SYSID_THISMAV,
+    Firmware,
+    gcs_sysid_params,
     param_id_bytes,
     param_id_str,
 )
@@ -97,25 +119,81 @@ DENIED = dialect.MAV_RESULT_DENIED
 FAILED = dialect.MAV_RESULT_FAILED
 UNSUPPORTED = dialect.MAV_RESULT_UNSUPPORTED
 
-SUPPORTED_MODES = (PlaneMode.MANUAL, PlaneMode.FBWA)
-#: (from, to) -> what entering ``to`` does. A pair missing here is refused (:class:`ModeError`).
-MODE_TRANSITIONS: dict[tuple[PlaneMode, PlaneMode], str] = {
-    (PlaneMode.MANUAL, PlaneMode.MANUAL): "stay",
-    (PlaneMode.FBWA, PlaneMode.FBWA): "stay",
-    (PlaneMode.MANUAL, PlaneMode.FBWA): "engage roll loop (bumpless)",
-    (PlaneMode.FBWA, PlaneMode.MANUAL): "hand the surfaces to the sticks",
-}
+SUPPORTED_MODES = (
+    PlaneMode.MANUAL,
+    PlaneMode.FBWA,
+    PlaneMode.FBWB,
+    PlaneMode.CIRCLE,
+    PlaneMode.RTL,
+)
+#: Modes flown by the roll loop (all but MANUAL).
+_LOOP_MODES = (PlaneMode.FBWA, PlaneMode.FBWB, PlaneMode.CIRCLE, PlaneMode.RTL)
+#: Modes whose bank demand is the roll stick (the others fly LIM_ROLL_CD / 3).
+_STICK_MODES = (PlaneMode.FBWA, PlaneMode.FBWB)
 
-_SENSORS = (
-    dialect.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | dialect.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | dialect.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | dialect.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+
+def _transitions() -> dict[tuple[PlaneMode, PlaneMode], str]:
+    table: dict[tuple[PlaneMode, PlaneMode], str] = {}
+    for a in SUPPORTED_MODES:
+        for b in SUPPORTED_MODES:
+            if a == b:
+                table[(a, b)] = "stay"
+            elif b == PlaneMode.MANUAL:
+                table[(a, b)] = "hand the surfaces to the sticks"
+            elif a == PlaneMode.MANUAL:
+                table[(a, b)] = "engage roll loop (bumpless)"
+            else:
+                table[(a, b)] = "roll loop keeps running, new bank demand"
+    return table
+
+
+#: (from, to) -> what entering ``to`` does. A pair missing here is refused (:class:`ModeError`).
+MODE_TRANSITIONS: dict[tuple[PlaneMode, PlaneMode], str] = _transitions()
+
+_D = dialect
+# SYS_STATUS as GCS::update_sensor_status_flags and GCS_Plane build it, for what this plant has:
+# IMU, AHRS, motor outputs, battery (present, no monitor enabled), pre-arm checks, the RC receiver
+# once input was seen, and Plane's control bits. Health also carries the bits ArduPilot sets for
+# "not failed" things that are not present: logging and the geofence (MAVProxy reads a missing
+# GEOFENCE health bit as a fence breach).
+_PRESENT_ALWAYS = (
+    _D.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | _D.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | _D.MAV_SYS_STATUS_AHRS
+    | _D.MAV_SYS_STATUS_SENSOR_BATTERY
+    | _D.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | _D.MAV_SYS_STATUS_PREARM_CHECK
+    | _D.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | _D.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | _D.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | _D.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | _D.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+)
+_ENABLED_ALWAYS = (
+    _D.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | _D.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | _D.MAV_SYS_STATUS_AHRS
+    | _D.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | _D.MAV_SYS_STATUS_PREARM_CHECK
+)
+_HEALTHY_ALWAYS = (
+    _D.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | _D.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | _D.MAV_SYS_STATUS_AHRS
+    | _D.MAV_SYS_STATUS_SENSOR_BATTERY
+    | _D.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | _D.MAV_SYS_STATUS_LOGGING
+    | _D.MAV_SYS_STATUS_GEOFENCE
 )
 _STABILIZING = (
-    dialect.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | dialect.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    _D.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | _D.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
 )
+_NAVIGATING = (
+    _D.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | _D.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | _D.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+)
+_RC_RECEIVER = _D.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
 _U16 = 65535
 _U32 = 2**32
 _TEXT_LEN = 50  # STATUSTEXT.text
@@ -154,6 +232,17 @@ class AutopilotConfig:
         Armed at start.
     params
         ``(name, value)`` pairs to start from instead of the defaults.
+    firmware
+        The ArduPilot version whose parameter names and rules the plant presents.
+    rc_receiver
+        The vehicle has an RC receiver, sticks centred (False: ``--no-rc-receiver``).
+    rc_lost
+        Windows of simulated time in which the receiver delivers nothing.
+    gcs
+        A healthy ground station is simulated inside the plant (False: ``--no-gcs``, only
+        messages from a GCS system id count).
+    gcs_lost
+        Windows in which the simulated ground station is silent.
     """
 
     sim: SimulationConfig = field(default_factory=SimulationConfig)
@@ -166,8 +255,14 @@ class AutopilotConfig:
     initial_mode: PlaneMode = PlaneMode.MANUAL
     armed: bool = True
     params: tuple[tuple[str, float], ...] = ()
+    firmware: Firmware = DEFAULT_FIRMWARE
+    rc_receiver: bool = True
+    rc_lost: tuple[ReceiverWindow, ...] = ()
+    gcs: bool = True
+    gcs_lost: tuple[ReceiverWindow, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "firmware", Firmware(self.firmware))
         if not (isinstance(self.grid_us, int) and self.grid_us >= 1):
             raise ConfigError("grid_us", f"must be an integer >= 1 us, got {self.grid_us!r}")
         if not (0.1 <= self.loop_rate_hz <= 1000.0):
@@ -185,7 +280,9 @@ class AutopilotCounters:
     messages: int = 0
     not_for_us: int = 0  # addressed to another system or component
     overrides_accepted: int = 0
-    overrides_ignored: int = 0  # not from SYSID_MYGCS
+    overrides_ignored: int = 0  # not from a ground station id (or MANUAL_CONTROL not for us)
+    manual_control_accepted: int = 0
+    heartbeats_to_new_peers: int = 0
     commands: int = 0
     values_rejected: int = 0  # well-formed messages carrying values we refused (NaN, out of range)
     statustext_dropped: int = 0
@@ -200,6 +297,11 @@ class HandleResult:
 
 
 _NO_REPLY = HandleResult([])
+
+
+def _wrap_pi(angle_rad: float) -> float:
+    """``angle_rad`` wrapped into [-pi, pi] (IEEE remainder, exact for any finite angle)."""
+    return math.remainder(angle_rad, math.tau) if math.isfinite(angle_rad) else angle_rad
 
 
 def _int_param(x: float, lo: int, hi: int) -> int:
@@ -230,10 +332,25 @@ class Autopilot:
         unix_offset_s: float = 0.0,
     ) -> None:
         self.config = config if config is not None else AutopilotConfig()
-        self.sysid = self.config.system_id
         self.compid = self.config.component_id
         self.sim = Simulation(self.config.sim, seed=self.config.seed)
-        self.params = ParameterStore(dict(self.config.params))
+        self.firmware = self.config.firmware
+        sysid_param = SYSID_THISMAV if self.firmware is Firmware.V4_6 else MAV_SYSID
+        self._gcs_param, self._gcs_hi_param = gcs_sysid_params(self.firmware)
+        # the id the plant started with is its id until restarted, as SYSID_THISMAV/MAV_SYSID
+        self.params = ParameterStore(
+            {sysid_param: self.config.system_id, **dict(self.config.params)}, self.firmware
+        )
+        self.sysid = self.params.get_int(sysid_param)
+        self.failsafe = RadioFailsafe(
+            self.firmware,
+            receiver=self.config.rc_receiver,
+            receiver_lost=self.config.rc_lost,
+            gcs=self.config.gcs,
+            gcs_lost=self.config.gcs_lost,
+        )
+        self._pending: list[MAVLinkMessage] = []
+        self._peers: set[tuple[int, int]] = set()
         self.rc = RcOverrides()
         self.mode = PlaneMode(self.config.initial_mode)
         self.armed = self.config.armed
@@ -266,6 +383,7 @@ class Autopilot:
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_SET": self._on_param_set,
+            "MANUAL_CONTROL": self._on_manual_control,
         }
         self.last_gcs_heartbeat_wall_s: float | None = None
 
@@ -312,10 +430,12 @@ class Autopilot:
         g = self._grid
         while self.time_us < target_us:
             t = self.time_us
+            if t >= self.failsafe.next_tick_us:
+                self._radio_tick()
             ail, rud = self._commands = self._surface_commands()  # may run the roll loop: first
             nxt = target_us
-            candidates = []
-            if self.mode == PlaneMode.FBWA:
+            candidates = [self.failsafe.next_tick_us]
+            if self.mode in _LOOP_MODES:
                 candidates.append(self._next_loop_us)
             timeout = self.params.get(RC_OVERRIDE_TIME)
             for ch in (self._roll_channel(), self._yaw_channel()):
@@ -328,7 +448,11 @@ class Autopilot:
                     nxt = c
             self.sim.step(ail, rud, (nxt - t) * 1e-6)
             self.time_us = nxt
-        return self._due_streams(wall_s)
+        if self.time_us >= self.failsafe.next_tick_us:
+            self._radio_tick()
+            self._commands = self._surface_commands()
+        out = self._take_pending()
+        return out + self._due_streams(wall_s)
 
     def wall_due(self, wall_s: float) -> list[MAVLinkMessage]:
         """Wall-clock business due at ``wall_s``: HEARTBEAT, and the rate-limited bad-frames report."""
@@ -398,17 +522,88 @@ class Autopilot:
     def _yaw_channel(self) -> int:
         return self.params.get_int(RCMAP_YAW)
 
+    def overrides_ignored(self) -> bool:
+        """RC_OPTIONS bit 1: MAVLink overrides are stored but not used."""
+        return bool(self.params.get_int(RC_OPTIONS) & RC_OPTION_IGNORE_OVERRIDES)
+
+    def override_pwm(self, channel: int) -> int | None:
+        """The override in force on ``channel`` and used (RC_OPTIONS, RC_OVERRIDE_TIME), or None."""
+        if self.overrides_ignored():
+            return None
+        return self.rc.pwm(channel, self.time_us, self.params.get(RC_OVERRIDE_TIME))
+
+    def _receiver_has_frames(self) -> bool:
+        ignore = bool(self.params.get_int(RC_OPTIONS) & RC_OPTION_IGNORE_RECEIVER)
+        return not ignore and self.failsafe.receiver_delivers(self.time_us)
+
+    def channel_pwm(self, channel: int) -> int:
+        """What RC ``channel`` reads now: its override, else the receiver (sticks at trim), else 0."""
+        pwm = self.override_pwm(channel)
+        if pwm is not None:
+            return pwm
+        if self._receiver_has_frames():
+            return self.params.rc_map(channel).trim_pwm
+        return 0
+
     def rc_norm(self, channel: int) -> float:
-        """Normalised input of RC ``channel`` now, in [-1, 1] (trim, 0, when nothing overrides it)."""
-        pwm = self.rc.pwm(channel, self.time_us, self.params.get(RC_OVERRIDE_TIME))
+        """Normalised input of RC ``channel`` now, in [-1, 1].
+
+        Trim (0) when nothing overrides it (the receiver's sticks are centred) and whenever RC
+        failsafe is active (``control_failsafe`` sets the inputs to trim).
+        """
+        if self.failsafe.active:
+            return 0.0
+        pwm = self.override_pwm(channel)
         if pwm is None:
             return 0.0
         return self.params.rc_map(channel).norm_from_pwm(pwm)
 
+    def is_gcs(self, sysid: int) -> bool:
+        """``sysid`` is a ground station of this vehicle (SYSID_MYGCS, or the 4.7 range)."""
+        lo = self.params.get_int(self._gcs_param)
+        if self._gcs_hi_param is None:
+            return sysid == lo
+        hi = self.params.get_int(self._gcs_hi_param)
+        if hi <= lo:
+            return sysid == lo
+        return lo <= sysid <= hi
+
+    @property
+    def failsafe_state(self) -> FailsafeState:
+        return self.failsafe.state
+
+    def _radio_tick(self) -> None:
+        thr = self.params.get_int(RCMAP_THROTTLE)
+        used = not self.overrides_ignored() and any(
+            self.rc.pwm(ch, self.time_us, self.params.get(RC_OVERRIDE_TIME)) is not None
+            for ch in range(1, 17)
+        )
+        events = self.failsafe.tick(
+            self.time_us,
+            self.mode,
+            self.channel_pwm(thr),
+            self.params.rc_map(thr).reversed,
+            used,
+            self.params,
+        )
+        for ev in events:
+            self._apply_failsafe(ev)
+
+    def _apply_failsafe(self, ev: FailsafeEvent) -> None:
+        if ev.clear_overrides:
+            self.rc.clear()  # RC_Channels::clear_overrides
+        if ev.mode is not None and ev.mode != self.mode:
+            self.set_mode(ev.mode, by_failsafe=not ev.restore)
+        self._pending.append(self.statustext(ev.text))
+
+    def _take_pending(self) -> list[MAVLinkMessage]:
+        out, self._pending = self._pending, []
+        return out
+
     def _surface_commands(self) -> tuple[float, float]:
         rudder = self.rc_norm(self._yaw_channel()) * RUDDER.limit_rad
         stick = self.rc_norm(self._roll_channel())
-        if self.mode == PlaneMode.FBWA:
+        if self.mode in _LOOP_MODES:
             if self.time_us >= self._next_loop_us:
                 obs = self.sim.observation
                 dt = (self.time_us - self._last_loop_us) * 1e-6
@@ -421,7 +616,10 @@ class Autopilot:
         return stick * AILERON.limit_rad, rudder
 
     def _bank_demand_rad(self, stick: float) -> float:
-        return math.radians(stick * self.params.get(LIM_ROLL_CD) / 100.0)
+        limit_deg = self.params.get(LIM_ROLL_CD) / 100.0
+        if self.mode in _STICK_MODES:
+            return math.radians(stick * limit_deg)
+        return math.radians(limit_deg / 3.0)  # mode_circle without a position: roll_limit / 3
 
     @property
     def surface_commands_rad(self) -> tuple[float, float]:
@@ -429,8 +627,11 @@ class Autopilot:
         return self._commands
 
     # =============================================================================== modes ========
-    def set_mode(self, mode: PlaneMode | int) -> None:
-        """Change flight mode through :data:`MODE_TRANSITIONS`.
+    def set_mode(self, mode: PlaneMode | int, *, by_failsafe: bool = False) -> None:
+        """Change flight mode through :data:`MODE_TRANSITIONS`; a change queues a HEARTBEAT.
+
+        ``by_failsafe`` marks the new mode as set by a radio failsafe (so the short failsafe's end
+        may restore the previous one); any other change clears that mark.
 
         Raises
         ------
@@ -443,12 +644,14 @@ class Autopilot:
         except ValueError:
             raise ModeError(f"mode {mode!r} is not an ArduPlane mode") from None
         if (self.mode, new) not in MODE_TRANSITIONS:
-            raise ModeError(
-                f"no transition {self.mode.name} -> {new.name} (plantsim flies MANUAL and FBWA)"
-            )
+            names = ", ".join(m.name for m in SUPPORTED_MODES)
+            raise ModeError(f"no transition {self.mode.name} -> {new.name} (plantsim flies {names})")
+        self.failsafe.mode_by_failsafe = by_failsafe
         if new == self.mode:
             return
-        if new == PlaneMode.FBWA:
+        old = self.mode
+        self.mode = new
+        if old == PlaneMode.MANUAL and new in _LOOP_MODES:
             obs = self.sim.observation
             demand = self._bank_demand_rad(self.rc_norm(self._roll_channel()))
             self.roll_loop.engage(
@@ -456,8 +659,8 @@ class Autopilot:
             )
             self._last_loop_us = self.time_us
             self._next_loop_us = self.time_us + self._loop_interval_us
-        self.mode = new
         self._commands = self._surface_commands()
+        self._pending.append(self.heartbeat())
 
     def _set_mode_common(self, base_mode: float, custom_mode: float) -> int:
         base = _int_param(base_mode, 0, 255)
@@ -483,15 +686,25 @@ class Autopilot:
         if not self._for_us(msg):
             self.counters.not_for_us += 1
             return _NO_REPLY
+        first: list[MAVLinkMessage] = []
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if peer not in self._peers:
+            self._peers.add(peer)  # say who we are at once, not up to 1 s later
+            self.counters.heartbeats_to_new_peers += 1
+            first.append(self.heartbeat())
         handler = self._handlers.get(msg.get_type())
         if handler is None:
-            return _NO_REPLY
+            return HandleResult(first + self._take_pending()) if first or self._pending else _NO_REPLY
         try:
-            return handler(msg, wall_s)
+            result = handler(msg, wall_s)
         except (ValueError, TypeError, OverflowError, UnicodeError) as exc:
             self.counters.values_rejected += 1
             text = self.offer_text(f"plantsim: bad {msg.get_type()}: {exc}", wall_s)
-            return HandleResult([text] if text is not None else [])
+            result = HandleResult([text] if text is not None else [])
+        if first or self._pending:
+            pending = self._take_pending()
+            return HandleResult(first + result.replies + pending, result.override_accepted)
+        return result
 
     def _for_us(self, msg: MAVLinkMessage) -> bool:
         ts = getattr(msg, "target_system", None)
@@ -503,16 +716,42 @@ class Autopilot:
         return ts == 0 or tc is None or tc in (0, self.compid)
 
     def _on_heartbeat(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
-        if msg.get_srcSystem() == self.params.get_int(SYSID_MYGCS):
+        if self.is_gcs(msg.get_srcSystem()):
             self.last_gcs_heartbeat_wall_s = wall_s
+            self.failsafe.gcs_seen(self.time_us)
         return _NO_REPLY
 
     def _on_rc_override(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
-        if msg.get_srcSystem() != self.params.get_int(SYSID_MYGCS):
+        if not self.is_gcs(msg.get_srcSystem()):
             self.counters.overrides_ignored += 1
             return _NO_REPLY
         self.rc.apply(override_values(msg), self.time_us)
+        self.failsafe.note_override()
+        self.failsafe.gcs_seen(self.time_us)  # an override is a heartbeat from the GCS
         self.counters.overrides_accepted += 1
+        if self.mode == PlaneMode.MANUAL:
+            self._commands = self._surface_commands()
+        return HandleResult([], override_accepted=True)
+
+    def _on_manual_control(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
+        # GCS_MAVLINK::handle_manual_control: from our GCS, and target must be our id (0 is not)
+        if not self.is_gcs(msg.get_srcSystem()) or int(msg.target) != self.sysid:
+            self.counters.overrides_ignored += 1
+            return _NO_REPLY
+        channels = {
+            "y": self._roll_channel(),
+            "x": self.params.get_int(RCMAP_PITCH),
+            "z": self.params.get_int(RCMAP_THROTTLE),
+            "r": self._yaw_channel(),
+        }
+        for axis, (offset, scaler, rev) in MANUAL_CONTROL_AXES.items():
+            ch = channels[axis]
+            m = self.params.rc_map(ch)
+            pwm = manual_control_pwm(int(getattr(msg, axis)), offset, scaler, rev, m.min_pwm, m.max_pwm)
+            self.rc.set(ch, pwm, self.time_us)
+        self.failsafe.note_override()
+        self.failsafe.gcs_seen(self.time_us)
+        self.counters.manual_control_accepted += 1
         if self.mode == PlaneMode.MANUAL:
             self._commands = self._surface_commands()
         return HandleResult([], override_accepted=True)
@@ -672,12 +911,18 @@ class Autopilot:
         )
 
     def attitude(self) -> MAVLinkMessage:
+        """ATTITUDE as an autopilot sends it: angles wrapped to [-pi, pi], the trim pitch, body rates.
+
+        pitch is the airframe's trim pitch (the lateral models hold it; :data:`TRIM_PITCH_RAD`),
+        rollspeed/yawspeed the body rates p and r of the model (for thesis-roll, p is the
+        derivative of the model's roll output and r is 0).
+        """
         obs = self.sim.observation
         return dialect.MAVLink_attitude_message(
             self.time_boot_ms,
-            obs.roll_measured_rad,
-            0.0,
-            obs.yaw_rad,
+            _wrap_pi(obs.roll_measured_rad),
+            TRIM_PITCH_RAD,
+            _wrap_pi(obs.yaw_rad),
             obs.rollspeed_rad_s,
             0.0,
             obs.yawspeed_rad_s,
@@ -706,11 +951,11 @@ class Autopilot:
         unknown = lc.unknown_id if lc else 0
         partial = lc.partial_dropped if lc else 0
         rejected = (lc.rejected if lc else 0) + self.counters.values_rejected
-        enabled = _SENSORS if self.mode != PlaneMode.MANUAL else _SENSORS & ~_STABILIZING
+        present, enabled, health = self.sensor_bits()
         return dialect.MAVLink_sys_status_message(
-            _SENSORS,
+            present,
             enabled,
-            _SENSORS,
+            health,
             0,
             12600,
             -1,
@@ -722,6 +967,23 @@ class Autopilot:
             min(_U16, partial),
             min(_U16, self.counters.values_rejected),
         )
+
+    def sensor_bits(self) -> tuple[int, int, int]:
+        """SYS_STATUS (present, enabled, health) bits now."""
+        present, enabled, health = _PRESENT_ALWAYS, _ENABLED_ALWAYS, _HEALTHY_ALWAYS
+        health |= _D.MAV_SYS_STATUS_PREARM_CHECK  # armed, or checks passing: nothing here fails
+        if self.mode != PlaneMode.MANUAL:
+            enabled |= _STABILIZING
+            health |= _STABILIZING
+        if self.mode in (PlaneMode.CIRCLE, PlaneMode.RTL):
+            enabled |= _NAVIGATING
+            health |= _NAVIGATING
+        if self.failsafe.receiver or self.counters.overrides_accepted or self.counters.manual_control_accepted:
+            present |= _RC_RECEIVER  # rc().has_ever_seen_rc_input()
+            enabled |= _RC_RECEIVER
+            if not self.failsafe.rc_failsafe:
+                health |= _RC_RECEIVER
+        return present, enabled, health
 
     def system_time(self, wall_s: float) -> MAVLinkMessage:
         unix_us = max(0, int(round((wall_s + self.unix_offset_s) * 1e6)))

@@ -9,20 +9,27 @@ import sys
 from collections.abc import Callable, Sequence
 
 from plantsim.dynamics import SimulationConfig
+from plantsim.failsafe import ReceiverWindow
 from plantsim.link import DEFAULT_CONNECT
 from plantsim.models import ModelKind
 from plantsim.server import ClockKind, ServerConfig, run
+from protocol.connection import DEFAULT_BAUD, MAX_BAUD, MIN_BAUD
 from protocol.errors import ConfigError
+from protocol.params import DEFAULT_FIRMWARE, Firmware
 from protocol.signing import load_key
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
 _DESCRIPTION = """\
 A software-in-the-loop fixed-wing plant that behaves like an ArduPilot Plane over MAVLink 2:
-system 1 component 1, HEARTBEAT at 1 Hz (armed, MANUAL), ATTITUDE at 50 Hz, SERVO_OUTPUT_RAW at
-10 Hz, SYS_STATUS and SYSTEM_TIME at 1 Hz (MAV_CMD_SET_MESSAGE_INTERVAL changes them),
-RC_CHANNELS_OVERRIDE from SYSID_MYGCS drives the aileron (RCMAP_ROLL, RCn_MIN/TRIM/MAX/REVERSED),
-parameters over PARAM_REQUEST_*/PARAM_SET, MANUAL and FBWA modes.
+system 1 component 1, HEARTBEAT at 1 Hz (armed, MANUAL; at once to a new peer and on a mode
+change), ATTITUDE at 50 Hz, SERVO_OUTPUT_RAW at 10 Hz, SYS_STATUS and SYSTEM_TIME at 1 Hz
+(MAV_CMD_SET_MESSAGE_INTERVAL changes them). RC_CHANNELS_OVERRIDE and MANUAL_CONTROL from the
+ground station id (4.7: MAV_GCS_SYSID..MAV_GCS_SYSID_HI, 4.6: SYSID_MYGCS) drive the aileron
+(RCMAP_ROLL, RCn_MIN/TRIM/MAX/REVERSED; RC_OPTIONS bit 1 ignores them; RC_OVERRIDE_TIME times them
+out). Parameters over PARAM_REQUEST_*/PARAM_SET; modes MANUAL, FBWA, FBWB, CIRCLE, RTL. A simulated
+RC receiver (sticks centred) and ground station are present unless removed, and ArduPlane's RC and
+GCS failsafe chain (FS_SHORT_ACTN/TIMEOUT, FS_LONG_ACTN/TIMEOUT, FS_GCS_ENABL, THR_FAILSAFE) runs.
 """
 
 _EPILOG = """\
@@ -35,6 +42,18 @@ clocks:
              new state goes out (time_boot_ms + period), with the other streams that fell due in
              simulated time. After 0.5 s of wall-clock silence the latest ATTITUDE is sent again,
              unchanged. HEARTBEAT stays on the wall clock; override timeout on simulated time.
+
+failsafes (simulated time; ArduPlane's radio.cpp/system.cpp):
+  no receiver frame and no new override for 1 s, or the throttle channel at or below THR_FS_VALUE
+  (950; a companion that overrides only the roll channel without a receiver has throttle 0) makes
+  RC failsafe active (sticks read trim, overrides do nothing); 0.2 s later "Throttle failsafe on";
+  short failsafe (FS_SHORT_ACTN 0/1: CIRCLE) at once on 4.6, after FS_SHORT_TIMEOUT (1.5 s) on 4.7;
+  long failsafe (RTL, overrides cleared) after FS_LONG_TIMEOUT (5 s). With FS_GCS_ENABL=1, a ground
+  station seen once and then silent for FS_LONG_TIMEOUT gives the GCS failsafe (RTL). HEARTBEAT,
+  RC_CHANNELS_OVERRIDE and MANUAL_CONTROL from a GCS id count as the ground station.
+
+serial: --connect DEVICE --baud N, or DEVICE,N (any path: /dev/ttyACM0, /dev/serial/by-id/...,
+  a pty); a device that disappears is reopened every 0.5 s while the simulation runs on.
 
 exit status: 0 on --max-time, SIGINT or SIGTERM; 1 when a tcp: peer closes the connection;
 2 for bad options (bad connection string, port in use). A one-line summary goes to stderr at
@@ -78,6 +97,120 @@ def _seed(text: str) -> int:
     return v
 
 
+def _window(option: str) -> Callable[[str], ReceiverWindow]:
+    def parse(text: str) -> ReceiverWindow:
+        start_s, sep, end_s = text.partition(":")
+        try:
+            start = float(start_s)
+            end = float(end_s) if sep and end_s else None
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{option}: {text!r} is not START[:END] in simulated seconds"
+            ) from None
+        if not (math.isfinite(start) and start >= 0.0) or (
+            end is not None and not (math.isfinite(end) and end > start)
+        ):
+            raise argparse.ArgumentTypeError(f"{option}: need 0 <= START < END, got {text!r}")
+        return ReceiverWindow(start, end)
+
+    return parse
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    name = name.strip().upper()
+    try:
+        v = float(value)
+    except ValueError:
+        v = math.nan
+    if not sep or not name or not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"--param: expected NAME=VALUE (a number), got {text!r}")
+    return name, v
+
+
+def _baud(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--baud: {text!r} is not a whole number") from None
+    if not MIN_BAUD <= v <= MAX_BAUD:
+        raise argparse.ArgumentTypeError(f"--baud: {v} outside {MIN_BAUD}-{MAX_BAUD}")
+    return v
+
+
+def add_autopilot_options(p: argparse.ArgumentParser) -> None:
+    """The options for the ArduPilot version, parameters, failsafe sources and serial baud rate."""
+    g = p.add_argument_group("autopilot")
+    g.add_argument(
+        "--baud",
+        type=_baud,
+        default=None,
+        metavar="N",
+        help=f"serial baud rate for --connect DEVICE (or write DEVICE,N) (default: {DEFAULT_BAUD}, "
+        "as the companion; a warning says when the streams do not fit)",
+    )
+    g.add_argument(
+        "--firmware",
+        choices=[f.value for f in Firmware],
+        default=DEFAULT_FIRMWARE.value,
+        help="ArduPilot Plane version whose parameter names and rules the plant presents: 4.6 "
+        "(SYSID_MYGCS, SYSID_THISMAV; short failsafe as soon as RC failsafe is set) or 4.7 "
+        "(MAV_GCS_SYSID with MAV_GCS_SYSID_HI, MAV_SYSID; short failsafe after FS_SHORT_TIMEOUT) "
+        "(default: %(default)s)",
+    )
+    g.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="start value of a parameter of that firmware, e.g. --param RC_OPTIONS=2 "
+        "--param FS_GCS_ENABL=1 (repeatable; an unknown name or a value out of range is an error)",
+    )
+    g.add_argument(
+        "--no-rc-receiver",
+        action="store_true",
+        help="no RC receiver: only overrides feed the RC channels (RC failsafe unless the "
+        "throttle channel is overridden too)",
+    )
+    g.add_argument(
+        "--rc-lost",
+        type=_window("--rc-lost"),
+        action="append",
+        default=[],
+        metavar="START[:END]",
+        help="the receiver delivers nothing from START to END simulated seconds (END omitted: "
+        "for good) (repeatable)",
+    )
+    g.add_argument(
+        "--no-gcs",
+        action="store_true",
+        help="no simulated ground station: only HEARTBEAT/overrides from a GCS id count for the "
+        "GCS failsafe (FS_GCS_ENABL)",
+    )
+    g.add_argument(
+        "--gcs-lost",
+        type=_window("--gcs-lost"),
+        action="append",
+        default=[],
+        metavar="START[:END]",
+        help="the simulated ground station is silent from START to END simulated seconds",
+    )
+
+
+def autopilot_options(args: argparse.Namespace) -> dict[str, object]:
+    """The :class:`~plantsim.server.ServerConfig` fields of :func:`add_autopilot_options`."""
+    return {
+        "baud": args.baud,
+        "firmware": Firmware(args.firmware),
+        "params": tuple(args.param),
+        "rc_receiver": not args.no_rc_receiver,
+        "rc_lost": tuple(args.rc_lost),
+        "gcs": not args.no_gcs,
+        "gcs_lost": tuple(args.gcs_lost),
+    }
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``plantsim`` argument parser."""
     p = argparse.ArgumentParser(
@@ -92,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CONN",
         help="pymavlink connection string: udpout:HOST:PORT (send to a GCS/companion listening "
         "there), udpin:HOST:PORT (listen; replies go to every peer that has sent to it), tcp:HOST:PORT, "
-        "tcpin:HOST:PORT, or a serial device[,BAUD] (default: %(default)s)",
+        "tcpin:HOST:PORT, or a serial device, any path, with --baud or as DEVICE,BAUD "
+        "(default: %(default)s)",
     )
     p.add_argument(
         "--model",
@@ -169,8 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--quiet",
         action="store_true",
-        help="print nothing to stderr but errors (no ready line, no exit summary)",
+        help="print nothing to stderr but errors and warnings (no ready line, no exit summary)",
     )
+    add_autopilot_options(p)
     return p
 
 
@@ -190,6 +325,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         max_time_s=args.max_time,
         signing_key=load_key(file=args.signing_key_file, env=args.signing_key_env),
         require_signing=args.require_signing,
+        **autopilot_options(args),
     )
 
 
@@ -216,7 +352,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(line, file=sys.stderr, flush=True)
 
     try:
-        summary = run(config, stop=lambda: stopping["signal"] is not None, on_ready=say)
+        summary = run(
+            config,
+            stop=lambda: stopping["signal"] is not None,
+            on_ready=say,
+            on_notice=lambda line: print(line, file=sys.stderr, flush=True),
+        )
     except ConfigError as exc:
         parser.print_usage(sys.stderr)
         print(f"plantsim: error: {exc}", file=sys.stderr)

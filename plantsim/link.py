@@ -1,10 +1,16 @@
-"""The plant's one connection: a pymavlink connection read as raw bytes and framed by protocol.Codec.
+"""The plant's one connection, read as raw bytes and framed by protocol.Codec.
 
-pymavlink opens any connection string (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``, a serial
-device); its own parser is not used. Raw bytes from ``conn.recv()`` go through
+Network links (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``) are opened by pymavlink; serial devices
+(any path: ``/dev/ttyACM0``, a ``/dev/serial/by-id/...`` symlink, a pseudo-terminal anywhere, with
+``--baud`` or ``DEVICE,BAUD``, parsed by :mod:`protocol.connection`) are opened here with pyserial,
+because the plant must survive the device going away: a read or write error, or a readable device
+that gives no data (a USB adapter pulled, the other end of a pty closed), closes the port, says so
+once, and the link tries to open the same path again every :data:`REOPEN_EVERY_S` until it is
+back; the plant keeps flying meanwhile. pymavlink's own parser is not used: raw bytes go through
 :class:`protocol.Codec`, one whole datagram at a time on UDP (a partial frame at the end of a
-datagram is dropped) and as a byte stream on TCP and serial. Frames go out with ``conn.write()``,
-one frame per datagram.
+datagram is dropped) and as a byte stream on TCP and serial. On serial, frames wait in a bounded
+transmit queue (:data:`SERIAL_TX_QUEUE_BYTES`) that drains as fast as the line takes them; a frame
+that does not fit is dropped whole and counted, as an autopilot does when a port has no room.
 """
 
 from __future__ import annotations
@@ -14,8 +20,7 @@ import os
 import select
 import socket
 import time
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
 
 # isort: off
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before pymavlink.mavutil is first imported)
@@ -23,76 +28,53 @@ from pymavlink import mavutil
 
 # isort: on
 from protocol.codec import Codec, Frame
+from protocol.connection import Connection, parse_connection
 from protocol.errors import ConfigError
 from protocol.ids import AUTOPILOT_COMPID, AUTOPILOT_SYSID
 from protocol.mavlink import MAVLinkMessage
 from protocol.signing import signing_timestamp
 
-__all__ = ["Endpoint", "Link", "parse_connect", "open_link", "DEFAULT_CONNECT"]
+__all__ = [
+    "Endpoint",
+    "Link",
+    "parse_connect",
+    "open_link",
+    "DEFAULT_CONNECT",
+    "REOPEN_EVERY_S",
+    "SERIAL_TX_QUEUE_BYTES",
+]
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14550"
+REOPEN_EVERY_S = 0.5
+SERIAL_TX_QUEUE_BYTES = 4096
 _OPTION = "--connect"
-_DATAGRAM_SCHEMES = ("udpin", "udpout", "udp", "udpbcast")
-_STREAM_SCHEMES = ("tcp", "tcpin")
-_LISTEN_SCHEMES = ("udpin", "udp", "tcpin")
 _READ_SIZE = 65536
 _MAX_READS = 256  # datagrams (or stream reads) taken per call of Link.read
-_USAGE = (
-    "expected udpin:HOST:PORT, udpout:HOST:PORT, udpbcast:HOST:PORT, tcp:HOST:PORT, "
-    "tcpin:HOST:PORT or a serial device path[,BAUD]"
-)
+
+#: A parsed ``--connect`` (kept under its old name).
+Endpoint = Connection
 
 
-@dataclass(frozen=True)
-class Endpoint:
-    """A parsed ``--connect`` value."""
-
-    text: str
-    scheme: str  # one of the schemes above, or "serial"
-    host: str = ""
-    port: int = 0
-    device: str = ""
-    baud: int = 115200
-
-    @property
-    def datagram(self) -> bool:
-        return self.scheme in _DATAGRAM_SCHEMES
-
-    @property
-    def listens(self) -> bool:
-        return self.scheme in _LISTEN_SCHEMES
-
-
-def parse_connect(text: str) -> Endpoint:
-    """Parse and check a connection string.
+def parse_connect(text: str, baud: int | None = None) -> Connection:
+    """Parse ``text`` (with ``--baud``) and check what can be checked before opening it.
 
     Raises
     ------
     ConfigError
-        Naming ``--connect``, for anything that is not a well-formed UDP/TCP address with a
-        resolvable host and a port in 1-65535, or an existing serial device.
+        Naming ``--connect`` (or ``--baud``): malformed string (see
+        :func:`protocol.connection.parse_connection`), a host that does not resolve, a serial
+        device path that does not exist.
     """
-    scheme, sep, rest = text.partition(":")
-    if sep and scheme in _DATAGRAM_SCHEMES + _STREAM_SCHEMES:
-        host, sep2, port_s = rest.rpartition(":")
-        if not sep2 or not host or not port_s.isdigit():
-            raise ConfigError(_OPTION, f"{text!r}: {scheme} needs HOST:PORT ({_USAGE})")
-        port = int(port_s)
-        if not 1 <= port <= 65535:
-            raise ConfigError(_OPTION, f"{text!r}: port {port} outside 1-65535")
-        try:
-            socket.getaddrinfo(host, port, socket.AF_INET)
-        except OSError as exc:
-            raise ConfigError(_OPTION, f"{text!r}: cannot resolve host {host!r} ({exc})") from None
-        return Endpoint(text, scheme, host=host, port=port)
-    device, _, baud_s = text.partition(",")
-    if device.startswith("/dev/") or device.upper().startswith("COM"):
-        if baud_s and not baud_s.isdigit():
-            raise ConfigError(_OPTION, f"{text!r}: baud rate {baud_s!r} is not a number")
-        if device.startswith("/dev/") and not os.path.exists(device):
-            raise ConfigError(_OPTION, f"{text!r}: no such serial device")
-        return Endpoint(text, "serial", device=device, baud=int(baud_s) if baud_s else 115200)
-    raise ConfigError(_OPTION, f"{text!r}: {_USAGE}")
+    ep = parse_connection(text, baud=baud)
+    if ep.serial:
+        if not ep.device.upper().startswith("COM") and not os.path.exists(ep.device):
+            raise ConfigError(_OPTION, f"{text!r}: no such serial device {ep.device!r}")
+        return ep
+    try:
+        socket.getaddrinfo(ep.host, ep.port, socket.AF_INET)
+    except OSError as exc:
+        raise ConfigError(_OPTION, f"{text!r}: cannot resolve host {ep.host!r} ({exc})") from None
+    return ep
 
 
 def _check_port_free(ep: Endpoint) -> None:
@@ -189,7 +171,7 @@ class Link:
                 pass
 
     def _peer_gone(self) -> None:
-        if self.endpoint.scheme == "tcpin":
+        if self.endpoint.scheme.value == "tcpin":
             # back to listening for the next client (pymavlink keeps the dead socket otherwise)
             port = getattr(self.conn, "port", None)
             if port is not None:
@@ -206,36 +188,204 @@ class Link:
         self.close()
 
 
+class SerialLink:
+    """A serial device as the plant's link: framed input, a bounded transmit queue, reopen on loss.
+
+    Same interface as :class:`Link` (``codec``, ``closed``, ``peer_closed``, :meth:`wait`,
+    :meth:`read`, :meth:`send`, :meth:`close`), plus :attr:`notices`: lines for the operator
+    (device lost, back) that the server prints, and :attr:`reopened`, set when the device came
+    back (the server then says HEARTBEAT at once).
+
+    Parameters
+    ----------
+    endpoint
+        The parsed serial connection (device path and baud rate).
+    codec
+        The stream codec.
+    clock
+        Monotonic clock [s] for the reopen schedule.
+    """
+
+    def __init__(
+        self, endpoint: Connection, codec: Codec, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.endpoint = endpoint
+        self.codec = codec
+        self.closed = False
+        self.peer_closed = False  # a serial link never ends by itself
+        self.reopened = False
+        self.notices: list[str] = []
+        self.tx_dropped = 0
+        self.losses = 0
+        self._clock = clock
+        self._port = None
+        self._fd: int | None = None
+        self._tx = bytearray()
+        self._next_try = 0.0
+        self._open()
+
+    @property
+    def connected(self) -> bool:
+        return self._fd is not None
+
+    def _open(self) -> None:
+        import serial  # pyserial; imported here so network-only runs do not need it
+
+        port = serial.Serial(
+            self.endpoint.device,
+            self.endpoint.baud,
+            timeout=0,
+            write_timeout=0,
+            rtscts=False,
+            dsrdtr=False,
+            xonxoff=False,
+        )
+        self._port = port
+        self._fd = port.fileno()
+        os.set_blocking(self._fd, False)
+
+    def _lost(self, why: str) -> None:
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (OSError, ValueError):
+                pass
+        self._port = None
+        self._fd = None
+        self._tx.clear()
+        self.losses += 1
+        self.notices.append(
+            f"plantsim: warning: serial device {self.endpoint.device} lost ({why}); "
+            f"trying to reopen it every {REOPEN_EVERY_S:g} s, the simulation keeps running"
+        )
+        self._next_try = self._clock() + REOPEN_EVERY_S
+
+    def _try_reopen(self) -> None:
+        now = self._clock()
+        if now < self._next_try:
+            return
+        self._next_try = now + REOPEN_EVERY_S
+        try:
+            self._open()
+        except (OSError, ValueError):
+            return  # not back yet (serial.SerialException is an OSError)
+        # the same codec goes on: a frame cut by the loss is resynchronised over and counted
+        self.reopened = True
+        self.notices.append(f"plantsim: serial device {self.endpoint.device} is back")
+
+    def fileno(self) -> int | None:
+        return self._fd
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` [s] for input (or, while the device is lost, for the next try)."""
+        if self.closed:
+            return False
+        if self._fd is None:
+            delay = max(0.0, min(timeout_s, self._next_try - self._clock()))
+            if delay > 0.0:
+                time.sleep(delay)
+            self._try_reopen()
+            return self._fd is not None
+        try:
+            r, _, _ = select.select([self._fd], [], [], max(0.0, timeout_s))
+        except (OSError, ValueError) as exc:
+            self._lost(str(exc))
+            return False
+        return bool(r)
+
+    def read(self) -> list[Frame]:
+        """Everything readable now, framed; a vanished device is noticed here."""
+        frames: list[Frame] = []
+        if self.closed or self._fd is None:
+            return frames
+        for i in range(_MAX_READS):
+            try:
+                data = os.read(self._fd, _READ_SIZE)
+            except BlockingIOError:
+                break
+            except OSError as exc:
+                self._lost(exc.strerror or str(exc))
+                break
+            if not data:
+                if i == 0:
+                    self._lost("readable but no data: unplugged, or the other end closed")
+                break
+            frames += self.codec.feed(data)
+        self._flush()
+        return frames
+
+    def send(self, msgs: Iterable[MAVLinkMessage]) -> None:
+        """Queue each message's frame (dropped whole when the queue is full) and write what fits."""
+        if self.closed:
+            return
+        if self.codec.signing:
+            self.codec.advance_signing_clock(signing_timestamp(time.time()))
+        for m in msgs:
+            buf = self.codec.encode(m)  # encoded (and counted as sent) even while lost
+            if self._fd is None:
+                continue
+            if len(self._tx) + len(buf) > SERIAL_TX_QUEUE_BYTES:
+                self.tx_dropped += 1
+                continue
+            self._tx += buf
+        self._flush()
+
+    def _flush(self) -> None:
+        if self._fd is None or not self._tx:
+            return
+        try:
+            n = os.write(self._fd, self._tx)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._lost(exc.strerror or str(exc))
+            return
+        del self._tx[:n]
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            if self._port is not None:
+                try:
+                    self._port.close()
+                except (OSError, ValueError):
+                    pass
+            self._port = None
+            self._fd = None
+
+
 def open_link(
     connect: str,
     *,
+    baud: int | None = None,
     source_system: int = AUTOPILOT_SYSID,
     source_component: int = AUTOPILOT_COMPID,
-) -> Link:
-    """Open ``connect`` (any pymavlink connection string) as system/component ours.
+) -> Link | SerialLink:
+    """Open ``connect`` (a connection string; ``baud`` from ``--baud``) as system/component ours.
 
     Raises
     ------
     ConfigError
-        Naming ``--connect``: malformed string, unresolvable host, port in use, device missing,
-        connection refused.
+        Naming ``--connect``: malformed string, unresolvable host, port in use, device missing or
+        not openable, connection refused.
     """
-    ep = parse_connect(connect)
+    ep = parse_connect(connect, baud)
+    if ep.serial:
+        codec = Codec(source_system, source_component, datagram=False)
+        try:
+            return SerialLink(ep, codec)
+        except (OSError, ValueError) as exc:  # serial.SerialException is an OSError
+            raise ConfigError(_OPTION, f"{connect!r}: cannot open {ep.device}: {exc}") from None
     if ep.listens:
         _check_port_free(ep)
     try:
-        if ep.scheme == "serial":
-            conn = mavutil.mavlink_connection(
-                ep.device,
-                baud=ep.baud,
-                source_system=source_system,
-                source_component=source_component,
-            )
-        else:
-            conn = mavutil.mavlink_connection(
-                connect, source_system=source_system, source_component=source_component, retries=0
-            )
-    except OSError as exc:  # refused, unreachable, serial.SerialException
+        conn = mavutil.mavlink_connection(
+            ep.pymavlink(),
+            source_system=source_system,
+            source_component=source_component,
+            retries=0,
+        )
+    except OSError as exc:  # refused, unreachable
         raise ConfigError(_OPTION, f"{connect!r}: {exc.strerror or exc}") from None
     except Exception as exc:  # whatever else pymavlink raises for a string it cannot open
         raise ConfigError(_OPTION, f"{connect!r}: {exc}") from None

@@ -36,6 +36,7 @@ __all__ = [
     "THESIS_ROLL_DEN",
     "F16_LATERAL_A",
     "F16_LATERAL_B",
+    "TRIM_PITCH_RAD",
     "lti_model",
 ]
 
@@ -66,6 +67,12 @@ F16_LATERAL_B = (
     (-0.1031578, 0.020987),
     (-0.0021330, -0.010715),
 )
+
+
+#: The airframe's trim pitch [rad] that the lateral model was linearised at: its kinematic rows are
+#: phi_dot = p + tan(theta_e) r (A[1][4] = 0.33976) and psi_dot = r / cos(theta_e) (A[2][4] = 1.0561),
+#: both giving theta_e = 18.8 deg. ATTITUDE reports it as the (held) pitch.
+TRIM_PITCH_RAD = math.atan(F16_LATERAL_A[1][4])
 
 
 class ModelKind(str, Enum):

@@ -1,4 +1,5 @@
-"""The plant's parameter store: values of :data:`protocol.params.PARAMS`, validated when set.
+"""The plant's parameter store: values of a firmware's :func:`protocol.params.param_table`, checked
+when set.
 
 Values are checked against each parameter's range, and an RC or SERVO channel's MIN < TRIM < MAX is
 kept true: a set that would break it is refused, so the channel maps in use are always valid (set
@@ -11,12 +12,14 @@ from collections.abc import Callable, Iterator, Mapping
 
 from protocol.errors import ConfigError
 from protocol.params import (
-    PARAM_BY_NAME,
-    PARAMS,
+    DEFAULT_FIRMWARE,
     RC_PARAM_CHANNELS,
     SERVO_PARAM_CHANNELS,
+    Firmware,
     ParamSpec,
     coerce_value,
+    param_specs,
+    param_table,
     rc_param,
     servo_param,
 )
@@ -38,24 +41,33 @@ def _channel_group(name: str) -> tuple[str, int] | None:
 
 
 class ParameterStore:
-    """Parameter values by name and by index (the order of :data:`protocol.params.PARAMS`).
+    """Parameter values by name and by index (the order of :func:`protocol.params.param_table`).
 
     Parameters
     ----------
     initial
         Values to start from instead of the defaults (validated like :meth:`set`).
+    firmware
+        Which ArduPilot version's parameter names to serve.
     """
 
-    def __init__(self, initial: Mapping[str, float] | None = None) -> None:
-        self._values = {p.name: float(p.default) for p in PARAMS}
-        self._index = {p.name: i for i, p in enumerate(PARAMS)}
+    def __init__(
+        self,
+        initial: Mapping[str, float] | None = None,
+        firmware: Firmware | str = DEFAULT_FIRMWARE,
+    ) -> None:
+        self.firmware = Firmware(firmware)
+        self._table = param_table(self.firmware)
+        self._specs = param_specs(self.firmware)
+        self._values = {p.name: float(p.default) for p in self._table}
+        self._index = {p.name: i for i, p in enumerate(self._table)}
         self._rc: dict[int, RcChannelMap] = {}
         self._servo: dict[int, RcChannelMap] = {}
         for name, value in (initial or {}).items():
             self.set(name, value)
 
     def __len__(self) -> int:
-        return len(PARAMS)
+        return len(self._table)
 
     def __contains__(self, name: object) -> bool:
         return name in self._values
@@ -64,7 +76,7 @@ class ParameterStore:
         return iter(self._values)
 
     def spec(self, name: str) -> ParamSpec:
-        return PARAM_BY_NAME[name]
+        return self._specs[name]
 
     def get(self, name: str) -> float:
         """Value of ``name`` (KeyError if unknown)."""
@@ -75,9 +87,9 @@ class ParameterStore:
 
     def name_at(self, index: int) -> str:
         """Name of the parameter at ``index`` (IndexError if out of range)."""
-        if not 0 <= index < len(PARAMS):
+        if not 0 <= index < len(self._table):
             raise IndexError(index)
-        return PARAMS[index].name
+        return self._table[index].name
 
     def set(self, name: str, value: float) -> float:
         """Set ``name`` to ``value``; return the value stored (integers rounded).
@@ -89,7 +101,7 @@ class ParameterStore:
         ConfigError
             For a value that is not finite, out of range, or breaks a channel's MIN < TRIM < MAX.
         """
-        spec = PARAM_BY_NAME[name]
+        spec = self._specs[name]
         v = coerce_value(spec, value)
         group = _channel_group(name)
         if group is not None:

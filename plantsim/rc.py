@@ -22,7 +22,30 @@ from collections.abc import Sequence
 from protocol.ids import RC_CHANNELS_ALL, RC_CHANNELS_LOW, RC_IGNORE, RC_RELEASE, RC_RELEASE_HIGH
 from protocol.params import RC_PARAM_CHANNELS
 
-__all__ = ["RcOverrides", "override_values"]
+__all__ = ["RcOverrides", "override_values", "manual_control_pwm", "MANUAL_CONTROL_AXES"]
+
+INT16_MAX = 32767
+#: MANUAL_CONTROL axis -> (offset, scaler, reversed) of ArduPlane's handle_manual_control_axes:
+#: y roll, x pitch (reversed), z throttle (0..1000), r rudder; each onto its RCMAP channel.
+MANUAL_CONTROL_AXES: dict[str, tuple[int, float, bool]] = {
+    "y": (1000, 2000.0, False),
+    "x": (1000, 2000.0, True),
+    "z": (0, 1000.0, False),
+    "r": (1000, 2000.0, False),
+}
+
+
+def manual_control_pwm(value: int, offset: int, scaler: float, reversed_: bool, lo: int, hi: int) -> int:
+    """The override PWM [us] of one MANUAL_CONTROL axis, as ``GCS_MAVLINK::manual_override``.
+
+    ``value`` INT16_MAX gives 0 (the channel is released); otherwise
+    ``RCn_MIN + (RCn_MAX - RCn_MIN) * (value + offset) / scaler``, truncated to an integer as the C++
+    assignment to int16 does. Out-of-range values are not clipped (ArduPilot does not either).
+    """
+    if value == INT16_MAX:
+        return 0
+    v = -value if reversed_ else value
+    return int(lo + (hi - lo) * (v + offset) / scaler)
 
 
 def override_values(msg: object) -> list[int]:
@@ -52,6 +75,12 @@ class RcOverrides:
             if ch <= RC_PARAM_CHANNELS:
                 self._value[ch] = value
                 self._time_us[ch] = now_us
+
+    def set(self, channel: int, value: int, now_us: int) -> None:
+        """Set one channel's override (0 releases it), restarting its timer (RC_Channel::set_override)."""
+        if 1 <= channel <= RC_PARAM_CHANNELS:
+            self._value[channel] = max(0, min(65535, int(value)))
+            self._time_us[channel] = now_us
 
     def clear(self) -> None:
         """Release every channel."""

@@ -10,20 +10,34 @@ quick), then blocks until input or the next wall-clock deadline.
 
 from __future__ import annotations
 
+import difflib
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 
-from plantsim.autopilot import Autopilot, AutopilotConfig
+from plantsim.autopilot import ID_HEARTBEAT, Autopilot, AutopilotConfig
 from plantsim.dynamics import SimulationConfig
-from plantsim.link import DEFAULT_CONNECT, Link, open_link, parse_connect
+from plantsim.failsafe import ReceiverWindow
+from plantsim.link import DEFAULT_CONNECT, Link, SerialLink, open_link, parse_connect
 from plantsim.pacing import DEFAULT_RESEND_AFTER_S, LockstepPacer, RealtimePacer
+from plantsim.parameters import ParameterStore
+from protocol.connection import serial_load
 from protocol.errors import ConfigError
+from protocol.mavlink import dialect
+from protocol.params import DEFAULT_FIRMWARE, Firmware, param_specs
 from protocol.signing import signing_timestamp
 
-__all__ = ["ClockKind", "ServerConfig", "RunSummary", "run", "describe"]
+__all__ = ["ClockKind", "ServerConfig", "RunSummary", "run", "describe", "check_params", "link_budget"]
+
+#: Names one firmware has where the other has another (for the --param error message).
+_RENAMED = {
+    "SYSID_MYGCS": "MAV_GCS_SYSID",
+    "SYSID_THISMAV": "MAV_SYSID",
+    "MAV_GCS_SYSID": "SYSID_MYGCS",
+    "MAV_SYSID": "SYSID_THISMAV",
+}
 
 _MAX_WAIT_S = 0.1  # longest single wait, so a stop request is noticed within this
 _REALTIME_GRID_US = 1000
@@ -75,6 +89,13 @@ class ServerConfig:
     lockstep_poll_s: float = 0.0005
     signing_key: bytes | None = field(default=None, repr=False)  # never printed
     require_signing: bool = False
+    baud: int | None = None
+    firmware: Firmware = DEFAULT_FIRMWARE
+    params: tuple[tuple[str, float], ...] = ()
+    rc_receiver: bool = True
+    rc_lost: tuple[ReceiverWindow, ...] = ()
+    gcs: bool = True
+    gcs_lost: tuple[ReceiverWindow, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clock", ClockKind(self.clock))
@@ -92,7 +113,9 @@ class ServerConfig:
             raise ConfigError(
                 "lockstep_poll_s", f"must be in [0, 0.01] s, got {self.lockstep_poll_s}"
             )
-        parse_connect(self.connect)
+        object.__setattr__(self, "firmware", Firmware(self.firmware))
+        parse_connect(self.connect, self.baud)
+        check_params(self.params, self.firmware)
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ConfigError("--signing-key-file", "a MAVLink signing key is 32 bytes")
         if self.require_signing and self.signing_key is None:
@@ -132,6 +155,70 @@ class RunSummary:
         )
 
 
+def check_params(params: tuple[tuple[str, float], ...], firmware: Firmware) -> None:
+    """Raise ConfigError naming ``--param`` for a name ``firmware`` does not have or a bad value."""
+    specs = param_specs(firmware)
+    for name, _value in params:
+        if name in specs:
+            continue
+        hint = ""
+        other = _RENAMED.get(name)
+        if other is not None and other in specs:
+            hint = f"; ArduPilot {firmware.value} calls it {other}"
+        else:
+            close = difflib.get_close_matches(name, list(specs), n=1)
+            if close:
+                hint = f"; did you mean {close[0]}?"
+        raise ConfigError(
+            "--param", f"unknown parameter {name!r} for ArduPilot Plane {firmware.value}{hint}"
+        )
+    try:
+        ParameterStore(dict(params), firmware)
+    except ConfigError as exc:
+        raise ConfigError("--param", str(exc)) from None
+
+
+def link_budget(config: ServerConfig, attitude_hz: float = 50.0) -> list[str]:
+    """Warnings when the plant's streams, or a companion's answers, do not fit a serial link.
+
+    Downlink: the default streams (ATTITUDE at ``attitude_hz``, SERVO_OUTPUT_RAW 10 Hz, SYS_STATUS,
+    SYSTEM_TIME and HEARTBEAT 1 Hz). Uplink: one RC_CHANNELS_OVERRIDE per ATTITUDE and a HEARTBEAT
+    per second, what a companion flying at the ATTITUDE rate sends. More than 80 % of the line is
+    reported (frames queue, then drop).
+    """
+    ep = parse_connect(config.connect, config.baud)
+    if not ep.serial:
+        return []
+    signed = config.signing_key is not None
+    d = dialect
+    down = serial_load(
+        ep.baud,
+        {
+            d.MAVLINK_MSG_ID_ATTITUDE: attitude_hz,
+            d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
+            d.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+            d.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+            ID_HEARTBEAT: 1.0,
+        },
+        signed=signed,
+    )
+    up = serial_load(
+        ep.baud,
+        {d.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE: attitude_hz, ID_HEARTBEAT: 1.0},
+        signed=signed,
+    )
+    out = []
+    for what, load in (("plant to companion", down), ("companion to plant", up)):
+        if not load.fits():
+            out.append(
+                f"plantsim: warning: {what} needs {load.needed_bytes_s:.0f} B/s at "
+                f"{attitude_hz:g} Hz, {100 * load.fraction:.0f} % of what {ep.baud} baud carries "
+                f"({load.capacity_bytes_s:.0f} B/s, 8N1): frames will queue and drop; use a "
+                "faster --baud (and SERIALn_BAUD) or a lower rate"
+            )
+    return out
+
+
 def describe(config: ServerConfig) -> str:
     """The one-line ready message, e.g. ``plantsim: thesis-roll, lockstep 0.02 s, udpout:127.0.0.1:14550``."""
     clock = (
@@ -146,8 +233,15 @@ def describe(config: ServerConfig) -> str:
         extras.append("disturbance")
     if config.seed is not None:
         extras.append(f"seed {config.seed}")
+    if config.firmware is not DEFAULT_FIRMWARE:
+        extras.append(f"ArduPilot {config.firmware.value}")
+    if not config.rc_receiver:
+        extras.append("no RC receiver")
+    if not config.gcs:
+        extras.append("no ground station")
     tail = (", " + ", ".join(extras)) if extras else ""
-    return f"plantsim: {config.sim.model.value}, {clock}, {config.connect}{tail}"
+    where = parse_connect(config.connect, config.baud).describe()
+    return f"plantsim: {config.sim.model.value}, {clock}, {where}{tail}"
 
 
 def run(
@@ -156,7 +250,8 @@ def run(
     stop: Callable[[], bool] = lambda: False,
     on_ready: Callable[[str], None] | None = None,
     clock: Callable[[], float] = time.monotonic,
-    link: Link | None = None,
+    link: Link | SerialLink | None = None,
+    on_notice: Callable[[str], None] | None = None,
 ) -> RunSummary:
     """Serve the plant until ``stop()`` is true, the peer goes, or ``max_time_s`` is simulated.
 
@@ -172,6 +267,9 @@ def run(
         Monotonic wall clock [s].
     link
         An already open link (default: :func:`~plantsim.link.open_link` of ``config.connect``).
+    on_notice
+        Called with each warning line: a serial link too slow for the streams, a serial device
+        lost or back.
 
     Raises
     ------
@@ -179,7 +277,10 @@ def run(
         For a connection that cannot be opened (naming ``--connect``).
     """
     own_link = link is None
-    link = open_link(config.connect) if link is None else link
+    link = open_link(config.connect, baud=config.baud) if link is None else link
+    notice = on_notice if on_notice is not None else (lambda _line: None)
+    for line in link_budget(config):
+        notice(line)
     if config.signing_key is not None:
         # sign what we send; with require_signing, drop unsigned, badly signed and replayed input
         # (counted in SYS_STATUS errors_comm), as ArduPilot does once signing is set up
@@ -195,6 +296,12 @@ def run(
                 seed=config.seed,
                 grid_us=config.period_us if lockstep else _REALTIME_GRID_US,
                 lockstep=lockstep,
+                firmware=config.firmware,
+                params=config.params,
+                rc_receiver=config.rc_receiver,
+                rc_lost=config.rc_lost,
+                gcs=config.gcs,
+                gcs_lost=config.gcs_lost,
             ),
             link_counters=link.codec.counters,
             unix_offset_s=time.time() - clock(),
@@ -232,6 +339,13 @@ def run(
             else:
                 readable = link.wait(wait - spin if wait > spin else 0.0)
             now = clock()
+            if isinstance(link, SerialLink):
+                for line in link.notices:
+                    notice(line)
+                link.notices.clear()
+                if link.reopened:  # the device is back: say who we are at once
+                    link.reopened = False
+                    link.send([ap.heartbeat()])
             if readable:
                 frames = link.read()
                 if frames:

@@ -10,12 +10,35 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
+from enum import Enum, IntEnum
 
 from protocol.errors import ConfigError
 from protocol.mavlink import dialect
 
 __all__ = [
+    "Firmware",
+    "DEFAULT_FIRMWARE",
+    "param_table",
+    "param_specs",
+    "gcs_sysid_params",
+    "MAV_GCS_SYSID",
+    "MAV_GCS_SYSID_HI",
+    "MAV_SYSID",
+    "SYSID_THISMAV",
+    "RC_OPTIONS",
+    "RC_OPTION_IGNORE_RECEIVER",
+    "RC_OPTION_IGNORE_OVERRIDES",
+    "RC_OPTION_IGNORE_FAILSAFE",
+    "FS_SHORT_ACTN",
+    "FS_SHORT_TIMEOUT",
+    "FS_LONG_ACTN",
+    "FS_LONG_TIMEOUT",
+    "FS_GCS_ENABL",
+    "THR_FAILSAFE",
+    "THR_FS_VALUE",
+    "FsShortAction",
+    "FsLongAction",
+    "GcsFailsafe",
     "ParamType",
     "ParamSpec",
     "PARAMS",
@@ -48,6 +71,66 @@ RCMAP_ROLL = "RCMAP_ROLL"
 RCMAP_PITCH = "RCMAP_PITCH"
 RCMAP_THROTTLE = "RCMAP_THROTTLE"
 RCMAP_YAW = "RCMAP_YAW"
+
+# ArduPilot 4.7 renamed SYSID_MYGCS to MAV_GCS_SYSID and SYSID_THISMAV to MAV_SYSID, and added
+# MAV_GCS_SYSID_HI: with HI > MAV_GCS_SYSID every id in [MAV_GCS_SYSID, HI] is a ground station
+# (GCS::sysid_is_gcs), otherwise only MAV_GCS_SYSID is.
+MAV_GCS_SYSID = "MAV_GCS_SYSID"
+MAV_GCS_SYSID_HI = "MAV_GCS_SYSID_HI"
+MAV_SYSID = "MAV_SYSID"
+SYSID_THISMAV = "SYSID_THISMAV"
+RC_OPTIONS = "RC_OPTIONS"
+FS_SHORT_ACTN = "FS_SHORT_ACTN"
+FS_SHORT_TIMEOUT = "FS_SHORT_TIMEOUT"
+FS_LONG_ACTN = "FS_LONG_ACTN"
+FS_LONG_TIMEOUT = "FS_LONG_TIMEOUT"
+FS_GCS_ENABL = "FS_GCS_ENABL"
+THR_FAILSAFE = "THR_FAILSAFE"
+THR_FS_VALUE = "THR_FS_VALUE"
+
+# RC_OPTIONS bits (RC_Channels::Option)
+RC_OPTION_IGNORE_RECEIVER = 1 << 0
+RC_OPTION_IGNORE_OVERRIDES = 1 << 1
+RC_OPTION_IGNORE_FAILSAFE = 1 << 2
+
+
+class Firmware(str, Enum):
+    """ArduPilot Plane versions whose parameter names and rules the plant presents (``--firmware``)."""
+
+    V4_6 = "4.6"
+    V4_7 = "4.7"
+
+
+DEFAULT_FIRMWARE = Firmware.V4_7
+
+
+class FsShortAction(IntEnum):
+    """FS_SHORT_ACTN (ArduPlane ``failsafe_action_short``)."""
+
+    BESTGUESS = 0  # CIRCLE, or no change in AUTO/GUIDED/LOITER
+    CIRCLE = 1
+    FBWA = 2
+    DISABLED = 3
+    FBWB = 4
+
+
+class FsLongAction(IntEnum):
+    """FS_LONG_ACTN (ArduPlane ``failsafe_action_long``)."""
+
+    CONTINUE = 0
+    RTL = 1
+    GLIDE = 2
+    PARACHUTE = 3
+    AUTO = 4
+
+
+class GcsFailsafe(IntEnum):
+    """FS_GCS_ENABL (ArduPlane ``gcs_failsafe``)."""
+
+    OFF = 0
+    HEARTBEAT = 1
+    HB_RSSI = 2
+    HB_AUTO = 3
 
 
 class ParamType(IntEnum):
@@ -94,11 +177,62 @@ def servo_param(channel: int, suffix: str) -> str:
     return f"SERVO{channel}_{suffix}"
 
 
-def _build_table() -> tuple[ParamSpec, ...]:
-    specs = [
+def _identity_specs(firmware: Firmware) -> list[ParamSpec]:
+    if firmware is Firmware.V4_6:
+        return [
+            ParamSpec(SYSID_THISMAV, ParamType.INT16, 1, 1, 255, "", "our MAVLink system id"),
+            ParamSpec(
+                SYSID_MYGCS, ParamType.INT16, 255, 1, 255, "", "ground station system id"
+            ),
+        ]
+    return [
+        ParamSpec(MAV_SYSID, ParamType.INT16, 1, 1, 255, "", "our MAVLink system id"),
+        ParamSpec(MAV_GCS_SYSID, ParamType.INT16, 255, 1, 255, "", "ground station system id"),
         ParamSpec(
-            SYSID_MYGCS, ParamType.INT16, 255, 1, 255, "", "system id allowed to override RC"
+            MAV_GCS_SYSID_HI,
+            ParamType.INT16,
+            0,
+            0,
+            255,
+            "",
+            "top of the ground station id range (ignored unless above MAV_GCS_SYSID)",
         ),
+    ]
+
+
+def _failsafe_specs() -> list[ParamSpec]:
+    return [
+        ParamSpec(
+            RC_OPTIONS,
+            ParamType.INT32,
+            0,
+            0,
+            2**31 - 1,
+            "",
+            "RC options bitmask (bit 1: ignore MAVLink overrides)",
+        ),
+        ParamSpec(
+            FS_SHORT_ACTN, ParamType.INT8, 0, 0, 4, "", "short failsafe action (0 CIRCLE, 3 off)"
+        ),
+        ParamSpec(
+            FS_SHORT_TIMEOUT, ParamType.REAL32, 1.5, 1.0, 100.0, "s", "short failsafe timeout"
+        ),
+        ParamSpec(FS_LONG_ACTN, ParamType.INT8, 0, 0, 4, "", "long failsafe action (1 RTL)"),
+        ParamSpec(
+            FS_LONG_TIMEOUT, ParamType.REAL32, 5.0, 1.0, 300.0, "s", "long failsafe timeout"
+        ),
+        ParamSpec(
+            FS_GCS_ENABL, ParamType.INT8, 0, 0, 3, "", "GCS failsafe (1: heartbeat lost)"
+        ),
+        ParamSpec(THR_FAILSAFE, ParamType.INT8, 1, 0, 2, "", "throttle/RC failsafe enable"),
+        ParamSpec(
+            THR_FS_VALUE, ParamType.INT16, 950, 925, 2200, "PWM", "throttle failsafe threshold"
+        ),
+    ]
+
+
+def _build_table(firmware: Firmware = DEFAULT_FIRMWARE) -> tuple[ParamSpec, ...]:
+    specs = _identity_specs(Firmware(firmware)) + _failsafe_specs() + [
         ParamSpec(
             RC_OVERRIDE_TIME,
             ParamType.REAL32,
@@ -179,8 +313,32 @@ def _build_table() -> tuple[ParamSpec, ...]:
     return tuple(specs)
 
 
-PARAMS: tuple[ParamSpec, ...] = _build_table()
-PARAM_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAMS}
+_TABLES: dict[Firmware, tuple[ParamSpec, ...]] = {f: _build_table(f) for f in Firmware}
+_BY_NAME: dict[Firmware, dict[str, ParamSpec]] = {
+    f: {p.name: p for p in t} for f, t in _TABLES.items()
+}
+
+
+def param_table(firmware: Firmware | str = DEFAULT_FIRMWARE) -> tuple[ParamSpec, ...]:
+    """The parameters a plant presenting ``firmware`` serves, in index order."""
+    return _TABLES[Firmware(firmware)]
+
+
+def param_specs(firmware: Firmware | str = DEFAULT_FIRMWARE) -> dict[str, ParamSpec]:
+    """``name -> ParamSpec`` of :func:`param_table`."""
+    return _BY_NAME[Firmware(firmware)]
+
+
+def gcs_sysid_params(firmware: Firmware | str) -> tuple[str, str | None]:
+    """(ground station id parameter, top-of-range parameter or None) of ``firmware``."""
+    if Firmware(firmware) is Firmware.V4_6:
+        return SYSID_MYGCS, None
+    return MAV_GCS_SYSID, MAV_GCS_SYSID_HI
+
+
+#: The default firmware's table (4.7) and its index by name.
+PARAMS: tuple[ParamSpec, ...] = param_table(DEFAULT_FIRMWARE)
+PARAM_BY_NAME: dict[str, ParamSpec] = param_specs(DEFAULT_FIRMWARE)
 
 
 def param_id_str(param_id: str | bytes | bytearray) -> str:

@@ -46,11 +46,19 @@ def param_set(name: str, value: float, target: tuple[int, int] = (1, 1)) -> MAVL
 
 
 def send(
-    ap: Autopilot, msg: MAVLinkMessage, src: int = GCS, wall_s: float = 0.0
+    ap: Autopilot,
+    msg: MAVLinkMessage,
+    src: int = GCS,
+    wall_s: float = 0.0,
+    *,
+    heartbeats: bool = False,
 ) -> list[MAVLinkMessage]:
+    """The replies to ``msg``; without ``heartbeats``, less the HEARTBEATs the plant sends to a new
+    peer and on a mode change (tests of those ask for them)."""
     frame = wire(msg, src)
     assert frame.msg is not None
-    return ap.handle(frame.msg, wall_s).replies
+    replies = ap.handle(frame.msg, wall_s).replies
+    return replies if heartbeats else [m for m in replies if m.get_type() != "HEARTBEAT"]
 
 
 def of_type(msgs: list[MAVLinkMessage], name: str) -> list[MAVLinkMessage]:
@@ -81,12 +89,15 @@ def test_override_from_gcs_moves_the_aileron(ap: Autopilot) -> None:
     assert ap.counters.overrides_accepted == 1
 
 
-def test_override_sysid_gate_and_sysid_mygcs(ap: Autopilot) -> None:
+@pytest.mark.parametrize(("firmware", "gcs_param"), [("4.6", "SYSID_MYGCS"), ("4.7", "MAV_GCS_SYSID")])
+def test_override_sysid_gate_and_gcs_sysid(firmware: str, gcs_param: str) -> None:
+    ap = Autopilot(AutopilotConfig(seed=0, firmware=firmware))
+    ap.start(0.0)
     send(ap, rc(1700), src=42)
     settle(ap)
     assert servo1(ap) == 1500
     assert ap.counters.overrides_ignored == 1
-    replies = send(ap, param_set("SYSID_MYGCS", 42))
+    replies = send(ap, param_set(gcs_param, 42))
     assert of_type(replies, "PARAM_VALUE")[0].param_value == 42
     send(ap, rc(1800))  # from 255: now ignored
     settle(ap)
@@ -255,7 +266,9 @@ def test_param_read_by_name_and_index_and_list(ap: Autopilot) -> None:
         "RC1_REVERSED": 0,
         "RC4_MAX": 1900,
         "SERVO1_TRIM": 1500,
-        "SYSID_MYGCS": 255,
+        "MAV_GCS_SYSID": 255,
+        "MAV_GCS_SYSID_HI": 0,
+        "MAV_SYSID": 1,
         "LIM_ROLL_CD": 4500,
     }.items():
         assert got[name] == value, name
@@ -279,7 +292,7 @@ def test_param_set_rounds_integers(ap: Autopilot) -> None:
     [
         ("RC1_MIN", 1600.0),
         ("RCMAP_ROLL", 0.0),
-        ("SYSID_MYGCS", 300.0),
+        ("MAV_GCS_SYSID", 300.0),
         ("RC1_TRIM", math.nan),
         ("RC1_MAX", math.inf),
     ],
@@ -569,7 +582,8 @@ def test_lockstep_other_streams_fall_due_in_simulated_time() -> None:
         out += pacer.on_frames([wire(rc(1500))], 0.001 * k)
     assert len(of_type(out, "SERVO_OUTPUT_RAW")) == 20  # 10 Hz
     assert len(of_type(out, "SYS_STATUS")) == 2
-    assert of_type(out, "HEARTBEAT") == []  # wall clock: 0.1 s of it has passed
+    # wall clock: 0.1 s of it has passed, so only the one said at once to the new peer
+    assert len(of_type(out, "HEARTBEAT")) == 1
 
 
 def test_lockstep_period_accounting_for_an_odd_period() -> None:

@@ -158,7 +158,7 @@ def rt(realtime: tuple[Plant, Gcs]) -> Iterator[Gcs]:
         ("RC_OVERRIDE_TIME", 3.0),
         ("RCMAP_ROLL", 1),
         ("RC1_REVERSED", 0),
-        ("SYSID_MYGCS", 255),
+        ("MAV_GCS_SYSID", 255),
     ):
         assert gcs.param_set(name, value) is not None
     gcs.override(*([0] * 8), *([65534] * 8))
@@ -251,7 +251,7 @@ def test_params_read_and_set(rt: Gcs) -> None:
             seen[m.param_id] = m.param_value
             assert m.param_count == len(PARAMS)
     assert set(seen) == {p.name for p in PARAMS}
-    assert seen["RCMAP_ROLL"] == 1 and seen["SYSID_MYGCS"] == 255 and seen["LIM_ROLL_CD"] == 4500
+    assert seen["RCMAP_ROLL"] == 1 and seen["MAV_GCS_SYSID"] == 255 and seen["LIM_ROLL_CD"] == 4500
     assert seen["RC_OVERRIDE_TIME"] == pytest.approx(3.0)
     # set, and the value is used: RC1_REVERSED flips the aileron
     pv = rt.param_set("RC1_REVERSED", 1)
@@ -266,7 +266,7 @@ def test_params_read_and_set(rt: Gcs) -> None:
 
 
 def test_override_sysid_gate_ignore_release(rt: Gcs) -> None:
-    rt.override(1800, sysid=42)  # not SYSID_MYGCS
+    rt.override(1800, sysid=42)  # not MAV_GCS_SYSID
     assert rt.recv("SERVO_OUTPUT_RAW", 0.8, lambda m: m.servo1_raw != 1500) is None
     rt.override(1700)
     assert rt.servo1_reaches(1700)
@@ -277,7 +277,7 @@ def test_override_sysid_gate_ignore_release(rt: Gcs) -> None:
 
 
 def test_sysid_mygcs_moves_the_gate(rt: Gcs) -> None:
-    assert rt.param_set("SYSID_MYGCS", 42) is not None
+    assert rt.param_set("MAV_GCS_SYSID", 42) is not None
     rt.override(1700)  # from 255: ignored now
     assert rt.recv("SERVO_OUTPUT_RAW", 0.8, lambda m: m.servo1_raw != 1500) is None
     rt.override(1300, sysid=42)
