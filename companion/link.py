@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before mavutil is imported)
 from protocol.codec import Codec, Frame
+from protocol.connection import parse_connection
 from protocol.errors import ConfigError
 from protocol.mavlink import MAVLinkMessage
 from protocol.signing import signing_timestamp
@@ -35,21 +36,12 @@ class Received:
 
 
 def validate_connect_string(connect: str) -> None:
-    """Raise ConfigError naming ``--connect`` when ``connect`` cannot be a connection string."""
-    if connect.startswith(_PREFIXES):
-        hostport = connect.split(":", 1)[1]
-        parts = hostport.rsplit(":", 1)
-        if len(parts) != 2 or not parts[1].isdigit() or not (0 <= int(parts[1]) <= 65535):
-            raise ConfigError("--connect", f"{connect!r}: expected PREFIX:HOST:PORT, e.g. udpin:127.0.0.1:14550")
-        return
-    device = connect.split(",")[0]
-    if device.startswith("/dev/") or device.upper().startswith("COM"):
-        return
-    raise ConfigError(
-        "--connect",
-        f"{connect!r} is not a connection string: use udpin:HOST:PORT, udpout:HOST:PORT, "
-        "tcp:HOST:PORT, tcpin:HOST:PORT or a serial device such as /dev/ttyACM0 (with --baud)",
-    )
+    """Raise ConfigError naming ``--connect`` when ``connect`` cannot be a connection string.
+
+    The one parser both processes use (:func:`protocol.connection.parse_connection`): network
+    schemes, or a serial device by any path (``/dev/serial/by-id/...``, a pty) with ``,BAUD``.
+    """
+    parse_connection(connect)
 
 
 def _check_port_free(connect: str) -> None:

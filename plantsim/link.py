@@ -222,6 +222,7 @@ class SerialLink:
         self._fd: int | None = None
         self._tx = bytearray()
         self._next_try = 0.0
+        self._down = False  # lost and not yet heard from again (one notice per outage)
         self._open()
 
     @property
@@ -253,11 +254,13 @@ class SerialLink:
         self._port = None
         self._fd = None
         self._tx.clear()
-        self.losses += 1
-        self.notices.append(
-            f"plantsim: warning: serial device {self.endpoint.device} lost ({why}); "
-            f"trying to reopen it every {REOPEN_EVERY_S:g} s, the simulation keeps running"
-        )
+        if not self._down:
+            self._down = True
+            self.losses += 1
+            self.notices.append(
+                f"plantsim: warning: serial device {self.endpoint.device} lost ({why}); "
+                f"trying to reopen it every {REOPEN_EVERY_S:g} s, the simulation keeps running"
+            )
         self._next_try = self._clock() + REOPEN_EVERY_S
 
     def _try_reopen(self) -> None:
@@ -269,9 +272,10 @@ class SerialLink:
             self._open()
         except (OSError, ValueError):
             return  # not back yet (serial.SerialException is an OSError)
-        # the same codec goes on: a frame cut by the loss is resynchronised over and counted
+        # the same codec goes on: a frame cut by the loss is resynchronised over and counted;
+        # "back" is said when the device delivers data (a path that opens but hangs up at once,
+        # like a pty whose other end is gone, is still lost)
         self.reopened = True
-        self.notices.append(f"plantsim: serial device {self.endpoint.device} is back")
 
     def fileno(self) -> int | None:
         return self._fd
@@ -285,7 +289,7 @@ class SerialLink:
             if delay > 0.0:
                 time.sleep(delay)
             self._try_reopen()
-            return self._fd is not None
+            return False
         try:
             r, _, _ = select.select([self._fd], [], [], max(0.0, timeout_s))
         except (OSError, ValueError) as exc:
@@ -310,6 +314,9 @@ class SerialLink:
                 if i == 0:
                     self._lost("readable but no data: unplugged, or the other end closed")
                 break
+            if self._down:
+                self._down = False
+                self.notices.append(f"plantsim: serial device {self.endpoint.device} is back")
             frames += self.codec.feed(data)
         self._flush()
         return frames

@@ -20,7 +20,6 @@ baud rate (8N1 framing: 10 bits on the wire per byte).
 from __future__ import annotations
 
 import re
-import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from enum import Enum
@@ -202,7 +201,7 @@ def frame_bytes(msg_id: int, *, signed: bool = False) -> int:
         For an id the dialect does not know.
     """
     cls = dialect.mavlink_map[msg_id]
-    payload = struct.calcsize(cls.format)
+    payload = cls.unpacker.size  # the struct of the full payload, extensions included
     return MAVLINK2_OVERHEAD + payload + (SIGNATURE_BYTES if signed else 0)
 
 
