@@ -105,3 +105,7 @@ def test_mavproxy_sees_attitude_and_rc_override_moves_the_aileron(tmp_path: Path
             _stop(plant)
         observer.close()
     assert "< ATTITUDE {time_boot_ms" in text  # MAVProxy's own `watch ATTITUDE` output
+    # SYS_STATUS as a healthy Plane sends it: MAVProxy's fence module reads a missing GEOFENCE
+    # health bit as a breach, its link module a missing RC receiver health bit as RC failsafe
+    assert "fence breach" not in text.lower(), text[-2000:]
+    assert "Traceback" not in text
