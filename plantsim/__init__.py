@@ -17,7 +17,8 @@ from plantsim.autopilot import (
     ModeError,
 )
 from plantsim.dynamics import Observation, Simulation, SimulationConfig
-from plantsim.link import DEFAULT_CONNECT, Link, open_link, parse_connect
+from plantsim.failsafe import FailsafeEvent, FailsafeState, RadioFailsafe, ReceiverWindow
+from plantsim.link import DEFAULT_CONNECT, Link, SerialLink, open_link, parse_connect
 from plantsim.models import LtiModel, ModelKind, RollLoopGains, lti_model
 from plantsim.pacing import LockstepPacer, RealtimePacer
 from plantsim.parameters import ParameterStore
@@ -35,6 +36,8 @@ __all__ = [
     "AutopilotCounters",
     "ClockKind",
     "DEFAULT_CONNECT",
+    "FailsafeEvent",
+    "FailsafeState",
     "HandleResult",
     "Link",
     "LockstepPacer",
@@ -44,11 +47,14 @@ __all__ = [
     "ModelKind",
     "Observation",
     "ParameterStore",
+    "RadioFailsafe",
     "RcOverrides",
+    "ReceiverWindow",
     "RealtimePacer",
     "RollLoopGains",
     "RunSummary",
     "SUPPORTED_MODES",
+    "SerialLink",
     "ServerConfig",
     "Simulation",
     "SimulationConfig",

@@ -142,3 +142,57 @@ def test_pulled_and_returned_device_is_survived(tmp_path: Path) -> None:
         peer.close()
         if second is not None:
             second.close()
+
+
+def test_lockstep_over_the_pty(tmp_path: Path) -> None:
+    """Stop-and-wait over the pty: each ATTITUDE answered with an override steps the plant once."""
+    link = tmp_path / "ap"
+    peer = PtyPeer(link)
+    plant = Proc([sys.executable, "-m", "plantsim.cli", "--connect", f"{link},921600",
+                  "--clock", "lockstep", "--max-time", "10"])  # fmt: skip
+    try:
+        plant.wait_line("lockstep", timeout_s=20)
+        buf = b""
+        stamps: list[tuple[float, int]] = []
+        t_end = time.monotonic() + 30
+        last = -1
+        while time.monotonic() < t_end and plant.p.poll() is None:
+            r, _, _ = select.select([peer.master], [], [], 0.2)
+            if not r:
+                continue
+            try:
+                buf = os.read(peer.master, 4096)
+            except OSError:
+                break
+            for m in peer.mav.parse_buffer(buf) or []:
+                if m.get_type() == "ATTITUDE" and m.time_boot_ms != last:
+                    last = m.time_boot_ms
+                    stamps.append((time.monotonic(), m.time_boot_ms))
+                    peer.send(_override(1550))
+        assert plant.wait(20) == 0
+        times = [t for _, t in stamps]
+        assert times[:3] == [0, 20, 40] and times[-1] == 10_000
+        assert len(times) == 501  # one step per answered ATTITUDE, none lost
+        wall = stamps[-1][0] - stamps[0][0]
+        rtt = sorted(1e3 * (b[0] - a[0]) for a, b in zip(stamps, stamps[1:], strict=False))
+        print(f"\npty lockstep 921600: 10 s simulated in {wall:.2f} s wall ({10 / wall:.0f}x), "
+              f"ATTITUDE-to-ATTITUDE p50 {statistics.median(rtt):.2f} ms "
+              f"p99 {rtt[int(0.99 * (len(rtt) - 1))]:.2f} ms")
+    finally:
+        plant.stop()
+        peer.close()
+
+
+def test_baud_too_slow_for_the_streams_is_warned(tmp_path: Path) -> None:
+    link = tmp_path / "slow"
+    peer = PtyPeer(link)
+    plant = Proc([sys.executable, "-m", "plantsim.cli", "--connect", f"{link},9600",
+                  "--max-time", "1", "--quiet"])  # fmt: skip
+    try:
+        assert plant.wait(30) == 0
+        text = "\n".join(plant.lines)
+        assert "plant to companion needs" in text and "9600 baud" in text, text
+        assert "companion to plant needs" in text  # 50 overrides/s of 50 bytes: 2600 of 960 B/s
+    finally:
+        plant.stop()
+        peer.close()
