@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 
-from plantsim.autopilot import ID_HEARTBEAT, Autopilot, AutopilotConfig
+from plantsim.autopilot import ID_ATTITUDE, ID_HEARTBEAT, Autopilot, AutopilotConfig
 from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow
 from plantsim.link import DEFAULT_CONNECT, Link, SerialLink, open_link, parse_connect
@@ -315,6 +315,8 @@ def run(
         else:
             pacer = RealtimePacer(ap, max_time_us=max_us)
         spin = 0.0 if lockstep else config.spin_s
+        serial = isinstance(link, SerialLink)
+        attitude_iv = ap.sim_streams.interval_us(ID_ATTITUDE)
         wall0 = clock()
         link.send(pacer.start(wall0))
         if on_ready is not None:
@@ -350,6 +352,11 @@ def run(
                 frames = link.read()
                 if frames:
                     link.send(pacer.on_frames(frames, now))
+                    if serial and ap.sim_streams.interval_us(ID_ATTITUDE) != attitude_iv:
+                        attitude_iv = ap.sim_streams.interval_us(ID_ATTITUDE)
+                        if attitude_iv > 0:  # a companion asked for another rate: does it fit?
+                            for line in link_budget(config, attitude_hz=1e6 / attitude_iv):
+                                notice(line)
                     busy_until = now + busy_s
                     continue
             if deadline is not None and now >= deadline:

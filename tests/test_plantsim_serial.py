@@ -196,3 +196,22 @@ def test_baud_too_slow_for_the_streams_is_warned(tmp_path: Path) -> None:
     finally:
         plant.stop()
         peer.close()
+
+
+def test_a_faster_attitude_request_is_checked_against_the_baud(tmp_path: Path) -> None:
+    link = tmp_path / "ap57"
+    peer = PtyPeer(link)
+    plant = Proc([sys.executable, "-m", "plantsim.cli", "--connect", f"{link},57600",
+                  "--max-time", "20"])  # fmt: skip
+    try:
+        plant.wait_line("at 57600 baud", timeout_s=20)
+        assert not any("warning" in line for line in plant.lines)  # 50 Hz fits 57600
+        peer.send(dialect.MAVLink_command_long_message(
+            1, 1, dialect.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            dialect.MAVLINK_MSG_ID_ATTITUDE, 5000, 0, 0, 0, 0, 0))  # 200 Hz  # fmt: skip
+        peer.pump(0.5)
+        line = plant.lines[plant.wait_line("needs", timeout_s=5)]
+        assert "at 200 Hz" in line and "57600 baud" in line
+    finally:
+        plant.stop()
+        peer.close()
