@@ -899,6 +899,8 @@ class Autopilot:
         base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | dialect.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if self.mode != PlaneMode.MANUAL:
             base |= dialect.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.mode in (PlaneMode.CIRCLE, PlaneMode.RTL):
+            base |= dialect.MAV_MODE_FLAG_GUIDED_ENABLED  # GCS_MAVLINK_Plane::base_mode
         if self.armed:
             base |= MAV_MODE_FLAG_SAFETY_ARMED
         return dialect.MAVLink_heartbeat_message(

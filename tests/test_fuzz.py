@@ -46,6 +46,12 @@ def _fly_and_fuzz(tmp_path, *, fuzz_companion: bool):
             flood_every=2000, flood_size=500)))
         th.start()
         th.join(120)
+        if not fuzz_companion:
+            # the storm's SET_MODE (FBWA, from the GCS id) takes the plane out of MANUAL and its
+            # HEARTBEAT says so at once, so the companion releases and the lockstep flight stops
+            # early, before SYS_STATUS (1 Hz of simulated time) falls due: ask for it, as a GCS
+            # would; the plant answers every peer, the companion records it
+            _request_sys_status(port)
         time.sleep(1.0)  # keep flying after the storm
         comp.signal(signal.SIGTERM)
         assert comp.wait(30) == 0
@@ -54,6 +60,18 @@ def _fly_and_fuzz(tmp_path, *, fuzz_companion: bool):
         comp.stop()
         pl.stop()
     return rec, summary, sent, pl
+
+
+def _request_sys_status(port: int, times: int = 3) -> None:
+    from pymavlink import mavutil  # MAVLINK20 is set: conftest, and protocol imported above
+
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250)
+    try:
+        for _ in range(times):
+            gcs.mav.command_long_send(1, 1, 512, 0, 1, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE SYS_STATUS
+            time.sleep(0.2)
+    finally:
+        gcs.close()
 
 
 def _check_file(rec, summary):
