@@ -91,11 +91,26 @@ def plot_campaign(rows: list[dict[str, Any]], out_dir: Path, varied: list[str]) 
         ncol = 2
         nrow = math.ceil(len(figs) / ncol)
         fig, axes = plt.subplots(nrow, ncol, figsize=(11, 2.8 * nrow), squeeze=False)
+        # beside each other per controller (when the controller varies too), so a spread is one
+        # controller's, not the gap between controllers
+        groups = sorted({r["controller"] for r in ok}) if key != "controller" else [None]
+        width = 0.8 / len(groups)
         for ax, fk in zip(axes.flat, figs, strict=False):
-            data = [[x for x in (_num(r.get(fk)) for r in ok if r.get(key) == v) if math.isfinite(x)] for v in values]
-            pos = [i for i, d in enumerate(data) if d]
-            if pos:
-                ax.boxplot([data[i] for i in pos], positions=pos, widths=0.6, showfliers=True)
+            for g, ctl in enumerate(groups):
+                data = [[x for x in (_num(r.get(fk)) for r in ok if r.get(key) == v and ctl in (None, r["controller"]))
+                         if math.isfinite(x)] for v in values]
+                pos = [i for i, d in enumerate(data) if d]
+                if not pos:
+                    continue
+                off = (g - (len(groups) - 1) / 2) * width
+                colour = "k" if ctl is None else f"C{g}"
+                bp = ax.boxplot([data[i] for i in pos], positions=[i + off for i in pos], widths=width * 0.85,
+                                showfliers=True, manage_ticks=False)
+                for part in ("boxes", "whiskers", "caps", "medians"):
+                    for line in bp[part]:
+                        line.set_color(colour)
+                for line in bp["fliers"]:
+                    line.set_markeredgecolor(colour)
             ax.set_xticks(range(len(values)))
             ax.set_xticklabels([_label(key, v) for v in values], rotation=30 if len(values) > 5 else 0, fontsize=8)
             ax.set_ylabel(FIGURES[fk], fontsize=8)
@@ -104,7 +119,13 @@ def plot_campaign(rows: list[dict[str, Any]], out_dir: Path, varied: list[str]) 
         for ax in list(axes.flat)[len(figs):]:
             ax.set_visible(False)
         fig.suptitle(f"Spread of each figure per {key} ({len(ok)} runs)", fontsize=11)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, 0.97 if len(groups) == 1 else 0.95))
+        if len(groups) > 1:
+            from matplotlib.lines import Line2D
+
+            fig.legend(handles=[Line2D([], [], color=f"C{g}", label=c) for g, c in enumerate(groups)],
+                       loc="upper center", bbox_to_anchor=(0.5, 0.975), ncol=len(groups), fontsize=8,
+                       title="controller", title_fontsize=8, frameon=False)
         p = out_dir / f"spread_{key}.png"
         fig.savefig(p, dpi=100)
         plt.close(fig)
