@@ -324,3 +324,19 @@ def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
     assert res.equal and res.tick_gaps == 0, res.first_divergence
     rep, _ = analyze.analyze_flight(str(path))
     assert rep["events"]["engagements"] == 2 and rep["events"]["failsafes"] >= 1
+    # each engagement on its own: the step of the first is cut short by the failsafe, never merged
+    # with the second; the figure series break (NaN) between them
+    engs = rep["engagements"]
+    assert len(engs) == 2 and "FAILSAFE" in engs[0]["ended_by"] and not engs[0]["completed"]
+    assert "duration reached" in engs[1]["ended_by"] and engs[1]["completed"]
+    steps = [s for s in rep["segments"] if "amplitude_deg" in s["step"]]
+    assert steps and all(s["engagement"] == 0 for s in steps)
+    assert steps[0]["step"]["true_roll"]["verdict"] in ("released early", "tracked")
+    assert {s["engagement"] for s in rep["segments"]} == {0, 1}
+    _, series = analyze.analyze_flight(str(path))
+    assert int(np.isnan(series["t_s"]).sum()) == 1 and series["_engaged_at"] == [engs[1]["t_start_s"]]
+    from tools.logs.columns import read_flight
+    from tools.logs.metrics import flight_step_metrics
+
+    st = flight_step_metrics(read_flight(str(path)))
+    assert st["engagements"] == 2 and st["engagement"]["index"] == 0 and "FAILSAFE" in st["engagement"]["ended_by"]

@@ -148,3 +148,17 @@ def test_mcap_valid_schemas_and_counts_add_up(pi_flight):
     assert cfg["controller"] == "pi" and cfg["clock"] == "lockstep"
     desc = json.loads(meta[topics.CONTROLLER_METADATA]["describe"])
     assert {"A", "B", "C", "D", "dt_s"} <= set(desc)
+
+
+def test_wrong_sign_gain_is_reported_diverged_without_step_figures(tmp_path):
+    """kp = -0.5 drives the roll away from the reference: the summary says so and quotes no rise,
+    settling or overshoot (they would describe a response that never tracked)."""
+    cmd = [sys.executable, "-m", "tools", "sitl", "--controller", "pi", "--param", "kp=-0.5", "--duration", "20",
+           "--no-plot", "--out", str(tmp_path), "--timeout", "120"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    m = summary["step"]["true_roll"]
+    assert m["verdict"] == "diverged", m
+    assert m["rise_time_s"] is None and m["settling_time_s"] is None and m["final_value"] < -0.5
+    line = next(x for x in p.stdout.splitlines() if "TRUE roll" in x)
+    assert "DIVERGED" in line and "rise" not in line.split(";")[0] and "settling " not in line

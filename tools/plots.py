@@ -1,13 +1,68 @@
-"""Figures of a flight (plotting apart from analysis): reference, true roll, augmented, aileron."""
+"""Figures of a flight (plotting apart from analysis), and the helpers every figure of the tools uses.
+
+Every saved figure has labelled axes with units and, where an axes draws more than one thing, a
+legend that says what each is; :func:`finish_legend` marks curves that the axes limits leave off
+the picture instead of listing them as if they were shown.
+"""
 
 from __future__ import annotations
+
+import math
+from typing import Any
 
 import numpy as np
 
 from tools.logs.columns import Flight
-from tools.logs.metrics import control_arrays
+from tools.logs.metrics import control_arrays, engagement_breaks, engagements
 
-__all__ = ["plot_flight", "draw_roll"]
+__all__ = ["plot_flight", "draw_roll", "draw_limits", "finish_legend", "mark_engagements"]
+
+
+def _visible(line: Any) -> bool:
+    """Whether any finite point of ``line`` falls inside its axes (in display coordinates, so
+    axhline/axvline, drawn partly in axes coordinates, are judged as drawn)."""
+    x = np.asarray(line.get_xdata(), float)
+    y = np.asarray(line.get_ydata(), float)
+    if x.size == 0 or y.size == 0:
+        return False
+    x, y = np.broadcast_arrays(x, y)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not ok.any():
+        return False
+    ax = line.axes
+    ax.get_xlim(), ax.get_ylim()  # bring the view limits up to date (autoscaling)
+    d = line.get_transform().transform(np.column_stack([x[ok], y[ok]]))
+    bb = ax.bbox
+    tol = 0.5  # [px]: a line on the frame is shown
+    inside = (d[:, 0] >= bb.x0 - tol) & (d[:, 0] <= bb.x1 + tol) & (d[:, 1] >= bb.y0 - tol) & (d[:, 1] <= bb.y1 + tol)
+    return bool(inside.any())
+
+
+def finish_legend(ax: Any, **kw: Any) -> None:
+    """A legend on ``ax`` in which every curve the axes limits leave off the picture says so.
+
+    The limits must be set first. A labelled line with no point inside the axes limits keeps its
+    entry, marked "(off scale)", so the reader knows it exists but is not drawn.
+    """
+    for line in ax.get_lines():
+        lab = line.get_label()
+        if lab and not lab.startswith("_") and not lab.endswith("(off scale)") and not _visible(line):
+            line.set_label(f"{lab} (off scale)")
+    kw.setdefault("fontsize", 8)
+    ax.legend(**kw)
+
+
+def draw_limits(ax: Any, limit: float, label: str, *, color: str = "r") -> None:
+    """Dashed lines at +-``limit`` on ``ax``, labelled once (``label`` says which limit and its value)."""
+    ax.axhline(limit, color=color, lw=0.9, ls="--", label=label)
+    ax.axhline(-limit, color=color, lw=0.9, ls="--")
+
+
+def mark_engagements(ax: Any, starts_s: list[float]) -> None:
+    """A vertical line at each re-engagement (the companion was released before it), labelled once."""
+    for i, t in enumerate(starts_s):
+        ax.axvline(t, color="C3", lw=1.2, ls="-.", alpha=0.8,
+                   label="released, then re-engaged (line broken: not flown by us)" if i == 0 else None)
 
 
 def draw_roll(ax, t, reference_deg=None, roll_deg=None, augmented_deg=None) -> None:
@@ -23,7 +78,10 @@ def draw_roll(ax, t, reference_deg=None, roll_deg=None, augmented_deg=None) -> N
 
 
 def plot_flight(flight: Flight, path: str, title: str = "") -> str:
-    """Write a PNG of reference, true roll, augmented output and aileron against time; return the path."""
+    """Write a PNG of reference, true roll, augmented output and aileron (with its limit) against time.
+
+    Engagements are drawn apart: the lines break where the companion was released. Returns ``path``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -31,17 +89,30 @@ def plot_flight(flight: Flight, path: str, title: str = "") -> str:
 
     c = control_arrays(flight)
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(10, 6.5), height_ratios=(2, 1))
+    limit_rad = flight.config.get("aileron_limit_rad")
     if c:
-        t = c["t_s"]
-        aug = c.get("augmented_rad")
-        draw_roll(ax1, t, np.degrees(c["reference_rad"]), np.degrees(c["roll_rad"]),
+        engs = engagements(flight, c)
+        b = engagement_breaks(c, engs, ("t_s", "reference_rad", "roll_rad", "augmented_rad", "aileron_deg", "saturated"))
+        t = b["t_s"]
+        aug = b.get("augmented_rad")
+        draw_roll(ax1, t, np.degrees(b["reference_rad"]), np.degrees(b["roll_rad"]),
                   np.degrees(aug) if aug is not None else None)
-        ax2.plot(t, c["aileron_deg"], "C2", lw=1.2, label="aileron command")
-    ax1.legend(loc="best", fontsize=9)
+        ail = b["aileron_deg"]
+        ax2.plot(t, ail, "C2", lw=1.2, label="aileron command")
+        sat = np.nan_to_num(b.get("saturated", np.zeros_like(t))).astype(bool)
+        if sat.any():
+            ax2.plot(t[sat], ail[sat], "r.", ms=2, label="saturated (at the limit)")
+        starts = [float(c["t_s"][e.start]) for e in engs[1:]]
+        mark_engagements(ax1, starts)
+        mark_engagements(ax2, starts)
+    if limit_rad:
+        draw_limits(ax2, math.degrees(limit_rad), f"aileron limit +-{math.degrees(limit_rad):.1f} deg")
+        ax2.set_ylim(-1.15 * math.degrees(limit_rad), 1.15 * math.degrees(limit_rad))
+    finish_legend(ax1, loc="best", fontsize=9)
     ax2.set_ylabel("aileron [deg]")
-    ax2.set_xlabel("time since engage [s]")
+    ax2.set_xlabel("loop time since engage [s]")
     ax2.grid(True, alpha=0.3)
-    ax2.legend(loc="best", fontsize=9)
+    finish_legend(ax2, loc="best", fontsize=9)
     if title:
         ax1.set_title(title)
     fig.tight_layout()

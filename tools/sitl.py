@@ -127,21 +127,24 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
     return summary
 
 
-def _fmt_step(name: str, m: dict[str, float]) -> str:
-    if not m or "rise_time_s" not in m:
-        fv = m.get("final_value", float("nan")) if m else float("nan")
-        return f"  {name:<16} final {fv:.4f} of the step (no step info)"
-    return (f"  {name:<16} rise {m['rise_time_s']:6.2f} s  settling {m['settling_time_s']:6.2f} s  "
-            f"overshoot {m['overshoot_pct']:6.2f} %  undershoot {m['undershoot_pct']:6.2f} %  "
-            f"final {m['final_value']:.4f} of the step")
+def _fmt_step(name: str, m: dict[str, Any]) -> str:
+    from tools.logs.metrics import format_step
+
+    return f"  {name:<16} {format_step(m)}"
 
 
 def format_summary(s: dict[str, Any]) -> str:
     lines = [f"sitl: {s['controller']} on {s['model']}, {s['reference']} {s['amplitude_deg']:g} deg, "
              f"{s['duration_s']:g} s {s['clock']} in {s['wall_time_s']:.1f} s wall"]
     st = s.get("step") or {}
-    if st:
+    if st and "step_time_s" not in st:
+        lines.append(_fmt_step("TRUE roll", st.get("true_roll") or {}))
+    elif st:
         lines.append(f"step at t = {st['step_time_s']:.2f} s after engage (normalised to the step):")
+        eng = st.get("engagement") or {}
+        if st.get("engagements", 1) > 1 or not eng.get("completed", True):
+            lines.append(f"  figures from engagement {eng.get('index', 0) + 1} of {st.get('engagements', 1)}, "
+                         f"up to t = {eng.get('t_end_s', float('nan')):.2f} s, ended by {eng.get('ended_by', '?')}")
         lines.append(_fmt_step("TRUE roll", st["true_roll"]))
         if "augmented" in st:
             lines.append(_fmt_step("augmented output", st["augmented"]))

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from tools.plots import draw_roll
+from tools.plots import draw_limits, draw_roll, finish_legend, mark_engagements
 
 __all__ = ["plot_roll", "plot_aileron", "plot_timing"]
 
@@ -22,8 +22,8 @@ def _plt() -> Any:
 
 
 def _segment_lines(ax: Any, bounds_s: list[float]) -> None:
-    for t in bounds_s:
-        ax.axvline(t, color="0.6", lw=0.8, ls=":")
+    for i, t in enumerate(bounds_s):
+        ax.axvline(t, color="0.6", lw=0.8, ls=":", label="reference segment boundary" if i == 0 else None)
 
 
 def plot_roll(path: str, series: dict[str, np.ndarray], bounds_s: list[float], title: str = "") -> str:
@@ -35,8 +35,9 @@ def plot_roll(path: str, series: dict[str, np.ndarray], bounds_s: list[float], t
     fig, ax = plt.subplots(figsize=(10, 4.5))
     draw_roll(ax, series["t_s"], series.get("reference_deg"), series.get("roll_deg"), series.get("augmented_deg"))
     _segment_lines(ax, bounds_s)
-    ax.set_xlabel(series.get("t_label", "time since engage [s]"))
-    ax.legend(loc="best", fontsize=9)
+    mark_engagements(ax, series.get("_engaged_at", []))
+    ax.set_xlabel(series.get("t_label", "loop time since engage [s]"))
+    finish_legend(ax, loc="best", fontsize=9)
     if title:
         ax.set_title(title)
     fig.tight_layout()
@@ -56,16 +57,17 @@ def plot_aileron(path: str, series: dict[str, np.ndarray], limit_deg: float | No
         if sat is not None and sat.any():
             ax.plot(t[sat], series["aileron_deg"][sat], "r.", ms=2, label="saturated")
         if limit_deg:
-            for s in (1, -1):
-                ax.axhline(s * limit_deg, color="r", lw=0.8, ls="--")
+            draw_limits(ax, limit_deg, f"aileron limit +-{limit_deg:.1f} deg")
+            ax.set_ylim(-1.15 * limit_deg, 1.15 * limit_deg)
         ax.set_ylabel("aileron [deg]")
     elif "aileron_pwm" in series:
         ax.plot(t, series["aileron_pwm"], "C2", lw=1.2, label=series.get("pwm_label", "aileron PWM"))
         ax.set_ylabel("PWM [us]")
     _segment_lines(ax, bounds_s)
-    ax.set_xlabel(series.get("t_label", "time since engage [s]"))
+    mark_engagements(ax, series.get("_engaged_at", []))
+    ax.set_xlabel(series.get("t_label", "loop time since engage [s]"))
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=9)
+    finish_legend(ax, loc="best", fontsize=9)
     if title:
         ax.set_title(title)
     fig.tight_layout()
@@ -89,13 +91,16 @@ def plot_timing(path: str, samples_us: dict[str, np.ndarray], title: str = "") -
         counts, _, _ = ax.hist(np.clip(v, lo, bins[-1]), bins=bins, color="C0")
         for q, ls in ((50, "-"), (99, "--")):
             ax.axvline(float(np.percentile(v, q)), color="k", lw=0.8, ls=ls, label=f"p{q} {np.percentile(v, q):.0f} us")
+        if float(v.max()) > bins[-1]:
+            ax.axvline(bins[-1], color="r", lw=0.8, ls=":",
+                       label=f"{int(np.sum(v > bins[-1]))} above {bins[-1]:.0f} us in the last bin (max {v.max():.0f} us)")
         ax.set_xlabel(f"{name} [us]")
-        ax.set_ylabel("ticks")
+        ax.set_ylabel("ticks per bin [count]")
         if counts.max() > 50 * max(1.0, np.median(counts[counts > 0])):
             ax.set_yscale("log")
         ax.xaxis.set_major_locator(plt.MaxNLocator(6))
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        finish_legend(ax, fontsize=8)
     if title:
         fig.suptitle(title)
     fig.tight_layout()

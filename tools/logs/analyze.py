@@ -16,6 +16,7 @@ import math
 import os
 import sys
 from collections import Counter
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,15 @@ from tools.logs._mcapio import IMPORT_METADATA, LogInputError, check_indexed
 from tools.logs._progress import Progress, ProgressFn
 from tools.logs._segments import Segment, SegmentKind, segment_reference
 from tools.logs.columns import DamagedFileError, Flight, Topic, read_columns
-from tools.logs.metrics import control_arrays, step_metrics
+from tools.logs.metrics import (
+    Engagement,
+    control_arrays,
+    engagement_breaks,
+    engagements,
+    mode_changes,
+    no_step,
+    step_metrics,
+)
 
 __all__ = [
     "PERIOD_ERROR_BINS_US",
@@ -125,8 +134,14 @@ def _aileron(c: dict[str, np.ndarray], sl: slice, dt: float, limit_rad: float | 
     return out
 
 
-def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad: float | None) -> dict[str, Any]:
-    """One segment's figures from the control arrays ``c`` (stepped ticks only)."""
+def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad: float | None,
+                   engagement: Engagement | None = None, last_of_engagement: bool = False) -> dict[str, Any]:
+    """One segment's figures from the control arrays ``c`` (stepped ticks only).
+
+    A step segment that closes an engagement which did not complete is judged as released early
+    when it had not tracked (see :func:`tools.logs.metrics.step_metrics`); any other segment's step
+    entry says there is no step in it.
+    """
     t = np.asarray(c["t_s"], float)
     sl = slice(seg.start, seg.stop)
     tt = t[sl]
@@ -140,6 +155,8 @@ def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad
         "t_start_s": float(tt[0]),
         "t_end_s": float(tt[-1]),
     }
+    if engagement is not None:
+        out["engagement"] = engagement.index
     if seg.level_rad is not None:
         out["level_deg"] = math.degrees(seg.level_rad)
     if seg.from_level_rad is not None:
@@ -149,13 +166,16 @@ def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad
     has_aug = aug is not None and bool(np.isfinite(aug).any())
     if seg.kind is SegmentKind.STEP and seg.from_level_rad is not None and seg.level_rad != seg.from_level_rad:
         amp = float(seg.level_rad - seg.from_level_rad)
+        early = last_of_engagement and engagement is not None and not engagement.completed
         step: dict[str, Any] = {
             "amplitude_deg": math.degrees(amp),
-            "true_roll": step_metrics(tt, y - seg.from_level_rad, amp),
+            "true_roll": step_metrics(tt, y - seg.from_level_rad, amp, ended_early=early),
         }
         if has_aug:
-            step["augmented"] = step_metrics(tt, aug - seg.from_level_rad, amp)
+            step["augmented"] = step_metrics(tt, aug - seg.from_level_rad, amp, ended_early=early)
         out["step"] = step
+    else:
+        out["step"] = {"true_roll": no_step(f"no step in this segment ({seg.kind.value})")}
     out["tracking_true_roll"] = _tracking(r, y)
     if has_aug:
         out["tracking_augmented"] = _tracking(r, aug)
@@ -364,7 +384,7 @@ def _events(flight: Flight) -> dict[str, Any]:
     texts = [str(t) for t in ev["text"]] if "text" in ev.columns else [""] * len(kinds)
     out: dict[str, Any] = {
         "by_kind": dict(Counter(kinds)),
-        "engagements": sum(1 for k, t in zip(kinds, texts, strict=True) if k == "mode" and t.split(" on ")[0].endswith("-> ENGAGED")),
+        "engagements": sum(1 for _t, _f, to, _e in mode_changes(flight) if to == "ENGAGED"),
         "failsafes": kinds.count("failsafe"),
     }
     i = _last_summary_event(ev)
@@ -377,6 +397,9 @@ def _events(flight: Flight) -> dict[str, Any]:
 
 
 # -- the report ---------------------------------------------------------------------------------
+_SERIES_KEYS = ("t_s", "reference_rad", "roll_rad", "augmented_rad", "aileron_rad", "saturated")
+
+
 def _series_from_control(c: dict[str, np.ndarray]) -> dict[str, Any]:
     s: dict[str, Any] = {"t_s": np.asarray(c["t_s"], float)}
     for k, kd in (("reference_rad", "reference_deg"), ("roll_rad", "roll_deg"), ("augmented_rad", "augmented_deg")):
@@ -385,7 +408,7 @@ def _series_from_control(c: dict[str, np.ndarray]) -> dict[str, Any]:
     if "aileron_rad" in c:
         s["aileron_deg"] = np.degrees(np.asarray(c["aileron_rad"], float))
     if "saturated" in c:
-        s["saturated"] = np.asarray(c["saturated"]).astype(bool)
+        s["saturated"] = np.nan_to_num(np.asarray(c["saturated"], float)).astype(bool)
     return s
 
 
@@ -454,8 +477,22 @@ def analyze_columns(flight: Flight) -> tuple[dict[str, Any], dict[str, Any]]:
     series: dict[str, Any] = {}
     bounds: list[float] = []
     if c and "reference_rad" in c and "roll_rad" in c and len(c["t_s"]):
-        segs = segment_reference(np.asarray(c["reference_rad"], float))
-        report["segments"] = [segment_report(c, s, i, limit) for i, s in enumerate(segs)]
+        engs = engagements(flight, c)
+        r_all = np.asarray(c["reference_rad"], float)
+        report["segments"] = []
+        bounds_eng: list[float] = []
+        for e in engs:
+            # each engagement on its own: a failsafe between two is no part of any step
+            segs = [replace(s, start=s.start + e.start, stop=s.stop + e.start)
+                    for s in segment_reference(r_all[e.start:e.stop])]
+            for j, sg in enumerate(segs):
+                report["segments"].append(segment_report(c, sg, len(report["segments"]), limit, e, j == len(segs) - 1))
+            bounds += [float(c["t_s"][sg.start]) for sg in segs[1:]]
+            if e.index > 0:
+                bounds_eng.append(float(c["t_s"][e.start]))
+        report["engagements"] = [{"index": e.index, "t_start_s": float(c["t_s"][e.start]),
+                                  "t_end_s": float(c["t_s"][e.stop - 1]), "controller_steps": len(e),
+                                  "ended_by": e.ended_by, "completed": e.completed} for e in engs]
         whole = Segment(SegmentKind.VARYING, 0, len(c["t_s"]))
         report["tracking_true_roll"] = _tracking(c["reference_rad"], c["roll_rad"])
         aug = c.get("augmented_rad")
@@ -464,8 +501,8 @@ def analyze_columns(flight: Flight) -> tuple[dict[str, Any], dict[str, Any]]:
             report["augmented_note"] = ("the augmented output is the compensator's own signal (roll + its "
                                         "augmentation), not the aircraft's roll angle")
         report["aileron"] = _aileron(c, slice(whole.start, whole.stop), _dt_s(np.asarray(c["t_s"], float)), limit)
-        series = _series_from_control(c)
-        bounds = [float(c["t_s"][s.start]) for s in segs[1:]]
+        series = _series_from_control(engagement_breaks(c, engs, _SERIES_KEYS))
+        series["_engaged_at"] = bounds_eng
     else:
         report["unknown"].append("reference, tracking error and step info: no companion/control records "
                                  "(the reference flown is not in the file)")
@@ -530,10 +567,12 @@ def _f(v: Any, fmt: str = ".2f", unit: str = "") -> str:
 
 
 def _step_cells(m: dict[str, Any] | None) -> str:
-    if not m or m.get("rise_time_s") is None:
-        fv = (m or {}).get("final_value")
-        return f"n/a | n/a | n/a | n/a | {_f(fv, '.4f')}"
-    return (f"{_f(m.get('rise_time_s'))} | {_f(m.get('settling_time_s'))} | {_f(m.get('overshoot_pct'))} | "
+    """verdict | rise | settling | overshoot | undershoot | final: figures only where the verdict makes them valid."""
+    m = m or {}
+    v = m.get("verdict") or "n/a"
+    if m.get("rise_time_s") is None:
+        return f"{v} | - | - | - | - | {_f(m.get('final_value'), '.4f')}"
+    return (f"{v} | {_f(m.get('rise_time_s'))} | {_f(m.get('settling_time_s'))} | {_f(m.get('overshoot_pct'))} | "
             f"{_f(m.get('undershoot_pct'))} | {_f(m.get('final_value'), '.4f')}")
 
 
@@ -553,23 +592,39 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
     segs = report.get("segments")
     if segs:
         L += ["## Reference segments (TRUE roll = what ATTITUDE said)", "",
-              "| # | kind | t [s] | level [deg] | signal | rise [s] | settling [s] | overshoot [%] | undershoot [%] | final (of step) | RMS error [deg] | max error [deg] | aileron max [deg] | saturated [s] |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| # | engagement | kind | t [s] | level [deg] | signal | verdict | rise [s] | settling [s] | overshoot [%] | undershoot [%] | final (of step) | RMS error [deg] | max error [deg] | aileron max [deg] | saturated [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        notes: list[str] = []
         for s in segs:
             lvl = _f(s.get("level_deg"), ".2f") if "level_deg" in s else "-"
             if "from_level_deg" in s:
                 lvl = f"{_f(s['from_level_deg'], '.2f')} -> {lvl}"
             ail = s.get("aileron", {})
-            base = f"| {s['index']} | {s['kind']} | {s['t_start_s']:.2f}-{s['t_end_s']:.2f} | {lvl} |"
+            eng = s.get("engagement")
+            base = (f"| {s['index']} | {eng + 1 if eng is not None else '-'} | {s['kind']} | "
+                    f"{s['t_start_s']:.2f}-{s['t_end_s']:.2f} | {lvl} |")
             tr = s.get("tracking_true_roll", {})
             st = s.get("step") or {}
-            L.append(f"{base} true roll | {_step_cells(st.get('true_roll')) if st else 'n/a | n/a | n/a | n/a | n/a'} | "
+            L.append(f"{base} true roll | {_step_cells(st.get('true_roll'))} | "
                      f"{_f(tr.get('rms_deg'))} | {_f(tr.get('max_abs_deg'))} | {_f(ail.get('max_abs_deg'))} | {_f(ail.get('saturated_s'))} |")
             if "tracking_augmented" in s:
                 ta = s["tracking_augmented"]
-                L.append(f"| | | | | augmented | {_step_cells(st.get('augmented')) if st else 'n/a | n/a | n/a | n/a | n/a'} | "
+                aug_cells = _step_cells(st.get("augmented") or st.get("true_roll"))
+                L.append(f"| | | | | | augmented | {aug_cells} | "
                          f"{_f(ta.get('rms_deg'))} | {_f(ta.get('max_abs_deg'))} | | |")
+            for sig in ("true_roll", "augmented"):
+                m = st.get(sig) or {}
+                if "amplitude_deg" in st and m.get("verdict") not in (None, "tracked"):
+                    notes.append(f"- segment {s['index']}, {sig.replace('_', ' ')}: {m['verdict']}: {m.get('verdict_detail', '')}")
         L.append("")
+        if notes:
+            L += ["Steps that did not track (their shape figures are not quoted):", "", *notes, ""]
+        engs = report.get("engagements") or []
+        if len(engs) > 1 or (engs and not engs[0].get("completed")):
+            L += ["Engagements (each analysed on its own):", ""]
+            L += [f"- {e['index'] + 1}: t {e['t_start_s']:.2f}-{e['t_end_s']:.2f} s, {e['controller_steps']} controller steps, "
+                  f"ended by {e['ended_by']}" + ("" if e["completed"] else " (released before the run's end)") for e in engs]
+            L.append("")
         if report.get("augmented_note"):
             L += [f"Note: {report['augmented_note']}.", ""]
     if report.get("true_roll"):

@@ -1,8 +1,11 @@
-"""Figures from a recorded flight: step info of the true roll and the augmented output, timing."""
+"""Figures from a recorded flight: step verdicts and step info of the true roll and the augmented output,
+engagements, timing."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -10,39 +13,150 @@ import numpy as np
 from protocol import topics
 from tools.logs.columns import Flight
 
-__all__ = ["step_metrics", "flight_step_metrics", "timing_metrics", "control_arrays"]
+__all__ = [
+    "Verdict",
+    "SHAPE_KEYS",
+    "FIGURES_VALID",
+    "Engagement",
+    "step_metrics",
+    "no_step",
+    "format_step",
+    "mode_changes",
+    "engagements",
+    "engagement_breaks",
+    "flight_step_metrics",
+    "timing_metrics",
+    "control_arrays",
+]
 
 
-def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_threshold: float = 0.02) -> dict[str, float]:
-    """Step info of a response ``y`` to a step of ``amplitude`` applied at ``t_s[0]`` (y(t0) taken as 0).
+class Verdict(str, Enum):
+    """What a step response did, judged before any of its figures is quoted."""
 
-    The shape figures (rise, settling, overshoot, undershoot, settling min/max) come from
-    python-control's ``step_info`` on the normalised response ``y / amplitude`` against its OWN final
-    value, as MATLAB's ``stepinfo`` does; ``final_value`` (normalised) and ``steady_state_error``
-    say whether that final value is the reference.
+    TRACKED = "tracked"  # inside the band around the reference, and stayed there
+    OFF_REFERENCE = "settled off the reference"  # flat, but at another value (steady-state error)
+    NOT_SETTLED = "did not settle"  # still moving outside the band at the end of the window
+    DIVERGED = "diverged"  # the error grew past anything it was before (wrong-sign gain, instability)
+    RELEASED_EARLY = "released early"  # the engagement ended before the response settled
+    NO_STEP = "no step"  # the window holds no step of the reference
+    TOO_SHORT = "too few samples"
+
+
+SHAPE_KEYS = ("rise_time_s", "settling_time_s", "settling_min", "settling_max", "overshoot_pct",
+              "undershoot_pct", "peak", "peak_time_s")
+"""The shape figures of a step; quoted only when the verdict says they mean something."""
+
+FIGURES_VALID = frozenset({Verdict.TRACKED, Verdict.OFF_REFERENCE})
+"""Verdicts under which the shape figures are valid (against the reference, or against the response's
+own final value for OFF_REFERENCE, as MATLAB's ``stepinfo`` measures them)."""
+
+
+def _judge(t: np.ndarray, yn: np.ndarray, yfinal: float, band: float, hold_s: float,
+           ended_early: bool) -> tuple[Verdict, str]:
+    """The verdict on a normalised response ``yn`` (1 = the reference) and a sentence saying why."""
+    e = yn - 1.0
+    window = float(t[-1] - t[0])
+    q = max(1, int(0.75 * t.size))
+    late, before = float(np.max(np.abs(e[q:]))), float(np.max(np.abs(e[:q])))
+    # Diverged: the error in the last quarter of the window exceeds both the step itself and every
+    # error before it (a non-minimum-phase undershoot stays in the first quarters and shrinks).
+    if late > 1.05 * max(before, 1.0):
+        return Verdict.DIVERGED, (f"the error grew to {late:.2f} of the step by the end ({window:.1f} s after "
+                                  f"the step; at most {before:.2f} before), final {yfinal:.3f} of the step")
+    outside = np.nonzero(np.abs(e) > band)[0]
+    if outside.size == 0 or outside[-1] < t.size - 1:
+        since = float(t[outside[-1] + 1]) if outside.size else float(t[0])
+        if t[-1] - since >= hold_s:
+            return Verdict.TRACKED, (f"within {100 * band:g} % of the reference from {since:.2f} s to the end "
+                                     f"({window:.1f} s after the step)")
+    if ended_early:
+        return Verdict.RELEASED_EARLY, (f"the engagement ended {window:.1f} s after the step, before the response "
+                                        f"settled (last value {float(yn[-1]):.3f} of the step)")
+    flat = np.nonzero(np.abs(yn - yfinal) > band)[0]
+    if abs(1.0 - yfinal) > band and (flat.size == 0 or t[-1] - t[min(flat[-1] + 1, t.size - 1)] >= hold_s):
+        way = "" if yfinal > 0 else ", the wrong way"
+        return Verdict.OFF_REFERENCE, (f"settled at {yfinal:.4f} of the step{way}: steady-state error "
+                                       f"{100 * (1.0 - yfinal):.1f} % of the step")
+    return Verdict.NOT_SETTLED, (f"still outside the {100 * band:g} % band at the end of the window ({window:.1f} s "
+                                 f"after the step; last value {float(yn[-1]):.3f} of the step)")
+
+
+def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_threshold: float = 0.02,
+                 hold_s: float = 1.0, ended_early: bool = False) -> dict[str, Any]:
+    """Verdict and step info of a response ``y`` to a step of ``amplitude`` applied at ``t_s[0]`` (y(t0) taken as 0).
+
+    The verdict (:class:`Verdict`) comes first: a response is TRACKED when it is inside
+    ``settling_threshold`` (of the step) around the reference at the end and has stayed there
+    ``hold_s`` [s]; DIVERGED when its error in the last quarter of the window exceeds the step and
+    every error before; RELEASED_EARLY when ``ended_early`` (the engagement was cut short) and it
+    had not tracked; OFF_REFERENCE when it is flat (inside the band around its own final value for
+    ``hold_s``) elsewhere; else NOT_SETTLED. ``verdict_detail`` says why in a sentence.
+
+    The shape figures (:data:`SHAPE_KEYS`: rise, settling, overshoot, undershoot, settling min/max,
+    peak) come from python-control's ``step_info`` on the normalised response ``y / amplitude``
+    against its OWN final value, as MATLAB's ``stepinfo`` does. They are given only when the
+    verdict is in :data:`FIGURES_VALID`; otherwise they are None and what ``step_info`` would say
+    is kept apart under ``as_if_settled`` (not valid: the window's end is no final value).
+    ``final_value`` (normalised: the mean of the last 2 % of the window) and ``steady_state_error``
+    are always given.
     """
     t = np.asarray(t_s, float) - float(t_s[0])
     yn = np.asarray(y, float) / amplitude
     ok = np.isfinite(yn)
     t, yn = t[ok], yn[ok]
     if t.size < 3:
-        return {"n": int(t.size)}
+        return {"n": int(t.size), "verdict": Verdict.TOO_SHORT.value,
+                "verdict_detail": f"{t.size} samples after the step"} | dict.fromkeys(SHAPE_KEYS)
     # final value: mean of the last 2 % of the window (integer PWM dithers the last samples)
     tail = max(1, int(0.02 * t.size))
     yfinal = float(np.mean(yn[-tail:]))
-    out: dict[str, float] = {"n": int(t.size), "final_value": yfinal, "steady_state_error": 1.0 - yfinal}
-    if abs(yfinal) < 1e-9:
-        return out
-    import control as ct  # imported here: python-control takes ~2 s to import, most log commands never need it
+    verdict, detail = _judge(t, yn, yfinal, settling_threshold, hold_s, ended_early)
+    out: dict[str, Any] = {"n": int(t.size), "verdict": verdict.value, "verdict_detail": detail,
+                           "band_pct": 100 * settling_threshold, "window_s": float(t[-1]),
+                           "final_value": yfinal, "steady_state_error": 1.0 - yfinal}
+    info: dict[str, float] = dict.fromkeys(SHAPE_KEYS, float("nan"))
+    if abs(yfinal) >= 1e-9:
+        import control as ct  # imported here: python-control takes ~2 s to import, most log commands never need it
 
-    info = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=settling_threshold)
-    for k_out, k_in in (("rise_time_s", "RiseTime"), ("settling_time_s", "SettlingTime"),
-                        ("settling_min", "SettlingMin"), ("settling_max", "SettlingMax"),
-                        ("overshoot_pct", "Overshoot"), ("undershoot_pct", "Undershoot"),
-                        ("peak", "Peak"), ("peak_time_s", "PeakTime")):
-        v = info.get(k_in)
-        out[k_out] = float(v) if v is not None and math.isfinite(float(v)) else float("nan")
+        raw = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=settling_threshold)
+        for k_out, k_in in (("rise_time_s", "RiseTime"), ("settling_time_s", "SettlingTime"),
+                            ("settling_min", "SettlingMin"), ("settling_max", "SettlingMax"),
+                            ("overshoot_pct", "Overshoot"), ("undershoot_pct", "Undershoot"),
+                            ("peak", "Peak"), ("peak_time_s", "PeakTime")):
+            v = raw.get(k_in)
+            info[k_out] = float(v) if v is not None and math.isfinite(float(v)) else float("nan")
+    if verdict in FIGURES_VALID:
+        out.update(info)
+        out["figures_against"] = "reference" if verdict is Verdict.TRACKED else "own final value"
+    else:
+        out.update(dict.fromkeys(SHAPE_KEYS))
+        out["as_if_settled"] = info
     return out
+
+
+def no_step(detail: str = "no step in this segment") -> dict[str, Any]:
+    """The step entry of a window without a step of the reference."""
+    return {"n": 0, "verdict": Verdict.NO_STEP.value, "verdict_detail": detail} | dict.fromkeys(SHAPE_KEYS)
+
+
+def format_step(m: dict[str, Any] | None) -> str:
+    """One line for people: the verdict, then the figures that are valid under it."""
+    if not m:
+        return "no step info"
+    v = m.get("verdict", "")
+    fv = m.get("final_value")
+    if v == Verdict.TRACKED.value:
+        return (f"tracked: rise {_num(m.get('rise_time_s'))} s, settling {_num(m.get('settling_time_s'))} s, "
+                f"overshoot {_num(m.get('overshoot_pct'))} %, undershoot {_num(m.get('undershoot_pct'))} %, "
+                f"final {_num(fv, '.4f')} of the step")
+    if v == Verdict.OFF_REFERENCE.value:
+        return (f"{m.get('verdict_detail')}; against that final value: rise {_num(m.get('rise_time_s'))} s, "
+                f"settling {_num(m.get('settling_time_s'))} s, undershoot {_num(m.get('undershoot_pct'))} %")
+    return f"{v.upper()}: {m.get('verdict_detail', '')}; no rise/settling/overshoot figures"
+
+
+def _num(v: Any, fmt: str = ".2f") -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:{fmt}}"
 
 
 def control_arrays(flight: Flight) -> dict[str, np.ndarray]:
@@ -54,26 +168,141 @@ def control_arrays(flight: Flight) -> dict[str, np.ndarray]:
     return {k: v[stepped] for k, v in ctl.columns.items()} | {"log_time_ns": ctl.log_time_ns[stepped]}
 
 
+@dataclass(frozen=True)
+class Engagement:
+    """One engagement: control arrays ``start:stop`` (stepped ticks) and how it ended."""
+
+    index: int
+    start: int
+    stop: int
+    ended_by: str  # "ENGAGED -> FAILSAFE on ATTITUDE_STALE", "... (duration reached)", "end of recording"
+    completed: bool  # ended as the run planned it (duration reached), not released early
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+
+def mode_changes(flight: Flight) -> list[tuple[int, str, str, str]]:
+    """(log time [ns], from, to, event) of every recorded mode change.
+
+    Read from the event's data (``from``, ``to``, ``event``) where the recording has it, else from
+    its text ``"FROM -> TO on EVENT"``.
+    """
+    ev = flight.topic(topics.EVENTS)
+    if ev is None or "kind" not in ev.columns:
+        return []
+    cols = ev.columns
+    out: list[tuple[int, str, str, str]] = []
+    for i, kind in enumerate(ev["kind"]):
+        if kind != "mode":
+            continue
+        if "data.to" in cols and isinstance(cols["data.to"][i], str):
+            frm = cols["data.from"][i] if "data.from" in cols else ""
+            evn = cols["data.event"][i] if "data.event" in cols else ""
+            out.append((int(ev.log_time_ns[i]), str(frm), str(cols["data.to"][i]), str(evn)))
+            continue
+        text = str(cols["text"][i]) if "text" in cols else ""
+        head, _, evn = text.partition(" on ")
+        frm, sep, to = head.partition(" -> ")
+        if sep:
+            out.append((int(ev.log_time_ns[i]), frm.strip(), to.strip(), evn.strip()))
+    return out
+
+
+def _end_reason(flight: Flight) -> str | None:
+    ev = flight.topic(topics.EVENTS)
+    if ev is None or "kind" not in ev.columns or "text" not in ev.columns:
+        return None
+    idx = [i for i, k in enumerate(ev["kind"]) if k == "summary"]
+    return str(ev["text"][idx[-1]]) if idx else None
+
+
+def engagements(flight: Flight, c: dict[str, np.ndarray] | None = None) -> list[Engagement]:
+    """The engagements of a flight over its control arrays (:func:`control_arrays`).
+
+    An engagement starts at each recorded mode change into ENGAGED (the first control record at or
+    after its log time); without mode events, at a jump in the vehicle's time (``time_boot_ms``) of
+    more than ten loop periods. It ends at the next one; its ``ended_by`` is the first mode change
+    out of ENGAGED after its last record. It is ``completed`` when that change is the run's stop
+    and the run's closing summary says the duration was reached.
+    """
+    c = control_arrays(flight) if c is None else c
+    if not c:
+        return []
+    lt = np.asarray(c["log_time_ns"], dtype=np.int64)
+    n = lt.size
+    changes = mode_changes(flight)
+    starts = {0}
+    into = [t for t, _f, to, _e in changes if to == "ENGAGED"]
+    if into:
+        starts |= {int(i) for i in np.searchsorted(lt, np.asarray(into, dtype=np.int64), side="left") if 0 < i < n}
+    elif "attitude_time_boot_ms" in c and n > 2:
+        tb = np.asarray(c["attitude_time_boot_ms"], float)
+        d = np.diff(tb)
+        med = float(np.nanmedian(d)) if np.isfinite(d).any() else 0.0
+        if med > 0:
+            starts |= {int(i) + 1 for i in np.nonzero((d > 10 * med) | (d < 0))[0]}
+    bounds = sorted(starts) + [n]
+    reason = _end_reason(flight)
+    out: list[Engagement] = []
+    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        last = int(lt[b - 1])
+        end = next(((f, to, e) for t, f, to, e in changes if t >= last and f == "ENGAGED"), None)
+        if end is None:
+            ended_by, completed = "end of recording", False
+        else:
+            ended_by = f"{end[0]} -> {end[1]} on {end[2]}"
+            completed = end[1] == "STOPPED" and b == n and reason is not None and "duration" in reason
+            if end[1] == "STOPPED" and b == n and reason:
+                ended_by += f" ({reason})"
+        out.append(Engagement(k, a, b, ended_by, completed))
+    return out
+
+
+def engagement_breaks(c: dict[str, np.ndarray], engs: list[Engagement], keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """``c[key]`` for ``keys`` with a NaN row between engagements, so plots break the line there."""
+    out: dict[str, np.ndarray] = {}
+    for key in keys:
+        if key not in c:
+            continue
+        v = np.asarray(c[key], float)
+        parts: list[np.ndarray] = []
+        for e in engs:
+            if parts:
+                parts.append(np.array([np.nan]))
+            parts.append(v[e.start:e.stop])
+        out[key] = np.concatenate(parts) if parts else v
+    return out
+
+
 def flight_step_metrics(flight: Flight) -> dict[str, Any]:
-    """Step info of a step flight: from the step's onset to the end, true roll and augmented output."""
+    """Verdict and step info of a step flight: true roll and augmented output, from the step's onset
+    to the end of the engagement in which it happened (a later engagement is another flight)."""
     c = control_arrays(flight)
     if not c:
         return {}
     t, r, y = c["t_s"], c["reference_rad"], c["roll_rad"]
     nz = np.nonzero(np.abs(r) > 0)[0]
+    engs = engagements(flight, c)
     if nz.size == 0:
-        return {}
+        return {"engagements": len(engs), "true_roll": no_step("the reference never left 0: no step in this flight")}
     i0 = int(nz[0])
+    eng = next(e for e in engs if e.start <= i0 < e.stop)
     amplitude = float(r[i0])
+    sl = slice(i0, eng.stop)
+    early = not eng.completed
     # the response to the step starts with the sample at which the reference changed
     out: dict[str, Any] = {
         "step_time_s": float(t[i0]),
         "amplitude_rad": amplitude,
-        "true_roll": step_metrics(t[i0:], y[i0:], amplitude),
+        "engagements": len(engs),
+        "engagement": {"index": eng.index, "t_end_s": float(t[eng.stop - 1]), "ended_by": eng.ended_by,
+                       "completed": eng.completed},
+        "true_roll": step_metrics(t[sl], y[sl], amplitude, ended_early=early),
     }
     aug = c.get("augmented_rad")
-    if aug is not None and np.isfinite(aug[i0:]).any():
-        out["augmented"] = step_metrics(t[i0:], aug[i0:], amplitude)
+    if aug is not None and np.isfinite(aug[sl]).any():
+        out["augmented"] = step_metrics(t[sl], aug[sl], amplitude, ended_early=early)
     ail = c.get("aileron_deg")
     if ail is not None:
         out["aileron_max_abs_deg"] = float(np.nanmax(np.abs(ail)))
