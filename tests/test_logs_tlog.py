@@ -172,3 +172,34 @@ def test_bad_input_exit_2(tmp_path):
     assert r.returncode == 2 and "missing.mcap" in r.stderr
     r = subprocess.run([PY, "-m", "tools", "tlog", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "byte-identical" in r.stdout
+
+
+def test_import_resynchronises_over_a_corrupt_region_and_counts_it(flight, tmp_path):
+    """200 random bytes written over the middle of a tlog: import skips the damaged region, counts it,
+    and keeps every other record byte for byte; mavlogdump (the oracle) reads about as many."""
+    import random
+
+    src = tmp_path / "f.tlog"
+    tlog.export_tlog(flight.path, str(src))
+    total = len(_raw_frames(flight.path))
+    blob = bytearray(src.read_bytes())
+    rng = random.Random(0)
+    mid = len(blob) // 2
+    blob[mid:mid + 200] = bytes(rng.randrange(256) for _ in range(200))
+    bad = tmp_path / "corrupt.tlog"
+    bad.write_bytes(bytes(blob))
+    r = subprocess.run([PY, MAVLOGDUMP, "--format", "json", "--no-bad-data", str(bad)],
+                       capture_output=True, text=True, timeout=120)
+    oracle = sum(1 for line in r.stdout.splitlines() if line.startswith("{"))
+    out = tmp_path / "c.mcap"
+    st = tlog.import_tlog(str(bad), str(out))
+    decoded = st.frames - st.undecodable
+    assert st.skipped_regions >= 1 and 0 < st.skipped_bytes <= 200 + 2 * 300, st  # at most two whole records more
+    assert total - 10 <= decoded <= total and decoded >= oracle - 2, (decoded, oracle, total)
+    # what was kept is the original, in order: a subsequence of the clean file's records
+    clean = [(x.time_us, x.frame) for x in tlog.read_tlog(str(src))[0]]
+    kept = [(x.time_us, x.frame) for x in tlog.read_tlog(str(bad))[0]]
+    it = iter(clean)
+    assert sum(1 for k in kept if k in it) >= len(kept) - st.undecodable
+    print(f"tlog resync: {decoded} of {total} frames decoded ({oracle} by mavlogdump), "
+          f"{st.skipped_bytes} bytes skipped in {st.skipped_regions} region(s), {st.undecodable} undecodable")

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "run_sitl", "format_summary", "free_udp_port"]
+__all__ = ["main", "SitlError", "check_args", "run_sitl", "format_summary", "free_udp_port"]
 
 
 def free_udp_port() -> int:
@@ -55,7 +55,49 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
+class SitlError(RuntimeError):
+    """The flight did not produce what the summary needs (the companion failed; its stderr says why)."""
+
+
+def check_args(args: argparse.Namespace) -> list[str]:
+    """Refuse what the run cannot do, with the option named (ConfigError); return notes on values a
+    limit will change (each says the limit), for the banner and the summary.
+
+    The companion's own rules decide (its configuration and controller are built here as it builds
+    them), so sitl refuses exactly what the companion would refuse, before starting anything.
+    """
+    import math
+
+    from companion.config import CompanionConfig, parse_params
+    from companion.controller import ControllerKind, ControllerSpec, build_controller
+    from protocol.errors import ConfigError
+
+    for opt, v, lo in (("--duration", args.duration, 0.0), ("--timeout", args.timeout, 0.0)):
+        if not (math.isfinite(v) and v > lo):
+            raise ConfigError(opt, f"must be a number of seconds > 0, got {v:g}")
+    if not (math.isfinite(args.noise_deg) and args.noise_deg >= 0):
+        raise ConfigError("--noise-deg", f"must be a number of degrees >= 0, got {args.noise_deg:g}")
+    if args.seed < 0:
+        raise ConfigError("--seed", f"must be >= 0, got {args.seed}")
+    params = parse_params(args.param)
+    cfg = CompanionConfig(rate_hz=args.rate, amplitude_rad=math.radians(args.amplitude), controller=args.controller,
+                          model=args.model, params=params, reference=args.reference, duration_s=args.duration)
+    try:
+        spec = ControllerSpec(kind=ControllerKind(args.controller), model=args.model, params=params)
+        build_controller(spec, cfg.period_s, u_limit_rad=cfg.aileron_limit_rad)
+    except ConfigError as exc:
+        if exc.option in params:
+            raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc
+        raise
+    notes = []
+    if abs(cfg.amplitude_rad) > cfg.bank_limit_rad:
+        notes.append(f"--amplitude {args.amplitude:g} deg is beyond the companion's bank limit "
+                     f"{math.degrees(cfg.bank_limit_rad):g} deg: the reference is clipped to "
+                     f"{math.copysign(math.degrees(cfg.bank_limit_rad), args.amplitude):g} deg")
+    return notes
+
+
+def run_sitl(args: argparse.Namespace, log=print, notes: list[str] | None = None) -> dict[str, Any]:
     out_dir = Path(args.out or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
     out_dir.mkdir(parents=True, exist_ok=True)
     mcap_path = out_dir / "flight.mcap"
@@ -77,8 +119,11 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
     ]
     if args.noise_deg:
         plant_cmd += ["--noise-deg", f"{args.noise_deg:g}"]
+    notes = list(notes or [])
     log(f"sitl: {args.controller} on {args.model}, {args.clock}, {args.reference} {args.amplitude:g} deg, "
         f"{args.duration:g} s; UDP 127.0.0.1:{port}; recording {mcap_path}")
+    for n in notes:
+        log(f"sitl: note: {n}")
     t0 = time.monotonic()
     comp = subprocess.Popen(comp_cmd, stdout=subprocess.PIPE, stderr=None, env=env, text=True)
     time.sleep(0.3)  # the listener (udpin) must be up before the plant's first datagram matters
@@ -99,10 +144,15 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
     wall = time.monotonic() - t0
     companion_summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {"raw": comp_out}
 
-    from tools.logs.columns import read_flight
+    from tools.logs._mcapio import LogInputError
+    from tools.logs.columns import DamagedFileError, read_flight
     from tools.logs.metrics import flight_step_metrics, timing_metrics
 
-    flight = read_flight(str(mcap_path))
+    try:
+        flight = read_flight(str(mcap_path))
+    except (LogInputError, DamagedFileError) as exc:
+        raise SitlError(f"the companion exited with status {comp.returncode} and left no readable recording "
+                        f"({exc})") from exc
     summary: dict[str, Any] = {
         "controller": args.controller,
         "model": args.model,
@@ -113,6 +163,7 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
         "wall_time_s": wall,
         "companion_exit": comp.returncode,
         "mcap": str(mcap_path),
+        "notes": notes,
         "step": flight_step_metrics(flight) if args.reference == "step" else {},
         "timing": timing_metrics(flight),
         "companion": companion_summary,
@@ -136,6 +187,7 @@ def _fmt_step(name: str, m: dict[str, Any]) -> str:
 def format_summary(s: dict[str, Any]) -> str:
     lines = [f"sitl: {s['controller']} on {s['model']}, {s['reference']} {s['amplitude_deg']:g} deg, "
              f"{s['duration_s']:g} s {s['clock']} in {s['wall_time_s']:.1f} s wall"]
+    lines += [f"note: {n}" for n in s.get("notes") or []]
     st = s.get("step") or {}
     if st and "step_time_s" not in st:
         lines.append(_fmt_step("TRUE roll", st.get("true_roll") or {}))
@@ -173,8 +225,19 @@ def format_summary(s: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from protocol.errors import ConfigError
+
     args = build_parser().parse_args(argv)
-    summary = run_sitl(args, log=lambda m: print(m, file=sys.stderr, flush=True))
+    try:
+        notes = check_args(args)
+    except ConfigError as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        summary = run_sitl(args, log=lambda m: print(m, file=sys.stderr, flush=True), notes=notes)
+    except SitlError as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

@@ -71,8 +71,18 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 bad arguments)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.samples < 100:
-        parser.error(f"--samples must be at least 100, got {args.samples}")
+    if not 100 <= args.samples <= 10_000_000:
+        parser.error(f"--samples: must be within 100..10000000, got {args.samples}")
+    if args.seed < 0:
+        parser.error(f"--seed: must be >= 0, got {args.seed}")
+    if args.out:
+        out_dir = Path(args.out)
+        if out_dir.exists() and not out_dir.is_dir():
+            parser.error(f"--out {args.out}: is a file, not a directory")
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            parser.error(f"--out {args.out}: cannot create the directory ({exc.strerror})")
     samples = min(args.samples, 2000) if args.quick and args.samples == 10_000 else args.samples
     opts = Options(samples=samples, seed=args.seed, quick=args.quick)
     names = list(STEPS) if args.step == "all" else [args.step]

@@ -21,7 +21,9 @@ from tools.logs.columns import DamagedFileError
 
 __all__ = [
     "IMPORT_METADATA",
+    "MCAP_MAGIC",
     "LogInputError",
+    "open_file",
     "recover_hint",
     "open_indexed",
     "check_indexed",
@@ -30,6 +32,9 @@ __all__ = [
     "message_total",
 ]
 
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+"""The 8 bytes every MCAP file starts (and ends) with."""
 
 IMPORT_METADATA = "tools.tlog_import"
 """Metadata written by ``tools tlog import``: the file came from a tlog, not from the companion."""
@@ -54,6 +59,13 @@ def open_indexed(f: IO[bytes], path: str) -> tuple[McapReader, Summary]:
     DamagedFileError
         The file has no summary or index (its writer did not finish).
     """
+    start = f.tell()
+    head = f.read(len(MCAP_MAGIC))
+    f.seek(start)
+    if head != MCAP_MAGIC:
+        # checked here: mcap's reader meets a short file with EndOfFile or struct.error, not InvalidMagic
+        what = f"{len(head)} bytes" if len(head) < len(MCAP_MAGIC) else f"starts with {head[:8].hex(' ')}"
+        raise LogInputError(f"{path}: not an MCAP file ({what}; an MCAP file starts with {MCAP_MAGIC.hex(' ')})")
     try:
         reader = make_reader(f, validate_crcs=True)
     except InvalidMagic as exc:
@@ -67,6 +79,11 @@ def open_indexed(f: IO[bytes], path: str) -> tuple[McapReader, Summary]:
     if summary is None or (summary.statistics is not None and summary.statistics.message_count and not summary.chunk_indexes):
         raise DamagedFileError(f"{path}: no summary section (the writer did not finish); {recover_hint(path)}")
     return reader, summary
+
+
+def open_file(path: str) -> IO[bytes]:
+    """``path`` opened for reading, or a LogInputError saying why not (missing, a directory, no access)."""
+    return _open(path)
 
 
 def _open(path: str) -> IO[bytes]:

@@ -766,6 +766,9 @@ def main(argv: list[str] | None = None) -> int:
     if prog is not None:
         prog.close()
     files: list[str] = []
+    if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
+        print(f"analyze: error: --out {args.out}: is a file, not a directory", file=sys.stderr)
+        return 2
     if args.out:
         try:
             files = write_report(report, series, args.out)

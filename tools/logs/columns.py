@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
 
 from protocol import topics
 
@@ -108,6 +107,8 @@ def read_flight(path: str, topic_filter: Iterable[str] | None = None) -> Flight:
 
     Raises
     ------
+    LogInputError
+        Missing, a directory, or not an MCAP file.
     DamagedFileError
         The file has no summary (its writer was killed): recover it first.
     """
@@ -116,14 +117,10 @@ def read_flight(path: str, topic_filter: Iterable[str] | None = None) -> Flight:
     lts: dict[str, list[int]] = {}
     pts: dict[str, list[int]] = {}
     raws: dict[str, list[bytes]] = {}
-    with open(path, "rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        try:
-            summary = reader.get_summary()
-        except (McapError, EOFError, ValueError) as exc:
-            raise DamagedFileError(f"{path}: not a complete MCAP file ({exc}); run 'python -m tools recover {path} FIXED.mcap'") from exc
-        if summary is None:
-            raise DamagedFileError(f"{path}: no summary section (the writer did not finish); run 'python -m tools recover {path} FIXED.mcap'")
+    from tools.logs._mcapio import open_file, open_indexed
+
+    with open_file(path) as f:
+        reader, _summary = open_indexed(f, path)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         try:
             items = list(reader.iter_messages(topics=list(wanted) if wanted else None))
@@ -182,15 +179,11 @@ def read_columns(
         No summary (the writer was killed), or a chunk fails its CRC or does not decompress.
     """
     from tools.logs._chunks import ChunkError, iter_raw_messages
-    from tools.logs._mcapio import LogInputError, open_indexed
+    from tools.logs._mcapio import open_file, open_indexed
 
     want_decode = _wants(decode)
     wanted = set(topic_filter) if topic_filter is not None else None
-    try:
-        f = open(path, "rb")
-    except OSError as exc:
-        raise LogInputError(f"{path}: cannot open ({exc.strerror})") from exc
-    with f:
+    with open_file(path) as f:
         reader, summary = open_indexed(f, path)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         channels = {cid: ch for cid, ch in summary.channels.items() if wanted is None or ch.topic in wanted}

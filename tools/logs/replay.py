@@ -294,11 +294,18 @@ def replay_offline(
         kind = ControllerKind(cfg["controller"])
     except ValueError as exc:
         raise LogInputError(f"{path}: recorded controller {cfg['controller']!r} is not one this build knows") from exc
-    spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
+    try:
+        spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
+    except ConfigError as exc:
+        if exc.option in overrides:
+            raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc
+        raise
     limit = float(cfg["aileron_limit_rad"])
     try:
         controller = build_controller(spec, 1 / cfg["rate_hz"], u_limit_rad=limit)
-    except ConfigError:
+    except ConfigError as exc:
+        if exc.option in overrides:  # a parameter the user gave: name the option it came in
+            raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc
         raise
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError("--param", f"controller {cfg['controller']} rejects {params}: {exc}") from exc
@@ -586,6 +593,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("--param", "only with --offline")
         if not (args.speed > 0 and math.isfinite(args.speed)):
             raise ConfigError("--speed", f"must be a positive number, got {args.speed}")
+        if not (args.wait_peer >= 0 and math.isfinite(args.wait_peer)):
+            raise ConfigError("--wait-peer", f"must be a number of seconds >= 0, got {args.wait_peer}")
         grams = rx_datagrams(args.flight, progress=prog)
         if prog is not None:
             prog.close()

@@ -42,6 +42,8 @@ __all__ = [
     "TlogRecord",
     "ExportStats",
     "ImportStats",
+    "TlogScan",
+    "scan_tlog",
     "read_tlog",
     "mcap_frames",
     "export_tlog",
@@ -77,42 +79,135 @@ class ImportStats:
     tx: int = 0
     undecodable: int = 0  # framed by length but refused by the parser (bad CRC, unknown id)
     truncated_bytes: int = 0  # a last record cut short (not imported)
+    skipped_bytes: int = 0  # corrupt regions skipped to resynchronise (not imported)
+    skipped_regions: int = 0
     redacted: int = 0  # SETUP_SIGNING frames (they carry a signing key): never written
     tx_senders: list[list[int]] = field(default_factory=list)
 
 
 # -- reading ------------------------------------------------------------------------------------
-def read_tlog(path: str) -> tuple[list[TlogRecord], int]:
-    """The records of tlog ``path`` and the number of trailing bytes that do not make a whole record.
+_TS_MIN_US = 946_684_800_000_000  # 2000-01-01: an earlier timestamp is no tlog's
+_TS_MAX_US = 4_102_444_800_000_000  # 2100-01-01
+_TS_JUMP_US = 86_400_000_000  # a record more than a day from the last good one is not in sequence
+_MIN_RECORD = _TS.size + 3
+
+
+@dataclass
+class TlogScan:
+    """What reading a tlog found: the records, and the bytes it could not read as records."""
+
+    records: list[TlogRecord]
+    trailing_bytes: int = 0  # a last record cut short (or garbage up to the end of the file)
+    skipped_bytes: int = 0  # bytes of corrupt regions skipped to find the next record
+    skipped_regions: list[tuple[int, int]] = field(default_factory=list)  # (offset, length) of each
+
+
+def _framed(buf: bytes, pos: int, ref_us: int | None) -> int | None:
+    """The end of a record that starts at ``pos`` (a plausible timestamp, then a MAVLink header whose
+    frame fits in the file), or None."""
+    n = len(buf)
+    if n - pos < _MIN_RECORD:
+        return None
+    length = frame_length(buf, pos + _TS.size)
+    if length is None or pos + _TS.size + length > n:
+        return None
+    (ts,) = _TS.unpack_from(buf, pos)
+    if ref_us is None:
+        if not _TS_MIN_US <= ts <= _TS_MAX_US:
+            return None
+    elif abs(ts - ref_us) > _TS_JUMP_US:
+        return None
+    return pos + _TS.size + length
+
+
+def _lines_up(buf: bytes, end: int, ref_us: int | None) -> bool:
+    """Whether another record (or the end of the file, or a tail too short for one) follows at ``end``."""
+    return len(buf) - end < _MIN_RECORD or _framed(buf, end, ref_us) is not None
+
+
+def _resync(buf: bytes, start: int, ref_us: int | None, codec: Codec) -> int | None:
+    """The first offset after ``start`` where a record whose frame passes its CRC begins and another
+    record follows it: where reading resumes after a corrupt region. None when there is none."""
+    n = len(buf)
+    stx = (0xFD, 0xFE)
+    p = start + 1
+    while p <= n - _MIN_RECORD:
+        # only offsets 8 bytes before a start byte can begin a record
+        q = min((i for i in (buf.find(bytes([x]), p + _TS.size) for x in stx) if i >= 0), default=-1)
+        if q < 0:
+            return None
+        p = q - _TS.size
+        end = _framed(buf, p, ref_us)
+        if end is not None and _lines_up(buf, end, ref_us):
+            frames = codec.feed(bytes(buf[p + _TS.size:end]))
+            if any(fr.ok for fr in frames):
+                return p
+        p += 1
+    return None
+
+
+def scan_tlog(path: str) -> TlogScan:
+    """Every record of tlog ``path``, resynchronising over corrupt regions.
+
+    Reading is lenient with the file, as pymavlink's own tlog reader is: a record is taken when its
+    timestamp is plausible (within a day of the last good one) and the next record lines up after
+    it; a frame whose bytes fail their CRC is still a record (the import keeps it and counts it
+    undecodable). Where the framing is lost (a corrupt timestamp, start byte or length), the bytes
+    are skipped up to the next record whose frame passes its CRC and is followed by another record;
+    each such region is counted. Hand-written because pymavlink's reader skips silently and does
+    not give the skipped offsets or keep the frames it cannot parse.
 
     Raises
     ------
     LogInputError
-        A record does not start with a MAVLink start byte after its timestamp (not a tlog, or a
-        tlog without timestamps).
+        The file cannot be read, or holds no tlog record at all (not a tlog, or one without timestamps).
     """
     try:
         with open(path, "rb") as f:
             buf = f.read()
     except OSError as exc:
         raise LogInputError(f"{path}: cannot read ({exc.strerror})") from exc
-    out: list[TlogRecord] = []
-    pos, n = 0, len(buf)
+    out = TlogScan([])
+    n = len(buf)
+    codec = Codec(0, 0, datagram=True)
+    pos, ref = 0, None
     while pos < n:
-        if n - pos < _TS.size + 3:
+        if n - pos < _MIN_RECORD:
             break
-        length = frame_length(buf, pos + _TS.size)
-        if length is None:
-            raise LogInputError(
-                f"{path}: byte {pos + _TS.size}: 0x{buf[pos + _TS.size]:02x} is no MAVLink start byte after a "
-                f"timestamp; not a tlog (8-byte big-endian microseconds, then one frame, per record)")
-        end = pos + _TS.size + length
-        if end > n:
+        end = _framed(buf, pos, ref)
+        if end is not None and _lines_up(buf, end, ref):
+            (ts,) = _TS.unpack_from(buf, pos)
+            out.records.append(TlogRecord(ts, bytes(buf[pos + _TS.size:end])))
+            ref = ts
+            pos = end
+            continue
+        nxt = _resync(buf, pos, ref, codec)
+        if nxt is None:
             break
-        (ts,) = _TS.unpack_from(buf, pos)
-        out.append(TlogRecord(ts, bytes(buf[pos + _TS.size:end])))
-        pos = end
-    return out, n - pos
+        out.skipped_regions.append((pos, nxt - pos))
+        out.skipped_bytes += nxt - pos
+        pos = nxt
+    out.trailing_bytes = n - pos
+    if not out.records:
+        if n == 0:
+            raise LogInputError(f"{path}: empty file, no tlog records")
+        first = f"0x{buf[_TS.size]:02x}" if n > _TS.size else f"only {n} bytes"
+        raise LogInputError(
+            f"{path}: no tlog record found (byte {_TS.size}: {first} is no MAVLink start byte after a timestamp); "
+            "not a tlog (8-byte big-endian microseconds, then one frame, per record)")
+    return out
+
+
+def read_tlog(path: str) -> tuple[list[TlogRecord], int]:
+    """The records of tlog ``path`` and the number of bytes not read as records (see :func:`scan_tlog`).
+
+    Raises
+    ------
+    LogInputError
+        The file cannot be read or holds no tlog record.
+    """
+    scan = scan_tlog(path)
+    return scan.records, scan.trailing_bytes + scan.skipped_bytes
 
 
 def mcap_frames(path: str, progress: ProgressFn | None = None) -> list[tuple[int, str, bytes]]:
@@ -232,9 +327,11 @@ def import_tlog(
     each decoded frame is also written as JSON on ``mavlink/<dir>/<NAME>``. log_time is the tlog's
     time [us] in ns; publish_time the vehicle's own time when the message has one.
     """
-    records, trailing = read_tlog(tlog_path)
+    scan = scan_tlog(tlog_path)
+    records = scan.records
     tx_keys = classify_senders(records, tx_sysids)
-    st = ImportStats(truncated_bytes=trailing, tx_senders=[list(k) for k in sorted(tx_keys)])
+    st = ImportStats(truncated_bytes=scan.trailing_bytes, skipped_bytes=scan.skipped_bytes,
+                     skipped_regions=len(scan.skipped_regions), tx_senders=[list(k) for k in sorted(tx_keys)])
     codec = Codec(0, 0, datagram=True)
     out = _McapOut(mcap_path, "rollpilot-tools tlog import")
     w = out.w
@@ -283,6 +380,8 @@ def import_tlog(
             "tx_frames": str(st.tx),
             "undecodable": str(st.undecodable),
             "truncated_bytes": str(st.truncated_bytes),
+            "skipped_bytes": str(st.skipped_bytes),
+            "skipped_regions": json.dumps(scan.skipped_regions[:100]),
             "redacted_setup_signing": str(st.redacted),
             "tx_senders": json.dumps(st.tx_senders),
             "tx_sysids": ",".join(str(s) for s in sorted({k[0] for k in tx_keys})) or "none",
@@ -341,7 +440,8 @@ def main(argv: list[str] | None = None) -> int:
             tx = set(args.tx_sysid) if args.tx_sysid else None
             stats = import_tlog(args.tlog, args.flight, tx_sysids=tx, progress=prog)
             text = (f"tlog import: {stats.frames} frames ({stats.rx} rx, {stats.tx} tx from {stats.tx_senders}), "
-                    f"{stats.undecodable} undecodable, {stats.truncated_bytes} trailing bytes dropped -> {args.flight}")
+                    f"{stats.undecodable} undecodable, {stats.skipped_bytes} corrupt bytes skipped in {stats.skipped_regions} "
+                    f"region(s), {stats.truncated_bytes} trailing bytes dropped -> {args.flight}")
     except (LogInputError, DamagedFileError) as exc:
         if prog is not None:
             prog.close()
