@@ -144,13 +144,14 @@ def run_sitl(args: argparse.Namespace, log=print, notes: list[str] | None = None
     wall = time.monotonic() - t0
     companion_summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {"raw": comp_out}
 
-    from tools.logs._mcapio import LogInputError
-    from tools.logs.columns import DamagedFileError, read_flight
-    from tools.logs.metrics import flight_step_metrics, timing_metrics
+    from protocol import topics
+    from tools.logs.columns import read_columns
+    from tools.logs.errors import LogError
+    from tools.logs.metrics import flight_step_metrics, timing_summary
 
-    try:
-        flight = read_flight(str(mcap_path))
-    except (LogInputError, DamagedFileError) as exc:
+    try:  # the reader and the figures of 'tools analyze'
+        flight = read_columns(str(mcap_path), decode=[topics.CONTROL, topics.EVENTS])
+    except LogError as exc:
         raise SitlError(f"the companion exited with status {comp.returncode} and left no readable recording "
                         f"({exc})") from exc
     summary: dict[str, Any] = {
@@ -165,7 +166,7 @@ def run_sitl(args: argparse.Namespace, log=print, notes: list[str] | None = None
         "mcap": str(mcap_path),
         "notes": notes,
         "step": flight_step_metrics(flight) if args.reference == "step" else {},
-        "timing": timing_metrics(flight),
+        "timing": timing_summary(ctl, args.clock, args.rate) if (ctl := flight.topic(topics.CONTROL)) else {},
         "companion": companion_summary,
     }
     if not args.no_plot:
@@ -208,9 +209,9 @@ def format_summary(s: dict[str, Any]) -> str:
         lat = tm.get("latency", {})
         pe = tm.get("period_error", {})
         parts = [f"{tm['ticks']} ticks"]
-        if lat:
+        if lat.get("n"):
             parts.append(f"sense-to-send p50 {lat['p50_us']:.0f} us p99 {lat['p99_us']:.0f} us max {lat['max_us']:.0f} us")
-        if pe:
+        if pe.get("n"):
             parts.append(f"period error p50 {pe['p50_us']:.0f} us p99 {pe['p99_us']:.0f} us max {pe['max_us']:.0f} us")
         if "missed_deadlines" in tm:
             parts.append(f"missed deadlines {tm['missed_deadlines']}")

@@ -19,6 +19,7 @@ from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 from mcap.summary import Summary
 
 from tools.logs._progress import ProgressFn
+from tools.logs.errors import ChunkError
 
 __all__ = ["RawMessage", "ChunkError", "iter_raw_messages"]
 
@@ -30,10 +31,6 @@ _OP_CHUNK = 0x06
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed crc
-
-
-class ChunkError(ValueError):
-    """A chunk the index points at is not there, is cut short, or does not decompress."""
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from tools.logs.metrics import percentiles
 from tools.plots import draw_limits, draw_roll, finish_legend, mark_engagements
 
 __all__ = ["plot_roll", "plot_aileron", "plot_timing"]
@@ -84,13 +85,14 @@ def plot_timing(path: str, samples_us: dict[str, np.ndarray], title: str = "") -
     plt = _plt()
     fig, axes = plt.subplots(1, len(items), figsize=(5 * len(items), 3.5), squeeze=False)
     for ax, (name, v) in zip(axes[0], items, strict=True):
-        hi = float(np.percentile(v, 99.9)) if v.size > 10 else float(v.max())
+        hi = percentiles(v, (99.9,))["p99.9"] if v.size > 10 else float(v.max())
         lo = float(v.min())
         lo = min(lo, 0.0) if lo < 0.5 * hi else 0.9 * lo
         bins = np.linspace(lo, max(hi, lo + 1.0), 60)
         counts, _, _ = ax.hist(np.clip(v, lo, bins[-1]), bins=bins, color="C0")
+        pc = percentiles(v, (50.0, 99.0, 99.9))
         for q, ls in ((50, "-"), (99, "--")):
-            ax.axvline(float(np.percentile(v, q)), color="k", lw=0.8, ls=ls, label=f"p{q} {np.percentile(v, q):.0f} us")
+            ax.axvline(pc[f"p{q}"], color="k", lw=0.8, ls=ls, label=f"p{q} {pc[f'p{q}']:.0f} us")
         if float(v.max()) > bins[-1]:
             ax.axvline(bins[-1], color="r", lw=0.8, ls=":",
                        label=f"{int(np.sum(v > bins[-1]))} above {bins[-1]:.0f} us in the last bin (max {v.max():.0f} us)")

@@ -17,7 +17,7 @@ from mcap.stream_reader import CRCValidationError
 from mcap.summary import Summary
 
 from tools.logs._progress import ProgressFn
-from tools.logs.columns import DamagedFileError
+from tools.logs.errors import DamagedFileError, LogInputError
 
 __all__ = [
     "IMPORT_METADATA",
@@ -38,10 +38,6 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 IMPORT_METADATA = "tools.tlog_import"
 """Metadata written by ``tools tlog import``: the file came from a tlog, not from the companion."""
-
-
-class LogInputError(ValueError):
-    """The input is not something the log tools can read at all (missing, not MCAP, not a tlog)."""
 
 
 def recover_hint(path: str) -> str:

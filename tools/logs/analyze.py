@@ -23,10 +23,12 @@ import numpy as np
 
 from protocol import topics
 from tools.logs._frames import parse_header
-from tools.logs._mcapio import IMPORT_METADATA, LogInputError, check_indexed
+from tools.logs._mcapio import IMPORT_METADATA, check_indexed
 from tools.logs._progress import Progress, ProgressFn
 from tools.logs._segments import Segment, SegmentKind, segment_reference
-from tools.logs.columns import DamagedFileError, Flight, Topic, read_columns
+from tools.logs.columns import Flight, Topic, read_columns
+from tools.logs.errors import DamagedFileError, LogInputError
+from tools.logs.metrics import PERIOD_ERROR_BINS_US as PERIOD_ERROR_BINS_US
 from tools.logs.metrics import (
     Engagement,
     control_arrays,
@@ -35,7 +37,10 @@ from tools.logs.metrics import (
     mode_changes,
     no_step,
     step_metrics,
+    timing_summary,
 )
+
+timing_report = timing_summary  # the report's loop timing: the one timing summary of the log tools
 
 __all__ = [
     "PERIOD_ERROR_BINS_US",
@@ -53,9 +58,6 @@ __all__ = [
     "main",
 ]
 
-PERIOD_ERROR_BINS_US = [0, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000, math.inf]
-"""Bin edges [us] of the |period error| histogram in the report."""
-
 _FALLBACK_DECODE = [
     topics.rx_topic("ATTITUDE"),
     topics.rx_topic("PARAM_VALUE"),
@@ -66,20 +68,6 @@ _FALLBACK_DECODE = [
 
 
 # -- small numeric helpers ----------------------------------------------------------------------
-def _pcts_us(v_ns: np.ndarray) -> dict[str, Any]:
-    v = np.asarray(v_ns, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return {"n": 0}
-    return {
-        "n": int(v.size),
-        "p50_us": float(np.percentile(v, 50) / 1e3),
-        "p99_us": float(np.percentile(v, 99) / 1e3),
-        "max_us": float(v.max() / 1e3),
-        "mean_us": float(v.mean() / 1e3),
-    }
-
-
 def _dt_s(t: np.ndarray) -> float:
     return float(np.median(np.diff(t))) if t.size > 1 else 0.0
 
@@ -180,53 +168,6 @@ def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad
     if has_aug:
         out["tracking_augmented"] = _tracking(r, aug)
     out["aileron"] = _aileron(c, sl, _dt_s(t), limit_rad)
-    return out
-
-
-# -- timing -------------------------------------------------------------------------------------
-def timing_report(ctl: Topic, clock: str | None, rate_hz: float | None) -> dict[str, Any]:
-    """Loop timing from every control record (held ticks included)."""
-    n = len(ctl)
-    stepped = ctl["stepped"].astype(bool) if "stepped" in ctl.columns else np.ones(n, bool)
-    out: dict[str, Any] = {"ticks": n, "controller_steps": int(stepped.sum()), "held_ticks": int(n - stepped.sum())}
-    pe = ctl.columns.get("period_error_ns")
-    pe = np.asarray(pe, float) if pe is not None else np.full(n, np.nan)
-    fin = np.isfinite(pe)
-    if fin.any():
-        ape = np.abs(pe[fin])
-        counts, _ = np.histogram(ape / 1e3, bins=np.array(PERIOD_ERROR_BINS_US, float))
-        out["period_error"] = {
-            **_pcts_us(ape),
-            "signed_mean_us": float(pe[fin].mean() / 1e3),
-            "histogram": {"edges_us": PERIOD_ERROR_BINS_US, "counts": counts.tolist()},
-        }
-        if rate_hz:
-            period_ns = 1e9 / rate_hz
-            out["period_error"]["late_over_10pct_of_period"] = int(np.sum(ape > 0.1 * period_ns))
-    else:
-        why = ("lockstep: ticks follow the plant's ATTITUDE, there are no deadlines"
-               if clock == "lockstep" else "no period error recorded")
-        out["period_error"] = {"n": 0, "not_applicable": why}
-    lat = ctl.columns.get("latency_ns")
-    if lat is not None:
-        lv = np.asarray(lat, float)[stepped]
-        out["latency"] = _pcts_us(lv)
-        if np.isfinite(lv).any():
-            counts, edges = np.histogram(lv[np.isfinite(lv)] / 1e3, bins=20)
-            out["latency"]["histogram"] = {"edges_us": edges.tolist(), "counts": counts.tolist()}
-    md = ctl.columns.get("missed_deadlines")
-    if md is not None and np.isfinite(md).any():
-        out["missed_deadlines"] = int(np.nanmax(md))
-    lt = ctl.log_time_ns
-    if n > 1:
-        out["tick_interval_wall"] = _pcts_us(np.diff(lt).astype(float))
-        wall_s = (int(lt[-1]) - int(lt[0])) / 1e9
-        out["wall_s"] = wall_s
-        if "t_s" in ctl.columns and np.isfinite(ctl["t_s"]).all():
-            sim_s = float(ctl["t_s"][-1] - ctl["t_s"][0])
-            out["loop_time_s"] = sim_s
-            if wall_s > 0:
-                out["loop_time_per_wall_s"] = sim_s / wall_s
     return out
 
 
@@ -509,7 +450,7 @@ def analyze_columns(flight: Flight) -> tuple[dict[str, Any], dict[str, Any]]:
         report["unknown"].append("commanded aileron [rad] and saturation: no controller records")
         series = _without_control(flight, report)
     if ctl is not None and len(ctl):
-        report["timing"] = timing_report(ctl, cfg.get("clock") if cfg else None, cfg.get("rate_hz") if cfg else None)
+        report["timing"] = timing_summary(ctl, cfg.get("clock") if cfg else None, cfg.get("rate_hz") if cfg else None)
     else:
         report["unknown"].append("loop timing (period error, missed deadlines, sense-to-send latency): "
                                  "no controller records")

@@ -11,12 +11,11 @@ import numpy as np
 from mcap.exceptions import McapError
 
 from protocol import topics
+from tools.logs._chunks import iter_raw_messages
+from tools.logs._mcapio import open_file, open_indexed
+from tools.logs.errors import ChunkError, DamagedFileError
 
 __all__ = ["Topic", "Flight", "read_flight", "read_columns", "DamagedFileError", "flatten"]
-
-
-class DamagedFileError(ValueError):
-    """The file has no valid summary/index (a writer that was killed): run ``tools recover`` first."""
 
 
 @dataclass
@@ -117,8 +116,6 @@ def read_flight(path: str, topic_filter: Iterable[str] | None = None) -> Flight:
     lts: dict[str, list[int]] = {}
     pts: dict[str, list[int]] = {}
     raws: dict[str, list[bytes]] = {}
-    from tools.logs._mcapio import open_file, open_indexed
-
     with open_file(path) as f:
         reader, _summary = open_indexed(f, path)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -178,9 +175,6 @@ def read_columns(
     DamagedFileError
         No summary (the writer was killed), or a chunk fails its CRC or does not decompress.
     """
-    from tools.logs._chunks import ChunkError, iter_raw_messages
-    from tools.logs._mcapio import open_file, open_indexed
-
     want_decode = _wants(decode)
     wanted = set(topic_filter) if topic_filter is not None else None
     with open_file(path) as f:

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from protocol import topics
-from tools.logs.columns import Flight
+from tools.logs.columns import Flight, Topic
 
 __all__ = [
     "Verdict",
@@ -25,7 +25,10 @@ __all__ = [
     "engagements",
     "engagement_breaks",
     "flight_step_metrics",
-    "timing_metrics",
+    "PERIOD_ERROR_BINS_US",
+    "percentiles",
+    "percentiles_us",
+    "timing_summary",
     "control_arrays",
 ]
 
@@ -313,21 +316,78 @@ def flight_step_metrics(flight: Flight) -> dict[str, Any]:
     return out
 
 
-def timing_metrics(flight: Flight) -> dict[str, Any]:
-    ctl = flight.topic(topics.CONTROL)
-    if ctl is None or len(ctl) == 0:
-        return {}
-    out: dict[str, Any] = {"ticks": len(ctl)}
-    for key in ("period_error_ns", "latency_ns"):
-        if key in ctl.columns:
-            v = ctl[key].astype(float)
-            v = np.abs(v[np.isfinite(v)]) if key == "period_error_ns" else v[np.isfinite(v)]
-            if v.size:
-                out[key.replace("_ns", "")] = {
-                    "p50_us": float(np.percentile(v, 50) / 1e3),
-                    "p99_us": float(np.percentile(v, 99) / 1e3),
-                    "max_us": float(v.max() / 1e3),
-                }
-    if "missed_deadlines" in ctl.columns:
-        out["missed_deadlines"] = int(np.nanmax(ctl["missed_deadlines"]))
+PERIOD_ERROR_BINS_US = [0, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000, math.inf]
+"""Bin edges [us] of the |period error| histogram."""
+
+
+def percentiles(v: np.ndarray, qs: tuple[float, ...] = (50.0, 99.0)) -> dict[str, float]:
+    """``{"p50": ..., "p99": ..., "max": ..., "mean": ..., "n": ...}`` of the finite values of ``v``
+    (numpy's linear interpolation): the one percentile routine of the log tools."""
+    x = np.asarray(v, float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"n": 0}
+    out: dict[str, float] = {"n": int(x.size)}
+    for q, val in zip(qs, np.percentile(x, qs), strict=True):
+        out[f"p{q:g}"] = float(val)
+    out["max"] = float(x.max())
+    out["mean"] = float(x.mean())
+    return out
+
+
+def percentiles_us(v_ns: np.ndarray) -> dict[str, Any]:
+    """:func:`percentiles` of times [ns] in microseconds: ``n``, ``p50_us``, ``p99_us``, ``max_us``, ``mean_us``."""
+    p = percentiles(v_ns)
+    return {"n": p["n"]} | {f"{k}_us": v / 1e3 for k, v in p.items() if k != "n"}
+
+
+# -- timing -------------------------------------------------------------------------------------
+def timing_summary(ctl: Topic, clock: str | None, rate_hz: float | None) -> dict[str, Any]:
+    """Loop timing from every control record (held ticks included): the one timing summary of the
+    log tools (``tools analyze`` reports it, ``tools sitl`` summarises it).
+
+    ``period_error`` (|tick start - deadline|, histogram over :data:`PERIOD_ERROR_BINS_US`) is
+    ``{"n": 0, "not_applicable": why}`` in lockstep, where ticks follow the plant and have no deadline.
+    """
+    n = len(ctl)
+    stepped = ctl["stepped"].astype(bool) if "stepped" in ctl.columns else np.ones(n, bool)
+    out: dict[str, Any] = {"ticks": n, "controller_steps": int(stepped.sum()), "held_ticks": int(n - stepped.sum())}
+    pe = ctl.columns.get("period_error_ns")
+    pe = np.asarray(pe, float) if pe is not None else np.full(n, np.nan)
+    fin = np.isfinite(pe)
+    if fin.any():
+        ape = np.abs(pe[fin])
+        counts, _ = np.histogram(ape / 1e3, bins=np.array(PERIOD_ERROR_BINS_US, float))
+        out["period_error"] = {
+            **percentiles_us(ape),
+            "signed_mean_us": float(pe[fin].mean() / 1e3),
+            "histogram": {"edges_us": PERIOD_ERROR_BINS_US, "counts": counts.tolist()},
+        }
+        if rate_hz:
+            period_ns = 1e9 / rate_hz
+            out["period_error"]["late_over_10pct_of_period"] = int(np.sum(ape > 0.1 * period_ns))
+    else:
+        why = ("lockstep: ticks follow the plant's ATTITUDE, there are no deadlines"
+               if clock == "lockstep" else "no period error recorded")
+        out["period_error"] = {"n": 0, "not_applicable": why}
+    lat = ctl.columns.get("latency_ns")
+    if lat is not None:
+        lv = np.asarray(lat, float)[stepped]
+        out["latency"] = percentiles_us(lv)
+        if np.isfinite(lv).any():
+            counts, edges = np.histogram(lv[np.isfinite(lv)] / 1e3, bins=20)
+            out["latency"]["histogram"] = {"edges_us": edges.tolist(), "counts": counts.tolist()}
+    md = ctl.columns.get("missed_deadlines")
+    if md is not None and np.isfinite(md).any():
+        out["missed_deadlines"] = int(np.nanmax(md))
+    lt = ctl.log_time_ns
+    if n > 1:
+        out["tick_interval_wall"] = percentiles_us(np.diff(lt).astype(float))
+        wall_s = (int(lt[-1]) - int(lt[0])) / 1e9
+        out["wall_s"] = wall_s
+        if "t_s" in ctl.columns and np.isfinite(ctl["t_s"]).all():
+            sim_s = float(ctl["t_s"][-1] - ctl["t_s"][0])
+            out["loop_time_s"] = sim_s
+            if wall_s > 0:
+                out["loop_time_per_wall_s"] = sim_s / wall_s
     return out

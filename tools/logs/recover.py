@@ -26,8 +26,8 @@ from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, 
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from tools.logs._mcapio import LogInputError
 from tools.logs._progress import Progress, ProgressFn
+from tools.logs.errors import LogInputError
 
 __all__ = ["RecoverStats", "recover", "build_parser", "main"]
 

@@ -32,10 +32,11 @@ from companion.config import parse_params
 from protocol import topics
 from protocol.errors import ConfigError
 from protocol.pwm import RcChannelMap
-from tools.logs._chunks import ChunkError, iter_raw_messages
-from tools.logs._mcapio import LogInputError, open_indexed
+from tools.logs._chunks import iter_raw_messages
+from tools.logs._mcapio import open_indexed
 from tools.logs._progress import Progress, ProgressFn
-from tools.logs.columns import DamagedFileError, Flight, read_columns
+from tools.logs.columns import Flight, read_columns
+from tools.logs.errors import ChunkError, DamagedFileError, LogInputError
 
 __all__ = [
     "COMPARED_COMMANDS",

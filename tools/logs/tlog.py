@@ -32,11 +32,11 @@ from protocol import ids, topics
 from protocol.codec import Codec, Frame
 from protocol.mavlink import dialect
 from protocol.schema import json_schema_for, message_to_json_dict
-from tools.logs._chunks import ChunkError, iter_raw_messages
+from tools.logs._chunks import iter_raw_messages
 from tools.logs._frames import frame_length, parse_header
-from tools.logs._mcapio import IMPORT_METADATA, LogInputError, open_indexed
+from tools.logs._mcapio import IMPORT_METADATA, open_indexed
 from tools.logs._progress import Progress, ProgressFn
-from tools.logs.columns import DamagedFileError
+from tools.logs.errors import ChunkError, DamagedFileError, LogInputError
 
 __all__ = [
     "TlogRecord",
