@@ -37,6 +37,7 @@ from tools.logs._mcapio import open_indexed
 from tools.logs._progress import Progress, ProgressFn
 from tools.logs.columns import Flight, read_columns
 from tools.logs.errors import ChunkError, DamagedFileError, LogInputError
+from tools.logs.metrics import mode_changes
 
 __all__ = [
     "COMPARED_COMMANDS",
@@ -59,7 +60,6 @@ COMPARED_COMMANDS = ("aileron_rad", "aileron_pwm")
 _ALSO_COMPARED = ("aileron_unsat_rad", "augmented_rad", "error_rad")
 _MAV_AUTOPILOT_INVALID = 8
 _MAV_TYPE_GCS = 6
-_ENGAGED = "-> ENGAGED"
 
 
 @dataclass(frozen=True)
@@ -109,14 +109,6 @@ class OfflineResult:
     diverged_only_after_missing: bool = False  # every command before the first missing tick was equal
     control_records: int = 0
     messages_read: int = 0
-
-
-def _event_rows(flight: Flight) -> list[tuple[int, str, str]]:
-    ev = flight.topic(topics.EVENTS)
-    if ev is None or "kind" not in ev.columns:
-        return []
-    texts = ev["text"] if "text" in ev.columns else [""] * len(ev)
-    return [(int(t), str(k), str(x)) for t, k, x in zip(ev.log_time_ns, ev["kind"], texts, strict=True)]
 
 
 def _target_system(flight: Flight, cfg: dict[str, Any]) -> int | None:
@@ -186,9 +178,9 @@ def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float)
     LogInputError
         The RC parameters are not in the recording.
     """
-    events = _event_rows(flight)
-    configured = [t for t, k, x in events if k == "mode" and x.endswith("on CONFIGURED")]
-    times = [t for t, k, x in events if k == "mode" and x.split(" on ")[0].endswith(_ENGAGED)]
+    changes = mode_changes(flight)
+    configured = [t for t, _f, _to, ev in changes if ev == "CONFIGURED"]
+    times = [t for t, _f, to, _ev in changes if to == "ENGAGED"]
     if not times:
         ctl = flight.topic(topics.CONTROL)
         if ctl is None or len(ctl) == 0:
@@ -314,8 +306,7 @@ def replay_offline(
     sysid = _target_system(flight, cfg)
     engs = engagements_from_flight(flight, sysid, limit)
     first = engs[0].log_time_ns if engs else None
-    events = _event_rows(flight)
-    configured = [t for t, k, x in events if k == "mode" and x.endswith("on CONFIGURED") and (first is None or t <= first)]
+    configured = [t for t, _f, _to, ev in mode_changes(flight) if ev == "CONFIGURED" and (first is None or t <= first)]
     ch, rc, rc_params = rc_map_from_flight(flight, sysid, configured[-1] if configured else first)
 
     res = OfflineResult(
