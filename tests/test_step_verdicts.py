@@ -60,3 +60,16 @@ def test_sustained_oscillation_does_not_settle():
 def test_too_short_and_no_step():
     assert step_metrics(T[:2], T[:2], 1.0)["verdict"] == Verdict.TOO_SHORT.value
     assert no_step()["verdict"] == Verdict.NO_STEP.value
+
+
+def test_noisy_measurement_is_judged_on_an_average_and_says_so():
+    """1.5 % (of the step) white noise on the lag: sample by sample it never stays in 2 %; averaged it
+    tracks, and the settling time stays near tau ln 50 (within the averaging window)."""
+    tau = 2.0
+    rng = np.random.default_rng(0)
+    y = 1 - np.exp(-T / tau) + rng.normal(0.0, 0.015, T.size)
+    m = step_metrics(T, y, 1.0)
+    assert m["verdict"] == Verdict.TRACKED.value and m["smoothed_samples"] > 1
+    assert m["noise_pct"] == pytest.approx(1.5, rel=0.1)
+    assert m["settling_time_s"] == pytest.approx(tau * math.log(50), abs=0.02 * m["smoothed_samples"])
+    assert "moving average" in format_step(m)

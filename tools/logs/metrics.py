@@ -84,6 +84,16 @@ def _judge(t: np.ndarray, yn: np.ndarray, yfinal: float, band: float, hold_s: fl
                                  f"after the step; last value {float(yn[-1]):.3f} of the step)")
 
 
+def _noise_sigma(yn: np.ndarray) -> float:
+    """Measurement noise (1 sigma, in units of the step) of a sampled response, from its sample-to-sample
+    differences over the second half of the window: robust (median absolute deviation), and for white
+    noise on a slow response the differences are the noise times sqrt(2)."""
+    d = np.diff(yn[yn.size // 2:])
+    if d.size < 10:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0))
+
+
 def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_threshold: float = 0.02,
                  hold_s: float = 1.0, ended_early: bool = False) -> dict[str, Any]:
     """Verdict and step info of a response ``y`` to a step of ``amplitude`` applied at ``t_s[0]`` (y(t0) taken as 0).
@@ -101,7 +111,9 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
     verdict is in :data:`FIGURES_VALID`; otherwise they are None and what ``step_info`` would say
     is kept apart under ``as_if_settled`` (not valid: the window's end is no final value).
     ``final_value`` (normalised: the mean of the last 2 % of the window) and ``steady_state_error``
-    are always given.
+    are always given. Where the measurement noise (estimated from sample-to-sample differences)
+    exceeds a sixth of the band, the response is judged and measured as a centred moving average
+    over enough samples to bring it there (``smoothed_samples``; the detail says so).
     """
     t = np.asarray(t_s, float) - float(t_s[0])
     yn = np.asarray(y, float) / amplitude
@@ -113,15 +125,27 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
     # final value: mean of the last 2 % of the window (integer PWM dithers the last samples)
     tail = max(1, int(0.02 * t.size))
     yfinal = float(np.mean(yn[-tail:]))
-    verdict, detail = _judge(t, yn, yfinal, settling_threshold, hold_s, ended_early)
+    noise = _noise_sigma(yn)
+    band = settling_threshold
+    smooth = 1
+    if 6.0 * noise > band:
+        # a noisy ATTITUDE never stays inside a 2 % band sample by sample: judge (and measure) the
+        # response averaged over enough samples to bring the noise to a sixth of the band, and say so
+        smooth = min(int(math.ceil((6.0 * noise / band) ** 2)), max(1, t.size // 10))
+        ones = np.ones(smooth)
+        yn = np.convolve(yn, ones, "same") / np.convolve(np.ones_like(yn), ones, "same")
+    verdict, detail = _judge(t, yn, yfinal, band, hold_s, ended_early)
+    if smooth > 1:
+        detail += (f" (judged on a {smooth}-sample moving average: measurement noise {100 * noise:.2f} % of the "
+                   "step, 1 sigma)")
     out: dict[str, Any] = {"n": int(t.size), "verdict": verdict.value, "verdict_detail": detail,
-                           "band_pct": 100 * settling_threshold, "window_s": float(t[-1]),
-                           "final_value": yfinal, "steady_state_error": 1.0 - yfinal}
+                           "band_pct": 100 * band, "noise_pct": 100 * noise, "smoothed_samples": smooth,
+                           "window_s": float(t[-1]), "final_value": yfinal, "steady_state_error": 1.0 - yfinal}
     info: dict[str, float] = dict.fromkeys(SHAPE_KEYS, float("nan"))
     if abs(yfinal) >= 1e-9:
         import control as ct  # imported here: python-control takes ~2 s to import, most log commands never need it
 
-        raw = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=settling_threshold)
+        raw = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=band)
         for k_out, k_in in (("rise_time_s", "RiseTime"), ("settling_time_s", "SettlingTime"),
                             ("settling_min", "SettlingMin"), ("settling_max", "SettlingMax"),
                             ("overshoot_pct", "Overshoot"), ("undershoot_pct", "Undershoot"),
@@ -151,11 +175,16 @@ def format_step(m: dict[str, Any] | None) -> str:
     if v == Verdict.TRACKED.value:
         return (f"tracked: rise {_num(m.get('rise_time_s'))} s, settling {_num(m.get('settling_time_s'))} s, "
                 f"overshoot {_num(m.get('overshoot_pct'))} %, undershoot {_num(m.get('undershoot_pct'))} %, "
-                f"final {_num(fv, '.4f')} of the step")
+                f"final {_num(fv, '.4f')} of the step" + _smoothed(m))
     if v == Verdict.OFF_REFERENCE.value:
         return (f"{m.get('verdict_detail')}; against that final value: rise {_num(m.get('rise_time_s'))} s, "
                 f"settling {_num(m.get('settling_time_s'))} s, undershoot {_num(m.get('undershoot_pct'))} %")
     return f"{v.upper()}: {m.get('verdict_detail', '')}; no rise/settling/overshoot figures"
+
+
+def _smoothed(m: dict[str, Any]) -> str:
+    k = m.get("smoothed_samples") or 1
+    return f" ({k}-sample moving average: noise {m.get('noise_pct', 0):.2f} % of the step)" if k > 1 else ""
 
 
 def _num(v: Any, fmt: str = ".2f") -> str:
