@@ -36,10 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
         "aileron, summary.json, and print step info of the TRUE roll angle (what ATTITUDE says) "
         "beside that of the controller's augmented output, where it has one.",
     )
-    from companion.controller import ControllerKind
+    from companion.design.models import Model
+    from companion.design.registry import DEFAULT_KIND, ControllerKind
 
-    p.add_argument("--controller", default="pi-ffc", choices=[k.value for k in ControllerKind], help="default pi-ffc")
-    p.add_argument("--model", default="thesis-roll", choices=["thesis-roll", "f16-lateral"])
+    p.add_argument("--controller", default=DEFAULT_KIND.value, choices=[k.value for k in ControllerKind],
+                   help=f"see 'companion --help' (default {DEFAULT_KIND.value})")
+    p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
     p.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="default 30 deg")
@@ -69,7 +71,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
     import math
 
     from companion.config import CompanionConfig, parse_params
-    from companion.controller import ControllerKind, ControllerSpec, build_controller
+    from companion.controller import build_controller
     from protocol.errors import ConfigError
 
     for opt, v, lo in (("--duration", args.duration, 0.0), ("--timeout", args.timeout, 0.0)):
@@ -80,11 +82,10 @@ def check_args(args: argparse.Namespace) -> list[str]:
     if args.seed < 0:
         raise ConfigError("--seed", f"must be >= 0, got {args.seed}")
     params = parse_params(args.param)
-    cfg = CompanionConfig(rate_hz=args.rate, amplitude_rad=math.radians(args.amplitude), controller=args.controller,
-                          model=args.model, params=params, reference=args.reference, duration_s=args.duration)
     try:
-        spec = ControllerSpec(kind=ControllerKind(args.controller), model=args.model, params=params)
-        build_controller(spec, cfg.period_s, u_limit_rad=cfg.aileron_limit_rad)
+        cfg = CompanionConfig(rate_hz=args.rate, amplitude_rad=math.radians(args.amplitude), controller=args.controller,
+                              model=args.model, params=params, reference=args.reference, duration_s=args.duration)
+        build_controller(cfg.controller_spec(), cfg.period_s, u_limit_rad=cfg.aileron_limit_rad)
     except ConfigError as exc:
         if exc.option in params:
             raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc

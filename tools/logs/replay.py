@@ -287,18 +287,15 @@ def replay_offline(
         kind = ControllerKind(cfg["controller"])
     except ValueError as exc:
         raise LogInputError(f"{path}: recorded controller {cfg['controller']!r} is not one this build knows") from exc
-    try:
-        spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
-    except ConfigError as exc:
-        if exc.option in overrides:
-            raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc
-        raise
     limit = float(cfg["aileron_limit_rad"])
     try:
+        spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
         controller = build_controller(spec, 1 / cfg["rate_hz"], u_limit_rad=limit)
     except ConfigError as exc:
         if exc.option in overrides:  # a parameter the user gave: name the option it came in
             raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc
+        if exc.option == "model":
+            raise LogInputError(f"{path}: recorded model {cfg['model']!r} is not one this build knows") from exc
         raise
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError("--param", f"controller {cfg['controller']} rejects {params}: {exc}") from exc
