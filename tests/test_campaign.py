@@ -176,9 +176,9 @@ def test_failed_run_is_a_row_and_resume_flies_only_what_is_missing(tmp_path, cap
     rows = read_csv(out / "results.csv")
     assert [r["status"] for r in rows] == ["ok", "failed"]
     # the thesis's FFC: its true roll stays near 0 of the step (README: 0.0000, analytically 0.0018),
-    # so the verdict is "not settled" and no shape figure relative to its own final value is given
+    # so it is not "tracked" and no shape figure relative to its own final value is given
     thesis = rows[0]
-    assert abs(float(thesis["final"])) < 0.01 and thesis["settled"] == "false"
+    assert abs(float(thesis["final"])) < 0.01 and thesis["verdict"] not in ("tracked", "")
     assert thesis["settling_s"] == thesis["undershoot_pct"] == "nan"
     bad = rows[1]
     assert bad["companion_exit"] == "2" and "L: must be > 0" in bad["error"]

@@ -97,18 +97,18 @@ def _median(rows: list[dict[str, Any]], key: str) -> float:
 
 
 def _summary_lines(rows: list[dict[str, Any]]) -> list[str]:
-    """Per controller: runs, ok, settled, and medians of the true roll's figures."""
-    lines = [f"{'controller':<16}{'runs':>5}{'ok':>5}{'settled':>8}{'settling [s]':>14}{'undershoot [%]':>16}"
+    """Per controller: runs, ok, tracked, and medians of the true roll's figures."""
+    lines = [f"{'controller':<16}{'runs':>5}{'ok':>5}{'tracked':>8}{'settling [s]':>14}{'undershoot [%]':>16}"
              f"{'undershoot max':>16}{'final':>8}{'aileron peak [deg]':>20}"]
     for c in sorted({r["controller"] for r in rows}):
         rs = [r for r in rows if r["controller"] == c]
         ok = [r for r in rs if r["status"] == "ok"]
-        st = [r for r in ok if r.get("settled") is True]
+        st = [r for r in ok if r.get("verdict") == "tracked"]
         us = [r["undershoot_pct"] for r in ok if isinstance(r.get("undershoot_pct"), float) and math.isfinite(r["undershoot_pct"])]
         lines.append(f"{c:<16}{len(rs):>5}{len(ok):>5}{len(st):>8}{_median(st, 'settling_s'):>14.2f}"
                      f"{_median(ok, 'undershoot_pct'):>16.2f}{(max(us) if us else math.nan):>16.2f}"
                      f"{_median(ok, 'final'):>8.4f}{_median(ok, 'aileron_peak_deg'):>20.2f}")
-    lines.append("(medians over the ok runs; settling over the settled ones; all of the TRUE roll)")
+    lines.append("(medians over the ok runs; settling over the tracked ones; all of the TRUE roll)")
     return lines
 
 

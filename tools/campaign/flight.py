@@ -35,9 +35,9 @@ FIGURE_COLUMNS: tuple[str, ...] = (
     "companion_exit",
     "plant_exit",
     "rise_s",  # true roll, 10-90 % of the step (python-control step_info); rise, overshoot and
-    # undershoot are left empty when the final value is not within 10 % of the step
-    "settling_s",  # true roll, 2 % band about its own final value; empty (nan) when not settled
-    "settled",  # verdict: final within 2 % of the step and inside the band for the last 10 % of the window
+    # undershoot are empty when the verdict gives none, or the final value is not within 10 % of the step
+    "settling_s",  # true roll, 2 % band; empty (nan) unless the verdict is "tracked"
+    "verdict",  # tools.logs.metrics' verdict on the true roll's step: tracked, did not settle, ...
     "overshoot_pct",
     "undershoot_pct",
     "final",  # true roll's final value, normalised by the step (1 = tracks)
@@ -274,7 +274,7 @@ def _figures(mcap: Path, run: dict[str, Any]) -> dict[str, Any]:
     from tools.logs.columns import read_flight
     from tools.logs.metrics import control_arrays, flight_step_metrics
 
-    flight = read_flight(str(mcap), topic_filter=[topics.CONTROL])
+    flight = read_flight(str(mcap), topic_filter=[topics.CONTROL, topics.EVENTS])  # events: engagements
     out: dict[str, Any] = {}
     c = control_arrays(flight)
     if not c:
@@ -297,17 +297,15 @@ def _figures(mcap: Path, run: dict[str, Any]) -> dict[str, Any]:
         out.update(rise_s=_f(tr, "rise_time_s"), settling_s=_f(tr, "settling_time_s"),
                    overshoot_pct=_f(tr, "overshoot_pct"), undershoot_pct=_f(tr, "undershoot_pct"),
                    final=_f(tr, "final_value"))
-        window = float(c["t_s"][-1] - st["step_time_s"]) if st else float("nan")
-        out["settled"] = bool(
-            math.isfinite(out["final"]) and abs(out["final"] - 1.0) <= 0.02
-            and math.isfinite(out["settling_s"]) and out["settling_s"] <= 0.9 * window
-        )
-        if not out["settled"]:
-            out["settling_s"] = float("nan")  # a step that never settled has no settling time
+        # the verdict is tools.logs.metrics' (tracked, settled off the reference, did not settle,
+        # diverged, ...): its shape figures come only when it says they mean something
+        out["verdict"] = tr.get("verdict")
+        if out["verdict"] != "tracked":
+            out["settling_s"] = float("nan")  # settling to the reference: none without tracking
         if not (math.isfinite(out["final"]) and abs(out["final"] - 1.0) <= 0.1):
-            # the shape figures are relative to the response's own final value (as MATLAB's
-            # stepinfo): for a roll that does not follow the step (pi-ffc-thesis ends at 0.2 % of
-            # it) they describe another response, so they are left out; `final` says why
+            # relative to the response's own final value (as MATLAB's stepinfo), the shape figures
+            # of a roll that does not follow the step (pi-ffc-thesis ends at 0.2 % of it) describe
+            # another response: they are left out, `verdict` and `final` say what it did
             for k in ("rise_s", "overshoot_pct", "undershoot_pct"):
                 out[k] = float("nan")
     return out

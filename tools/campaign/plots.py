@@ -49,7 +49,7 @@ def plot_campaign(rows: list[dict[str, Any]], out_dir: Path, varied: list[str]) 
     failed = len(rows) - len(ok)
     step = [r for r in ok if r.get("reference") == "step"]
     if step:
-        settled = [r for r in step if r.get("settled") in (True, "true")]
+        settled = [r for r in step if r.get("verdict") == "tracked"]
         unsettled = len(step) - len(settled)
         fig, ax = plt.subplots(figsize=(7.5, 5.5))
         controllers = sorted({r["controller"] for r in step})
@@ -64,10 +64,10 @@ def plot_campaign(rows: list[dict[str, Any]], out_dir: Path, varied: list[str]) 
         ax.set_ylabel(FIGURES["undershoot_pct"])
         note = []
         if unsettled:
-            note.append(f"{unsettled} step runs never settled (not shown)")
+            note.append(f"{unsettled} step runs did not track the step (not shown)")
         if failed:
             note.append(f"{failed} runs failed")
-        ax.set_title("Each run's true-roll step: settling against undershoot" + ("\n" + "; ".join(note) if note else ""),
+        ax.set_title("Each tracked run's true-roll step: settling against undershoot" + ("\n" + "; ".join(note) if note else ""),
                      fontsize=10)
         ax.grid(True, alpha=0.3)
         if shown:
