@@ -117,6 +117,12 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
         "timing": timing_metrics(flight),
         "companion": companion_summary,
     }
+    tr = summary["step"].get("true_roll") or {}
+    if tr.get("settling_time_s") is not None:
+        from companion.design.causal_limit import against_limit
+
+        summary["step"]["against_limit"] = against_limit(tr["settling_time_s"], tr.get("undershoot_pct", float("nan")),
+                                                         model=args.model, amplitude_deg=args.amplitude)
     if not args.no_plot:
         from tools.plots import plot_flight
 
@@ -143,6 +149,8 @@ def format_summary(s: dict[str, Any]) -> str:
     if st:
         lines.append(f"step at t = {st['step_time_s']:.2f} s after engage (normalised to the step):")
         lines.append(_fmt_step("TRUE roll", st["true_roll"]))
+        if "against_limit" in st:
+            lines.append(f"  TRUE roll against the limit: {st['against_limit']['text']}")
         if "augmented" in st:
             lines.append(_fmt_step("augmented output", st["augmented"]))
             lines.append("  (the augmented output is the compensator's own signal, not the aircraft's roll)")

@@ -28,11 +28,20 @@ class Options:
         Seed of every random draw.
     quick : bool
         Smaller searches and fewer samples (tests, a first look); the report says so.
+    model : str
+        The plant of the ``limit`` step (``thesis-roll`` or ``f16-lateral``).
+    amplitude_deg : float
+        The reference step of the ``limit`` step [deg].
+    preview_s : float
+        How long before the step the ``limit`` step's aileron may start [s] (0: causal).
     """
 
     samples: int = 10_000
     seed: int = 0
     quick: bool = False
+    model: str = "thesis-roll"
+    amplitude_deg: float = 30.0
+    preview_s: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,8 @@ STEPS: dict[str, tuple[Callable[[Options, Progress], StepResult], str]] = {
     "robustness": (_step("robustness"), "section 4.5 done right: Monte-Carlo, vertices, worst case, margins"),
     "noise": (_step("noise"), "section 4.6: N(s) = 0.5/(s + 4)"),
     "frontier": (_step("frontier"), "the RHP-zero undershoot bound and the Pareto front of settling vs undershoot"),
+    "limit": (_step("limit"), "the least undershoot any controller can reach per settling time (an LP), "
+                              "every controller as 'N x the limit'"),
 }
 """Step name -> (runner, one-line help), in the order ``all`` runs them."""
 
@@ -54,6 +56,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=10_000, metavar="N", help="Monte-Carlo samples per box (default 10000)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--quick", action="store_true", help="smaller frontier search and fewer samples (a first look)")
+    p.add_argument("--model", choices=["thesis-roll", "f16-lateral"], default="thesis-roll",
+                   help="limit: the plant (default thesis-roll; f16-lateral is minimum phase: no limit)")
+    p.add_argument("--amplitude", type=float, default=30.0, metavar="DEG",
+                   help="limit: the reference step (default 30 deg; the aileron limits scale with it)")
+    p.add_argument("--preview", type=float, default=0.0, metavar="S",
+                   help="limit: the aileron may start S seconds before the step (default 0: causal)")
     return p
 
 
@@ -73,8 +81,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.samples < 100:
         parser.error(f"--samples must be at least 100, got {args.samples}")
+    if not (args.amplitude != 0.0 and abs(args.amplitude) <= 90.0):
+        parser.error(f"--amplitude must be non-zero and within +-90 deg, got {args.amplitude:g}")
+    if not 0.0 <= args.preview <= 60.0:
+        parser.error(f"--preview must be within 0..60 s, got {args.preview:g}")
     samples = min(args.samples, 2000) if args.quick and args.samples == 10_000 else args.samples
-    opts = Options(samples=samples, seed=args.seed, quick=args.quick)
+    opts = Options(samples=samples, seed=args.seed, quick=args.quick, model=args.model,
+                   amplitude_deg=args.amplitude, preview_s=args.preview)
     names = list(STEPS) if args.step == "all" else [args.step]
     t0 = time.perf_counter()
 

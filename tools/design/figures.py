@@ -300,9 +300,15 @@ def _frontier(r: StepResult, out: Path) -> list[Figure]:
                  "band shaded).")]
 
 
+def _limit(r: StepResult, out: Path) -> list[Figure]:
+    from .limit import render as render_limit
+
+    return render_limit(r, out)
+
+
 FIGURES: dict[str, Callable[[StepResult, Path], list[Figure]]] = {
     "model": _model, "pi": _pi, "ffc": _ffc, "compensator": _compensator, "robustness": _robustness,
-    "noise": _noise, "frontier": _frontier,
+    "noise": _noise, "frontier": _frontier, "limit": _limit,
 }
 """Step name -> figure writer."""
 

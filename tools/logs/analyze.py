@@ -569,6 +569,15 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
                 ta = s["tracking_augmented"]
                 L.append(f"| | | | | augmented | {_step_cells(st.get('augmented')) if st else 'n/a | n/a | n/a | n/a | n/a'} | "
                          f"{_f(ta.get('rms_deg'))} | {_f(ta.get('max_abs_deg'))} | | |")
+        for s in segs:  # each step beside the limit at its own settling time (the roll's own figures)
+            m = (s.get("step") or {}).get("true_roll") or {}
+            if m.get("settling_time_s") is not None:
+                from companion.design.causal_limit import against_limit
+
+                lim = against_limit(m["settling_time_s"], m.get("undershoot_pct", math.nan),
+                                    model=cfg.get("model") or "thesis-roll", amplitude_deg=s["step"]["amplitude_deg"])
+                L.append(f"- step {s['index']}: TRUE roll settling {_f(m['settling_time_s'])} s, undershoot "
+                         f"{_f(m.get('undershoot_pct'))} %: {lim['text']}")
         L.append("")
         if report.get("augmented_note"):
             L += [f"Note: {report['augmented_note']}.", ""]

@@ -1,0 +1,43 @@
+"""``python -m tools design limit``: the table, its JSON rows, the figure, the minimum-phase case, bad options."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tools.design import main
+
+
+def test_limit_json_rows_and_figure(tmp_path: Path, capsys) -> None:
+    assert main(["limit", "--quick", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["step"] == "limit"
+    rows = [r for r in out["rows"] if "settling_s" in r]
+    assert [r["settling_s"] for r in rows] == [6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 22.0, 24.0]
+    # property: the limit falls with the settling time and stays above Middleton's bound
+    pct = [r["undershoot_pct"] for r in rows]
+    assert all(a > b for a, b in zip(pct, pct[1:], strict=False))
+    assert all(r["undershoot_pct"] >= r["middleton_pct"] for r in rows)
+    # issue 11: 23.5 % at 8 s
+    assert rows[1]["undershoot_pct"] == pytest.approx(23.5, rel=0.03)
+    pts = {p["controller"]: p for p in out["tables"]["controllers_against_the_limit"]}
+    assert pts["pi"]["x_the_limit"] == pytest.approx(25.0, rel=0.1)  # issue 11: the thesis PI is 25x
+    assert (tmp_path / "limit_curve.png").stat().st_size > 10_000
+    assert "limit_curve.png" in (tmp_path / "report.md").read_text()
+
+
+def test_minimum_phase_model_says_no_limit(capsys) -> None:
+    assert main(["limit", "--model", "f16-lateral"]) == 0
+    text = capsys.readouterr().out
+    assert "no such limit" in text
+
+
+def test_bad_options_exit_2(capsys) -> None:
+    for argv in (["limit", "--amplitude", "0"], ["limit", "--preview", "-1"]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert "--amplitude" in err or "--preview" in err

@@ -1,0 +1,197 @@
+"""Step ``limit``: the least undershoot any controller can reach for each settling time (the LP), beside Middleton.
+
+Options (``python -m tools design limit --model M --amplitude DEG --preview S``): the plant, the
+step, and how long before the step the aileron may start (0: causal). The table covers settling
+times 6-25 s; each controller's true-roll point (settling, undershoot) is placed against it as
+"N x the limit".
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.design.causal_limit import (
+    SETTLING_TIMES_S,
+    LimitProblem,
+    has_rhp_zero,
+    limit_pct_at,
+    solve_limit,
+)
+from companion.design.limits import rhp_real_zeros, undershoot_bound
+from companion.design.models import roll_tf
+
+from ._result import Options, Progress, Row, StepResult
+
+__all__ = ["run", "LimitRow", "ISSUE_FIGURES", "render"]
+
+ISSUE_FIGURES = {8.0: 23.5, 10.0: 12.6, 12.0: 7.1, 15.0: 3.2, 18.0: 1.45, 22.0: 0.5}
+"""The round-one LP's figures (issue 11: ZOH 0.1 s, 70 s horizon, 30 deg step): ts [s] -> [%]."""
+
+
+@dataclass(frozen=True)
+class LimitRow(Row):
+    """A row of the limit table: its JSON carries ``settling_s`` and ``undershoot_pct`` too."""
+
+    settling_s: float = math.nan
+    undershoot_pct: float = math.nan
+    middleton_pct: float = math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-able, with the curve's point."""
+        return {**super().as_dict(), "settling_s": self.settling_s, "undershoot_pct": self.undershoot_pct,
+                "middleton_pct": self.middleton_pct}
+
+
+def _controller_points(progress: Progress) -> list[dict[str, Any]]:
+    """Each controller's true-roll step figures on thesis-roll (30 deg; design-level, not a flight)."""
+    from companion.controller import ControllerKind
+    from companion.design.analysis import step_metrics
+
+    from .compensator import true_roll_tf
+
+    t = np.linspace(0.0, 150.0, 7501)
+    points = []
+    for kind in ControllerKind:
+        tr = true_roll_tf(kind)
+        if abs(tr.dcgain() - 1.0) > 0.05:
+            points.append({"controller": kind.value, "settling_s": math.nan, "undershoot_pct": math.nan,
+                           "limit_pct": math.nan, "x_the_limit": math.nan, "note": "does not track the reference"})
+            continue
+        info = step_metrics(tr, t)
+        points.append({"controller": kind.value, "settling_s": info["SettlingTime"],
+                       "undershoot_pct": info["Undershoot"], "note": "python-control, continuous"})
+    for p in points:
+        if "limit_pct" not in p:
+            p["limit_pct"] = limit_pct_at(p["settling_s"])
+            p["x_the_limit"] = p["undershoot_pct"] / p["limit_pct"] if math.isfinite(p["limit_pct"]) else math.nan
+    return points
+
+
+def run(opts: Options, progress: Progress) -> StepResult:
+    """Compute the step (see the module docstring)."""
+    t0 = time.perf_counter()
+    model = getattr(opts, "model", "thesis-roll")
+    amplitude = float(getattr(opts, "amplitude_deg", 30.0))
+    preview = float(getattr(opts, "preview_s", 0.0))
+    what = "causal" if preview == 0.0 else f"with {preview:g} s of preview"
+    res = StepResult("limit", f"The limit ({what}): least true-roll undershoot per settling time, {model}, "
+                              f"{amplitude:g} deg step")
+    g = roll_tf(model)
+    num = tuple(float(v) for v in g.num[0][0])
+    den = tuple(float(v) for v in g.den[0][0])
+    if not has_rhp_zero(num):
+        res.rows.append(Row("right-half-plane zeros", "none", None, "", f"{model}'s roll/aileron numerator",
+                            "minimum phase: no such limit"))
+        res.notes.append(f"{model} is minimum phase (zeros {', '.join(f'{z:.4g}' for z in np.roots(num))}): "
+                         "no right-half-plane zero forces undershoot, so there is no such limit; a fast enough "
+                         "loop settles with none, within the actuator's limits.")
+        res.series.update(model=model, curve=None)
+        res.seconds = time.perf_counter() - t0
+        return res
+    zs = rhp_real_zeros(g)
+    z = float(zs[0]) if zs.size else math.nan
+    problem = LimitProblem(num=num, den=den, amplitude_deg=amplitude, preview_s=preview)
+    settling = SETTLING_TIMES_S[::2] if opts.quick else SETTLING_TIMES_S
+    curve = []
+    for i, ts in enumerate(settling, 1):
+        progress(f"limit: LP {i}/{len(settling)} at ts = {ts:g} s")
+        sol = solve_limit(problem, ts)
+        mid = 100.0 * float(undershoot_bound(ts, z)) if math.isfinite(z) else math.nan
+        curve.append((ts, sol.undershoot_pct, mid, sol))
+    res.rows.append(Row("slow real RHP zero", z, None, "rad/s", "roots of the numerator"))
+    for ts, pct, mid, sol in curve:
+        ratio = pct / mid if mid > 0 else math.nan
+        issue = ISSUE_FIGURES.get(ts) if (model == "thesis-roll" and amplitude == 30.0 and preview == 0.0) else None
+        res.rows.append(LimitRow(f"limit at ts = {ts:g} s", pct, issue, "%",
+                                 "issue 11 (round-one LP)" if issue is not None else "LP (HiGHS)",
+                                 f"{sol.status}; {ratio:.2f} x Middleton ({mid:.3g} %)",
+                                 settling_s=ts, undershoot_pct=pct, middleton_pct=mid))
+    res.tables["limit"] = [{"settling_s": ts, "undershoot_pct": pct, "middleton_pct": mid,
+                            "lp_over_middleton": pct / mid if mid > 0 else math.nan} for ts, pct, mid, _ in curve]
+    points: list[dict[str, Any]] = []
+    if model == "thesis-roll" and amplitude == 30.0 and preview == 0.0:
+        points = _controller_points(progress)
+        res.tables["controllers_against_the_limit"] = points
+    res.notes += [
+        "The LP is over the aileron command sequence itself (zero-order hold at 0.1 s, 70 s horizon), through G(s) "
+        "behind the Table 2.1.2 actuator (0.0495 s lag, |aileron| <= 21.5 deg, |rate| <= 80 deg/s on the command): "
+        "minimise U such that y >= -U everywhere, |y - 1| <= 0.02 after ts, the plant at rest at its final value at "
+        "the end. Every controller, whatever its structure, produces one such sequence: none does better.",
+        "Middleton's bound 0.98 / (exp(z ts) - 1) ignores the actuator; the LP sits above it everywhere, furthest at "
+        "short settling times where the 21.5 deg limit binds.",
+        "The optimum is bang-bang; ff-2dof flies a smoothed version (total-variation penalty) under a stricter rate "
+        "model (the lag's own rate within 80 deg/s) so that the plant does what its model predicts.",
+    ]
+    if preview > 0.0:
+        res.notes.append(f"With {preview:g} s of preview the aileron may start that long before the step (a planned "
+                         "manoeuvre): the right-half-plane zero's cost falls by orders of magnitude.")
+    res.series.update(model=model, curve=[(ts, pct, mid) for ts, pct, mid, _ in curve], points=points, z=z,
+                      preview=preview, amplitude=amplitude,
+                      example={ts: (sol.t_s, sol.u * amplitude, sol.y) for ts, _p, _m, sol in curve
+                               if ts in (8.0, 15.0)})
+    res.seconds = time.perf_counter() - t0
+    progress(f"limit: done in {res.seconds:.1f} s")
+    return res
+
+
+def render(r: StepResult, out: Path) -> list[tuple[str, str]]:
+    """The limit curve with every controller's point, and two optimal aileron sequences."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = r.series
+    if not s.get("curve"):
+        return []
+    ts = np.array([c[0] for c in s["curve"]])
+    lim = np.array([c[1] for c in s["curve"]])
+    mid = np.array([c[2] for c in s["curve"]])
+    fig, ax = plt.subplots(figsize=(8, 5))
+    ax.semilogy(ts, lim, "k-o", ms=4, label="the limit (LP over the aileron sequence)")
+    ax.semilogy(ts, mid, "k--", lw=1, label="Middleton's bound 0.98/(exp(z ts) - 1)")
+    ax.semilogy(ts, 2 * lim, ":", color="grey", lw=1, label="2 x the limit")
+    for p in s.get("points", []):
+        if math.isfinite(p["settling_s"]) and math.isfinite(p["undershoot_pct"]):
+            ax.semilogy([p["settling_s"]], [p["undershoot_pct"]], "o", ms=8,
+                        label=f"{p['controller']}: {p['settling_s']:.1f} s, {p['undershoot_pct']:.1f} % "
+                              f"({p['x_the_limit']:.1f} x)")
+    ax.set_xlabel("2 % settling time ts [s]")
+    ax.set_ylabel("true-roll undershoot [% of the step]")
+    prev = s.get("preview", 0.0)
+    ax.set_title(f"{s['model']}, {s['amplitude']:g} deg step: the least undershoot for each settling time"
+                 + ("" if not prev else f" ({prev:g} s preview)"), fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    f1 = "limit_curve.png"
+    fig.savefig(out / f1, dpi=110)
+    plt.close(fig)
+    out_figs = [(f1, "The least true-roll undershoot any controller can reach for each 2 % settling time (the LP, "
+                     "black) above Middleton's bound (dashed), with every controller's true-roll point (design-level "
+                     "figures; ff-2dof from its discrete loop at 50 Hz).")]
+    if s.get("example"):
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        for ts_, (t, u, y) in s["example"].items():
+            ax[0].step(t[:-1], u, where="post", label=f"ts = {ts_:g} s")
+            ax[1].plot(t, y, label=f"ts = {ts_:g} s")
+        ax[0].set_ylabel("aileron [deg]")
+        ax[1].set_ylabel("roll [of the step]")
+        ax[1].set_xlabel("time after the step [s]")
+        ax[1].axhspan(0.98, 1.02, color="grey", alpha=0.2, label="2 % band")
+        for a in ax:
+            a.grid(True, alpha=0.3)
+            a.legend(fontsize=8)
+        ax[0].set_title("The optimal (bang-bang) aileron and its roll", fontsize=10)
+        fig.tight_layout()
+        f2 = "limit_sequences.png"
+        fig.savefig(out / f2, dpi=110)
+        plt.close(fig)
+        out_figs.append((f2, "The LP's optimal aileron sequences and their roll responses at two settling times."))
+    return out_figs
