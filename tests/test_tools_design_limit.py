@@ -24,6 +24,7 @@ def test_limit_json_rows_and_figure(tmp_path: Path, capsys) -> None:
     assert rows[1]["undershoot_pct"] == pytest.approx(23.5, rel=0.03)
     pts = {p["controller"]: p for p in out["tables"]["controllers_against_the_limit"]}
     assert pts["pi"]["x_the_limit"] == pytest.approx(25.0, rel=0.1)  # issue 11: the thesis PI is 25x
+    assert pts["ff-2dof"]["x_the_limit"] < 1.3
     assert (tmp_path / "limit_curve.png").stat().st_size > 10_000
     assert "limit_curve.png" in (tmp_path / "report.md").read_text()
 

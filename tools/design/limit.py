@@ -50,8 +50,12 @@ class LimitRow(Row):
 
 def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     """Each controller's true-roll step figures on thesis-roll (30 deg; design-level, not a flight)."""
+    import control as ct
+
     from companion.controller import ControllerKind
     from companion.design.analysis import step_metrics
+    from companion.design.feedforward import simulate_ff2dof
+    from companion.ff2dof import FF2DOFParams, build_ff2dof
 
     from .compensator import true_roll_tf
 
@@ -66,6 +70,14 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
         info = step_metrics(tr, t)
         points.append({"controller": kind.value, "settling_s": info["SettlingTime"],
                        "undershoot_pct": info["Undershoot"], "note": "python-control, continuous"})
+    progress("limit: ff-2dof offline at 50 Hz (ZOH plant)")
+    ctl = build_ff2dof(FF2DOFParams(), 0.02)
+    sim = simulate_ff2dof(ctl, 61.0, lambda tt: math.radians(30.0) if tt >= 1.0 else 0.0)
+    k0 = int(round(1.0 / 0.02))
+    yn = sim["y"][k0:] / math.radians(30.0)
+    info = ct.step_info(yn, T=sim["t"][k0:] - 1.0, SettlingTimeThreshold=0.02)
+    points.append({"controller": "ff-2dof", "settling_s": float(info["SettlingTime"]),
+                   "undershoot_pct": float(info["Undershoot"]), "note": "discrete loop at 50 Hz, ZOH plant"})
     for p in points:
         if "limit_pct" not in p:
             p["limit_pct"] = limit_pct_at(p["settling_s"])

@@ -1,0 +1,293 @@
+"""The ``ff-2dof`` run-time controller: LP-optimal feed-forward + predicted response + PI on the difference.
+
+Two degrees of freedom, each small and inspectable:
+
+- feed-forward ``u_ff``: a causal FIR on the reference increments. Every change ``dr`` of the
+  reference starts a copy of the table's aileron response (the LP optimum for a unit step, see
+  :mod:`companion.design.feedforward`) scaled by ``dr``; the copies add up (superposition). With
+  preview the FIR runs on the reference ``preview_s`` ahead and its table starts that long
+  before the change. ``u_ff`` is clipped to the aileron limit, so overlapping changes never ask
+  for more than the surface can give;
+- the ideal response ``y_ff``: the nominal model (the plant behind its actuator lag, sampled at
+  the loop period) driven by that clipped ``u_ff``, i.e. what the roll would do if the model
+  were exact;
+- feedback: ``pi-ffc``'s loop on ``e_fb = y_ff - y`` (the prediction minus the measured roll;
+  0 when the model is exact, whatever the reference does): a PI on ``e_fb - w`` with the
+  zero-DC-gain parallel compensator ``w = Gp u_fb``, ``Gp = beta (Gmp - G)``
+  (:mod:`companion.design.compensators`), driven by the feedback's share of the aileron as it
+  was applied (after the limit), and conditional integration: together the anti-windup. The
+  loop it closes is ``K G`` with ``K = C / (1 + C Gp)``: PM 56 deg, GM 6.1 dB, delay margin
+  0.88 s with the defaults; the feed-forward cannot change it.
+
+The aileron is ``u = clip(u_ff + u_fb)``. Only numpy and scipy.linalg (one matrix exponential
+at build time) are used: the tables are shipped constants (:mod:`companion._ff2dof_tables`), so
+the flight process needs neither python-control nor an LP solver. No I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _ff2dof_tables as tables
+
+__all__ = ["FF2DOFParams", "FF2DOFStep", "FF2DOFController", "build_ff2dof", "table_for_preview",
+           "AILERON_TIME_CONSTANT_S"]
+
+AILERON_TIME_CONSTANT_S = 0.0495
+"""Table 2.1.2: the aileron actuator's lag [s] (the same constant as companion.design.models)."""
+
+
+@dataclass(frozen=True)
+class FF2DOFParams:
+    """Parameters of ``ff-2dof``.
+
+    Attributes
+    ----------
+    kp : float
+        PI proportional gain [rad/rad] (``pi-ffc``'s 0.5).
+    ki : float
+        PI integral gain [1/s] (``pi-ffc``'s 0.034).
+    beta : float
+        Weight of the parallel compensator ``Gp = beta (Gmp - G)`` [-] in [0, 1] (0.5).
+    preview_s : float
+        Look-ahead on the reference [s]; 0: causal (only the reference so far is known).
+    """
+
+    kp: float = 0.5
+    ki: float = 0.034
+    beta: float = 0.5
+    preview_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class FF2DOFStep:
+    """One step: the same fields as ``companion.controller.ControlStep``."""
+
+    u_rad: float
+    u_unsat_rad: float
+    error_rad: float
+    augmented_rad: float
+    terms: dict[str, float]
+
+
+def table_for_preview(preview_s: float) -> tuple[str, dict[str, Any]]:
+    """The shipped table a preview asks for: the longest preview not longer than ``preview_s``.
+
+    Returns ``("causal", table)`` for a preview shorter than the shortest shipped one.
+    """
+    best = ("causal", tables.TABLES["causal"])
+    for key, tab in tables.TABLES.items():
+        s = float(tab["preview_s"])
+        if 0.0 < s <= preview_s + 1e-9 and s > float(best[1]["preview_s"]):
+            best = (key, tab)
+    return best
+
+
+def _zoh_siso(num, den, dt_s: float, lag_s: float = 0.0
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(Ad, Bd, C)`` of ``num/den`` (strictly proper), behind a first-order lag if ``lag_s`` > 0,
+    sampled with a zero-order hold: controllable canonical form and one matrix exponential
+    (written out so that the flight process needs no python-control)."""
+    from scipy.linalg import expm
+
+    num = np.asarray(num, float)
+    den = np.asarray(den, float)
+    num, den = num / den[0], den / den[0]
+    n = den.size - 1
+    m = n + (1 if lag_s > 0.0 else 0)
+    a = np.zeros((m, m))
+    a[0, :n] = -den[1:]
+    a[1:n, : n - 1] = np.eye(n - 1)
+    b = np.zeros((m, 1))
+    if lag_s > 0.0:
+        a[0, n] = 1.0  # the surface drives the plant's first canonical state
+        a[n, n] = -1.0 / lag_s
+        b[n, 0] = 1.0 / lag_s
+    else:
+        b[0, 0] = 1.0
+    c = np.zeros(m)
+    c[n - num.size: n] = num
+    blk = np.zeros((m + 1, m + 1))
+    blk[:m, :m] = a * dt_s
+    blk[:m, m:] = b * dt_s
+    e = expm(blk)
+    return e[:m, :m], e[:m, m], c
+
+
+def _model_zoh(dt_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The nominal plant behind its actuator lag, ZOH at ``dt_s``."""
+    return _zoh_siso(tables.PLANT_NUM, tables.PLANT_DEN, dt_s, AILERON_TIME_CONSTANT_S)
+
+
+class FF2DOFController:
+    """``ff-2dof`` at a fixed period; build it with :func:`build_ff2dof`.
+
+    Attributes
+    ----------
+    dt_s : float
+        Loop period [s].
+    u_limit_rad : float
+        Aileron limit [rad]: the output and the feed-forward are clipped to +-this.
+    params : dict of str to float
+        ``kp``, ``ki``, ``preview_s`` (as asked) and ``table_preview_s`` (the table flown).
+    table_key : str
+        Which shipped table flies (``causal`` or ``preview_<S>s``).
+    """
+
+    def __init__(self, p: FF2DOFParams, dt_s: float, u_limit_rad: float) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ValueError(f"dt_s must be a positive period, got {dt_s!r}")
+        self.dt_s = float(dt_s)
+        self.u_limit_rad = float(u_limit_rad)
+        self.table_key, tab = table_for_preview(p.preview_s)
+        self.lead_s = float(tab["preview_s"])
+        self.params = {"kp": p.kp, "ki": p.ki, "beta": p.beta, "preview_s": p.preview_s,
+                       "table_preview_s": self.lead_s}
+        self._kp, self._ki = float(p.kp), float(p.ki)
+        # Gp = beta (Gmp - G): zero DC gain, strictly proper (same leading coefficient), so w_k
+        # depends on the feedback's aileron up to k-1 only: no algebraic loop
+        gp_num = float(p.beta) * np.asarray(tables.GP_NUM_PER_BETA, float)
+        self._has_gp = bool(np.any(gp_num != 0.0))
+        self._gd, self._gb, self._gc = _zoh_siso(gp_num if self._has_gp else [0.0], tables.PLANT_DEN, self.dt_s)
+        self._xg = np.zeros(self._gd.shape[0])
+        u_tab = np.asarray(tab["u"], float)
+        t_tab = float(tables.TABLE_DT_S)
+        # tap i: the table's value i ticks after the (previewed) change; the last value holds
+        n_taps = int(math.ceil(u_tab.size * t_tab / self.dt_s))
+        idx = np.minimum(np.floor((np.arange(n_taps) * self.dt_s + 1e-9) / t_tab).astype(int), u_tab.size - 1)
+        self._h_rev = np.ascontiguousarray(u_tab[idx][::-1])
+        self._h_inf = float(u_tab[-1])
+        self._n_taps = n_taps
+        self.lead_ticks = int(round(self.lead_s / self.dt_s))
+        self._ad, self._bd, self._c = _model_zoh(self.dt_s)
+        self._buf = np.zeros(2 * n_taps)
+        self._x = np.zeros(self._ad.shape[0])
+        self._xn = np.zeros_like(self._x)
+        self.reset(0.0)
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, u0_rad: float = 0.0, y0_rad: float | None = None) -> None:
+        """Bumpless reset: hold ``u0_rad`` (clipped) with the prediction at the roll ``y0_rad``.
+
+        By default (None) the prediction starts at the roll measured at the next step, and the
+        reference's first value counts as a change from there.
+        """
+        u0 = float(u0_rad) if math.isfinite(float(u0_rad)) else 0.0
+        self._u0 = min(max(u0, -self.u_limit_rad), self.u_limit_rad)
+        self._buf[:] = 0.0
+        self._pos = 0
+        self._quiet = self._n_taps  # ticks since the last non-zero increment
+        self._r_old = 0.0  # sum of increments older than the FIR (their response is constant)
+        self._x[:] = 0.0
+        self._xg[:] = 0.0
+        self._i = 0.0
+        self._last_u = self._u0
+        self._y0: float | None = None
+        self._r_prev: float | None = None
+        if y0_rad is not None and math.isfinite(float(y0_rad)):
+            self._y0 = float(y0_rad)
+            self._r_prev = self._y0
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        """A copy of the state: model, compensator, integrator, sum of the FIR's old increments."""
+        return np.concatenate([self._x, self._xg, [self._i, self._r_old]])
+
+    def _fir(self, dr: float) -> float:
+        """Push one increment, return ``sum_i h_i dr_(k-i)`` + the constant tail."""
+        n = self._n_taps
+        pos = self._pos
+        old = self._buf[pos]  # the increment leaving the window (n ticks old)
+        self._r_old += old
+        self._buf[pos] = dr
+        self._buf[pos + n] = dr
+        self._pos = pos = (pos + 1) % n
+        if dr != 0.0:
+            self._quiet = 0
+        else:
+            self._quiet += 1
+        if self._quiet >= n:  # nothing moved within the window: only the tail remains
+            return self._h_inf * self._r_old
+        return float(np.dot(self._h_rev, self._buf[pos: pos + n])) + self._h_inf * self._r_old
+
+    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> FF2DOFStep:
+        """Advance one period.
+
+        Parameters
+        ----------
+        r_rad : float
+            Reference now [rad] (what the error is reported against).
+        y_rad : float
+            Measured (true) roll [rad].
+        r_ahead_rad : float, optional
+            The reference ``lead_s`` ahead (a planned manoeuvre); the FIR runs on it. Default:
+            ``r_rad`` (causal, or nothing planned ahead).
+        """
+        ra = r_rad if r_ahead_rad is None else r_ahead_rad
+        if not (math.isfinite(r_rad) and math.isfinite(y_rad) and math.isfinite(ra)):
+            return self._held()
+        if self._y0 is None:
+            self._y0 = float(y_rad)
+            self._r_prev = self._y0
+        assert self._r_prev is not None
+        dr = ra - self._r_prev
+        self._r_prev = ra
+        lim = self.u_limit_rad
+        y_ff = self._y0 + float(self._c @ self._x)
+        u_ff_raw = self._u0 + self._fir(dr)
+        u_ff = min(max(u_ff_raw, -lim), lim)
+        e = y_ff - y_rad
+        w = float(self._gc @ self._xg) if self._has_gp else 0.0
+        v = e - w
+        p = self._kp * v
+        u_unsat = u_ff + p + self._i
+        u = min(max(u_unsat, -lim), lim)
+        # conditional integration: no integration that would drive the saturated output further
+        de = self._ki * self.dt_s * v
+        if u == u_unsat or (u_unsat > lim and de < 0.0) or (u_unsat < -lim and de > 0.0):
+            self._i += de
+        if self._has_gp:  # the compensator sees the feedback's share as applied (after the limit)
+            self._xg = self._gd @ self._xg + self._gb * (u - u_ff)
+        np.dot(self._ad, self._x, out=self._xn)
+        self._xn += self._bd * (u_ff - self._u0)
+        self._x, self._xn = self._xn, self._x
+        self._last_u = u
+        terms = {"u_ff": u_ff, "y_ff": y_ff, "e_fb": e, "w": w, "p": p, "i": self._i,
+                 "ff_clipped": 1.0 if u_ff != u_ff_raw else 0.0,
+                 "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
+        return FF2DOFStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=y_ff, terms=terms)
+
+    def _held(self) -> FF2DOFStep:
+        terms = {k: math.nan for k in ("u_ff", "y_ff", "e_fb", "w", "p", "i", "ff_clipped")}
+        terms.update(saturated=0.0, held=1.0)
+        return FF2DOFStep(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
+                          augmented_rad=math.nan, terms=terms)
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able description: what was built (the table by name, the model matrices)."""
+        tab = tables.TABLES[self.table_key]
+        return {
+            "kind": "ff-2dof",
+            "params": dict(self.params),
+            "dt_s": self.dt_s,
+            "u_limit_rad": self.u_limit_rad,
+            "table": self.table_key,
+            "table_settling_time_s": tab["settling_time_s"],
+            "table_lp_undershoot_pct": tab["lp_undershoot_pct"],
+            "table_dt_s": tables.TABLE_DT_S,
+            "fir_taps": self._n_taps,
+            "model_Ad": self._ad.tolist(),
+            "model_Bd": self._bd.tolist(),
+            "model_C": self._c.tolist(),
+            "input": "[r_rad, y_rad] (+ r_ahead_rad with preview); feedback on y_ff - y",
+        }
+
+
+def build_ff2dof(params: FF2DOFParams, dt_s: float, u_limit_rad: float = math.radians(21.5)) -> FF2DOFController:
+    """Build ``ff-2dof`` for a loop period (reset to zero output)."""
+    return FF2DOFController(params, dt_s, u_limit_rad)
