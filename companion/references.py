@@ -14,12 +14,20 @@ clipped to +-``bank_limit_rad``. Times below are measured from ``start_s``.
   until 202.5 s, then ``100``), divided by its peak 180 and times ``amplitude``; the
   script's jumps between the pieces (at 50 s: 0.556 -> 0.650 of the peak; at 202.5 s) are
   kept, as the thesis flew them.
+
+A planned manoeuvre (``companion --reference-file PLAN.csv``) is a :class:`ReferencePlan`:
+rows ``time_s,roll_deg`` (time since engage), linear between rows, two rows with the same
+time make a step (the second value holds from that time on); before the first row the first
+value, after the last the last. :func:`parse_plan` reads the text (no I/O) and names the line
+of anything malformed, unsorted or beyond the bank limit.
 """
 
 from __future__ import annotations
 
+import bisect
 import enum
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,6 +35,9 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "ReferenceKind",
     "reference_rad",
+    "ReferencePlan",
+    "parse_plan",
+    "PLAN_HEADER",
     "RAMP_DURATION_S",
     "SINE_OMEGA_RAD_S",
     "SQUARE_PERIOD_S",
@@ -119,3 +130,96 @@ def reference_rad(
     if r.ndim == 0:
         return float(r)
     return r
+
+
+PLAN_HEADER = ("time_s", "roll_deg")
+"""The header row of a plan file."""
+
+
+@dataclass(frozen=True)
+class ReferencePlan:
+    """A planned roll reference: piecewise linear through its rows, steps where two rows share a time.
+
+    Attributes
+    ----------
+    time_s : tuple of float
+        Row times since engage [s], non-decreasing, >= 0; at most two rows share a time.
+    roll_rad : tuple of float
+        Roll at each row [rad].
+    """
+
+    time_s: tuple[float, ...]
+    roll_rad: tuple[float, ...]
+
+    def at(self, t_s: float) -> float:
+        """The reference at ``t_s`` [s] since engage [rad] (right-continuous at a step)."""
+        ts, rs = self.time_s, self.roll_rad
+        i = bisect.bisect_right(ts, t_s)
+        if i == 0:
+            return rs[0]
+        if i == len(ts):
+            return rs[-1]
+        t0, t1 = ts[i - 1], ts[i]
+        return rs[i - 1] + (rs[i] - rs[i - 1]) * (t_s - t0) / (t1 - t0)
+
+    @property
+    def end_s(self) -> float:
+        """Time of the last row [s]."""
+        return self.time_s[-1]
+
+
+def parse_plan(text: str, *, bank_limit_rad: float = math.radians(45.0), option: str = "--reference-file",
+               source: str = "plan") -> ReferencePlan:
+    """Read a plan's CSV text: header ``time_s,roll_deg``, then one ``time,roll`` row per line.
+
+    Blank lines and lines starting with ``#`` are skipped.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``option``, ``source`` and the line: a wrong header, a row that is not two finite
+        numbers, a negative time, a time before the previous row's, a third row at one time,
+        a roll beyond ``bank_limit_rad``, or no rows at all.
+    """
+    from protocol.errors import ConfigError
+
+    def fail(line: int, why: str) -> ConfigError:
+        return ConfigError(option, f"{source} line {line}: {why}")
+
+    times: list[float] = []
+    rolls: list[float] = []
+    header_seen = False
+    limit_deg = math.degrees(bank_limit_rad)
+    for n, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if not header_seen:
+            if tuple(cells) != PLAN_HEADER:
+                raise fail(n, f"expected the header {','.join(PLAN_HEADER)!r}, got {line!r}")
+            header_seen = True
+            continue
+        if len(cells) != 2:
+            raise fail(n, f"expected two values time_s,roll_deg, got {line!r}")
+        try:
+            t, r = float(cells[0]), float(cells[1])
+        except ValueError:
+            raise fail(n, f"not a number in {line!r}") from None
+        if not (math.isfinite(t) and math.isfinite(r)):
+            raise fail(n, f"values must be finite, got {line!r}")
+        if t < 0.0:
+            raise fail(n, f"time_s must be >= 0 (time since engage), got {t:g}")
+        if times and t < times[-1]:
+            raise fail(n, f"time_s {t:g} is before the previous row's {times[-1]:g}: rows must be sorted by time")
+        if len(times) >= 2 and t == times[-1] == times[-2]:
+            raise fail(n, f"a third row at time_s {t:g}: a step is two rows with the same time")
+        if abs(r) > limit_deg + 1e-9:
+            raise fail(n, f"roll_deg {r:g} is beyond the bank limit +-{limit_deg:g} deg")
+        times.append(t)
+        rolls.append(math.radians(r))
+    if not header_seen:
+        raise ConfigError(option, f"{source}: empty; expected the header {','.join(PLAN_HEADER)!r} and rows")
+    if not times:
+        raise ConfigError(option, f"{source}: no rows after the header")
+    return ReferencePlan(tuple(times), tuple(rolls))

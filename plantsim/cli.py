@@ -140,6 +140,14 @@ def build_parser() -> argparse.ArgumentParser:
         "correlation time 0.25 s) (default: off)",
     )
     p.add_argument(
+        "--gain-scale",
+        type=_positive_float("--gain-scale"),
+        default=1.0,
+        metavar="K",
+        help="multiply the model's gain by K: a plant the controller's model does not match "
+        "exactly, e.g. 0.9 or 1.1 for a 10 %% gain error (default: %(default)s)",
+    )
+    p.add_argument(
         "--max-time",
         type=_positive_float("--max-time"),
         default=None,
@@ -180,6 +188,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         model=ModelKind(args.model),
         roll_noise_rad=math.radians(args.noise_deg),
         disturbance=args.disturbance,
+        gain_scale=args.gain_scale,
     )
     return ServerConfig(
         connect=args.connect,

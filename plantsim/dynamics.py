@@ -73,6 +73,8 @@ class SimulationConfig:
         Add the section 4.6 output disturbance ``0.5/(s+4)`` driven by white noise.
     disturbance_psd_deg2_s
         Two-sided spectral density of the white noise driving the disturbance [deg^2 s].
+    gain_scale
+        Multiplies the model's gain (its input matrix): a plant that is not the nominal model.
     """
 
     model: ModelKind = ModelKind.THESIS_ROLL
@@ -81,6 +83,7 @@ class SimulationConfig:
     roll_noise_rad: float = 0.0
     disturbance: bool = False
     disturbance_psd_deg2_s: float = 1.0
+    gain_scale: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "model", ModelKind(self.model))
@@ -88,6 +91,8 @@ class SimulationConfig:
             raise ConfigError(
                 "max_internal_step_s", f"must be in (0, 0.01] s, got {self.max_internal_step_s}"
             )
+        if not (math.isfinite(self.gain_scale) and self.gain_scale > 0.0):
+            raise ConfigError("gain_scale", f"must be finite and > 0, got {self.gain_scale}")
         if not (math.isfinite(self.roll_noise_rad) and self.roll_noise_rad >= 0.0):
             raise ConfigError(
                 "roll_noise_rad", f"must be finite and >= 0, got {self.roll_noise_rad}"
@@ -191,10 +196,10 @@ class Simulation:
         n, m_model = self.model.n_states, self.model.n_inputs
         # plant input in rad: B per deg * deg per rad; always two surfaces (aileron, rudder)
         b = np.zeros((n, 2))
-        b[:, :m_model] = self.model.B * _DEG_PER_RAD
+        b[:, :m_model] = self.model.B * _DEG_PER_RAD * self.config.gain_scale
         self._b_rad = b
         att_u = np.zeros((4, 2))
-        att_u[:, :m_model] = self.model.attitude_u
+        att_u[:, :m_model] = self.model.attitude_u * self.config.gain_scale
         self._att_x = np.array(self.model.attitude_x)
         self._att_u = att_u
         self.specs: tuple[ActuatorSpec, ActuatorSpec] = (

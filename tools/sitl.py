@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50)")
     p.add_argument("--seed", type=int, default=0, help="plant seed (default 0)")
     p.add_argument("--noise-deg", type=float, default=0.0, help="plant ATTITUDE roll noise, 1 sigma (default 0)")
+    p.add_argument("--gain-scale", type=float, default=1.0, metavar="K",
+                   help="plant gain x K (plantsim --gain-scale; default 1: the nominal model)")
+    p.add_argument("--disturbance", action="store_true", help="plant adds the section 4.6 disturbance N(s) = 0.5/(s+4)")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory (default runs/<timestamp>)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -77,6 +80,10 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
     ]
     if args.noise_deg:
         plant_cmd += ["--noise-deg", f"{args.noise_deg:g}"]
+    if args.gain_scale != 1.0:
+        plant_cmd += ["--gain-scale", f"{args.gain_scale:g}"]
+    if args.disturbance:
+        plant_cmd += ["--disturbance"]
     log(f"sitl: {args.controller} on {args.model}, {args.clock}, {args.reference} {args.amplitude:g} deg, "
         f"{args.duration:g} s; UDP 127.0.0.1:{port}; recording {mcap_path}")
     t0 = time.monotonic()
@@ -110,6 +117,7 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
         "reference": args.reference,
         "amplitude_deg": args.amplitude,
         "duration_s": args.duration,
+        "plant": {"gain_scale": args.gain_scale, "noise_deg": args.noise_deg, "disturbance": args.disturbance},
         "wall_time_s": wall,
         "companion_exit": comp.returncode,
         "mcap": str(mcap_path),
