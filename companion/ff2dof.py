@@ -66,7 +66,8 @@ class FF2DOFParams:
 
 @dataclass(frozen=True)
 class FF2DOFStep:
-    """One step: the same fields as ``companion.controller.ControlStep``."""
+    """One step: the same fields as ``companion.controller.ControlStep``; ``augmented_rad`` is NaN
+    (the prediction ``y_ff`` is in ``terms``: the ideal roll, not a signal the loop tracks)."""
 
     u_rad: float
     u_unsat_rad: float
@@ -260,7 +261,8 @@ class FF2DOFController:
         terms = {"u_ff": u_ff, "y_ff": y_ff, "e_fb": e, "w": w, "p": p, "i": self._i,
                  "ff_clipped": 1.0 if u_ff != u_ff_raw else 0.0,
                  "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
-        return FF2DOFStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=y_ff, terms=terms)
+        # no augmented output: y_ff is a prediction, recorded as a term, never passed off as the roll
+        return FF2DOFStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan, terms=terms)
 
     def _held(self) -> FF2DOFStep:
         terms = {k: math.nan for k in ("u_ff", "y_ff", "e_fb", "w", "p", "i", "ff_clipped")}
