@@ -75,8 +75,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="controller parameter, repeatable (e.g. --param L=50 --param kp=0.2)")
     g.add_argument("--aileron-limit", type=float, default=21.5, metavar="DEG", help="aileron deflection limit (default 21.5 deg, thesis Table 2.1.2)")
     g = p.add_argument_group("reference")
-    g.add_argument("--reference", choices=["step", "ramp", "sine", "square", "complex"], default="step",
-                   help="reference shape, starting 1 s after engage (default step)")
+    ref = g.add_mutually_exclusive_group()
+    ref.add_argument("--reference", choices=["step", "ramp", "sine", "square", "complex"], default="step",
+                     help="reference shape, starting 1 s after engage (default step)")
+    ref.add_argument("--reference-file", metavar="PLAN.csv", default=None,
+                     help="a planned manoeuvre instead of --reference: CSV with the header time_s,roll_deg "
+                          "(time since engage), linear between rows, two rows with the same time make a step; "
+                          "ff-2dof looks --preview seconds ahead on it and pre-acts")
+    g.add_argument("--preview", type=float, default=None, metavar="S",
+                   help="ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
+                        "right-half-plane zero's cost falls from ~8 %% to ~0.3 %% of a 30 deg step with 20 s); "
+                        "default 20 s with --reference-file, 0 (causal) otherwise")
     g.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="reference amplitude (default 30 deg)")
     g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
     g.add_argument("--duration", type=float, default=120.0, metavar="S", help="seconds to fly after engaging, then release and exit (default 120; 0 = until stopped)")
@@ -103,6 +112,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _load_plan(path: str | None, bank_limit_rad: float):
+    """Read and check a --reference-file (ConfigError naming the option, the file and the line)."""
+    if path is None:
+        return None
+    from companion.references import parse_plan
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError("--reference-file", f"cannot read {path!r}: {getattr(exc, 'strerror', None) or exc}") from None
+    return parse_plan(text, bank_limit_rad=bank_limit_rad, source=path)
+
+
 def config_from_args(args: argparse.Namespace) -> CompanionConfig:
     return CompanionConfig(
         connect=args.connect,
@@ -116,6 +139,8 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         model=Model(args.model),
         params=parse_params(args.param),
         reference=args.reference,
+        reference_plan=_load_plan(args.reference_file, math.radians(args.bank_limit)),
+        preview_s=args.preview,
         amplitude_rad=math.radians(args.amplitude),
         bank_limit_rad=math.radians(args.bank_limit),
         aileron_limit_rad=math.radians(args.aileron_limit),

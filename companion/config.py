@@ -9,13 +9,18 @@ from typing import TYPE_CHECKING, Any
 
 from companion.design.models import Model
 from companion.design.registry import DEFAULT_KIND, ControllerKind
+from companion.references import ReferencePlan
 from protocol import ids
 from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     from companion.controller import ControllerSpec
 
-__all__ = ["ClockKind", "CompanionConfig", "parse_params"]
+__all__ = ["ClockKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
+
+DEFAULT_PLAN_PREVIEW_S = 20.0
+"""ff-2dof's look-ahead on a plan when --preview is not given [s]: the slow RHP zero's
+anti-causal tail decays as exp(-0.25 t), to about 0.3 % of the step's undershoot in 20 s."""
 
 
 class ClockKind(str, Enum):
@@ -38,6 +43,8 @@ class CompanionConfig:
     model: Model = Model.THESIS_ROLL  # likewise
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
+    reference_plan: ReferencePlan | None = None  # a planned manoeuvre (--reference-file): replaces reference
+    preview_s: float | None = None  # look-ahead on the reference (ff-2dof); None: 20 s with a plan, else 0
     amplitude_rad: float = math.radians(30.0)
     reference_start_s: float = 1.0  # after engage
     bank_limit_rad: float = math.radians(45.0)
@@ -66,6 +73,11 @@ class CompanionConfig:
         except ValueError:
             known = ", ".join(m.value for m in Model)
             raise ConfigError("--model", f"unknown model {self.model!r}; known: {known}") from None
+        if self.preview_s is not None and not (math.isfinite(self.preview_s) and 0.0 <= self.preview_s <= 60.0):
+            raise ConfigError("--preview", f"must be within 0..60 s, got {self.preview_s:g}")
+        if self.effective_preview_s > 0.0 and self.controller is not ControllerKind.FF_2DOF:
+            raise ConfigError("--preview", f"only ff-2dof looks ahead on the reference, not {self.controller.value}"
+                                           + (" (a plan without preview: --preview 0)" if self.reference_plan else ""))
         if not (0 < self.sysid < 256):
             raise ConfigError("--sysid", f"must be 1..255, got {self.sysid}")
         if not (0 <= self.compid < 256):
@@ -102,11 +114,21 @@ class CompanionConfig:
             return self.stale_timeout_s
         return 2.0 if self.clock is ClockKind.LOCKSTEP else 0.5
 
+    @property
+    def effective_preview_s(self) -> float:
+        """The look-ahead on the reference [s]: ``preview_s``, or 20 s with a plan and 0 without."""
+        if self.preview_s is not None:
+            return self.preview_s
+        return DEFAULT_PLAN_PREVIEW_S if self.reference_plan is not None and self.controller is ControllerKind.FF_2DOF else 0.0
+
     def controller_spec(self) -> ControllerSpec:
         """The controller this configuration flies (kind, model, ``--param`` overrides), validated."""
         from companion.controller import ControllerSpec
 
-        return ControllerSpec(kind=self.controller, model=self.model, params=self.params)
+        params = dict(self.params)
+        if self.controller is ControllerKind.FF_2DOF and self.effective_preview_s > 0.0:
+            params["preview_s"] = self.effective_preview_s
+        return ControllerSpec(kind=self.controller, model=self.model, params=params)
 
     def as_json_dict(self) -> dict[str, Any]:
         d = asdict(self)

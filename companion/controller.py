@@ -33,6 +33,7 @@ from .design._poly import trim
 from .design.models import AILERON_LIMIT_DEG, Model, RollModel, roll_model
 from .design.realise import DiscretisationMethod, Realisation, TwoInputRealisation, zoh_plant
 from .design.registry import ControllerKind, controller_kind, entry, parameters, realise_closed_form
+from .ff2dof import FF2DOFController
 
 __all__ = [
     "ControllerKind",
@@ -208,7 +209,11 @@ class DiscreteController:
         :class:`~companion.design.realise.TwoInputRealisation` with inputs ``[r, y]``.
     terms : tuple of str
         The realisation's outputs reported in ``ControlStep.terms``.
+    lead_s : float
+        How far ahead of now the controller reads the reference [s]: 0 (it has no preview).
     """
+
+    lead_s = 0.0
 
     def __init__(self, spec: ControllerSpec, realisation: Realisation, u_limit_rad: float,
                  terms: tuple[str, ...]) -> None:
@@ -363,7 +368,8 @@ class DiscreteController:
         return out
 
 
-def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> DiscreteController:
+def build_controller(spec: ControllerSpec, dt_s: float, *,
+                     u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> DiscreteController | FF2DOFController:
     """Build a controller for a loop period: the registry entry's closed form, realised once.
 
     Parameters
@@ -376,8 +382,8 @@ def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = 
 
     Returns
     -------
-    DiscreteController
-        Reset to zero output.
+    DiscreteController or FF2DOFController
+        Reset to zero output (ff-2dof: its entry's own build, see ControllerEntry.build).
 
     Raises
     ------
@@ -390,6 +396,10 @@ def build_controller(spec: ControllerSpec, dt_s: float, *, u_limit_rad: float = 
         raise ConfigError("u_limit_rad", f"must be positive and finite, got {u_limit_rad!r}")
     e = entry(spec.kind)
     assert isinstance(spec.model, RollModel)
+    if e.build is not None:  # a kind that is more than one closed form (ff-2dof) builds its own
+        built = e.build(spec.parameters, spec.model, float(dt_s), float(u_limit_rad))
+        built.spec = spec
+        return built
     real = realise_closed_form(e.closed_form(spec.parameters, spec.model), float(dt_s))
     return DiscreteController(spec, real, u_limit_rad, e.terms)
 

@@ -35,11 +35,19 @@ from numpy.typing import NDArray
 
 from . import _ff2dof_tables as tables
 
-__all__ = ["FF2DOFParams", "FF2DOFStep", "FF2DOFController", "build_ff2dof", "table_for_preview",
+__all__ = ["FF2DOFParams", "FF2DOF_TERMS", "FF2DOFController", "build_ff2dof", "table_for_preview",
            "AILERON_TIME_CONSTANT_S"]
 
 AILERON_TIME_CONSTANT_S = 0.0495
 """Table 2.1.2: the aileron actuator's lag [s] (the same constant as companion.design.models)."""
+
+_MAX_INPUT_RAD = 2.0 * math.pi
+
+
+FF2DOF_TERMS = ("u_ff", "y_ff", "e_fb", "w_fb", "p", "i", "ff_clipped")
+"""The signals each step reports (besides ``saturated`` and ``held``): the feed-forward's
+aileron, the predicted roll, the feedback's input ``y_ff - y``, the compensator's ``Gp u_fb``,
+the PI's parts, and whether the feed-forward was clipped to the aileron limit."""
 
 
 @dataclass(frozen=True)
@@ -63,17 +71,9 @@ class FF2DOFParams:
     beta: float = 0.5
     preview_s: float = 0.0
 
-
-@dataclass(frozen=True)
-class FF2DOFStep:
-    """One step: the same fields as ``companion.controller.ControlStep``; ``augmented_rad`` is NaN
-    (the prediction ``y_ff`` is in ``terms``: the ideal roll, not a signal the loop tracks)."""
-
-    u_rad: float
-    u_unsat_rad: float
-    error_rad: float
-    augmented_rad: float
-    terms: dict[str, float]
+    def as_dict(self) -> dict[str, float]:
+        """The parameters by name."""
+        return {"kp": self.kp, "ki": self.ki, "beta": self.beta, "preview_s": self.preview_s}
 
 
 def table_for_preview(preview_s: float) -> tuple[str, dict[str, Any]]:
@@ -145,6 +145,12 @@ class FF2DOFController:
             raise ValueError(f"dt_s must be a positive period, got {dt_s!r}")
         self.dt_s = float(dt_s)
         self.u_limit_rad = float(u_limit_rad)
+        self.spec: Any = None  # the ControllerSpec it was built from (set by companion.controller)
+        # imported here, not at module import: companion.controller builds this class
+        from .controller import ControlStep
+
+        self._step_type = ControlStep
+        self.terms = FF2DOF_TERMS
         self.table_key, tab = table_for_preview(p.preview_s)
         self.lead_s = float(tab["preview_s"])
         self.params = {"kp": p.kp, "ki": p.ki, "beta": p.beta, "preview_s": p.preview_s,
@@ -216,7 +222,7 @@ class FF2DOFController:
             return self._h_inf * self._r_old
         return float(np.dot(self._h_rev, self._buf[pos: pos + n])) + self._h_inf * self._r_old
 
-    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> FF2DOFStep:
+    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> Any:
         """Advance one period.
 
         Parameters
@@ -230,7 +236,8 @@ class FF2DOFController:
             ``r_rad`` (causal, or nothing planned ahead).
         """
         ra = r_rad if r_ahead_rad is None else r_ahead_rad
-        if not (math.isfinite(r_rad) and math.isfinite(y_rad) and math.isfinite(ra)):
+        # a roll or reference beyond a full turn is not an input (NaN, inf, garbage): hold
+        if not (abs(r_rad) <= _MAX_INPUT_RAD and abs(y_rad) <= _MAX_INPUT_RAD and abs(ra) <= _MAX_INPUT_RAD):
             return self._held()
         if self._y0 is None:
             self._y0 = float(y_rad)
@@ -258,23 +265,25 @@ class FF2DOFController:
         self._xn += self._bd * (u_ff - self._u0)
         self._x, self._xn = self._xn, self._x
         self._last_u = u
-        terms = {"u_ff": u_ff, "y_ff": y_ff, "e_fb": e, "w": w, "p": p, "i": self._i,
+        terms = {"u_ff": u_ff, "y_ff": y_ff, "e_fb": e, "w_fb": w, "p": p, "i": self._i,
                  "ff_clipped": 1.0 if u_ff != u_ff_raw else 0.0,
                  "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
         # no augmented output: y_ff is a prediction, recorded as a term, never passed off as the roll
-        return FF2DOFStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan, terms=terms)
+        return self._step_type(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan, terms=terms)
 
-    def _held(self) -> FF2DOFStep:
-        terms = {k: math.nan for k in ("u_ff", "y_ff", "e_fb", "w", "p", "i", "ff_clipped")}
+    def _held(self) -> Any:
+        terms = {k: math.nan for k in FF2DOF_TERMS}
         terms.update(saturated=0.0, held=1.0)
-        return FF2DOFStep(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
+        return self._step_type(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
                           augmented_rad=math.nan, terms=terms)
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description: what was built (the table by name, the model matrices)."""
         tab = tables.TABLES[self.table_key]
+        spec = self.spec
         return {
             "kind": "ff-2dof",
+            "model": getattr(spec, "model_name", "thesis-roll"),
             "params": dict(self.params),
             "dt_s": self.dt_s,
             "u_limit_rad": self.u_limit_rad,

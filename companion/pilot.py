@@ -281,6 +281,16 @@ class Pilot:
             return self.attitude.time_boot_ms / 1000.0
         return now_s
 
+    def _reference(self, t_rel_s: float) -> float:
+        """The reference at a time since engage: the plan's, or the shape's [rad]."""
+        plan = self.config.reference_plan
+        if plan is not None:
+            return plan.at(t_rel_s)
+        return reference_rad(
+            self.reference_kind, t_rel_s, self.config.amplitude_rad,
+            start_s=self.config.reference_start_s, bank_limit_rad=self.config.bank_limit_rad,
+        )
+
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> override."""
         res = TickResult()
@@ -305,11 +315,10 @@ class Pilot:
         self.counters.ticks += 1
         if new_sample or self._last_pwm is None:
             self._stale_ticks = 0
-            r = reference_rad(
-                self.reference_kind, t_rel, self.config.amplitude_rad,
-                start_s=self.config.reference_start_s, bank_limit_rad=self.config.bank_limit_rad,
-            )
-            step = self.controller.step(r, a.roll_rad)
+            r = self._reference(t_rel)
+            lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
+            step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
+                    else self.controller.step(r, a.roll_rad))
             self.counters.controller_steps += 1
             self._last_stepped_ms = a.time_boot_ms
             u_norm = step.u_rad / self.config.aileron_limit_rad

@@ -56,7 +56,10 @@ def _run(kind: ControllerKind, amp_rad: float, t_end_s: float, plant_d: tuple[np
 
 
 def test_kinds_and_defaults() -> None:
-    assert [k.value for k in ControllerKind] == ["pi", "pi-ffc-thesis", "pi-ffc", "pi-ffc-2dof"]
+    assert [k.value for k in ControllerKind] == ["pi", "pi-ffc-thesis", "pi-ffc", "pi-ffc-2dof", "ff-2dof"]
+    # every kind but ff-2dof (a FIR and a model besides its feedback: tests/test_ff2dof.py) is its closed form
+    assert registry.LINEAR_KINDS == tuple(k for k in ControllerKind if k is not ControllerKind.FF_2DOF)
+    assert registry.DEFAULT_KIND is ControllerKind.FF_2DOF
     assert default_params("pi") == {"kp": 0.223, "ki": 0.0143}
     assert default_params(ControllerKind.PI_FFC_THESIS) == {
         "kp": 0.223, "ki": 0.0143, "a1": 5.0, "a2": 1.0, "b1": 6.0, "b2": 10.0, "L": 100.0}
@@ -99,7 +102,7 @@ def test_describe_is_json_and_complete() -> None:
 # --- the discrete loop against the continuous one ------------------------------------
 
 
-@pytest.mark.parametrize("kind", list(ControllerKind))
+@pytest.mark.parametrize("kind", registry.LINEAR_KINDS)
 def test_discrete_loop_matches_continuous_at_50_hz(kind: ControllerKind, plant_d: tuple[np.ndarray, ...]) -> None:
     # Tustin controller + ZOH plant at 50 Hz vs the continuous loop, small step (no
     # saturation): within 0.5 % of the step (measured: 0.12 % pi, 2e-5 % pi-ffc-thesis,
@@ -164,7 +167,7 @@ def test_f16_pi_flies_its_own_model() -> None:
 # --- limits, anti-windup, bumpless, non-finite input, determinism -----------------------
 
 
-@pytest.mark.parametrize("kind", list(ControllerKind))
+@pytest.mark.parametrize("kind", registry.LINEAR_KINDS)
 def test_output_limited_and_no_windup(kind: ControllerKind, plant_d: tuple[np.ndarray, ...]) -> None:
     amp = math.radians(90.0)  # saturates the aileron for a long time
     t, sim = _run(kind, amp, 200.0, plant_d)

@@ -51,7 +51,7 @@ def test_default_is_ff_2dof_and_meets_the_wire_targets(nominal) -> None:
     assert nominal["step"]["aileron_max_abs_deg"] <= LIMIT_DEG
     # the MCAP read back holds the TRUE roll from ATTITUDE and the controller's own terms
     c = control_arrays(read_flight(nominal["mcap"]))
-    assert {"u_ff", "y_ff", "e_fb"} <= set(c)
+    assert {"terms.u_ff", "terms.y_ff", "terms.e_fb"} <= set(c)
     assert np.all(np.isnan(c["augmented_rad"])), "no augmented signal passed off as the roll"
 
 

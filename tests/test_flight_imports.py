@@ -25,6 +25,7 @@ from companion.design.compensators import pi_ffc_closed_form
 from companion.design.ffc import ffc_closed_form, ffc_split
 from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model, f16_roll_tf, roll_tf
 from companion.design.realise import DiscretisationMethod, discretise, tf2ss, zoh_plant
+from companion.design.registry import LINEAR_KINDS
 from companion.design.twodof import two_dof_closed_form
 
 # Runs a program's main(argv), then writes one JSON line of sys.modules facts to stdout.
@@ -50,7 +51,7 @@ def _facts(proc: Proc) -> dict:
     return json.loads(out[-1])
 
 
-@pytest.mark.parametrize("controller", ["pi-ffc-2dof", "pi-ffc-thesis"])
+@pytest.mark.parametrize("controller", ["ff-2dof", "pi-ffc-2dof", "pi-ffc-thesis"])
 def test_a_lockstep_flight_imports_neither_control_nor_matplotlib(tmp_path, controller):
     port = free_udp_port()
     rec = tmp_path / "f.mcap"
@@ -90,7 +91,7 @@ def _design_closed_form(kind: ControllerKind, model: str, p: dict[str, float]):
     if kind is ControllerKind.PI_FFC_THESIS:
         cf = ffc_closed_form([p["kp"], p["ki"]], [1.0, 0.0], ffc_split(g, (p["a1"], p["a2"]), (p["b1"], p["b2"])), p["L"])
         return {"u": cf["u"], "w": cf["w"]}, cf["den"]
-    if kind is ControllerKind.PI_FFC:
+    if kind in (ControllerKind.PI_FFC, ControllerKind.FF_2DOF):  # ff-2dof's closed form: its feedback, pi-ffc's K
         cf = pi_ffc_closed_form(p["kp"], p["ki"], g, p["beta"])
         return {"u": cf["u"], "w": cf["w"]}, cf["den"]
     from companion.design.twodof import TwoDOFParams
@@ -107,7 +108,7 @@ def _tustin(num, den, z):
 
 
 @pytest.mark.parametrize("model", [m.value for m in Model])
-@pytest.mark.parametrize("kind", list(ControllerKind))
+@pytest.mark.parametrize("kind", LINEAR_KINDS)
 def test_flight_controller_equals_python_control_tustin(kind, model):
     # oracle 1: the closed form from the python-control design functions, Tustin by definition,
     # frequency responses on the unit circle to 1e-9 (relative)

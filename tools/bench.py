@@ -48,10 +48,11 @@ def bench_codec(n: int = 20000) -> dict[str, Any]:
 
 
 def bench_controller(n: int = 20000) -> dict[str, Any]:
-    from companion.controller import ControllerKind, ControllerSpec, build_controller
+    from companion.controller import ControllerSpec, build_controller
+    from companion.design.registry import LINEAR_KINDS
 
     out: dict[str, Any] = {}
-    for kind in ControllerKind:
+    for kind in LINEAR_KINDS:
         c = build_controller(ControllerSpec(kind=kind), 0.02)
         c.reset(0.0)
         step_us = _per_call_us(lambda c=c: c.step(0.1, 0.05), n)

@@ -44,6 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
+    p.add_argument("--reference-file", default=None, metavar="PLAN.csv",
+                   help="fly a planned manoeuvre instead (companion --reference-file; time_s,roll_deg)")
+    p.add_argument("--preview", type=float, default=None, metavar="S",
+                   help="ff-2dof's look-ahead on the reference (companion --preview; default 20 s with a plan)")
     p.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="default 30 deg")
     p.add_argument("--duration", type=float, default=120.0, metavar="S", help="seconds flown after engage (default 120, simulated in lockstep)")
     p.add_argument("--clock", default="lockstep", choices=["lockstep", "realtime"], help="default lockstep")
@@ -75,6 +79,12 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
     ]
     for prm in args.param:
         comp_cmd += ["--param", prm]
+    if args.reference_file:
+        i = comp_cmd.index("--reference")
+        comp_cmd[i:i + 2] = ["--reference-file", str(args.reference_file)]
+        args.reference = "plan"
+    if args.preview is not None:
+        comp_cmd += ["--preview", f"{args.preview:g}"]
     plant_cmd = [
         sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}",
         "--clock", args.clock, "--period", f"{period:g}", "--model", args.model, "--seed", str(args.seed),
@@ -123,7 +133,7 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
         "wall_time_s": wall,
         "companion_exit": comp.returncode,
         "mcap": str(mcap_path),
-        "step": flight_step_metrics(flight) if args.reference == "step" else {},
+        "step": flight_step_metrics(flight) if args.reference in ("step", "plan") else {},
         "timing": timing_metrics(flight),
         "companion": companion_summary,
     }

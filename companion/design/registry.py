@@ -19,7 +19,8 @@ How to add a kind
 2. Write its parameter record: a frozen dataclass of floats, the field names being the
    ``--param`` names (e.g. in :mod:`companion.design.params`, with its shipped designs as
    constants).
-3. Add one :class:`ControllerEntry` to :data:`ENTRIES`: ``summary`` (one line for
+3. Add one :class:`ControllerEntry` to :data:`ENTRIES` (a kind that is more than one linear
+   closed form also gives ``build``, see :attr:`ControllerEntry.build`): ``summary`` (one line for
    ``--help``), ``params_type``, ``defaults(model) -> params`` (a model is a
    :class:`~companion.design.models.RollModel`: its name and its transfer function's
    ``num``/``den``, so a model loaded from a file works as well as a built-in one; raise
@@ -45,6 +46,7 @@ from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
 
+from ..ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
 from ._poly import trim
 from .closed_forms import ffc_closed_form, ffc_split_polys, pi_ffc_polys, prefilter_polys
 from .models import Model, RollModel
@@ -65,6 +67,7 @@ from .realise import DiscretisationMethod, Realisation, realise, realise_two_dof
 __all__ = [
     "ControllerKind",
     "DEFAULT_KIND",
+    "LINEAR_KINDS",
     "ClosedForm",
     "ControllerEntry",
     "NoDefaults",
@@ -88,9 +91,13 @@ class ControllerKind(str, enum.Enum):
     PI_FFC_2DOF = "pi-ffc-2dof"
     """``pi-ffc`` with a reference pre-filter, ``u = K (F r - y)``: the design on the
     settling-undershoot front that beats the thesis PI on both (``companion.design.frontier``)."""
+    FF_2DOF = "ff-2dof"
+    """Two degrees of freedom at the physical limit: the LP-optimal aileron for a step as a
+    FIR on the reference changes, the model's prediction of the roll, and pi-ffc's loop on the
+    difference (``companion.ff2dof``); 1.1-1.2 x the causal limit on the true roll."""
 
 
-DEFAULT_KIND = ControllerKind.PI_FFC
+DEFAULT_KIND = ControllerKind.FF_2DOF
 """What the companion flies when no ``--controller`` is given."""
 
 
@@ -133,6 +140,11 @@ class ControllerEntry(Generic[P]):
     check: Callable[[P], None]
     closed_form: Callable[[P, RollModel], ClosedForm]
     terms: tuple[str, ...]
+    build: Callable[[P, RollModel, float, float], Any] | None = None
+    """For a kind that is not one linear closed form (``ff-2dof``: a FIR and a model besides
+    its feedback): ``build(params, model, dt_s, u_limit_rad)`` makes the run-time controller
+    (``reset``, ``step``, ``state``, ``describe``, ``lead_s``); its ``closed_form`` is then the
+    feedback loop's ``K`` (margins, robustness), not the reference response."""
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -230,6 +242,26 @@ def _two_dof_closed_form(p: TwoDOFParams, model: RollModel) -> ClosedForm:
     return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"], prefilter_polys(p.tz, p.tp, p.zeta))
 
 
+def _ff_2dof_check(p: FF2DOFParams) -> None:
+    _unit_interval(p, "beta")
+    _positive(p, "kp")
+    for n in ("ki", "preview_s"):
+        if not getattr(p, n) >= 0.0:
+            raise ConfigError(n, f"must be >= 0, got {getattr(p, n)}")
+
+
+def _ff_2dof_closed_form(p: FF2DOFParams, model: RollModel) -> ClosedForm:
+    # the feedback loop only (what closes around the aircraft): pi-ffc's K on y_ff - y
+    cf = pi_ffc_polys(p.kp, p.ki, model.num, model.den, p.beta)
+    return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"])
+
+
+def _ff_2dof_build(p: FF2DOFParams, model: RollModel, dt_s: float, u_limit_rad: float) -> Any:
+    if model.name != Model.THESIS_ROLL.value:
+        raise ConfigError("model", f"ff-2dof has feed-forward tables for thesis-roll only, not {model.name!r}")
+    return build_ff2dof(p, dt_s, u_limit_rad)
+
+
 ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
     e.kind: e
     for e in (
@@ -277,9 +309,27 @@ ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
             closed_form=_two_dof_closed_form,
             terms=("e_aug", "p", "i", "w", "r_f"),
         ),
+        ControllerEntry(
+            kind=ControllerKind.FF_2DOF,
+            summary="two degrees of freedom at the physical limit: the LP-optimal aileron for a reference "
+                    "step (smoothed) applied to every reference change as a FIR, the nominal model's "
+                    "prediction y_ff of the roll, and pi-ffc's loop (kp ki beta) on y_ff - y; a 30 deg step "
+                    "settles in about 12 s at 1.1-1.2 x the causal limit. preview_s > 0 (--preview) looks "
+                    "ahead on a planned reference and pre-acts. Tables for thesis-roll only.",
+            params_type=FF2DOFParams,
+            defaults=_shipped({Model.THESIS_ROLL: FF2DOFParams()}),
+            check=_ff_2dof_check,
+            closed_form=_ff_2dof_closed_form,
+            terms=FF2DOF_TERMS,
+            build=_ff_2dof_build,
+        ),
     )
 }
 """One entry per kind."""
+
+LINEAR_KINDS: tuple[ControllerKind, ...] = tuple(k for k, e in ENTRIES.items() if e.build is None)
+"""The kinds whose whole controller is their closed form (its reference response is
+``(K + K_r) G / (1 + K G)``); the others build their own (:attr:`ControllerEntry.build`)."""
 
 _missing = [k.value for k in ControllerKind if k not in ENTRIES]
 if _missing:  # pragma: no cover - a programming error, caught by any test run

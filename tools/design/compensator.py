@@ -19,7 +19,7 @@ from companion.design.analysis import loop_margins, step_metrics
 from companion.design.compensators import PI_FFC_RULE, PI_FFC_THESIS_ROLL
 from companion.design.models import roll_tf
 from companion.design.realise import zoh_plant
-from companion.design.registry import entry
+from companion.design.registry import LINEAR_KINDS, entry
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -74,7 +74,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     td = np.arange(n) * DT
     table = []
     series_true, series_aug, series_disc = {}, {}, {}
-    for kind in ControllerKind:
+    for kind in LINEAR_KINDS:  # ff-2dof: tools.design.limit (its reference path is a FIR)
         tr = true_roll_tf(kind)
         info = step_metrics(tr, t)
         outs, den = closed_form(ControllerSpec(kind))

@@ -7,7 +7,6 @@ import time
 import control as ct
 import numpy as np
 
-from companion.controller import ControllerKind
 from companion.design.analysis import loop_margins, step_metrics
 from companion.design.compensators import pi_ffc_controller_tfs
 from companion.design.frontier import (
@@ -18,6 +17,7 @@ from companion.design.frontier import (
 )
 from companion.design.limits import rhp_real_zeros, undershoot_bound
 from companion.design.models import roll_tf
+from companion.design.registry import LINEAR_KINDS
 from companion.design.twodof import TwoDOFParams, two_dof_true_roll
 
 from ._result import Options, Progress, Row, StepResult
@@ -46,7 +46,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         res.rows.append(Row(f"undershoot bound at ts = {ts:g} s", 100 * float(undershoot_bound(ts, z)), th, "%",
                             "DESIGN.md section 4: 0.98 / (exp(0.2497 ts) - 1)"))
     points = []
-    for kind in ControllerKind:
+    for kind in LINEAR_KINDS:  # ff-2dof: tools.design.limit (its reference path is a FIR)
         info = step_metrics(true_roll_tf(kind), _T)
         if abs(true_roll_tf(kind).dcgain() - 1.0) > 0.05:
             points.append({"controller": kind.value, "settling_s": float("nan"), "undershoot_pct": info["Undershoot"],
@@ -143,7 +143,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         res.notes.append("--quick: a small search; the shipped design comes from the full one (seed 0).")
     res.series.update(front=fr, points=points, z=z, t=_T[::5],
                       responses={kk.value: ct.step_response(true_roll_tf(kk), T=_T[::5]).outputs.ravel()
-                                 for kk in ControllerKind},
+                                 for kk in LINEAR_KINDS},
                       structures=[s.value for s in Structure])
     res.seconds = time.perf_counter() - t0
     progress(f"frontier: done in {res.seconds:.1f} s")

@@ -52,16 +52,16 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     """Each controller's true-roll step figures on thesis-roll (30 deg; design-level, not a flight)."""
     import control as ct
 
-    from companion.controller import ControllerKind
     from companion.design.analysis import step_metrics
     from companion.design.feedforward import simulate_ff2dof
+    from companion.design.registry import LINEAR_KINDS
     from companion.ff2dof import FF2DOFParams, build_ff2dof
 
     from .compensator import true_roll_tf
 
     t = np.linspace(0.0, 150.0, 7501)
     points = []
-    for kind in ControllerKind:
+    for kind in LINEAR_KINDS:
         tr = true_roll_tf(kind)
         if abs(tr.dcgain() - 1.0) > 0.05:
             points.append({"controller": kind.value, "settling_s": math.nan, "undershoot_pct": math.nan,

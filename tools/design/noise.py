@@ -7,10 +7,11 @@ import time
 import control as ct
 import numpy as np
 
-from companion.controller import ControllerKind, ControllerSpec, closed_form
+from companion.controller import ControllerSpec, closed_form
 from companion.design.ffc import THESIS_FFC, ffc_loop, ffc_split
 from companion.design.models import noise_tf, roll_tf
 from companion.design.pi import THESIS_PI
+from companion.design.registry import LINEAR_KINDS
 from companion.references import ReferenceKind
 
 from ._result import Options, Progress, Row, StepResult
@@ -46,7 +47,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     d = ct.step_response(n, T=t).outputs.ravel()
     dist = []
     curves = {}
-    for kind in ControllerKind:
+    for kind in LINEAR_KINDS:  # ff-2dof: its figures on the wire (README)
         outs, den = closed_form(ControllerSpec(kind))
         k = ct.tf(outs["u"], den)
         s_out = ct.feedback(1, k * g)  # d -> measured roll (output sensitivity)
