@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import math
 import os
 import signal
 import socket
@@ -127,6 +128,7 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
         "model": args.model,
         "clock": args.clock,
         "reference": args.reference,
+        "reference_file": args.reference_file,
         "amplitude_deg": args.amplitude,
         "duration_s": args.duration,
         "plant": {"gain_scale": args.gain_scale, "noise_deg": args.noise_deg, "disturbance": args.disturbance},
@@ -137,17 +139,26 @@ def run_sitl(args: argparse.Namespace, log=print) -> dict[str, Any]:
         "timing": timing_metrics(flight),
         "companion": companion_summary,
     }
-    tr = summary["step"].get("true_roll") or {}
-    if tr.get("settling_time_s") is not None:
+    st = summary["step"]
+    tr = st.get("true_roll") or {}
+    if tr.get("settling_time_s") is not None:  # beside the limit at its own settling time (and preview)
         from companion.design.causal_limit import against_limit
+        from tools.logs.metrics import control_arrays
 
-        summary["step"]["against_limit"] = against_limit(tr["settling_time_s"], tr.get("undershoot_pct", float("nan")),
-                                                         model=args.model, amplitude_deg=args.amplitude)
+        preview = args.preview if args.preview is not None else (20.0 if args.reference_file else 0.0)
+        amp_deg = math.degrees(st["amplitude_rad"])
+        if preview > 0.0:  # the roll moves before the planned step: its undershoot counts from engage on
+            c = control_arrays(flight)
+            st["undershoot_whole_flight_pct"] = float(max(0.0, -float(min(c["roll_rad"])) / st["amplitude_rad"]) * 100)
+        und = max(tr.get("undershoot_pct", float("nan")), st.get("undershoot_whole_flight_pct", 0.0))
+        st["against_limit"] = against_limit(tr["settling_time_s"], und, model=args.model, amplitude_deg=amp_deg,
+                                            preview_s=preview)
     if not args.no_plot:
         from tools.plots import plot_flight
 
         png = out_dir / "flight.png"
-        plot_flight(flight, str(png), title=f"{args.controller} on {args.model}: {args.reference} {args.amplitude:g} deg ({args.clock})")
+        what = f"plan {Path(args.reference_file).name}" if args.reference_file else f"{args.reference} {args.amplitude:g} deg"
+        plot_flight(flight, str(png), title=f"{args.controller} on {args.model}: {what} ({args.clock})")
         summary["plot"] = str(png)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary
@@ -163,12 +174,16 @@ def _fmt_step(name: str, m: dict[str, float]) -> str:
 
 
 def format_summary(s: dict[str, Any]) -> str:
-    lines = [f"sitl: {s['controller']} on {s['model']}, {s['reference']} {s['amplitude_deg']:g} deg, "
+    what = (f"plan {s['reference_file']}" if s.get("reference_file") else f"{s['reference']} {s['amplitude_deg']:g} deg")
+    lines = [f"sitl: {s['controller']} on {s['model']}, {what}, "
              f"{s['duration_s']:g} s {s['clock']} in {s['wall_time_s']:.1f} s wall"]
     st = s.get("step") or {}
     if st:
         lines.append(f"step at t = {st['step_time_s']:.2f} s after engage (normalised to the step):")
         lines.append(_fmt_step("TRUE roll", st["true_roll"]))
+        if "undershoot_whole_flight_pct" in st:
+            lines.append(f"  TRUE roll undershoot over the whole flight (pre-action included): "
+                         f"{st['undershoot_whole_flight_pct']:.2f} %")
         if "against_limit" in st:
             lines.append(f"  TRUE roll against the limit: {st['against_limit']['text']}")
         if "augmented" in st:

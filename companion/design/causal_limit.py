@@ -399,15 +399,16 @@ def times_the_limit(settling_time_s: float, undershoot_pct: float, table: dict[f
 
 
 @functools.lru_cache(maxsize=64)
-def _limit_pct_lp(settling_time_s: float, amplitude_deg: float) -> float:
-    return solve_limit(LimitProblem(amplitude_deg=amplitude_deg), settling_time_s).undershoot_pct
+def _limit_pct_lp(settling_time_s: float, amplitude_deg: float, preview_s: float = 0.0) -> float:
+    return solve_limit(LimitProblem(amplitude_deg=amplitude_deg, preview_s=preview_s), settling_time_s).undershoot_pct
 
 
 def against_limit(settling_time_s: float, undershoot_pct: float, *, model: str = "thesis-roll",
-                  amplitude_deg: float = 30.0) -> dict[str, float | str]:
+                  amplitude_deg: float = 30.0, preview_s: float = 0.0) -> dict[str, float | str]:
     """A flight's settling and undershoot beside the limit at its settling time ("N x the limit").
 
-    The shipped table serves thesis-roll at 30 deg; another amplitude solves the LP at that
+    The shipped table serves thesis-roll at 30 deg without preview; another amplitude or a
+    preview (a flight that knew its reference ``preview_s`` ahead) solves the LP at that
     settling time (about a second); a minimum-phase model has no limit.
 
     Returns
@@ -421,13 +422,14 @@ def against_limit(settling_time_s: float, undershoot_pct: float, *, model: str =
         return {"limit_pct": nan, "x_the_limit": nan, "text": f"no limit: {model} is minimum phase"}
     if not (math.isfinite(settling_time_s) and math.isfinite(undershoot_pct)):
         return {"limit_pct": nan, "x_the_limit": nan, "text": "x the limit: n/a (no settling time)"}
-    if abs(abs(amplitude_deg) - 30.0) < 1e-9:
+    if abs(abs(amplitude_deg) - 30.0) < 1e-9 and preview_s == 0.0:
         at = limit_pct_at(settling_time_s)
     else:
-        at = _limit_pct_lp(round(float(settling_time_s), 1), float(amplitude_deg))
+        at = _limit_pct_lp(round(float(settling_time_s), 1), float(amplitude_deg), float(preview_s))
     if not (math.isfinite(at) and at > 0.0):
         return {"limit_pct": nan, "x_the_limit": nan,
                 "text": f"x the limit: n/a (settling {settling_time_s:.1f} s outside "
                         f"{SETTLING_TIMES_S[0]:g}-{SETTLING_TIMES_S[-1]:g} s)"}
     x = float(undershoot_pct) / at
-    return {"limit_pct": at, "x_the_limit": x, "text": f"{x:.2f} x the limit ({at:.2f} % at {settling_time_s:.1f} s)"}
+    what = "the limit" if preview_s == 0.0 else f"the limit with {preview_s:g} s of preview"
+    return {"limit_pct": at, "x_the_limit": x, "text": f"{x:.2f} x {what} ({at:.3g} % at {settling_time_s:.1f} s)"}
