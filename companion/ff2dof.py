@@ -209,7 +209,7 @@ class FF2DOFController:
         """Push one increment, return ``sum_i h_i dr_(k-i)`` + the constant tail."""
         n = self._n_taps
         pos = self._pos
-        old = self._buf[pos]  # the increment leaving the window (n ticks old)
+        old = float(self._buf[pos])  # the increment leaving the window (n ticks old); plain floats throughout
         self._r_old += old
         self._buf[pos] = dr
         self._buf[pos + n] = dr
@@ -247,7 +247,7 @@ class FF2DOFController:
         self._r_prev = ra
         lim = self.u_limit_rad
         y_ff = self._y0 + float(self._c @ self._x)
-        u_ff_raw = self._u0 + self._fir(dr)
+        u_ff_raw = float(self._u0 + self._fir(dr))
         u_ff = min(max(u_ff_raw, -lim), lim)
         e = y_ff - y_rad
         w = float(self._gc @ self._xg) if self._has_gp else 0.0

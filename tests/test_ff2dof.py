@@ -103,6 +103,14 @@ def test_overlapping_changes_keep_the_aileron_within_its_limit() -> None:
     assert np.max(np.abs(sim["y"][-500:])) < 0.02 * math.radians(45.0)
 
 
+def test_outputs_are_plain_floats() -> None:
+    # the recorder writes JSON: numpy scalars have no place in a step's outputs
+    ctl = build_ff2dof(FF2DOFParams(), DT)
+    for k in range(200):
+        s = ctl.step(AMP if k > 10 else 0.0, 0.001 * k)
+        assert all(type(v) is float for v in (s.u_rad, s.u_unsat_rad, s.error_rad, *s.terms.values()))
+
+
 def test_bumpless_reset_and_non_finite_input() -> None:
     ctl = build_ff2dof(FF2DOFParams(), DT)
     ctl.reset(0.05, y0_rad=0.1)

@@ -52,6 +52,10 @@ def test_default_is_ff_2dof_and_meets_the_wire_targets(nominal) -> None:
     # the MCAP read back holds the TRUE roll from ATTITUDE and the controller's own terms
     c = control_arrays(read_flight(nominal["mcap"]))
     assert {"terms.u_ff", "terms.y_ff", "terms.e_fb"} <= set(c)
+    for key in ("aileron_rad", "terms.u_ff", "terms.y_ff"):  # plain numbers in the JSON records
+        col = np.asarray(c[key], float)
+        assert col.ndim == 1 and np.all(np.isfinite(col)), key
+    assert np.max(np.abs(c["aileron_rad"])) <= math.radians(LIMIT_DEG)
     assert np.all(np.isnan(c["augmented_rad"])), "no augmented signal passed off as the roll"
 
 
