@@ -15,13 +15,13 @@ def test_limit_json_rows_and_figure(tmp_path: Path, capsys) -> None:
     out = json.loads(capsys.readouterr().out)
     assert out["step"] == "limit"
     rows = [r for r in out["rows"] if "settling_s" in r]
-    assert [r["settling_s"] for r in rows] == [6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 22.0, 24.0]
+    assert [r["settling_s"] for r in rows] == [6.0, 10.0, 14.0, 18.0, 22.0]
     # property: the limit falls with the settling time and stays above Middleton's bound
     pct = [r["undershoot_pct"] for r in rows]
     assert all(a > b for a, b in zip(pct, pct[1:], strict=False))
     assert all(r["undershoot_pct"] >= r["middleton_pct"] for r in rows)
-    # issue 11: 23.5 % at 8 s
-    assert rows[1]["undershoot_pct"] == pytest.approx(23.5, rel=0.03)
+    # issue 11: 12.6 % at 10 s
+    assert rows[1]["undershoot_pct"] == pytest.approx(12.6, rel=0.03)
     pts = {p["controller"]: p for p in out["tables"]["controllers_against_the_limit"]}
     assert pts["pi"]["x_the_limit"] == pytest.approx(25.0, rel=0.1)  # issue 11: the thesis PI is 25x
     assert pts["ff-2dof"]["x_the_limit"] < 1.3

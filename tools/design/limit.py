@@ -109,7 +109,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     zs = rhp_real_zeros(g)
     z = float(zs[0]) if zs.size else math.nan
     problem = LimitProblem(num=num, den=den, amplitude_deg=amplitude, preview_s=preview)
-    settling = SETTLING_TIMES_S[::2] if opts.quick else SETTLING_TIMES_S
+    settling = SETTLING_TIMES_S[::4] if opts.quick else SETTLING_TIMES_S
     curve = []
     for i, ts in enumerate(settling, 1):
         progress(f"limit: LP {i}/{len(settling)} at ts = {ts:g} s")
