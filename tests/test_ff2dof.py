@@ -147,3 +147,15 @@ def test_flight_module_needs_no_python_control() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False", "False", "False"]
+
+
+def test_registry_entry_and_its_model() -> None:
+    from companion.controller import ControllerKind, ControllerSpec, build_controller
+    from protocol.errors import ConfigError
+
+    c = build_controller(ControllerSpec(ControllerKind.FF_2DOF, params={"preview_s": 10.0}), DT)
+    assert c.lead_s == 10.0 and c.describe()["table"] == "preview_10s"
+    with pytest.raises(ConfigError, match="thesis-roll only"):
+        ControllerSpec(ControllerKind.FF_2DOF, model="f16-lateral")
+    with pytest.raises(ConfigError, match="preview_s"):
+        ControllerSpec(ControllerKind.FF_2DOF, params={"preview_s": -1.0})

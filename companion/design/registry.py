@@ -242,6 +242,14 @@ def _two_dof_closed_form(p: TwoDOFParams, model: RollModel) -> ClosedForm:
     return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"], prefilter_polys(p.tz, p.tp, p.zeta))
 
 
+def _ff_2dof_defaults(model: RollModel) -> FF2DOFParams:
+    if model.name != Model.THESIS_ROLL.value:
+        raise ConfigError("model", f"ff-2dof flies thesis-roll only (its shipped feed-forward tables), not "
+                                   f"{model.name!r}; choose another --controller (f16-lateral's roll loop is "
+                                   "minimum phase: pi-ffc)")
+    return FF2DOFParams()
+
+
 def _ff_2dof_check(p: FF2DOFParams) -> None:
     _unit_interval(p, "beta")
     _positive(p, "kp")
@@ -317,7 +325,7 @@ ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
                     "settles in about 12 s at 1.1-1.2 x the causal limit. preview_s > 0 (--preview) looks "
                     "ahead on a planned reference and pre-acts. Tables for thesis-roll only.",
             params_type=FF2DOFParams,
-            defaults=_shipped({Model.THESIS_ROLL: FF2DOFParams()}),
+            defaults=_ff_2dof_defaults,
             check=_ff_2dof_check,
             closed_form=_ff_2dof_closed_form,
             terms=FF2DOF_TERMS,
