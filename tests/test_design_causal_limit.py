@@ -42,6 +42,15 @@ def test_at_or_above_middleton_everywhere(solutions):
         assert sol.undershoot_pct >= bound * (1 - 1e-3), ts
 
 
+def test_shipped_curve_at_or_above_middleton_at_every_settling_time():
+    # the shipped curve (recomputed in test_shipped_table_is_the_lp) at all 20 settling times, 6-25 s
+    for ts, pct in THESIS_ROLL_LIMIT_PCT.items():
+        bound = 100 * float(undershoot_bound(ts, Z_SLOW))
+        assert pct >= bound, ts
+        if 10.0 <= ts <= 22.0:
+            assert pct <= 1.5 * bound, ts
+
+
 def test_within_half_of_middleton_at_10_to_22_s(solutions):
     # issue 11: within 50 % of Middleton's bound from 10 s to 22 s (about 1.44x at 10 s)
     for ts in (10.0, 12.0, 15.0, 18.0, 22.0):
