@@ -75,7 +75,10 @@ def json_schema_for(name: str) -> dict[str, Any]:
 
 
 def jsonable(v: Any) -> Any:
-    """``v`` as plain JSON values: non-finite floats -> None, bytes -> lists of ints, recursively."""
+    """``v`` as plain JSON values: non-finite floats -> None, bytes -> lists of ints, numpy scalars
+    and arrays -> Python numbers and lists, recursively."""
+    if type(v).__module__ == "numpy" and hasattr(v, "tolist"):  # np.float32/int64/bool_/ndarray (no numpy import here)
+        return jsonable(v.tolist())
     if isinstance(v, float):
         return v if math.isfinite(v) else None
     if isinstance(v, (bytes, bytearray)):

@@ -104,3 +104,16 @@ def test_json_nan_becomes_null_and_still_validates():
     doc = json.loads(encode_message_json(f.msg))
     assert doc["roll"] is None and doc["pitch"] is None
     jsonschema.validate(doc, json_schema_for("ATTITUDE"))
+
+
+def test_jsonable_turns_numpy_values_into_plain_json() -> None:
+    import json
+
+    import numpy as np
+
+    from protocol.schema import jsonable
+
+    out = jsonable({"f32": np.float32(1.5), "i64": np.int64(3), "arr": np.array([1.0, np.nan]),
+                    "b": np.bool_(True), "f64": np.float64(2.0), "nan": np.float64("nan")})
+    assert json.loads(json.dumps(out, allow_nan=False)) == {"f32": 1.5, "i64": 3, "arr": [1.0, None],
+                                                           "b": True, "f64": 2.0, "nan": None}
