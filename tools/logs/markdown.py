@@ -71,6 +71,17 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
                 if "amplitude_deg" in st and m.get("verdict") not in (None, "tracked"):
                     notes.append(f"- segment {s['index']}, {sig.replace('_', ' ')}: {m['verdict']}: {m.get('verdict_detail', '')}")
         L.append("")
+        for s in segs:  # each step beside the limit at its own settling time (the roll's own figures)
+            st = s.get("step") or {}
+            m = st.get("true_roll") or {}
+            if m.get("settling_time_s") is not None and "amplitude_deg" in st:
+                from companion.design.causal_limit import against_limit
+
+                lim = against_limit(m["settling_time_s"], m.get("undershoot_pct", math.nan),
+                                    model=cfg.get("model") or "thesis-roll", amplitude_deg=st["amplitude_deg"])
+                L.append(f"- step {s['index']}: TRUE roll settling {_f(m['settling_time_s'])} s, undershoot "
+                         f"{_f(m.get('undershoot_pct'))} %: {lim['text']}")
+        L.append("")
         if notes:
             L += ["Steps that did not track (their shape figures are not quoted):", "", *notes, ""]
         engs = report.get("engagements") or []
