@@ -258,17 +258,23 @@ def test_monte_carlo_draws_are_seeded_and_shared_across_the_grid():
     assert parse_spec(doc).runs() != a
 
 
-def test_gain_scale_is_passed_to_the_plant_or_refused():
-    doc = {"duration_s": 10, "grid": {"gain_scale": [0.8, 1.2]}}
+def test_gain_scale_reaches_the_plant(tmp_path):
+    doc = {"duration_s": 20, "controller": "pi", "grid": {"gain_scale": [0.8, 1.2]}}
     if not plant_has_option("--gain-scale"):
         with pytest.raises(SpecError, match="gain_scale"):
             parse_spec(doc)
         return
-    from tools.campaign.flight import _commands
+    from tools.campaign.flight import _commands, fly_run
 
     runs = parse_spec(doc).runs()
     _comp, plant = _commands(runs[0], 14550, Path("x.mcap"), 60.0)
     assert plant[plant.index("--gain-scale") + 1] == "0.8"
+    lo, hi = (fly_run(r, tmp_path) for r in runs)
+    assert lo["status"] == hi["status"] == "ok"
+    # property: under the same PI a plant with more gain has more loop gain, so its true roll
+    # follows the step sooner: a smaller RMS tracking error and a final value nearer the step
+    assert float(hi["track_rms_deg"]) < float(lo["track_rms_deg"])
+    assert abs(float(hi["final"]) - 1.0) < abs(float(lo["final"]) - 1.0)
 
 
 def test_each_launcher_holds_only_its_own_program():

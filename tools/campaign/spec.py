@@ -70,6 +70,13 @@ def _controllers() -> tuple[str, ...]:
     return tuple(k.value for k in ControllerKind)
 
 
+def _default_controller() -> str:
+    """The companion's default controller kind (its registry's)."""
+    from companion.design.registry import DEFAULT_KIND
+
+    return DEFAULT_KIND.value
+
+
 def plant_has_option(option: str) -> bool:
     """Whether this build's ``plantsim`` accepts ``option`` (e.g. ``--gain-scale``)."""
     from plantsim.cli import build_parser
@@ -139,7 +146,7 @@ RUN_KEYS: tuple[str, ...] = tuple(_VALIDATORS)
 """The settings a run is made of, in the order of the results' columns."""
 
 DEFAULTS: dict[str, Any] = {
-    "controller": "pi-ffc",
+    "controller": "pi-ffc",  # replaced by the companion's default kind when a spec is parsed
     "model": "thesis-roll",
     "reference": "step",
     "amplitude_deg": 30.0,
@@ -277,7 +284,7 @@ def _validate_sample(d: _Dist) -> None:
 
 def parse_spec(doc: dict[str, Any], source: str = "") -> CampaignSpec:
     """Validate a spec's TOML document (as :func:`tomllib.loads` returns it)."""
-    fixed = dict(DEFAULTS)
+    fixed = dict(DEFAULTS, controller=_default_controller())
     timeout_s = 120.0
     grid: dict[str, list[Any]] = {}
     mc: dict[str, Any] = {}
