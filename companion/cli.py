@@ -36,7 +36,10 @@ examples:
 The companion engages only while the autopilot is in MANUAL, sends the aileron as
 RC_CHANNELS_OVERRIDE on RCMAP_ROLL (65535 on the channels it does not drive), and releases the
 channel (0) on exit, Ctrl-C, SIGTERM, a mode change away from MANUAL, or a stale link.
-Exit status: 0 done, 2 bad option, 3 no autopilot within --connect-timeout.
+Exit status: 0 flight completed (or stopped by a signal), 2 bad option (or --record would replace a
+file), 3 no autopilot configured or engaged within --connect-timeout, 4 the envelope protection (or
+--max-reengagements) released the channel at least once, 5 --duration passed since the first
+engagement without completing the flight (failsafe, lost link); the reason is printed and recorded.
 """
 
 
@@ -57,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--compid", type=int, default=191, help="our component id (default 191, onboard computer)")
     g.add_argument("--target-sysid", type=int, default=None, help="the autopilot's system id (default: the first autopilot heard)")
     g.add_argument("--connect-timeout", type=float, default=0.0, metavar="S",
-                   help="give up (exit 3) if no autopilot is configured within S seconds (default 0: wait forever)")
+                   help="give up (exit 3) if no autopilot is configured and engaged within S seconds "
+                        "(default 0: wait forever)")
     g = p.add_argument_group("loop")
     g.add_argument("--clock", choices=[c.value for c in ClockKind], default="realtime",
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
@@ -78,12 +82,42 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reference shape, starting 1 s after engage (default step)")
     g.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="reference amplitude (default 30 deg)")
     g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
-    g.add_argument("--duration", type=float, default=120.0, metavar="S", help="seconds to fly after engaging, then release and exit (default 120; 0 = until stopped)")
+    g.add_argument("--duration", type=float, default=120.0, metavar="S",
+                   help="seconds to fly after the first engagement, then release and exit (default 120; 0 = until "
+                        "stopped). Also bounds the run: S seconds after the first engagement (failsafes, releases "
+                        "and re-engagements included) the companion exits whatever its state, status 5 if the "
+                        "flight did not complete")
     g = p.add_argument_group("safety")
     g.add_argument("--stale-ticks", type=int, default=3, help="ticks without a new ATTITUDE before a tick counts as stale (default 3); the last command is held")
     g.add_argument("--stale-timeout", type=float, default=None, metavar="S",
                    help="no ATTITUDE for S seconds: release and fail safe (default 0.5 s realtime, 2 s lockstep)")
     g.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S", help="autopilot heartbeat loss: release and fail safe (default 3 s)")
+    g.add_argument("--max-reengagements", type=int, default=3, metavar="N",
+                   help="automatic re-engagements after link failsafes allowed per explicit engagement; one more "
+                        "failsafe releases for good, as a protection trip (default 3)")
+    g = p.add_argument_group(
+        "envelope protection (on by default; any breach releases the aileron at once, records why, and does not "
+        "re-engage until the autopilot leaves MANUAL and comes back; the run then exits with status 4)")
+    g.add_argument("--no-envelope", action="store_true",
+                   help="fly without protection (bench experiments only: the limits are still measured and reported)")
+    g.add_argument("--max-bank", type=float, default=60.0, metavar="DEG",
+                   help="release if the MEASURED roll (ATTITUDE) exceeds +-DEG (default 60; must exceed --bank-limit)")
+    g.add_argument("--max-roll-rate", type=float, default=90.0, metavar="DEG_S",
+                   help="release if the measured roll rate exceeds +-DEG_S deg/s (default 90)")
+    g.add_argument("--wrong-way-time", type=float, default=1.0, metavar="S",
+                   help="release if the tracking error has grown for S seconds while the aileron pushed it the wrong "
+                        "way (by the sign of the model's DC gain; a wrong-sign gain). The thesis plant's own wrong-way "
+                        "start (non-minimum phase) has the aileron pushing the RIGHT way and never counts (default 1 s)")
+    g.add_argument("--saturation-time", type=float, default=5.0, metavar="S",
+                   help="release if the aileron stays at its limit for S seconds without a break (default 5 s)")
+    g.add_argument("--servo-tolerance", type=float, default=10.0, metavar="PCT",
+                   help="SERVO_OUTPUT_RAW check: the surface may be this far (percent of half throw; 10 %% = 40 us on "
+                        "1100/1500/1900) outside our commands of the last 0.5 s ... (default 10)")
+    g.add_argument("--servo-time", type=float, default=1.0, metavar="S",
+                   help="... for at most S seconds before we release: another controller, RC_OPTIONS ignoring "
+                        "overrides, a mixing or reversal surprise (default 1 s)")
+    g.add_argument("--servo-channel", type=int, default=None, metavar="N",
+                   help="SERVO_OUTPUT_RAW output that drives the aileron (default: the RCMAP_ROLL channel number)")
     g = p.add_argument_group("signing (MAVLink 2)")
     g.add_argument("--signing-key-file", metavar="PATH", default=None,
                    help="sign everything we send with the key in PATH (first line: 64 hex digits, or a passphrase "
@@ -94,7 +128,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--require-signing", action="store_true",
                    help="drop unsigned, badly signed and replayed input (counted) instead of accepting it")
     g = p.add_argument_group("output")
-    g.add_argument("--record", metavar="PATH", default=None, help="write every frame and every tick to this MCAP file")
+    g.add_argument("--record", metavar="PATH", default=None,
+                   help="write every frame and every tick to this MCAP file; an existing file is never replaced "
+                        "unless --overwrite (exit 2)")
+    g.add_argument("--overwrite", action="store_true", help="let --record replace an existing file")
     g.add_argument("--record-max-mb", type=float, default=0.0, metavar="MB",
                    help="stop recording (not flying) when the file reaches MB megabytes (default 0: no cap)")
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
@@ -129,6 +166,16 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         signing_key_file=args.signing_key_file,
         signing_key_env=args.signing_key_env,
         require_signing=args.require_signing,
+        envelope=not args.no_envelope,
+        max_bank_rad=math.radians(args.max_bank),
+        max_roll_rate_rad_s=math.radians(args.max_roll_rate),
+        wrong_way_s=args.wrong_way_time,
+        saturation_s=args.saturation_time,
+        servo_tolerance=args.servo_tolerance / 100.0,
+        servo_s=args.servo_time,
+        servo_channel=args.servo_channel,
+        max_reengagements=args.max_reengagements,
+        overwrite=args.overwrite,
     )
 
 
@@ -177,7 +224,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if config.record:
         try:
-            open(config.record, "ab").close()
+            # claim the name atomically ("x": fails if it exists), so a previous flight is never replaced
+            open(config.record, "ab" if config.overwrite else "xb").close()
+        except FileExistsError:
+            print(f"companion: error: --record: {config.record!r} already exists (a previous flight?); "
+                  "choose another name or add --overwrite", file=sys.stderr)
+            link.close()
+            return 2
         except OSError as exc:
             print(f"companion: error: --record: cannot write {config.record!r}: {exc.strerror}", file=sys.stderr)
             link.close()

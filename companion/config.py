@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import Any
 
+from companion.envelope import EnvelopeLimits
 from protocol import ids
 from protocol.errors import ConfigError
 
@@ -49,6 +50,17 @@ class CompanionConfig:
     signing_key_file: str | None = None  # where the key comes from; the key itself is never in the config
     signing_key_env: str | None = None
     require_signing: bool = False  # drop unsigned or badly signed input
+    # envelope protection (companion.envelope; thresholds and why in the README's "Envelope protection")
+    envelope: bool = True
+    max_bank_rad: float = math.radians(60.0)
+    max_roll_rate_rad_s: float = math.radians(90.0)
+    wrong_way_s: float = 1.0
+    saturation_s: float = 5.0
+    servo_tolerance: float = 0.10  # normalised (of the half throw)
+    servo_s: float = 1.0
+    servo_channel: int | None = None  # SERVO_OUTPUT_RAW output of the aileron; None: same number as RCMAP_ROLL
+    max_reengagements: int = 3  # automatic re-engagements after link failsafes, per explicit engagement
+    overwrite: bool = False  # --record may replace an existing file
 
     def __post_init__(self) -> None:
         if not (0 < self.sysid < 256):
@@ -76,6 +88,27 @@ class CompanionConfig:
                 "--stale-timeout",
                 f"{self.stale_timeout_s} s is shorter than --stale-ticks {self.stale_ticks} at {self.rate_hz:g} Hz",
             )
+
+        limits = self.envelope_limits  # validates the protection's options (ConfigError names them)
+        if limits.enabled and limits.bank_rad <= self.bank_limit_rad:
+            raise ConfigError("--max-bank", f"{math.degrees(limits.bank_rad):g} deg must exceed --bank-limit "
+                              f"{math.degrees(self.bank_limit_rad):g} deg (the reference's own clip)")
+        if self.servo_channel is not None and not (1 <= self.servo_channel <= 16):
+            raise ConfigError("--servo-channel", f"must be 1..16 (SERVO_OUTPUT_RAW servo1..16), got {self.servo_channel}")
+        if self.max_reengagements < 0:
+            raise ConfigError("--max-reengagements", f"must be >= 0, got {self.max_reengagements}")
+        if not (math.isfinite(self.duration_s)):
+            raise ConfigError("--duration", f"must be finite, got {self.duration_s}")
+        if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0):
+            raise ConfigError("--connect-timeout", f"must be >= 0 s, got {self.connect_timeout_s}")
+
+    @property
+    def envelope_limits(self) -> EnvelopeLimits:
+        return EnvelopeLimits(
+            enabled=self.envelope, bank_rad=self.max_bank_rad, roll_rate_rad_s=self.max_roll_rate_rad_s,
+            wrong_way_s=self.wrong_way_s, saturation_s=self.saturation_s, servo_tolerance=self.servo_tolerance,
+            servo_s=self.servo_s,
+        )
 
     @property
     def period_s(self) -> float:

@@ -26,9 +26,14 @@ from companion.pilot import Pilot
 from companion.recorder import Recorder
 from companion.state import Mode
 from companion.timing import Histogram, PhaseLock
-from protocol import topics
+from protocol import ids, topics
 
-__all__ = ["RunResult", "TimingStats", "run", "versions"]
+__all__ = ["RunResult", "TimingStats", "run", "versions", "EXIT_NO_AUTOPILOT", "EXIT_PROTECTION", "EXIT_INCOMPLETE"]
+
+# exit statuses of a run (2 is a bad option, from the CLI)
+EXIT_NO_AUTOPILOT = 3  # no autopilot configured, or no engagement, within --connect-timeout
+EXIT_PROTECTION = 4  # the envelope protection (or the re-engagement limit) released the channel
+EXIT_INCOMPLETE = 5  # --duration passed since the first engagement without completing the flight
 
 
 def versions() -> dict[str, str]:
@@ -77,6 +82,9 @@ class RunResult:
             "exit_code": self.exit_code,
             "reason": self.reason,
             "final_mode": self.pilot.mode.value,
+            "envelope": {**self.pilot.envelope.describe(), "peaks": self.pilot.envelope.peaks.as_dict(),
+                         "breaches": [{"check": b.check.value, "reason": b.reason, "values": b.values}
+                                      for b in self.pilot.breaches]},
             "pilot": vars(self.pilot.counters),
             "timing": self.timing.summary(),
             "link": self.link_counters,
@@ -102,6 +110,7 @@ class _Runner:
         self.timing = TimingStats()
         self._t0 = time.monotonic()
         self._events_seen = 0
+        self.bound_reached = False
         self._reported_rejects = 0
 
     # -- plumbing -------------------------------------------------------------------------------
@@ -121,10 +130,10 @@ class _Runner:
         if not evs:
             return
         t = time.time_ns()
-        for kind, text in evs:
+        for kind, text, data in evs:
             self.log(f"companion: {kind}: {text}")
             if self.rec is not None:
-                self.rec.event(kind, text, t)
+                self.rec.event(kind, text, t, data)
         evs.clear()
 
     def take_input(self) -> bool:
@@ -198,13 +207,20 @@ class _Runner:
         return reason
 
     def check_connect_timeout(self) -> str | None:
-        if (
-            self.cfg.connect_timeout_s > 0
-            and self.pilot.mode in (Mode.CONNECTING, Mode.CONFIGURING)
-            and self.pilot.counters.engagements == 0
-            and self.now_s() > self.cfg.connect_timeout_s
-        ):
-            return f"no autopilot configured within {self.cfg.connect_timeout_s:g} s on {self.cfg.connect}"
+        """The run's bounds: --connect-timeout before the first engagement, --duration after it."""
+        now = self.now_s()
+        p = self.pilot
+        if self.cfg.connect_timeout_s > 0 and p.first_engaged_s is None and now > self.cfg.connect_timeout_s:
+            if p.mode in (Mode.CONNECTING, Mode.CONFIGURING):
+                return f"no autopilot configured within {self.cfg.connect_timeout_s:g} s on {self.cfg.connect}"
+            return (f"no engagement within --connect-timeout {self.cfg.connect_timeout_s:g} s "
+                    f"(autopilot mode {p.custom_mode}, MANUAL is {ids.PlaneMode.MANUAL.value}; or no fresh ATTITUDE)")
+        since = p.since_first_engagement_s(now)
+        if self.cfg.duration_s > 0 and since is not None and since >= self.cfg.duration_s:
+            self.bound_reached = True
+            return (f"--duration {self.cfg.duration_s:g} s passed since the first engagement without completing "
+                    f"the flight (mode {p.mode.value}, {p.counters.stale_events} failsafes, "
+                    f"{p.counters.protection_trips} protection trips)")
         return None
 
     # -- schedulers -----------------------------------------------------------------------------
@@ -254,7 +270,7 @@ class _Runner:
             was_engaged = self.pilot.mode is Mode.ENGAGED
             self.housekeeping()
             just_engaged = not was_engaged and self.pilot.mode is Mode.ENGAGED
-            if (got or just_engaged) and self.pilot.mode is Mode.ENGAGED:
+            if (got or just_engaged) and self.pilot.mode in (Mode.ENGAGED, Mode.PROTECTED):
                 self.do_tick(time.monotonic_ns(), None)
             if self.pilot.finished:
                 return self.finish("duration reached")
@@ -300,8 +316,10 @@ def run(
             reason = runner.run_lockstep()
         else:
             reason = runner.run_realtime()
-        if reason.startswith("no autopilot"):
-            code = 3
+        if reason.startswith("no autopilot") or reason.startswith("no engagement"):
+            code = EXIT_NO_AUTOPILOT
+        elif runner.bound_reached:
+            code = EXIT_INCOMPLETE
     except KeyboardInterrupt:
         reason = runner.finish("interrupted")
     finally:
@@ -316,6 +334,8 @@ def run(
             rstats = {k: v for k, v in vars(s).items() if k != "topics"}
             rstats["topics"] = dict(s.topics)
         link.close()
+    if runner.pilot.counters.protection_trips and code != EXIT_NO_AUTOPILOT:
+        code = EXIT_PROTECTION
     return RunResult(code, reason, runner.pilot, runner.timing, link_counters, rstats)
 
 

@@ -18,6 +18,7 @@ from companion.controller import (
     DiscreteController,
     build_controller,
 )
+from companion.envelope import Breach, Envelope
 from companion.handshake import Handshake, RcConfig
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
@@ -44,7 +45,7 @@ class Attitude:
 @dataclass
 class PilotCounters:
     attitude_rx: int = 0  # valid ATTITUDE frames received (from any system, engaged or not)
-    attitude_invalid: int = 0  # non-finite or out-of-range roll: treated as missing
+    attitude_invalid: int = 0  # wild values: non-finite or out-of-range roll or rate (treated as missing)
     attitude_repeats: int = 0  # same time_boot_ms again (lockstep re-send)
     heartbeats_rx: int = 0
     foreign_rx: int = 0  # messages from systems other than our autopilot
@@ -53,7 +54,9 @@ class PilotCounters:
     held_ticks: int = 0  # ticks that repeated the last command for want of a new sample
     stale_events: int = 0
     engagements: int = 0
+    reengagements: int = 0  # automatic ones, after a link failsafe
     releases: int = 0
+    protection_trips: int = 0  # releases by the envelope or the re-engagement limit
 
 
 @dataclass
@@ -88,7 +91,15 @@ class Pilot:
         self.rc: RcConfig | None = None
         self.handshake: Handshake | None = None
         self.servo_pwm: dict[int, int] = {}
-        self.events: list[tuple[str, str]] = []  # (kind, text) for the recording and the console
+        self.events: list[tuple[str, str, dict[str, Any]]] = []  # (kind, text, data): recording and console
+        self.envelope = Envelope(config.envelope_limits, plant_sign=_plant_sign(config.model))
+        self.breaches: list[Breach] = []
+        self.first_engaged_s: float | None = None  # scheduler time of the first engagement (bounds the run)
+        self._auto_reengagements = 0  # since the last explicit engagement
+        self._last_wild: tuple[float, str] | None = None  # (scheduler time, what) of the newest wild ATTITUDE
+        self._wild_reported = False
+        self._first_engaged_loop_s = 0.0
+        self._protected_stepped_ms: int | None = None
         self._next_heartbeat_s = -math.inf
         self._engage_t_s: float | None = None  # loop time of the first engagement (reference origin)
         self._engaged_at_s: float | None = None
@@ -102,16 +113,30 @@ class Pilot:
         self.finished = False
 
     # -- helpers --------------------------------------------------------------------------------
-    def _event(self, kind: str, text: str) -> None:
-        self.events.append((kind, text))
+    def _event(self, kind: str, text: str, data: dict[str, Any] | None = None) -> None:
+        self.events.append((kind, text, data or {}))
 
-    def _fire(self, event: Event) -> bool:
+    def _fire(self, event: Event, reason: str = "", values: dict[str, Any] | None = None) -> bool:
         before = self.state.mode
         if not self.state.fire_if(event):
             return False
         after = self.state.mode
-        self._event("mode", f"{before.value} -> {after.value} on {event.value}")
+        self._event("mode", f"{before.value} -> {after.value} on {event.value}" + (f": {reason}" if reason else ""),
+                    {"from": before.value, "event": event.value, "to": after.value, "reason": reason,
+                     "values": dict(values or {})})
         return True
+
+    def _protect(self, breach: Breach) -> list[MAVLinkMessage]:
+        """Release the channel at once for ``breach``; flying again needs a mode cycle."""
+        self.breaches.append(breach)
+        if self.attitude is not None:
+            self._protected_stepped_ms = self.attitude.time_boot_ms  # this sample is answered by the release
+        self.counters.protection_trips += 1
+        self._event("protection", f"{breach.check.value}: {breach.reason}; aileron released, "
+                    "re-engages only after the autopilot leaves MANUAL and comes back",
+                    {"check": breach.check.value, "values": dict(breach.values)})
+        self._fire(Event.BREACH, breach.reason, {"check": breach.check.value, **breach.values})
+        return [self._release()]
 
     def _override(self, roll_value: int) -> MAVLinkMessage:
         assert self.rc is not None and self.target_system is not None
@@ -177,15 +202,36 @@ class Pilot:
             return []
         if name == "ATTITUDE":
             roll = float(msg.roll)
-            if not math.isfinite(roll) or abs(roll) > math.pi or not math.isfinite(float(msg.rollspeed)):
+            rate = float(msg.rollspeed)
+            if not math.isfinite(roll) or abs(roll) > math.pi or not math.isfinite(rate):
+                # a wild value, not a missing one: counted and said as such, then treated as missing
                 self.counters.attitude_invalid += 1
+                what = (f"roll {roll!r} rad" if not (math.isfinite(roll) and abs(roll) <= math.pi)
+                        else f"rollspeed {rate!r} rad/s") + " (out of range or not finite)"
+                self._last_wild = (now_s, what)
+                if not self._wild_reported:
+                    self._wild_reported = True
+                    self._event("input", f"wild ATTITUDE from the autopilot: {what}; treated as missing",
+                                {"roll_rad": roll if math.isfinite(roll) else str(roll),
+                                 "rollspeed_rad_s": rate if math.isfinite(rate) else str(rate)})
                 return []
+            self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
             self.attitude = Attitude(int(msg.time_boot_ms), roll, float(msg.rollspeed), now_s, mono_ns)
             return []
         if name == "SERVO_OUTPUT_RAW":
-            self.servo_pwm = {i: getattr(msg, f"servo{i}_raw") for i in range(1, 9)}
+            port = int(getattr(msg, "port", 0))
+            for i in range(1, 17):
+                v = getattr(msg, f"servo{i}_raw", None)
+                if v:
+                    self.servo_pwm[i + 8 * port] = int(v)
+            if self.state.mode is Mode.ENGAGED and self.rc is not None:
+                ch = self.config.servo_channel or self.rc.roll_channel
+                if ch in self.servo_pwm:
+                    breach = self.envelope.servo(self.loop_time_s(now_s), self.rc.rc_map.norm_from_pwm(self.servo_pwm[ch]))
+                    if breach is not None:
+                        return self._protect(breach)
             return []
         if self.handshake is not None and self.state.mode is Mode.CONFIGURING:
             out = self.handshake.on_message(msg, now_s)
@@ -246,8 +292,16 @@ class Pilot:
             return out
         if self.state.mode is Mode.ENGAGED and not self._attitude_fresh(now_s):
             self.counters.stale_events += 1
-            self._event("failsafe", f"no ATTITUDE for {self.config.effective_stale_timeout_s:g} s; aileron released")
-            self._fire(Event.ATTITUDE_STALE)
+            timeout = self.config.effective_stale_timeout_s
+            wild = self._last_wild is not None and now_s - self._last_wild[0] <= timeout
+            if wild:
+                why = (f"no valid ATTITUDE for {timeout:g} s: the autopilot sends wild values "
+                       f"({self._last_wild[1]}; {self.counters.attitude_invalid} so far)")
+            else:
+                why = f"no ATTITUDE for {timeout:g} s"
+            self._event("failsafe", why + "; aileron released",
+                        {"wild": wild, "attitude_invalid": self.counters.attitude_invalid})
+            self._fire(Event.ATTITUDE_STALE, why)
             out.append(self._release())
             return out
         if (
@@ -257,16 +311,37 @@ class Pilot:
             and self._attitude_fresh(now_s)
             and self.rc is not None
         ):
+            if self.state.mode is Mode.FAILSAFE and self._auto_reengagements >= self.config.max_reengagements:
+                self.counters.protection_trips += 1
+                why = (f"link failsafe {self._auto_reengagements + 1} since the last explicit engagement: "
+                       f"more than --max-reengagements {self.config.max_reengagements}")
+                self._event("protection", why + "; re-engages only after the autopilot leaves MANUAL and comes back",
+                            {"check": "reengagements", "values": {"limit": self.config.max_reengagements}})
+                self._fire(Event.REENGAGE_LIMIT, why, {"limit": self.config.max_reengagements})
+                return out
             self._engage(now_s)
         return out
 
     def _engage(self, now_s: float) -> None:
+        automatic = self.state.mode is Mode.FAILSAFE
         self._fire(Event.ENGAGE_OK)
         self.counters.engagements += 1
+        if automatic:
+            self._auto_reengagements += 1
+            self.counters.reengagements += 1
+        else:
+            self._auto_reengagements = 0
+        if self.first_engaged_s is None:
+            self.first_engaged_s = now_s
+            self._first_engaged_loop_s = self.loop_time_s(now_s)
         u0 = 0.0
-        if self.rc is not None and self.rc.roll_channel in self.servo_pwm:
-            u0 = self.rc.rc_map.norm_from_pwm(self.servo_pwm[self.rc.roll_channel]) * self.config.aileron_limit_rad
+        u0_norm = None
+        ch = self.config.servo_channel or (self.rc.roll_channel if self.rc is not None else 1)
+        if self.rc is not None and ch in self.servo_pwm:
+            u0_norm = self.rc.rc_map.norm_from_pwm(self.servo_pwm[ch])
+            u0 = u0_norm * self.config.aileron_limit_rad
         self.controller.reset(u0)
+        self.envelope.reset(self.loop_time_s(now_s), u0_norm)
         self._resume = self.counters.engagements > 1
         self._last_stepped_ms = None
         self._stale_ticks = 0
@@ -278,6 +353,16 @@ class Pilot:
         self._fire(Event.STOP)
         return [self._release()] if owned and self.rc is not None else []
 
+    def since_first_engagement_s(self, now_s: float) -> float | None:
+        """Time since the first engagement [s], failsafes and releases included (None before it).
+
+        The larger of scheduler time and loop time: in lockstep the vehicle's clock runs faster than
+        the wall, and stops when the plant does; either one passing ``--duration`` ends the run.
+        """
+        if self.first_engaged_s is None:
+            return None
+        return max(now_s - self.first_engaged_s, self.loop_time_s(now_s) - self._first_engaged_loop_s)
+
     # -- control --------------------------------------------------------------------------------
     def loop_time_s(self, now_s: float) -> float:
         """The controller's time: vehicle time in lockstep, scheduler time in realtime."""
@@ -288,6 +373,14 @@ class Pilot:
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> override."""
         res = TickResult()
+        if (self.state.mode is Mode.PROTECTED and self.config.clock is ClockKind.LOCKSTEP and self.rc is not None
+                and self.attitude is not None and self.attitude.time_boot_ms != self._protected_stepped_ms):
+            # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
+            # release lets the aircraft fly on without us, as it would in real time
+            self._protected_stepped_ms = self.attitude.time_boot_ms
+            value = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
+            res.send.append(self._override(value))
+            return res
         if self.state.mode is not Mode.ENGAGED or self.attitude is None or self.rc is None:
             return res
         a = self.attitude
@@ -336,7 +429,22 @@ class Pilot:
                 "attitude_time_boot_ms": a.time_boot_ms,
                 "stepped": True,
                 "stale_ticks": 0,
+                "roll_rate_rad_s": a.rollspeed_rad_s,
             }
+            breach = self.envelope.step(
+                t, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s, error_rad=step.error_rad,
+                u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
+            )
+            if breach is not None:
+                rec["mode"] = Mode.PROTECTED.value
+                rec["protection"] = breach.check.value
+                res.send += self._protect(breach)
+                rec["aileron_pwm"] = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
+                rec["period_error_ns"] = period_error_ns
+                rec["missed_deadlines"] = missed
+                self._last_record = None
+                res.record = rec
+                return res
         else:
             # no new sample: hold the last command, do not step the controller
             self._stale_ticks += 1
@@ -352,3 +460,10 @@ class Pilot:
         res.send.append(self._override(pwm))
         res.record = rec
         return res
+
+
+def _plant_sign(model: str) -> int:
+    """Sign of the design model's DC gain, roll per aileron (+1 thesis-roll, -1 f16-lateral)."""
+    from companion.design.models import roll_tf
+
+    return 1 if complex(roll_tf(model).dcgain()).real >= 0 else -1

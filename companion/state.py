@@ -15,6 +15,7 @@ class Mode(str, Enum):
     STANDBY = "STANDBY"  # configured; waiting for MANUAL mode and fresh ATTITUDE
     ENGAGED = "ENGAGED"  # flying: one override per tick
     FAILSAFE = "FAILSAFE"  # was engaged, link went stale: channel released, listening
+    PROTECTED = "PROTECTED"  # released by the envelope (or too many re-engagements): waits for a mode cycle
     STOPPED = "STOPPED"  # exit: channel released, no more overrides
 
 
@@ -27,6 +28,8 @@ class Event(str, Enum):
     ATTITUDE_STALE = "ATTITUDE_STALE"  # no new ATTITUDE for --stale-timeout
     HEARTBEAT_LOST = "HEARTBEAT_LOST"  # no autopilot heartbeat for --heartbeat-timeout
     LINK_BACK = "LINK_BACK"  # heartbeats again after a loss (maybe a restarted autopilot)
+    BREACH = "BREACH"  # the envelope protection tripped (bank, roll rate, tracking, servo)
+    REENGAGE_LIMIT = "REENGAGE_LIMIT"  # link back once more than --max-reengagements allows
     STOP = "STOP"  # exit, Ctrl-C, SIGTERM, end of run
 
 
@@ -47,6 +50,11 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (Mode.FAILSAFE, Event.ENGAGE_OK): Mode.ENGAGED,
     (Mode.FAILSAFE, Event.MODE_LEFT): Mode.STANDBY,
     (Mode.FAILSAFE, Event.LINK_BACK): Mode.CONFIGURING,
+    # protection: released at once; only an explicit new engagement (the autopilot leaves MANUAL, then
+    # comes back to it: STANDBY -> ENGAGED) flies again, never a link coming back
+    (Mode.ENGAGED, Event.BREACH): Mode.PROTECTED,
+    (Mode.FAILSAFE, Event.REENGAGE_LIMIT): Mode.PROTECTED,
+    (Mode.PROTECTED, Event.MODE_LEFT): Mode.STANDBY,
     **{(m, Event.STOP): Mode.STOPPED for m in _ANY},
 }
 

@@ -1,0 +1,237 @@
+"""Flight-envelope protection on the MEASURED roll: limits, a tracking check and a servo check.
+
+Pure code (values and times in, a verdict out): :class:`companion.pilot.Pilot` feeds it each control
+step and each SERVO_OUTPUT_RAW, and releases the channel on the first :class:`Breach`.
+
+Checks, each with its own limit (:class:`EnvelopeLimits`):
+
+- bank: ``|roll| > bank_rad`` (the true roll from ATTITUDE, never an augmented signal);
+- roll rate: ``|rollspeed| > roll_rate_rad_s``;
+- wrong way: the tracking error has grown for ``wrong_way_s`` while the aileron pushed it the wrong
+  way, judged by the sign of the design model's DC gain (a wrong-sign gain, a reversed channel);
+- saturation: the aileron has sat at its limit for ``saturation_s`` without a break (a loop that
+  cannot track: a plant unlike the model, a surface that does not act);
+- servo: SERVO_OUTPUT_RAW on the aileron output has been away from every command we sent in the last
+  ``servo_window_s`` by more than ``servo_tolerance`` (normalised) for ``servo_s`` (another
+  controller on the channel, RC_OPTIONS ignoring overrides, a mixing or reversal surprise).
+
+The thesis plant is non-minimum-phase: after a step the roll first goes the wrong way by 30-55 % of
+the step, so the error GROWS for several seconds although the aileron pushes the right way. The
+wrong-way check therefore looks at the direction of the push, not at the growth alone; the README's
+"Envelope protection" section lists the margins measured on nominal flights of every controller.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from protocol.errors import ConfigError
+
+__all__ = ["Check", "Breach", "EnvelopeLimits", "Envelope", "EnvelopePeaks"]
+
+
+class Check(str, Enum):
+    BANK = "bank"
+    ROLL_RATE = "roll_rate"
+    WRONG_WAY = "wrong_way"
+    SATURATION = "saturation"
+    SERVO = "servo"
+
+
+@dataclass(frozen=True)
+class Breach:
+    """Why protection released the channel: the check, a sentence, and the values that decided."""
+
+    check: Check
+    reason: str
+    values: dict[str, float]
+
+
+@dataclass(frozen=True)
+class EnvelopeLimits:
+    """Protection limits. Angles [rad], rates [rad/s], times [s]; servo tolerance normalised (1 = full throw).
+
+    Defaults (see the README's "Envelope protection" for the measurements behind them): a small
+    aeroplane's bank and roll-rate limits well outside every nominal flight of the shipped
+    controllers, and times several times the longest nominal episode.
+    """
+
+    enabled: bool = True
+    bank_rad: float = math.radians(60.0)
+    roll_rate_rad_s: float = math.radians(90.0)
+    wrong_way_s: float = 1.0
+    saturation_s: float = 5.0
+    servo_tolerance: float = 0.10  # of the half throw: 0.10 = 40 us on 1100/1500/1900, 2.15 deg of aileron
+    servo_s: float = 1.0
+    servo_window_s: float = 0.5  # the servo lags (0.05 s lag, 80 deg/s): compare with this much command history
+    growth_window_s: float = 0.5  # "the error grows": |e| now exceeds |e| this long ago ...
+    growth_deadband_rad: float = math.radians(0.5)  # ... by more than this (sensor noise)
+    push_deadband_rad: float = math.radians(0.5)  # an aileron within this of zero pushes neither way
+
+    def __post_init__(self) -> None:
+        checks = {
+            "--max-bank": (self.bank_rad, math.radians(1), math.radians(180), math.degrees),
+            "--max-roll-rate": (self.roll_rate_rad_s, math.radians(1), math.radians(2000), math.degrees),
+            "--wrong-way-time": (self.wrong_way_s, 0.05, 600.0, float),
+            "--saturation-time": (self.saturation_s, 0.05, 600.0, float),
+            "--servo-tolerance": (self.servo_tolerance, 0.01, 2.0, lambda v: v * 100),
+            "--servo-time": (self.servo_s, 0.05, 600.0, float),
+        }
+        for opt, (v, lo, hi, show) in checks.items():
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(opt, f"must be within {show(lo):g}..{show(hi):g}, got {show(v):g}")
+
+
+@dataclass
+class EnvelopePeaks:
+    """How close a flight came to each limit (for the summary and for choosing limits)."""
+
+    max_abs_roll_rad: float = 0.0
+    max_abs_rate_rad_s: float = 0.0
+    longest_wrong_way_s: float = 0.0
+    longest_saturation_s: float = 0.0
+    longest_servo_mismatch_s: float = 0.0
+    worst_servo_mismatch: float = 0.0  # normalised, outside the command window
+    servo_samples: int = 0
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "max_abs_roll_deg": math.degrees(self.max_abs_roll_rad),
+            "max_abs_rate_deg_s": math.degrees(self.max_abs_rate_rad_s),
+            "longest_wrong_way_s": self.longest_wrong_way_s,
+            "longest_saturation_s": self.longest_saturation_s,
+            "longest_servo_mismatch_s": self.longest_servo_mismatch_s,
+            "worst_servo_mismatch": self.worst_servo_mismatch,
+            "servo_samples": self.servo_samples,
+        }
+
+
+def _sign(x: float, deadband: float) -> int:
+    return 0 if abs(x) <= deadband else (1 if x > 0 else -1)
+
+
+@dataclass
+class Envelope:
+    """The protection's state over one engagement; :meth:`reset` at each engagement.
+
+    Parameters
+    ----------
+    limits
+        The limits.
+    plant_sign
+        Sign of the design model's DC gain (roll per aileron): +1 for thesis-roll, -1 for f16-lateral.
+    """
+
+    limits: EnvelopeLimits = field(default_factory=EnvelopeLimits)
+    plant_sign: int = 1
+    peaks: EnvelopePeaks = field(default_factory=EnvelopePeaks)
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self, t_s: float | None = None, u_norm: float | None = None) -> None:
+        """A new engagement at ``t_s``, the surface at ``u_norm`` (it starts from there)."""
+        self._err: deque[tuple[float, float]] = deque()
+        self._wrong_since: float | None = None
+        self._sat_since: float | None = None
+        self._cmd: deque[tuple[float, float]] = deque()
+        self._mismatch_since: float | None = None
+        if t_s is not None and u_norm is not None:
+            self._cmd.append((t_s, u_norm))
+
+    # -- each control step ----------------------------------------------------------------------
+    def step(self, t_s: float, *, roll_rad: float, rollspeed_rad_s: float, error_rad: float, u_rad: float,
+             saturated: bool, u_norm: float) -> Breach | None:
+        """Check one control step at loop time ``t_s`` [s]; the first breach, or None."""
+        lim = self.limits
+        pk = self.peaks
+        pk.max_abs_roll_rad = max(pk.max_abs_roll_rad, abs(roll_rad))
+        pk.max_abs_rate_rad_s = max(pk.max_abs_rate_rad_s, abs(rollspeed_rad_s))
+        self._cmd.append((t_s, u_norm))
+        while len(self._cmd) > 1 and self._cmd[1][0] <= t_s - lim.servo_window_s:
+            self._cmd.popleft()
+        # error growth over the window
+        abs_e = abs(error_rad)
+        self._err.append((t_s, abs_e))
+        while len(self._err) > 1 and self._err[1][0] <= t_s - lim.growth_window_s:
+            self._err.popleft()
+        t_old, e_old = self._err[0]
+        growing = t_s - t_old >= 0.9 * lim.growth_window_s and abs_e - e_old > lim.growth_deadband_rad
+        push = _sign(u_rad, lim.push_deadband_rad) * self.plant_sign * _sign(error_rad, lim.growth_deadband_rad)
+        if growing and push < 0:
+            if self._wrong_since is None:
+                self._wrong_since = t_s
+            pk.longest_wrong_way_s = max(pk.longest_wrong_way_s, t_s - self._wrong_since)
+        else:
+            self._wrong_since = None
+        if saturated:
+            if self._sat_since is None:
+                self._sat_since = t_s
+            pk.longest_saturation_s = max(pk.longest_saturation_s, t_s - self._sat_since)
+        else:
+            self._sat_since = None
+        if not lim.enabled:
+            return None
+        if abs(roll_rad) > lim.bank_rad:
+            return Breach(Check.BANK, f"bank {math.degrees(roll_rad):.1f} deg beyond +-{math.degrees(lim.bank_rad):g} deg",
+                          {"roll_deg": math.degrees(roll_rad), "limit_deg": math.degrees(lim.bank_rad)})
+        if abs(rollspeed_rad_s) > lim.roll_rate_rad_s:
+            return Breach(Check.ROLL_RATE,
+                          f"roll rate {math.degrees(rollspeed_rad_s):.1f} deg/s beyond +-{math.degrees(lim.roll_rate_rad_s):g} deg/s",
+                          {"roll_rate_deg_s": math.degrees(rollspeed_rad_s), "limit_deg_s": math.degrees(lim.roll_rate_rad_s)})
+        if self._wrong_since is not None and t_s - self._wrong_since >= lim.wrong_way_s:
+            return Breach(Check.WRONG_WAY,
+                          f"error grew for {t_s - self._wrong_since:.2f} s (limit {lim.wrong_way_s:g} s) while the aileron "
+                          f"({math.degrees(u_rad):.1f} deg) pushed it the wrong way",
+                          {"seconds": t_s - self._wrong_since, "limit_s": lim.wrong_way_s,
+                           "error_deg": math.degrees(error_rad), "aileron_deg": math.degrees(u_rad),
+                           "roll_deg": math.degrees(roll_rad)})
+        if self._sat_since is not None and t_s - self._sat_since >= lim.saturation_s:
+            return Breach(Check.SATURATION,
+                          f"aileron saturated at {math.degrees(u_rad):.1f} deg for {t_s - self._sat_since:.2f} s "
+                          f"(limit {lim.saturation_s:g} s)",
+                          {"seconds": t_s - self._sat_since, "limit_s": lim.saturation_s,
+                           "aileron_deg": math.degrees(u_rad), "error_deg": math.degrees(error_rad),
+                           "roll_deg": math.degrees(roll_rad)})
+        return None
+
+    # -- each SERVO_OUTPUT_RAW ------------------------------------------------------------------
+    def servo(self, t_s: float, servo_norm: float) -> Breach | None:
+        """Check the reported surface (normalised) against our recent commands; the breach, or None."""
+        if not self._cmd:
+            return None
+        lim = self.limits
+        pk = self.peaks
+        pk.servo_samples += 1
+        lo = min(c for _t, c in self._cmd)
+        hi = max(c for _t, c in self._cmd)
+        off = max(lo - servo_norm, servo_norm - hi, 0.0)
+        pk.worst_servo_mismatch = max(pk.worst_servo_mismatch, off)
+        if off > lim.servo_tolerance:
+            if self._mismatch_since is None:
+                self._mismatch_since = t_s
+            pk.longest_servo_mismatch_s = max(pk.longest_servo_mismatch_s, t_s - self._mismatch_since)
+        else:
+            self._mismatch_since = None
+        if not lim.enabled or self._mismatch_since is None or t_s - self._mismatch_since < lim.servo_s:
+            return None
+        return Breach(Check.SERVO,
+                      f"servo output {servo_norm:+.2f} of full throw, our commands {lo:+.2f}..{hi:+.2f}, for "
+                      f"{t_s - self._mismatch_since:.2f} s (tolerance {lim.servo_tolerance:g}, limit {lim.servo_s:g} s): "
+                      "another controller, an ignored override or a mixing surprise",
+                      {"servo_norm": servo_norm, "command_min_norm": lo, "command_max_norm": hi,
+                       "seconds": t_s - self._mismatch_since, "limit_s": lim.servo_s,
+                       "tolerance_norm": lim.servo_tolerance})
+
+    def describe(self) -> dict[str, Any]:
+        lim = self.limits
+        return {
+            "enabled": lim.enabled, "bank_deg": math.degrees(lim.bank_rad),
+            "roll_rate_deg_s": math.degrees(lim.roll_rate_rad_s), "wrong_way_s": lim.wrong_way_s,
+            "saturation_s": lim.saturation_s, "servo_tolerance": lim.servo_tolerance, "servo_s": lim.servo_s,
+            "plant_sign": self.plant_sign,
+        }
