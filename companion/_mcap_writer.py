@@ -3,8 +3,9 @@
 Running apart from the control loop's process means its JSON encoding, chunk compression and disk
 writes never hold the loop's GIL (a writer thread in the same process made the loop's p99 tick
 latency several milliseconds). Its protocol on stdin: records of ``<I length><B kind><payload>``.
-It ignores SIGINT (Ctrl-C in a terminal reaches the whole process group): the parent finishes it by
-closing the pipe, and if the parent dies the end of the pipe finishes the file just the same.
+It ignores SIGINT, SIGTERM and SIGHUP (Ctrl-C, systemd or ``timeout`` signal the whole process
+group): the parent finishes it by closing the pipe, and if the parent dies the end of the pipe
+finishes the file just the same.
 """
 
 from __future__ import annotations
@@ -204,7 +205,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     path, chunk_size, flush_interval_s = argv[0], int(argv[1]), float(argv[2])
     max_bytes = int(argv[3]) if len(argv) > 3 else 0
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Ctrl-C in a terminal, and a service manager's or `timeout`'s SIGTERM, reach the whole process
+    # group: the writer outlives them and finishes the file when the companion closes the pipe (or
+    # dies, which closes it too), so a stop never leaves it without its index
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
     try:
         os.nice(10)  # below the control loop: woken by its writes, it must not preempt it
     except OSError:

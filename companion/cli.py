@@ -245,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGHUP, _on_signal)
     log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     if not args.quiet:
         log(f"companion: {config.controller} on {config.model}, {config.clock.value} {config.rate_hz:g} Hz, {config.connect}")
