@@ -110,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "start (non-minimum phase) has the aileron pushing the RIGHT way and never counts (default 1 s)")
     g.add_argument("--saturation-time", type=float, default=5.0, metavar="S",
                    help="release if the aileron stays at its limit for S seconds without a break (default 5 s)")
+    g.add_argument("--max-excursion", type=float, default=100.0, metavar="PCT",
+                   help="release if the roll runs away from the reference by more than PCT %% of the error it had to "
+                        "correct (a plant unlike the model). Every shipped controller's non-minimum-phase start "
+                        "runs 30-55 %% of the step the wrong way (default 100)")
     g.add_argument("--servo-tolerance", type=float, default=10.0, metavar="PCT",
                    help="SERVO_OUTPUT_RAW check: the surface may be this far (percent of half throw; 10 %% = 40 us on "
                         "1100/1500/1900) outside our commands of the last 0.5 s ... (default 10)")
@@ -171,6 +175,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         max_roll_rate_rad_s=math.radians(args.max_roll_rate),
         wrong_way_s=args.wrong_way_time,
         saturation_s=args.saturation_time,
+        max_excursion=args.max_excursion / 100.0,
         servo_tolerance=args.servo_tolerance / 100.0,
         servo_s=args.servo_time,
         servo_channel=args.servo_channel,

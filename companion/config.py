@@ -56,6 +56,7 @@ class CompanionConfig:
     max_roll_rate_rad_s: float = math.radians(90.0)
     wrong_way_s: float = 1.0
     saturation_s: float = 5.0
+    max_excursion: float = 1.0  # wrong-way roll run, as a fraction of the error it had to correct
     servo_tolerance: float = 0.10  # normalised (of the half throw)
     servo_s: float = 1.0
     servo_channel: int | None = None  # SERVO_OUTPUT_RAW output of the aileron; None: same number as RCMAP_ROLL
@@ -106,7 +107,8 @@ class CompanionConfig:
     def envelope_limits(self) -> EnvelopeLimits:
         return EnvelopeLimits(
             enabled=self.envelope, bank_rad=self.max_bank_rad, roll_rate_rad_s=self.max_roll_rate_rad_s,
-            wrong_way_s=self.wrong_way_s, saturation_s=self.saturation_s, servo_tolerance=self.servo_tolerance,
+            wrong_way_s=self.wrong_way_s, saturation_s=self.saturation_s, excursion_ratio=self.max_excursion,
+            servo_tolerance=self.servo_tolerance,
             servo_s=self.servo_s,
         )
 

@@ -39,6 +39,7 @@ class Check(str, Enum):
     ROLL_RATE = "roll_rate"
     WRONG_WAY = "wrong_way"
     SATURATION = "saturation"
+    WRONG_WAY_EXCURSION = "wrong_way_excursion"
     SERVO = "servo"
 
 
@@ -65,6 +66,8 @@ class EnvelopeLimits:
     roll_rate_rad_s: float = math.radians(90.0)
     wrong_way_s: float = 1.0
     saturation_s: float = 5.0
+    excursion_ratio: float = 1.0  # roll run away from the reference by this fraction of the error it had to correct
+    excursion_floor_rad: float = math.radians(5.0)  # errors smaller than this count as this (small steps)
     servo_tolerance: float = 0.10  # of the half throw: 0.10 = 40 us on 1100/1500/1900, 2.15 deg of aileron
     servo_s: float = 1.0
     servo_window_s: float = 0.5  # the servo lags (0.05 s lag, 80 deg/s): compare with this much command history
@@ -78,6 +81,7 @@ class EnvelopeLimits:
             "--max-roll-rate": (self.roll_rate_rad_s, math.radians(1), math.radians(2000), math.degrees),
             "--wrong-way-time": (self.wrong_way_s, 0.05, 600.0, float),
             "--saturation-time": (self.saturation_s, 0.05, 600.0, float),
+            "--max-excursion": (self.excursion_ratio, 0.1, 10.0, lambda v: v * 100),
             "--servo-tolerance": (self.servo_tolerance, 0.01, 2.0, lambda v: v * 100),
             "--servo-time": (self.servo_s, 0.05, 600.0, float),
         }
@@ -94,6 +98,7 @@ class EnvelopePeaks:
     max_abs_rate_rad_s: float = 0.0
     longest_wrong_way_s: float = 0.0
     longest_saturation_s: float = 0.0
+    worst_excursion_ratio: float = 0.0  # wrong-way roll run / the error it had to correct
     longest_servo_mismatch_s: float = 0.0
     worst_servo_mismatch: float = 0.0  # normalised, outside the command window
     servo_samples: int = 0
@@ -104,6 +109,7 @@ class EnvelopePeaks:
             "max_abs_rate_deg_s": math.degrees(self.max_abs_rate_rad_s),
             "longest_wrong_way_s": self.longest_wrong_way_s,
             "longest_saturation_s": self.longest_saturation_s,
+            "worst_excursion_ratio": self.worst_excursion_ratio,
             "longest_servo_mismatch_s": self.longest_servo_mismatch_s,
             "worst_servo_mismatch": self.worst_servo_mismatch,
             "servo_samples": self.servo_samples,
@@ -135,11 +141,13 @@ class Envelope:
 
     def reset(self, t_s: float | None = None, u_norm: float | None = None) -> None:
         """A new engagement at ``t_s``, the surface at ``u_norm`` (it starts from there)."""
-        self._err: deque[tuple[float, float]] = deque()
+        self._err: deque[tuple[float, float, float]] = deque()  # (t, |e|, roll)
+        self._away: tuple[float, float, int] | None = None  # wrong-way run: (roll at start, |e| at start, sign e)
         self._wrong_since: float | None = None
         self._sat_since: float | None = None
         self._cmd: deque[tuple[float, float]] = deque()
-        self._mismatch_since: float | None = None
+        self._mismatch_s = 0.0
+        self._servo_t: float | None = None
         if t_s is not None and u_norm is not None:
             self._cmd.append((t_s, u_norm))
 
@@ -156,11 +164,28 @@ class Envelope:
             self._cmd.popleft()
         # error growth over the window
         abs_e = abs(error_rad)
-        self._err.append((t_s, abs_e))
+        self._err.append((t_s, abs_e, roll_rad))
         while len(self._err) > 1 and self._err[1][0] <= t_s - lim.growth_window_s:
             self._err.popleft()
-        t_old, e_old = self._err[0]
-        growing = t_s - t_old >= 0.9 * lim.growth_window_s and abs_e - e_old > lim.growth_deadband_rad
+        t_old, e_old, y_old = self._err[0]
+        full = t_s - t_old >= 0.9 * lim.growth_window_s
+        growing = full and abs_e - e_old > lim.growth_deadband_rad
+        # wrong-way run of the roll itself (not of the reference): the NMP start of every nominal
+        # flight runs away by 30-55 % of the step; a plant unlike the model by much more
+        sgn = _sign(error_rad, 0.0)
+        moving = -sgn * (roll_rad - y_old) if full else 0.0
+        if self._away is None:
+            if moving > lim.growth_deadband_rad:
+                # the error it had to correct: today's reference less the roll where the run began
+                self._away = (y_old, abs_e - moving, sgn)
+        elif moving < -lim.growth_deadband_rad or sgn != self._away[2]:
+            self._away = None
+        excursion = ratio = 0.0
+        if self._away is not None:
+            y0, e0, s0 = self._away
+            excursion = -s0 * (roll_rad - y0)
+            ratio = excursion / max(e0, lim.excursion_floor_rad)
+            pk.worst_excursion_ratio = max(pk.worst_excursion_ratio, ratio)
         push = _sign(u_rad, lim.push_deadband_rad) * self.plant_sign * _sign(error_rad, lim.growth_deadband_rad)
         if growing and push < 0:
             if self._wrong_since is None:
@@ -183,6 +208,13 @@ class Envelope:
             return Breach(Check.ROLL_RATE,
                           f"roll rate {math.degrees(rollspeed_rad_s):.1f} deg/s beyond +-{math.degrees(lim.roll_rate_rad_s):g} deg/s",
                           {"roll_rate_deg_s": math.degrees(rollspeed_rad_s), "limit_deg_s": math.degrees(lim.roll_rate_rad_s)})
+        if ratio > lim.excursion_ratio:
+            return Breach(Check.WRONG_WAY_EXCURSION,
+                          f"roll ran {math.degrees(excursion):.1f} deg away from the reference, {ratio * 100:.0f} % of "
+                          f"the error it had to correct (limit {lim.excursion_ratio * 100:g} %)",
+                          {"excursion_deg": math.degrees(excursion), "ratio": ratio, "limit_ratio": lim.excursion_ratio,
+                           "roll_deg": math.degrees(roll_rad), "error_deg": math.degrees(error_rad),
+                           "aileron_deg": math.degrees(u_rad)})
         if self._wrong_since is not None and t_s - self._wrong_since >= lim.wrong_way_s:
             return Breach(Check.WRONG_WAY,
                           f"error grew for {t_s - self._wrong_since:.2f} s (limit {lim.wrong_way_s:g} s) while the aileron "
@@ -211,20 +243,24 @@ class Envelope:
         hi = max(c for _t, c in self._cmd)
         off = max(lo - servo_norm, servo_norm - hi, 0.0)
         pk.worst_servo_mismatch = max(pk.worst_servo_mismatch, off)
+        # leaky time counter: up by the time since the last report while the surface is away from our
+        # commands, down at half that rate while it follows them, so a surface that follows another
+        # controller half the time (two companions alternating) still trips in about 2 * servo_s
+        dt = min(0.5, max(0.0, t_s - self._servo_t)) if self._servo_t is not None else 0.0
+        self._servo_t = t_s
         if off > lim.servo_tolerance:
-            if self._mismatch_since is None:
-                self._mismatch_since = t_s
-            pk.longest_servo_mismatch_s = max(pk.longest_servo_mismatch_s, t_s - self._mismatch_since)
+            self._mismatch_s += dt
         else:
-            self._mismatch_since = None
-        if not lim.enabled or self._mismatch_since is None or t_s - self._mismatch_since < lim.servo_s:
+            self._mismatch_s = max(0.0, self._mismatch_s - dt / 2)
+        pk.longest_servo_mismatch_s = max(pk.longest_servo_mismatch_s, self._mismatch_s)
+        if not lim.enabled or self._mismatch_s < lim.servo_s:
             return None
         return Breach(Check.SERVO,
                       f"servo output {servo_norm:+.2f} of full throw, our commands {lo:+.2f}..{hi:+.2f}, for "
-                      f"{t_s - self._mismatch_since:.2f} s (tolerance {lim.servo_tolerance:g}, limit {lim.servo_s:g} s): "
+                      f"{self._mismatch_s:.2f} s (tolerance {lim.servo_tolerance:g}, limit {lim.servo_s:g} s): "
                       "another controller, an ignored override or a mixing surprise",
                       {"servo_norm": servo_norm, "command_min_norm": lo, "command_max_norm": hi,
-                       "seconds": t_s - self._mismatch_since, "limit_s": lim.servo_s,
+                       "seconds": self._mismatch_s, "limit_s": lim.servo_s,
                        "tolerance_norm": lim.servo_tolerance})
 
     def describe(self) -> dict[str, Any]:
@@ -232,6 +268,6 @@ class Envelope:
         return {
             "enabled": lim.enabled, "bank_deg": math.degrees(lim.bank_rad),
             "roll_rate_deg_s": math.degrees(lim.roll_rate_rad_s), "wrong_way_s": lim.wrong_way_s,
-            "saturation_s": lim.saturation_s, "servo_tolerance": lim.servo_tolerance, "servo_s": lim.servo_s,
+            "saturation_s": lim.saturation_s, "excursion_ratio": lim.excursion_ratio, "servo_tolerance": lim.servo_tolerance, "servo_s": lim.servo_s,
             "plant_sign": self.plant_sign,
         }

@@ -99,6 +99,7 @@ class Pilot:
         self._last_wild: tuple[float, str] | None = None  # (scheduler time, what) of the newest wild ATTITUDE
         self._wild_reported = False
         self._first_engaged_loop_s = 0.0
+        self._engaged_loop_s = 0.0
         self._protected_stepped_ms: int | None = None
         self._next_heartbeat_s = -math.inf
         self._engage_t_s: float | None = None  # loop time of the first engagement (reference origin)
@@ -128,6 +129,8 @@ class Pilot:
 
     def _protect(self, breach: Breach) -> list[MAVLinkMessage]:
         """Release the channel at once for ``breach``; flying again needs a mode cycle."""
+        engaged_s = self.loop_time_s(self.attitude.received_s if self.attitude is not None else 0.0) - self._engaged_loop_s
+        breach = Breach(breach.check, breach.reason, {**breach.values, "engaged_s": engaged_s})
         self.breaches.append(breach)
         if self.attitude is not None:
             self._protected_stepped_ms = self.attitude.time_boot_ms  # this sample is answered by the release
@@ -331,9 +334,6 @@ class Pilot:
             self.counters.reengagements += 1
         else:
             self._auto_reengagements = 0
-        if self.first_engaged_s is None:
-            self.first_engaged_s = now_s
-            self._first_engaged_loop_s = self.loop_time_s(now_s)
         u0 = 0.0
         u0_norm = None
         ch = self.config.servo_channel or (self.rc.roll_channel if self.rc is not None else 1)
@@ -346,6 +346,7 @@ class Pilot:
         self._last_stepped_ms = None
         self._stale_ticks = 0
         self._engaged_at_s = now_s
+        self._engaged_loop_s = self.loop_time_s(now_s)
 
     def stop(self) -> list[MAVLinkMessage]:
         """Exit: release the channel if we hold it."""
@@ -387,6 +388,9 @@ class Pilot:
         t = self.loop_time_s(now_s)
         if self._engage_t_s is None:
             self._engage_t_s = t
+            # the run's bound counts from the same instant as the flown time, on the same clocks
+            self.first_engaged_s = now_s
+            self._first_engaged_loop_s = t
         elif self._resume:
             # re-engaged after a failsafe: the reference goes on from where it stopped (the vehicle
             # clock may have jumped, e.g. a restarted autopilot's time_boot_ms starts again at 0)

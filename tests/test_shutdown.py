@@ -18,7 +18,6 @@ from mcap.reader import make_reader
 from procs import companion, plant
 
 
-
 def _children(pid: int) -> list[int]:
     with open(f"/proc/{pid}/task/{pid}/children") as f:
         return [int(x) for x in f.read().split()]
