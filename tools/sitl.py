@@ -171,6 +171,10 @@ def format_summary(s: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.out and any((Path(args.out) / n).exists() for n in ("flight.mcap", "summary.json", "flight.png")):
+        print(f"sitl: error: --out: {args.out!r} already holds a flight; choose an empty or new directory",
+              file=sys.stderr)
+        return 2
     summary = run_sitl(args, log=lambda m: print(m, file=sys.stderr, flush=True))
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
