@@ -18,6 +18,7 @@ from conftest import free_udp_port
 from mcap.reader import make_reader
 from procs import companion, plant
 
+from companion.loop import EXIT_PROTECTION
 from protocol import topics
 from tools.fuzz import send_hostile
 
@@ -48,8 +49,9 @@ def _fly_and_fuzz(tmp_path, *, fuzz_companion: bool):
         th.join(120)
         time.sleep(1.0)  # keep flying after the storm
         comp.signal(signal.SIGTERM)
-        assert comp.wait(30) == 0
+        rc = comp.wait(30)
         summary = json.loads(comp.stdout())
+        summary["rc"] = rc
     finally:
         comp.stop()
         pl.stop()
@@ -81,6 +83,7 @@ def _check_file(rec, summary):
 
 def test_companion_survives_hostile_input(tmp_path):
     rec, summary, sent, _pl = _fly_and_fuzz(tmp_path, fuzz_companion=True)
+    assert summary["rc"] == 0, summary["reason"]
     assert sum(sent[k] for k in sent if k not in ("send_error", "expected_rejected")) >= N_HOSTILE
     counts = _check_file(rec, summary)
     link = summary["link"]
@@ -99,6 +102,11 @@ def test_companion_survives_hostile_input(tmp_path):
 
 def test_plant_survives_hostile_input(tmp_path):
     rec, summary, sent, pl = _fly_and_fuzz(tmp_path, fuzz_companion=False)
+    # the storm's RC overrides come from the GCS id, so the plant obeys them: the surface no longer
+    # follows the companion, whose servo check may rightly release (exit 4); nothing else may trip
+    assert summary["rc"] in (0, EXIT_PROTECTION), summary["reason"]
+    assert all(b["check"] == "servo" for b in summary["envelope"]["breaches"])
+    assert (summary["rc"] == EXIT_PROTECTION) == bool(summary["envelope"]["breaches"])
     assert sum(sent[k] for k in sent if k not in ("send_error", "expected_rejected")) >= N_HOSTILE
     _check_file(rec, summary)
     assert summary["pilot"]["engagements"] == 1 and summary["pilot"]["stale_events"] == 0
