@@ -96,6 +96,7 @@ class Pilot:
         self.breaches: list[Breach] = []
         self.first_engaged_s: float | None = None  # scheduler time of the first engagement (bounds the run)
         self._auto_reengagements = 0  # since the last explicit engagement
+        self._after_failsafe = False  # a link failsafe since the last mode change: engaging is automatic
         self._last_wild: tuple[float, str] | None = None  # (scheduler time, what) of the newest wild ATTITUDE
         self._wild_reported = False
         self._first_engaged_loop_s = 0.0
@@ -197,6 +198,7 @@ class Pilot:
                 )
                 out += self.handshake.poll(now_s)
             if self.custom_mode != ids.PlaneMode.MANUAL:
+                self._after_failsafe = False  # the pilot changed mode: the next engagement is explicit
                 if self._fire(Event.MODE_LEFT):
                     out.append(self._release())
             return out
@@ -291,6 +293,7 @@ class Pilot:
                         + ("; aileron released" if owned else ""))
             self._fire(Event.HEARTBEAT_LOST)
             if owned:
+                self._after_failsafe = True
                 out.append(self._release())
             return out
         if self.state.mode is Mode.ENGAGED and not self._attitude_fresh(now_s):
@@ -305,6 +308,7 @@ class Pilot:
             self._event("failsafe", why + "; aileron released",
                         {"wild": wild, "attitude_invalid": self.counters.attitude_invalid})
             self._fire(Event.ATTITUDE_STALE, why)
+            self._after_failsafe = True
             out.append(self._release())
             return out
         if (
@@ -314,7 +318,7 @@ class Pilot:
             and self._attitude_fresh(now_s)
             and self.rc is not None
         ):
-            if self.state.mode is Mode.FAILSAFE and self._auto_reengagements >= self.config.max_reengagements:
+            if self._after_failsafe and self._auto_reengagements >= self.config.max_reengagements:
                 self.counters.protection_trips += 1
                 why = (f"link failsafe {self._auto_reengagements + 1} since the last explicit engagement: "
                        f"more than --max-reengagements {self.config.max_reengagements}")
@@ -326,7 +330,8 @@ class Pilot:
         return out
 
     def _engage(self, now_s: float) -> None:
-        automatic = self.state.mode is Mode.FAILSAFE
+        automatic = self._after_failsafe
+        self._after_failsafe = False
         self._fire(Event.ENGAGE_OK)
         self.counters.engagements += 1
         if automatic:

@@ -54,6 +54,7 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     # comes back to it: STANDBY -> ENGAGED) flies again, never a link coming back
     (Mode.ENGAGED, Event.BREACH): Mode.PROTECTED,
     (Mode.FAILSAFE, Event.REENGAGE_LIMIT): Mode.PROTECTED,
+    (Mode.STANDBY, Event.REENGAGE_LIMIT): Mode.PROTECTED,  # link back, reconfigured, one failsafe too many
     (Mode.PROTECTED, Event.MODE_LEFT): Mode.STANDBY,
     **{(m, Event.STOP): Mode.STOPPED for m in _ANY},
 }

@@ -28,6 +28,7 @@ class ScriptedAutopilot:
         self.mode = mode
         self.send_heartbeat = True
         self.send_attitude = True
+        self.roll = 0.0  # [rad] the ATTITUDE roll sent (a test may make it wild)
         self.hb_period_s = hb_period_s
         self.att_period_s = att_period_s
         self.peer = None
@@ -71,7 +72,7 @@ class ScriptedAutopilot:
                                                        self.mode, d.MAV_STATE_ACTIVE, 3))
             if self.send_attitude and now >= next_att:
                 next_att = now + self.att_period_s
-                self._send(d.MAVLink_attitude_message(int(now * 1000), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                self._send(d.MAVLink_attitude_message(int(now * 1000), self.roll, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def _handle(self, msg, now) -> None:
         self.received.append(msg)

@@ -2,7 +2,14 @@
 
 import pytest
 
-from companion.state import TRANSITIONS, EngagementState, Event, IllegalTransition, Mode
+from companion.state import (
+    OWNS_CHANNEL,
+    TRANSITIONS,
+    EngagementState,
+    Event,
+    IllegalTransition,
+    Mode,
+)
 
 
 def _at(mode: Mode) -> EngagementState:
@@ -46,3 +53,22 @@ def test_channel_released_paths_exist():
     # failsafe re-engages only through ENGAGE_OK (fresh data in MANUAL)
     assert TRANSITIONS[(Mode.FAILSAFE, Event.ENGAGE_OK)] is Mode.ENGAGED
     assert TRANSITIONS[(Mode.FAILSAFE, Event.LINK_BACK)] is Mode.CONFIGURING
+
+
+def test_protection_needs_an_explicit_new_engagement():
+    # a breach releases; from PROTECTED nothing flies again but the autopilot leaving MANUAL
+    # (MODE_LEFT -> STANDBY, then ENGAGE_OK in MANUAL): neither fresh data nor a link coming back
+    assert TRANSITIONS[(Mode.ENGAGED, Event.BREACH)] is Mode.PROTECTED
+    assert TRANSITIONS[(Mode.PROTECTED, Event.MODE_LEFT)] is Mode.STANDBY
+    for e in (Event.ENGAGE_OK, Event.LINK_BACK, Event.HEARTBEAT, Event.CONFIGURED):
+        assert (Mode.PROTECTED, e) not in TRANSITIONS
+    assert Mode.PROTECTED not in OWNS_CHANNEL
+    # one link failsafe too many (--max-reengagements), before or after reconfiguring
+    assert TRANSITIONS[(Mode.FAILSAFE, Event.REENGAGE_LIMIT)] is Mode.PROTECTED
+    assert TRANSITIONS[(Mode.STANDBY, Event.REENGAGE_LIMIT)] is Mode.PROTECTED
+    s = EngagementState()
+    for e in (Event.HEARTBEAT, Event.CONFIGURED, Event.ENGAGE_OK, Event.BREACH, Event.MODE_LEFT, Event.ENGAGE_OK):
+        s.fire(e)
+    assert s.mode is Mode.ENGAGED
+    assert [h[2] for h in s.history] == [Mode.CONFIGURING, Mode.STANDBY, Mode.ENGAGED, Mode.PROTECTED,
+                                         Mode.STANDBY, Mode.ENGAGED]
