@@ -195,11 +195,21 @@ def _print_summary(summary: dict) -> None:
         if s.get("n"):
             print(f"  {key.replace('_', ' ')}: p50 {s['p50_us']:.1f} us, p99 {s['p99_us']:.1f} us, max {s['max_us']:.1f} us (n={s['n']})")
     print(f"  missed deadlines {t['missed_deadlines']}")
+    env = summary.get("envelope") or {}
+    for b in env.get("breaches", []):
+        print(f"  PROTECTION released the aileron ({b['check']}): {b['reason']}")
+    if p.get("attitude_invalid"):
+        print(f"  wild ATTITUDE values (non-finite or out of range, treated as missing): {p['attitude_invalid']}")
+    pk = env.get("peaks")
+    if pk:
+        print(f"  envelope peaks: |roll| {pk['max_abs_roll_deg']:.1f} deg, |rate| {pk['max_abs_rate_deg_s']:.1f} deg/s, "
+              f"wrong-way run {pk['worst_excursion_ratio'] * 100:.0f} %, saturated {pk['longest_saturation_s']:.1f} s")
     link = summary["link"]
     print(f"  link: {link['frames_ok']} frames in, {link['frames_out']} out, {link['rejected']} rejected")
     rec = summary.get("recorder")
     if rec:
         line = f"  recording: {rec['written']} messages, {rec['dropped']} dropped"
+        line += f" in {rec['path']}" if rec.get("path") else ""
         if rec.get("error"):
             line += f"; stopped early ({rec['error']}); the file is readable up to there: 'python -m tools recover'"
         print(line)

@@ -68,6 +68,7 @@ class EnvelopeLimits:
     saturation_s: float = 5.0
     excursion_ratio: float = 1.0  # roll run away from the reference by this fraction of the error it had to correct
     excursion_floor_rad: float = math.radians(5.0)  # errors smaller than this count as this (small steps)
+    excursion_history_s: float = 5.0  # "the error it had to correct": the largest |e| of this long
     servo_tolerance: float = 0.10  # of the half throw: 0.10 = 40 us on 1100/1500/1900, 2.15 deg of aileron
     servo_s: float = 1.0
     servo_window_s: float = 0.5  # the servo lags (0.05 s lag, 80 deg/s): compare with this much command history
@@ -142,7 +143,8 @@ class Envelope:
     def reset(self, t_s: float | None = None, u_norm: float | None = None) -> None:
         """A new engagement at ``t_s``, the surface at ``u_norm`` (it starts from there)."""
         self._err: deque[tuple[float, float, float]] = deque()  # (t, |e|, roll)
-        self._away: tuple[float, float, int] | None = None  # wrong-way run: (roll at start, |e| at start, sign e)
+        self._away: tuple[float, float, int] | None = None  # wrong-way run: (|e| at start, base, sign e)
+        self._hist: deque[tuple[float, float]] = deque()  # (t, |e|) of the last excursion_history_s
         self._wrong_since: float | None = None
         self._sat_since: float | None = None
         self._cmd: deque[tuple[float, float]] = deque()
@@ -172,19 +174,25 @@ class Envelope:
         growing = full and abs_e - e_old > lim.growth_deadband_rad
         # wrong-way run of the roll itself (not of the reference): the NMP start of every nominal
         # flight runs away by 30-55 % of the step; a plant unlike the model by much more
+        self._hist.append((t_s, abs_e))
+        while self._hist and self._hist[0][0] < t_s - lim.excursion_history_s:
+            self._hist.popleft()
         sgn = _sign(error_rad, 0.0)
         moving = -sgn * (roll_rad - y_old) if full else 0.0
         if self._away is None:
             if moving > lim.growth_deadband_rad:
-                # the error it had to correct: today's reference less the roll where the run began
-                self._away = (y_old, abs_e - moving, sgn)
+                # the run began at |e| = e_start (0 if the roll crossed the reference on the way: an
+                # overshoot); the error it had to correct is the largest of the last few seconds
+                e_start = max(0.0, abs_e - moving)
+                base = max(e for _t, e in self._hist)
+                self._away = (e_start, max(base, lim.excursion_floor_rad), sgn)
         elif moving < -lim.growth_deadband_rad or sgn != self._away[2]:
             self._away = None
         excursion = ratio = 0.0
         if self._away is not None:
-            y0, e0, s0 = self._away
-            excursion = -s0 * (roll_rad - y0)
-            ratio = excursion / max(e0, lim.excursion_floor_rad)
+            e_start, base, _s0 = self._away
+            excursion = abs_e - e_start
+            ratio = excursion / base
             pk.worst_excursion_ratio = max(pk.worst_excursion_ratio, ratio)
         push = _sign(u_rad, lim.push_deadband_rad) * self.plant_sign * _sign(error_rad, lim.growth_deadband_rad)
         if growing and push < 0:
@@ -210,8 +218,8 @@ class Envelope:
                           {"roll_rate_deg_s": math.degrees(rollspeed_rad_s), "limit_deg_s": math.degrees(lim.roll_rate_rad_s)})
         if ratio > lim.excursion_ratio:
             return Breach(Check.WRONG_WAY_EXCURSION,
-                          f"roll ran {math.degrees(excursion):.1f} deg away from the reference, {ratio * 100:.0f} % of "
-                          f"the error it had to correct (limit {lim.excursion_ratio * 100:g} %)",
+                          f"roll ran {math.degrees(excursion):.1f} deg further away from the reference, "
+                          f"{ratio * 100:.0f} % of the error it had to correct (limit {lim.excursion_ratio * 100:g} %)",
                           {"excursion_deg": math.degrees(excursion), "ratio": ratio, "limit_ratio": lim.excursion_ratio,
                            "roll_deg": math.degrees(roll_rad), "error_deg": math.degrees(error_rad),
                            "aileron_deg": math.degrees(u_rad)})
@@ -244,14 +252,15 @@ class Envelope:
         off = max(lo - servo_norm, servo_norm - hi, 0.0)
         pk.worst_servo_mismatch = max(pk.worst_servo_mismatch, off)
         # leaky time counter: up by the time since the last report while the surface is away from our
-        # commands, down at half that rate while it follows them, so a surface that follows another
-        # controller half the time (two companions alternating) still trips in about 2 * servo_s
+        # commands, down at a quarter of that rate while it follows them: a surface that follows
+        # another controller half the time (two companions alternating) trips after 2.7 * servo_s, one
+        # that strays in fewer than 1 report of 5 (a glitch) never does
         dt = min(0.5, max(0.0, t_s - self._servo_t)) if self._servo_t is not None else 0.0
         self._servo_t = t_s
         if off > lim.servo_tolerance:
             self._mismatch_s += dt
         else:
-            self._mismatch_s = max(0.0, self._mismatch_s - dt / 2)
+            self._mismatch_s = max(0.0, self._mismatch_s - dt / 4)
         pk.longest_servo_mismatch_s = max(pk.longest_servo_mismatch_s, self._mismatch_s)
         if not lim.enabled or self._mismatch_s < lim.servo_s:
             return None

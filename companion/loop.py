@@ -216,7 +216,8 @@ class _Runner:
             return (f"no engagement within --connect-timeout {self.cfg.connect_timeout_s:g} s "
                     f"(autopilot mode {p.custom_mode}, MANUAL is {ids.PlaneMode.MANUAL.value}; or no fresh ATTITUDE)")
         since = p.since_first_engagement_s(now)
-        if self.cfg.duration_s > 0 and since is not None and since >= self.cfg.duration_s:
+        # one period of grace: the tick that completes the flight comes first
+        if self.cfg.duration_s > 0 and since is not None and since >= self.cfg.duration_s + self.cfg.period_s:
             self.bound_reached = True
             return (f"--duration {self.cfg.duration_s:g} s passed since the first engagement without completing "
                     f"the flight (mode {p.mode.value}, {p.counters.stale_events} failsafes, "
@@ -323,19 +324,24 @@ def run(
     except KeyboardInterrupt:
         reason = runner.finish("interrupted")
     finally:
+        if runner.pilot.counters.protection_trips and code != EXIT_NO_AUTOPILOT:
+            code = EXIT_PROTECTION
         link_counters = link.codec.counters.as_dict()
         rstats = None
         if recorder is not None:
             recorder.event("summary", reason, time.time_ns(), {
                 "pilot": vars(runner.pilot.counters), "timing": runner.timing.summary(), "link": link_counters,
+                "exit_code": code, "envelope": {**runner.pilot.envelope.describe(),
+                                                "peaks": runner.pilot.envelope.peaks.as_dict(),
+                                                "breaches": [{"check": b.check.value, "reason": b.reason,
+                                                              "values": b.values} for b in runner.pilot.breaches]},
             })
             recorder.close()
             s = recorder.stats
             rstats = {k: v for k, v in vars(s).items() if k != "topics"}
             rstats["topics"] = dict(s.topics)
+            rstats["path"] = config.record
         link.close()
-    if runner.pilot.counters.protection_trips and code != EXIT_NO_AUTOPILOT:
-        code = EXIT_PROTECTION
     return RunResult(code, reason, runner.pilot, runner.timing, link_counters, rstats)
 
 

@@ -101,6 +101,8 @@ class Pilot:
         self._wild_reported = False
         self._first_engaged_loop_s = 0.0
         self._engaged_loop_s = 0.0
+        self._bound_s = 0.0  # lockstep: time since the first engagement, accumulated (see since_first_engagement_s)
+        self._bound_mark: tuple[float, float] | None = None  # (scheduler, vehicle) time of the last update
         self._protected_stepped_ms: int | None = None
         self._next_heartbeat_s = -math.inf
         self._engage_t_s: float | None = None  # loop time of the first engagement (reference origin)
@@ -362,12 +364,25 @@ class Pilot:
     def since_first_engagement_s(self, now_s: float) -> float | None:
         """Time since the first engagement [s], failsafes and releases included (None before it).
 
-        The larger of scheduler time and loop time: in lockstep the vehicle's clock runs faster than
-        the wall, and stops when the plant does; either one passing ``--duration`` ends the run.
+        In realtime, scheduler time. In lockstep the vehicle's clock while fresh ATTITUDE comes in
+        (it runs faster or slower than the wall, as the plant can), the wall clock while none does
+        (a plant that stopped for good stops the vehicle's clock too). Uninterrupted, this equals the
+        flown time, so a complete flight always ends by its duration first.
         """
         if self.first_engaged_s is None:
             return None
-        return max(now_s - self.first_engaged_s, self.loop_time_s(now_s) - self._first_engaged_loop_s)
+        if self.config.clock is not ClockKind.LOCKSTEP:
+            return now_s - self.first_engaged_s
+        if self._bound_mark is None:
+            self._bound_mark = (self.first_engaged_s, self._first_engaged_loop_s)
+        wall0, vehicle0 = self._bound_mark
+        vehicle = self.loop_time_s(now_s)
+        if self._attitude_fresh(now_s) and vehicle >= vehicle0:
+            self._bound_s += vehicle - vehicle0
+        else:  # stale, or a restarted vehicle clock: the wall clock goes on
+            self._bound_s += max(0.0, now_s - wall0)
+        self._bound_mark = (now_s, vehicle)
+        return self._bound_s
 
     # -- control --------------------------------------------------------------------------------
     def loop_time_s(self, now_s: float) -> float:
