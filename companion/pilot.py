@@ -12,12 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
-from companion.controller import (
-    ControllerKind,
-    ControllerSpec,
-    DiscreteController,
-    build_controller,
-)
+from companion.controller import DiscreteController, build_controller
 from companion.envelope import Breach, Envelope
 from companion.handshake import Handshake, RcConfig
 from companion.references import ReferenceKind, reference_rad
@@ -80,8 +75,9 @@ class Pilot:
         self.config = config
         self.state = EngagementState()
         self.counters = PilotCounters()
-        spec = ControllerSpec(kind=ControllerKind(config.controller), model=config.model, params=dict(config.params))
-        self.controller = controller or build_controller(spec, config.period_s, u_limit_rad=config.aileron_limit_rad)
+        if controller is None:
+            controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
+        self.controller = controller
         self.reference_kind = ReferenceKind(config.reference)
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID
@@ -486,8 +482,18 @@ class Pilot:
         return res
 
 
-def _plant_sign(model: str) -> int:
-    """Sign of the design model's DC gain, roll per aileron (+1 thesis-roll, -1 f16-lateral)."""
-    from companion.design.models import roll_tf
+def _plant_sign(model: Any) -> int:
+    """Sign of the design model's DC gain, roll per aileron (+1 thesis-roll, -1 f16-lateral).
 
-    return 1 if complex(roll_tf(model).dcgain()).real >= 0 else -1
+    From the model's polynomials (the ratio of their constant terms), so the flight process does not
+    import python-control; a model with a pole at the origin takes the sign of its first non-zero
+    low-order coefficients.
+    """
+    from companion.design.models import roll_model
+
+    m = roll_model(model)
+    num = [c for c in reversed(m.num) if c != 0.0]
+    den = [c for c in reversed(m.den) if c != 0.0]
+    if not num or not den:
+        return 1
+    return 1 if num[0] * den[0] >= 0 else -1

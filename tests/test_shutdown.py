@@ -41,7 +41,7 @@ def _read(path: Path) -> dict[str, int]:
 ])
 def test_signal_mid_flight_leaves_an_indexed_complete_file(tmp_path, udp_port, target, sig):
     rec = tmp_path / "flight.mcap"
-    comp = companion(udp_port, "--clock", "lockstep", "--duration", "60", "--record", str(rec), "--json",
+    comp = companion(udp_port, "--clock", "lockstep", "--duration", "300", "--record", str(rec), "--json",
                      new_session=True)
     pl = plant(udp_port, "--clock", "lockstep", "--seed", "1", "--quiet")
     try:
