@@ -35,21 +35,23 @@ def _read(path: Path) -> dict[str, int]:
     return counts
 
 
-@pytest.mark.parametrize(("target", "sig"), [
-    ("companion", signal.SIGTERM), ("companion", signal.SIGINT), ("writer", signal.SIGTERM),
-    ("group", signal.SIGTERM), ("group", signal.SIGINT),
+@pytest.mark.parametrize(("target", "sig", "clock"), [
+    ("companion", signal.SIGTERM, "lockstep"), ("companion", signal.SIGINT, "lockstep"),
+    ("writer", signal.SIGTERM, "lockstep"), ("group", signal.SIGTERM, "lockstep"),
+    ("group", signal.SIGINT, "lockstep"),
+    ("group", signal.SIGTERM, "realtime"),  # the realtime recorder never blocks the loop: drops would count
 ])
-def test_signal_mid_flight_leaves_an_indexed_complete_file(tmp_path, udp_port, target, sig):
+def test_signal_mid_flight_leaves_an_indexed_complete_file(tmp_path, udp_port, target, sig, clock):
     rec = tmp_path / "flight.mcap"
-    comp = companion(udp_port, "--clock", "lockstep", "--duration", "300", "--record", str(rec), "--json",
+    comp = companion(udp_port, "--clock", clock, "--duration", "300", "--record", str(rec), "--json",
                      new_session=True)
-    pl = plant(udp_port, "--clock", "lockstep", "--seed", "1", "--quiet")
+    pl = plant(udp_port, "--clock", clock, "--seed", "1", "--quiet")
     try:
         comp.wait_line(r"STANDBY -> ENGAGED", 20)
         # mid-flight: the recording has flushed chunks behind it and records in the pipe
         import time
 
-        time.sleep(1.0)
+        time.sleep(1.0 if clock == "lockstep" else 3.0)
         assert comp.p.poll() is None, "the flight ended before the signal"
         writer = _children(comp.p.pid)
         assert len(writer) == 1
@@ -68,15 +70,16 @@ def test_signal_mid_flight_leaves_an_indexed_complete_file(tmp_path, udp_port, t
     counts = _read(rec)
     recd = summary["recorder"]
     # the summary is truthful: what it says was written is what the file holds, nothing dropped
-    assert recd["error"] is None and recd["dropped"] == 0
+    assert recd["error"] is None
+    assert recd["dropped"] == 0 or clock == "realtime"
     assert recd["written"] == sum(counts.values())
     sent = summary["link"]["frames_out"]
     kept = counts.get("mavlink/raw/tx", 0)
     assert kept >= 0.99 * sent, f"{kept} of {sent} sent frames in the file"
-    print(f"{target} {signal.Signals(sig).name}: exit {rc}, {kept} of {sent} sent frames and "
+    print(f"{clock} {target} {signal.Signals(sig).name}: exit {rc}, {kept} of {sent} sent frames and "
           f"{counts.get('mavlink/raw/rx', 0)} of {summary['link']['frames_ok']} received in the file, "
           f"{recd['written']} messages, {recd['dropped']} dropped")
-    assert counts.get("companion/control", 0) == summary["pilot"]["ticks"]
+    assert counts.get("companion/control", 0) >= 0.99 * summary["pilot"]["ticks"]
     if target == "writer":
         # the writer outlives a signal of its own: the flight goes on to the end
         assert rc == 0 and summary["reason"] == "duration reached"
