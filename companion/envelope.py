@@ -74,7 +74,8 @@ class EnvelopeLimits:
     servo_window_s: float = 0.5  # the servo lags (0.05 s lag, 80 deg/s): compare with this much command history
     growth_window_s: float = 0.5  # "the error grows": |e| now exceeds |e| this long ago ...
     growth_deadband_rad: float = math.radians(0.5)  # ... by more than this (sensor noise)
-    push_deadband_rad: float = math.radians(0.5)  # an aileron within this of zero pushes neither way
+    push_deadband_rad: float = math.radians(0.5)  # an aileron within this of the holding one pushes neither way
+    wrong_way_min_error_rad: float = math.radians(3.0)  # smaller errors never count as pushed the wrong way
 
     def __post_init__(self) -> None:
         checks = {
@@ -131,10 +132,13 @@ class Envelope:
         The limits.
     plant_sign
         Sign of the design model's DC gain (roll per aileron): +1 for thesis-roll, -1 for f16-lateral.
+    plant_inv_dc_gain
+        1 / G(0) of the design model [rad/rad] (thesis-roll 1/6.374), the aileron that holds a bank.
     """
 
     limits: EnvelopeLimits = field(default_factory=EnvelopeLimits)
     plant_sign: int = 1
+    plant_inv_dc_gain: float = 0.0  # 1 / G(0): aileron per roll at steady state (0: integrating model)
     peaks: EnvelopePeaks = field(default_factory=EnvelopePeaks)
 
     def __post_init__(self) -> None:
@@ -171,7 +175,6 @@ class Envelope:
             self._err.popleft()
         t_old, e_old, y_old = self._err[0]
         full = t_s - t_old >= 0.9 * lim.growth_window_s
-        growing = full and abs_e - e_old > lim.growth_deadband_rad
         # wrong-way run of the roll itself (not of the reference): the NMP start of every nominal
         # flight runs away by 30-55 % of the step; a plant unlike the model by much more
         self._hist.append((t_s, abs_e))
@@ -194,8 +197,15 @@ class Envelope:
             excursion = abs_e - e_start
             ratio = excursion / base
             pk.worst_excursion_ratio = max(pk.worst_excursion_ratio, ratio)
-        push = _sign(u_rad, lim.push_deadband_rad) * self.plant_sign * _sign(error_rad, lim.growth_deadband_rad)
-        if growing and push < 0:
+        # the push is judged against the aileron that would hold the reference (r / G(0)), so a loop
+        # holding a bank with its integrator does not "push the wrong way" when the roll passes the
+        # reference; and only while the error is large enough to matter
+        u_hold = (roll_rad + error_rad) * self.plant_inv_dc_gain
+        push = (_sign(u_rad - u_hold, lim.push_deadband_rad) * self.plant_sign
+                * _sign(error_rad, max(lim.growth_deadband_rad, lim.wrong_way_min_error_rad)))
+        # "the error grows" by the roll's own motion away from the reference, so a reference step
+        # (the error jumping) never starts the timer
+        if full and moving > lim.growth_deadband_rad and push < 0:
             if self._wrong_since is None:
                 self._wrong_since = t_s
             pk.longest_wrong_way_s = max(pk.longest_wrong_way_s, t_s - self._wrong_since)
@@ -225,8 +235,9 @@ class Envelope:
                            "aileron_deg": math.degrees(u_rad)})
         if self._wrong_since is not None and t_s - self._wrong_since >= lim.wrong_way_s:
             return Breach(Check.WRONG_WAY,
-                          f"error grew for {t_s - self._wrong_since:.2f} s (limit {lim.wrong_way_s:g} s) while the aileron "
-                          f"({math.degrees(u_rad):.1f} deg) pushed it the wrong way",
+                          f"error grew for {t_s - self._wrong_since:.2f} s (limit {lim.wrong_way_s:g} s), to "
+                          f"{math.degrees(error_rad):.1f} deg, while the aileron ({math.degrees(u_rad):.1f} deg) pushed "
+                          "it the wrong way",
                           {"seconds": t_s - self._wrong_since, "limit_s": lim.wrong_way_s,
                            "error_deg": math.degrees(error_rad), "aileron_deg": math.degrees(u_rad),
                            "roll_deg": math.degrees(roll_rad)})

@@ -220,6 +220,11 @@ class _Runner:
         since = p.since_first_engagement_s(now)
         # one period of grace: the tick that completes the flight comes first
         if self.cfg.duration_s > 0 and since is not None and since >= self.cfg.duration_s + self.cfg.period_s:
+            if p.mode is Mode.ENGAGED:
+                # flying at the end, after a failsafe it recovered from (the reference had paused
+                # through it): the flight is complete, its last seconds cut by the bound
+                return (f"duration reached ({self.cfg.duration_s:g} s since the first engagement, "
+                        f"{p.counters.stale_events} failsafes recovered)")
             self.bound_reached = True
             return (f"--duration {self.cfg.duration_s:g} s passed since the first engagement without completing "
                     f"the flight (mode {p.mode.value}, {p.counters.stale_events} failsafes, "

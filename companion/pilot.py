@@ -88,7 +88,8 @@ class Pilot:
         self.handshake: Handshake | None = None
         self.servo_pwm: dict[int, int] = {}
         self.events: list[tuple[str, str, dict[str, Any]]] = []  # (kind, text, data): recording and console
-        self.envelope = Envelope(config.envelope_limits, plant_sign=_plant_sign(config.model))
+        sign, inv_dc = _plant_dc(config.model)
+        self.envelope = Envelope(config.envelope_limits, plant_sign=sign, plant_inv_dc_gain=inv_dc)
         self.breaches: list[Breach] = []
         self.first_engaged_s: float | None = None  # scheduler time of the first engagement (bounds the run)
         self._auto_reengagements = 0  # since the last explicit engagement
@@ -482,12 +483,12 @@ class Pilot:
         return res
 
 
-def _plant_sign(model: Any) -> int:
-    """Sign of the design model's DC gain, roll per aileron (+1 thesis-roll, -1 f16-lateral).
+def _plant_dc(model: Any) -> tuple[int, float]:
+    """Sign of the design model's DC gain (roll per aileron: +1 thesis-roll, -1 f16-lateral) and 1 / G(0).
 
     From the model's polynomials (the ratio of their constant terms), so the flight process does not
-    import python-control; a model with a pole at the origin takes the sign of its first non-zero
-    low-order coefficients.
+    import python-control; a model with a pole at the origin takes the sign of its lowest non-zero
+    coefficients and 1 / G(0) = 0.
     """
     from companion.design.models import roll_model
 
@@ -495,5 +496,7 @@ def _plant_sign(model: Any) -> int:
     num = [c for c in reversed(m.num) if c != 0.0]
     den = [c for c in reversed(m.den) if c != 0.0]
     if not num or not den:
-        return 1
-    return 1 if num[0] * den[0] >= 0 else -1
+        return 1, 0.0
+    sign = 1 if num[0] * den[0] >= 0 else -1
+    n0, d0 = m.num[-1], m.den[-1]
+    return sign, (d0 / n0 if n0 != 0.0 else 0.0)
