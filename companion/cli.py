@@ -39,7 +39,8 @@ channel (0) on exit, Ctrl-C, SIGTERM, a mode change away from MANUAL, or a stale
 Exit status: 0 flight completed (or stopped by a signal), 2 bad option (or --record would replace a
 file), 3 no autopilot configured or engaged within --connect-timeout, 4 the envelope protection (or
 --max-reengagements) released the channel at least once, 5 --duration passed since the first
-engagement without completing the flight (failsafe, lost link); the reason is printed and recorded.
+engagement while not flying (failsafe, lost link; a failsafe recovered from before the end still
+completes the flight); the reason is printed and recorded.
 """
 
 

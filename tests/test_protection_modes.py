@@ -97,3 +97,12 @@ def test_wild_attitude_is_told_from_a_missing_one():
     fs = [s for s in logs if "failsafe" in s]
     assert "wild values" in fs[0] and "roll 7.0 rad" in fs[0], fs
     assert any("wild ATTITUDE" in s for s in logs)
+
+
+def test_no_engagement_within_connect_timeout_exits_3():
+    # an autopilot that answers but never goes to MANUAL: --connect-timeout bounds the wait
+    with ScriptedAutopilot(mode=ids.PlaneMode.FBWA) as ap:
+        cfg = CompanionConfig(connect=f"udpout:127.0.0.1:{ap.port}", controller="pi", connect_timeout_s=1.5)
+        res = run(cfg, log=lambda s: None)
+    assert res.exit_code == 3 and res.reason.startswith("no engagement within --connect-timeout 1.5 s")
+    assert not ap.overrides or all(ap.chan(m, 1) == 0 for _t, m in ap.overrides)

@@ -103,3 +103,15 @@ def test_existing_recording_survives_a_second_run(tmp_path, udp_port):
     assert any("already exists" in line and "--overwrite" in line for line in again.lines)
     assert rec.read_bytes() == before
     _read(rec)
+
+
+def test_sitl_out_refuses_a_directory_that_holds_a_flight(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "flight.mcap").write_bytes(b"previous flight")
+    p = subprocess.run([sys.executable, "-m", "tools", "sitl", "--out", str(tmp_path), "--no-plot"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--out" in p.stderr and "already holds a flight" in p.stderr
+    assert (tmp_path / "flight.mcap").read_bytes() == b"previous flight"
+    assert "Traceback" not in p.stderr
