@@ -159,6 +159,8 @@ def test_wrong_sign_gain_is_reported_diverged_without_step_figures(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     m = summary["step"]["true_roll"]
     assert m["verdict"] == "diverged", m
-    assert m["rise_time_s"] is None and m["settling_time_s"] is None and m["final_value"] < -0.5
+    # released by the envelope (companion exit 4) before it ran far: the roll ends on the wrong side
+    assert summary["companion_exit"] == 4
+    assert m["rise_time_s"] is None and m["settling_time_s"] is None and m["final_value"] < 0
     line = next(x for x in p.stdout.splitlines() if "TRUE roll" in x)
     assert "DIVERGED" in line and "rise" not in line.split(";")[0] and "settling " not in line
