@@ -64,7 +64,7 @@ class EnvelopeLimits:
     enabled: bool = True
     bank_rad: float = math.radians(60.0)
     roll_rate_rad_s: float = math.radians(90.0)
-    wrong_way_s: float = 1.0
+    wrong_way_s: float = 2.0
     saturation_s: float = 5.0
     excursion_ratio: float = 1.0  # roll run away from the reference by this fraction of the error it had to correct
     excursion_floor_rad: float = math.radians(5.0)  # errors smaller than this count as this (small steps)

@@ -97,14 +97,14 @@ def _assert_released(rc, s, rec, check, within_s):
 
 
 def test_wrong_sign_gain_is_released(tmp_path):
-    rc, s, rec = _fly(tmp_path, comp_args=("--param", "kp=-0.5"), duration=30)
+    rc, s, rec = _fly(tmp_path, comp_args=("--controller", "pi-ffc", "--param", "kp=-0.5"), duration=30)
     _assert_released(rc, s, rec, {"wrong_way", "wrong_way_excursion"}, within_s=5.0)
 
 
 def test_mismatched_model_is_released(tmp_path):
     # the plant flies f16-lateral (roll per aileron of the opposite DC sign), the controller is
     # designed for thesis-roll
-    rc, s, rec = _fly(tmp_path, plant_args=("--model", "f16-lateral"), duration=30)
+    rc, s, rec = _fly(tmp_path, plant_args=("--model", "f16-lateral"), comp_args=("--controller", "pi-ffc"), duration=30)
     _assert_released(rc, s, rec, {"wrong_way_excursion", "saturation", "bank"}, within_s=5.0)
 
 

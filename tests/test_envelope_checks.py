@@ -72,7 +72,7 @@ def test_runaway_trips_at_the_whole_error():
 
 
 def test_wrong_way_push_trips_after_its_time():
-    env = Envelope(EnvelopeLimits(excursion_ratio=10.0))
+    env = Envelope(EnvelopeLimits(excursion_ratio=10.0, wrong_way_s=1.0))
     b, t = _fly(env, lambda t: 0.0 if t < 1 else -2.0 * (t - 1), u_deg=lambda t: -10.0)
     assert b.check is Check.WRONG_WAY and 1.0 <= b.values["seconds"] < 1.1
 

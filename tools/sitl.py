@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import math
 import os
 import signal
 import socket
@@ -44,12 +45,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
+    p.add_argument("--reference-file", default=None, metavar="PLAN.csv",
+                   help="fly a planned manoeuvre instead (companion --reference-file; time_s,roll_deg)")
+    p.add_argument("--preview", type=float, default=None, metavar="S",
+                   help="ff-2dof's look-ahead on the reference (companion --preview; default 20 s with a plan)")
     p.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="default 30 deg")
     p.add_argument("--duration", type=float, default=120.0, metavar="S", help="seconds flown after engage (default 120, simulated in lockstep)")
     p.add_argument("--clock", default="lockstep", choices=["lockstep", "realtime"], help="default lockstep")
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50)")
     p.add_argument("--seed", type=int, default=0, help="plant seed (default 0)")
     p.add_argument("--noise-deg", type=float, default=0.0, help="plant ATTITUDE roll noise, 1 sigma (default 0)")
+    p.add_argument("--gain-scale", type=float, default=1.0, metavar="K",
+                   help="plant gain x K (plantsim --gain-scale; default 1: the nominal model)")
+    p.add_argument("--disturbance", action="store_true", help="plant adds the section 4.6 disturbance N(s) = 0.5/(s+4)")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory (default runs/<timestamp>)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -113,6 +121,12 @@ def run_sitl(args: argparse.Namespace, log=print, notes: list[str] | None = None
     ]
     for prm in args.param:
         comp_cmd += ["--param", prm]
+    if args.reference_file:
+        i = comp_cmd.index("--reference")
+        comp_cmd[i:i + 2] = ["--reference-file", str(args.reference_file)]
+        args.reference = "plan"
+    if args.preview is not None:
+        comp_cmd += ["--preview", f"{args.preview:g}"]
     plant_cmd = [
         sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}",
         "--clock", args.clock, "--period", f"{period:g}", "--model", args.model, "--seed", str(args.seed),
@@ -120,6 +134,10 @@ def run_sitl(args: argparse.Namespace, log=print, notes: list[str] | None = None
     ]
     if args.noise_deg:
         plant_cmd += ["--noise-deg", f"{args.noise_deg:g}"]
+    if args.gain_scale != 1.0:
+        plant_cmd += ["--gain-scale", f"{args.gain_scale:g}"]
+    if args.disturbance:
+        plant_cmd += ["--disturbance"]
     notes = list(notes or [])
     log(f"sitl: {args.controller} on {args.model}, {args.clock}, {args.reference} {args.amplitude:g} deg, "
         f"{args.duration:g} s; UDP 127.0.0.1:{port}; recording {mcap_path}")
@@ -160,21 +178,38 @@ def run_sitl(args: argparse.Namespace, log=print, notes: list[str] | None = None
         "model": args.model,
         "clock": args.clock,
         "reference": args.reference,
+        "reference_file": args.reference_file,
         "amplitude_deg": args.amplitude,
         "duration_s": args.duration,
+        "plant": {"gain_scale": args.gain_scale, "noise_deg": args.noise_deg, "disturbance": args.disturbance},
         "wall_time_s": wall,
         "companion_exit": comp.returncode,
         "mcap": str(mcap_path),
         "notes": notes,
-        "step": flight_step_metrics(flight) if args.reference == "step" else {},
+        "step": flight_step_metrics(flight) if args.reference in ("step", "plan") else {},
         "timing": timing_summary(ctl, args.clock, args.rate) if (ctl := flight.topic(topics.CONTROL)) else {},
         "companion": companion_summary,
     }
+    st = summary["step"]
+    tr = st.get("true_roll") or {}
+    if tr.get("settling_time_s") is not None:  # beside the limit at its own settling time (and preview)
+        from companion.design.causal_limit import against_limit
+        from tools.logs.metrics import control_arrays
+
+        preview = args.preview if args.preview is not None else (20.0 if args.reference_file else 0.0)
+        amp_deg = math.degrees(st["amplitude_rad"])
+        if preview > 0.0:  # the roll moves before the planned step: its undershoot counts from engage on
+            c = control_arrays(flight)
+            st["undershoot_whole_flight_pct"] = float(max(0.0, -float(min(c["roll_rad"])) / st["amplitude_rad"]) * 100)
+        und = max(tr.get("undershoot_pct", float("nan")), st.get("undershoot_whole_flight_pct", 0.0))
+        st["against_limit"] = against_limit(tr["settling_time_s"], und, model=args.model, amplitude_deg=amp_deg,
+                                            preview_s=preview)
     if not args.no_plot:
         from tools.plots import plot_flight
 
         png = out_dir / "flight.png"
-        plot_flight(flight, str(png), title=f"{args.controller} on {args.model}: {args.reference} {args.amplitude:g} deg ({args.clock})")
+        what = f"plan {Path(args.reference_file).name}" if args.reference_file else f"{args.reference} {args.amplitude:g} deg"
+        plot_flight(flight, str(png), title=f"{args.controller} on {args.model}: {what} ({args.clock})")
         summary["plot"] = str(png)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary
@@ -187,7 +222,8 @@ def _fmt_step(name: str, m: dict[str, Any]) -> str:
 
 
 def format_summary(s: dict[str, Any]) -> str:
-    lines = [f"sitl: {s['controller']} on {s['model']}, {s['reference']} {s['amplitude_deg']:g} deg, "
+    what = (f"plan {s['reference_file']}" if s.get("reference_file") else f"{s['reference']} {s['amplitude_deg']:g} deg")
+    lines = [f"sitl: {s['controller']} on {s['model']}, {what}, "
              f"{s['duration_s']:g} s {s['clock']} in {s['wall_time_s']:.1f} s wall"]
     lines += [f"note: {n}" for n in s.get("notes") or []]
     st = s.get("step") or {}
@@ -200,6 +236,11 @@ def format_summary(s: dict[str, Any]) -> str:
             lines.append(f"  figures from engagement {eng.get('index', 0) + 1} of {st.get('engagements', 1)}, "
                          f"up to t = {eng.get('t_end_s', float('nan')):.2f} s, ended by {eng.get('ended_by', '?')}")
         lines.append(_fmt_step("TRUE roll", st["true_roll"]))
+        if "undershoot_whole_flight_pct" in st:
+            lines.append(f"  TRUE roll undershoot over the whole flight (pre-action included): "
+                         f"{st['undershoot_whole_flight_pct']:.2f} %")
+        if "against_limit" in st:
+            lines.append(f"  TRUE roll against the limit: {st['against_limit']['text']}")
         if "augmented" in st:
             lines.append(_fmt_step("augmented output", st["augmented"]))
             lines.append("  (the augmented output is the compensator's own signal, not the aircraft's roll)")
