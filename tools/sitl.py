@@ -313,6 +313,10 @@ def main(argv: list[str] | None = None) -> int:
     from protocol.errors import ConfigError
 
     args = build_parser().parse_args(argv)
+    if args.out and any((Path(args.out) / n).exists() for n in ("flight.mcap", "summary.json", "flight.png")):
+        print(f"sitl: error: --out: {args.out!r} already holds a flight; choose an empty or new directory",
+              file=sys.stderr)
+        return 2
     try:
         notes = check_args(args)
     except ConfigError as exc:
