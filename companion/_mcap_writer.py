@@ -19,177 +19,51 @@ import signal
 import struct
 import sys
 import time
-from typing import Any
 
-from mcap.writer import CompressionType, Writer
-
-from protocol import topics
-from protocol.codec import Codec
-from protocol.mavlink import MAVLinkMessage
-from protocol.schema import json_schema_for, jsonable, message_to_json_dict
+from companion.mcap_file import RecordingFile
 
 __all__ = ["KIND_RX", "KIND_REJECTED", "KIND_TX", "KIND_JSON", "KIND_META", "KIND_FLUSH", "HEADER", "main"]
 
 HEADER = struct.Struct("<IB")
 STAMP = struct.Struct("<qq")  # log_time_ns, publish_time_ns (0: none)
 KIND_RX, KIND_REJECTED, KIND_TX, KIND_JSON, KIND_META, KIND_FLUSH = range(1, 7)
-NEVER_RECORDED = frozenset({"SETUP_SIGNING"})  # carries a signing key: never written
-
-CONTROL_SCHEMA: dict[str, Any] = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "companion.control",
-    "description": "One controller tick: what the loop saw, computed and sent",
-    "type": "object",
-    "properties": {
-        "tick": {"type": "integer", "description": "tick number since start"},
-        "t_s": {"type": "number", "description": "loop time since engage [s] (vehicle time in lockstep)"},
-        "mode": {"type": "string", "description": "engagement mode"},
-        "reference_rad": {"type": ["number", "null"]},
-        "roll_rad": {"type": ["number", "null"], "description": "true roll angle from ATTITUDE [rad]"},
-        "augmented_rad": {"type": ["number", "null"], "description": "roll + compensator augmentation [rad]; null when the controller has none"},
-        "error_rad": {"type": ["number", "null"], "description": "reference - true roll [rad]"},
-        "terms": {"type": "object", "additionalProperties": {"type": ["number", "null"]}},
-        "aileron_rad": {"type": ["number", "null"], "description": "commanded aileron after limits [rad]"},
-        "aileron_deg": {"type": ["number", "null"]},
-        "aileron_unsat_rad": {"type": ["number", "null"]},
-        "aileron_pwm": {"type": "integer", "description": "PWM sent on the roll channel [us]"},
-        "saturated": {"type": "boolean"},
-        "attitude_time_boot_ms": {"type": ["integer", "null"]},
-        "stepped": {"type": "boolean", "description": "false when the last command was repeated without a controller step"},
-        "stale_ticks": {"type": "integer"},
-        "period_error_ns": {"type": ["integer", "null"], "description": "tick start - its deadline [ns]"},
-        "latency_ns": {"type": ["integer", "null"], "description": "ATTITUDE receipt to override send [ns]"},
-        "missed_deadlines": {"type": "integer", "description": "deadlines skipped so far"},
-    },
-    "required": ["tick", "t_s", "mode", "aileron_pwm", "stepped"],
-}
-
-EVENT_SCHEMA: dict[str, Any] = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "companion.event",
-    "type": "object",
-    "properties": {"kind": {"type": "string"}, "text": {"type": "string"}, "data": {"type": "object"}},
-    "required": ["kind", "text"],
-}
-
-REJECTED_SCHEMA: dict[str, Any] = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "title": "mavlink.rejected",
-    "type": "object",
-    "properties": {"reason": {"type": "string"}, "length": {"type": "integer"}, "data_hex": {"type": "string"}},
-    "required": ["reason", "length", "data_hex"],
-}
-
-JSON_TOPICS = {
-    topics.CONTROL: ("companion.control", CONTROL_SCHEMA),
-    topics.EVENTS: ("companion.event", EVENT_SCHEMA),
-}
 
 
-def vehicle_time_ns(msg: MAVLinkMessage) -> int | None:
-    """The sender's own timestamp of ``msg`` [ns] (time_boot_ms or time_usec), when it has one."""
-    t = getattr(msg, "time_boot_ms", None)
-    if isinstance(t, int):
-        return t * 1_000_000
-    t = getattr(msg, "time_usec", None)
-    if isinstance(t, int):
-        return t * 1_000
-    return None
+class _PipeWriter:
+    """The records of the pipe, written through the one :class:`RecordingFile`."""
 
-
-class _FileWriter:
     def __init__(self, path: str, chunk_size: int) -> None:
-        self.file = open(path, "wb")
-        self.writer = Writer(self.file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library="rollpilot-companion")
-        self.channels: dict[str, int] = {}
-        self.schemas: dict[str, int] = {}
-        self.decoder = Codec(0, 0, datagram=True)  # frames arrive one per record, already checked
-        self.stats: dict[str, Any] = {"written": 0, "flushes": 0, "encode_errors": 0, "redacted": 0,
-                                      "write_ns_max": 0, "error": None, "topics": {}}
-
-    def _schema_id(self, name: str, schema: dict[str, Any]) -> int:
-        sid = self.schemas.get(name)
-        if sid is None:
-            sid = self.writer.register_schema(name=name, encoding=topics.JSONSCHEMA_ENCODING,
-                                              data=json.dumps(schema).encode())
-            self.schemas[name] = sid
-        return sid
-
-    def _channel(self, topic: str, schema_name: str | None, schema: dict[str, Any] | None, encoding: str) -> int:
-        cid = self.channels.get(topic)
-        if cid is None:
-            sid = self._schema_id(schema_name, schema) if schema_name and schema is not None else 0
-            cid = self.writer.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
-            self.channels[topic] = cid
-        return cid
-
-    def _add(self, topic: str, cid: int, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        self.writer.add_message(channel_id=cid, log_time=log_time_ns, data=data, publish_time=publish_time_ns)
-        self.stats["written"] += 1
-        t = self.stats["topics"]
-        t[topic] = t.get(topic, 0) + 1
-
-    def frame(self, prefix: str, raw_topic: str, raw: bytes, log_time_ns: int) -> None:
-        frames = self.decoder.feed(raw)
-        msg = frames[0].msg if frames else None
-        if msg is None:
-            self.rejected("undecodable frame", raw, log_time_ns)
-            return
-        name = msg.get_type()
-        if name in NEVER_RECORDED:
-            self.stats["redacted"] += 1
-            return
-        pub = vehicle_time_ns(msg) or log_time_ns
-        self._add(raw_topic, self._channel(raw_topic, None, None, topics.MAVLINK_ENCODING), raw, log_time_ns, pub)
-        try:
-            schema = json_schema_for(name)
-        except (AttributeError, KeyError):  # UNKNOWN_<id>: no definition
-            schema = {"type": "object", "title": f"mavlink.{name}"}
-        cid = self._channel(prefix + name, f"mavlink.{name}", schema, topics.JSON_ENCODING)
-        body = json.dumps(message_to_json_dict(msg), separators=(",", ":"), allow_nan=False).encode()
-        self._add(prefix + name, cid, body, log_time_ns, pub)
-
-    def rejected(self, reason: str, raw: bytes, log_time_ns: int) -> None:
-        rec = {"reason": reason, "length": len(raw), "data_hex": raw[:512].hex()}
-        cid = self._channel(topics.REJECTED_RX, "mavlink.rejected", REJECTED_SCHEMA, topics.JSON_ENCODING)
-        self._add(topics.REJECTED_RX, cid, json.dumps(rec).encode(), log_time_ns, log_time_ns)
-
-    def json_record(self, topic: str, rec: dict[str, Any], log_time_ns: int, publish_time_ns: int) -> None:
-        schema_name, schema = JSON_TOPICS.get(topic, (topic, {"type": "object"}))
-        cid = self._channel(topic, schema_name, schema, topics.JSON_ENCODING)
-        body = json.dumps(jsonable(rec), separators=(",", ":"), allow_nan=False).encode()
-        self._add(topic, cid, body, log_time_ns, publish_time_ns or log_time_ns)
+        self.out = RecordingFile(path, library="rollpilot-companion", chunk_size=chunk_size)
+        self.stats = self.out.stats  # the file's counts, and the process's own beside them
+        self.stats.update({"encode_errors": 0, "write_ns_max": 0, "error": None})
 
     def handle(self, kind: int, payload: bytes) -> None:
         if kind in (KIND_RX, KIND_TX):
             lt, _ = STAMP.unpack_from(payload)
             raw = payload[STAMP.size:]
-            if kind == KIND_RX:
-                self.frame(topics.RX_PREFIX, topics.RAW_RX, raw, lt)
-            else:
-                self.frame(topics.TX_PREFIX, topics.RAW_TX, raw, lt)
+            frames = self.out.frame("rx" if kind == KIND_RX else "tx", raw, lt)
+            if frames is not None and not any(fr.msg is not None for fr in frames):
+                # the loop sends only frames it decoded; the bytes are kept, and why this parse refused them
+                self.out.rejected("undecodable frame", raw, lt)
         elif kind == KIND_REJECTED:
             lt, _ = STAMP.unpack_from(payload)
             reason, raw = marshal.loads(payload[STAMP.size:])
-            self.rejected(reason, raw, lt)
+            self.out.rejected(reason, raw, lt)
         elif kind == KIND_JSON:
             lt, pt = STAMP.unpack_from(payload)
             topic, rec = marshal.loads(payload[STAMP.size:])
-            self.json_record(topic, rec, lt, pt)
+            self.out.json_record(topic, rec, lt, pt)
         elif kind == KIND_META:
             name, data = marshal.loads(payload)
-            self.writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+            self.out.metadata(name, data)
         elif kind == KIND_FLUSH:
             self.flush()
 
     def flush(self) -> None:
-        self.writer.flush()
-        self.stats["flushes"] += 1
+        self.out.flush()
 
     def finish(self) -> None:
-        self.writer.finish()
-        self.file.close()
+        self.out.finish()
 
 
 def _read_exact(fd: int, n: int, buf: bytearray) -> bool:
@@ -220,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         resource.setrlimit(resource.RLIMIT_FSIZE, (max_bytes, max_bytes))
     out = sys.stdout
     try:
-        fw = _FileWriter(path, chunk_size)
+        fw = _PipeWriter(path, chunk_size)
     except OSError as exc:
         out.write(json.dumps({"ready": False, "error": f"{exc.strerror or exc}"}) + "\n")
         out.flush()

@@ -20,6 +20,7 @@ from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
 from protocol.errors import ProtocolError
 from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.recording import MODE_EVENT, mode_change
 
 __all__ = ["Pilot", "TickResult", "Attitude", "PilotCounters"]
 
@@ -122,9 +123,8 @@ class Pilot:
         if not self.state.fire_if(event):
             return False
         after = self.state.mode
-        self._event("mode", f"{before.value} -> {after.value} on {event.value}" + (f": {reason}" if reason else ""),
-                    {"from": before.value, "event": event.value, "to": after.value, "reason": reason,
-                     "values": dict(values or {})})
+        self._event(MODE_EVENT, f"{before.value} -> {after.value} on {event.value}" + (f": {reason}" if reason else ""),
+                    mode_change(before.value, event.value, after.value, reason, values))
         return True
 
     def _protect(self, breach: Breach) -> list[MAVLinkMessage]:

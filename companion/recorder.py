@@ -24,8 +24,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from companion._mcap_writer import (
-    CONTROL_SCHEMA,
-    EVENT_SCHEMA,
     HEADER,
     KIND_FLUSH,
     KIND_JSON,
@@ -33,15 +31,13 @@ from companion._mcap_writer import (
     KIND_REJECTED,
     KIND_RX,
     KIND_TX,
-    REJECTED_SCHEMA,
     STAMP,
-    vehicle_time_ns,
 )
 from protocol import topics
 from protocol.codec import Frame
 from protocol.mavlink import MAVLinkMessage
 
-__all__ = ["Recorder", "RecorderStats", "CONTROL_SCHEMA", "EVENT_SCHEMA", "REJECTED_SCHEMA", "vehicle_time_ns"]
+__all__ = ["Recorder", "RecorderStats"]
 
 WRITER_START = "exec"
 """How the writer process starts: ``"exec"``, a fresh ``python -m companion._mcap_writer`` (about

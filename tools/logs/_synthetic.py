@@ -21,6 +21,7 @@ from protocol import ids, topics
 from protocol.codec import Codec
 from protocol.mavlink import dialect as d
 from protocol.pwm import RcChannelMap
+from protocol.recording import MODE_EVENT, mode_change
 
 __all__ = ["SyntheticFlight", "write_synthetic_flight", "THESIS_NUM", "THESIS_DEN"]
 
@@ -144,7 +145,7 @@ def write_synthetic_flight(
     # start-up: heartbeats, interval, parameters
     tx(hb_us)
     rx(hb_ap)
-    event("mode", "CONNECTING -> CONFIGURING on HEARTBEAT")
+    event(MODE_EVENT, "CONNECTING -> CONFIGURING on HEARTBEAT", mode_change("CONNECTING", "HEARTBEAT", "CONFIGURING"))
     now[0] += 1_000_000
     tx(d.MAVLink_command_long_message(1, 1, ids.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(d.MAVLINK_MSG_ID_ATTITUDE), 1e6 / rate_hz, 0, 0, 0, 0, 0))
     rx(d.MAVLink_command_ack_message(ids.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAV_RESULT_ACCEPTED))
@@ -153,11 +154,11 @@ def write_synthetic_flight(
         tx(d.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
         rx(d.MAVLink_param_value_message(name.encode(), value, d.MAV_PARAM_TYPE_REAL32, 500, i))
     event("config", "aileron on RC1 1100/1500/1900")
-    event("mode", "CONFIGURING -> STANDBY on CONFIGURED")
+    event(MODE_EVENT, "CONFIGURING -> STANDBY on CONFIGURED", mode_change("CONFIGURING", "CONFIGURED", "STANDBY"))
     now[0] += 1_000_000
     rx(d.MAVLink_servo_output_raw_message(0, 0, 1500, 1500, 1500, 1500, 0, 0, 0, 0))
     now[0] += 1_000_000
-    event("mode", "STANDBY -> ENGAGED on ENGAGE_OK")
+    event(MODE_EVENT, "STANDBY -> ENGAGED on ENGAGE_OK", mode_change("STANDBY", "ENGAGE_OK", "ENGAGED"))
 
     ad, bd, cd, ddd = _plant(rate_hz)
     x = np.zeros((ad.shape[0], 1))
@@ -214,7 +215,7 @@ def write_synthetic_flight(
         x = ad @ x + bd * u_applied
         now[0] += tick_ns
     out.ticks = n_ticks
-    event("mode", "ENGAGED -> STOPPED on STOP")
+    event(MODE_EVENT, "ENGAGED -> STOPPED on STOP", mode_change("ENGAGED", "STOP", "STOPPED"))
     tx(_override(ids.RC_RELEASE))
     cnt = comp_c.counters.as_dict()
     event("summary", "duration reached", {"pilot": {"ticks": n_ticks}, "link": cnt})

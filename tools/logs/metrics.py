@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from protocol import topics
+from protocol.recording import MODE_EVENT
 from tools.logs.columns import Flight, Topic
 
 __all__ = [
@@ -217,27 +218,23 @@ class Engagement:
 def mode_changes(flight: Flight) -> list[tuple[int, str, str, str]]:
     """(log time [ns], from, to, event) of every recorded mode change.
 
-    Read from the event's data (``from``, ``to``, ``event``) where the recording has it, else from
-    its text ``"FROM -> TO on EVENT"``.
+    Read from the event's data (:func:`protocol.recording.mode_change`: ``from``, ``event``, ``to``),
+    never from its text, which is for people. A recording without that data (one older than the
+    data, or not the companion's) has no mode changes here; :func:`engagements` then splits the
+    flight by the vehicle's time instead.
     """
     ev = flight.topic(topics.EVENTS)
-    if ev is None or "kind" not in ev.columns:
+    if ev is None or "kind" not in ev.columns or "data.to" not in ev.columns:
         return []
     cols = ev.columns
     out: list[tuple[int, str, str, str]] = []
     for i, kind in enumerate(ev["kind"]):
-        if kind != "mode":
+        to = cols["data.to"][i]
+        if kind != MODE_EVENT or not isinstance(to, str):
             continue
-        if "data.to" in cols and isinstance(cols["data.to"][i], str):
-            frm = cols["data.from"][i] if "data.from" in cols else ""
-            evn = cols["data.event"][i] if "data.event" in cols else ""
-            out.append((int(ev.log_time_ns[i]), str(frm), str(cols["data.to"][i]), str(evn)))
-            continue
-        text = str(cols["text"][i]) if "text" in cols else ""
-        head, _, evn = text.partition(" on ")
-        frm, sep, to = head.partition(" -> ")
-        if sep:
-            out.append((int(ev.log_time_ns[i]), frm.strip(), to.strip(), evn.strip()))
+        frm = cols["data.from"][i] if "data.from" in cols else ""
+        evn = cols["data.event"][i] if "data.event" in cols else ""
+        out.append((int(ev.log_time_ns[i]), str(frm), str(to), str(evn)))
     return out
 
 

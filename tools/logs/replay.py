@@ -165,10 +165,10 @@ def rc_map_from_flight(flight: Flight, sysid: int | None, before_ns: int | None)
 def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float) -> list[Engagement]:
     """Each engagement's time, RC mapping and reset value, as ``companion.pilot.Pilot`` has them.
 
-    The engagement time is the log time of its mode event ("... -> ENGAGED on ..."), written after
-    the pilot handled every frame received before it. The RC mapping is the one read in the last
+    The engagement time is the log time of its mode event (data ``to`` ENGAGED), written after the
+    pilot handled every frame received before it. The RC mapping is the one read in the last
     configuration before it (the companion configures afresh when an autopilot comes back): the
-    PARAM_VALUE messages up to the "... on CONFIGURED" event before the engagement. The reset value
+    PARAM_VALUE messages up to the mode event with data ``event`` CONFIGURED before the engagement. The reset value
     comes from the autopilot's last SERVO_OUTPUT_RAW before the engagement (0 when there is none,
     or the roll channel is above 8). Without mode events, one engagement just before the first
     control record is assumed.

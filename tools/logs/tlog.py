@@ -12,8 +12,10 @@ frames from a (sysid, compid) whose HEARTBEAT says ``autopilot = MAV_AUTOPILOT_I
 companion: us) are ``tx``, frames from autopilots are ``rx``; a sender that never sent a heartbeat
 is ``tx`` when its sysid is 255 (SYSID_MYGCS) or belongs to a system that is otherwise ``tx``.
 ``--tx-sysid`` overrides the rule. Direction never changes the bytes or their order, so
-export -> import -> export is byte-identical whatever the classification. The one frame import
-never writes is SETUP_SIGNING (it carries a signing key; the companion never records it either).
+export -> import -> export is byte-identical whatever the classification. Import writes through
+the companion's own writer (:class:`companion.mcap_file.RecordingFile`), so the layout, publish
+times and the redaction rule are the recording's: the one frame import never writes is
+SETUP_SIGNING (it carries a signing key; the companion never records it either).
 """
 
 from __future__ import annotations
@@ -27,11 +29,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import protocol.mavlink  # noqa: F401  (MAVLINK20 before anything imports mavutil)
-from companion.recorder import REJECTED_SCHEMA, vehicle_time_ns
+from companion.mcap_file import BULK_CHUNK_SIZE, RecordingFile
 from protocol import ids, topics
-from protocol.codec import Codec, Frame
+from protocol.codec import Codec
 from protocol.mavlink import dialect
-from protocol.schema import json_schema_for, message_to_json_dict
 from tools.logs._chunks import iter_raw_messages
 from tools.logs._frames import frame_length, parse_header
 from tools.logs._mcapio import IMPORT_METADATA, open_indexed
@@ -282,37 +283,6 @@ def classify_senders(records: list[TlogRecord], tx_sysids: set[int] | None = Non
     return tx
 
 
-class _McapOut:
-    """An MCAP file laid out as the companion's recorder lays it out (topics, schemas, encodings)."""
-
-    def __init__(self, path: str, library: str) -> None:
-        from mcap.writer import CompressionType, Writer
-
-        self._f = open(path, "wb")
-        self.w = Writer(self._f, chunk_size=1024 * 1024, compression=CompressionType.ZSTD)
-        self.w.start(profile="", library=library)
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-
-    def channel(self, topic: str, schema_name: str | None, schema: dict[str, Any] | None, encoding: str) -> int:
-        cid = self._channels.get(topic)
-        if cid is None:
-            sid = 0
-            if schema_name is not None and schema is not None:
-                sid = self._schemas.get(schema_name, 0)
-                if not sid:
-                    sid = self.w.register_schema(name=schema_name, encoding=topics.JSONSCHEMA_ENCODING,
-                                                 data=json.dumps(schema).encode())
-                    self._schemas[schema_name] = sid
-            cid = self.w.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
-            self._channels[topic] = cid
-        return cid
-
-    def close(self) -> None:
-        self.w.finish()
-        self._f.close()
-
-
 def import_tlog(
     tlog_path: str,
     mcap_path: str,
@@ -332,40 +302,22 @@ def import_tlog(
     tx_keys = classify_senders(records, tx_sysids)
     st = ImportStats(truncated_bytes=scan.trailing_bytes, skipped_bytes=scan.skipped_bytes,
                      skipped_regions=len(scan.skipped_regions), tx_senders=[list(k) for k in sorted(tx_keys)])
-    codec = Codec(0, 0, datagram=True)
-    out = _McapOut(mcap_path, "rollpilot-tools tlog import")
-    w = out.w
-    raw_ids = {d: out.channel(t, None, None, topics.MAVLINK_ENCODING) for d, t in (("rx", topics.RAW_RX), ("tx", topics.RAW_TX))}
+    out = RecordingFile(mcap_path, library="rollpilot-tools tlog import", chunk_size=BULK_CHUNK_SIZE)
     total = len(records)
     try:
         for i, rec in enumerate(records):
             h = parse_header(rec.frame)
-            if h is not None and h.msgid == dialect.MAVLINK_MSG_ID_SETUP_SIGNING:
-                st.redacted += 1  # DESIGN.md section 5: never record the key or SETUP_SIGNING
-                continue
             direction = "tx" if h is not None and (h.sysid, h.compid) in tx_keys else "rx"
             t_ns = rec.time_us * 1000
-            frames: list[Frame] = codec.feed(rec.frame)
-            msg = next((fr.msg for fr in frames if fr.msg is not None), None)
-            pub = (vehicle_time_ns(msg) or t_ns) if msg is not None else t_ns
-            w.add_message(channel_id=raw_ids[direction], log_time=t_ns, data=rec.frame, publish_time=pub)
-            if msg is not None:
-                name = msg.get_type()
-                try:
-                    schema = json_schema_for(name)
-                except (AttributeError, KeyError):
-                    schema = {"type": "object", "title": f"mavlink.{name}"}
-                prefix = topics.TX_PREFIX if direction == "tx" else topics.RX_PREFIX
-                cid = out.channel(prefix + name, f"mavlink.{name}", schema, topics.JSON_ENCODING)
-                body = json.dumps(message_to_json_dict(msg), separators=(",", ":"), allow_nan=False).encode()
-                w.add_message(channel_id=cid, log_time=t_ns, data=body, publish_time=pub)
+            frames = out.frame(direction, rec.frame, t_ns)
+            if frames is None:  # the recording's redaction rule: never the key or SETUP_SIGNING
+                st.redacted += 1
+                continue
             bad = [fr for fr in frames if not fr.ok]
             if bad:
                 st.undecodable += 1
                 for fr in bad:
-                    cid = out.channel(topics.REJECTED_RX, "mavlink.rejected", REJECTED_SCHEMA, topics.JSON_ENCODING)
-                    doc = {"reason": fr.error or "", "length": len(fr.raw), "data_hex": fr.raw[:512].hex()}
-                    w.add_message(channel_id=cid, log_time=t_ns, data=json.dumps(doc).encode(), publish_time=t_ns)
+                    out.rejected(fr.error or "", fr.raw, t_ns)
             st.frames += 1
             if direction == "tx":
                 st.tx += 1
@@ -373,7 +325,7 @@ def import_tlog(
                 st.rx += 1
             if progress is not None and i % 4096 == 0:
                 progress(i, total)
-        w.add_metadata(IMPORT_METADATA, {
+        out.metadata(IMPORT_METADATA, {
             "source": os.path.basename(tlog_path),
             "frames": str(st.frames),
             "rx_frames": str(st.rx),
@@ -389,7 +341,7 @@ def import_tlog(
             "tx: senders whose HEARTBEAT has autopilot=MAV_AUTOPILOT_INVALID (or sysid 255 without heartbeat)",
         })
     finally:
-        out.close()
+        out.finish()
     if progress is not None:
         progress(total, total)
     return st

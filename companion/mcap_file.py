@@ -1,0 +1,135 @@
+"""One MCAP file laid out as :mod:`protocol.recording` says: the one writer of flight recordings.
+
+The companion's writer process (:mod:`companion._mcap_writer`) and ``tools tlog import`` both write
+through :class:`RecordingFile`, so a flight and an imported tlog have the same topics, schemas,
+encodings, publish times and redaction. It lives here, not in ``protocol``, because it does I/O and
+needs mcap (``protocol`` does neither, and ``plantsim``, which imports ``protocol``, never records);
+``tools`` may import ``companion``, the other way round is not allowed. The flight process itself
+does not import it: only its writer process does.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any, BinaryIO
+
+from mcap.writer import CompressionType, Writer
+
+from protocol import recording, topics
+from protocol.codec import Codec, Frame
+from protocol.schema import encode_message_json
+
+__all__ = ["RecordingFile", "FLIGHT_CHUNK_SIZE", "BULK_CHUNK_SIZE", "COMPRESSION"]
+
+FLIGHT_CHUNK_SIZE = 64 * 1024
+"""Uncompressed chunk size of a live recording [bytes]: small keeps each chunk close short (under 1 ms)
+and bounds what a killed process loses."""
+BULK_CHUNK_SIZE = 1024 * 1024
+"""Chunk size for files written in one go (imports) [bytes]: fewer, better-compressed chunks."""
+COMPRESSION = CompressionType.ZSTD
+
+
+class RecordingFile:
+    """Write one recording to ``path`` (created, replacing any file there).
+
+    Parameters
+    ----------
+    path
+        The MCAP file.
+    library
+        The writer named in the file's header (``rollpilot-companion``, ``rollpilot-tools tlog import``).
+    chunk_size
+        Uncompressed chunk size [bytes].
+
+    ``stats`` counts what was written (``written``, per topic in ``topics``), ``redacted`` frames
+    and ``flushes``.
+    """
+
+    def __init__(self, path: str, *, library: str, chunk_size: int = FLIGHT_CHUNK_SIZE) -> None:
+        self.file: BinaryIO = open(path, "wb")
+        self.writer = Writer(self.file, chunk_size=chunk_size, compression=COMPRESSION)
+        self.writer.start(profile="", library=library)
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._decoder = Codec(0, 0, datagram=True)  # one frame per call: a datagram
+        self.stats: dict[str, Any] = {"written": 0, "flushes": 0, "redacted": 0, "topics": {}}
+
+    # -- registration ---------------------------------------------------------------------------
+    def _schema_id(self, name: str, schema: dict[str, Any]) -> int:
+        sid = self._schemas.get(name)
+        if sid is None:
+            sid = self.writer.register_schema(name=name, encoding=topics.JSONSCHEMA_ENCODING,
+                                              data=json.dumps(schema).encode())
+            self._schemas[name] = sid
+        return sid
+
+    def _channel(self, topic: str, schema: tuple[str, dict[str, Any]] | None, encoding: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            sid = self._schema_id(*schema) if schema is not None else 0
+            cid = self.writer.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
+            self._channels[topic] = cid
+        return cid
+
+    def _add(self, topic: str, cid: int, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
+        self.writer.add_message(channel_id=cid, log_time=log_time_ns, data=data, publish_time=publish_time_ns)
+        self.stats["written"] += 1
+        t = self.stats["topics"]
+        t[topic] = t.get(topic, 0) + 1
+
+    # -- records --------------------------------------------------------------------------------
+    def frame(self, direction: str, raw: bytes, log_time_ns: int) -> list[Frame] | None:
+        """One frame as it was on the wire, ``direction`` ``"rx"`` or ``"tx"``.
+
+        Its bytes go to the raw topic whatever they hold; each message decoded from them also goes
+        as JSON to its message topic, both at the vehicle's publish time. Returns what decoding
+        found (the caller records rejected parts as it knows best), or None when the redaction
+        rule kept the frame out of the file.
+        """
+        if recording.never_recorded(raw):
+            self.stats["redacted"] += 1
+            return None
+        frames = self._decoder.feed(raw)
+        msg = next((fr.msg for fr in frames if fr.msg is not None), None)
+        pub = recording.publish_time_ns(msg, log_time_ns)
+        rt = recording.raw_topic(direction)
+        self._add(rt, self._channel(rt, None, topics.MAVLINK_ENCODING), raw, log_time_ns, pub)
+        if msg is not None:
+            name = msg.get_type()
+            mt = recording.message_topic(direction, name)
+            cid = self._channel(mt, recording.message_schema(name), topics.JSON_ENCODING)
+            self._add(mt, cid, encode_message_json(msg), log_time_ns, pub)
+        return frames
+
+    def rejected(self, reason: str, raw: bytes, log_time_ns: int) -> None:
+        """Input that was not a valid frame: its reason, length and (unless redacted) first bytes."""
+        cid = self._channel(topics.REJECTED_RX, recording.json_topic_schema(topics.REJECTED_RX), topics.JSON_ENCODING)
+        self._add(topics.REJECTED_RX, cid, recording.json_body(recording.rejected_record(reason, raw)),
+                  log_time_ns, log_time_ns)
+
+    def json_record(self, topic: str, record: dict[str, Any], log_time_ns: int, publish_time_ns: int = 0) -> None:
+        """A JSON record (a control tick, an event) on ``topic``; publish time 0 means the log time."""
+        cid = self._channel(topic, recording.json_topic_schema(topic), topics.JSON_ENCODING)
+        self._add(topic, cid, recording.json_body(record), log_time_ns, publish_time_ns or log_time_ns)
+
+    def metadata(self, name: str, data: dict[Any, Any]) -> None:
+        self.writer.add_metadata(name, recording.metadata_record(data))
+
+    # -- file -----------------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Close the current chunk and write it out."""
+        self.writer.flush()
+        self.stats["flushes"] += 1
+
+    def finish(self) -> None:
+        """Write the summary and index, close the file."""
+        try:
+            self.writer.finish()
+        finally:
+            self.file.close()
+
+    def __enter__(self) -> RecordingFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.finish()
