@@ -145,7 +145,13 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
     if abs(yfinal) >= 1e-9:
         import control as ct  # imported here: python-control takes ~2 s to import, most log commands never need it
 
-        raw = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=band)
+        try:
+            raw = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=band)
+        except (IndexError, ValueError):
+            # step_info indexes the first crossing of 10 % / 90 % of the final value and fails when a
+            # short, runaway response never crosses them: no shape figures, the verdict still stands
+            raw = {}
+            out["verdict_detail"] += " (no rise in the window: shape figures undefined)"
         for k_out, k_in in (("rise_time_s", "RiseTime"), ("settling_time_s", "SettlingTime"),
                             ("settling_min", "SettlingMin"), ("settling_max", "SettlingMax"),
                             ("overshoot_pct", "Overshoot"), ("undershoot_pct", "Undershoot"),
