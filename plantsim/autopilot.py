@@ -35,8 +35,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from plantsim.actuator import AILERON, RUDDER
-from plantsim.dynamics import Observation, Simulation, SimulationConfig
+from plantsim.actuator import RUDDER
+from plantsim.dynamics import Observation, Simulation, SimulationConfig, make_plant
 from plantsim.parameters import ParameterStore
 from plantsim.rc import RcOverrides, override_values
 from plantsim.rollloop import RollLoop
@@ -232,7 +232,7 @@ class Autopilot:
         self.config = config if config is not None else AutopilotConfig()
         self.sysid = self.config.system_id
         self.compid = self.config.component_id
-        self.sim = Simulation(self.config.sim, seed=self.config.seed)
+        self.sim: Simulation = make_plant(self.config.sim, seed=self.config.seed)
         self.params = ParameterStore(dict(self.config.params))
         self.rc = RcOverrides()
         self.mode = PlaneMode(self.config.initial_mode)
@@ -240,7 +240,7 @@ class Autopilot:
         self.counters = AutopilotCounters()
         self.link_counters = link_counters
         self.unix_offset_s = unix_offset_s
-        self.roll_loop = RollLoop(self.sim.model.roll_loop, AILERON.limit_rad)
+        self.roll_loop = RollLoop(self.sim.model.roll_loop, self.sim.aileron_full_scale_rad)
         self.sim_streams = StreamSchedule(DEFAULT_SIM_INTERVALS_US)
         self.wall_streams = StreamSchedule(DEFAULT_WALL_INTERVALS_US)
         self.time_us = 0
@@ -418,7 +418,7 @@ class Autopilot:
                 self._last_loop_us = self.time_us
                 self._next_loop_us = self.time_us + self._loop_interval_us
             return self.roll_loop.output_rad, rudder
-        return stick * AILERON.limit_rad, rudder
+        return stick * self.sim.aileron_full_scale_rad, rudder
 
     def _bank_demand_rad(self, stick: float) -> float:
         return math.radians(stick * self.params.get(LIM_ROLL_CD) / 100.0)
@@ -688,7 +688,7 @@ class Autopilot:
         ail, rud = self.sim.surfaces_rad
         p = self.params
         return (
-            p.servo_map(1).pwm_from_norm(ail / AILERON.limit_rad),
+            p.servo_map(1).pwm_from_norm(ail / self.sim.aileron_full_scale_rad),
             p.servo_map(2).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_PITCH))),
             p.servo_map(3).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_THROTTLE))),
             p.servo_map(4).pwm_from_norm(rud / RUDDER.limit_rad),

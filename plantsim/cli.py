@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 
 from plantsim.dynamics import SimulationConfig
 from plantsim.link import DEFAULT_CONNECT
-from plantsim.models import ModelKind
+from plantsim.models import ModelKind, plant_model
 from plantsim.server import ClockKind, ServerConfig, run
 from protocol.errors import ConfigError
 from protocol.signing import load_key
@@ -96,11 +96,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--model",
-        choices=[k.value for k in ModelKind],
         default=ModelKind.THESIS_ROLL.value,
+        metavar="MODEL",
         help="plant model: thesis-roll is the thesis's G(s) (eq. 4.3.9, aileron deg -> roll deg); "
         "f16-lateral is the lateral-directional state space (eq. 2.3.1-2.3.4, aileron and rudder "
-        "in, beta/phi/psi/p/r). Both fly behind the Table 2.1.2 actuators (default: %(default)s)",
+        "in, beta/phi/psi/p/r); both fly behind the Table 2.1.2 actuators. PATH.toml flies a model "
+        "file (transfer function or state space, behind its own [actuator]; see "
+        "protocol.modelfile). jsbsim:c172p and jsbsim:f16 fly a nonlinear JSBSim aircraft trimmed "
+        "straight and level (needs the jsbsim extra; see plantsim.jsbsim_plant) "
+        "(default: %(default)s)",
     )
     p.add_argument(
         "--clock",
@@ -177,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> ServerConfig:
     """The :class:`~plantsim.server.ServerConfig` for parsed arguments (ConfigError if invalid)."""
     sim = SimulationConfig(
-        model=ModelKind(args.model),
+        model=plant_model(args.model),
         roll_noise_rad=math.radians(args.noise_deg),
         disturbance=args.disturbance,
     )

@@ -42,11 +42,28 @@ from plantsim.actuator import (
     actuator_step,
     lag_coefficients,
 )
-from plantsim.models import LtiModel, ModelKind, lti_model
+from plantsim.models import (
+    JsbsimAircraft,
+    LtiModel,
+    ModelFile,
+    ModelKind,
+    PlantModel,
+    lti_model,
+    lti_model_from_file,
+    model_label,
+    plant_model,
+)
 from protocol.errors import ConfigError, LocalProtocolError
 from protocol.units import deg_from_rad, rad_from_deg
 
-__all__ = ["SimulationConfig", "Observation", "Simulation", "DISTURBANCE_POLE", "DISTURBANCE_GAIN"]
+__all__ = [
+    "SimulationConfig",
+    "Observation",
+    "Simulation",
+    "make_plant",
+    "DISTURBANCE_POLE",
+    "DISTURBANCE_GAIN",
+]
 
 DISTURBANCE_POLE = 4.0  # N(s) = 0.5/(s + 4), section 4.6 [1/s]
 DISTURBANCE_GAIN = 0.5
@@ -61,7 +78,9 @@ class SimulationConfig:
     Parameters
     ----------
     model
-        Which linear model (:class:`~plantsim.models.ModelKind`).
+        Which model: a built-in linear model (:class:`~plantsim.models.ModelKind`), a model file
+        (:class:`~protocol.modelfile.ModelFile`, flown behind its own aileron actuator), or a JSBSim
+        aircraft (:class:`~plantsim.models.JsbsimAircraft`, flown by :mod:`plantsim.jsbsim_plant`).
     max_internal_step_s
         Longest internal step [s]; each :meth:`Simulation.step` is split into equal steps no longer.
     actuators
@@ -75,7 +94,7 @@ class SimulationConfig:
         Two-sided spectral density of the white noise driving the disturbance [deg^2 s].
     """
 
-    model: ModelKind = ModelKind.THESIS_ROLL
+    model: PlantModel = ModelKind.THESIS_ROLL
     max_internal_step_s: float = 0.001
     actuators: bool = True
     roll_noise_rad: float = 0.0
@@ -83,7 +102,7 @@ class SimulationConfig:
     disturbance_psd_deg2_s: float = 1.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "model", ModelKind(self.model))
+        object.__setattr__(self, "model", plant_model(self.model))
         if not (0.0 < self.max_internal_step_s <= 0.01):
             raise ConfigError(
                 "max_internal_step_s", f"must be in (0, 0.01] s, got {self.max_internal_step_s}"
@@ -187,7 +206,12 @@ class Simulation:
 
     def __init__(self, config: SimulationConfig | None = None, *, seed: int | None = None) -> None:
         self.config = config if config is not None else SimulationConfig()
-        self.model = lti_model(self.config.model)
+        if isinstance(self.config.model, JsbsimAircraft):
+            raise ConfigError("model", "a JSBSim aircraft is flown by plantsim.jsbsim_plant")
+        if isinstance(self.config.model, ModelFile):
+            self.model = lti_model_from_file(self.config.model)
+        else:
+            self.model = lti_model(self.config.model)
         n, m_model = self.model.n_states, self.model.n_inputs
         # plant input in rad: B per deg * deg per rad; always two surfaces (aileron, rudder)
         b = np.zeros((n, 2))
@@ -197,8 +221,12 @@ class Simulation:
         att_u[:, :m_model] = self.model.attitude_u
         self._att_x = np.array(self.model.attitude_x)
         self._att_u = att_u
+        aileron = AILERON
+        if self.model.aileron_actuator is not None:
+            lag_s, rate_deg_s, limit_deg = self.model.aileron_actuator
+            aileron = ActuatorSpec(rad_from_deg(limit_deg), rad_from_deg(rate_deg_s), lag_s)
         self.specs: tuple[ActuatorSpec, ActuatorSpec] = (
-            (AILERON, RUDDER) if self.config.actuators else (IDEAL, IDEAL)
+            (aileron, RUDDER) if self.config.actuators else (IDEAL, IDEAL)
         )
         self._n = n
         self._step_cache: dict[float, _StepData] = {}
@@ -221,6 +249,12 @@ class Simulation:
     def state(self) -> NDArray[np.float64]:
         """A copy of the model state ``x`` (thesis units, see :class:`~plantsim.models.LtiModel`)."""
         return self._w[: self._n].copy()
+
+    @property
+    def aileron_full_scale_rad(self) -> float:
+        """Aileron deflection at full stick / full PWM travel [rad]: the actuator's limit."""
+        lim = self.specs[0].limit_rad
+        return lim if math.isfinite(lim) else AILERON.limit_rad
 
     @property
     def surfaces_rad(self) -> tuple[float, float]:
@@ -340,6 +374,17 @@ class Simulation:
 
     def __repr__(self) -> str:
         return (
-            f"Simulation(model={self.config.model.value!r}, t={self._t:.6f} s, "
+            f"Simulation(model={model_label(self.config.model)!r}, t={self._t:.6f} s, "
             f"roll={deg_from_rad(self.observation.roll_rad):.4f} deg)"
         )
+
+
+def make_plant(config: SimulationConfig, *, seed: int | None = None) -> Simulation:
+    """The plant for ``config``: a :class:`Simulation` of a linear model, or for a JSBSim aircraft a
+    :class:`~plantsim.jsbsim_plant.JsbsimPlant` (same interface: ``reset``, ``step``,
+    ``observation``, ``surfaces_rad``, ``aileron_full_scale_rad``, ``model.roll_loop``)."""
+    if isinstance(config.model, JsbsimAircraft):
+        from plantsim.jsbsim_plant import JsbsimPlant  # optional extra: imported only when flown
+
+        return JsbsimPlant(config, seed=seed)  # type: ignore[return-value]
+    return Simulation(config, seed=seed)

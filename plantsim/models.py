@@ -27,6 +27,16 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.errors import ConfigError
+from protocol.modelfile import (
+    BUILTIN_MODEL_NAMES,
+    ModelFile,
+    StateSpaceModel,
+    TransferFunctionModel,
+    is_model_path,
+    parse_model_text,
+)
+
 __all__ = [
     "ModelKind",
     "LtiModel",
@@ -37,6 +47,12 @@ __all__ = [
     "F16_LATERAL_A",
     "F16_LATERAL_B",
     "lti_model",
+    "JsbsimAircraft",
+    "PlantModel",
+    "plant_model",
+    "model_label",
+    "lti_model_from_file",
+    "load_model_file",
 ]
 
 _DEG = 180.0 / math.pi  # deg per rad
@@ -108,9 +124,14 @@ class LtiModel:
         Degrees per unit of that output (1 for thesis-roll, 180/pi for f16-lateral's phi in rad).
     roll_loop
         FBWA roll loop gains for this model.
+    name
+        Its label (the built-in name, or a model file's ``name``).
+    aileron_actuator
+        ``(lag_s, rate_deg_s, limit_deg)`` of the aileron from a model file; None for the built-in
+        Table 2.1.2 actuator.
     """
 
-    kind: ModelKind
+    kind: ModelKind | None
     A: NDArray[np.float64]
     B: NDArray[np.float64]
     C: NDArray[np.float64]
@@ -123,6 +144,8 @@ class LtiModel:
     roll_output: int
     roll_output_deg_per_unit: float
     roll_loop: RollLoopGains
+    name: str = ""
+    aileron_actuator: tuple[float, float, float] | None = None
 
     @property
     def n_states(self) -> int:
@@ -171,6 +194,7 @@ def _thesis_roll() -> LtiModel:
         attitude_u=_readonly(att_u),
         roll_output=0,
         roll_output_deg_per_unit=1.0,
+        name=ModelKind.THESIS_ROLL.value,
         # the thesis's PI (pidtune): phase margin 60 deg, gain margin 2.33 on G
         roll_loop=RollLoopGains(kp=0.223, ki=0.0143),
     )
@@ -199,6 +223,7 @@ def _f16_lateral() -> LtiModel:
         attitude_u=_readonly(np.zeros((4, 2))),
         roll_output=1,
         roll_output_deg_per_unit=_DEG,
+        name=ModelKind.F16_LATERAL.value,
         # positive aileron rolls this airframe left (DC gain of phi/aileron is -39.8 deg/deg), so
         # the gains are negative; chosen on the continuous loop with the Table 2.1.2 lag: 2 %
         # settling in 7.4 s, 0.2 % overshoot (tests fly it through the plant's FBWA mode)
@@ -222,3 +247,167 @@ def lti_model(kind: ModelKind | str) -> LtiModel:
     if kind not in _CACHE:
         _CACHE[kind] = _BUILDERS[kind]()
     return _CACHE[kind]
+
+
+# -- model files and other plants ------------------------------------------------------------------
+_JSBSIM_PREFIX = "jsbsim:"
+JSBSIM_AIRCRAFT = ("c172p", "f16")
+
+
+@dataclass(frozen=True)
+class JsbsimAircraft:
+    """A nonlinear JSBSim aircraft flown by :mod:`plantsim.jsbsim_plant` (``--model jsbsim:NAME``)."""
+
+    aircraft: str
+
+    def __post_init__(self) -> None:
+        if self.aircraft not in JSBSIM_AIRCRAFT:
+            raise ConfigError(
+                "--model",
+                f"unknown JSBSim aircraft {self.aircraft!r}; known: "
+                + ", ".join(_JSBSIM_PREFIX + a for a in JSBSIM_AIRCRAFT),
+            )
+
+    @property
+    def label(self) -> str:
+        return _JSBSIM_PREFIX + self.aircraft
+
+
+PlantModel = ModelKind | ModelFile | JsbsimAircraft
+"""What the plant can fly: a built-in linear model, a model file, or a JSBSim aircraft."""
+
+
+def load_model_file(path: str) -> ModelFile:
+    """Read and validate the model file at ``path`` (ConfigError naming ``--model`` or the key)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ConfigError("--model", f"cannot read model file {path!r}: {exc.strerror}") from None
+    return parse_model_text(text, source=path)
+
+
+def plant_model(value: PlantModel | str) -> PlantModel:
+    """``--model`` as a :data:`PlantModel`: a built-in name, a path to a ``.toml`` model file, or
+    ``jsbsim:c172p`` / ``jsbsim:f16``. Raises ConfigError for anything else."""
+    if isinstance(value, ModelKind | ModelFile | JsbsimAircraft):
+        return value
+    if not isinstance(value, str):
+        raise ConfigError("--model", f"must be a model name or file, got {value!r}")
+    if value.startswith(_JSBSIM_PREFIX):
+        return JsbsimAircraft(value[len(_JSBSIM_PREFIX) :])
+    if is_model_path(value):
+        return load_model_file(value)
+    try:
+        return ModelKind(value)
+    except ValueError:
+        known = ", ".join([*BUILTIN_MODEL_NAMES, *(_JSBSIM_PREFIX + a for a in JSBSIM_AIRCRAFT)])
+        raise ConfigError(
+            "--model", f"unknown model {value!r}; known: {known}, or a PATH.toml model file"
+        ) from None
+
+
+def model_label(model: PlantModel) -> str:
+    """A short label: the built-in name, ``file:NAME`` or ``jsbsim:NAME``."""
+    if isinstance(model, ModelKind):
+        return model.value
+    if isinstance(model, ModelFile):
+        return f"{model.name} ({model.source or 'model file'})"
+    return model.label
+
+
+def _tf_realisation(
+    num: tuple[float, ...], den: tuple[float, ...]
+) -> tuple[NDArray[np.float64], ...]:
+    d = np.array(den, dtype=float)
+    b = np.array(num, dtype=float) / d[0]
+    d = d / d[0]
+    n = len(d) - 1
+    b = np.concatenate((np.zeros(n + 1 - len(b)), b))
+    # controllable canonical form of a proper transfer function: D = b0, C = b[1:] - b0 a[1:]
+    A = np.zeros((n, n))
+    A[0, :] = -d[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros((n, 1))
+    B[0, 0] = 1.0
+    C = (b[1:] - b[0] * d[1:]).reshape(1, n)
+    D = np.array([[b[0]]])
+    return A, B, C, D
+
+
+def _default_roll_loop(mf: ModelFile) -> RollLoopGains:
+    # FBWA flies the thesis's PI gains with the sign of the model's low-frequency gain: a guess for
+    # an unknown airframe (FBWA is the plant's convenience mode; the companion flies MANUAL).
+    num, den = mf.roll_tf()
+    n0 = next(c for c in reversed(num) if c != 0.0)
+    d0 = next(c for c in reversed(den) if c != 0.0)
+    sign = 1.0 if n0 / d0 > 0 else -1.0
+    return RollLoopGains(kp=0.223 * sign, ki=0.0143 * sign)
+
+
+def lti_model_from_file(mf: ModelFile) -> LtiModel:
+    """The :class:`LtiModel` a model file describes (inputs aileron and, if the file names one,
+    rudder, in [deg]; the other inputs of a state space are held at 0).
+
+    ATTITUDE takes the roll from the file's roll output; the roll rate from its ``roll_rate`` output
+    when named, else the derivative of the roll output (``C A x + C B u``; a direct feed-through
+    ``D`` contributes no rate, since the surface's own rate is not part of the state); yaw and yaw
+    rate from the named outputs, else 0.
+    """
+    act = (mf.actuator.lag_s, mf.actuator.rate_deg_s, mf.actuator.limit_deg)
+    m = mf.model
+    if isinstance(m, TransferFunctionModel):
+        A, B, C, D = _tf_realisation(m.num, m.den)
+        n = A.shape[0]
+        att_x = np.zeros((4, n))
+        att_u = np.zeros((4, 1))
+        att_x[0] = C[0] * _RAD
+        att_u[0, 0] = D[0, 0]  # deg/deg = rad/rad
+        att_x[1] = (C @ A)[0] * _RAD
+        att_u[1, 0] = (C @ B)[0, 0]
+        return LtiModel(
+            kind=None, A=_readonly(A), B=_readonly(B), C=_readonly(C), D=_readonly(D),
+            state_names=tuple(f"x{i + 1}" for i in range(n)), input_names=("aileron_deg",),
+            output_names=("roll_deg",), attitude_x=_readonly(att_x), attitude_u=_readonly(att_u),
+            roll_output=0, roll_output_deg_per_unit=1.0, roll_loop=_default_roll_loop(mf),
+            name=mf.name, aileron_actuator=act,
+        )  # fmt: skip
+    assert isinstance(m, StateSpaceModel)
+    A = np.array(m.A, dtype=float)
+    Bf = np.array(m.B, dtype=float)
+    Cf = np.array(m.C, dtype=float)
+    Df = np.array(m.D, dtype=float)
+    cols = [m.aileron_index]
+    if "rudder" in m.inputs and m.inputs.index("rudder") != m.aileron_index:
+        cols.append(m.inputs.index("rudder"))
+    # inputs per degree of surface
+    per_deg = np.array([1.0 if m.input_units[j] == "deg" else _RAD for j in cols])
+    B = Bf[:, cols] * per_deg
+    D = Df[:, cols] * per_deg
+    n = A.shape[0]
+    to_si = np.array([_RAD if u.startswith("deg") else 1.0 for u in m.output_units])
+    att_x = np.zeros((4, n))
+    att_u = np.zeros((4, len(cols)))
+
+    def put(row: int, name: str | None) -> None:
+        j = m.output_index(name)
+        if j is not None:
+            att_x[row] = Cf[j] * to_si[j]
+            att_u[row] = D[j] * to_si[j] * _DEG
+
+    jr = m.roll_index
+    put(0, m.roll)
+    if m.roll_rate is not None:
+        put(1, m.roll_rate)
+    else:
+        att_x[1] = (Cf[jr] @ A) * to_si[jr]
+        att_u[1] = (Cf[jr] @ B) * to_si[jr] * _DEG
+    put(2, m.yaw)
+    put(3, m.yaw_rate)
+    return LtiModel(
+        kind=None, A=_readonly(A), B=_readonly(B), C=_readonly(Cf), D=_readonly(D),
+        state_names=m.states, input_names=tuple(f"{m.inputs[j]}_deg" for j in cols),
+        output_names=m.outputs, attitude_x=_readonly(att_x), attitude_u=_readonly(att_u),
+        roll_output=jr, roll_output_deg_per_unit=1.0 if m.output_units[jr] == "deg" else _DEG,
+        roll_loop=_default_roll_loop(mf), name=mf.name, aileron_actuator=act,
+    )  # fmt: skip

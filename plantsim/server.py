@@ -19,6 +19,7 @@ from enum import Enum
 from plantsim.autopilot import Autopilot, AutopilotConfig
 from plantsim.dynamics import SimulationConfig
 from plantsim.link import DEFAULT_CONNECT, Link, open_link, parse_connect
+from plantsim.models import model_label
 from plantsim.pacing import DEFAULT_RESEND_AFTER_S, LockstepPacer, RealtimePacer
 from protocol.errors import ConfigError
 from protocol.signing import signing_timestamp
@@ -147,7 +148,7 @@ def describe(config: ServerConfig) -> str:
     if config.seed is not None:
         extras.append(f"seed {config.seed}")
     tail = (", " + ", ".join(extras)) if extras else ""
-    return f"plantsim: {config.sim.model.value}, {clock}, {config.connect}{tail}"
+    return f"plantsim: {model_label(config.sim.model)}, {clock}, {config.connect}{tail}"
 
 
 def run(
