@@ -54,16 +54,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=10_000, metavar="N", help="Monte-Carlo samples per box (default 10000)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--quick", action="store_true", help="smaller frontier search and fewer samples (a first look)")
+    p.add_argument("--model", default="thesis-roll", metavar="MODEL",
+                   help="the aircraft: thesis-roll (default: the thesis's G(s), every step beside the thesis's "
+                   "numbers), f16-lateral, or a PATH.toml model file; on a model other than thesis-roll the "
+                   "steps that apply to any model run (model, pi; 'all' runs those) and report our figures alone")
     return p
 
 
-def run_steps(names: list[str], opts: Options, progress: Progress) -> list[StepResult]:
-    """Run the named steps in order."""
+def run_steps(names: list[str], opts: Options, progress: Progress, model=None) -> list[StepResult]:
+    """Run the named steps in order (on ``model``, a :class:`~protocol.modelfile.ModelFile`, when
+    given: see :mod:`tools.design.plantfile`)."""
     out = []
     for i, name in enumerate(names, 1):
         if len(names) > 1:
             progress(f"[{i}/{len(names)}] {name}")
-        out.append(STEPS[name][0](opts, progress))
+        if model is not None:
+            from . import plantfile
+
+            run = plantfile.run_model if name == "model" else plantfile.run_pi
+            out.append(run(model, opts, progress))
+        else:
+            out.append(STEPS[name][0](opts, progress))
     return out
 
 
@@ -76,12 +87,33 @@ def main(argv: list[str] | None = None) -> int:
     samples = min(args.samples, 2000) if args.quick and args.samples == 10_000 else args.samples
     opts = Options(samples=samples, seed=args.seed, quick=args.quick)
     names = list(STEPS) if args.step == "all" else [args.step]
+    model = None
+    if args.model != "thesis-roll":
+        from protocol.modelfile import ModelFileError
+
+        from .plantfile import FILE_STEPS, load_model
+
+        try:
+            model = load_model(args.model)
+        except (ModelFileError, OSError) as exc:
+            parser.error(f"--model: {getattr(exc, 'strerror', None) or exc}" + (
+                f" ({args.model})" if isinstance(exc, OSError) else ""))
+        if args.step == "all":
+            names = list(FILE_STEPS)
+        elif args.step not in FILE_STEPS:
+            parser.error(f"step {args.step!r} reproduces the thesis's FFC design, whose parameters and reference "
+                         f"values belong to thesis-roll; on --model {args.model} the steps "
+                         f"{' and '.join(FILE_STEPS)} apply")
     t0 = time.perf_counter()
 
     def progress(msg: str) -> None:
         print(f"design: {msg}", file=sys.stderr, flush=True)
 
-    results = run_steps(names, opts, progress)
+    try:
+        results = run_steps(names, opts, progress, model)
+    except ValueError as exc:  # a model the design rules cannot control
+        print(f"design: error: {exc}", file=sys.stderr)
+        return 2
     if args.out:
         from . import figures as figs
         from .report import markdown_report

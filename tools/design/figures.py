@@ -311,4 +311,8 @@ def render(result: StepResult, out_dir: str | Path) -> list[Figure]:
     """Write a step's PNGs into ``out_dir``; return (file name, caption) pairs."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if result.series.get("model_file"):
+        from .plantfile import file_figures
+
+        return file_figures(result, out, _plt(), _save)
     return FIGURES[result.step](result, out)
