@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tlog": ("tools.logs.tlog", "convert between MCAP and MAVProxy/QGC tlog"),
     "recover": ("tools.logs.recover", "rewrite a crashed MCAP file as a valid indexed one"),
     "bench": ("tools.bench", "benchmarks: codec, controller step, recorder, lockstep speed"),
+    "identify": ("tools.identify.cli", "fit a roll model (model file) to a recorded flight's aileron and roll"),
     "soak": ("tools.soak", "long realtime flight: deadlines, period error, memory growth, log size"),
 }
 

@@ -1,0 +1,279 @@
+"""``python -m tools identify FLIGHT.mcap --out MODEL.toml``: a roll model from a recorded flight.
+
+Reads the commanded aileron and the ATTITUDE roll (:mod:`tools.identify.data`), fits a
+continuous-time output-error model (:mod:`tools.identify.fit`), reports the fit on held-out data,
+poles, zeros and DC gain, compares it with the true model when one is known, draws a Bode plot and
+writes the model in the model-file format (:mod:`protocol.modelfile`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.modelfile import (
+    DEFAULT_ACTUATOR,
+    ActuatorSpec,
+    ModelFile,
+    ModelFileError,
+    TransferFunctionModel,
+    dump_model,
+    parse_model_text,
+)
+
+from .fit import Identification, IdentificationError, identify, simulate
+
+__all__ = ["build_parser", "main", "compare", "BAND_RAD_S"]
+
+BAND_RAD_S = (0.2, 5.0)
+"""Band the fit is compared with the true model over [rad/s]."""
+
+_EPILOG = """\
+what is fitted:
+  roll(s)/aileron(s) = N(s)/D(s) behind the aileron actuator lag 1/(tau s + 1) of the written file
+  (--actuator-lag, default thesis Table 2.1.2: 0.0495 s), so that N/D is the airframe alone; n poles
+  (stable by construction) and n-1 zeros; scipy least_squares on the simulated output (output
+  error), numerator by linear least squares at each step. The first 2/3 of the record estimates,
+  the last 1/3 validates (VAF = variance accounted for, on the simulated output).
+
+exit status: 0 model written; 1 no model (no excitation, no fit): the reason is printed;
+2 bad options or an unreadable file.
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools identify", description=__doc__.splitlines()[0],
+                                epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("flight", metavar="FLIGHT.mcap", help="a recorded flight (an excitation flight is best)")
+    p.add_argument("--out", metavar="MODEL.toml", required=True, help="the model file to write")
+    p.add_argument("--order", type=int, default=None, metavar="N",
+                   help="number of poles, 1-8 (default: chosen by held-out VAF among 1-5)")
+    p.add_argument("--truth", metavar="MODEL", default=None,
+                   help="the true model (built-in name or model file) to compare with; by default the model "
+                   "the companion flew for, from the recording's metadata, when it names one")
+    p.add_argument("--plot", metavar="PNG", default=None,
+                   help="Bode plot and time-domain fit (default: MODEL.toml with .png)")
+    p.add_argument("--no-plot", action="store_true", help="write no plot")
+    p.add_argument("--name", default=None, help="the model's name (default: identified-<flight stem>)")
+    p.add_argument("--actuator-lag", type=float, default=DEFAULT_ACTUATOR.lag_s, metavar="S",
+                   help="aileron lag time constant in front of the fitted airframe [s] (default %(default)s)")
+    p.add_argument("--aileron-full-scale-deg", type=float, default=DEFAULT_ACTUATOR.limit_deg, metavar="DEG",
+                   help="aileron at full PWM travel, for flights without controller records (default %(default)s)")
+    p.add_argument("--start", type=float, default=None, metavar="S", help="use the record from this vehicle time [s]")
+    p.add_argument("--end", type=float, default=None, metavar="S", help="use the record up to this vehicle time [s]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fit's extra starting points (default 0)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    return p
+
+
+def _load_model(value: str) -> ModelFile:
+    from tools.design.plantfile import load_model
+
+    return load_model(value)
+
+
+def _freq(num, den, w: np.ndarray) -> np.ndarray:
+    s = 1j * w
+    return np.polyval(num, s) / np.polyval(den, s)
+
+
+def compare(num, den, truth: ModelFile, band: tuple[float, float] = BAND_RAD_S) -> dict[str, float]:
+    """Largest magnitude [dB] and phase [deg] difference of ``num/den`` from ``truth`` over ``band``."""
+    w = np.geomspace(band[0], band[1], 400)
+    tn, td = truth.roll_tf()
+    r = _freq(num, den, w) / _freq(tn, td, w)
+    return {"max_gain_error_db": float(np.max(np.abs(20 * np.log10(np.abs(r))))),
+            "max_phase_error_deg": float(np.max(np.abs(np.degrees(np.angle(r))))),
+            "band_low_rad_s": band[0], "band_high_rad_s": band[1]}
+
+
+def _plot(path: str, data, ident: Identification, truth: ModelFile | None, truth_label: str, yhat) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.signal import csd, welch
+
+    b = ident.best
+    w = np.geomspace(0.02, 30.0, 600)
+    g = _freq(b.num, b.den, w)
+    fig, ax = plt.subplots(3, 1, figsize=(10, 11))
+    ax[0].semilogx(w, 20 * np.log10(np.abs(g)), "C0", lw=2, label=f"identified (order {b.order})")
+    ax[1].semilogx(w, np.degrees(np.unwrap(np.angle(g))), "C0", lw=2)
+    # the data's own estimate (Welch cross/auto spectra), with the actuator lag removed
+    fs = 1.0 / data.dt_s
+    nper = min(len(data.u_deg), int(2 ** math.floor(math.log2(max(64, len(data.u_deg) / 4)))))
+    f, puu = welch(data.u_deg, fs=fs, nperseg=nper)
+    _, puy = csd(data.u_deg, data.y_deg, fs=fs, nperseg=nper)
+    we = 2 * np.pi * f
+    keep = (we > 0) & (we <= 30) & (puu > 1e-6 * puu.max())
+    he = puy[keep] / puu[keep]
+    if not data.actuator_in_data:
+        he = he * (1j * we[keep] * ident.tau_s + 1)
+    # the ZOH half-sample delay of a sampled command
+    he = he * np.exp(0.5j * we[keep] * data.dt_s)
+    ax[0].semilogx(we[keep], 20 * np.log10(np.abs(he)), ".", color="0.5", ms=4, label="from the data (Welch)")
+    ax[1].semilogx(we[keep], np.degrees(np.unwrap(np.angle(he))), ".", color="0.5", ms=4)
+    if truth is not None:
+        tn, td = truth.roll_tf()
+        gt = _freq(tn, td, w)
+        ax[0].semilogx(w, 20 * np.log10(np.abs(gt)), "k--", lw=1.2, label=truth_label)
+        ph = np.degrees(np.unwrap(np.angle(gt)))
+        ph0 = np.degrees(np.unwrap(np.angle(g)))
+        ph += 360.0 * np.round((ph0[0] - ph[0]) / 360.0)
+        ax[1].semilogx(w, ph, "k--", lw=1.2)
+    for a in ax[:2]:
+        a.axvspan(BAND_RAD_S[0], BAND_RAD_S[1], color="0.93", zorder=0)
+        a.grid(True, which="both", alpha=0.3)
+        a.set_xlabel("frequency [rad/s]")
+    ax[0].set_ylabel("|roll / aileron| [dB]")
+    ax[1].set_ylabel("phase [deg]")
+    ax[0].legend(fontsize=8)
+    ax[0].set_title("Bode plot of the identified airframe (actuator lag removed); shaded: 0.2-5 rad/s")
+    n = ident.n_estimation
+    ax[2].plot(data.t_s, data.y_deg, color="0.6", lw=1, label="ATTITUDE roll (measured)")
+    ax[2].plot(data.t_s[:n], yhat[:n], "C0", lw=1.2, label="model, estimation part")
+    ax[2].plot(data.t_s[n:], yhat[n:], "C3", lw=1.2,
+               label=f"model, held out (VAF {b.vaf_validation_pct:.2f} %)")
+    ax2 = ax[2].twinx()
+    ax2.plot(data.t_s, data.u_deg, "C2", lw=0.8, alpha=0.6)
+    ax2.set_ylabel("aileron about trim [deg]", color="C2")
+    ax[2].set_xlabel("time [s]")
+    ax[2].set_ylabel("roll about start [deg]")
+    ax[2].grid(True, alpha=0.3)
+    ax[2].legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _cplx(z) -> list[list[float]]:
+    return [[float(np.real(x)), float(np.imag(x))] for x in np.sort_complex(np.atleast_1d(z))]
+
+
+def _fmt_c(z) -> str:
+    zs = np.sort_complex(np.atleast_1d(z))
+    return ", ".join(f"{x.real:.4g}{x.imag:+.4g}j" if abs(x.imag) > 1e-9 else f"{x.real:.4g}" for x in zs) or "none"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.order is not None and not 1 <= args.order <= 8:
+        parser.error(f"--order must be in 1..8, got {args.order}")
+    if not (math.isfinite(args.actuator_lag) and 0.0 <= args.actuator_lag <= 10.0):
+        parser.error(f"--actuator-lag must be in [0, 10] s, got {args.actuator_lag}")
+
+    def progress(msg: str) -> None:
+        if not args.json:
+            print(f"identify: {msg}", file=sys.stderr, flush=True)
+
+    from tools.logs._mcapio import LogInputError
+    from tools.logs.columns import DamagedFileError, read_columns
+
+    from .data import ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC, flight_data
+
+    t0 = time.perf_counter()
+    try:
+        flight = read_columns(args.flight, decode=[ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC],
+                              topic_filter=[ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC])
+    except (LogInputError, DamagedFileError, OSError) as exc:
+        print(f"identify: error: {exc}", file=sys.stderr)
+        return 2
+    truth: ModelFile | None = None
+    truth_label = ""
+    try:
+        if args.truth:
+            truth = _load_model(args.truth)
+            truth_label = f"true model ({args.truth})"
+    except (ModelFileError, OSError) as exc:
+        parser.error(f"--truth: {exc}")
+    try:
+        data = flight_data(flight, aileron_full_scale_deg=args.aileron_full_scale_deg, start_s=args.start,
+                           end_s=args.end)
+        if truth is None:
+            known = str(data.metadata.get("config", {}).get("model", "") or "")
+            if known:
+                try:
+                    truth = _load_model(known)
+                    truth_label = f"the companion's model ({known}, recording metadata)"
+                except (ModelFileError, OSError):
+                    truth = None
+        progress(f"{len(data.u_deg)} samples at {1 / data.dt_s:.4g} Hz ({data.t_s[-1]:.1f} s); aileron: "
+                 f"{data.aileron_source}")
+        tau = 0.0 if data.actuator_in_data else args.actuator_lag
+        ident = identify(data.u_deg, data.y_deg, data.dt_s, tau_s=tau, order=args.order, band_rad_s=BAND_RAD_S,
+                         seed=args.seed, progress=progress)
+    except IdentificationError as exc:
+        print(f"identify: no model: {exc}", file=sys.stderr)
+        if args.json:
+            print(json.dumps({"flight": args.flight, "model": None, "reason": str(exc)}, indent=2))
+        return 1
+    b = ident.best
+    name = args.name or f"identified-{Path(args.flight).stem}"
+    actuator = ActuatorSpec(lag_s=args.actuator_lag, rate_deg_s=DEFAULT_ACTUATOR.rate_deg_s,
+                            limit_deg=args.aileron_full_scale_deg)
+    mf = ModelFile(name=name, model=TransferFunctionModel(num=b.num, den=b.den), actuator=actuator,
+                   description=f"identified from {Path(args.flight).name}: order {b.order}, held-out VAF "
+                   f"{b.vaf_validation_pct:.3f} %")
+    cmp = compare(b.num, b.den, truth) if truth is not None else None
+    comment = [f"identified by python -m tools identify from {Path(args.flight).name}",
+               f"aileron: {data.aileron_source}", f"order chosen: {ident.chosen_by}",
+               f"VAF {b.vaf_estimation_pct:.3f} % on the estimation part ({ident.n_estimation} samples), "
+               f"{b.vaf_validation_pct:.3f} % held out ({ident.n_validation} samples)",
+               f"poles: {_fmt_c(b.poles)}", f"zeros: {_fmt_c(b.zeros)}", f"DC gain: {b.dc_gain:.5g} deg/deg"]
+    if cmp is not None:
+        comment.append(f"against {truth_label}: max {cmp['max_gain_error_db']:.3f} dB, "
+                       f"{cmp['max_phase_error_deg']:.3f} deg over {BAND_RAD_S[0]}-{BAND_RAD_S[1]} rad/s")
+    text = dump_model(mf, comment="\n".join(comment))
+    parse_model_text(text, source=args.out)  # what we write must read back (stable, proper)
+    try:
+        Path(args.out).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        print(f"identify: error: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    plot = None
+    if not args.no_plot:
+        plot = args.plot or str(Path(args.out).with_suffix(".png"))
+        yhat = simulate(np.array(b.num), np.array(b.den), ident.tau_s, data.u_deg, data.dt_s)
+        _plot(plot, data, ident, truth, truth_label, yhat)
+    result: dict[str, Any] = {
+        "flight": args.flight, "model": args.out, "plot": plot, "name": name, "order": b.order,
+        "chosen_by": ident.chosen_by, "num": list(b.num), "den": list(b.den), "poles": _cplx(b.poles),
+        "zeros": _cplx(b.zeros), "dc_gain": b.dc_gain, "vaf_estimation_pct": b.vaf_estimation_pct,
+        "vaf_validation_pct": b.vaf_validation_pct, "samples": len(data.u_deg), "dt_s": data.dt_s,
+        "aileron_source": data.aileron_source, "actuator_lag_s": ident.tau_s,
+        "orders": [{"order": s.order, "vaf_estimation_pct": s.vaf_estimation_pct,
+                    "vaf_validation_pct": s.vaf_validation_pct} for s in ident.scores],
+        "truth": ({"label": truth_label, **cmp} if cmp is not None else None), "notes": data.notes,
+        "seconds": time.perf_counter() - t0,
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"identified {name}: order {b.order} ({ident.chosen_by})")
+        for s in ident.scores:
+            print(f"  order {s.order}: VAF {s.vaf_estimation_pct:8.3f} % estimation  {s.vaf_validation_pct:8.3f} % held out")
+        print(f"  num {list(np.round(b.num, 6))}")
+        print(f"  den {list(np.round(b.den, 6))}")
+        print(f"  poles {_fmt_c(b.poles)}")
+        print(f"  zeros {_fmt_c(b.zeros)}")
+        print(f"  DC gain {b.dc_gain:.5g} deg/deg")
+        if cmp is not None:
+            print(f"  against {truth_label}: max {cmp['max_gain_error_db']:.3f} dB, "
+                  f"{cmp['max_phase_error_deg']:.3f} deg over {BAND_RAD_S[0]}-{BAND_RAD_S[1]} rad/s")
+        for n in data.notes:
+            print(f"  note: {n}")
+        print(f"wrote {args.out}" + (f" and {plot}" if plot else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

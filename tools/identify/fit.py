@@ -1,0 +1,286 @@
+"""Output-error identification of a continuous-time roll model from sampled aileron and roll, no I/O.
+
+The model is ``roll(s) / aileron(s) = N(s) / D(s)`` behind a known aileron actuator lag
+``1 / (tau s + 1)`` (the model file's ``[actuator]``, so the identified ``N/D`` is the airframe alone),
+with ``n`` poles and up to ``n - 1`` zeros. The commanded aileron is held over each sample (zero-order
+hold, as the plant holds a command until the next one), so the simulation is exact for that input:
+the continuous model is discretised with scipy's ``cont2discrete`` (ZOH) and run with ``lfilter``.
+
+Fitting is an output-error least-squares problem, ``min sum (y_k - yhat_k(theta))^2``, solved with
+``scipy.optimize.least_squares`` over the denominator alone: for a given ``D`` the output is linear in
+the numerator coefficients, so they are eliminated by linear least squares at every evaluation
+(variable projection; Golub and Pereyra). That step, and the stable parameterisation of ``D`` as a
+product of ``s^2 + e^a s + e^b`` sections (and one ``s + e^c`` for odd ``n``), are written here because
+neither scipy nor python-control offers continuous-time output-error fitting. Several starts spread
+over the identification band guard against local minima.
+
+The order is chosen by validation when not given: each order is fitted on the estimation part of the
+record and scored by the variance accounted for (VAF) on the held-out rest; the smallest order within
+``ORDER_TOLERANCE_PCT`` of the best held-out VAF wins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from scipy.signal import cont2discrete, lfilter, ss2tf
+
+__all__ = [
+    "IdentificationError",
+    "FitResult",
+    "OrderScore",
+    "Identification",
+    "vaf_pct",
+    "simulate",
+    "fit_order",
+    "identify",
+    "ORDER_TOLERANCE_PCT",
+    "MIN_EXCITATION_DEG",
+]
+
+ORDER_TOLERANCE_PCT = 0.5
+"""An order within this many points of the best held-out VAF [%] is preferred when smaller."""
+
+MIN_EXCITATION_DEG = 0.1
+"""Least standard deviation of the commanded aileron about its mean [deg] that counts as excitation."""
+
+MIN_VAF_PCT = 50.0
+"""Below this held-out VAF [%] no model is offered."""
+
+
+class IdentificationError(ValueError):
+    """The record cannot give a model (no excitation, too short, no fit); the message says why."""
+
+
+def vaf_pct(y: NDArray[np.float64], yhat: NDArray[np.float64]) -> float:
+    """Variance accounted for, ``100 (1 - var(y - yhat) / var(y))`` [%]."""
+    v = float(np.var(y))
+    return 100.0 * (1.0 - float(np.var(y - yhat)) / v) if v > 0 else float("nan")
+
+
+def _den_from_params(theta: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    den = np.array([1.0])
+    k = 0
+    for _ in range(n // 2):
+        den = np.polymul(den, [1.0, math.exp(theta[k]), math.exp(theta[k + 1])])
+        k += 2
+    if n % 2:
+        den = np.polymul(den, [1.0, math.exp(theta[k])])
+    return den
+
+
+def _params_from_poles(poles: NDArray[np.complex128], n: int) -> NDArray[np.float64]:
+    # pair complex poles, then real ones, into the sections of _den_from_params
+    cplx = sorted([p for p in poles if p.imag > 1e-9], key=lambda p: abs(p))
+    real = sorted([p.real for p in poles if abs(p.imag) <= 1e-9], key=abs)
+    th: list[float] = []
+    for p in cplx:
+        th += [math.log(max(-2 * p.real, 1e-6)), math.log(abs(p) ** 2)]
+    while len(th) < 2 * (n // 2) and len(real) >= 2:
+        a, b = real.pop(), real.pop()
+        th += [math.log(max(-(a + b), 1e-6)), math.log(max(a * b, 1e-8))]
+    if n % 2:
+        th.append(math.log(max(-real.pop(), 1e-6)) if real else 0.0)
+    return np.array(th[: n])
+
+
+def _basis(den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64], dt_s: float, nz: int) -> NDArray[np.float64]:
+    # responses of s^i / (D(s) (tau s + 1)), i = 0..nz, to u held over each sample
+    full = np.polymul(den, [tau_s, 1.0]) if tau_s > 0 else np.asarray(den, dtype=float)
+    lead = float(full[0])
+    full = full / lead
+    N = len(full) - 1
+    A = np.zeros((N, N))
+    A[0, :] = -full[1:]
+    A[1:, :-1] = np.eye(N - 1)
+    B = np.zeros((N, 1))
+    B[0, 0] = 1.0
+    # output i of the controllable canonical form: x_{N-i} is s^i / full(s)
+    C = np.zeros((nz + 1, N))
+    for i in range(nz + 1):
+        C[i, N - 1 - i] = 1.0
+    ad, bd, cd, dd, _ = cont2discrete((A, B, C, np.zeros((nz + 1, 1))), dt_s, method="zoh")
+    nums, dend = ss2tf(ad, bd, cd, dd)
+    return np.column_stack([lfilter(nums[i], dend, u) for i in range(nz + 1)]) / lead
+
+
+def simulate(num: NDArray[np.float64], den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64],
+             dt_s: float) -> NDArray[np.float64]:
+    """Output of ``num/den`` behind the lag ``1/(tau s + 1)`` for ``u`` held over each sample, from rest."""
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.asarray(den, dtype=float)
+    nz = len(num) - 1
+    phi = _basis(den / den[0], tau_s, u, dt_s, nz)
+    coef = (num / den[0])[::-1]  # ascending powers
+    return phi @ coef
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """One fitted order: ``num``/``den`` descending powers of s (den monic), the fit's figures."""
+
+    order: int
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+    vaf_estimation_pct: float
+    vaf_validation_pct: float
+    cost: float
+    nfev: int
+
+    @property
+    def poles(self) -> NDArray[np.complex128]:
+        return np.roots(self.den)
+
+    @property
+    def zeros(self) -> NDArray[np.complex128]:
+        return np.roots(self.num) if len(self.num) > 1 else np.array([], dtype=complex)
+
+    @property
+    def dc_gain(self) -> float:
+        return float(self.num[-1] / self.den[-1]) if self.den[-1] != 0 else float("inf")
+
+
+@dataclass(frozen=True)
+class OrderScore:
+    """Held-out VAF of one candidate order."""
+
+    order: int
+    vaf_validation_pct: float
+    vaf_estimation_pct: float
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The chosen model and how it was chosen."""
+
+    best: FitResult
+    scores: tuple[OrderScore, ...]
+    chosen_by: str
+    n_estimation: int
+    n_validation: int
+    dt_s: float
+    tau_s: float
+    fits: dict[int, FitResult] = field(default_factory=dict, compare=False, repr=False)
+
+
+def _starts(n: int, band: tuple[float, float], rng: np.random.Generator, count: int) -> list[NDArray[np.float64]]:
+    lo, hi = band
+    out = []
+    for k in range(count):
+        # poles spread log-uniformly over the band, damping 0.3-0.9 for the pairs
+        w = np.exp(rng.uniform(math.log(lo / 3), math.log(hi), size=n)) if k else np.geomspace(lo, hi, n)
+        th = []
+        for i in range(n // 2):
+            z = rng.uniform(0.3, 0.9) if k else 0.5
+            th += [math.log(2 * z * w[2 * i]), math.log(w[2 * i] ** 2)]
+        if n % 2:
+            th.append(math.log(w[-1]))
+        out.append(np.array(th))
+    return out
+
+
+def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order: int, *, tau_s: float,
+              n_estimation: int, band_rad_s: tuple[float, float] = (0.2, 5.0), starts: int = 6,
+              seed: int = 0, n_zeros: int | None = None) -> FitResult:
+    """Fit ``order`` poles and ``n_zeros`` (default ``order - 1``) zeros on ``u[:n_estimation]``.
+
+    ``u`` [deg] is the commanded aileron about trim, ``y`` [deg] the roll about its initial value, both
+    on one uniform grid of ``dt_s`` [s]; ``y[k]`` is the roll after ``u[k-1]`` was held for a sample.
+    """
+    nz = order - 1 if n_zeros is None else n_zeros
+    ue, ye = u[:n_estimation], y[:n_estimation]
+    scale = float(np.std(ye)) or 1.0
+
+    def project(theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        den = _den_from_params(theta, order)
+        phi = _basis(den, tau_s, ue, dt_s, nz)
+        coef, *_ = np.linalg.lstsq(phi, ye, rcond=None)
+        return coef, phi @ coef
+
+    def resid(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        try:
+            _c, yhat = project(theta)
+        except (np.linalg.LinAlgError, ValueError):
+            return np.full(ye.shape, 1e3)
+        r = (ye - yhat) / scale
+        return np.where(np.isfinite(r), r, 1e3)
+
+    best = None
+    rng = np.random.default_rng(seed)
+    for th0 in _starts(order, band_rad_s, rng, starts):
+        sol = least_squares(resid, th0, method="trf", x_scale=1.0, max_nfev=200 * (order + 1),
+                            bounds=(np.full(th0.shape, -12.0), np.full(th0.shape, 8.0)))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    assert best is not None
+    den = _den_from_params(best.x, order)
+    coef, _ = project(best.x)
+    num = np.trim_zeros(coef[::-1], "f") if np.any(coef) else np.zeros(1)
+    yhat = simulate(num, den, tau_s, u, dt_s)
+    return FitResult(
+        order=order,
+        num=tuple(float(c) for c in num),
+        den=tuple(float(c) for c in den),
+        vaf_estimation_pct=vaf_pct(ye, yhat[:n_estimation]),
+        vaf_validation_pct=vaf_pct(y[n_estimation:], yhat[n_estimation:]),
+        cost=float(best.cost),
+        nfev=int(best.nfev),
+    )
+
+
+def identify(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, *, tau_s: float,
+             order: int | None = None, orders: tuple[int, ...] = (1, 2, 3, 4, 5), estimation_fraction: float = 2 / 3,
+             band_rad_s: tuple[float, float] = (0.2, 5.0), seed: int = 0, progress=None) -> Identification:
+    """Identify a model from one record (see the module docstring).
+
+    Raises
+    ------
+    IdentificationError
+        No excitation in ``u``, too few samples, or no order reaching :data:`MIN_VAF_PCT` held out.
+    """
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if u.shape != y.shape or u.ndim != 1:
+        raise IdentificationError(f"aileron and roll must be one column each of equal length, got {u.shape}, {y.shape}")
+    if u.size < 200:
+        raise IdentificationError(f"only {u.size} samples: at least 200 are needed (4 s at 50 Hz)")
+    sd = float(np.std(u))
+    if not sd >= MIN_EXCITATION_DEG:
+        raise IdentificationError(
+            f"no excitation: the commanded aileron varies by {sd:.3g} deg (standard deviation about its mean), "
+            f"below the {MIN_EXCITATION_DEG} deg an identification needs; fly an excitation "
+            "(companion --excite doublet|3211|chirp --amplitude DEG)")
+    if float(np.std(y)) < 1e-3:
+        raise IdentificationError("the roll did not move (standard deviation below 0.001 deg): nothing to fit")
+    n_est = int(round(estimation_fraction * u.size))
+    fits: dict[int, FitResult] = {}
+    candidates = (order,) if order is not None else orders
+    for n in candidates:
+        if progress:
+            progress(f"fitting order {n}")
+        fits[n] = fit_order(u, y, dt_s, n, tau_s=tau_s, n_estimation=n_est, band_rad_s=band_rad_s, seed=seed)
+        if progress:
+            progress(f"order {n}: VAF {fits[n].vaf_estimation_pct:.3f} % estimation, "
+                     f"{fits[n].vaf_validation_pct:.3f} % held out")
+    scores = tuple(OrderScore(n, f.vaf_validation_pct, f.vaf_estimation_pct) for n, f in fits.items())
+    valid = [s for s in scores if math.isfinite(s.vaf_validation_pct)]
+    if not valid:
+        raise IdentificationError("the held-out part of the record has no roll variation to validate on")
+    top = max(s.vaf_validation_pct for s in valid)
+    if order is not None:
+        chosen, how = order, f"order {order} as asked (--order)"
+    else:
+        chosen = min(s.order for s in valid if s.vaf_validation_pct >= top - ORDER_TOLERANCE_PCT)
+        how = (f"the smallest order within {ORDER_TOLERANCE_PCT} points of the best held-out VAF "
+               f"({top:.3f} %) among orders {', '.join(map(str, candidates))}")
+    best = fits[chosen]
+    if not best.vaf_validation_pct >= MIN_VAF_PCT:
+        raise IdentificationError(
+            f"no model fits: the best held-out VAF is {best.vaf_validation_pct:.1f} % (below {MIN_VAF_PCT:g} %); "
+            "the roll does not follow the aileron linearly (closed-loop disturbance, saturation, or too little excitation)")
+    return Identification(best=best, scores=scores, chosen_by=how, n_estimation=n_est,
+                          n_validation=u.size - n_est, dt_s=dt_s, tau_s=tau_s, fits=fits)
