@@ -676,10 +676,10 @@ class Autopilot:
         return dialect.MAVLink_attitude_message(
             self.time_boot_ms,
             obs.roll_measured_rad,
-            0.0,
+            getattr(obs, "pitch_rad", 0.0),  # a flight model has pitch (plantsim.jsbsim_plant)
             obs.yaw_rad,
             obs.rollspeed_rad_s,
-            0.0,
+            getattr(obs, "pitchspeed_rad_s", 0.0),
             obs.yawspeed_rad_s,
         )
 
