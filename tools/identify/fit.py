@@ -190,9 +190,35 @@ def _starts(n: int, band: tuple[float, float], rng: np.random.Generator, count: 
     return out
 
 
+def _arx_poles(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, n: int,
+               iterations: int = 15) -> NDArray[np.complex128]:
+    # A start for the output-error search: the Steiglitz-McBride iteration (an equation-error fit
+    # on data prefiltered by 1/A of the previous pass, which converges towards the output-error
+    # optimum) by linear least squares; its discrete poles z map to s = ln(z) / dt (unstable ones
+    # reflected into the unit circle)
+    k = np.arange(n, len(y))
+    a = np.array([1.0])
+    for _ in range(iterations):
+        uf, yf = lfilter([1.0], a, u), lfilter([1.0], a, y)
+        cols = [-yf[k - i] for i in range(1, n + 1)] + [uf[k - i] for i in range(1, n + 1)]
+        theta, *_ = np.linalg.lstsq(np.column_stack(cols), yf[k], rcond=None)
+        z = np.roots(np.concatenate(([1.0], theta[:n])))
+        z = np.where(np.abs(z) >= 1.0, 0.999 * z / np.abs(z) ** 2, z)
+        a_new = np.real(np.poly(z))
+        if not np.all(np.isfinite(a_new)):
+            break
+        a = a_new
+    z = np.roots(a)
+    z = np.where(np.abs(z) < 1e-6, 1e-6, z)
+    sp = np.log(z.astype(complex)) / dt_s
+    # a pole on the negative real z axis has imaginary part pi/dt: keep its decay only
+    return np.where(np.abs(sp.imag) > 0.9 * np.pi / dt_s, sp.real + 0j, sp)
+
+
 def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order: int, *, tau_s: float,
               n_estimation: int, band_rad_s: tuple[float, float] = (0.2, 5.0), starts: int = 6,
-              seed: int = 0, n_zeros: int | None = None) -> FitResult:
+              seed: int = 0, n_zeros: int | None = None,
+              extra_starts: tuple[NDArray[np.complex128], ...] = ()) -> FitResult:
     """Fit ``order`` poles and ``n_zeros`` (default ``order - 1``) zeros on ``u[:n_estimation]``.
 
     ``u`` [deg] is the commanded aileron about trim, ``y`` [deg] the roll about its initial value, both
@@ -218,7 +244,16 @@ def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order
 
     best = None
     rng = np.random.default_rng(seed)
-    for th0 in _starts(order, band_rad_s, rng, starts):
+    seeds = []
+    for poles in (_arx_poles(ue, ye, dt_s, order), *extra_starts):
+        poles = np.asarray(poles, dtype=complex)
+        if poles.size == order:
+            poles = np.where(poles.real < 0, poles, -np.abs(poles) - 1e-3)
+            seeds.append(_params_from_poles(poles, order))
+    for th0 in [*seeds, *_starts(order, band_rad_s, rng, starts)]:
+        if th0.size != order or not np.all(np.isfinite(th0)):
+            continue
+        th0 = np.clip(th0, -11.5, 7.5)
         sol = least_squares(resid, th0, method="trf", x_scale=1.0, max_nfev=200 * (order + 1),
                             bounds=(np.full(th0.shape, -12.0), np.full(th0.shape, 8.0)))
         if best is None or sol.cost < best.cost:
@@ -269,7 +304,11 @@ def identify(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, *, tau
     for n in candidates:
         if progress:
             progress(f"fitting order {n}")
-        fits[n] = fit_order(u, y, dt_s, n, tau_s=tau_s, n_estimation=n_est, band_rad_s=band_rad_s, seed=seed)
+        # nested start: the previous order's poles and one more in the middle of the band
+        prev = fits.get(n - 1)
+        extra = (np.concatenate((prev.poles, [-math.sqrt(band_rad_s[0] * band_rad_s[1])])),) if prev else ()
+        fits[n] = fit_order(u, y, dt_s, n, tau_s=tau_s, n_estimation=n_est, band_rad_s=band_rad_s, seed=seed,
+                            extra_starts=extra)
         if progress:
             progress(f"order {n}: VAF {fits[n].vaf_estimation_pct:.3f} % estimation, "
                      f"{fits[n].vaf_validation_pct:.3f} % held out")
