@@ -13,6 +13,7 @@ import threading
 from companion.config import ClockKind, CompanionConfig, parse_params
 from companion.design.models import Model
 from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
+from companion.excitation import ExcitationKind
 from protocol.errors import ConfigError
 
 __all__ = ["build_parser", "config_from_args", "main"]
@@ -77,9 +78,20 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("reference")
     g.add_argument("--reference", choices=["step", "ramp", "sine", "square", "complex"], default="step",
                    help="reference shape, starting 1 s after engage (default step)")
-    g.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="reference amplitude (default 30 deg)")
+    g.add_argument("--amplitude", type=float, default=None, metavar="DEG",
+                   help="reference amplitude (default 30 deg); with --excite the excitation's amplitude about trim (required)")
     g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
     g.add_argument("--duration", type=float, default=120.0, metavar="S", help="seconds to fly after engaging, then release and exit (default 120; 0 = until stopped)")
+    g = p.add_argument_group("excitation (system identification: python -m tools identify FLIGHT.mcap)")
+    g.add_argument("--excite", choices=[k.value for k in ExcitationKind], default=None,
+                   help="fly an open-loop aileron signal about the trim aileron instead of the controller, from "
+                   "1 s after engaging until --duration: doublet, 3211 (3-2-1-1) or chirp (log sweep over --band); "
+                   "MANUAL only, the same limits and releases; the bank limit ends it; recorded in companion/control")
+    g.add_argument("--unit-time", type=float, default=None, metavar="S",
+                   help="doublet / 3211 unit time (default chosen for the band: 1.6 s doublet, 1.2 s 3211)")
+    g.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="identification band [rad/s]: the chirp's sweep and what the unit time is chosen for "
+                   "(default 0.2 5)")
     g = p.add_argument_group("safety")
     g.add_argument("--stale-ticks", type=int, default=3, help="ticks without a new ATTITUDE before a tick counts as stale (default 3); the last command is held")
     g.add_argument("--stale-timeout", type=float, default=None, metavar="S",
@@ -103,6 +115,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _excitation(args: argparse.Namespace):
+    if args.excite is None:
+        for opt, v in (("--unit-time", args.unit_time), ("--band", args.band)):
+            if v is not None:
+                raise ConfigError(opt, "only with --excite")
+        return None
+    from companion.excitation import DEFAULT_BAND_RAD_S, Excitation
+
+    if args.amplitude is None:
+        raise ConfigError("--excite", "needs --amplitude DEG (the aileron excitation about trim)")
+    if not args.duration > 1.0:
+        raise ConfigError("--duration", f"an excitation needs a --duration beyond its 1 s start, got {args.duration:g}")
+    band = tuple(args.band) if args.band is not None else DEFAULT_BAND_RAD_S
+    return Excitation(args.excite, args.amplitude, duration_s=args.duration - 1.0, unit_time_s=args.unit_time,
+                      band_rad_s=band)
+
+
 def config_from_args(args: argparse.Namespace) -> CompanionConfig:
     return CompanionConfig(
         connect=args.connect,
@@ -116,7 +145,8 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         model=Model(args.model),
         params=parse_params(args.param),
         reference=args.reference,
-        amplitude_rad=math.radians(args.amplitude),
+        amplitude_rad=math.radians(30.0 if args.amplitude is None or args.excite else args.amplitude),
+        excitation=_excitation(args),
         bank_limit_rad=math.radians(args.bank_limit),
         aileron_limit_rad=math.radians(args.aileron_limit),
         duration_s=args.duration,
@@ -197,6 +227,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quiet:
         log(f"companion: {config.controller.value} on {config.model.value}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
+        if config.excitation is not None:
+            log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
+                "from 1 s after engaging, about the trim aileron")
     result = run(config, stop=stop, log=log, link=link, controller=controller)
     summary = result.summary()
     if args.json:

@@ -14,6 +14,7 @@ from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     from companion.controller import ControllerSpec
+    from companion.excitation import Excitation
 
 __all__ = ["ClockKind", "CompanionConfig", "parse_params"]
 
@@ -54,6 +55,7 @@ class CompanionConfig:
     signing_key_file: str | None = None  # where the key comes from; the key itself is never in the config
     signing_key_env: str | None = None
     require_signing: bool = False  # drop unsigned or badly signed input
+    excitation: Excitation | None = None  # open-loop aileron about trim in place of the controller (--excite)
 
     def __post_init__(self) -> None:
         try:
@@ -113,6 +115,7 @@ class CompanionConfig:
         d["clock"] = self.clock.value
         d["controller"] = self.controller.value
         d["model"] = self.model.value
+        d["excitation"] = self.excitation.as_dict() if self.excitation is not None else None
         return d
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
@@ -76,6 +77,8 @@ class Pilot:
             controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
         self.controller = controller
         self.reference_kind = ReferenceKind(config.reference)
+        self.excitation = config.excitation  # --excite: replaces the controller's output while engaged
+        self._trim_rad = 0.0  # the aileron at the first engagement: what an excitation is flown about
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID
         self.custom_mode: int | None = None
@@ -263,6 +266,8 @@ class Pilot:
         if self.rc is not None and self.rc.roll_channel in self.servo_pwm:
             u0 = self.rc.rc_map.norm_from_pwm(self.servo_pwm[self.rc.roll_channel]) * self.config.aileron_limit_rad
         self.controller.reset(u0)
+        if self.counters.engagements == 1:
+            self._trim_rad = u0
         self._resume = self.counters.engagements > 1
         self._last_stepped_ms = None
         self._stale_ticks = 0
@@ -275,6 +280,16 @@ class Pilot:
         return [self._release()] if owned and self.rc is not None else []
 
     # -- control --------------------------------------------------------------------------------
+    def _excite(self, t_rel: float, roll_rad: float) -> SimpleNamespace:
+        """The open-loop excitation's step: trim + signal, limited like the controller's output."""
+        assert self.excitation is not None
+        e_deg = self.excitation.value_deg(t_rel - self.config.reference_start_s)
+        u_unsat = self._trim_rad + math.radians(e_deg)
+        lim = self.config.aileron_limit_rad
+        u = max(-lim, min(lim, u_unsat))
+        return SimpleNamespace(u_rad=u, u_unsat_rad=u_unsat, augmented_rad=None, error_rad=None,
+                               terms={"trim_deg": math.degrees(self._trim_rad), "excitation_deg": e_deg})
+
     def loop_time_s(self, now_s: float) -> float:
         """The controller's time: vehicle time in lockstep, scheduler time in realtime."""
         if self.config.clock is ClockKind.LOCKSTEP and self.attitude is not None:
@@ -301,6 +316,13 @@ class Pilot:
             res.send += self.stop()
             self.finished = True
             return res
+        if self.excitation is not None and abs(a.roll_rad) > self.config.bank_limit_rad:
+            # open loop nothing brings the wings back: past the bank limit the excitation ends
+            self._event("safety", f"roll {math.degrees(a.roll_rad):.1f} deg beyond the bank limit "
+                        f"{math.degrees(self.config.bank_limit_rad):g} deg during the excitation; aileron released")
+            res.send += self.stop()
+            self.finished = True
+            return res
         new_sample = a.time_boot_ms != self._last_stepped_ms
         self.counters.ticks += 1
         if new_sample or self._last_pwm is None:
@@ -309,7 +331,11 @@ class Pilot:
                 self.reference_kind, t_rel, self.config.amplitude_rad,
                 start_s=self.config.reference_start_s, bank_limit_rad=self.config.bank_limit_rad,
             )
-            step = self.controller.step(r, a.roll_rad)
+            if self.excitation is not None:
+                step = self._excite(t_rel, a.roll_rad)
+                r = None
+            else:
+                step = self.controller.step(r, a.roll_rad)
             self.counters.controller_steps += 1
             self._last_stepped_ms = a.time_boot_ms
             u_norm = step.u_rad / self.config.aileron_limit_rad

@@ -1,8 +1,8 @@
-"""Identification from real plant flights (plantsim process, UDP, lockstep): excitation in, model out.
+"""Identification from real flights: ``companion --excite`` flies plantsim, ``tools identify`` fits the recording.
 
-Oracles: the plant's own model (a model file, thesis-roll, f16-lateral): the identified model is within
-2 dB and 15 deg of it over 0.2-5 rad/s (the issue's target for the third-order model with 0.05 deg
-sensor noise and a 40 s 3-2-1-1).
+Oracle: the plant's own model (a model file, thesis-roll, f16-lateral): the identified model is within
+2 dB and 15 deg of it over 0.2-5 rad/s (the issue's target for a third-order model with 0.05 deg of
+sensor noise and a 40 s 3-2-1-1), with the order chosen by held-out VAF.
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import json
 import pytest
 from excite_flight import excite_flight
 
-from companion.excitation import Excitation
 from protocol.modelfile import parse_model_text
 from tools.identify.cli import main
+from tools.logs.columns import read_columns
 
 THIRD = 'name = "third"\n[transfer_function]\nnum = [4.0, 6.0]\nden = [1.0, 1.7, 4.6, 2.0]\n'
 
@@ -27,16 +27,35 @@ def test_model_recovered_from_its_own_3211_flight(tmp_path, capsys, model, ampli
     if model == "third":
         (tmp_path / "third.toml").write_text(THIRD)
         model = str(tmp_path / "third.toml")
-    e = Excitation("3211", amplitude_deg, duration_s=seconds)
     flight = str(tmp_path / "f.mcap")
-    n = excite_flight(flight, e.value_deg, seconds, "--model", model, "--noise-deg", "0.05", "--seed", "3",
-                      model=model)
-    assert n >= 50 * seconds
+    lines = excite_flight(flight, "3211", amplitude_deg, seconds, "--model", model, "--noise-deg", "0.05",
+                          "--seed", "3")
+    assert any("3211, unit time 1.2 s" in x for x in lines)  # printed as chosen for the band
     out = tmp_path / "m.toml"
     assert main([flight, "--out", str(out), "--truth", model, "--json", "--no-plot"]) == 0
     body = json.loads(capsys.readouterr().out)
-    assert body["order"] == order  # chosen by held-out VAF
+    assert body["samples"] >= 50 * seconds
+    assert body["order"] == order
     assert body["truth"]["max_gain_error_db"] < 2.0
     assert body["truth"]["max_phase_error_deg"] < 15.0
     assert body["vaf_validation_pct"] > 99.0
-    assert parse_model_text(out.read_text()).name.startswith("identified-")
+    assert parse_model_text(out.read_text()).name == "identified-f"
+
+
+def test_excitation_is_recorded_and_limited(tmp_path) -> None:
+    # the excitation is in companion/control (terms), about trim, and the aileron limit applies
+    flight = str(tmp_path / "f.mcap")
+    excite_flight(flight, "doublet", 30.0, 6.0, "--model", "thesis-roll",
+                  companion_args=("--aileron-limit", "10", "--bank-limit", "80"))
+    ctl = read_columns(flight, decode=["companion/control"]).topic("companion/control")
+    e = ctl["terms.excitation_deg"]
+    assert set(abs(x) for x in e if x == x) <= {0.0, 30.0}
+    assert max(abs(x) for x in ctl["aileron_deg"]) == pytest.approx(10.0)
+    assert all(m == "ENGAGED" for m in ctl["mode"])
+
+
+def test_bank_limit_ends_the_excitation(tmp_path) -> None:
+    flight = str(tmp_path / "f.mcap")
+    lines = excite_flight(flight, "3211", 10.0, 40.0, "--model", "thesis-roll",
+                          companion_args=("--bank-limit", "20"))
+    assert any("beyond the bank limit 20 deg" in x for x in lines), "\n".join(lines)

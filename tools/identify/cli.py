@@ -261,8 +261,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"identified {name}: order {b.order} ({ident.chosen_by})")
         for s in ident.scores:
             print(f"  order {s.order}: VAF {s.vaf_estimation_pct:8.3f} % estimation  {s.vaf_validation_pct:8.3f} % held out")
-        print(f"  num {list(np.round(b.num, 6))}")
-        print(f"  den {list(np.round(b.den, 6))}")
+        print(f"  num {[round(float(x), 6) for x in b.num]}")
+        print(f"  den {[round(float(x), 6) for x in b.den]}")
         print(f"  poles {_fmt_c(b.poles)}")
         print(f"  zeros {_fmt_c(b.zeros)}")
         print(f"  DC gain {b.dc_gain:.5g} deg/deg")
