@@ -11,10 +11,11 @@ import textwrap
 import threading
 
 from companion.config import ClockKind, CompanionConfig, parse_params
-from companion.design.models import Model
+from companion.design.models import Model, RollModel
 from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
 from companion.excitation import ExcitationKind
 from protocol.errors import ConfigError
+from protocol.modelfile import is_model_path, parse_model_text
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -70,8 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
                         "cutting the sense-to-send latency from up to a period to about a millisecond")
-    g.add_argument("--model", choices=[m.value for m in Model], default=Model.THESIS_ROLL.value,
-                   help="aircraft model the controller is designed for (default thesis-roll)")
+    g.add_argument("--model", default=Model.THESIS_ROLL.value, metavar="MODEL",
+                   help="aircraft model the controller is designed for: thesis-roll (default), f16-lateral, or "
+                   "a PATH.toml model file (e.g. from 'python -m tools identify'), for which pi and pi-ffc are "
+                   "designed at start-up by the PI rule that reproduces pidtune on thesis-roll (printed)")
     g.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter, repeatable (e.g. --param L=50 --param kp=0.2)")
     g.add_argument("--aileron-limit", type=float, default=21.5, metavar="DEG", help="aileron deflection limit (default 21.5 deg, thesis Table 2.1.2)")
@@ -115,6 +118,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _model(value: str) -> Model | RollModel:
+    if not is_model_path(value):
+        try:
+            return Model(value)
+        except ValueError:
+            known = ", ".join(m.value for m in Model)
+            raise ConfigError("--model", f"unknown model {value!r}; known: {known}, or a PATH.toml model file") from None
+    try:
+        with open(value, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ConfigError("--model", f"cannot read model file {value!r}: {exc.strerror}") from None
+    mf = parse_model_text(text, source=value)
+    num, den = mf.roll_tf()
+    return RollModel(f"{mf.name} ({value})", num, den)
+
+
 def _excitation(args: argparse.Namespace):
     if args.excite is None:
         for opt, v in (("--unit-time", args.unit_time), ("--band", args.band)):
@@ -142,7 +162,8 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         rate_hz=args.rate,
         clock=ClockKind(args.clock),
         controller=ControllerKind(args.controller),
-        model=Model(args.model),
+        model=_model(args.model),
+        model_source=args.model if is_model_path(args.model) else None,
         params=parse_params(args.param),
         reference=args.reference,
         amplitude_rad=math.radians(30.0 if args.amplitude is None or args.excite else args.amplitude),
@@ -225,8 +246,18 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _on_signal)
     log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     if not args.quiet:
-        log(f"companion: {config.controller.value} on {config.model.value}, {config.clock.value} "
+        model_name = config.model.value if isinstance(config.model, Model) else config.model.name
+        log(f"companion: {config.controller.value} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
+        if isinstance(config.model, RollModel) and config.excitation is None:
+            from companion.design.pi_rule import file_model_design
+
+            try:
+                _v, text = file_model_design(config.controller.value, config.model.num, config.model.den)
+                log(f"companion: designed for {config.model.name}: {text}"
+                    + (" (--param overrides where given)" if config.params else ""))
+            except KeyError:
+                pass
         if config.excitation is not None:
             log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
                 "from 1 s after engaging, about the trim aileron")

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import TYPE_CHECKING, Any
 
-from companion.design.models import Model
+from companion.design.models import Model, RollModel
 from companion.design.registry import DEFAULT_KIND, ControllerKind
 from protocol import ids
 from protocol.errors import ConfigError
@@ -36,7 +36,8 @@ class CompanionConfig:
     rate_hz: float = 50.0
     clock: ClockKind = ClockKind.REALTIME
     controller: ControllerKind = DEFAULT_KIND  # a kind's name is accepted and converted
-    model: Model = Model.THESIS_ROLL  # likewise
+    model: Model | RollModel = Model.THESIS_ROLL  # likewise; a RollModel from a model file (--model PATH.toml)
+    model_source: str | None = None  # the model file's path, recorded so a tool can find the model
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
     amplitude_rad: float = math.radians(30.0)
@@ -64,7 +65,8 @@ class CompanionConfig:
             known = ", ".join(k.value for k in ControllerKind)
             raise ConfigError("--controller", f"unknown controller {self.controller!r}; known: {known}") from None
         try:
-            object.__setattr__(self, "model", Model(self.model))
+            if not isinstance(self.model, RollModel):
+                object.__setattr__(self, "model", Model(self.model))
         except ValueError:
             known = ", ".join(m.value for m in Model)
             raise ConfigError("--model", f"unknown model {self.model!r}; known: {known}") from None
@@ -114,7 +116,7 @@ class CompanionConfig:
         d = asdict(self)
         d["clock"] = self.clock.value
         d["controller"] = self.controller.value
-        d["model"] = self.model.value
+        d["model"] = self.model_source or (self.model.value if isinstance(self.model, Model) else self.model.name)
         d["excitation"] = self.excitation.as_dict() if self.excitation is not None else None
         return d
 

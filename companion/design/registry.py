@@ -152,6 +152,24 @@ def _shipped(table: Mapping[Model, Any]) -> Callable[[RollModel], Any]:
     return defaults
 
 
+def _or_designed(shipped: Callable[[RollModel], Any], kind: str, params_type: type) -> Callable[[RollModel], Any]:
+    # a model without a shipped design (a model file) is designed at start-up by the PI rule
+    # (companion.design.pi_rule: numpy only, the flight process loads no design package)
+    def defaults(model: RollModel) -> Any:
+        try:
+            return shipped(model)
+        except NoDefaults:
+            from .pi_rule import file_model_design
+
+            try:
+                values, _text = file_model_design(kind, model.num, model.den)
+            except ValueError as exc:
+                raise ConfigError("model", f"cannot design {kind} for {model.name!r}: {exc}") from None
+            return params_type(**values)
+
+    return defaults
+
+
 def _positive(p: Any, *names: str) -> None:
     for n in names:
         v = getattr(p, n)
@@ -238,7 +256,7 @@ ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
             summary="PI, kp 0.223 ki 0.0143 (thesis section 3.2, MATLAB pidtune) on thesis-roll; "
                     "gains tuned from the model for f16-lateral.",
             params_type=PIGains,
-            defaults=_shipped({Model.THESIS_ROLL: THESIS_PI, Model.F16_LATERAL: F16_PI}),
+            defaults=_or_designed(_shipped({Model.THESIS_ROLL: THESIS_PI, Model.F16_LATERAL: F16_PI}), "pi", PIGains),
             check=_no_check,
             closed_form=_pi_closed_form,
             terms=("p", "i"),
@@ -261,7 +279,8 @@ ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
                     "plant), so the true roll angle keeps integral action and tracks the reference; "
                     "parameters kp ki beta.",
             params_type=PIFFCParams,
-            defaults=_shipped({Model.THESIS_ROLL: PI_FFC_THESIS_ROLL, Model.F16_LATERAL: PI_FFC_F16}),
+            defaults=_or_designed(_shipped({Model.THESIS_ROLL: PI_FFC_THESIS_ROLL, Model.F16_LATERAL: PI_FFC_F16}),
+                                  "pi-ffc", PIFFCParams),
             check=_pi_ffc_check,
             closed_form=_pi_ffc_closed_form,
             terms=("e_aug", "p", "i", "w"),

@@ -68,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="aileron at full PWM travel, for flights without controller records (default %(default)s)")
     p.add_argument("--start", type=float, default=None, metavar="S", help="use the record from this vehicle time [s]")
     p.add_argument("--end", type=float, default=None, metavar="S", help="use the record up to this vehicle time [s]")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="let one real pole (odd orders) be unstable, e.g. an aircraft's slow spiral divergence; "
+                   "the model file then says allow_unstable = true")
+    p.add_argument("--trend", action="store_true",
+                   help="fit an offset and a constant drift rate of the roll beside the model (a slow motion the "
+                   "aileron does not explain, such as a spiral mode); the VAF is of model plus trend")
     p.add_argument("--seed", type=int, default=0, help="seed of the fit's extra starting points (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     return p
@@ -199,18 +205,20 @@ def main(argv: list[str] | None = None) -> int:
         data = flight_data(flight, aileron_full_scale_deg=args.aileron_full_scale_deg, start_s=args.start,
                            end_s=args.end)
         if truth is None:
-            known = str(data.metadata.get("config", {}).get("model", "") or "")
+            # the model the companion flew its controller for; an excitation flight flies none
+            cfg = data.metadata.get("config", {})
+            known = "" if cfg.get("excitation") else str(cfg.get("model", "") or "")
             if known:
                 try:
                     truth = _load_model(known)
-                    truth_label = f"the companion's model ({known}, recording metadata)"
+                    truth_label = f"the model the companion flew for ({known}, recording metadata)"
                 except (ModelFileError, OSError):
                     truth = None
         progress(f"{len(data.u_deg)} samples at {1 / data.dt_s:.4g} Hz ({data.t_s[-1]:.1f} s); aileron: "
                  f"{data.aileron_source}")
         tau = 0.0 if data.actuator_in_data else args.actuator_lag
         ident = identify(data.u_deg, data.y_deg, data.dt_s, tau_s=tau, order=args.order, band_rad_s=BAND_RAD_S,
-                         seed=args.seed, progress=progress)
+                         seed=args.seed, progress=progress, allow_unstable=args.allow_unstable, trend=args.trend)
     except IdentificationError as exc:
         print(f"identify: no model: {exc}", file=sys.stderr)
         if args.json:
@@ -220,7 +228,9 @@ def main(argv: list[str] | None = None) -> int:
     name = args.name or f"identified-{Path(args.flight).stem}"
     actuator = ActuatorSpec(lag_s=args.actuator_lag, rate_deg_s=DEFAULT_ACTUATOR.rate_deg_s,
                             limit_deg=args.aileron_full_scale_deg)
+    unstable = bool(np.any(b.poles.real > 0))
     mf = ModelFile(name=name, model=TransferFunctionModel(num=b.num, den=b.den), actuator=actuator,
+                   allow_unstable=unstable,
                    description=f"identified from {Path(args.flight).name}: order {b.order}, held-out VAF "
                    f"{b.vaf_validation_pct:.3f} %")
     cmp = compare(b.num, b.den, truth) if truth is not None else None
@@ -245,12 +255,12 @@ def main(argv: list[str] | None = None) -> int:
         yhat = simulate(np.array(b.num), np.array(b.den), ident.tau_s, data.u_deg, data.dt_s)
         _plot(plot, data, ident, truth, truth_label, yhat)
     result: dict[str, Any] = {
-        "flight": args.flight, "model": args.out, "plot": plot, "name": name, "order": b.order,
+        "flight": args.flight, "model": args.out, "plot": plot, "name": name, "order": b.order, "n_zeros": len(b.num) - 1,
         "chosen_by": ident.chosen_by, "num": list(b.num), "den": list(b.den), "poles": _cplx(b.poles),
         "zeros": _cplx(b.zeros), "dc_gain": b.dc_gain, "vaf_estimation_pct": b.vaf_estimation_pct,
         "vaf_validation_pct": b.vaf_validation_pct, "samples": len(data.u_deg), "dt_s": data.dt_s,
         "aileron_source": data.aileron_source, "actuator_lag_s": ident.tau_s,
-        "orders": [{"order": s.order, "vaf_estimation_pct": s.vaf_estimation_pct,
+        "orders": [{"order": s.order, "zeros": s.n_zeros, "vaf_estimation_pct": s.vaf_estimation_pct,
                     "vaf_validation_pct": s.vaf_validation_pct} for s in ident.scores],
         "truth": ({"label": truth_label, **cmp} if cmp is not None else None), "notes": data.notes,
         "seconds": time.perf_counter() - t0,
@@ -258,9 +268,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"identified {name}: order {b.order} ({ident.chosen_by})")
+        print(f"identified {name}: order {b.order}, {len(b.num) - 1} zero(s) ({ident.chosen_by})")
         for s in ident.scores:
-            print(f"  order {s.order}: VAF {s.vaf_estimation_pct:8.3f} % estimation  {s.vaf_validation_pct:8.3f} % held out")
+            print(f"  order {s.order}, {s.n_zeros} zero(s): VAF {s.vaf_estimation_pct:8.3f} % estimation  "
+                  f"{s.vaf_validation_pct:8.3f} % held out")
         print(f"  num {[round(float(x), 6) for x in b.num]}")
         print(f"  den {[round(float(x), 6) for x in b.den]}")
         print(f"  poles {_fmt_c(b.poles)}")

@@ -14,9 +14,10 @@ product of ``s^2 + e^a s + e^b`` sections (and one ``s + e^c`` for odd ``n``), a
 neither scipy nor python-control offers continuous-time output-error fitting. Several starts spread
 over the identification band guard against local minima.
 
-The order is chosen by validation when not given: each order is fitted on the estimation part of the
-record and scored by the variance accounted for (VAF) on the held-out rest; the smallest order within
-``ORDER_TOLERANCE_PCT`` of the best held-out VAF wins.
+The order is chosen by validation when not given: each order ``n`` (with ``n - 1`` zeros, and from
+order 2 also with ``n - 2``) is fitted on the estimation part of the record and scored by the
+variance accounted for (VAF) on the held-out rest; the shape with the fewest parameters whose
+held-out unexplained variance is within :data:`ORDER_TOLERANCE` of the best one's wins.
 """
 
 from __future__ import annotations
@@ -40,12 +41,13 @@ __all__ = [
     "simulate",
     "fit_order",
     "identify",
-    "ORDER_TOLERANCE_PCT",
+    "ORDER_TOLERANCE",
     "MIN_EXCITATION_DEG",
 ]
 
-ORDER_TOLERANCE_PCT = 0.5
-"""An order within this many points of the best held-out VAF [%] is preferred when smaller."""
+ORDER_TOLERANCE = (1.2, 0.02)
+"""``(factor, points)``: a shape whose held-out unexplained variance ``100 - VAF`` [%] is at most
+``factor`` times the best one's plus ``points`` is as good; the fewest parameters among those wins."""
 
 MIN_EXCITATION_DEG = 0.1
 """Least standard deviation of the commanded aileron about its mean [deg] that counts as excitation."""
@@ -64,18 +66,19 @@ def vaf_pct(y: NDArray[np.float64], yhat: NDArray[np.float64]) -> float:
     return 100.0 * (1.0 - float(np.var(y - yhat)) / v) if v > 0 else float("nan")
 
 
-def _den_from_params(theta: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+def _den_from_params(theta: NDArray[np.float64], n: int, free_real: bool = False) -> NDArray[np.float64]:
+    # free_real: the odd order's real pole is s + c with c of either sign (an unstable mode allowed)
     den = np.array([1.0])
     k = 0
     for _ in range(n // 2):
         den = np.polymul(den, [1.0, math.exp(theta[k]), math.exp(theta[k + 1])])
         k += 2
     if n % 2:
-        den = np.polymul(den, [1.0, math.exp(theta[k])])
+        den = np.polymul(den, [1.0, theta[k] if free_real else math.exp(theta[k])])
     return den
 
 
-def _params_from_poles(poles: NDArray[np.complex128], n: int) -> NDArray[np.float64]:
+def _params_from_poles(poles: NDArray[np.complex128], n: int, free_real: bool = False) -> NDArray[np.float64]:
     # pair complex poles, then real ones, into the sections of _den_from_params
     cplx = sorted([p for p in poles if p.imag > 1e-9], key=lambda p: abs(p))
     real = sorted([p.real for p in poles if abs(p.imag) <= 1e-9], key=abs)
@@ -86,7 +89,10 @@ def _params_from_poles(poles: NDArray[np.complex128], n: int) -> NDArray[np.floa
         a, b = real.pop(), real.pop()
         th += [math.log(max(-(a + b), 1e-6)), math.log(max(a * b, 1e-8))]
     if n % 2:
-        th.append(math.log(max(-real.pop(), 1e-6)) if real else 0.0)
+        if free_real:
+            th.append(-real.pop(0) if real else 0.1)
+        else:
+            th.append(math.log(max(-real.pop(), 1e-6)) if real else 0.0)
     return np.array(th[: n])
 
 
@@ -153,11 +159,12 @@ class FitResult:
 
 @dataclass(frozen=True)
 class OrderScore:
-    """Held-out VAF of one candidate order."""
+    """Held-out VAF of one candidate shape (order, number of zeros)."""
 
     order: int
     vaf_validation_pct: float
     vaf_estimation_pct: float
+    n_zeros: int = 0
 
 
 @dataclass(frozen=True)
@@ -171,7 +178,7 @@ class Identification:
     n_validation: int
     dt_s: float
     tau_s: float
-    fits: dict[int, FitResult] = field(default_factory=dict, compare=False, repr=False)
+    fits: dict[tuple[int, int], FitResult] = field(default_factory=dict, compare=False, repr=False)
 
 
 def _starts(n: int, band: tuple[float, float], rng: np.random.Generator, count: int) -> list[NDArray[np.float64]]:
@@ -218,19 +225,22 @@ def _arx_poles(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, n: i
 def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order: int, *, tau_s: float,
               n_estimation: int, band_rad_s: tuple[float, float] = (0.2, 5.0), starts: int = 6,
               seed: int = 0, n_zeros: int | None = None,
-              extra_starts: tuple[NDArray[np.complex128], ...] = ()) -> FitResult:
+              extra_starts: tuple[NDArray[np.complex128], ...] = (), allow_unstable: bool = False, trend: bool = False) -> FitResult:
     """Fit ``order`` poles and ``n_zeros`` (default ``order - 1``) zeros on ``u[:n_estimation]``.
 
     ``u`` [deg] is the commanded aileron about trim, ``y`` [deg] the roll about its initial value, both
     on one uniform grid of ``dt_s`` [s]; ``y[k]`` is the roll after ``u[k-1]`` was held for a sample.
     """
     nz = order - 1 if n_zeros is None else n_zeros
+    free = allow_unstable and order % 2 == 1
     ue, ye = u[:n_estimation], y[:n_estimation]
     scale = float(np.std(ye)) or 1.0
 
     def project(theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        den = _den_from_params(theta, order)
+        den = _den_from_params(theta, order, free)
         phi = _basis(den, tau_s, ue, dt_s, nz)
+        if trend:
+            phi = np.column_stack((phi, np.ones(len(ue)), np.arange(len(ue)) * dt_s))
         coef, *_ = np.linalg.lstsq(phi, ye, rcond=None)
         return coef, phi @ coef
 
@@ -249,26 +259,47 @@ def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order
         poles = np.asarray(poles, dtype=complex)
         if poles.size == order:
             poles = np.where(poles.real < 0, poles, -np.abs(poles) - 1e-3)
-            seeds.append(_params_from_poles(poles, order))
-    for th0 in [*seeds, *_starts(order, band_rad_s, rng, starts)]:
+            seeds.append(_params_from_poles(poles, order, free))
+    lo_b, hi_b = np.full(order, -12.0), np.full(order, 8.0)
+    if free:  # the free real pole c: a divergence no faster than 1/s, a decay up to 1000/s
+        lo_b[-1], hi_b[-1] = -1.0, 1000.0
+    randoms = _starts(order, band_rad_s, rng, starts)
+    if free:  # the random starts' last entry is log(pole); as c, start stable
+        for th in randoms:
+            th[-1] = math.exp(th[-1])
+    for th0 in [*seeds, *randoms]:
         if th0.size != order or not np.all(np.isfinite(th0)):
             continue
-        th0 = np.clip(th0, -11.5, 7.5)
+        th0 = np.clip(th0, lo_b + 1e-6, hi_b - 1e-6)
         sol = least_squares(resid, th0, method="trf", x_scale=1.0, max_nfev=200 * (order + 1),
-                            bounds=(np.full(th0.shape, -12.0), np.full(th0.shape, 8.0)))
+                            bounds=(lo_b, hi_b))
         if best is None or sol.cost < best.cost:
             best = sol
     assert best is not None
-    den = _den_from_params(best.x, order)
+    den = _den_from_params(best.x, order, free)
     coef, _ = project(best.x)
+    drift = (0.0, 0.0)
+    if trend:
+        coef, drift = coef[:-2], (float(coef[-2]), float(coef[-1]))
     num = np.trim_zeros(coef[::-1], "f") if np.any(coef) else np.zeros(1)
-    yhat = simulate(num, den, tau_s, u, dt_s)
+    ym = simulate(num, den, tau_s, u, dt_s)
+    yv = y[n_estimation:]
+    if trend:
+        # held out: the trend is unknown there, so it is fitted to that part's residual alone and the
+        # VAF is of the aileron-driven part (roll and model, both less that trend)
+        tv = np.arange(len(yv)) * dt_s
+        tt = np.column_stack((np.ones(len(yv)), tv))
+        c, *_ = np.linalg.lstsq(tt, yv - ym[n_estimation:], rcond=None)
+        yv = yv - tt @ c
+        ye_cmp = ye - drift[0] - drift[1] * dt_s * np.arange(len(ye))
+    else:
+        ye_cmp = ye
     return FitResult(
         order=order,
         num=tuple(float(c) for c in num),
         den=tuple(float(c) for c in den),
-        vaf_estimation_pct=vaf_pct(ye, yhat[:n_estimation]),
-        vaf_validation_pct=vaf_pct(y[n_estimation:], yhat[n_estimation:]),
+        vaf_estimation_pct=vaf_pct(ye_cmp, ym[:n_estimation]),
+        vaf_validation_pct=vaf_pct(yv, ym[n_estimation:]),
         cost=float(best.cost),
         nfev=int(best.nfev),
     )
@@ -276,7 +307,8 @@ def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order
 
 def identify(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, *, tau_s: float,
              order: int | None = None, orders: tuple[int, ...] = (1, 2, 3, 4, 5), estimation_fraction: float = 2 / 3,
-             band_rad_s: tuple[float, float] = (0.2, 5.0), seed: int = 0, progress=None) -> Identification:
+             band_rad_s: tuple[float, float] = (0.2, 5.0), seed: int = 0, progress=None,
+             allow_unstable: bool = False, trend: bool = False) -> Identification:
     """Identify a model from one record (see the module docstring).
 
     Raises
@@ -299,30 +331,37 @@ def identify(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, *, tau
     if float(np.std(y)) < 1e-3:
         raise IdentificationError("the roll did not move (standard deviation below 0.001 deg): nothing to fit")
     n_est = int(round(estimation_fraction * u.size))
-    fits: dict[int, FitResult] = {}
+    fits: dict[tuple[int, int], FitResult] = {}
     candidates = (order,) if order is not None else orders
-    for n in candidates:
+    # each order with n-1 zeros and, from order 2, with n-2 (relative degree 2, as roll angle per
+    # aileron is for an airframe whose roll rate lags the aileron)
+    shapes = [(n, z) for n in candidates for z in ((n - 1, n - 2) if n >= 2 else (0,))]
+    for n, z in shapes:
         if progress:
-            progress(f"fitting order {n}")
+            progress(f"fitting order {n} with {z} zero(s)")
         # nested start: the previous order's poles and one more in the middle of the band
-        prev = fits.get(n - 1)
+        prev = fits.get((n - 1, z - 1)) or fits.get((n - 1, z))
         extra = (np.concatenate((prev.poles, [-math.sqrt(band_rad_s[0] * band_rad_s[1])])),) if prev else ()
-        fits[n] = fit_order(u, y, dt_s, n, tau_s=tau_s, n_estimation=n_est, band_rad_s=band_rad_s, seed=seed,
-                            extra_starts=extra)
+        f = fit_order(u, y, dt_s, n, tau_s=tau_s, n_estimation=n_est, band_rad_s=band_rad_s, seed=seed,
+                      n_zeros=z, extra_starts=extra, allow_unstable=allow_unstable, trend=trend)
+        fits[(n, z)] = f
         if progress:
-            progress(f"order {n}: VAF {fits[n].vaf_estimation_pct:.3f} % estimation, "
-                     f"{fits[n].vaf_validation_pct:.3f} % held out")
-    scores = tuple(OrderScore(n, f.vaf_validation_pct, f.vaf_estimation_pct) for n, f in fits.items())
+            progress(f"order {n}, {z} zero(s): VAF {f.vaf_estimation_pct:.3f} % estimation, "
+                     f"{f.vaf_validation_pct:.3f} % held out")
+    scores = tuple(OrderScore(n, f.vaf_validation_pct, f.vaf_estimation_pct, z) for (n, z), f in fits.items())
     valid = [s for s in scores if math.isfinite(s.vaf_validation_pct)]
     if not valid:
         raise IdentificationError("the held-out part of the record has no roll variation to validate on")
     top = max(s.vaf_validation_pct for s in valid)
-    if order is not None:
-        chosen, how = order, f"order {order} as asked (--order)"
-    else:
-        chosen = min(s.order for s in valid if s.vaf_validation_pct >= top - ORDER_TOLERANCE_PCT)
-        how = (f"the smallest order within {ORDER_TOLERANCE_PCT} points of the best held-out VAF "
-               f"({top:.3f} %) among orders {', '.join(map(str, candidates))}")
+    factor, points = ORDER_TOLERANCE
+    near = [s for s in valid if 100.0 - s.vaf_validation_pct <= factor * (100.0 - top) + points]
+    # fewest parameters (poles + zeros + gain), then the better held-out VAF
+    pick = min(near, key=lambda s: (s.order + s.n_zeros, -s.vaf_validation_pct))
+    chosen = (pick.order, pick.n_zeros)
+    shape = f"{'order ' + str(order) + ' as asked (--order), ' if order is not None else ''}"
+    how = (f"{shape}the fewest parameters whose held-out unexplained variance is within {factor:g} x the best's "
+           f"+ {points:g} points (best VAF {top:.3f} %) among {len(shapes)} shapes (orders "
+           f"{', '.join(map(str, candidates))}, n-1 or n-2 zeros)")
     best = fits[chosen]
     if not best.vaf_validation_pct >= MIN_VAF_PCT:
         raise IdentificationError(

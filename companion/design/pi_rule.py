@@ -1,0 +1,201 @@
+"""The PI tuning rule on plain polynomials (numpy only): for a model the companion designs at start-up.
+
+The same rule as :func:`companion.design.pi.tune_pi` (``TUNING_RULE``: phase margin 60 deg at the
+crossover that maximises the integral gain, loop verified), which reproduces MATLAB's pidtune on
+thesis-roll, written on ``(num, den)`` so that a flight designing for a model file never loads
+python-control, nor scipy.optimize (the flight process imports neither: a test checks it). So the
+two one-dimensional searches are written here: margins from a dense logarithmic frequency grid with
+each crossing refined by bisection, and the largest integral gain by golden-section search. The
+tests check the result against :func:`~companion.design.pi.tune_pi` (python-control and scipy)
+and the shipped gains.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._poly import trim
+from .params import PIGains
+
+__all__ = ["PolyMargins", "PIDesign", "poly_margins", "tune_pi_poly", "reflected_min_phase"]
+
+
+@dataclass(frozen=True)
+class PolyMargins:
+    """Margins of the loop ``L = Nl / Dl`` closed with unit negative feedback."""
+
+    gain_margin: float  # [-], inf without a phase crossover
+    phase_margin_deg: float  # smallest over all gain crossovers [deg]
+    gain_crossover_rad_s: float
+    delay_margin_s: float  # min PM_i / wc_i [s]
+    closed_loop_stable: bool
+
+
+@dataclass(frozen=True)
+class PIDesign:
+    """The rule's PI for a plant, with the loop's verified margins."""
+
+    gains: PIGains
+    crossover_rad_s: float
+    margins: PolyMargins
+    designed_on: str  # "the model" or "its minimum-phase reflection"
+
+    def describe(self) -> str:
+        m = self.margins
+        gm = "inf" if not math.isfinite(m.gain_margin) else f"{m.gain_margin:.3g} ({20 * math.log10(m.gain_margin):.1f} dB)"
+        return (f"PI kp {self.gains.kp:.4g}, ki {self.gains.ki:.4g} (designed on {self.designed_on}): crossover "
+                f"{self.crossover_rad_s:.3g} rad/s, phase margin {m.phase_margin_deg:.1f} deg, gain margin {gm}, "
+                f"delay margin {m.delay_margin_s:.3g} s")
+
+
+def _bisect(f, a: float, b: float, iterations: int = 80) -> float:
+    fa = f(a)
+    for _ in range(iterations):
+        m = 0.5 * (a + b)
+        fm = f(m)
+        if (fm > 0) == (fa > 0):
+            a, fa = m, fm
+        else:
+            b = m
+    return 0.5 * (a + b)
+
+
+def _golden_max(f, a: float, b: float, iterations: int = 80) -> float:
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    for _ in range(iterations):
+        if fc > fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    return 0.5 * (a + b)
+
+
+def _sign(num: NDArray[np.float64], den: NDArray[np.float64]) -> float:
+    n0 = next(c for c in num[::-1] if c != 0.0)
+    d0 = next(c for c in den[::-1] if c != 0.0)
+    return 1.0 if n0 / d0 > 0 else -1.0
+
+
+def reflected_min_phase(num: ArrayLike) -> NDArray[np.float64]:
+    """The numerator with every right-half-plane zero reflected (same magnitude, same DC gain)."""
+    from .closed_forms import reflected_num
+
+    return reflected_num(num)
+
+
+def poly_margins(lnum: ArrayLike, lden: ArrayLike, w_lo: float = 1e-4, w_hi: float = 1e4) -> PolyMargins:
+    """Gain, phase and delay margins of ``L(s) = lnum / lden`` (highest power first)."""
+    ln, ld = trim(lnum), trim(lden)
+    w = np.geomspace(w_lo, w_hi, 20000)
+
+    def L(x):
+        return np.polyval(ln, 1j * x) / np.polyval(ld, 1j * x)
+
+    h = L(w)
+    mag = np.abs(h) - 1.0
+    pms, wcs = [], []
+    for i in np.nonzero(np.sign(mag[:-1]) != np.sign(mag[1:]))[0]:
+        wc = _bisect(lambda x: abs(L(x)) - 1.0, w[i], w[i + 1])
+        pm = (math.degrees(np.angle(L(wc))) + 180.0) % 360.0
+        pms.append(pm if pm <= 180.0 else pm - 360.0)
+        wcs.append(wc)
+    im = h.imag
+    gms = []
+    for i in np.nonzero((np.sign(im[:-1]) != np.sign(im[1:])) & (h.real[:-1] < 0))[0]:
+        wp = _bisect(lambda x: L(x).imag, w[i], w[i + 1])
+        v = L(wp).real
+        if v < 0:
+            gms.append(-1.0 / v)
+    cl = np.polyadd(ld, ln)
+    stable = bool(np.all(np.roots(trim(cl)).real < 0))
+    if pms:
+        k = int(np.argmin(np.abs(pms)))
+        pm, wgc = pms[k], wcs[k]
+        delays = [math.radians(p % 360.0) / c for p, c in zip(pms, wcs, strict=True) if c > 0]
+        dm = min(delays)
+    else:
+        pm, wgc, dm = math.inf, math.nan, math.inf
+    gm = min((g for g in gms if g > 1.0), default=math.inf) if gms else math.inf
+    return PolyMargins(gain_margin=gm, phase_margin_deg=float(pm), gain_crossover_rad_s=float(wgc),
+                       delay_margin_s=float(dm), closed_loop_stable=stable)
+
+
+def _pi_for_crossover(num, den, w, pm_deg):
+    # the closed form of companion.design.pi: |C G(jw)| = 1 and arg C G(jw) = -180 + pm
+    g = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
+    phi_c = np.deg2rad(-180.0 + pm_deg) - np.angle(g)
+    phi_c = (phi_c + np.pi) % (2.0 * np.pi) - np.pi
+    mag = 1.0 / np.abs(g)
+    return mag * np.cos(phi_c), -mag * np.sin(phi_c) * w
+
+
+def tune_pi_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0, *, n_grid: int = 2000,
+                 designed_on: str = "the model") -> PIDesign:
+    """The tuning rule's PI for ``num / den`` (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        When no crossover gives an admissible PI with a stable loop and the target margin.
+    """
+    n = trim(num)
+    d = trim(den)
+    sign = _sign(n, d)
+    ns = sign * n
+    pz = np.concatenate([np.roots(d), np.roots(ns) if ns.size > 1 else np.zeros(0)])
+    mags = np.abs(pz[np.abs(pz) > 0])
+    lo = 0.01 * float(mags.min()) if mags.size else 1e-3
+    hi = 100.0 * float(mags.max()) if mags.size else 1e3
+    w = np.geomspace(lo, hi, n_grid)
+    kp, ki = _pi_for_crossover(ns, d, w, phase_margin_deg)
+    score = np.where((kp > 0) & (ki > 0), ki, -np.inf)
+    idx = [i for i in range(n_grid) if np.isfinite(score[i])
+           and (i == 0 or score[i] >= score[i - 1]) and (i == n_grid - 1 or score[i] >= score[i + 1])]
+    idx.sort(key=lambda i: -score[i])
+    for i in idx:
+        a, b = w[max(i - 1, 0)], w[min(i + 1, n_grid - 1)]
+        wc = _golden_max(lambda x: float(_pi_for_crossover(ns, d, np.array([x]), phase_margin_deg)[1][0]), a, b)
+        kpc, kic = (float(v[0]) for v in _pi_for_crossover(ns, d, np.array([wc]), phase_margin_deg))
+        if not (kpc > 0 and kic > 0):
+            continue
+        m = poly_margins(np.polymul([kpc, kic], ns), np.polymul([1.0, 0.0], d), lo / 10, hi * 10)
+        if not m.closed_loop_stable or m.phase_margin_deg < phase_margin_deg - 0.5:
+            continue
+        return PIDesign(PIGains(kp=sign * kpc, ki=sign * kic), wc, m, designed_on)
+    raise ValueError(f"no PI reaches a verified {phase_margin_deg:g} deg phase margin in [{lo:.3g}, {hi:.3g}] rad/s")
+
+
+def file_model_design(kind: str, num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str]:
+    """Parameters and a one-line account of the design a model without a shipped one gets.
+
+    ``pi``: the rule's PI on the model. ``pi-ffc``: on a minimum-phase model its compensator is 0
+    and it is that PI (beta 1); with right-half-plane zeros the PI is designed on the minimum-phase
+    reflection ``Gmp`` that the compensator's inner loop presents (beta 1, so the PI sees ``Gmp``).
+    Other kinds have no rule here: ``KeyError``. A model the rule cannot control: ``ValueError``
+    with the reason.
+    """
+    n = trim(num)
+    zeros = np.roots(n) if n.size > 1 else np.zeros(0)
+    rhp = bool(np.any(zeros.real >= 0.0)) if zeros.size else False
+    if kind == "pi":
+        d = tune_pi_poly(n, den)
+        return {"kp": d.gains.kp, "ki": d.gains.ki}, d.describe()
+    if kind == "pi-ffc":
+        if not rhp:
+            d = tune_pi_poly(n, den)
+            return ({"kp": d.gains.kp, "ki": d.gains.ki, "beta": 1.0},
+                    d.describe() + "; minimum phase: the compensator is 0, pi-ffc is this PI")
+        d = tune_pi_poly(reflected_min_phase(n), den, designed_on="the minimum-phase reflection Gmp")
+        return ({"kp": d.gains.kp, "ki": d.gains.ki, "beta": 1.0},
+                d.describe() + "; right-half-plane zeros: compensator Gp = Gmp - G (beta 1)")
+    raise KeyError(kind)

@@ -1,0 +1,52 @@
+"""The numpy-only PI rule against python-control's tuner and the shipped gains; designs for model files."""
+
+from __future__ import annotations
+
+import pytest
+
+from companion.controller import ControllerSpec
+from companion.design.models import (
+    F16_ROLL_DEN,
+    F16_ROLL_NUM,
+    THESIS_ROLL_DEN,
+    THESIS_ROLL_NUM,
+    RollModel,
+    f16_roll_tf,
+    thesis_roll_tf,
+)
+from companion.design.params import F16_PI, THESIS_PI
+from companion.design.pi import tune_pi
+from companion.design.pi_rule import file_model_design, tune_pi_poly
+from protocol.errors import ConfigError
+
+
+@pytest.mark.parametrize("num, den, g, shipped", [(THESIS_ROLL_NUM, THESIS_ROLL_DEN, thesis_roll_tf, THESIS_PI),
+                                                   (F16_ROLL_NUM, F16_ROLL_DEN, f16_roll_tf, F16_PI)])
+def test_same_rule_as_tune_pi(num, den, g, shipped) -> None:
+    d = tune_pi_poly(num, den)
+    ref = tune_pi(g())
+    assert d.gains.kp == pytest.approx(ref.gains.kp, rel=1e-6)
+    assert d.gains.ki == pytest.approx(ref.gains.ki, rel=1e-6)
+    assert d.margins.phase_margin_deg == pytest.approx(60.0, abs=0.5)
+    assert d.margins.gain_margin == pytest.approx(ref.gain_margin, rel=1e-4)
+    # thesis section 3.2 (MATLAB pidtune) / F16_PI, to their printed digits
+    assert d.gains.kp == pytest.approx(shipped.kp, rel=5e-3) and d.gains.ki == pytest.approx(shipped.ki, rel=5e-3)
+
+
+def test_a_file_model_gets_the_rule_through_the_registry() -> None:
+    m = RollModel("c172-like (file)", (30.8,), (1.0, 10.66, 0.0))
+    spec = ControllerSpec(kind="pi", model=m)
+    d = tune_pi_poly(m.num, m.den)
+    assert spec.effective_params() == pytest.approx({"kp": d.gains.kp, "ki": d.gains.ki})
+    params, text = file_model_design("pi-ffc", m.num, m.den)
+    assert params["beta"] == 1.0 and "minimum phase" in text
+    # with the thesis's RHP zeros the PI is designed on the reflection
+    _p, text = file_model_design("pi-ffc", THESIS_ROLL_NUM, THESIS_ROLL_DEN)
+    assert "minimum-phase reflection" in text
+
+
+def test_a_model_without_a_rule_is_refused_with_the_reason() -> None:
+    m = RollModel("odd (file)", (1.0,), (1.0, 0.0, 0.0, 0.0))  # a triple integrator: no PI reaches 60 deg
+    with pytest.raises(ConfigError) as ei:
+        ControllerSpec(kind="pi", model=m)
+    assert ei.value.option == "model" and "cannot design pi" in str(ei.value)
