@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "recover": ("tools.logs.recover", "rewrite a crashed MCAP file as a valid indexed one"),
     "bench": ("tools.bench", "benchmarks: codec, controller step, recorder, lockstep speed"),
     "identify": ("tools.identify.cli", "fit a roll model (model file) to a recorded flight's aileron and roll"),
+    "jsbsim": ("tools.jsbsim_check", "trim and pitch/power-hold figures of the JSBSim aircraft"),
     "soak": ("tools.soak", "long realtime flight: deadlines, period error, memory growth, log size"),
 }
 
