@@ -181,8 +181,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print(f"identify: {msg}", file=sys.stderr, flush=True)
 
-    from tools.logs._mcapio import LogInputError
-    from tools.logs.columns import DamagedFileError, read_columns
+    from tools.logs.columns import read_columns
+    from tools.logs.errors import DamagedFileError, LogInputError
 
     from .data import ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC, flight_data
 
