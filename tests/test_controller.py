@@ -266,12 +266,17 @@ def test_every_kind_is_one_registry_entry(kind: ControllerKind) -> None:
 
 
 def test_a_model_given_by_its_transfer_function() -> None:
-    # A model that is not built in (e.g. from a model file): no shipped design, so every
-    # parameter must be given; with them, the controller equals the built-in model's (same G).
+    # A model that is not built in (e.g. from a model file): no shipped design. pi and pi-ffc are
+    # designed by the numpy PI rule (companion.design.pi_rule); a kind without a rule needs every
+    # parameter; with them, the controller equals the built-in model's (same G).
     copy = RollModel("my-aircraft", THESIS_ROLL_NUM, THESIS_ROLL_DEN)
     with pytest.raises(ConfigError, match="model") as e:
-        ControllerSpec(ControllerKind.PI_FFC, model=copy, params={"kp": 0.5})
-    assert "missing: ki, beta" in str(e.value)
+        ControllerSpec(ControllerKind.PI_FFC_THESIS, model=copy, params={"kp": 0.5})
+    assert "missing: ki, a1, a2, b1, b2, L" in str(e.value)
+    from companion.design.pi_rule import file_model_design
+
+    designed, _text = file_model_design("pi-ffc", THESIS_ROLL_NUM, THESIS_ROLL_DEN)
+    assert ControllerSpec(ControllerKind.PI_FFC, model=copy).effective_params() == pytest.approx(designed)
     p = default_params(ControllerKind.PI_FFC)
     mine = build_controller(ControllerSpec(ControllerKind.PI_FFC, model=copy, params=p), DT)
     ref = build_controller(ControllerSpec(ControllerKind.PI_FFC), DT)
