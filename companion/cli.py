@@ -65,8 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
-    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=DEFAULT_KIND.value,
-                   help=f"see above (default {DEFAULT_KIND.value})")
+    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=None,
+                   help=f"see above (default {DEFAULT_KIND.value}; for a --model file pi-ffc, designed for it)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
@@ -79,8 +79,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="controller parameter, repeatable (e.g. --param L=50 --param kp=0.2)")
     g.add_argument("--aileron-limit", type=float, default=21.5, metavar="DEG", help="aileron deflection limit (default 21.5 deg, thesis Table 2.1.2)")
     g = p.add_argument_group("reference")
-    g.add_argument("--reference", choices=["step", "ramp", "sine", "square", "complex"], default="step",
-                   help="reference shape, starting 1 s after engage (default step)")
+    ref = g.add_mutually_exclusive_group()
+    ref.add_argument("--reference", choices=["step", "ramp", "sine", "square", "complex"], default="step",
+                     help="reference shape, starting 1 s after engage (default step)")
+    ref.add_argument("--reference-file", metavar="PLAN.csv", default=None,
+                     help="a planned manoeuvre instead of --reference: CSV with the header time_s,roll_deg "
+                          "(time since engage), linear between rows, two rows with the same time make a step; "
+                          "ff-2dof looks --preview seconds ahead on it and pre-acts")
+    g.add_argument("--preview", type=float, default=None, metavar="S",
+                   help="ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
+                        "right-half-plane zero's cost falls from ~8 %% to ~0.3 %% of a 30 deg step with 20 s); "
+                        "default 20 s with --reference-file, 0 (causal) otherwise")
     g.add_argument("--amplitude", type=float, default=None, metavar="DEG",
                    help="reference amplitude (default 30 deg); with --excite the excitation's amplitude about trim (required)")
     g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
@@ -118,6 +127,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+FILE_MODEL_DEFAULT = ControllerKind.PI_FFC
+"""What a model file flies without --controller: the default kind's feed-forward tables are for
+thesis-roll only, so pi-ffc (designed for the file at start-up; on a minimum-phase model, its PI)."""
+
+
+def _controller(value: str | None, model: str) -> ControllerKind:
+    if value is not None:
+        return ControllerKind(value)
+    return FILE_MODEL_DEFAULT if is_model_path(model) else DEFAULT_KIND
+
+
 def _model(value: str) -> Model | RollModel:
     if not is_model_path(value):
         try:
@@ -152,6 +172,20 @@ def _excitation(args: argparse.Namespace):
                       band_rad_s=band)
 
 
+def _load_plan(path: str | None, bank_limit_rad: float):
+    """Read and check a --reference-file (ConfigError naming the option, the file and the line)."""
+    if path is None:
+        return None
+    from companion.references import parse_plan
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError("--reference-file", f"cannot read {path!r}: {getattr(exc, 'strerror', None) or exc}") from None
+    return parse_plan(text, bank_limit_rad=bank_limit_rad, source=path)
+
+
 def config_from_args(args: argparse.Namespace) -> CompanionConfig:
     return CompanionConfig(
         connect=args.connect,
@@ -161,11 +195,13 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         target_sysid=args.target_sysid,
         rate_hz=args.rate,
         clock=ClockKind(args.clock),
-        controller=ControllerKind(args.controller),
+        controller=_controller(args.controller, args.model),
         model=_model(args.model),
         model_source=args.model if is_model_path(args.model) else None,
         params=parse_params(args.param),
         reference=args.reference,
+        reference_plan=_load_plan(args.reference_file, math.radians(args.bank_limit)),
+        preview_s=args.preview,
         amplitude_rad=math.radians(30.0 if args.amplitude is None or args.excite else args.amplitude),
         excitation=_excitation(args),
         bank_limit_rad=math.radians(args.bank_limit),
@@ -249,6 +285,9 @@ def main(argv: list[str] | None = None) -> int:
         model_name = config.model.value if isinstance(config.model, Model) else config.model.name
         log(f"companion: {config.controller.value} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
+        if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
+            log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
+                f"for the model file: {FILE_MODEL_DEFAULT.value}")
         if isinstance(config.model, RollModel) and config.excitation is None:
             from companion.design.pi_rule import file_model_design
 

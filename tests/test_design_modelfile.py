@@ -20,12 +20,12 @@ def test_pi_on_f16_lateral_reproduces_the_companion_default(capsys) -> None:
     assert rows["PI phase margin"]["thesis"] is None
 
 
-def test_all_on_a_file_runs_model_and_pi_with_figures(tmp_path, capsys) -> None:
+def test_all_on_a_file_runs_model_pi_and_limit_with_figures(tmp_path, capsys) -> None:
     f = tmp_path / "m.toml"
     f.write_text('name = "m"\n[transfer_function]\nnum = [2.0, 1.0]\nden = [1.0, 3.0, 4.0, 0.5]\n')
     assert main(["all", "--model", str(f), "--json", "--out", str(tmp_path / "out")]) == 0
     body = json.loads(capsys.readouterr().out)
-    assert [b["step"] for b in body] == ["model", "pi"]
+    assert [b["step"] for b in body] == ["model", "pi", "limit"]
     rows = {r["quantity"]: r["ours"] for r in body[0]["rows"]}
     assert rows["DC gain"] == pytest.approx(2.0)  # 1 / 0.5
     assert (tmp_path / "out" / "model_file.png").exists()

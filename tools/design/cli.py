@@ -35,6 +35,8 @@ STEPS: dict[str, tuple[Callable[[Options, Progress], StepResult], str]] = {
     "robustness": (_step("robustness"), "section 4.5 done right: Monte-Carlo, vertices, worst case, margins"),
     "noise": (_step("noise"), "section 4.6: N(s) = 0.5/(s + 4)"),
     "frontier": (_step("frontier"), "the RHP-zero undershoot bound and the Pareto front of settling vs undershoot"),
+    "limit": (_step("limit"), "the least undershoot any controller can reach per settling time (an LP), "
+                              "every controller as 'N x the limit'"),
 }
 """Step name -> (runner, one-line help), in the order ``all`` runs them."""
 
@@ -57,7 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="thesis-roll", metavar="MODEL",
                    help="the aircraft: thesis-roll (default: the thesis's G(s), every step beside the thesis's "
                    "numbers), f16-lateral, or a PATH.toml model file; on a model other than thesis-roll the "
-                   "steps that apply to any model run (model, pi; 'all' runs those) and report our figures alone")
+                   "steps that apply to any model run (model, pi, limit; 'all' runs those) and report our "
+                   "figures alone (limit: f16-lateral is minimum phase, no limit)")
+    p.add_argument("--amplitude", type=float, default=30.0, metavar="DEG",
+                   help="limit: the reference step (default 30 deg; the aileron limits scale with it)")
+    p.add_argument("--preview", type=float, default=0.0, metavar="S",
+                   help="limit: the aileron may start S seconds before the step (default 0: causal)")
     return p
 
 
@@ -68,7 +75,7 @@ def run_steps(names: list[str], opts: Options, progress: Progress, model=None) -
     for i, name in enumerate(names, 1):
         if len(names) > 1:
             progress(f"[{i}/{len(names)}] {name}")
-        if model is not None:
+        if model is not None and name in ("model", "pi"):
             from . import plantfile
 
             run = plantfile.run_model if name == "model" else plantfile.run_pi
@@ -94,8 +101,13 @@ def main(argv: list[str] | None = None) -> int:
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             parser.error(f"--out {args.out}: cannot create the directory ({exc.strerror})")
+    if not (args.amplitude != 0.0 and abs(args.amplitude) <= 90.0):
+        parser.error(f"--amplitude must be non-zero and within +-90 deg, got {args.amplitude:g}")
+    if not 0.0 <= args.preview <= 60.0:
+        parser.error(f"--preview must be within 0..60 s, got {args.preview:g}")
     samples = min(args.samples, 2000) if args.quick and args.samples == 10_000 else args.samples
-    opts = Options(samples=samples, seed=args.seed, quick=args.quick)
+    opts = Options(samples=samples, seed=args.seed, quick=args.quick, model=args.model,
+                   amplitude_deg=args.amplitude, preview_s=args.preview)
     names = list(STEPS) if args.step == "all" else [args.step]
     model = None
     if args.model != "thesis-roll":

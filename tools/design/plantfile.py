@@ -3,7 +3,8 @@
 The thesis's numbers belong to thesis-roll, so on another model the steps report our figures alone
 (the thesis column is empty). Steps ``model`` (poles, zeros, DC gain, open-loop step, Bode) and
 ``pi`` (the PI by the rule that reproduces pidtune on thesis-roll, with P and PID beside it, margins
-and the closed-loop step of the true roll) apply to any stable model. The other steps reproduce the
+and the closed-loop step of the true roll) apply to any stable model, and so does ``limit`` (the
+least undershoot any controller can reach, :mod:`tools.design.limit`). The other steps reproduce the
 thesis's FFC design, whose compensator parameters (a1, a2, b1, b2, L) and reference values are
 specific to thesis-roll: they say so and are refused for another model.
 """
@@ -32,7 +33,7 @@ from ._result import Options, Progress, Row, StepResult
 
 __all__ = ["FILE_STEPS", "load_model", "model_tf", "run_model", "run_pi"]
 
-FILE_STEPS = ("model", "pi")
+FILE_STEPS = ("model", "pi", "limit")
 """The steps that apply to any model (the others are the thesis's FFC design on thesis-roll)."""
 
 
