@@ -145,9 +145,10 @@ def _plot(path: str, data, ident: Identification, truth: ModelFile | None, truth
     ax[0].set_title("Bode plot of the identified airframe (actuator lag removed); shaded: 0.2-5 rad/s")
     n = ident.n_estimation
     ax[2].plot(data.t_s, data.y_deg, color="0.6", lw=1, label="ATTITUDE roll (measured)")
-    ax[2].plot(data.t_s[:n], yhat[:n], "C0", lw=1.2, label="model, estimation part")
+    with_trend = " + trend" if any(b.trend) else ""
+    ax[2].plot(data.t_s[:n], yhat[:n], "C0", lw=1.2, label=f"model{with_trend}, estimation part")
     ax[2].plot(data.t_s[n:], yhat[n:], "C3", lw=1.2,
-               label=f"model, held out (VAF {b.vaf_validation_pct:.2f} %)")
+               label=f"model{with_trend}, held out (VAF {b.vaf_validation_pct:.2f} %{', trend refitted' if with_trend else ''})")
     ax2 = ax[2].twinx()
     ax2.plot(data.t_s, data.u_deg, "C2", lw=0.8, alpha=0.6)
     ax2.set_ylabel("aileron about trim [deg]", color="C2")
@@ -253,12 +254,19 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_plot:
         plot = args.plot or str(Path(args.out).with_suffix(".png"))
         yhat = simulate(np.array(b.num), np.array(b.den), ident.tau_s, data.u_deg, data.dt_s)
+        if any(b.trend):  # as the VAF: the estimation part's trend there, one refitted on the held-out part
+            n = ident.n_estimation
+            yhat[:n] += b.trend[0] + b.trend[1] * data.t_s[:n]
+            tt = np.column_stack((np.ones(len(yhat) - n), data.t_s[n:] - data.t_s[n]))
+            c, *_ = np.linalg.lstsq(tt, data.y_deg[n:] - yhat[n:], rcond=None)
+            yhat[n:] += tt @ c
         _plot(plot, data, ident, truth, truth_label, yhat)
     result: dict[str, Any] = {
         "flight": args.flight, "model": args.out, "plot": plot, "name": name, "order": b.order, "n_zeros": len(b.num) - 1,
         "chosen_by": ident.chosen_by, "num": list(b.num), "den": list(b.den), "poles": _cplx(b.poles),
         "zeros": _cplx(b.zeros), "dc_gain": b.dc_gain, "vaf_estimation_pct": b.vaf_estimation_pct,
         "vaf_validation_pct": b.vaf_validation_pct, "samples": len(data.u_deg), "dt_s": data.dt_s,
+        "trend_offset_deg": b.trend[0], "trend_rate_deg_s": b.trend[1],
         "aileron_source": data.aileron_source, "actuator_lag_s": ident.tau_s,
         "orders": [{"order": s.order, "zeros": s.n_zeros, "vaf_estimation_pct": s.vaf_estimation_pct,
                     "vaf_validation_pct": s.vaf_validation_pct} for s in ident.scores],

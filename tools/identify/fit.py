@@ -143,6 +143,7 @@ class FitResult:
     vaf_validation_pct: float
     cost: float
     nfev: int
+    trend: tuple[float, float] = (0.0, 0.0)  # (offset [deg], rate [deg/s]) fitted on the estimation part
 
     @property
     def poles(self) -> NDArray[np.complex128]:
@@ -302,6 +303,7 @@ def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order
         vaf_validation_pct=vaf_pct(yv, ym[n_estimation:]),
         cost=float(best.cost),
         nfev=int(best.nfev),
+        trend=drift,
     )
 
 
