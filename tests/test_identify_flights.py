@@ -43,14 +43,15 @@ def test_model_recovered_from_its_own_3211_flight(tmp_path, capsys, model, ampli
 
 
 def test_excitation_is_recorded_and_limited(tmp_path) -> None:
+    # (--max-roll-rate: a 30 deg doublet's 21.5 deg aileron step rolls thesis-roll past the
+    # envelope's 90 deg/s, which would rightly release it)
     # the excitation is in companion/control (terms), about trim, and the aileron limit applies
     flight = str(tmp_path / "f.mcap")
-    excite_flight(flight, "doublet", 30.0, 6.0, "--model", "thesis-roll",
-                  companion_args=("--aileron-limit", "10", "--bank-limit", "80"))
+    excite_flight(flight, "doublet", 30.0, 3.0, "--model", "thesis-roll", companion_args=("--max-roll-rate", "500"))
     ctl = read_columns(flight, decode=["companion/control"]).topic("companion/control")
     e = ctl["terms.excitation_deg"]
     assert set(abs(x) for x in e if x == x) <= {0.0, 30.0}
-    assert max(abs(x) for x in ctl["aileron_deg"]) == pytest.approx(10.0)
+    assert max(abs(x) for x in ctl["aileron_deg"]) == pytest.approx(21.5)  # --aileron-limit
     assert all(m == "ENGAGED" for m in ctl["mode"])
 
 

@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("tools.bench", "benchmarks: codec, controller step, recorder, lockstep speed"),
     "identify": ("tools.identify.cli", "fit a roll model (model file) to a recorded flight's aileron and roll"),
     "jsbsim": ("tools.jsbsim_check", "trim and pitch/power-hold figures of the JSBSim aircraft"),
+    "campaign": ("tools.campaign.cli", "fly a grid / Monte-Carlo campaign of SITL flights on a pool or a Dask cluster"),
     "soak": ("tools.soak", "long realtime flight: deadlines, period error, memory growth, log size"),
 }
 
