@@ -74,3 +74,16 @@ def test_cli_refuses_a_flight_without_excitation(tmp_path, capsys) -> None:
     body = json.loads(capsys.readouterr().out)
     assert body["model"] is None and "no excitation" in body["reason"]
     assert not (tmp_path / "m.toml").exists()
+
+
+def test_an_unstable_real_pole_is_recovered_when_allowed() -> None:
+    # a slow divergence (a spiral mode): 1.5 / ((s - 0.05)(s^2 + 2 s + 4)), order 3; the stable-only fit
+    # cannot follow it, the free real pole can (oracle: the pole +0.05 to 10 %)
+    num, den = [1.5], np.polymul([1.0, -0.05], [1.0, 2.0, 4.0])
+    e = Excitation("doublet", 1.0, duration_s=30.0)
+    u = np.array([e.value_deg(k * DT) for k in range(1500)])
+    y = simulate(num, den, 0.0, u, DT) + 0.01 * np.random.default_rng(2).standard_normal(1500)
+    ident = identify(u, y, DT, tau_s=0.0, order=3, allow_unstable=True)
+    real = [p.real for p in ident.best.poles if abs(p.imag) < 1e-9]
+    assert max(real) == pytest.approx(0.05, rel=0.1)
+    assert ident.best.vaf_validation_pct > 99.0
