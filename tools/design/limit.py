@@ -25,6 +25,7 @@ from companion.design.causal_limit import (
 )
 from companion.design.limits import rhp_real_zeros, undershoot_bound
 from companion.design.models import roll_tf
+from protocol.modelfile import is_model_path
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -94,7 +95,12 @@ def run(opts: Options, progress: Progress) -> StepResult:
     what = "causal" if preview == 0.0 else f"with {preview:g} s of preview"
     res = StepResult("limit", f"The limit ({what}): least true-roll undershoot per settling time, {model}, "
                               f"{amplitude:g} deg step")
-    g = roll_tf(model)
+    if is_model_path(model):  # a model file (python -m tools design limit --model PATH.toml)
+        from .plantfile import load_model, model_tf
+
+        g = model_tf(load_model(model))
+    else:
+        g = roll_tf(model)
     num = tuple(float(v) for v in g.num[0][0])
     den = tuple(float(v) for v in g.den[0][0])
     if not has_rhp_zero(num):
