@@ -11,9 +11,11 @@ import textwrap
 import threading
 
 from companion.config import ClockKind, CompanionConfig, parse_params
-from companion.design.models import Model
+from companion.design.models import Model, RollModel
 from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
+from companion.excitation import ExcitationKind
 from protocol.errors import ConfigError
+from protocol.modelfile import is_model_path, parse_model_text
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -68,14 +70,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
-    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=DEFAULT_KIND.value,
-                   help=f"see above (default {DEFAULT_KIND.value})")
+    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=None,
+                   help=f"see above (default {DEFAULT_KIND.value}; for a --model file pi-ffc, designed for it)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
                         "cutting the sense-to-send latency from up to a period to about a millisecond")
-    g.add_argument("--model", choices=[m.value for m in Model], default=Model.THESIS_ROLL.value,
-                   help="aircraft model the controller is designed for (default thesis-roll)")
+    g.add_argument("--model", default=Model.THESIS_ROLL.value, metavar="MODEL",
+                   help="aircraft model the controller is designed for: thesis-roll (default), f16-lateral, or "
+                   "a PATH.toml model file (e.g. from 'python -m tools identify'), for which pi and pi-ffc are "
+                   "designed at start-up by the PI rule that reproduces pidtune on thesis-roll (printed)")
     g.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter, repeatable (e.g. --param L=50 --param kp=0.2)")
     g.add_argument("--aileron-limit", type=float, default=21.5, metavar="DEG", help="aileron deflection limit (default 21.5 deg, thesis Table 2.1.2)")
@@ -91,13 +95,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
                         "right-half-plane zero's cost falls from ~8 %% to ~0.3 %% of a 30 deg step with 20 s); "
                         "default 20 s with --reference-file, 0 (causal) otherwise")
-    g.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="reference amplitude (default 30 deg)")
+    g.add_argument("--amplitude", type=float, default=None, metavar="DEG",
+                   help="reference amplitude (default 30 deg); with --excite the excitation's amplitude about trim (required)")
     g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
     g.add_argument("--duration", type=float, default=120.0, metavar="S",
                    help="seconds to fly after the first engagement, then release and exit (default 120; 0 = until "
                         "stopped). Also bounds the run: S seconds after the first engagement (failsafes, releases "
                         "and re-engagements included) the companion exits whatever its state, status 5 if the "
                         "flight did not complete")
+    g = p.add_argument_group("excitation (system identification: python -m tools identify FLIGHT.mcap)")
+    g.add_argument("--excite", choices=[k.value for k in ExcitationKind], default=None,
+                   help="fly an open-loop aileron signal about the trim aileron instead of the controller, from "
+                   "1 s after engaging until --duration: doublet, 3211 (3-2-1-1) or chirp (log sweep over --band); "
+                   "MANUAL only, the same limits and releases; the bank limit ends it; recorded in companion/control")
+    g.add_argument("--unit-time", type=float, default=None, metavar="S",
+                   help="doublet / 3211 unit time (default chosen for the band: 1.6 s doublet, 1.2 s 3211)")
+    g.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="identification band [rad/s]: the chirp's sweep and what the unit time is chosen for "
+                   "(default 0.2 5)")
     g = p.add_argument_group("safety")
     g.add_argument("--stale-ticks", type=int, default=3, help="ticks without a new ATTITUDE before a tick counts as stale (default 3); the last command is held")
     g.add_argument("--stale-timeout", type=float, default=None, metavar="S",
@@ -155,6 +170,51 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+FILE_MODEL_DEFAULT = ControllerKind.PI_FFC
+"""What a model file flies without --controller: the default kind's feed-forward tables are for
+thesis-roll only, so pi-ffc (designed for the file at start-up; on a minimum-phase model, its PI)."""
+
+
+def _controller(value: str | None, model: str) -> ControllerKind:
+    if value is not None:
+        return ControllerKind(value)
+    return FILE_MODEL_DEFAULT if is_model_path(model) else DEFAULT_KIND
+
+
+def _model(value: str) -> Model | RollModel:
+    if not is_model_path(value):
+        try:
+            return Model(value)
+        except ValueError:
+            known = ", ".join(m.value for m in Model)
+            raise ConfigError("--model", f"unknown model {value!r}; known: {known}, or a PATH.toml model file") from None
+    try:
+        with open(value, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ConfigError("--model", f"cannot read model file {value!r}: {exc.strerror}") from None
+    mf = parse_model_text(text, source=value)
+    num, den = mf.roll_tf()
+    return RollModel(f"{mf.name} ({value})", num, den)
+
+
+def _excitation(args: argparse.Namespace):
+    if args.excite is None:
+        for opt, v in (("--unit-time", args.unit_time), ("--band", args.band)):
+            if v is not None:
+                raise ConfigError(opt, "only with --excite")
+        return None
+    from companion.excitation import DEFAULT_BAND_RAD_S, Excitation
+
+    if args.amplitude is None:
+        raise ConfigError("--excite", "needs --amplitude DEG (the aileron excitation about trim)")
+    if not args.duration > 1.0:
+        raise ConfigError("--duration", f"an excitation needs a --duration beyond its 1 s start, got {args.duration:g}")
+    band = tuple(args.band) if args.band is not None else DEFAULT_BAND_RAD_S
+    return Excitation(args.excite, args.amplitude, duration_s=args.duration - 1.0, unit_time_s=args.unit_time,
+                      band_rad_s=band)
+
+
 def _load_plan(path: str | None, bank_limit_rad: float):
     """Read and check a --reference-file (ConfigError naming the option, the file and the line)."""
     if path is None:
@@ -178,13 +238,15 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         target_sysid=args.target_sysid,
         rate_hz=args.rate,
         clock=ClockKind(args.clock),
-        controller=ControllerKind(args.controller),
-        model=Model(args.model),
+        controller=_controller(args.controller, args.model),
+        model=_model(args.model),
+        model_source=args.model if is_model_path(args.model) else None,
         params=parse_params(args.param),
         reference=args.reference,
         reference_plan=_load_plan(args.reference_file, math.radians(args.bank_limit)),
         preview_s=args.preview,
-        amplitude_rad=math.radians(args.amplitude),
+        amplitude_rad=math.radians(30.0 if args.amplitude is None or args.excite else args.amplitude),
+        excitation=_excitation(args),
         bank_limit_rad=math.radians(args.bank_limit),
         aileron_limit_rad=math.radians(args.aileron_limit),
         duration_s=args.duration,
@@ -291,8 +353,24 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGHUP, _on_signal)
     log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
     if not args.quiet:
-        log(f"companion: {config.controller.value} on {config.model.value}, {config.clock.value} "
+        model_name = config.model.value if isinstance(config.model, Model) else config.model.name
+        log(f"companion: {config.controller.value} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
+        if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
+            log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
+                f"for the model file: {FILE_MODEL_DEFAULT.value}")
+        if isinstance(config.model, RollModel) and config.excitation is None:
+            from companion.design.pi_rule import file_model_design
+
+            try:
+                _v, text = file_model_design(config.controller.value, config.model.num, config.model.den)
+                log(f"companion: designed for {config.model.name}: {text}"
+                    + (" (--param overrides where given)" if config.params else ""))
+            except KeyError:
+                pass
+        if config.excitation is not None:
+            log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
+                "from 1 s after engaging, about the trim aileron")
     result = run(config, stop=stop, log=log, link=link, controller=controller)
     summary = result.summary()
     if args.json:

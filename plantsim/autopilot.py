@@ -48,8 +48,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from plantsim.actuator import AILERON, RUDDER
-from plantsim.dynamics import Observation, Simulation, SimulationConfig
+from plantsim.actuator import RUDDER
+from plantsim.dynamics import Observation, Simulation, SimulationConfig, make_plant
 from plantsim.failsafe import FailsafeEvent, FailsafeState, RadioFailsafe, ReceiverWindow
 from plantsim.models import TRIM_PITCH_RAD
 from plantsim.parameters import ParameterStore
@@ -333,7 +333,7 @@ class Autopilot:
     ) -> None:
         self.config = config if config is not None else AutopilotConfig()
         self.compid = self.config.component_id
-        self.sim = Simulation(self.config.sim, seed=self.config.seed)
+        self.sim: Simulation = make_plant(self.config.sim, seed=self.config.seed)
         self.firmware = self.config.firmware
         sysid_param = SYSID_THISMAV if self.firmware is Firmware.V4_6 else MAV_SYSID
         self._gcs_param, self._gcs_hi_param = gcs_sysid_params(self.firmware)
@@ -357,7 +357,7 @@ class Autopilot:
         self.counters = AutopilotCounters()
         self.link_counters = link_counters
         self.unix_offset_s = unix_offset_s
-        self.roll_loop = RollLoop(self.sim.model.roll_loop, AILERON.limit_rad)
+        self.roll_loop = RollLoop(self.sim.model.roll_loop, self.sim.aileron_full_scale_rad)
         self.sim_streams = StreamSchedule(DEFAULT_SIM_INTERVALS_US)
         self.wall_streams = StreamSchedule(DEFAULT_WALL_INTERVALS_US)
         self.time_us = 0
@@ -613,7 +613,7 @@ class Autopilot:
                 self._last_loop_us = self.time_us
                 self._next_loop_us = self.time_us + self._loop_interval_us
             return self.roll_loop.output_rad, rudder
-        return stick * AILERON.limit_rad, rudder
+        return stick * self.sim.aileron_full_scale_rad, rudder
 
     def _bank_demand_rad(self, stick: float) -> float:
         limit_deg = self.params.get(LIM_ROLL_CD) / 100.0
@@ -923,10 +923,10 @@ class Autopilot:
         return dialect.MAVLink_attitude_message(
             self.time_boot_ms,
             _wrap_pi(obs.roll_measured_rad),
-            TRIM_PITCH_RAD,
+            getattr(obs, "pitch_rad", TRIM_PITCH_RAD),  # a flight model has its own (plantsim.jsbsim_plant)
             _wrap_pi(obs.yaw_rad),
             obs.rollspeed_rad_s,
-            0.0,
+            getattr(obs, "pitchspeed_rad_s", 0.0),
             obs.yawspeed_rad_s,
         )
 
@@ -935,7 +935,7 @@ class Autopilot:
         ail, rud = self.sim.surfaces_rad
         p = self.params
         return (
-            p.servo_map(1).pwm_from_norm(ail / AILERON.limit_rad),
+            p.servo_map(1).pwm_from_norm(ail / self.sim.aileron_full_scale_rad),
             p.servo_map(2).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_PITCH))),
             p.servo_map(3).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_THROTTLE))),
             p.servo_map(4).pwm_from_norm(rud / RUDDER.limit_rad),

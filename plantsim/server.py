@@ -21,6 +21,7 @@ from plantsim.autopilot import ID_ATTITUDE, ID_HEARTBEAT, Autopilot, AutopilotCo
 from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow
 from plantsim.link import DEFAULT_CONNECT, Link, SerialLink, open_link, parse_connect
+from plantsim.models import model_label
 from plantsim.pacing import DEFAULT_RESEND_AFTER_S, LockstepPacer, RealtimePacer
 from plantsim.parameters import ParameterStore
 from protocol.connection import serial_load
@@ -241,7 +242,7 @@ def describe(config: ServerConfig) -> str:
         extras.append("no ground station")
     tail = (", " + ", ".join(extras)) if extras else ""
     where = parse_connect(config.connect, config.baud).describe()
-    return f"plantsim: {config.sim.model.value}, {clock}, {where}{tail}"
+    return f"plantsim: {model_label(config.sim.model)}, {clock}, {where}{tail}"
 
 
 def run(
