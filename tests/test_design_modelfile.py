@@ -7,7 +7,7 @@ import json
 import pytest
 
 from companion.design.pi import F16_PI
-from tools.design.cli import main
+from tools.report.cli import main
 
 
 def test_pi_on_f16_lateral_reproduces_the_companion_default(capsys) -> None:

@@ -9,8 +9,8 @@ import json
 import numpy as np
 from figure_check import saved_figures  # noqa: F401  (the fixture)
 
-from tools.design.cli import main as design_main
 from tools.logs.analyze import main as analyze_main
+from tools.report.cli import main as design_main
 
 
 def _assert_readable(seen, expect):

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from tools.design import STEPS, Options, main, run_steps
-from tools.design import figures as figs
-from tools.design._result import Row, StepResult, dumps
-from tools.design.report import format_text, markdown_report
+from tools.report import STEPS, Options, main, run_steps
+from tools.report import figures as figs
+from tools.report._result import Row, StepResult, dumps
+from tools.report.text import format_text, markdown_report
 
 STEP_TOL = 0.03
 POLE_ZERO_TOL = 1e-3

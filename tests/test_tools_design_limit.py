@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from tools.design import main
+from tools.report import main
 
 
 def test_limit_json_rows_and_figure(tmp_path: Path, capsys) -> None:

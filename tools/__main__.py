@@ -10,7 +10,7 @@ __all__ = ["COMMANDS", "main"]
 # command -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "sitl": ("tools.sitl", "fly the bundled plant with the companion, record MCAP, plot, summarise"),
-    "design": ("tools.design.cli", "reproduce and extend the thesis's design math"),
+    "design": ("tools.report.cli", "reproduce and extend the thesis's design math"),
     "analyze": ("tools.logs.analyze", "analyse a recorded flight (MCAP)"),
     "replay": ("tools.logs.replay", "replay a recorded flight offline or to a live endpoint"),
     "tlog": ("tools.logs.tlog", "convert between MCAP and MAVProxy/QGC tlog"),

@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load_model(value: str) -> ModelFile:
-    from tools.design.plantfile import load_model
+    from tools.report.plantfile import load_model
 
     return load_model(value)
 

@@ -10,14 +10,13 @@ import numpy as np
 from companion.design.analysis import step_metrics
 from companion.design.ffc import (
     THESIS_FFC,
-    ffc_controller_tfs,
-    ffc_loop,
     ffc_split,
     ffc_true_roll_dc,
     thesis_printed_split,
 )
 from companion.design.models import roll_tf
 from companion.design.pi import THESIS_PI
+from companion.design.responses import ffc_responses
 from companion.references import ReferenceKind, reference_rad
 
 from ._result import Options, Progress, Row, StepResult
@@ -43,13 +42,6 @@ _W = np.geomspace(1e-3, 1e3, 500)
 
 def _fr(sys: ct.LTI) -> np.ndarray:
     return np.asarray(sys(1j * _W), dtype=complex).ravel()
-
-
-def _loops(g: ct.TransferFunction, split, L: float) -> tuple[ct.TransferFunction, ct.TransferFunction]:
-    """(reference -> augmented output, reference -> true roll)."""
-    c = THESIS_PI.tf()
-    k_u, _ = ffc_controller_tfs(c, split, L)
-    return ffc_loop(c, split, L), ct.feedback(k_u * g, 1)
 
 
 def reference_signal(kind: ReferenceKind, t: np.ndarray) -> np.ndarray:
@@ -83,7 +75,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         for z, th in zip(np.sort((s.g2 + 1.0).zeros().real), EQ_4_4_8, strict=True):
             res.rows.append(Row(f"zero of G2 + L, L = 1 ({which} split)", float(z), th, "rad/s", "eq. 4.4.8"))
     for which, s in (("printed", printed), ("exact", exact)):
-        aug, _true = _loops(g, s, L)
+        aug, _true = ffc_responses(THESIS_PI.tf(), s, L, g)
         info = step_metrics(aug)
         for k, th in TABLE_4_4_1.items():
             note = ""
@@ -98,13 +90,13 @@ def run(opts: Options, progress: Progress) -> StepResult:
                                 "s" if "Time" in k else ("%" if "shoot" in k else ""), "Table 4.4.1", note))
     for which, s in (("printed", printed), ("exact", exact)):
         for LL in (100.0, 1.0):
-            _aug, true = _loops(g, s, LL)
+            _aug, true = ffc_responses(THESIS_PI.tf(), s, LL, g)
             res.rows.append(Row(f"TRUE roll final value, L = {LL:g} ({which} split)", float(true.dcgain()), 1.0, "-",
                                 "Table 4.4.1 (Peak 1: 'perfectly follows'; of the augmented output)",
                                 f"G2(0) / (L + G2(0)) = {ffc_true_roll_dc(s, LL):.5f}; DESIGN.md section 4: "
                                 "0.00168 / 0.144 printed split, 0.00183 / 0.155 exact"))
     for which, s in (("printed", printed), ("exact", exact)):
-        a1, _t1 = _loops(g, s, 1.0)
+        a1, _t1 = ffc_responses(THESIS_PI.tf(), s, 1.0, g)
         res.rows.append(Row(f"L = 1 augmented output: settling time ({which} split)",
                             step_metrics(a1, np.linspace(0.0, 400.0, 40001))["SettlingTime"], 126.0, "s",
                             "section 4.4, after Figure 4.4.3 ('around 126 seconds', read off the plot)"))
@@ -115,10 +107,10 @@ def run(opts: Options, progress: Progress) -> StepResult:
             "phase lag / frequency, the lag taken in (0, 2 pi)"),
         Row("PI, sine reference (1 rad/s): amplitude ratio", abs(h), None, "-", "ours"),
         Row("augmented output L = 1, sine reference (1 rad/s): amplitude ratio",
-            abs(complex(np.asarray(_loops(g, exact, 1.0)[0](1j * 1.0)).ravel()[0])), None, "-",
+            abs(complex(np.asarray(ffc_responses(THESIS_PI.tf(), exact, 1.0, g)[0](1j * 1.0)).ravel()[0])), None, "-",
             "Figure 4.4.4 ('the issue with an amplitude exists')", "in phase, but short of the reference"),
     ]
-    aug, true = _loops(g, exact, L)
+    aug, true = ffc_responses(THESIS_PI.tf(), exact, L, g)
     c = THESIS_PI.tf()
     t_bd = g * exact.gc * c / (1 + c * g * exact.gc + L * c * exact.g1)
     res.rows.append(Row("closed form K = Gc C / (1 + L C G1) vs block diagram, max rel. error",
@@ -135,7 +127,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     sine = np.sin(t_sine)
     sw_sine = {}
     for LL in L_SWEEP:
-        a, tr = _loops(g, exact, LL)
+        a, tr = ffc_responses(THESIS_PI.tf(), exact, LL, g)
         ya = ct.step_response(a, T=t_sw).outputs.ravel()
         yt = ct.step_response(tr, T=t_sw).outputs.ravel()
         sw_aug[LL], sw_true[LL] = ya, yt
@@ -147,6 +139,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     res.tables["L_sweep"] = sweep
     refs = {}
     pi_cl = ct.feedback(THESIS_PI.tf() * g, 1)
+    aug1, true1 = ffc_responses(THESIS_PI.tf(), exact, 1.0, g)
     for kind in REFERENCES:
         t_end = {ReferenceKind.STEP: 150.0, ReferenceKind.SINE: 30.0, ReferenceKind.SQUARE: 20.0,
                  ReferenceKind.RAMP: 100.0, ReferenceKind.COMPLEX: 300.0}[kind]
@@ -154,7 +147,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         r = reference_signal(kind, t)
         out = {"t": t, "r": r}
         for name, sys in (("augmented L=100", aug), ("true roll L=100", true), ("PI", pi_cl),
-                          ("augmented L=1", _loops(g, exact, 1.0)[0]), ("true roll L=1", _loops(g, exact, 1.0)[1])):
+                          ("augmented L=1", aug1), ("true roll L=1", true1)):
             out[name] = ct.forced_response(sys, T=t, U=r).outputs.ravel()
         refs[kind.value] = out
     res.series.update(sweep_t=t_sw, sweep_aug=sw_aug, sweep_true=sw_true, sweep_sine_t=t_sine, sweep_sine=sw_sine,
@@ -163,7 +156,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     res.series["nyquist_w"] = w
     res.series["nyquist"] = {LL: np.asarray((THESIS_PI.tf() * exact.g1 * (exact.g2 + LL))(1j * w), dtype=complex).ravel()
                              for LL in (1.0, 10.0, 50.0, 100.0)}
-    res.series["locus"] = {LL: _loops(g, exact, LL)[1].poles() for LL in np.geomspace(1.0, 100.0, 60)}
+    res.series["locus"] = {LL: ffc_responses(THESIS_PI.tf(), exact, LL, g)[1].poles() for LL in np.geomspace(1.0, 100.0, 60)}
     res.notes += [
         "The trap (DESIGN.md section 4): the thesis's loop feedback(C G1 (G2 + L), 1) outputs the AUGMENTED signal "
         "y + L G1 v, not the aircraft's roll. On the true roll the same controller is K = Gc C / (1 + L C G1), whose "

@@ -14,9 +14,9 @@ from companion.design.pi import THESIS_PI
 from companion.design.registry import LINEAR_KINDS
 from companion.references import ReferenceKind
 
+from ._kinds import kind_true_roll
 from ._result import Options, Progress, Row, StepResult
-from .compensator import true_roll_tf
-from .ffc import reference_signal
+from .step_ffc import reference_signal
 
 __all__ = ["run"]
 
@@ -52,7 +52,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         k = ct.tf(outs["u"], den)
         s_out = ct.feedback(1, k * g)  # d -> measured roll (output sensitivity)
         yd = ct.forced_response(s_out, T=t, U=d).outputs.ravel()
-        ys = ct.step_response(true_roll_tf(kind), T=t).outputs.ravel()
+        ys = ct.step_response(kind_true_roll(kind), T=t).outputs.ravel()
         total = ys + yd
         out = np.nonzero(np.abs(total - 1.0) > 0.02)[0]
         dist.append({"controller": kind.value, "disturbance_peak": float(np.max(np.abs(yd))),

@@ -19,44 +19,18 @@ from companion.design.analysis import loop_margins, step_metrics
 from companion.design.compensators import PI_FFC_RULE, PI_FFC_THESIS_ROLL
 from companion.design.models import roll_tf
 from companion.design.realise import zoh_plant
-from companion.design.registry import LINEAR_KINDS, entry
+from companion.design.registry import LINEAR_KINDS
 
+from ._kinds import kind_augmented, kind_true_roll
 from ._result import Options, Progress, Row, StepResult
 
-__all__ = ["run", "true_roll_tf", "augmented_tf", "THESIS_PI_TRUE"]
+__all__ = ["run", "THESIS_PI_TRUE"]
 
 THESIS_PI_TRUE = {"SettlingTime": 18.14, "Undershoot": 35.86}
 """The thesis PI's true-roll step (DESIGN.md section 4, python-control)."""
 
 DT = 0.02
 """The companion's default loop period [s] (50 Hz)."""
-
-
-def true_roll_tf(kind: ControllerKind, plant: ct.TransferFunction | None = None) -> ct.TransferFunction:
-    """Reference -> true roll of a controller kind with its default parameters (thesis-roll)."""
-    g = roll_tf("thesis-roll") if plant is None else plant
-    outs, den = closed_form(ControllerSpec(kind))
-    k = ct.tf(outs["u"], den)
-    if "u_r" in outs:
-        return ct.minreal(ct.feedback(g, k) * (k + ct.tf(outs["u_r"], den)), verbose=False)
-    return ct.feedback(k * g, 1)
-
-
-def augmented_tf(kind: ControllerKind) -> ct.TransferFunction | None:
-    """Reference -> augmented output ``y + w`` (None for ``pi``).
-
-    With ``w = K_w e + K_wr r`` (``K_wr = 0`` but for ``pi-ffc-2dof``) and ``e = (1 - T) r``:
-    ``y + w = T + K_w (1 - T) + K_wr``.
-    """
-    if "w" not in entry(kind).terms:  # no augmentation
-        return None
-    outs, den = closed_form(ControllerSpec(kind))
-    kw = ct.tf(outs["w"], den)
-    t = true_roll_tf(kind)
-    aug = t + kw * (1 - t)
-    if "w_r" in outs and np.any(outs["w_r"]):
-        aug = aug + ct.tf(outs["w_r"], den)
-    return ct.minreal(aug, verbose=False)
 
 
 def run(opts: Options, progress: Progress) -> StepResult:
@@ -74,8 +48,8 @@ def run(opts: Options, progress: Progress) -> StepResult:
     td = np.arange(n) * DT
     table = []
     series_true, series_aug, series_disc = {}, {}, {}
-    for kind in LINEAR_KINDS:  # ff-2dof: tools.design.limit (its reference path is a FIR)
-        tr = true_roll_tf(kind)
+    for kind in LINEAR_KINDS:  # ff-2dof: tools.report.step_limit (its reference path is a FIR)
+        tr = kind_true_roll(kind)
         info = step_metrics(tr, t)
         outs, den = closed_form(ControllerSpec(kind))
         m = loop_margins(ct.tf(outs["u"], den) * g)
@@ -89,7 +63,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
                "sampled_50hz_undershoot_pct": di["Undershoot"] if di else math.nan,
                "aileron_peak_deg_30deg_step": float(np.degrees(np.max(np.abs(sim["u"])))),
                "pm_deg": m.phase_margin_deg, "gm_db": m.gain_margin_db, "delay_margin_s": m.delay_margin_s}
-        aug = augmented_tf(kind)
+        aug = kind_augmented(kind)
         if aug is not None:
             ia = step_metrics(aug, t)
             row.update(augmented_undershoot_pct=ia["Undershoot"], augmented_final=float(aug.dcgain()))

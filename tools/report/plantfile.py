@@ -4,7 +4,7 @@ The thesis's numbers belong to thesis-roll, so on another model the steps report
 (the thesis column is empty). Steps ``model`` (poles, zeros, DC gain, open-loop step, Bode) and
 ``pi`` (the PI by the rule that reproduces pidtune on thesis-roll, with P and PID beside it, margins
 and the closed-loop step of the true roll) apply to any stable model, and so does ``limit`` (the
-least undershoot any controller can reach, :mod:`tools.design.limit`). The other steps reproduce the
+least undershoot any controller can reach, :mod:`tools.report.step_limit`). The other steps reproduce the
 thesis's FFC design, whose compensator parameters (a1, a2, b1, b2, L) and reference values are
 specific to thesis-roll: they say so and are refused for another model.
 """
@@ -145,7 +145,7 @@ def run_pi(mf: ModelFile, opts: Options, progress: Progress) -> StepResult:
 
 
 def file_figures(r: StepResult, out, plt, save) -> list[tuple[str, str]]:
-    """Figures of :func:`run_model` / :func:`run_pi` results (called by :mod:`tools.design.figures`)."""
+    """Figures of :func:`run_model` / :func:`run_pi` results (called by :mod:`tools.report.figures`)."""
     s = r.series
     if r.step == "model":
         fig, ax = plt.subplots(1, 3, figsize=(14, 4))

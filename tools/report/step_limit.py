@@ -58,12 +58,12 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     from companion.design.registry import LINEAR_KINDS
     from companion.ff2dof import FF2DOFParams, build_ff2dof
 
-    from .compensator import true_roll_tf
+    from ._kinds import kind_true_roll
 
     t = np.linspace(0.0, 150.0, 7501)
     points = []
     for kind in LINEAR_KINDS:
-        tr = true_roll_tf(kind)
+        tr = kind_true_roll(kind)
         if abs(tr.dcgain() - 1.0) > 0.05:
             points.append({"controller": kind.value, "settling_s": math.nan, "undershoot_pct": math.nan,
                            "limit_pct": math.nan, "x_the_limit": math.nan, "note": "does not track the reference"})

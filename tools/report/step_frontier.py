@@ -20,8 +20,9 @@ from companion.design.models import roll_tf
 from companion.design.registry import LINEAR_KINDS
 from companion.design.twodof import TwoDOFParams, two_dof_true_roll
 
+from ._kinds import kind_true_roll
 from ._result import Options, Progress, Row, StepResult
-from .compensator import THESIS_PI_TRUE, true_roll_tf
+from .step_compensator import THESIS_PI_TRUE
 
 __all__ = ["run", "BOUND_POINTS"]
 
@@ -46,9 +47,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
         res.rows.append(Row(f"undershoot bound at ts = {ts:g} s", 100 * float(undershoot_bound(ts, z)), th, "%",
                             "DESIGN.md section 4: 0.98 / (exp(0.2497 ts) - 1)"))
     points = []
-    for kind in LINEAR_KINDS:  # ff-2dof: tools.design.limit (its reference path is a FIR)
-        info = step_metrics(true_roll_tf(kind), _T)
-        if abs(true_roll_tf(kind).dcgain() - 1.0) > 0.05:
+    for kind in LINEAR_KINDS:  # ff-2dof: tools.report.step_limit (its reference path is a FIR)
+        info = step_metrics(kind_true_roll(kind), _T)
+        if abs(kind_true_roll(kind).dcgain() - 1.0) > 0.05:
             points.append({"controller": kind.value, "settling_s": float("nan"), "undershoot_pct": info["Undershoot"],
                            "bound_at_settling_pct": float("nan"), "note": "does not track the reference"})
             continue
@@ -142,7 +143,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     if opts.quick:
         res.notes.append("--quick: a small search; the shipped design comes from the full one (seed 0).")
     res.series.update(front=fr, points=points, z=z, t=_T[::5],
-                      responses={kk.value: ct.step_response(true_roll_tf(kk), T=_T[::5]).outputs.ravel()
+                      responses={kk.value: ct.step_response(kind_true_roll(kk), T=_T[::5]).outputs.ravel()
                                  for kk in LINEAR_KINDS},
                       structures=[s.value for s in Structure])
     res.seconds = time.perf_counter() - t0

@@ -334,7 +334,7 @@ def _frontier(r: StepResult, out: Path) -> list[Figure]:
 
 
 def _limit(r: StepResult, out: Path) -> list[Figure]:
-    from .limit import render as render_limit
+    from .step_limit import render as render_limit
 
     return render_limit(r, out)
 

@@ -22,7 +22,7 @@ def _step(module: str) -> Callable[[Options, Progress], StepResult]:
     def run(opts: Options, progress: Progress) -> StepResult:
         import importlib
 
-        return importlib.import_module(f"tools.design.{module}").run(opts, progress)
+        return importlib.import_module(f"tools.report.step_{module}").run(opts, progress)
 
     return run
 
@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_steps(names: list[str], opts: Options, progress: Progress, model=None) -> list[StepResult]:
     """Run the named steps in order (on ``model``, a :class:`~protocol.modelfile.ModelFile`, when
-    given: see :mod:`tools.design.plantfile`)."""
+    given: see :mod:`tools.report.plantfile`)."""
     out = []
     for i, name in enumerate(names, 1):
         if len(names) > 1:
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.out:
         from . import figures as figs
-        from .report import markdown_report
+        from .text import markdown_report
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -161,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(dumps(results))
     else:
-        from .report import format_text
+        from .text import format_text
 
         print("\n\n".join(format_text(r) for r in results))
     progress(f"done in {time.perf_counter() - t0:.1f} s")
