@@ -159,3 +159,17 @@ def test_main_json_text_and_out(tmp_path: Path, capsys) -> None:
 def test_registered_in_the_tools_entry_point() -> None:
     p = subprocess.run([sys.executable, "-m", "tools", "design", "--help"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and "frontier" in p.stdout and "all" in p.stdout
+
+
+def test_report_modules_are_named_apart_from_the_design_layer():
+    """No module of the report package shares a name with one of companion/design (the
+    steps are step_<name>.py), and every step the CLI lists has its module."""
+    import pathlib
+
+    import companion.design
+    import tools.report
+
+    design = {p.stem for p in pathlib.Path(companion.design.__file__).parent.glob("*.py")}
+    report = {p.stem for p in pathlib.Path(tools.report.__file__).parent.glob("*.py")}
+    assert not (design - {"__init__"}) & report
+    assert {f"step_{name}" for name in STEPS} <= report
