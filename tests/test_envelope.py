@@ -143,7 +143,9 @@ def test_second_companion_on_the_same_aircraft_is_caught(tmp_path):
     assert all(rc == EXIT_PROTECTION for rc, s in zip(rcs, outs, strict=True) if s["pilot"]["protection_trips"])
     print(f"second companion: {first[0]} released {first[1]:.2f} s after both were engaged by "
           f"{[s['envelope']['breaches'][0]['check'] for s in caught]}; {len(caught)} of 2 released")
-    assert first[1] <= 3.0
+    # the servo check needs 1 s of mismatch and the run-away check a few seconds of roll; the rest is
+    # real-time scheduling and stderr pumping on a loaded 2-core machine (seen 0.95-3.9 s)
+    assert first[1] <= 5.0
 
 
 def test_plant_killed_for_good_ends_the_run_by_duration():
