@@ -10,9 +10,11 @@ import sys
 import textwrap
 import threading
 
-from companion.config import ClockKind, CompanionConfig, parse_params
+from companion.config import ClockKind, CompanionConfig, OutputKind, parse_params
+from companion.config_file import config_argv, example_config, split_config
 from companion.design.models import Model
 from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
+from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
 
 __all__ = ["build_parser", "config_from_args", "main"]
@@ -31,12 +33,27 @@ _EPILOG = """\
 examples:
   companion --connect udpin:127.0.0.1:14550 --record flight.mcap
   companion --clock lockstep --controller pi --reference step --amplitude 30 --duration 60
-  companion --connect /dev/ttyACM0 --baud 115200 --clock realtime --rate 50   # a real autopilot
+  companion --connect /dev/serial/by-id/usb-ArduPilot_fmuv3-if00 --baud 921600 --engage-channel 7 --dry-run
+  companion --config /etc/rollpilot/companion.toml --duration 0     # file first, command line wins
 
-The companion engages only while the autopilot is in MANUAL, sends the aileron as
-RC_CHANNELS_OVERRIDE on RCMAP_ROLL (65535 on the channels it does not drive), and releases the
-channel (0) on exit, Ctrl-C, SIGTERM, a mode change away from MANUAL, or a stale link.
-Exit status: 0 done, 2 bad option, 3 no autopilot within --connect-timeout.
+The companion engages only while the autopilot is in MANUAL (and, with --engage-channel, while
+that RC channel is high), sends the aileron as RC_CHANNELS_OVERRIDE on RCMAP_ROLL (65535 on the
+channels it does not drive) or as MANUAL_CONTROL y, and releases the channel on exit, Ctrl-C,
+SIGTERM, a mode change away from MANUAL, the switch going low, or a stale or lost link.
+
+What to set on an ArduPilot Plane (the handshake checks it and refuses, naming the parameter):
+  4.6: SYSID_MYGCS = our --sysid (default 255)
+  4.7: MAV_GCS_SYSID..MAV_GCS_SYSID_HI must include our --sysid; keep the ground station on its
+       own id in that range, e.g. MAV_GCS_SYSID=245 MAV_GCS_SYSID_HI=255, GCS 255, --sysid 245
+  both: RC_OPTIONS bit 1 clear, RC_OVERRIDE_TIME > 0 (3 s), SERIALn_PROTOCOL=2, SERIALn_BAUD=921
+Heartbeats: the companion sends no HEARTBEAT (from a ground station id it would keep ArduPilot's
+GCS failsafe, FS_GCS_ENABL, from seeing a lost ground station). Its overrides still count as
+ground station traffic while it is engaged, so with FS_GCS_ENABL on use --gcs-timeout: the
+companion then releases when the ground station's own heartbeats stop, and the GCS failsafe acts.
+
+Exit status: 0 done, 2 bad option or config file, 3 no autopilot within --connect-timeout,
+4 the autopilot would ignore or drop our overrides (the run ended refused; the message names the
+parameter and the fix).
 """
 
 
@@ -48,11 +65,22 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    p.add_argument("--config", metavar="PATH", default=None,
+                   help="read options from a TOML file (keys: the long option names without '--'); "
+                        "the command line wins; unknown keys are an error (see --print-config)")
+    p.add_argument("--print-config", action="store_true",
+                   help="print a commented TOML file with every key and its default, and exit")
     g = p.add_argument_group("link")
     g.add_argument("--connect", default="udpin:127.0.0.1:14550",
-                   help="pymavlink connection string: udpin:HOST:PORT (default udpin:127.0.0.1:14550), "
-                        "udpout:HOST:PORT, tcp:HOST:PORT, or a serial device (with --baud)")
-    g.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
+                   help="connection string: udpin:HOST:PORT (default udpin:127.0.0.1:14550), "
+                        "udpout:HOST:PORT, tcp:HOST:PORT, or a serial device by any path "
+                        "(/dev/ttyACM0, /dev/serial/by-id/..., a pty) with --baud or as DEVICE,BAUD; "
+                        "a serial device that disappears is reopened every 0.5 s")
+    g.add_argument("--baud", type=int, default=None,
+                   help=f"serial baud rate (default {DEFAULT_BAUD}, as the plant; a companion port is "
+                        "usually 921600 with SERIALn_BAUD=921); a warning says when the loop does not fit")
+    g.add_argument("--flow-control", action="store_true",
+                   help="serial: RTS/CTS hardware flow control (set BRD_SERn_RTSCTS=1 on the autopilot too)")
     g.add_argument("--sysid", type=int, default=255, help="our MAVLink system id; ArduPilot takes overrides only from SYSID_MYGCS (default 255)")
     g.add_argument("--compid", type=int, default=191, help="our component id (default 191, onboard computer)")
     g.add_argument("--target-sysid", type=int, default=None, help="the autopilot's system id (default: the first autopilot heard)")
@@ -85,6 +113,28 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stale-timeout", type=float, default=None, metavar="S",
                    help="no ATTITUDE for S seconds: release and fail safe (default 0.5 s realtime, 2 s lockstep)")
     g.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="S", help="autopilot heartbeat loss: release and fail safe (default 3 s)")
+    g = p.add_argument_group("aircraft and pilot")
+    g.add_argument("--output", choices=[o.value for o in OutputKind], default=OutputKind.RC_OVERRIDE.value,
+                   help="how the aileron reaches the autopilot: rc-override (RC_CHANNELS_OVERRIDE on "
+                        "RCMAP_ROLL, default) or manual-control (MANUAL_CONTROL y in -1000..1000, which "
+                        "ArduPlane maps onto the roll channel through the same override path; x, z and r "
+                        "are sent as 'no input' so pitch, throttle and rudder stay with the pilot)")
+    g.add_argument("--engage-channel", type=int, default=None, metavar="N",
+                   help="pilot consent: engage only while RC channel N (from RC_CHANNELS, requested at "
+                        "20 Hz) is above --engage-threshold; release the moment it drops (default: none, "
+                        "MANUAL alone)")
+    g.add_argument("--engage-threshold", type=int, default=1800, metavar="PWM",
+                   help="PWM above which --engage-channel counts as high (default 1800 us)")
+    g.add_argument("--dry-run", action="store_true",
+                   help="shadow mode: the whole loop runs and records what it would send "
+                        "(companion/control with dry_run true), and no override reaches the aircraft; "
+                        "fly this first, with the pilot flying, then 'python -m tools analyze' compares "
+                        "the shadow aileron with the servo")
+    g.add_argument("--gcs-timeout", type=float, default=0.0, metavar="S",
+                   help="watch the ground station's own HEARTBEATs (MAV_TYPE_GCS, forwarded to us by "
+                        "the router or autopilot): once seen, silence for S seconds releases the aileron "
+                        "and blocks engaging until it is back, so the autopilot's GCS failsafe is not "
+                        "hidden by our overrides (default 0: off)")
     g = p.add_argument_group("signing (MAVLink 2)")
     g.add_argument("--signing-key-file", metavar="PATH", default=None,
                    help="sign everything we send with the key in PATH (first line: 64 hex digits, or a passphrase "
@@ -130,7 +180,24 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         signing_key_file=args.signing_key_file,
         signing_key_env=args.signing_key_env,
         require_signing=args.require_signing,
+        flow_control=args.flow_control,
+        output=OutputKind(args.output),
+        engage_channel=args.engage_channel,
+        engage_threshold_pwm=args.engage_threshold,
+        dry_run=args.dry_run,
+        gcs_timeout_s=args.gcs_timeout,
+        config_file=args.config,
     )
+
+
+def _budget_warnings(config: CompanionConfig, link) -> list[str]:
+    from companion.link import serial_budget
+    from protocol.mavlink import dialect
+
+    uplink = (dialect.MAVLINK_MSG_ID_MANUAL_CONTROL if config.output is OutputKind.MANUAL_CONTROL
+              else dialect.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE)
+    return serial_budget(link.connection, config.rate_hz, uplink_msg_id=uplink,
+                         rc_channels_hz=20.0 if config.engage_channel else 0.0, signed=link.codec.signing)
 
 
 def _print_summary(summary: dict) -> None:
@@ -154,9 +221,32 @@ def _print_summary(summary: dict) -> None:
         print(line)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse ``argv`` with the ``--config`` file's options placed first (the command line wins).
+
+    Raises
+    ------
+    ConfigError
+        For a config file that cannot be read, is not TOML, or has an unknown key.
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    path, rest = split_config(argv)
+    words = config_argv(path, parser) if path is not None else []
+    args = parser.parse_args(words + rest)
+    args.config = path
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parse_args(argv)
+    except ConfigError as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return 2
+    if args.print_config:
+        print(example_config(build_parser()), end="")
+        return 0
     try:
         config = config_from_args(args)
         from companion.controller import build_controller
@@ -169,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
         key = load_key(file=config.signing_key_file, env=config.signing_key_env)
         if config.require_signing and key is None:
             raise ConfigError("--require-signing", "needs a key: --signing-key-file or --signing-key-env")
-        link = Link(config.connect, config.sysid, config.compid, config.baud)
+        link = Link(config.connect, config.sysid, config.compid, config.baud, flow_control=config.flow_control)
         if key is not None:
             link.setup_signing(key, require_signed_input=config.require_signing)
             del key
@@ -194,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
     log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    for line in _budget_warnings(config, link):
+        print(f"companion: warning: {line}", file=sys.stderr, flush=True)  # even with --quiet
     if not args.quiet:
         log(f"companion: {config.controller.value} on {config.model.value}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")

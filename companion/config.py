@@ -10,12 +10,13 @@ from typing import TYPE_CHECKING, Any
 from companion.design.models import Model
 from companion.design.registry import DEFAULT_KIND, ControllerKind
 from protocol import ids
+from protocol.connection import parse_connection
 from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     from companion.controller import ControllerSpec
 
-__all__ = ["ClockKind", "CompanionConfig", "parse_params"]
+__all__ = ["ClockKind", "OutputKind", "CompanionConfig", "parse_params"]
 
 
 class ClockKind(str, Enum):
@@ -23,12 +24,17 @@ class ClockKind(str, Enum):
     LOCKSTEP = "lockstep"  # one tick per new ATTITUDE; the plant waits for us
 
 
+class OutputKind(str, Enum):
+    RC_OVERRIDE = "rc-override"  # RC_CHANNELS_OVERRIDE on RCMAP_ROLL
+    MANUAL_CONTROL = "manual-control"  # MANUAL_CONTROL y (ArduPlane: onto the roll channel)
+
+
 @dataclass(frozen=True)
 class CompanionConfig:
     """Everything a run needs. Angles [rad], times [s], rates [Hz]."""
 
     connect: str = "udpin:127.0.0.1:14550"
-    baud: int = 57600
+    baud: int | None = None  # None: DEVICE,BAUD or protocol.connection.DEFAULT_BAUD
     sysid: int = ids.GCS_SYSID
     compid: int = ids.COMPANION_COMPID
     target_sysid: int | None = None  # None: the first autopilot that sends a heartbeat
@@ -54,6 +60,14 @@ class CompanionConfig:
     signing_key_file: str | None = None  # where the key comes from; the key itself is never in the config
     signing_key_env: str | None = None
     require_signing: bool = False  # drop unsigned or badly signed input
+    # -- the real aircraft: link, output, pilot consent, shadow mode, ground station watch --------
+    flow_control: bool = False  # serial RTS/CTS
+    output: OutputKind = OutputKind.RC_OVERRIDE
+    engage_channel: int | None = None  # RC channel that must be high to engage (None: MANUAL alone)
+    engage_threshold_pwm: int = 1800  # [us] above this the engage channel is high
+    dry_run: bool = False  # run and record the loop, send no override
+    gcs_timeout_s: float = 0.0  # > 0: release when the ground station's heartbeats stop this long
+    config_file: str | None = None  # where the options came from (recorded)
 
     def __post_init__(self) -> None:
         try:
@@ -66,6 +80,18 @@ class CompanionConfig:
         except ValueError:
             known = ", ".join(m.value for m in Model)
             raise ConfigError("--model", f"unknown model {self.model!r}; known: {known}") from None
+        try:
+            object.__setattr__(self, "output", OutputKind(self.output))
+        except ValueError:
+            known = ", ".join(o.value for o in OutputKind)
+            raise ConfigError("--output", f"unknown output {self.output!r}; known: {known}") from None
+        parse_connection(self.connect, baud=self.baud)  # ConfigError naming --connect or --baud
+        if self.engage_channel is not None and not (1 <= self.engage_channel <= 18):
+            raise ConfigError("--engage-channel", f"must be an RC channel 1..18, got {self.engage_channel}")
+        if not (800 <= self.engage_threshold_pwm <= 2200):
+            raise ConfigError("--engage-threshold", f"must be within 800..2200 us, got {self.engage_threshold_pwm}")
+        if not (math.isfinite(self.gcs_timeout_s) and self.gcs_timeout_s >= 0):
+            raise ConfigError("--gcs-timeout", f"must be >= 0 s, got {self.gcs_timeout_s}")
         if not (0 < self.sysid < 256):
             raise ConfigError("--sysid", f"must be 1..255, got {self.sysid}")
         if not (0 <= self.compid < 256):
@@ -113,6 +139,7 @@ class CompanionConfig:
         d["clock"] = self.clock.value
         d["controller"] = self.controller.value
         d["model"] = self.model.value
+        d["output"] = self.output.value
         return d
 
 

@@ -50,7 +50,13 @@ from dataclasses import dataclass, field
 
 from plantsim.actuator import AILERON, RUDDER
 from plantsim.dynamics import Observation, Simulation, SimulationConfig
-from plantsim.failsafe import FailsafeEvent, FailsafeState, RadioFailsafe, ReceiverWindow
+from plantsim.failsafe import (
+    FailsafeEvent,
+    FailsafeState,
+    RadioFailsafe,
+    ReceiverWindow,
+    StickChange,
+)
 from plantsim.models import TRIM_PITCH_RAD
 from plantsim.parameters import ParameterStore
 from plantsim.rc import MANUAL_CONTROL_AXES, RcOverrides, manual_control_pwm, override_values
@@ -108,6 +114,7 @@ __all__ = [
 ID_ATTITUDE = dialect.MAVLINK_MSG_ID_ATTITUDE
 ID_HEARTBEAT = dialect.MAVLINK_MSG_ID_HEARTBEAT
 ID_SERVO_OUTPUT_RAW = dialect.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW
+ID_RC_CHANNELS = dialect.MAVLINK_MSG_ID_RC_CHANNELS
 ID_SYS_STATUS = dialect.MAVLINK_MSG_ID_SYS_STATUS
 ID_SYSTEM_TIME = dialect.MAVLINK_MSG_ID_SYSTEM_TIME
 ID_SET_MODE = dialect.MAVLINK_MSG_ID_SET_MODE
@@ -243,6 +250,9 @@ class AutopilotConfig:
         messages from a GCS system id count).
     gcs_lost
         Windows in which the simulated ground station is silent.
+    rc_schedule
+        Receiver channel changes over simulated time (``--rc-channel N=PWM@T``); a channel reads
+        its trim until its first change.
     """
 
     sim: SimulationConfig = field(default_factory=SimulationConfig)
@@ -260,6 +270,7 @@ class AutopilotConfig:
     rc_lost: tuple[ReceiverWindow, ...] = ()
     gcs: bool = True
     gcs_lost: tuple[ReceiverWindow, ...] = ()
+    rc_schedule: tuple[StickChange, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "firmware", Firmware(self.firmware))
@@ -536,13 +547,22 @@ class Autopilot:
         ignore = bool(self.params.get_int(RC_OPTIONS) & RC_OPTION_IGNORE_RECEIVER)
         return not ignore and self.failsafe.receiver_delivers(self.time_us)
 
+    def receiver_pwm(self, channel: int) -> int:
+        """What the receiver delivers on ``channel`` now: its last scheduled value, else its trim."""
+        pwm = None
+        for c in self.config.rc_schedule:  # a handful of entries: a scan is fine
+            if c.channel == channel and c.time_s * 1e6 <= self.time_us:
+                pwm = c.pwm
+        return self.params.rc_map(channel).trim_pwm if pwm is None else pwm
+
     def channel_pwm(self, channel: int) -> int:
-        """What RC ``channel`` reads now: its override, else the receiver (sticks at trim), else 0."""
+        """What RC ``channel`` reads now: its override, else the receiver (its trim unless
+        ``rc_schedule`` moved it), else 0."""
         pwm = self.override_pwm(channel)
         if pwm is not None:
             return pwm
         if self._receiver_has_frames():
-            return self.params.rc_map(channel).trim_pwm
+            return self.receiver_pwm(channel)
         return 0
 
     def rc_norm(self, channel: int) -> float:
@@ -555,7 +575,9 @@ class Autopilot:
             return 0.0
         pwm = self.override_pwm(channel)
         if pwm is None:
-            return 0.0
+            if not self.config.rc_schedule or not self._receiver_has_frames():
+                return 0.0
+            pwm = self.receiver_pwm(channel)
         return self.params.rc_map(channel).norm_from_pwm(pwm)
 
     def is_gcs(self, sysid: int) -> bool:
@@ -887,6 +909,8 @@ class Autopilot:
             return self.attitude()
         if msg_id == ID_SERVO_OUTPUT_RAW:
             return self.servo_output_raw()
+        if msg_id == ID_RC_CHANNELS:
+            return self.rc_channels()
         if msg_id == ID_SYS_STATUS:
             return self.sys_status()
         if msg_id == ID_SYSTEM_TIME:
@@ -946,6 +970,16 @@ class Autopilot:
         return dialect.MAVLink_servo_output_raw_message(
             self.time_us % _U32, 0, s1, s2, s3, s4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
         )
+
+    def rc_channels(self) -> MAVLinkMessage:
+        """RC_CHANNELS as ArduPilot sends it: what each channel reads (override, else receiver).
+
+        ``chancount`` is 16 while the receiver delivers frames and 0 without one; a channel with
+        neither an override nor a receiver reads 0. rssi 255: unknown.
+        """
+        chans = [self.channel_pwm(ch) for ch in range(1, 17)] + [0, 0]
+        count = 16 if self._receiver_has_frames() else 0
+        return dialect.MAVLink_rc_channels_message(self.time_boot_ms, count, *chans, 255)
 
     def sys_status(self) -> MAVLinkMessage:
         lc = self.link_counters

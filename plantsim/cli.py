@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from plantsim.dynamics import SimulationConfig
-from plantsim.failsafe import ReceiverWindow
+from plantsim.failsafe import ReceiverWindow, StickChange
 from plantsim.link import DEFAULT_CONNECT
 from plantsim.models import ModelKind
 from plantsim.server import ClockKind, ServerConfig, run
@@ -23,7 +23,7 @@ __all__ = ["build_parser", "config_from_args", "main"]
 _DESCRIPTION = """\
 A software-in-the-loop fixed-wing plant that behaves like an ArduPilot Plane over MAVLink 2:
 system 1 component 1, HEARTBEAT at 1 Hz (armed, MANUAL; at once to a new peer and on a mode
-change), ATTITUDE at 50 Hz, SERVO_OUTPUT_RAW at 10 Hz, SYS_STATUS and SYSTEM_TIME at 1 Hz
+change), ATTITUDE at 50 Hz, SERVO_OUTPUT_RAW at 10 Hz, RC_CHANNELS at 4 Hz, SYS_STATUS and SYSTEM_TIME at 1 Hz
 (MAV_CMD_SET_MESSAGE_INTERVAL changes them). RC_CHANNELS_OVERRIDE and MANUAL_CONTROL from the
 ground station id (4.7: MAV_GCS_SYSID..MAV_GCS_SYSID_HI, 4.6: SYSID_MYGCS) drive the aileron
 (RCMAP_ROLL, RCn_MIN/TRIM/MAX/REVERSED; RC_OPTIONS bit 1 ignores them; RC_OVERRIDE_TIME times them
@@ -116,6 +116,22 @@ def _window(option: str) -> Callable[[str], ReceiverWindow]:
     return parse
 
 
+def _stick(text: str) -> StickChange:
+    chan_s, sep, rest = text.partition("=")
+    pwm_s, sep2, time_s = rest.partition("@")
+    try:
+        ch, pwm, t = int(chan_s), int(pwm_s), float(time_s) if sep2 else 0.0
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--rc-channel: expected N=PWM@T (channel, microseconds, simulated seconds), got {text!r}"
+        ) from None
+    if not sep or not 1 <= ch <= 16 or not 800 <= pwm <= 2200 or not (math.isfinite(t) and t >= 0):
+        raise argparse.ArgumentTypeError(
+            f"--rc-channel: need channel 1..16, PWM 800..2200 us, T >= 0 s; got {text!r}"
+        )
+    return StickChange(ch, pwm, t)
+
+
 def _param(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     name = name.strip().upper()
@@ -183,6 +199,17 @@ def add_autopilot_options(p: argparse.ArgumentParser) -> None:
         "for good) (repeatable)",
     )
     g.add_argument(
+        "--rc-channel",
+        type=_stick,
+        action="append",
+        default=[],
+        metavar="N=PWM@T",
+        help="the receiver's channel N reads PWM [us] from simulated second T on (@T omitted: from "
+        "the start), e.g. --rc-channel 7=1900@2 --rc-channel 7=1100@6 moves an engage switch up "
+        "at 2 s and down at 6 s; channels read their trim until moved; RC_CHANNELS (4 Hz, "
+        "SET_MESSAGE_INTERVAL 65 changes it) reports what every channel reads (repeatable)",
+    )
+    g.add_argument(
         "--no-gcs",
         action="store_true",
         help="no simulated ground station: only HEARTBEAT/overrides from a GCS id count for the "
@@ -208,6 +235,7 @@ def autopilot_options(args: argparse.Namespace) -> dict[str, object]:
         "rc_lost": tuple(args.rc_lost),
         "gcs": not args.no_gcs,
         "gcs_lost": tuple(args.gcs_lost),
+        "rc_schedule": tuple(sorted(args.rc_channel, key=lambda c: c.time_s)),
     }
 
 

@@ -55,6 +55,7 @@ __all__ = [
     "FailsafeState",
     "FailsafeEvent",
     "ReceiverWindow",
+    "StickChange",
     "RadioFailsafe",
     "RADIO_TICK_US",
     "RC_LOST_AFTER_US",
@@ -119,6 +120,16 @@ class ReceiverWindow:
     def covers(self, time_us: int) -> bool:
         t = time_us * 1e-6
         return t >= self.start_s and (self.end_s is None or t < self.end_s)
+
+
+@dataclass(frozen=True)
+class StickChange:
+    """From simulated time ``time_s`` [s] on, the receiver's ``channel`` reads ``pwm`` [us]
+    (``plantsim --rc-channel N=PWM@T``: a pilot moving a switch or stick)."""
+
+    channel: int
+    pwm: int
+    time_s: float
 
 
 def short_action_mode(action: int, current: PlaneMode) -> PlaneMode | None:

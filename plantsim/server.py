@@ -19,7 +19,7 @@ from enum import Enum
 
 from plantsim.autopilot import ID_ATTITUDE, ID_HEARTBEAT, Autopilot, AutopilotConfig
 from plantsim.dynamics import SimulationConfig
-from plantsim.failsafe import ReceiverWindow
+from plantsim.failsafe import ReceiverWindow, StickChange
 from plantsim.link import DEFAULT_CONNECT, Link, SerialLink, open_link, parse_connect
 from plantsim.pacing import DEFAULT_RESEND_AFTER_S, LockstepPacer, RealtimePacer
 from plantsim.parameters import ParameterStore
@@ -96,6 +96,7 @@ class ServerConfig:
     rc_lost: tuple[ReceiverWindow, ...] = ()
     gcs: bool = True
     gcs_lost: tuple[ReceiverWindow, ...] = ()
+    rc_schedule: tuple[StickChange, ...] = ()  # --rc-channel N=PWM@T
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clock", ClockKind(self.clock))
@@ -196,6 +197,7 @@ def link_budget(config: ServerConfig, attitude_hz: float = 50.0) -> list[str]:
         {
             d.MAVLINK_MSG_ID_ATTITUDE: attitude_hz,
             d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
+            d.MAVLINK_MSG_ID_RC_CHANNELS: 4.0,
             d.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
             d.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
             ID_HEARTBEAT: 1.0,
@@ -302,6 +304,7 @@ def run(
                 rc_lost=config.rc_lost,
                 gcs=config.gcs,
                 gcs_lost=config.gcs_lost,
+                rc_schedule=config.rc_schedule,
             ),
             link_counters=link.codec.counters,
             unix_offset_s=time.time() - clock(),

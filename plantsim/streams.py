@@ -22,11 +22,12 @@ __all__ = [
 MIN_INTERVAL_US = 1000  # faster requests are served at 1 kHz
 DISABLED = -1
 
-#: Telemetry streams on simulated time: ATTITUDE 50 Hz, SERVO_OUTPUT_RAW 10 Hz, SYS_STATUS and
-#: SYSTEM_TIME 1 Hz.
+#: Telemetry streams on simulated time: ATTITUDE 50 Hz, SERVO_OUTPUT_RAW 10 Hz, RC_CHANNELS 4 Hz,
+#: SYS_STATUS and SYSTEM_TIME 1 Hz.
 DEFAULT_SIM_INTERVALS_US: Mapping[int, int] = {
     dialect.MAVLINK_MSG_ID_ATTITUDE: 20_000,
     dialect.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 100_000,
+    dialect.MAVLINK_MSG_ID_RC_CHANNELS: 250_000,
     dialect.MAVLINK_MSG_ID_SYS_STATUS: 1_000_000,
     dialect.MAVLINK_MSG_ID_SYSTEM_TIME: 1_000_000,
 }

@@ -23,7 +23,9 @@ class ScriptedAutopilot:
         self.port = self.sock.getsockname()[1]
         self.codec = Codec(1, 1)
         self.params = {"RCMAP_ROLL": 1, "RC1_MIN": 1100, "RC1_TRIM": 1500, "RC1_MAX": 1900, "RC1_REVERSED": 0,
-                       "RC2_MIN": 1100, "RC2_TRIM": 1500, "RC2_MAX": 1900, "RC2_REVERSED": 0}
+                       "RC2_MIN": 1100, "RC2_TRIM": 1500, "RC2_MAX": 1900, "RC2_REVERSED": 0,
+                       # ArduPilot 4.7's override rules, so the companion's handshake can judge them
+                       "MAV_GCS_SYSID": 255, "MAV_GCS_SYSID_HI": 0, "RC_OPTIONS": 0, "RC_OVERRIDE_TIME": 3.0}
         self.params.update(params or {})
         self.mode = mode
         self.send_heartbeat = True

@@ -1,0 +1,202 @@
+"""The companion's serial device: non-blocking bytes in and out, lost and reopened without a traceback.
+
+A USB adapter pulled out, a flight controller rebooting (its USB device goes away and comes back
+under the same ``/dev/serial/by-id/...`` name), or the other end of a pseudo-terminal closing all
+show up the same way: a read or write error, or a readable device that gives no data. The port then
+closes, reports the loss once (:attr:`SerialPort.events`), and tries to open the same path again
+every :data:`REOPEN_EVERY_S` until it succeeds; "back" is reported when the device delivers data
+again. What the companion does about a loss (release, wait, configure afresh) is the pilot's
+business, not this module's.
+
+The plant has its own serial link with the same behaviour (``plantsim.link.SerialLink``): the two
+processes never import each other and ``protocol`` does no I/O, so each owns its port. pymavlink's
+``mavserial`` is not used because it opens the device once and reports a vanished one by raising
+from inside its reads.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+
+from protocol.connection import Connection
+
+__all__ = ["SerialPort", "PortEvent", "PortEventKind", "REOPEN_EVERY_S", "TX_QUEUE_BYTES"]
+
+REOPEN_EVERY_S = 0.5
+TX_QUEUE_BYTES = 4096  # about 45 overrides; a frame that does not fit is dropped whole and counted
+_READ_SIZE = 4096
+
+
+class PortEventKind(str, Enum):
+    LOST = "lost"
+    BACK = "back"
+
+
+@dataclass(frozen=True)
+class PortEvent:
+    """The device went away (``lost``) or delivered data again (``back``), with why, in words."""
+
+    kind: PortEventKind
+    text: str
+
+
+class SerialPort:
+    """One serial device by path (any path: a udev symlink, a pty), 8N1, no flow control.
+
+    Parameters
+    ----------
+    endpoint
+        The parsed connection (device path and baud rate).
+    clock
+        Monotonic clock [s] for the reopen schedule.
+    flow_control
+        RTS/CTS hardware flow control (for a flight controller port with BRD_SERn_RTSCTS = 1).
+
+    Raises
+    ------
+    OSError
+        When the device cannot be opened at start (``serial.SerialException`` is an OSError).
+    """
+
+    def __init__(
+        self, endpoint: Connection, *, clock: Callable[[], float] = time.monotonic, flow_control: bool = False
+    ) -> None:
+        self.endpoint = endpoint
+        self.flow_control = flow_control
+        self.events: list[PortEvent] = []
+        self.losses = 0
+        self.tx_dropped = 0
+        self._clock = clock
+        self._port = None
+        self._fd: int | None = None
+        self._tx = bytearray()
+        self._next_try = 0.0
+        self._down = False
+        self._open()
+
+    @property
+    def connected(self) -> bool:
+        return self._fd is not None
+
+    def fileno(self) -> int | None:
+        return self._fd
+
+    def _open(self) -> None:
+        import serial  # pyserial, imported here so that network-only runs do not load it
+
+        port = serial.Serial(
+            self.endpoint.device, self.endpoint.baud, timeout=0, write_timeout=0,
+            rtscts=self.flow_control, dsrdtr=False, xonxoff=False,
+        )
+        self._port = port
+        self._fd = port.fileno()
+        os.set_blocking(self._fd, False)
+
+    def _lost(self, why: str) -> None:
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (OSError, ValueError):
+                pass
+        self._port = None
+        self._fd = None
+        self._tx.clear()
+        if not self._down:
+            self._down = True
+            self.losses += 1
+            self.events.append(PortEvent(
+                PortEventKind.LOST,
+                f"serial device {self.endpoint.device} lost ({why}); trying to reopen it every {REOPEN_EVERY_S:g} s",
+            ))
+        self._next_try = self._clock() + REOPEN_EVERY_S
+
+    def _try_reopen(self) -> None:
+        now = self._clock()
+        if now < self._next_try:
+            return
+        self._next_try = now + REOPEN_EVERY_S
+        try:
+            self._open()
+        except (OSError, ValueError):
+            return  # not back yet
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` [s] for input; while the device is lost, wait for the next reopen try."""
+        if self._fd is None:
+            delay = max(0.0, min(timeout_s, self._next_try - self._clock()))
+            if delay > 0.0:
+                time.sleep(delay)
+            self._try_reopen()
+            return self._fd is not None
+        try:
+            r, _, _ = select.select([self._fd], [], [], max(0.0, timeout_s))
+        except (OSError, ValueError) as exc:
+            self._lost(str(exc))
+            return False
+        return bool(r)
+
+    def read(self) -> list[bytes]:
+        """The chunks readable now (maybe none); a vanished device is noticed here."""
+        out: list[bytes] = []
+        if self._fd is None:
+            self._try_reopen()
+            if self._fd is None:
+                return out
+        for i in range(64):
+            try:
+                data = os.read(self._fd, _READ_SIZE)
+            except BlockingIOError:
+                break
+            except OSError as exc:
+                self._lost(exc.strerror or str(exc))
+                break
+            if not data:
+                if i == 0:
+                    # select() said readable; no bytes means hang-up (USB gone, pty peer closed)
+                    r, _, _ = select.select([self._fd], [], [], 0)
+                    if r:
+                        self._lost("readable but no data: unplugged, or the other end closed")
+                break
+            if self._down:
+                self._down = False
+                self.events.append(PortEvent(PortEventKind.BACK, f"serial device {self.endpoint.device} is back"))
+            out.append(data)
+        self.flush()
+        return out
+
+    def write(self, buf: bytes) -> bool:
+        """Queue ``buf`` and write what the line takes now; False if it was dropped (lost, or queue full)."""
+        if self._fd is None:
+            return False
+        if len(self._tx) + len(buf) > TX_QUEUE_BYTES:
+            self.tx_dropped += 1
+            return False
+        self._tx += buf
+        self.flush()
+        return True
+
+    def flush(self) -> None:
+        if self._fd is None or not self._tx:
+            return
+        try:
+            n = os.write(self._fd, self._tx)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._lost(exc.strerror or str(exc))
+            return
+        del self._tx[:n]
+
+    def close(self) -> None:
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (OSError, ValueError):
+                pass
+        self._port = None
+        self._fd = None
