@@ -103,6 +103,9 @@ class CompanionConfig:
             raise ConfigError("--engage-channel", f"must be an RC channel 1..18, got {self.engage_channel}")
         if not (800 <= self.engage_threshold_pwm <= 2200):
             raise ConfigError("--engage-threshold", f"must be within 800..2200 us, got {self.engage_threshold_pwm}")
+        if self.dry_run and self.clock == ClockKind.LOCKSTEP:
+            raise ConfigError("--dry-run", "needs --clock realtime: a lockstep plant advances only on the "
+                              "overrides a dry run never sends")
         if not (math.isfinite(self.gcs_timeout_s) and self.gcs_timeout_s >= 0):
             raise ConfigError("--gcs-timeout", f"must be >= 0 s, got {self.gcs_timeout_s}")
         if not (0 < self.sysid < 256):

@@ -25,16 +25,19 @@ from companion.controller import DiscreteController
 from companion.link import Link, Received
 from companion.pilot import Pilot
 from companion.recorder import Recorder
+from companion.serial_port import PortEventKind
 from companion.state import Mode
 from companion.timing import Histogram, PhaseLock
 from protocol import ids, topics
 
-__all__ = ["RunResult", "TimingStats", "run", "versions", "EXIT_NO_AUTOPILOT", "EXIT_PROTECTION", "EXIT_INCOMPLETE"]
+__all__ = ["RunResult", "TimingStats", "run", "versions", "EXIT_NO_AUTOPILOT", "EXIT_PROTECTION", "EXIT_INCOMPLETE",
+           "EXIT_REFUSED"]
 
 # exit statuses of a run (2 is a bad option, from the CLI)
 EXIT_NO_AUTOPILOT = 3  # no autopilot configured, or no engagement, within --connect-timeout
 EXIT_PROTECTION = 4  # the envelope protection (or the re-engagement limit) released the channel
 EXIT_INCOMPLETE = 5  # --duration passed since the first engagement without completing the flight
+EXIT_REFUSED = 6  # the run ended refused: the autopilot would ignore or drop our overrides
 
 
 def versions() -> dict[str, str]:
@@ -120,7 +123,8 @@ class _Runner:
         return time.monotonic() - self._t0
 
     def send(self, msgs: list) -> int:
-        t = 0
+        t = time.time_ns()
+        msgs = self.pilot.withhold(msgs)  # a dry run sends no override and no release
         for m in msgs:
             raw, t = self.link.send(m)
             if self.rec is not None:
@@ -145,7 +149,19 @@ class _Runner:
             self._handle(r)
             if r.frame.ok and r.frame.msg is not None and r.frame.msg.get_type() == "ATTITUDE":
                 got_attitude = True
+        self.link_events()
         return got_attitude
+
+    def link_events(self) -> None:
+        """A serial device lost (the pilot releases and will configure afresh) or back."""
+        for ev in self.link.events:
+            if ev.kind is PortEventKind.LOST:
+                out = self.pilot.link_lost(ev.text)
+                if out:
+                    self.send(out)
+            else:
+                self.pilot._event("link", ev.text, {"link": "back"})
+        self.link.events.clear()
 
     def _handle(self, r: Received) -> None:
         if self.rec is not None:
@@ -161,6 +177,7 @@ class _Runner:
             self.rec.commit()
 
     def housekeeping(self) -> None:
+        self.link_events()
         out = self.pilot.housekeeping(self.now_s())
         if out:
             self.send(out)
@@ -213,6 +230,8 @@ class _Runner:
         now = self.now_s()
         p = self.pilot
         if self.cfg.connect_timeout_s > 0 and p.first_engaged_s is None and now > self.cfg.connect_timeout_s:
+            if p.mode is Mode.REFUSED:
+                return "refused: " + "; ".join(r.text() for r in p.refused)
             if p.mode in (Mode.CONNECTING, Mode.CONFIGURING):
                 return f"no autopilot configured within {self.cfg.connect_timeout_s:g} s on {self.cfg.connect}"
             return (f"no engagement within --connect-timeout {self.cfg.connect_timeout_s:g} s "
@@ -331,6 +350,9 @@ def run(
             reason = runner.run_realtime()
         if reason.startswith("no autopilot") or reason.startswith("no engagement"):
             code = EXIT_NO_AUTOPILOT
+        elif runner.pilot.refused and runner.pilot.state.history and \
+                runner.pilot.state.history[-1][0] is Mode.REFUSED:
+            code = EXIT_REFUSED  # stopped (signal, timeout) while refused
         elif runner.bound_reached:
             code = EXIT_INCOMPLETE
     except KeyboardInterrupt:

@@ -1,8 +1,17 @@
 """The companion's logic between the wire and the controller, with no sockets and no clock.
 
 ``Pilot.on_message`` takes what the autopilot sent, ``Pilot.tick`` runs one control step and
-``Pilot.housekeeping`` does what is due by time (heartbeat, retries, staleness). Each returns the
+``Pilot.housekeeping`` does what is due by time (retries, staleness, consent). Each returns the
 messages to send; the scheduler (companion.loop) owns the clock and the link.
+
+Heartbeat policy: the companion sends no HEARTBEAT. ArduPilot counts a HEARTBEAT from a ground
+station id as the ground station being there (FS_GCS_ENABL), and the companion must use such an id
+for its overrides to count, so its heartbeats would hide a lost ground station. Until the autopilot
+has been heard, a PARAM_REQUEST_READ of the ground station id parameters goes out once a second
+instead (needed anyway, and not ground station traffic for the failsafe), so that a link on which we
+must speak first (udpout) is announced. While engaged the overrides themselves count as ground
+station traffic; ``--gcs-timeout`` (companion.consent.GcsWatch) releases when the real ground
+station's heartbeats stop, so the autopilot's GCS failsafe can act.
 """
 
 from __future__ import annotations
@@ -12,9 +21,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
+from companion.consent import EngageSwitch, GcsWatch
 from companion.controller import DiscreteController, build_controller
 from companion.envelope import Breach, Envelope
-from companion.handshake import Handshake, RcConfig
+from companion.handshake import Handshake, RcConfig, Refusal
+from companion.output import command_message, release_message
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
@@ -23,7 +34,10 @@ from protocol.mavlink import MAVLinkMessage, dialect
 
 __all__ = ["Pilot", "TickResult", "Attitude", "PilotCounters"]
 
-_HEARTBEAT_PERIOD_S = 1.0
+_HELLO_PERIOD_S = 1.0  # until the autopilot is heard: one parameter read a second announces us
+_RECHECK_S = 5.0  # refused: re-read the offending parameters this often
+_RC_CHANNELS_INTERVAL_US = 50_000  # with --engage-channel: RC_CHANNELS at 20 Hz
+_OVERRIDE_NAMES = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL")
 
 
 @dataclass(frozen=True)
@@ -52,6 +66,10 @@ class PilotCounters:
     reengagements: int = 0  # automatic ones, after a link failsafe
     releases: int = 0
     protection_trips: int = 0  # releases by the envelope or the re-engagement limit
+    consent_releases: int = 0  # releases because the engage switch dropped or the ground station went silent
+    link_losses: int = 0  # the serial device went away
+    refusals: int = 0  # configurations refused (the autopilot would ignore or drop overrides)
+    dry_run_withheld: int = 0  # dry run: overrides and releases computed and not sent
 
 
 @dataclass
@@ -101,7 +119,15 @@ class Pilot:
         self._bound_s = 0.0  # lockstep: time since the first engagement, accumulated (see since_first_engagement_s)
         self._bound_mark: tuple[float, float] | None = None  # (scheduler, vehicle) time of the last update
         self._protected_stepped_ms: int | None = None
-        self._next_heartbeat_s = -math.inf
+        self._next_hello_s = -math.inf
+        self.refused: list[Refusal] = []
+        self._refused_texts: tuple[str, ...] = ()
+        self._next_recheck_s = math.inf
+        self.switch = (EngageSwitch(config.engage_channel, config.engage_threshold_pwm)
+                       if config.engage_channel is not None else None)
+        self.gcs_watch = (GcsWatch(config.gcs_timeout_s, (config.sysid, config.compid))
+                          if config.gcs_timeout_s > 0 else None)
+        self._gcs_lost_said = False
         self._engage_t_s: float | None = None  # loop time of the first engagement (reference origin)
         self._engaged_at_s: float | None = None
         self._last_stepped_ms: int | None = None
@@ -141,23 +167,33 @@ class Pilot:
         self._fire(Event.BREACH, breach.reason, {"check": breach.check.value, **breach.values})
         return [self._release()]
 
-    def _override(self, roll_value: int) -> MAVLinkMessage:
+    def _override(self, pwm: int) -> MAVLinkMessage:
+        """The command putting ``pwm`` [us] on the roll channel (RC_CHANNELS_OVERRIDE or MANUAL_CONTROL)."""
         assert self.rc is not None and self.target_system is not None
-        chans = [ids.RC_IGNORE] * ids.RC_CHANNELS_ALL
-        chans[self.rc.roll_channel - 1] = roll_value
-        return dialect.MAVLink_rc_channels_override_message(self.target_system, self.target_component, *chans)
+        return command_message(self.config.output, self.target_system, self.target_component,
+                               self.rc.roll_channel, self.rc.rc_map, pwm)
+
+    def _release_msg(self) -> MAVLinkMessage:
+        assert self.rc is not None and self.target_system is not None
+        return release_message(self.config.output, self.target_system, self.target_component, self.rc.roll_channel)
 
     def _release(self) -> MAVLinkMessage:
-        assert self.rc is not None
-        value = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
         self.counters.releases += 1
         self._last_pwm = None
-        return self._override(value)
+        return self._release_msg()
 
-    def heartbeat(self) -> MAVLinkMessage:
-        return dialect.MAVLink_heartbeat_message(
-            dialect.MAV_TYPE_ONBOARD_CONTROLLER, dialect.MAV_AUTOPILOT_INVALID, 0, 0, dialect.MAV_STATE_ACTIVE, 3
-        )
+    def hello(self) -> MAVLinkMessage:
+        """What announces us before the autopilot is heard: a broadcast read of the GCS id parameter."""
+        name = b"MAV_GCS_SYSID"
+        return dialect.MAVLink_param_request_read_message(self.target_system or 0, 0, name, -1)
+
+    def withhold(self, msgs: list[MAVLinkMessage]) -> list[MAVLinkMessage]:
+        """Dry run: drop every override and release (counted); otherwise ``msgs`` unchanged."""
+        if not self.config.dry_run:
+            return msgs
+        kept = [m for m in msgs if m.get_type() not in _OVERRIDE_NAMES]
+        self.counters.dry_run_withheld += len(msgs) - len(kept)
+        return kept
 
     @property
     def mode(self) -> Mode:
@@ -175,6 +211,10 @@ class Pilot:
         if name == "ATTITUDE":
             self.counters.attitude_rx += 1  # every valid ATTITUDE frame, whoever sent it, whenever
         if name == "HEARTBEAT":
+            if self.gcs_watch is not None and self.gcs_watch.on_heartbeat(msg, now_s):
+                self._gcs_lost_said = False
+                self._event("gcs", f"ground station seen (system {src}, component {msg.get_srcComponent()})",
+                            {"sysid": src, "compid": msg.get_srcComponent()})
             if msg.autopilot == dialect.MAV_AUTOPILOT_INVALID or msg.type == dialect.MAV_TYPE_GCS:
                 return []
             if self.target_system is None:
@@ -192,13 +232,17 @@ class Pilot:
             if back:
                 self._event("link", "autopilot heartbeat is back")
             if self._fire(Event.HEARTBEAT) or (back and self._fire(Event.LINK_BACK)):
+                extra = ({dialect.MAVLINK_MSG_ID_RC_CHANNELS: _RC_CHANNELS_INTERVAL_US}
+                         if self.switch is not None else {})
                 self.handshake = Handshake(
-                    self.target_system, self.target_component, int(round(1e6 / self.config.rate_hz))
+                    self.target_system, self.target_component, int(round(1e6 / self.config.rate_hz)),
+                    sysid=self.config.sysid, period_s=self.config.period_s, extra_intervals_us=extra,
                 )
                 out += self.handshake.poll(now_s)
             if self.custom_mode != ids.PlaneMode.MANUAL:
                 self._after_failsafe = False  # the pilot changed mode: the next engagement is explicit
-                if self._fire(Event.MODE_LEFT):
+                if self._fire(Event.MODE_LEFT, f"autopilot mode {self.custom_mode}, not MANUAL",
+                              {"custom_mode": self.custom_mode}):
                     out.append(self._release())
             return out
         if self.target_system is None or src != self.target_system:
@@ -224,26 +268,66 @@ class Pilot:
                 self.counters.attitude_repeats += 1
             self.attitude = Attitude(int(msg.time_boot_ms), roll, float(msg.rollspeed), now_s, mono_ns)
             return []
+        if name == "RC_CHANNELS" and self.switch is not None:
+            self.switch.on_rc_channels(msg, now_s)
+            if self.state.mode is Mode.ENGAGED:
+                why = self.switch.why_not(now_s)
+                if why is not None:  # released the moment it drops, not at the next housekeeping
+                    return self._consent_lost(why, "engage-switch")
+            return []
         if name == "SERVO_OUTPUT_RAW":
             port = int(getattr(msg, "port", 0))
             for i in range(1, 17):
                 v = getattr(msg, f"servo{i}_raw", None)
                 if v:
                     self.servo_pwm[i + 8 * port] = int(v)
-            if self.state.mode is Mode.ENGAGED and self.rc is not None:
+            if self.state.mode is Mode.ENGAGED and self.rc is not None and not self.config.dry_run:
+                # (a dry run's commands never reach the servo: nothing to compare them with)
                 ch = self.config.servo_channel or self.rc.roll_channel
                 if ch in self.servo_pwm:
                     breach = self.envelope.servo(self.loop_time_s(now_s), self.rc.rc_map.norm_from_pwm(self.servo_pwm[ch]))
                     if breach is not None:
                         return self._protect(breach)
             return []
-        if self.handshake is not None and self.state.mode is Mode.CONFIGURING:
+        if self.handshake is not None and self.state.mode in (Mode.CONFIGURING, Mode.REFUSED):
             out = self.handshake.on_message(msg, now_s)
-            self._check_handshake()
+            self._check_handshake(now_s)
             return out
         return []
 
-    def _check_handshake(self) -> None:
+    def _consent_lost(self, why: str, source: str) -> list[MAVLinkMessage]:
+        self.counters.consent_releases += 1
+        self._event("consent", f"{why}; aileron released", {"source": source, "reason": why})
+        self._fire(Event.CONSENT_LOST, why, {"source": source})
+        return [self._release()]
+
+    def consent_why_not(self, now_s: float) -> tuple[str, str] | None:
+        """None when the engage switch and the ground station watch allow engaging now; else
+        (reason, source) with source ``engage-switch`` or ``ground-station``."""
+        for w, source in ((self.switch, "engage-switch"), (self.gcs_watch, "ground-station")):
+            if w is not None:
+                why = w.why_not(now_s)
+                if why is not None:
+                    return why, source
+        return None
+
+    def link_lost(self, why: str) -> list[MAVLinkMessage]:
+        """The serial device went away: release, and fly again only once configured afresh."""
+        self.counters.link_losses += 1
+        owned = self.state.mode in OWNS_CHANNEL
+        self._event("failsafe" if owned else "link", why + ("; aileron released" if owned else ""),
+                    {"link": "lost"})
+        out: list[MAVLinkMessage] = []
+        if self.last_heartbeat_s is not None and not self._heartbeat_lost:
+            self._heartbeat_lost = True  # the next heartbeat is a link coming back: configure afresh
+            self.counters.stale_events += 1
+            if owned:
+                self._after_failsafe = True
+                out.append(self._release())  # for the record; the port has nowhere to send it
+            self._fire(Event.HEARTBEAT_LOST, why)
+        return out
+
+    def _check_handshake(self, now_s: float = 0.0) -> None:
         hs = self.handshake
         if hs is None:
             return
@@ -261,11 +345,39 @@ class Pilot:
                 self._event("error", f"autopilot RC parameters unusable: {exc}")
                 self._fire(Event.CONFIG_FAILED)
                 return
+            refusals = hs.refusals()
+            if refusals:
+                texts = tuple(r.text() for r in refusals)
+                if self.state.mode is Mode.CONFIGURING or texts != self._refused_texts:
+                    self.counters.refusals += 1
+                    for r in refusals:
+                        self._event("refused", r.text(), r.as_dict())
+                if self.state.mode is Mode.CONFIGURING:
+                    self._next_recheck_s = now_s + _RECHECK_S
+                self.refused = refusals
+                self._refused_texts = texts
+                self._fire(Event.REFUSED, "; ".join(texts), {"refusals": [r.as_dict() for r in refusals]})
+                return
+            if self.state.mode is Mode.REFUSED:
+                self._event("config", "the autopilot's override rules are fixed: "
+                            + "; ".join(self._refused_texts) + " no longer hold", {})
+                self.refused = []
+                self._refused_texts = ()
+            gcs = hs.gcs_ids()
+            for w in hs.check_warnings():
+                self._event("warning", w)
             self._event(
                 "config",
                 f"aileron on RC{self.rc.roll_channel} "
                 f"{self.rc.rc_map.min_pwm}/{self.rc.rc_map.trim_pwm}/{self.rc.rc_map.max_pwm}"
-                f"{' reversed' if self.rc.rc_map.reversed else ''}",
+                f"{' reversed' if self.rc.rc_map.reversed else ''}; ground station ids "
+                f"{gcs.describe() if gcs else '?'}, our id {self.config.sysid}; output {self.config.output.value}",
+                {"roll_channel": self.rc.roll_channel, "min_pwm": self.rc.rc_map.min_pwm,
+                 "trim_pwm": self.rc.rc_map.trim_pwm, "max_pwm": self.rc.rc_map.max_pwm,
+                 "reversed": self.rc.rc_map.reversed, "output": self.config.output.value,
+                 "gcs_param": gcs.param if gcs else None, "gcs_lo": gcs.lo if gcs else None,
+                 "gcs_hi": gcs.hi if gcs else None, "sysid": self.config.sysid,
+                 "params": {k: v for k, v in hs.params.items()}},
             )
             self._fire(Event.CONFIGURED)
 
@@ -273,16 +385,27 @@ class Pilot:
     def housekeeping(self, now_s: float) -> list[MAVLinkMessage]:
         """Heartbeat, handshake retries, staleness and engagement; call often."""
         out: list[MAVLinkMessage] = []
-        if now_s >= self._next_heartbeat_s:
-            self._next_heartbeat_s = now_s + _HEARTBEAT_PERIOD_S
-            out.append(self.heartbeat())
         mode = self.state.mode
         if mode is Mode.STOPPED:
             return out
+        if self.last_heartbeat_s is None and now_s >= self._next_hello_s:
+            self._next_hello_s = now_s + _HELLO_PERIOD_S
+            out.append(self.hello())
         hb_stale = self.last_heartbeat_s is None or now_s - self.last_heartbeat_s > self.config.heartbeat_timeout_s
         if mode is Mode.CONFIGURING and self.handshake is not None:
             out += self.handshake.poll(now_s)
-            self._check_handshake()
+            self._check_handshake(now_s)
+        if mode is Mode.REFUSED and self.handshake is not None and now_s >= self._next_recheck_s:
+            self._next_recheck_s = now_s + _RECHECK_S
+            out += [self.handshake._param_msg(r.param) for r in self.refused]
+            if any(r.param == "MAV_GCS_SYSID" for r in self.refused):
+                out.append(self.handshake._param_msg("MAV_GCS_SYSID_HI"))
+        if self.gcs_watch is not None and self.gcs_watch.lost(now_s) and not self._gcs_lost_said:
+            self._gcs_lost_said = True
+            why = self.gcs_watch.why_not(now_s) or "ground station lost"
+            if self.state.mode is Mode.ENGAGED:
+                return out + self._consent_lost(why, "ground-station")
+            self._event("gcs", why, {"lost": True})
         if hb_stale and self.last_heartbeat_s is not None and not self._heartbeat_lost:
             self._heartbeat_lost = True
             self.counters.stale_events += 1
@@ -295,6 +418,10 @@ class Pilot:
                 self._after_failsafe = True
                 out.append(self._release())
             return out
+        if self.state.mode is Mode.ENGAGED:
+            no = self.consent_why_not(now_s)
+            if no is not None:  # e.g. RC_CHANNELS stopped coming: the switch is not known to be high
+                return out + self._consent_lost(*no)
         if self.state.mode is Mode.ENGAGED and not self._attitude_fresh(now_s):
             self.counters.stale_events += 1
             timeout = self.config.effective_stale_timeout_s
@@ -316,6 +443,8 @@ class Pilot:
             and self.custom_mode == ids.PlaneMode.MANUAL
             and self._attitude_fresh(now_s)
             and self.rc is not None
+            and self.consent_why_not(now_s) is None
+            and not self._heartbeat_lost  # a lost link flies again only once configured afresh
         ):
             if self._after_failsafe and self._auto_reengagements >= self.config.max_reengagements:
                 self.counters.protection_trips += 1
@@ -331,7 +460,16 @@ class Pilot:
     def _engage(self, now_s: float) -> None:
         automatic = self._after_failsafe
         self._after_failsafe = False
-        self._fire(Event.ENGAGE_OK)
+        parts = ["MANUAL", "fresh ATTITUDE"]
+        if self.switch is not None:
+            parts.append(f"RC{self.switch.channel} at {self.switch.pwm} us")
+        if self.gcs_watch is not None and self.gcs_watch.last_s is not None:
+            parts.append("ground station heard")
+        if automatic:
+            parts.append("automatic re-engagement after a link failsafe")
+        self._fire(Event.ENGAGE_OK, ", ".join(parts),
+                   {"automatic": automatic, "engage_pwm": self.switch.pwm if self.switch else None,
+                    "dry_run": self.config.dry_run})
         self.counters.engagements += 1
         if automatic:
             self._auto_reengagements += 1
@@ -396,8 +534,7 @@ class Pilot:
             # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
             # release lets the aircraft fly on without us, as it would in real time
             self._protected_stepped_ms = self.attitude.time_boot_ms
-            value = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
-            res.send.append(self._override(value))
+            res.send.append(self._release_msg())
             return res
         if self.state.mode is not Mode.ENGAGED or self.attitude is None or self.rc is None:
             return res
@@ -451,6 +588,7 @@ class Pilot:
                 "stepped": True,
                 "stale_ticks": 0,
                 "roll_rate_rad_s": a.rollspeed_rad_s,
+                "dry_run": self.config.dry_run,
             }
             breach = self.envelope.step(
                 t, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s, error_rad=step.error_rad,

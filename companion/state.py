@@ -16,6 +16,7 @@ class Mode(str, Enum):
     ENGAGED = "ENGAGED"  # flying: one override per tick
     FAILSAFE = "FAILSAFE"  # was engaged, link went stale: channel released, listening
     PROTECTED = "PROTECTED"  # released by the envelope (or too many re-engagements): waits for a mode cycle
+    REFUSED = "REFUSED"  # configured, but the autopilot would ignore or drop our overrides: never engages
     STOPPED = "STOPPED"  # exit: channel released, no more overrides
 
 
@@ -30,6 +31,8 @@ class Event(str, Enum):
     LINK_BACK = "LINK_BACK"  # heartbeats again after a loss (maybe a restarted autopilot)
     BREACH = "BREACH"  # the envelope protection tripped (bank, roll rate, tracking, servo)
     REENGAGE_LIMIT = "REENGAGE_LIMIT"  # link back once more than --max-reengagements allows
+    REFUSED = "REFUSED"  # configured, and the override rules (GCS id, RC_OPTIONS, RC_OVERRIDE_TIME) say no
+    CONSENT_LOST = "CONSENT_LOST"  # the engage switch dropped, or the ground station went silent
     STOP = "STOP"  # exit, Ctrl-C, SIGTERM, end of run
 
 
@@ -56,6 +59,13 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
     (Mode.FAILSAFE, Event.REENGAGE_LIMIT): Mode.PROTECTED,
     (Mode.STANDBY, Event.REENGAGE_LIMIT): Mode.PROTECTED,  # link back, reconfigured, one failsafe too many
     (Mode.PROTECTED, Event.MODE_LEFT): Mode.STANDBY,
+    # refused: the rules are re-read while refused; fixed on the autopilot, it is configured
+    (Mode.CONFIGURING, Event.REFUSED): Mode.REFUSED,
+    (Mode.REFUSED, Event.CONFIGURED): Mode.STANDBY,
+    (Mode.REFUSED, Event.HEARTBEAT_LOST): Mode.CONNECTING,
+    # pilot consent withdrawn (switch low, ground station silent): released; engaging again is an
+    # explicit engagement (STANDBY -> ENGAGED when consent is back)
+    (Mode.ENGAGED, Event.CONSENT_LOST): Mode.STANDBY,
     **{(m, Event.STOP): Mode.STOPPED for m in _ANY},
 }
 

@@ -72,3 +72,15 @@ def test_protection_needs_an_explicit_new_engagement():
     assert s.mode is Mode.ENGAGED
     assert [h[2] for h in s.history] == [Mode.CONFIGURING, Mode.STANDBY, Mode.ENGAGED, Mode.PROTECTED,
                                          Mode.STANDBY, Mode.ENGAGED]
+
+
+def test_refused_never_engages_and_consent_releases():
+    # the autopilot would ignore our overrides: no path from REFUSED to ENGAGED but through
+    # CONFIGURED (the rules re-read and fixed), and a lost link starts over
+    assert TRANSITIONS[(Mode.CONFIGURING, Event.REFUSED)] is Mode.REFUSED
+    assert (Mode.REFUSED, Event.ENGAGE_OK) not in TRANSITIONS
+    assert TRANSITIONS[(Mode.REFUSED, Event.CONFIGURED)] is Mode.STANDBY
+    assert TRANSITIONS[(Mode.REFUSED, Event.HEARTBEAT_LOST)] is Mode.CONNECTING
+    assert Mode.REFUSED not in OWNS_CHANNEL
+    # the switch or the ground station gone: released, and the next engagement is explicit
+    assert TRANSITIONS[(Mode.ENGAGED, Event.CONSENT_LOST)] is Mode.STANDBY
