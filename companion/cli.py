@@ -84,7 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "usually 921600 with SERIALn_BAUD=921); a warning says when the loop does not fit")
     g.add_argument("--flow-control", action="store_true",
                    help="serial: RTS/CTS hardware flow control (set BRD_SERn_RTSCTS=1 on the autopilot too)")
-    g.add_argument("--sysid", type=int, default=255, help="our MAVLink system id; ArduPilot takes overrides only from SYSID_MYGCS (default 255)")
+    g.add_argument("--sysid", type=int, default=255, help="our MAVLink system id; ArduPilot takes overrides only from a ground station id "
+                        "(4.6: SYSID_MYGCS; 4.7: MAV_GCS_SYSID..MAV_GCS_SYSID_HI), which the handshake checks "
+                        "(default 255)")
     g.add_argument("--compid", type=int, default=191, help="our component id (default 191, onboard computer)")
     g.add_argument("--target-sysid", type=int, default=None, help="the autopilot's system id (default: the first autopilot heard)")
     g.add_argument("--connect-timeout", type=float, default=0.0, metavar="S",

@@ -225,6 +225,9 @@ class Pilot:
             self.target_component = msg.get_srcComponent()
             self.counters.heartbeats_rx += 1
             self.last_heartbeat_s = now_s
+            if self.custom_mode is not None and int(msg.custom_mode) != self.custom_mode:
+                self._event("autopilot", f"mode {self.custom_mode} -> {int(msg.custom_mode)}",
+                            {"from": self.custom_mode, "to": int(msg.custom_mode)})
             self.custom_mode = int(msg.custom_mode)
             out: list[MAVLinkMessage] = []
             back = self._heartbeat_lost
