@@ -54,7 +54,8 @@ companion then releases when the ground station's own heartbeats stop, and the G
 Exit status: 0 flight completed (or stopped by a signal), 2 bad option or config file (or --record
 would replace a file), 3 no autopilot configured or engaged within --connect-timeout, 4 the envelope
 protection (or --max-reengagements) released the channel at least once, 5 --duration passed since
-the first engagement without completing the flight (failsafe, lost link), 6 the run ended refused:
+the first engagement while not flying (failsafe, lost link; a failsafe recovered from before the end
+still completes the flight), 6 the run ended refused:
 the autopilot would ignore or drop our overrides (the message names the parameter and the fix).
 The reason is printed and recorded.
 """
