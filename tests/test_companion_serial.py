@@ -86,3 +86,23 @@ def test_pulled_and_returned_device_releases_and_reconfigures(tmp_path: Path) ->
     # back only through a fresh configuration (heartbeat, intervals, parameters), then engaged
     assert modes[k + 1:k + 4] == [("FAILSAFE", "LINK_BACK", "CONFIGURING"), ("CONFIGURING", "CONFIGURED", "STANDBY"),
                                   ("STANDBY", "ENGAGE_OK", "ENGAGED")], modes
+
+
+def test_a_baud_too_slow_for_the_loop_is_warned(tmp_path: Path) -> None:
+    import os
+
+    master, slave = os.openpty()
+    link = tmp_path / "slow"
+    link.symlink_to(os.ttyname(slave))
+    try:
+        comp = Proc([sys.executable, "-m", "companion.cli", "--connect", f"{link},9600", "--rate", "50",
+                     "--connect-timeout", "1", "--quiet"])
+        assert comp.wait(30) == 3  # nobody there: no autopilot within --connect-timeout
+    finally:
+        os.close(master)
+        os.close(slave)
+    text = "\n".join(comp.lines)
+    # 9600 baud carries 960 B/s; 50 ATTITUDE (40 B) and 50 overrides (50 B) a second do not fit
+    assert "warning: autopilot to companion needs" in text and "9600 baud" in text, text
+    assert "warning: companion to autopilot needs 2500 B/s" in text, text
+    assert "Traceback" not in text
