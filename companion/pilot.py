@@ -128,6 +128,7 @@ class Pilot:
         self.gcs_watch = (GcsWatch(config.gcs_timeout_s, (config.sysid, config.compid))
                           if config.gcs_timeout_s > 0 else None)
         self._gcs_lost_said = False
+        self._dry_breaches: set[str] = set()  # dry run: envelope checks that would have tripped
         self._engage_t_s: float | None = None  # loop time of the first engagement (reference origin)
         self._engaged_at_s: float | None = None
         self._last_stepped_ms: int | None = None
@@ -492,6 +493,7 @@ class Pilot:
         self._stale_ticks = 0
         self._engaged_at_s = now_s
         self._engaged_loop_s = self.loop_time_s(now_s)
+        self._dry_breaches = set()
 
     def stop(self) -> list[MAVLinkMessage]:
         """Exit: release the channel if we hold it."""
@@ -606,6 +608,16 @@ class Pilot:
                 t, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s, error_rad=step.error_rad,
                 u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
             )
+            if breach is not None and self.config.dry_run:
+                # a shadow flight: the pilot flies, so the tracking checks judge the pilot's roll,
+                # not ours; what the envelope would have done is recorded (once per check and
+                # engagement), and the shadow goes on
+                rec["protection_would_trip"] = breach.check.value
+                if breach.check.value not in self._dry_breaches:
+                    self._dry_breaches.add(breach.check.value)
+                    self._event("protection", f"dry run: would have released: {breach.check.value}: {breach.reason}",
+                                {"check": breach.check.value, "values": dict(breach.values), "dry_run": True})
+                breach = None
             if breach is not None:
                 rec["mode"] = Mode.PROTECTED.value
                 rec["protection"] = breach.check.value

@@ -77,6 +77,7 @@ class SerialPort:
         self._tx = bytearray()
         self._next_try = 0.0
         self._down = False
+        self._pending_data = b""  # bytes read while checking for a hang-up
         self._open()
 
     @property
@@ -156,18 +157,42 @@ class SerialPort:
                 self._lost(exc.strerror or str(exc))
                 break
             if not data:
-                if i == 0:
-                    # select() said readable; no bytes means hang-up (USB gone, pty peer closed)
-                    r, _, _ = select.select([self._fd], [], [], 0)
-                    if r:
-                        self._lost("readable but no data: unplugged, or the other end closed")
+                if i == 0 and self._hung_up():
+                    self._lost("readable but no data: unplugged, or the other end closed")
                 break
             if self._down:
                 self._down = False
                 self.events.append(PortEvent(PortEventKind.BACK, f"serial device {self.endpoint.device} is back"))
             out.append(data)
+        if self._pending_data:  # read while checking for a hang-up: it was a live device after all
+            out.append(self._pending_data)
+            self._pending_data = b""
         self.flush()
         return out
+
+    def _hung_up(self, tries: int = 3) -> bool:
+        """Readable and empty ``tries`` times in a row: a hang-up, not a spurious wake-up.
+
+        pyserial opens the port with VMIN = VTIME = 0, so a read with no data also returns nothing;
+        a device that is gone stays readable and empty, a live one soon delivers or stops being readable.
+        """
+        for _ in range(tries):
+            try:
+                r, _, _ = select.select([self._fd], [], [], 0.001)
+            except (OSError, ValueError):
+                return True
+            if not r:
+                return False
+            try:
+                data = os.read(self._fd, _READ_SIZE)
+            except BlockingIOError:
+                return False
+            except OSError:
+                return True
+            if data:
+                self._pending_data = data
+                return False
+        return True
 
     def write(self, buf: bytes) -> bool:
         """Queue ``buf`` and write what the line takes now; False if it was dropped (lost, or queue full)."""
