@@ -145,10 +145,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="release if the MEASURED roll (ATTITUDE) exceeds +-DEG (default 60; must exceed --bank-limit)")
     g.add_argument("--max-roll-rate", type=float, default=90.0, metavar="DEG_S",
                    help="release if the measured roll rate exceeds +-DEG_S deg/s (default 90)")
-    g.add_argument("--wrong-way-time", type=float, default=1.0, metavar="S",
+    g.add_argument("--wrong-way-time", type=float, default=2.0, metavar="S",
                    help="release if the tracking error has grown for S seconds while the aileron pushed it the wrong "
                         "way (by the sign of the model's DC gain; a wrong-sign gain). The thesis plant's own wrong-way "
-                        "start (non-minimum phase) has the aileron pushing the RIGHT way and never counts (default 1 s)")
+                        "start (non-minimum phase) has the aileron pushing the RIGHT way and never counts (default 2 s; "
+                        "the longest nominal push is 0.68 s, ff-2dof)")
     g.add_argument("--saturation-time", type=float, default=5.0, metavar="S",
                    help="release if the aileron stays at its limit for S seconds without a break (default 5 s)")
     g.add_argument("--max-excursion", type=float, default=100.0, metavar="PCT",

@@ -72,7 +72,7 @@ class CompanionConfig:
     envelope: bool = True
     max_bank_rad: float = math.radians(60.0)
     max_roll_rate_rad_s: float = math.radians(90.0)
-    wrong_way_s: float = 1.0
+    wrong_way_s: float = 2.0
     saturation_s: float = 5.0
     max_excursion: float = 1.0  # wrong-way roll run, as a fraction of the error it had to correct
     servo_tolerance: float = 0.10  # normalised (of the half throw)
