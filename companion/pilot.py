@@ -129,6 +129,7 @@ class Pilot:
                           if config.gcs_timeout_s > 0 else None)
         self._gcs_lost_said = False
         self._dry_breaches: set[str] = set()  # dry run: envelope checks that would have tripped
+        self._consent_said: str | None = None  # the last "waiting for consent" reason logged
         self._engage_t_s: float | None = None  # loop time of the first engagement (reference origin)
         self._engaged_at_s: float | None = None
         self._last_stepped_ms: int | None = None
@@ -315,6 +316,17 @@ class Pilot:
                     return why, source
         return None
 
+    def _waiting_for_consent(self, now_s: float) -> bool:
+        """All else is ready: True (and said once per reason) while the switch or ground station says no."""
+        no = self.consent_why_not(now_s)
+        if no is None:
+            self._consent_said = None
+            return False
+        if no[0].split(" at ")[0] != (self._consent_said or "").split(" at ")[0]:
+            self._event("consent", f"waiting: {no[0]}", {"source": no[1], "reason": no[0], "waiting": True})
+        self._consent_said = no[0]
+        return True
+
     def link_lost(self, why: str) -> list[MAVLinkMessage]:
         """The serial device went away: release, and fly again only once configured afresh."""
         self.counters.link_losses += 1
@@ -447,8 +459,8 @@ class Pilot:
             and self.custom_mode == ids.PlaneMode.MANUAL
             and self._attitude_fresh(now_s)
             and self.rc is not None
-            and self.consent_why_not(now_s) is None
             and not self._heartbeat_lost  # a lost link flies again only once configured afresh
+            and not self._waiting_for_consent(now_s)
         ):
             if self._after_failsafe and self._auto_reengagements >= self.config.max_reengagements:
                 self.counters.protection_trips += 1

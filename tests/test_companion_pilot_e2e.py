@@ -49,7 +49,8 @@ def test_engage_switch_engages_and_releases_at_once(tmp_path):
     time.sleep(0.3)
     pl = plant(port, "--clock", "realtime", "--rc-channel", "7=1900@1.5", "--rc-channel", "7=1100@3.5")
     try:
-        i = comp.wait_line("ENGAGED on ENGAGE_OK", 20)
+        w = comp.wait_line("consent: waiting: RC7 at 1500 us, not above 1800", 20)  # said once, then engaged
+        i = comp.wait_line("ENGAGED on ENGAGE_OK", 20, start=w)
         comp.wait_line("consent: RC7 at 1100 us", 10, start=i)
         time.sleep(0.5)
         comp.signal(signal.SIGTERM)
