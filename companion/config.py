@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import TYPE_CHECKING, Any
 
-from companion.design.models import Model
+from companion.design.models import Model, RollModel
 from companion.design.registry import DEFAULT_KIND, ControllerKind
 from companion.envelope import EnvelopeLimits
 from companion.references import ReferencePlan
@@ -17,6 +17,7 @@ from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     from companion.controller import ControllerSpec
+    from companion.excitation import Excitation
 
 __all__ = ["ClockKind", "OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
 
@@ -47,7 +48,8 @@ class CompanionConfig:
     rate_hz: float = 50.0
     clock: ClockKind = ClockKind.REALTIME
     controller: ControllerKind = DEFAULT_KIND  # a kind's name is accepted and converted
-    model: Model = Model.THESIS_ROLL  # likewise
+    model: Model | RollModel = Model.THESIS_ROLL  # likewise; a RollModel from a model file (--model PATH.toml)
+    model_source: str | None = None  # the model file's path, recorded so a tool can find the model
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
     reference_plan: ReferencePlan | None = None  # a planned manoeuvre (--reference-file): replaces reference
@@ -88,6 +90,7 @@ class CompanionConfig:
     dry_run: bool = False  # run and record the loop, send no override
     gcs_timeout_s: float = 0.0  # > 0: release when the ground station's heartbeats stop this long
     config_file: str | None = None  # where the options came from (recorded)
+    excitation: Excitation | None = None  # open-loop aileron about trim in place of the controller (--excite)
 
     def __post_init__(self) -> None:
         try:
@@ -96,7 +99,8 @@ class CompanionConfig:
             known = ", ".join(k.value for k in ControllerKind)
             raise ConfigError("--controller", f"unknown controller {self.controller!r}; known: {known}") from None
         try:
-            object.__setattr__(self, "model", Model(self.model))
+            if not isinstance(self.model, RollModel):
+                object.__setattr__(self, "model", Model(self.model))
         except ValueError:
             known = ", ".join(m.value for m in Model)
             raise ConfigError("--model", f"unknown model {self.model!r}; known: {known}") from None
@@ -198,7 +202,8 @@ class CompanionConfig:
         d = asdict(self)
         d["clock"] = self.clock.value
         d["controller"] = self.controller.value
-        d["model"] = self.model.value
+        d["model"] = self.model_source or (self.model.value if isinstance(self.model, Model) else self.model.name)
+        d["excitation"] = self.excitation.as_dict() if self.excitation is not None else None
         d["output"] = self.output.value
         return d
 
