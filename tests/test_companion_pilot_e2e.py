@@ -131,8 +131,8 @@ def test_heartbeat_policy_lets_the_gcs_failsafe_act(tmp_path):
     pl = plant(0, "--clock", "realtime", "--no-gcs", "--param", "FS_GCS_ENABL=1", "--param", "FS_LONG_TIMEOUT=2",
                connect=f"udpout:127.0.0.1:{router.port}")
     try:
-        i = comp.wait_line("ground station seen", 20)
-        i = comp.wait_line("ENGAGED on ENGAGE_OK", 20, start=i)
+        # either may come first: the ground station's first heartbeat races the handshake
+        i = max(comp.wait_line("ground station seen", 20), comp.wait_line("ENGAGED on ENGAGE_OK", 20))
         time.sleep(1.0)
         router.gcs_on = False  # the ground station is lost
         t_lost = time.monotonic()
