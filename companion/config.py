@@ -12,13 +12,14 @@ from companion.design.registry import DEFAULT_KIND, ControllerKind
 from companion.envelope import EnvelopeLimits
 from companion.references import ReferencePlan
 from protocol import ids
+from protocol.connection import parse_connection
 from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     from companion.controller import ControllerSpec
     from companion.excitation import Excitation
 
-__all__ = ["ClockKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
+__all__ = ["ClockKind", "OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
 
 DEFAULT_PLAN_PREVIEW_S = 20.0
 """ff-2dof's look-ahead on a plan when --preview is not given [s]: the slow RHP zero's
@@ -30,12 +31,17 @@ class ClockKind(str, Enum):
     LOCKSTEP = "lockstep"  # one tick per new ATTITUDE; the plant waits for us
 
 
+class OutputKind(str, Enum):
+    RC_OVERRIDE = "rc-override"  # RC_CHANNELS_OVERRIDE on RCMAP_ROLL
+    MANUAL_CONTROL = "manual-control"  # MANUAL_CONTROL y (ArduPlane: onto the roll channel)
+
+
 @dataclass(frozen=True)
 class CompanionConfig:
     """Everything a run needs. Angles [rad], times [s], rates [Hz]."""
 
     connect: str = "udpin:127.0.0.1:14550"
-    baud: int = 57600
+    baud: int | None = None  # None: DEVICE,BAUD or protocol.connection.DEFAULT_BAUD
     sysid: int = ids.GCS_SYSID
     compid: int = ids.COMPANION_COMPID
     target_sysid: int | None = None  # None: the first autopilot that sends a heartbeat
@@ -76,6 +82,14 @@ class CompanionConfig:
     servo_channel: int | None = None  # SERVO_OUTPUT_RAW output of the aileron; None: same number as RCMAP_ROLL
     max_reengagements: int = 3  # automatic re-engagements after link failsafes, per explicit engagement
     overwrite: bool = False  # --record may replace an existing file
+    # -- the real aircraft: link, output, pilot consent, shadow mode, ground station watch --------
+    flow_control: bool = False  # serial RTS/CTS
+    output: OutputKind = OutputKind.RC_OVERRIDE
+    engage_channel: int | None = None  # RC channel that must be high to engage (None: MANUAL alone)
+    engage_threshold_pwm: int = 1800  # [us] above this the engage channel is high
+    dry_run: bool = False  # run and record the loop, send no override
+    gcs_timeout_s: float = 0.0  # > 0: release when the ground station's heartbeats stop this long
+    config_file: str | None = None  # where the options came from (recorded)
     excitation: Excitation | None = None  # open-loop aileron about trim in place of the controller (--excite)
 
     def __post_init__(self) -> None:
@@ -90,6 +104,21 @@ class CompanionConfig:
         except ValueError:
             known = ", ".join(m.value for m in Model)
             raise ConfigError("--model", f"unknown model {self.model!r}; known: {known}") from None
+        try:
+            object.__setattr__(self, "output", OutputKind(self.output))
+        except ValueError:
+            known = ", ".join(o.value for o in OutputKind)
+            raise ConfigError("--output", f"unknown output {self.output!r}; known: {known}") from None
+        parse_connection(self.connect, baud=self.baud)  # ConfigError naming --connect or --baud
+        if self.engage_channel is not None and not (1 <= self.engage_channel <= 18):
+            raise ConfigError("--engage-channel", f"must be an RC channel 1..18, got {self.engage_channel}")
+        if not (800 <= self.engage_threshold_pwm <= 2200):
+            raise ConfigError("--engage-threshold", f"must be within 800..2200 us, got {self.engage_threshold_pwm}")
+        if self.dry_run and self.clock == ClockKind.LOCKSTEP:
+            raise ConfigError("--dry-run", "needs --clock realtime: a lockstep plant advances only on the "
+                              "overrides a dry run never sends")
+        if not (math.isfinite(self.gcs_timeout_s) and self.gcs_timeout_s >= 0):
+            raise ConfigError("--gcs-timeout", f"must be >= 0 s, got {self.gcs_timeout_s}")
         if self.preview_s is not None and not (math.isfinite(self.preview_s) and 0.0 <= self.preview_s <= 60.0):
             raise ConfigError("--preview", f"must be within 0..60 s, got {self.preview_s:g}")
         if self.effective_preview_s > 0.0 and self.controller is not ControllerKind.FF_2DOF:
@@ -175,6 +204,7 @@ class CompanionConfig:
         d["controller"] = self.controller.value
         d["model"] = self.model_source or (self.model.value if isinstance(self.model, Model) else self.model.name)
         d["excitation"] = self.excitation.as_dict() if self.excitation is not None else None
+        d["output"] = self.output.value
         return d
 
 

@@ -156,6 +156,18 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
         parts = [f"{v} {k.replace('_', ' ')}" for k, v in rc["missing"].items()]
         L += [f"Recording: INCOMPLETE, missing {', '.join(parts)} that the companion counted (the recorder dropped "
               "them; gaps in our own sent frames' sequence numbers are such drops, not link losses).", ""]
+    sh = report.get("shadow")
+    if sh:
+        L += ["## Dry run: shadow aileron against the servo", ""]
+        L.append(f"- {sh['shadow_ticks']} shadow ticks (nothing was sent); compared with {sh['servo']} "
+                 f"(roll channel RC{sh['roll_channel']}) at {sh.get('samples', 0)} servo samples")
+        if sh.get("samples"):
+            L.append(f"- servo - shadow: RMS {_f(sh['error_rms_us'], '.1f')} us ({_f(sh.get('error_rms_deg'))} deg), "
+                     f"max |{_f(sh['error_max_abs_us'], '.0f')}| us ({_f(sh.get('error_max_abs_deg'))} deg), "
+                     f"mean {_f(sh['error_mean_us'], '.1f')} us")
+            L.append(f"- servo {sh['servo_range_us'][0]:.0f}..{sh['servo_range_us'][1]:.0f} us, shadow "
+                     f"{sh['shadow_range_us'][0]:.0f}..{sh['shadow_range_us'][1]:.0f} us")
+        L += [f"- verdict: {sh['verdict']}", ""]
     ev = report.get("events") or {}
     if ev:
         L += [f"Events: {ev.get('by_kind')}; engagements {ev.get('engagements')}, failsafes {ev.get('failsafes')}"
