@@ -91,14 +91,9 @@ EVENT_SCHEMA: dict[str, Any] = {
         "text": {"type": "string", "description": "for people; tools read data, never this"},
         "data": {
             "type": "object",
-            "description": "for kind 'mode': from, event, to (state and event names), reason, values",
-            "properties": {
-                "from": {"type": "string"},
-                "event": {"type": "string"},
-                "to": {"type": "string"},
-                "reason": {"type": "string"},
-                "values": {"type": "object"},
-            },
+            "description": "the event's figures; for kind 'mode': from, event, to (state and event names), "
+                           "reason, values (other kinds use the same keys for their own values: "
+                           "'autopilot' has from/to custom mode numbers)",
         },
     },
     "required": ["kind", "text"],

@@ -155,3 +155,20 @@ def test_mode_changes_are_read_from_data_not_text(flight, tmp_path):
     rec.event(recording.MODE_EVENT, "ENGAGED -> STOPPED on STOP", 2_000, recording.mode_change("ENGAGED", "STOP", "STOPPED"))
     rec.close()
     assert [(frm, to, ev) for _t, frm, to, ev in mode_changes(read_flight(path))] == [("ENGAGED", "STOPPED", "STOP")]
+
+
+def test_every_event_kind_validates_against_the_event_schema(tmp_path):
+    """A mode change, an autopilot mode change (integer from/to) and a summary all validate."""
+    path = str(tmp_path / "ev.mcap")
+    rec = Recorder(path)
+    rec.event(recording.MODE_EVENT, "STANDBY -> ENGAGED on ENGAGE_OK", 1_000,
+              recording.mode_change("STANDBY", "ENGAGE_OK", "ENGAGED", "", {"roll_deg": 1.5}))
+    rec.event("autopilot", "mode 0 -> 5", 2_000, {"from": 0, "to": 5})
+    rec.event("summary", "duration reached", 3_000, {"pilot": {"ticks": 3}})
+    rec.close()
+    with open(path, "rb") as f:
+        n = 0
+        for schema, _c, m in make_reader(f).iter_messages(topics=[topics.EVENTS]):
+            jsonschema.validate(json.loads(m.data), json.loads(schema.data))
+            n += 1
+    assert n == 3
