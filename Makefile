@@ -22,8 +22,11 @@ SITL_ARGS ?=
 sitl: $(STAMP)
 	$(PY) -m tools sitl $(SITL_ARGS)
 
+# Two pytest workers: most tests wait on real processes talking over loopback, so two in parallel
+# roughly halve the wall time on a 2-core machine (922 tests: 6 min against 10 serially).
+PYTEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --durations=10
 
 lint: $(STAMP)
 	$(PY) -m ruff check protocol plantsim companion tools tests
