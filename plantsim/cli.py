@@ -7,6 +7,7 @@ import math
 import signal
 import sys
 from collections.abc import Callable, Sequence
+from typing import TypedDict
 
 from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow
@@ -198,7 +199,19 @@ def add_autopilot_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def autopilot_options(args: argparse.Namespace) -> dict[str, object]:
+class AutopilotOptions(TypedDict):
+    """The :class:`~plantsim.server.ServerConfig` fields that :func:`add_autopilot_options` sets."""
+
+    baud: int | None
+    firmware: Firmware
+    params: tuple[tuple[str, float], ...]
+    rc_receiver: bool
+    rc_lost: tuple[ReceiverWindow, ...]
+    gcs: bool
+    gcs_lost: tuple[ReceiverWindow, ...]
+
+
+def autopilot_options(args: argparse.Namespace) -> AutopilotOptions:
     """The :class:`~plantsim.server.ServerConfig` fields of :func:`add_autopilot_options`."""
     return {
         "baud": args.baud,
@@ -340,7 +353,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"plantsim: error: {exc}", file=sys.stderr)
         return 2
 
-    stopping = {"signal": None}
+    stopping: dict[str, int | None] = {"signal": None}
 
     def _on_signal(signum: int, _frame: object) -> None:
         stopping["signal"] = signum

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Protocol
 
 from protocol.ids import PlaneMode
 from protocol.params import (
@@ -337,5 +338,5 @@ class RadioFailsafe:
         return out
 
 
-class _Params:  # the part of ParameterStore used here (typing only)
+class _Params(Protocol):  # the part of ParameterStore used here (typing only)
     def get(self, name: str) -> float: ...

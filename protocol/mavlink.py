@@ -5,6 +5,7 @@ connections silently frame MAVLink 1; importing this module first guarantees tha
 """
 
 import os
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -15,7 +16,11 @@ __all__ = ["dialect", "MAVLinkMessage", "message_class"]
 MAVLinkMessage = dialect.MAVLink_message
 
 
-def message_class(name: str) -> type:
-    """The pymavlink message class for a message NAME (e.g. ``"ATTITUDE"``)."""
+def message_class(name: str) -> type[Any]:
+    """The pymavlink message class for a message NAME (e.g. ``"ATTITUDE"``).
+
+    Typed ``type[Any]``: pymavlink ships no type information, so its generated fields
+    (``fieldnames``, ``fieldtypes``, ...) cannot be named in a type.
+    """
     msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}")
     return dialect.mavlink_map[msg_id]

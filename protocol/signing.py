@@ -51,10 +51,10 @@ def load_key(*, file: str | None = None, env: str | None = None, option: str = "
             raise ConfigError(option, f"cannot read key file {file!r}: {exc.strerror}") from None
         return key_from_text(text, option=option)
     if env:
-        text = os.environ.get(env)
-        if text is None:
+        env_text = os.environ.get(env)
+        if env_text is None:
             raise ConfigError("--signing-key-env", f"environment variable {env} is not set")
-        return key_from_text(text, option="--signing-key-env")
+        return key_from_text(env_text, option="--signing-key-env")
     return None
 
 
