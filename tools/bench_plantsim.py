@@ -103,7 +103,7 @@ def bench_lockstep(
         while t_end is None:
             data, peer = sock.recvfrom(65536)
             for f in codec.feed(data):
-                if not f.ok or f.name != "ATTITUDE":
+                if not f.ok or f.msg is None or f.name != "ATTITUDE":
                     continue
                 if t0 is None:
                     t0 = time.perf_counter()
@@ -123,7 +123,7 @@ def bench_lockstep(
     else:
         raise ValueError(f"--client: {client!r} is not pymavlink or codec")
     summary = _finish(proc)
-    assert t0 is not None and t_end is not None
+    assert t0 is not None and t_end is not None and last is not None
     wall = t_end - t0
     return {
         "mode": "lockstep",
@@ -154,7 +154,7 @@ def bench_realtime(duration_s: float = 30.0) -> dict[str, Any]:
             t = time.perf_counter()
             sock.settimeout(5)
             for f in codec.feed(data):
-                if f.ok and f.name == "ATTITUDE":
+                if f.ok and f.msg is not None and f.name == "ATTITUDE":
                     arrivals.append(t)
                     boot.append(f.msg.time_boot_ms)
             if boot and boot[-1] >= duration_s * 1000:

@@ -123,10 +123,10 @@ def hostile_datagrams(
                 parts.append(raw)
             data = b"".join(parts)
         elif kind == "bad_crc":
-            raw = bytearray(trusted.encode(tpl))
-            pos = rng.randrange(1, len(raw))
-            raw[pos] ^= 1 << rng.randrange(8)
-            data = bytes(raw)
+            flipped = bytearray(trusted.encode(tpl))
+            pos = rng.randrange(1, len(flipped))
+            flipped[pos] ^= 1 << rng.randrange(8)
+            data = bytes(flipped)
         elif kind == "wrong_sysid":
             data = stranger.encode(tpl)
         elif kind == "wrong_target":

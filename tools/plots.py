@@ -8,6 +8,7 @@ the picture instead of listing them as if they were shown.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -58,14 +59,20 @@ def draw_limits(ax: Any, limit: float, label: str, *, color: str = "r") -> None:
     ax.axhline(-limit, color=color, lw=0.9, ls="--")
 
 
-def mark_engagements(ax: Any, starts_s: list[float]) -> None:
+def mark_engagements(ax: Any, starts_s: Iterable[float]) -> None:
     """A vertical line at each re-engagement (the companion was released before it), labelled once."""
     for i, t in enumerate(starts_s):
         ax.axvline(t, color="C3", lw=1.2, ls="-.", alpha=0.8,
                    label="released, then re-engaged (line broken: not flown by us)" if i == 0 else None)
 
 
-def draw_roll(ax, t, reference_deg=None, roll_deg=None, augmented_deg=None) -> None:
+def draw_roll(
+    ax: Any,
+    t: np.ndarray,
+    reference_deg: np.ndarray | None = None,
+    roll_deg: np.ndarray | None = None,
+    augmented_deg: np.ndarray | None = None,
+) -> None:
     """Reference, true roll and (where finite) augmented output on ``ax``, labelled as such [deg]."""
     if reference_deg is not None:
         ax.plot(t, reference_deg, "k--", lw=1.2, label="reference")

@@ -135,9 +135,9 @@ def segment_reference(
     samples[1:] = lab
     samples[0] = lab[0] if lab[0] != _JUMP else _HOLD
     # a jump straight into motion opens the moving stretch that follows it
-    for j in np.nonzero(samples == _JUMP)[0]:
-        if j + 1 < n and samples[j + 1] in (_LINEAR, _CURVED):
-            samples[j] = samples[j + 1]
+    for jump in np.nonzero(samples == _JUMP)[0]:
+        if jump + 1 < n and samples[jump + 1] in (_LINEAR, _CURVED):
+            samples[jump] = samples[jump + 1]
     segs: list[Segment] = []
     j = 0
     while j < n:

@@ -254,14 +254,15 @@ def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad
     aug_all = c.get("augmented_rad")
     aug = np.asarray(aug_all, float)[sl] if aug_all is not None else None
     has_aug = aug is not None and bool(np.isfinite(aug).any())
-    if seg.kind is SegmentKind.STEP and seg.from_level_rad is not None and seg.level_rad != seg.from_level_rad:
+    if (seg.kind is SegmentKind.STEP and seg.level_rad is not None and seg.from_level_rad is not None
+            and seg.level_rad != seg.from_level_rad):
         amp = float(seg.level_rad - seg.from_level_rad)
         early = last_of_engagement and engagement is not None and not engagement.completed
         step: dict[str, Any] = {
             "amplitude_deg": math.degrees(amp),
             "true_roll": step_metrics(tt, y - seg.from_level_rad, amp, ended_early=early),
         }
-        if has_aug:
+        if aug is not None and has_aug:
             step["augmented"] = step_metrics(tt, aug - seg.from_level_rad, amp, ended_early=early)
     else:
         step = {"true_roll": no_step(f"no step in this segment ({seg.kind.value})")}
@@ -278,7 +279,7 @@ def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad
         engagement=engagement.index if engagement is not None else None,
         level_deg=math.degrees(seg.level_rad) if seg.level_rad is not None else None,
         from_level_deg=math.degrees(seg.from_level_rad) if seg.from_level_rad is not None else None,
-        tracking_augmented=_tracking(r, aug) if has_aug else None,
+        tracking_augmented=_tracking(r, aug) if aug is not None and has_aug else None,
     )
 
 
@@ -405,11 +406,11 @@ def recording_report(flight: Flight) -> dict[str, Any]:
 
     raw_rx, raw_tx = flight.topic(topics.RAW_RX), flight.topic(topics.RAW_TX)
     att = flight.topic(topics.rx_topic("ATTITUDE"))
+    frames_ok = counter("data.link.frames_ok")
     pairs = {
         "ticks": (counter("data.pilot.ticks"), len(ctl) if ctl is not None else 0),
         "attitude": (counter("data.pilot.attitude_rx"), len(att) if att is not None else 0),
-        "rx_frames": (None if counter("data.link.frames_ok") is None else
-                      counter("data.link.frames_ok") + (counter("data.link.unknown_id") or 0),
+        "rx_frames": (None if frames_ok is None else frames_ok + (counter("data.link.unknown_id") or 0),
                       len(raw_rx) if raw_rx is not None else 0),
         "tx_frames": (counter("data.link.frames_out"), len(raw_tx) if raw_tx is not None else 0),
     }

@@ -203,19 +203,19 @@ def read_columns(
         if not lts:
             continue
         ch = channels[cid]
-        lt = np.array(lts, dtype=np.int64)
-        pt = np.array(pts, dtype=np.int64)
-        order = np.argsort(lt, kind="stable")
+        log_ns = np.array(lts, dtype=np.int64)
+        pub_ns = np.array(pts, dtype=np.int64)
+        order = np.argsort(log_ns, kind="stable")
         if not np.all(order[1:] > order[:-1]):
-            lt, pt = lt[order], pt[order]
+            log_ns, pub_ns = log_ns[order], pub_ns[order]
             datas = [datas[i] for i in order]
         if ch.message_encoding == topics.JSON_ENCODING:
             if want_decode(ch.topic):
                 rows = [flatten(json.loads(b)) for b in datas]
                 t = _build(ch.topic, rows, [], [], [])
-                out[ch.topic] = Topic(ch.topic, lt, pt, t.columns, [])
+                out[ch.topic] = Topic(ch.topic, log_ns, pub_ns, t.columns, [])
             else:
-                out[ch.topic] = Topic(ch.topic, lt, pt, {}, [])
+                out[ch.topic] = Topic(ch.topic, log_ns, pub_ns, {}, [])
         else:
-            out[ch.topic] = Topic(ch.topic, lt, pt, {"length": np.array([len(b) for b in datas], dtype=float)}, list(datas))
+            out[ch.topic] = Topic(ch.topic, log_ns, pub_ns, {"length": np.array([len(b) for b in datas], dtype=float)}, list(datas))
     return Flight(path, out, metadata)
