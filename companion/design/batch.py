@@ -114,7 +114,8 @@ def roots(p: ArrayLike) -> NDArray[np.complex128]:
     if n > 1:
         idx = np.arange(n - 1)
         comp[:, idx + 1, idx] = 1.0
-    return np.linalg.eigvals(comp)
+    # complex always, as documented: eigvals returns a real array when every root is real
+    return np.linalg.eigvals(comp).astype(np.complex128, copy=False)
 
 
 def max_real_part(p: ArrayLike) -> NDArray[np.float64]:

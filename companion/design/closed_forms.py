@@ -124,12 +124,12 @@ class FFCSplit:
         Gc = prod(s + a_i) / prod(s + b_i).
     """
 
-    g1_num: NDArray[np.float64]
-    g1_den: NDArray[np.float64]
-    g2_num: NDArray[np.float64]
-    g2_den: NDArray[np.float64]
-    gc_num: NDArray[np.float64]
-    gc_den: NDArray[np.float64]
+    g1_num: NDArray[np.floating]
+    g1_den: NDArray[np.floating]
+    g2_num: NDArray[np.floating]
+    g2_den: NDArray[np.floating]
+    gc_num: NDArray[np.floating]
+    gc_den: NDArray[np.floating]
 
     @property
     def g1(self) -> ct.TransferFunction:

@@ -132,7 +132,7 @@ def tune_p(plant: ct.TransferFunction, phase_margin_deg: float = 60.0) -> PIDTun
     return PIDTuning(gains=gains, margins=loop_margins(gains.tf() * plant), rule=P_RULE)
 
 
-def _pid_shape(x: NDArray[np.float64], n_filter: float) -> NDArray[np.complex128]:
+def _pid_shape(x: NDArray[np.float64], n_filter: float) -> NDArray[np.complexfloating]:
     # C(jw) / kp with Ti = x / w, Td = Ti / 4, tf = Td / N: a function of x = w Ti alone.
     return 1.0 - 1j / x + 1j * (x / 4.0) / (1.0 + 1j * x / (4.0 * n_filter))
 
@@ -188,8 +188,8 @@ def tune_pid(plant: ct.TransferFunction, phase_margin_deg: float = 60.0, *, n_fi
         loop = cand.tf() * g
         if not np.all(ct.feedback(loop, 1).poles().real < 0):
             continue
-        m = loop_margins(loop)
-        if m.phase_margin_deg < phase_margin_deg - 0.5:
+        lm = loop_margins(loop)
+        if lm.phase_margin_deg < phase_margin_deg - 0.5:
             continue
         gains = PIDGains(kp=sign * cand.kp, ki=sign * cand.ki, kd=sign * cand.kd, tf_s=cand.tf_s)
         return PIDTuning(gains=gains, margins=loop_margins(gains.tf() * plant), rule=PID_RULE)
