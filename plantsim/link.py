@@ -21,6 +21,7 @@ import select
 import socket
 import time
 from collections.abc import Callable, Iterable
+from typing import Any
 
 # isort: off
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before pymavlink.mavutil is first imported)
@@ -218,7 +219,7 @@ class SerialLink:
         self.tx_dropped = 0
         self.losses = 0
         self._clock = clock
-        self._port = None
+        self._port: Any = None  # a serial.Serial while open (pyserial has no type information)
         self._fd: int | None = None
         self._tx = bytearray()
         self._next_try = 0.0

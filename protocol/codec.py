@@ -237,4 +237,5 @@ class Codec:
 
     @property
     def seq(self) -> int:
-        return self.mav.seq
+        seq: int = self.mav.seq
+        return seq

@@ -201,7 +201,7 @@ def frame_bytes(msg_id: int, *, signed: bool = False) -> int:
         For an id the dialect does not know.
     """
     cls = dialect.mavlink_map[msg_id]
-    payload = cls.unpacker.size  # the struct of the full payload, extensions included
+    payload: int = cls.unpacker.size  # the struct of the full payload, extensions included
     return MAVLINK2_OVERHEAD + payload + (SIGNATURE_BYTES if signed else 0)
 
 

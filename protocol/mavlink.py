@@ -23,4 +23,5 @@ def message_class(name: str) -> type[Any]:
     (``fieldnames``, ``fieldtypes``, ...) cannot be named in a type.
     """
     msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}")
-    return dialect.mavlink_map[msg_id]
+    cls: type[Any] = dialect.mavlink_map[msg_id]
+    return cls
