@@ -172,17 +172,17 @@ def plant_with_actuator(num: ArrayLike, den: ArrayLike, time_constant_s: float
     States: the plant's in controllable canonical form, then the surface deflection (last).
     Written out with numpy (no python-control) so that the flight process can use it.
     """
-    num = np.atleast_1d(np.asarray(num, float))
-    den = np.atleast_1d(np.asarray(den, float))
-    num, den = num / den[0], den / den[0]
-    n = den.size - 1
+    num_a = np.atleast_1d(np.asarray(num, float))
+    den_a = np.atleast_1d(np.asarray(den, float))
+    num_a, den_a = num_a / den_a[0], den_a / den_a[0]
+    n = den_a.size - 1
     a = np.zeros((n, n))
-    a[0, :] = -den[1:]
+    a[0, :] = -den_a[1:]
     a[1:, :-1] = np.eye(n - 1)
     b = np.zeros((n, 1))
     b[0, 0] = 1.0
     c = np.zeros((1, n))
-    c[0, n - num.size:] = num
+    c[0, n - num_a.size:] = num_a
     if time_constant_s <= 0.0:
         return a, b, c
     aa = np.zeros((n + 1, n + 1))
@@ -258,7 +258,7 @@ def solve_limit(problem: LimitProblem, settling_time_s: float, *, smoothness: fl
     n = ad.shape[0]
     k0 = int(round(p.preview_s / p.dt_s))  # samples of preview before the step
     nk = k0 + int(round(p.horizon_s / p.dt_s))  # commands u_0 .. u_{nk-1}; states x_0 .. x_nk
-    t = (np.arange(nk + 1) - k0) * p.dt_s
+    t = (np.arange(nk + 1, dtype=np.float64) - k0) * p.dt_s
     amp = abs(p.amplitude_deg)
     u_max = p.aileron_limit_deg / amp
     after = np.nonzero(t >= settling_time_s - 1e-9)[0]

@@ -16,12 +16,20 @@ python-control nor the LP solver. No I/O except :func:`write_tables_module`'s on
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .causal_limit import LimitProblem, LimitSolution, RateModel, solve_limit
 from .models import THESIS_ROLL_DEN, THESIS_ROLL_NUM
+
+if TYPE_CHECKING:
+    import control as ct
+
+    from companion.ff2dof import FF2DOFController, FF2DOFParams
 
 __all__ = [
     "FeedforwardSpec",
@@ -84,7 +92,8 @@ TABLE_DT_S = 0.1
 """Hold period of the tables [s] (the LP's zero-order hold)."""
 
 
-def design_feedforward(spec: FeedforwardSpec, num=THESIS_ROLL_NUM, den=THESIS_ROLL_DEN) -> LimitSolution:
+def design_feedforward(spec: FeedforwardSpec, num: Sequence[float] = THESIS_ROLL_NUM,
+                       den: Sequence[float] = THESIS_ROLL_DEN) -> LimitSolution:
     """Solve the smoothed LP for one table: the aileron per unit step from ``-preview_s`` on.
 
     Raises
@@ -101,7 +110,7 @@ def design_feedforward(spec: FeedforwardSpec, num=THESIS_ROLL_NUM, den=THESIS_RO
     return sol
 
 
-def gp_num_per_beta(num=THESIS_ROLL_NUM) -> np.ndarray:
+def gp_num_per_beta(num: ArrayLike = THESIS_ROLL_NUM) -> np.ndarray:
     """Numerator of ``Gmp - G`` over the plant's denominator (pi-ffc's compensator for beta = 1)."""
     from .compensators import _gp_num
 
@@ -148,9 +157,10 @@ def write_tables_module(path: str) -> None:
         f.write(tables_source())
 
 
-def simulate_ff2dof(controller, t_end_s: float, reference_rad, *, plant_gain: float = 1.0,
-                    reference_ahead_rad=None, output_noise_rad=None, num=THESIS_ROLL_NUM,
-                    den=THESIS_ROLL_DEN) -> dict[str, np.ndarray]:
+def simulate_ff2dof(controller: FF2DOFController, t_end_s: float, reference_rad: Callable[[float], float], *,
+                    plant_gain: float = 1.0, reference_ahead_rad: Callable[[float], float] | None = None,
+                    output_noise_rad: ArrayLike | None = None, num: ArrayLike = THESIS_ROLL_NUM,
+                    den: ArrayLike = THESIS_ROLL_DEN) -> dict[str, np.ndarray]:
     """The sampled loop offline: an ``ff-2dof`` controller against the ZOH plant behind its lag.
 
     At tick k the plant's roll ``y_k`` is measured, the controller computes ``u_k`` and the plant
@@ -188,7 +198,7 @@ def simulate_ff2dof(controller, t_end_s: float, reference_rad, *, plant_gain: fl
     lead = getattr(controller, "lead_s", 0.0)
     ahead = reference_ahead_rad or (lambda tt: reference_rad(tt + lead))
     noise = np.zeros(n) if output_noise_rad is None else np.asarray(output_noise_rad, float)
-    out = {k: np.empty(n) for k in ("r", "y", "u", "u_ff", "y_ff")}
+    out: dict[str, np.ndarray] = {k: np.empty(n) for k in ("r", "y", "u", "u_ff", "y_ff")}
     x = np.zeros(ad.shape[0])
     for k in range(n):
         y = float(c @ x)
@@ -201,7 +211,7 @@ def simulate_ff2dof(controller, t_end_s: float, reference_rad, *, plant_gain: fl
     return out
 
 
-def feedback_loop(params, dt_s: float):
+def feedback_loop(params: FF2DOFParams, dt_s: float) -> ct.StateSpace:
     """The discrete feedback loop of ``ff-2dof`` as it runs: ``K(z) G(z)``, a state space.
 
     ``G`` is the plant behind its lag with a zero-order hold at ``dt_s``; ``K`` is the PI (the
@@ -220,7 +230,7 @@ def feedback_loop(params, dt_s: float):
     return ct.series(k, g)
 
 
-def feedback_margins(params, dt_s: float) -> dict[str, float]:
+def feedback_margins(params: FF2DOFParams, dt_s: float) -> dict[str, float]:
     """Gain [dB], phase [deg] and delay [s] margins of :func:`feedback_loop`, and its stability.
 
     Computed on the frequency response (20,000 points up to Nyquist); the delay margin is the
