@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv sitl test lint bench soak clean
+.PHONY: venv sitl test check lint typecheck bench soak clean
 SOAK_MINUTES ?= 30
 
 $(PY):
@@ -22,11 +22,17 @@ SITL_ARGS ?=
 sitl: $(STAMP)
 	$(PY) -m tools sitl $(SITL_ARGS)
 
-test: $(STAMP)
+# `make test` runs the static checks first: ruff, then mypy (configured in pyproject.toml).
+test: check
 	$(PY) -m pytest -q
+
+check: lint typecheck
 
 lint: $(STAMP)
 	$(PY) -m ruff check protocol plantsim companion tools tests
+
+typecheck: $(STAMP)
+	$(PY) -m mypy
 
 bench: $(STAMP)
 	$(PY) -m tools bench
