@@ -13,6 +13,7 @@ from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
 from companion.controller import DiscreteController, build_controller
+from companion.envelope import Breach, Envelope
 from companion.handshake import Handshake, RcConfig
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
@@ -39,7 +40,7 @@ class Attitude:
 @dataclass
 class PilotCounters:
     attitude_rx: int = 0  # valid ATTITUDE frames received (from any system, engaged or not)
-    attitude_invalid: int = 0  # non-finite or out-of-range roll: treated as missing
+    attitude_invalid: int = 0  # wild values: non-finite or out-of-range roll or rate (treated as missing)
     attitude_repeats: int = 0  # same time_boot_ms again (lockstep re-send)
     heartbeats_rx: int = 0
     foreign_rx: int = 0  # messages from systems other than our autopilot
@@ -48,7 +49,9 @@ class PilotCounters:
     held_ticks: int = 0  # ticks that repeated the last command for want of a new sample
     stale_events: int = 0
     engagements: int = 0
+    reengagements: int = 0  # automatic ones, after a link failsafe
     releases: int = 0
+    protection_trips: int = 0  # releases by the envelope or the re-engagement limit
 
 
 @dataclass
@@ -84,7 +87,20 @@ class Pilot:
         self.rc: RcConfig | None = None
         self.handshake: Handshake | None = None
         self.servo_pwm: dict[int, int] = {}
-        self.events: list[tuple[str, str]] = []  # (kind, text) for the recording and the console
+        self.events: list[tuple[str, str, dict[str, Any]]] = []  # (kind, text, data): recording and console
+        sign, inv_dc = _plant_dc(config.model)
+        self.envelope = Envelope(config.envelope_limits, plant_sign=sign, plant_inv_dc_gain=inv_dc)
+        self.breaches: list[Breach] = []
+        self.first_engaged_s: float | None = None  # scheduler time of the first engagement (bounds the run)
+        self._auto_reengagements = 0  # since the last explicit engagement
+        self._after_failsafe = False  # a link failsafe since the last mode change: engaging is automatic
+        self._last_wild: tuple[float, str] | None = None  # (scheduler time, what) of the newest wild ATTITUDE
+        self._wild_reported = False
+        self._first_engaged_loop_s = 0.0
+        self._engaged_loop_s = 0.0
+        self._bound_s = 0.0  # lockstep: time since the first engagement, accumulated (see since_first_engagement_s)
+        self._bound_mark: tuple[float, float] | None = None  # (scheduler, vehicle) time of the last update
+        self._protected_stepped_ms: int | None = None
         self._next_heartbeat_s = -math.inf
         self._engage_t_s: float | None = None  # loop time of the first engagement (reference origin)
         self._engaged_at_s: float | None = None
@@ -98,16 +114,32 @@ class Pilot:
         self.finished = False
 
     # -- helpers --------------------------------------------------------------------------------
-    def _event(self, kind: str, text: str) -> None:
-        self.events.append((kind, text))
+    def _event(self, kind: str, text: str, data: dict[str, Any] | None = None) -> None:
+        self.events.append((kind, text, data or {}))
 
-    def _fire(self, event: Event) -> bool:
+    def _fire(self, event: Event, reason: str = "", values: dict[str, Any] | None = None) -> bool:
         before = self.state.mode
         if not self.state.fire_if(event):
             return False
         after = self.state.mode
-        self._event("mode", f"{before.value} -> {after.value} on {event.value}")
+        self._event("mode", f"{before.value} -> {after.value} on {event.value}" + (f": {reason}" if reason else ""),
+                    {"from": before.value, "event": event.value, "to": after.value, "reason": reason,
+                     "values": dict(values or {})})
         return True
+
+    def _protect(self, breach: Breach) -> list[MAVLinkMessage]:
+        """Release the channel at once for ``breach``; flying again needs a mode cycle."""
+        engaged_s = self.loop_time_s(self.attitude.received_s if self.attitude is not None else 0.0) - self._engaged_loop_s
+        breach = Breach(breach.check, breach.reason, {**breach.values, "engaged_s": engaged_s})
+        self.breaches.append(breach)
+        if self.attitude is not None:
+            self._protected_stepped_ms = self.attitude.time_boot_ms  # this sample is answered by the release
+        self.counters.protection_trips += 1
+        self._event("protection", f"{breach.check.value}: {breach.reason}; aileron released, "
+                    "re-engages only after the autopilot leaves MANUAL and comes back",
+                    {"check": breach.check.value, "values": dict(breach.values)})
+        self._fire(Event.BREACH, breach.reason, {"check": breach.check.value, **breach.values})
+        return [self._release()]
 
     def _override(self, roll_value: int) -> MAVLinkMessage:
         assert self.rc is not None and self.target_system is not None
@@ -165,6 +197,7 @@ class Pilot:
                 )
                 out += self.handshake.poll(now_s)
             if self.custom_mode != ids.PlaneMode.MANUAL:
+                self._after_failsafe = False  # the pilot changed mode: the next engagement is explicit
                 if self._fire(Event.MODE_LEFT):
                     out.append(self._release())
             return out
@@ -173,15 +206,36 @@ class Pilot:
             return []
         if name == "ATTITUDE":
             roll = float(msg.roll)
-            if not math.isfinite(roll) or abs(roll) > math.pi or not math.isfinite(float(msg.rollspeed)):
+            rate = float(msg.rollspeed)
+            if not math.isfinite(roll) or abs(roll) > math.pi or not math.isfinite(rate):
+                # a wild value, not a missing one: counted and said as such, then treated as missing
                 self.counters.attitude_invalid += 1
+                what = (f"roll {roll!r} rad" if not (math.isfinite(roll) and abs(roll) <= math.pi)
+                        else f"rollspeed {rate!r} rad/s") + " (out of range or not finite)"
+                self._last_wild = (now_s, what)
+                if not self._wild_reported:
+                    self._wild_reported = True
+                    self._event("input", f"wild ATTITUDE from the autopilot: {what}; treated as missing",
+                                {"roll_rad": roll if math.isfinite(roll) else str(roll),
+                                 "rollspeed_rad_s": rate if math.isfinite(rate) else str(rate)})
                 return []
+            self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
             self.attitude = Attitude(int(msg.time_boot_ms), roll, float(msg.rollspeed), now_s, mono_ns)
             return []
         if name == "SERVO_OUTPUT_RAW":
-            self.servo_pwm = {i: getattr(msg, f"servo{i}_raw") for i in range(1, 9)}
+            port = int(getattr(msg, "port", 0))
+            for i in range(1, 17):
+                v = getattr(msg, f"servo{i}_raw", None)
+                if v:
+                    self.servo_pwm[i + 8 * port] = int(v)
+            if self.state.mode is Mode.ENGAGED and self.rc is not None:
+                ch = self.config.servo_channel or self.rc.roll_channel
+                if ch in self.servo_pwm:
+                    breach = self.envelope.servo(self.loop_time_s(now_s), self.rc.rc_map.norm_from_pwm(self.servo_pwm[ch]))
+                    if breach is not None:
+                        return self._protect(breach)
             return []
         if self.handshake is not None and self.state.mode is Mode.CONFIGURING:
             out = self.handshake.on_message(msg, now_s)
@@ -238,12 +292,22 @@ class Pilot:
                         + ("; aileron released" if owned else ""))
             self._fire(Event.HEARTBEAT_LOST)
             if owned:
+                self._after_failsafe = True
                 out.append(self._release())
             return out
         if self.state.mode is Mode.ENGAGED and not self._attitude_fresh(now_s):
             self.counters.stale_events += 1
-            self._event("failsafe", f"no ATTITUDE for {self.config.effective_stale_timeout_s:g} s; aileron released")
-            self._fire(Event.ATTITUDE_STALE)
+            timeout = self.config.effective_stale_timeout_s
+            wild = self._last_wild is not None and now_s - self._last_wild[0] <= timeout
+            if wild:
+                why = (f"no valid ATTITUDE for {timeout:g} s: the autopilot sends wild values "
+                       f"({self._last_wild[1]}; {self.counters.attitude_invalid} so far)")
+            else:
+                why = f"no ATTITUDE for {timeout:g} s"
+            self._event("failsafe", why + "; aileron released",
+                        {"wild": wild, "attitude_invalid": self.counters.attitude_invalid})
+            self._fire(Event.ATTITUDE_STALE, why)
+            self._after_failsafe = True
             out.append(self._release())
             return out
         if (
@@ -253,26 +317,69 @@ class Pilot:
             and self._attitude_fresh(now_s)
             and self.rc is not None
         ):
+            if self._after_failsafe and self._auto_reengagements >= self.config.max_reengagements:
+                self.counters.protection_trips += 1
+                why = (f"link failsafe {self._auto_reengagements + 1} since the last explicit engagement: "
+                       f"more than --max-reengagements {self.config.max_reengagements}")
+                self._event("protection", why + "; re-engages only after the autopilot leaves MANUAL and comes back",
+                            {"check": "reengagements", "values": {"limit": self.config.max_reengagements}})
+                self._fire(Event.REENGAGE_LIMIT, why, {"limit": self.config.max_reengagements})
+                return out
             self._engage(now_s)
         return out
 
     def _engage(self, now_s: float) -> None:
+        automatic = self._after_failsafe
+        self._after_failsafe = False
         self._fire(Event.ENGAGE_OK)
         self.counters.engagements += 1
+        if automatic:
+            self._auto_reengagements += 1
+            self.counters.reengagements += 1
+        else:
+            self._auto_reengagements = 0
         u0 = 0.0
-        if self.rc is not None and self.rc.roll_channel in self.servo_pwm:
-            u0 = self.rc.rc_map.norm_from_pwm(self.servo_pwm[self.rc.roll_channel]) * self.config.aileron_limit_rad
+        u0_norm = None
+        ch = self.config.servo_channel or (self.rc.roll_channel if self.rc is not None else 1)
+        if self.rc is not None and ch in self.servo_pwm:
+            u0_norm = self.rc.rc_map.norm_from_pwm(self.servo_pwm[ch])
+            u0 = u0_norm * self.config.aileron_limit_rad
         self.controller.reset(u0)
+        self.envelope.reset(self.loop_time_s(now_s), u0_norm)
         self._resume = self.counters.engagements > 1
         self._last_stepped_ms = None
         self._stale_ticks = 0
         self._engaged_at_s = now_s
+        self._engaged_loop_s = self.loop_time_s(now_s)
 
     def stop(self) -> list[MAVLinkMessage]:
         """Exit: release the channel if we hold it."""
         owned = self.state.mode in OWNS_CHANNEL
         self._fire(Event.STOP)
         return [self._release()] if owned and self.rc is not None else []
+
+    def since_first_engagement_s(self, now_s: float) -> float | None:
+        """Time since the first engagement [s], failsafes and releases included (None before it).
+
+        In realtime, scheduler time. In lockstep the vehicle's clock while fresh ATTITUDE comes in
+        (it runs faster or slower than the wall, as the plant can), the wall clock while none does
+        (a plant that stopped for good stops the vehicle's clock too). Uninterrupted, this equals the
+        flown time, so a complete flight always ends by its duration first.
+        """
+        if self.first_engaged_s is None:
+            return None
+        if self.config.clock is not ClockKind.LOCKSTEP:
+            return now_s - self.first_engaged_s
+        if self._bound_mark is None:
+            self._bound_mark = (self.first_engaged_s, self._first_engaged_loop_s)
+        wall0, vehicle0 = self._bound_mark
+        vehicle = self.loop_time_s(now_s)
+        if self._attitude_fresh(now_s) and vehicle >= vehicle0:
+            self._bound_s += vehicle - vehicle0
+        else:  # stale, or a restarted vehicle clock: the wall clock goes on
+            self._bound_s += max(0.0, now_s - wall0)
+        self._bound_mark = (now_s, vehicle)
+        return self._bound_s
 
     # -- control --------------------------------------------------------------------------------
     def loop_time_s(self, now_s: float) -> float:
@@ -294,12 +401,23 @@ class Pilot:
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> override."""
         res = TickResult()
+        if (self.state.mode is Mode.PROTECTED and self.config.clock is ClockKind.LOCKSTEP and self.rc is not None
+                and self.attitude is not None and self.attitude.time_boot_ms != self._protected_stepped_ms):
+            # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
+            # release lets the aircraft fly on without us, as it would in real time
+            self._protected_stepped_ms = self.attitude.time_boot_ms
+            value = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
+            res.send.append(self._override(value))
+            return res
         if self.state.mode is not Mode.ENGAGED or self.attitude is None or self.rc is None:
             return res
         a = self.attitude
         t = self.loop_time_s(now_s)
         if self._engage_t_s is None:
             self._engage_t_s = t
+            # the run's bound counts from the same instant as the flown time, on the same clocks
+            self.first_engaged_s = now_s
+            self._first_engaged_loop_s = t
         elif self._resume:
             # re-engaged after a failsafe: the reference goes on from where it stopped (the vehicle
             # clock may have jumped, e.g. a restarted autopilot's time_boot_ms starts again at 0)
@@ -341,7 +459,22 @@ class Pilot:
                 "attitude_time_boot_ms": a.time_boot_ms,
                 "stepped": True,
                 "stale_ticks": 0,
+                "roll_rate_rad_s": a.rollspeed_rad_s,
             }
+            breach = self.envelope.step(
+                t, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s, error_rad=step.error_rad,
+                u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
+            )
+            if breach is not None:
+                rec["mode"] = Mode.PROTECTED.value
+                rec["protection"] = breach.check.value
+                res.send += self._protect(breach)
+                rec["aileron_pwm"] = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
+                rec["period_error_ns"] = period_error_ns
+                rec["missed_deadlines"] = missed
+                self._last_record = None
+                res.record = rec
+                return res
         else:
             # no new sample: hold the last command, do not step the controller
             self._stale_ticks += 1
@@ -357,3 +490,22 @@ class Pilot:
         res.send.append(self._override(pwm))
         res.record = rec
         return res
+
+
+def _plant_dc(model: Any) -> tuple[int, float]:
+    """Sign of the design model's DC gain (roll per aileron: +1 thesis-roll, -1 f16-lateral) and 1 / G(0).
+
+    From the model's polynomials (the ratio of their constant terms), so the flight process does not
+    import python-control; a model with a pole at the origin takes the sign of its lowest non-zero
+    coefficients and 1 / G(0) = 0.
+    """
+    from companion.design.models import roll_model
+
+    m = roll_model(model)
+    num = [c for c in reversed(m.num) if c != 0.0]
+    den = [c for c in reversed(m.den) if c != 0.0]
+    if not num or not den:
+        return 1, 0.0
+    sign = 1 if num[0] * den[0] >= 0 else -1
+    n0, d0 = m.num[-1], m.den[-1]
+    return sign, (d0 / n0 if n0 != 0.0 else 0.0)
