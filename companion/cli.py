@@ -10,10 +10,14 @@ import sys
 import textwrap
 import threading
 
-from companion.config import ClockKind, CompanionConfig, parse_params
-from companion.design.models import Model
+from companion.config import ClockKind, CompanionConfig, OutputKind, parse_params
+from companion.config_file import config_argv, example_config, split_config
+from companion.design.models import Model, RollModel
 from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
+from companion.excitation import ExcitationKind
+from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
+from protocol.modelfile import is_model_path, parse_model_text
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -31,16 +35,31 @@ _EPILOG = """\
 examples:
   companion --connect udpin:127.0.0.1:14550 --record flight.mcap
   companion --clock lockstep --controller pi --reference step --amplitude 30 --duration 60
-  companion --connect /dev/ttyACM0 --baud 115200 --clock realtime --rate 50   # a real autopilot
+  companion --connect /dev/serial/by-id/usb-ArduPilot_fmuv3-if00 --baud 921600 --engage-channel 7 --dry-run
+  companion --config /etc/rollpilot/companion.toml --duration 0     # file first, command line wins
 
-The companion engages only while the autopilot is in MANUAL, sends the aileron as
-RC_CHANNELS_OVERRIDE on RCMAP_ROLL (65535 on the channels it does not drive), and releases the
-channel (0) on exit, Ctrl-C, SIGTERM, a mode change away from MANUAL, or a stale link.
-Exit status: 0 flight completed (or stopped by a signal), 2 bad option (or --record would replace a
-file), 3 no autopilot configured or engaged within --connect-timeout, 4 the envelope protection (or
---max-reengagements) released the channel at least once, 5 --duration passed since the first
-engagement while not flying (failsafe, lost link; a failsafe recovered from before the end still
-completes the flight); the reason is printed and recorded.
+The companion engages only while the autopilot is in MANUAL (and, with --engage-channel, while
+that RC channel is high), sends the aileron as RC_CHANNELS_OVERRIDE on RCMAP_ROLL (65535 on the
+channels it does not drive) or as MANUAL_CONTROL y, and releases the channel on exit, Ctrl-C,
+SIGTERM, a mode change away from MANUAL, the switch going low, or a stale or lost link.
+
+What to set on an ArduPilot Plane (the handshake checks it and refuses, naming the parameter):
+  4.6: SYSID_MYGCS = our --sysid (default 255)
+  4.7: MAV_GCS_SYSID..MAV_GCS_SYSID_HI must include our --sysid; keep the ground station on its
+       own id in that range, e.g. MAV_GCS_SYSID=245 MAV_GCS_SYSID_HI=255, GCS 255, --sysid 245
+  both: RC_OPTIONS bit 1 clear, RC_OVERRIDE_TIME > 0 (3 s), SERIALn_PROTOCOL=2, SERIALn_BAUD=921
+Heartbeats: the companion sends no HEARTBEAT (from a ground station id it would keep ArduPilot's
+GCS failsafe, FS_GCS_ENABL, from seeing a lost ground station). Its overrides still count as
+ground station traffic while it is engaged, so with FS_GCS_ENABL on use --gcs-timeout: the
+companion then releases when the ground station's own heartbeats stop, and the GCS failsafe acts.
+
+Exit status: 0 flight completed (or stopped by a signal), 2 bad option or config file (or --record
+would replace a file), 3 no autopilot configured or engaged within --connect-timeout, 4 the envelope
+protection (or --max-reengagements) released the channel at least once, 5 --duration passed since
+the first engagement while not flying (failsafe, lost link; a failsafe recovered from before the end
+still completes the flight), 6 the run ended refused:
+the autopilot would ignore or drop our overrides (the message names the parameter and the fix).
+The reason is printed and recorded.
 """
 
 
@@ -52,12 +71,25 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    p.add_argument("--config", metavar="PATH", default=None,
+                   help="read options from a TOML file (keys: the long option names without '--'); "
+                        "the command line wins; unknown keys are an error (see --print-config)")
+    p.add_argument("--print-config", action="store_true",
+                   help="print a commented TOML file with every key and its default, and exit")
     g = p.add_argument_group("link")
     g.add_argument("--connect", default="udpin:127.0.0.1:14550",
-                   help="pymavlink connection string: udpin:HOST:PORT (default udpin:127.0.0.1:14550), "
-                        "udpout:HOST:PORT, tcp:HOST:PORT, or a serial device (with --baud)")
-    g.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
-    g.add_argument("--sysid", type=int, default=255, help="our MAVLink system id; ArduPilot takes overrides only from SYSID_MYGCS (default 255)")
+                   help="connection string: udpin:HOST:PORT (default udpin:127.0.0.1:14550), "
+                        "udpout:HOST:PORT, tcp:HOST:PORT, or a serial device by any path "
+                        "(/dev/ttyACM0, /dev/serial/by-id/..., a pty) with --baud or as DEVICE,BAUD; "
+                        "a serial device that disappears is reopened every 0.5 s")
+    g.add_argument("--baud", type=int, default=None,
+                   help=f"serial baud rate (default {DEFAULT_BAUD}, as the plant; a companion port is "
+                        "usually 921600 with SERIALn_BAUD=921); a warning says when the loop does not fit")
+    g.add_argument("--flow-control", action="store_true",
+                   help="serial: RTS/CTS hardware flow control (set BRD_SERn_RTSCTS=1 on the autopilot too)")
+    g.add_argument("--sysid", type=int, default=255, help="our MAVLink system id; ArduPilot takes overrides only from a ground station id "
+                        "(4.6: SYSID_MYGCS; 4.7: MAV_GCS_SYSID..MAV_GCS_SYSID_HI), which the handshake checks "
+                        "(default 255)")
     g.add_argument("--compid", type=int, default=191, help="our component id (default 191, onboard computer)")
     g.add_argument("--target-sysid", type=int, default=None, help="the autopilot's system id (default: the first autopilot heard)")
     g.add_argument("--connect-timeout", type=float, default=0.0, metavar="S",
@@ -68,14 +100,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
-    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=DEFAULT_KIND.value,
-                   help=f"see above (default {DEFAULT_KIND.value})")
+    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=None,
+                   help=f"see above (default {DEFAULT_KIND.value}; for a --model file pi-ffc, designed for it)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
                         "cutting the sense-to-send latency from up to a period to about a millisecond")
-    g.add_argument("--model", choices=[m.value for m in Model], default=Model.THESIS_ROLL.value,
-                   help="aircraft model the controller is designed for (default thesis-roll)")
+    g.add_argument("--model", default=Model.THESIS_ROLL.value, metavar="MODEL",
+                   help="aircraft model the controller is designed for: thesis-roll (default), f16-lateral, or "
+                   "a PATH.toml model file (e.g. from 'python -m tools identify'), for which pi and pi-ffc are "
+                   "designed at start-up by the PI rule that reproduces pidtune on thesis-roll (printed)")
     g.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="controller parameter, repeatable (e.g. --param L=50 --param kp=0.2)")
     g.add_argument("--aileron-limit", type=float, default=21.5, metavar="DEG", help="aileron deflection limit (default 21.5 deg, thesis Table 2.1.2)")
@@ -91,13 +125,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
                         "right-half-plane zero's cost falls from ~8 %% to ~0.3 %% of a 30 deg step with 20 s); "
                         "default 20 s with --reference-file, 0 (causal) otherwise")
-    g.add_argument("--amplitude", type=float, default=30.0, metavar="DEG", help="reference amplitude (default 30 deg)")
+    g.add_argument("--amplitude", type=float, default=None, metavar="DEG",
+                   help="reference amplitude (default 30 deg); with --excite the excitation's amplitude about trim (required)")
     g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
     g.add_argument("--duration", type=float, default=120.0, metavar="S",
                    help="seconds to fly after the first engagement, then release and exit (default 120; 0 = until "
                         "stopped). Also bounds the run: S seconds after the first engagement (failsafes, releases "
                         "and re-engagements included) the companion exits whatever its state, status 5 if the "
                         "flight did not complete")
+    g = p.add_argument_group("excitation (system identification: python -m tools identify FLIGHT.mcap)")
+    g.add_argument("--excite", choices=[k.value for k in ExcitationKind], default=None,
+                   help="fly an open-loop aileron signal about the trim aileron instead of the controller, from "
+                   "1 s after engaging until --duration: doublet, 3211 (3-2-1-1) or chirp (log sweep over --band); "
+                   "MANUAL only, the same limits and releases; the bank limit ends it; recorded in companion/control")
+    g.add_argument("--unit-time", type=float, default=None, metavar="S",
+                   help="doublet / 3211 unit time (default chosen for the band: 1.6 s doublet, 1.2 s 3211)")
+    g.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="identification band [rad/s]: the chirp's sweep and what the unit time is chosen for "
+                   "(default 0.2 5)")
     g = p.add_argument_group("safety")
     g.add_argument("--stale-ticks", type=int, default=3, help="ticks without a new ATTITUDE before a tick counts as stale (default 3); the last command is held")
     g.add_argument("--stale-timeout", type=float, default=None, metavar="S",
@@ -134,6 +179,28 @@ def build_parser() -> argparse.ArgumentParser:
                         "overrides, a mixing or reversal surprise (default 1 s)")
     g.add_argument("--servo-channel", type=int, default=None, metavar="N",
                    help="SERVO_OUTPUT_RAW output that drives the aileron (default: the RCMAP_ROLL channel number)")
+    g = p.add_argument_group("aircraft and pilot")
+    g.add_argument("--output", choices=[o.value for o in OutputKind], default=OutputKind.RC_OVERRIDE.value,
+                   help="how the aileron reaches the autopilot: rc-override (RC_CHANNELS_OVERRIDE on "
+                        "RCMAP_ROLL, default) or manual-control (MANUAL_CONTROL y in -1000..1000, which "
+                        "ArduPlane maps onto the roll channel through the same override path; x, z and r "
+                        "are sent as 'no input' so pitch, throttle and rudder stay with the pilot)")
+    g.add_argument("--engage-channel", type=int, default=None, metavar="N",
+                   help="pilot consent: engage only while RC channel N (from RC_CHANNELS, requested at "
+                        "20 Hz) is above --engage-threshold; release the moment it drops (default: none, "
+                        "MANUAL alone)")
+    g.add_argument("--engage-threshold", type=int, default=1800, metavar="PWM",
+                   help="PWM above which --engage-channel counts as high (default 1800 us)")
+    g.add_argument("--dry-run", action="store_true",
+                   help="shadow mode: the whole loop runs and records what it would send "
+                        "(companion/control with dry_run true), and no override reaches the aircraft; "
+                        "fly this first, with the pilot flying, then 'python -m tools analyze' compares "
+                        "the shadow aileron with the servo")
+    g.add_argument("--gcs-timeout", type=float, default=0.0, metavar="S",
+                   help="watch the ground station's own HEARTBEATs (MAV_TYPE_GCS, forwarded to us by "
+                        "the router or autopilot): once seen, silence for S seconds releases the aileron "
+                        "and blocks engaging until it is back, so the autopilot's GCS failsafe is not "
+                        "hidden by our overrides (default 0: off)")
     g = p.add_argument_group("signing (MAVLink 2)")
     g.add_argument("--signing-key-file", metavar="PATH", default=None,
                    help="sign everything we send with the key in PATH (first line: 64 hex digits, or a passphrase "
@@ -153,6 +220,51 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
     g.add_argument("--quiet", action="store_true", help="no progress or event lines on stderr")
     return p
+
+
+FILE_MODEL_DEFAULT = ControllerKind.PI_FFC
+"""What a model file flies without --controller: the default kind's feed-forward tables are for
+thesis-roll only, so pi-ffc (designed for the file at start-up; on a minimum-phase model, its PI)."""
+
+
+def _controller(value: str | None, model: str) -> ControllerKind:
+    if value is not None:
+        return ControllerKind(value)
+    return FILE_MODEL_DEFAULT if is_model_path(model) else DEFAULT_KIND
+
+
+def _model(value: str) -> Model | RollModel:
+    if not is_model_path(value):
+        try:
+            return Model(value)
+        except ValueError:
+            known = ", ".join(m.value for m in Model)
+            raise ConfigError("--model", f"unknown model {value!r}; known: {known}, or a PATH.toml model file") from None
+    try:
+        with open(value, encoding="utf-8") as f:
+            text = f.read()
+    except OSError as exc:
+        raise ConfigError("--model", f"cannot read model file {value!r}: {exc.strerror}") from None
+    mf = parse_model_text(text, source=value)
+    num, den = mf.roll_tf()
+    return RollModel(f"{mf.name} ({value})", num, den)
+
+
+def _excitation(args: argparse.Namespace):
+    if args.excite is None:
+        for opt, v in (("--unit-time", args.unit_time), ("--band", args.band)):
+            if v is not None:
+                raise ConfigError(opt, "only with --excite")
+        return None
+    from companion.excitation import DEFAULT_BAND_RAD_S, Excitation
+
+    if args.amplitude is None:
+        raise ConfigError("--excite", "needs --amplitude DEG (the aileron excitation about trim)")
+    if not args.duration > 1.0:
+        raise ConfigError("--duration", f"an excitation needs a --duration beyond its 1 s start, got {args.duration:g}")
+    band = tuple(args.band) if args.band is not None else DEFAULT_BAND_RAD_S
+    return Excitation(args.excite, args.amplitude, duration_s=args.duration - 1.0, unit_time_s=args.unit_time,
+                      band_rad_s=band)
 
 
 def _load_plan(path: str | None, bank_limit_rad: float):
@@ -178,13 +290,15 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         target_sysid=args.target_sysid,
         rate_hz=args.rate,
         clock=ClockKind(args.clock),
-        controller=ControllerKind(args.controller),
-        model=Model(args.model),
+        controller=_controller(args.controller, args.model),
+        model=_model(args.model),
+        model_source=args.model if is_model_path(args.model) else None,
         params=parse_params(args.param),
         reference=args.reference,
         reference_plan=_load_plan(args.reference_file, math.radians(args.bank_limit)),
         preview_s=args.preview,
-        amplitude_rad=math.radians(args.amplitude),
+        amplitude_rad=math.radians(30.0 if args.amplitude is None or args.excite else args.amplitude),
+        excitation=_excitation(args),
         bank_limit_rad=math.radians(args.bank_limit),
         aileron_limit_rad=math.radians(args.aileron_limit),
         duration_s=args.duration,
@@ -209,7 +323,24 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         servo_channel=args.servo_channel,
         max_reengagements=args.max_reengagements,
         overwrite=args.overwrite,
+        flow_control=args.flow_control,
+        output=OutputKind(args.output),
+        engage_channel=args.engage_channel,
+        engage_threshold_pwm=args.engage_threshold,
+        dry_run=args.dry_run,
+        gcs_timeout_s=args.gcs_timeout,
+        config_file=args.config,
     )
+
+
+def _budget_warnings(config: CompanionConfig, link) -> list[str]:
+    from companion.link import serial_budget
+    from protocol.mavlink import dialect
+
+    uplink = (dialect.MAVLINK_MSG_ID_MANUAL_CONTROL if config.output is OutputKind.MANUAL_CONTROL
+              else dialect.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE)
+    return serial_budget(link.connection, config.rate_hz, uplink_msg_id=uplink,
+                         rc_channels_hz=20.0 if config.engage_channel else 0.0, signed=link.codec.signing)
 
 
 def _print_summary(summary: dict) -> None:
@@ -243,9 +374,32 @@ def _print_summary(summary: dict) -> None:
         print(line)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse ``argv`` with the ``--config`` file's options placed first (the command line wins).
+
+    Raises
+    ------
+    ConfigError
+        For a config file that cannot be read, is not TOML, or has an unknown key.
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    path, rest = split_config(argv)
+    words = config_argv(path, parser) if path is not None else []
+    args = parser.parse_args(words + rest)
+    args.config = path
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parse_args(argv)
+    except ConfigError as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return 2
+    if args.print_config:
+        print(example_config(build_parser()), end="")
+        return 0
     try:
         config = config_from_args(args)
         from companion.controller import build_controller
@@ -258,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
         key = load_key(file=config.signing_key_file, env=config.signing_key_env)
         if config.require_signing and key is None:
             raise ConfigError("--require-signing", "needs a key: --signing-key-file or --signing-key-env")
-        link = Link(config.connect, config.sysid, config.compid, config.baud)
+        link = Link(config.connect, config.sysid, config.compid, config.baud, flow_control=config.flow_control)
         if key is not None:
             link.setup_signing(key, require_signed_input=config.require_signing)
             del key
@@ -290,9 +444,27 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGHUP, _on_signal)
     log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    for line in _budget_warnings(config, link):
+        print(f"companion: warning: {line}", file=sys.stderr, flush=True)  # even with --quiet
     if not args.quiet:
-        log(f"companion: {config.controller.value} on {config.model.value}, {config.clock.value} "
+        model_name = config.model.value if isinstance(config.model, Model) else config.model.name
+        log(f"companion: {config.controller.value} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
+        if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
+            log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
+                f"for the model file: {FILE_MODEL_DEFAULT.value}")
+        if isinstance(config.model, RollModel) and config.excitation is None:
+            from companion.design.pi_rule import file_model_design
+
+            try:
+                _v, text = file_model_design(config.controller.value, config.model.num, config.model.den)
+                log(f"companion: designed for {config.model.name}: {text}"
+                    + (" (--param overrides where given)" if config.params else ""))
+            except KeyError:
+                pass
+        if config.excitation is not None:
+            log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
+                "from 1 s after engaging, about the trim aileron")
     result = run(config, stop=stop, log=log, link=link, controller=controller)
     summary = result.summary()
     if args.json:

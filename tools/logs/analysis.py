@@ -54,6 +54,7 @@ __all__ = [
     "link_report",
     "rejected_report",
     "recording_report",
+    "shadow_report",
 ]
 
 
@@ -128,6 +129,7 @@ class FlightReport:
     rejected: dict[str, Any] = field(default_factory=dict)
     recording: dict[str, Any] = field(default_factory=dict)
     events: dict[str, Any] = field(default_factory=dict)
+    shadow: dict[str, Any] | None = None  # a dry run: the shadow aileron against the servo
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: absent figures left out (config kept as null), NaN/inf as null."""
@@ -499,6 +501,73 @@ def _without_control(flight: Flight, report: FlightReport) -> FlightSeries:
     return series
 
 
+def shadow_report(flight: Flight) -> dict[str, Any] | None:
+    """A dry run's shadow aileron against what the servo actually did (None: not a dry run).
+
+    For each SERVO_OUTPUT_RAW sample, the shadow command is the newest dry-run control record at or
+    before it (host receive/send times, ``log_time``); the servo is the aileron's output, taken to be
+    SERVO<n> for the roll channel RC<n> the companion configured (recorded in its ``config`` event;
+    1 when absent). Error = servo - shadow [us]; degrees use the aileron limit over the channel's
+    larger half-span, so they are indicative where MIN/TRIM/MAX are asymmetric.
+    """
+    ctl = flight.topic(topics.CONTROL)
+    if ctl is None or "dry_run" not in ctl.columns or "aileron_pwm" not in ctl.columns:
+        return None
+    dry = np.asarray(ctl["dry_run"]) == True  # noqa: E712  (a column of bools, None where absent)
+    if not dry.any():
+        return None
+    t_sh = ctl.log_time_ns[dry]
+    pwm_sh = np.asarray(ctl["aileron_pwm"], float)[dry]
+    ch, rc_min, rc_trim, rc_max = 1, None, None, None
+    ev = flight.topic(topics.EVENTS)
+    if ev is not None and "data.roll_channel" in ev.columns:
+        vals = [(c, lo, tr, hi) for c, lo, tr, hi in zip(ev["data.roll_channel"], ev.columns.get("data.min_pwm", []),
+                                                         ev.columns.get("data.trim_pwm", []), ev.columns.get("data.max_pwm", []),
+                                                         strict=False)
+                if c is not None and np.isfinite(float(c))]
+        if vals:
+            ch, rc_min, rc_trim, rc_max = (int(float(v)) for v in vals[-1])
+    out: dict[str, Any] = {"shadow_ticks": int(dry.sum()), "servo": f"SERVO{ch}", "roll_channel": ch}
+    sv = flight.topic(topics.rx_topic("SERVO_OUTPUT_RAW"))
+    key = f"servo{ch}_raw"
+    if sv is None or key not in sv.columns or not len(sv):
+        out["verdict"] = "no SERVO_OUTPUT_RAW in the file: nothing to compare the shadow with"
+        return out
+    t_sv = sv.log_time_ns
+    servo = np.asarray(sv[key], float)
+    idx = np.searchsorted(t_sh, t_sv, side="right") - 1
+    ok = (idx >= 0) & (t_sv <= t_sh[-1]) & np.isfinite(servo) & (servo > 0)
+    if not ok.any():
+        out["verdict"] = "no servo sample inside the shadow's time span"
+        return out
+    shadow = pwm_sh[idx[ok]]
+    err = servo[ok] - shadow
+    out.update({
+        "samples": int(ok.sum()),
+        "error_rms_us": float(np.sqrt(np.mean(err**2))),
+        "error_max_abs_us": float(np.max(np.abs(err))),
+        "error_mean_us": float(np.mean(err)),
+        "servo_range_us": [float(servo[ok].min()), float(servo[ok].max())],
+        "shadow_range_us": [float(shadow.min()), float(shadow.max())],
+    })
+    if np.std(shadow) > 0 and np.std(servo[ok]) > 0:
+        out["correlation"] = float(np.corrcoef(shadow, servo[ok])[0, 1])
+    cfg = flight.config
+    limit = cfg.get("aileron_limit_rad") if cfg else None
+    if limit and rc_min is not None and rc_max is not None and rc_trim is not None:
+        deg_per_us = math.degrees(limit) / max(rc_max - rc_trim, rc_trim - rc_min)
+        out["error_rms_deg"] = out["error_rms_us"] * deg_per_us
+        out["error_max_abs_deg"] = out["error_max_abs_us"] * deg_per_us
+    corr = out.get("correlation")
+    if corr is None:
+        out["verdict"] = "the shadow or the servo did not move: no correlation to judge"
+    elif corr < 0:
+        out["verdict"] = f"shadow and servo move in opposite directions (correlation {corr:.2f}): check RCn_REVERSED"
+    else:
+        out["verdict"] = f"shadow and servo move together (correlation {corr:.2f})"
+    return out
+
+
 def analyze_columns(flight: Flight) -> Analysis:
     """The report of a flight already in columns, and the series the figures are drawn from."""
     cfg = flight.config
@@ -568,6 +637,7 @@ def analyze_columns(flight: Flight) -> Analysis:
     if not cfg:
         report.unknown.append("controller and run configuration: no companion.config metadata")
     report.events = _events(flight)
+    report.shadow = shadow_report(flight)
     series.bounds_s = bounds
     if ctl is not None and len(ctl):
         st = ctl["stepped"].astype(bool) if "stepped" in ctl.columns else np.ones(len(ctl), bool)
@@ -592,7 +662,7 @@ def analyze_flight(path: str, progress: ProgressFn | None = None) -> Analysis:
     """
     summary = check_indexed(path)
     present = {ch.topic for ch in summary.channels.values()}
-    decode = [topics.CONTROL, topics.EVENTS, topics.REJECTED_RX]
+    decode = [topics.CONTROL, topics.EVENTS, topics.REJECTED_RX, topics.rx_topic("SERVO_OUTPUT_RAW")]
     if topics.CONTROL not in present:
         decode += _FALLBACK_DECODE
     flight = read_columns(path, decode=decode, progress=progress)
