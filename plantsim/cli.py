@@ -236,6 +236,7 @@ class AutopilotOptions(TypedDict):
     rc_lost: tuple[ReceiverWindow, ...]
     gcs: bool
     gcs_lost: tuple[ReceiverWindow, ...]
+    rc_schedule: tuple[StickChange, ...]
 
 
 def autopilot_options(args: argparse.Namespace) -> AutopilotOptions:

@@ -45,6 +45,7 @@ import re
 import shutil
 import tempfile
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -198,13 +199,13 @@ class JsbsimPlant:
             self._tmp = tempfile.TemporaryDirectory(prefix="plantsim-jsbsim-")
             _patch_f16(self._root, self._tmp.name)
         self._rng: np.random.Generator | None = None
-        self._fdm = None
+        self._fdm: Any = None  # a jsbsim.FGFDMExec once loaded (jsbsim has no type information)
         self.internal_steps = 0
         self.trim: dict[str, float] = {}
         self.observation = self.reset(seed=seed)
 
     # -- set-up ---------------------------------------------------------------------------------
-    def _load(self):
+    def _load(self) -> Any:
         jsbsim = self._jsbsim
         with _quiet_stdout():
             fdm = jsbsim.FGFDMExec(self._root if self._tmp is None else self._tmp.name)
@@ -221,10 +222,10 @@ class JsbsimPlant:
             try:
                 fdm[name]
             except KeyError:
-                raise ConfigError("--model", f"{self.config.model.label}: JSBSim has no property {name}") from None
+                raise ConfigError("--model", f"{self.model.name}: JSBSim has no property {name}") from None
         return fdm
 
-    def _trim(self, fdm) -> None:
+    def _trim(self, fdm: Any) -> None:
         s = self.setup
         fdm["ic/h-sl-ft"] = s.height_ft
         fdm["ic/vc-kts"] = s.speed_kcas
@@ -240,7 +241,7 @@ class JsbsimPlant:
             try:
                 fdm["simulation/do_simple_trim"] = 1
             except self._jsbsim.TrimFailureError as exc:
-                raise ConfigError("--model", f"{self.config.model.label}: JSBSim could not trim straight and level "
+                raise ConfigError("--model", f"{self.model.name}: JSBSim could not trim straight and level "
                                   f"at {s.speed_kcas:g} KCAS, {s.height_ft:g} ft ({exc})") from None
         if s.patch_roll_fcs:
             fdm["fcs/roll-fcs-on"] = 0.0
@@ -303,7 +304,7 @@ class JsbsimPlant:
         return self.observation
 
     # -- internals ------------------------------------------------------------------------------------
-    def _hold(self, fdm, h: float) -> None:
+    def _hold(self, fdm: Any, h: float) -> None:
         s, tr = self.setup, self.trim
         dh = tr["position/h-sl-ft"] - fdm["position/h-sl-ft"]
         theta_ref = tr["attitude/theta-rad"] + max(

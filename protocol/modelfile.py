@@ -47,6 +47,7 @@ imaginary axis, such as a heading integrator, are accepted).
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -203,7 +204,9 @@ def _minimal(
     # Hand-written because protocol must not import python-control (whose minreal needs slycot for
     # state space): keep the controllable subspace (orthonormal basis of the Krylov space of A, B),
     # then the observable part of that (the dual).
-    def controllable(a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    def controllable(
+        a: np.ndarray, b: np.ndarray, c: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = a.shape[0]
         if n == 0:
             return a, b, c
@@ -355,7 +358,7 @@ def _parse_ss(t: Any, allow_unstable: bool) -> StateSpaceModel:
     in_units = _units("state_space.input_units", t["input_units"], m, _ANGLE_UNITS)
     out_units = _units("state_space.output_units", t["output_units"], p, _OUTPUT_UNITS)
 
-    def pick(key: str, names: tuple[str, ...], units: tuple[str, ...], allowed: Sequence[str]):
+    def pick(key: str, names: tuple[str, ...], units: tuple[str, ...], allowed: Sequence[str]) -> str | None:
         v = t.get(key)
         if v is None:
             return None
@@ -371,6 +374,7 @@ def _parse_ss(t: Any, allow_unstable: bool) -> StateSpaceModel:
     roll_rate = pick("roll_rate", outputs, out_units, ("deg/s", "rad/s"))
     yaw = pick("yaw", outputs, out_units, _ANGLE_UNITS)
     yaw_rate = pick("yaw_rate", outputs, out_units, ("deg/s", "rad/s"))
+    assert aileron is not None and roll is not None  # required keys, checked present above
     _check_poles("state_space.A", np.linalg.eigvals(np.array(a)), allow_unstable)
     ss = StateSpaceModel(
         A=a, B=b, C=c, D=d, states=states, inputs=inputs, input_units=in_units, outputs=outputs,
@@ -435,10 +439,10 @@ def parse_model(table: Mapping[str, Any], *, source: str = "") -> ModelFile:
 
 def parse_model_text(text: str, *, source: str = "") -> ModelFile:
     """Parse and validate a model file's TOML text (``source`` names it in errors)."""
-    try:
+    if sys.version_info >= (3, 11):
         import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
+    else:  # Python 3.10
+        import tomli as tomllib
     try:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -13,6 +13,7 @@ and the shipped gains.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,7 +53,7 @@ class PIDesign:
                 f"delay margin {m.delay_margin_s:.3g} s")
 
 
-def _bisect(f, a: float, b: float, iterations: int = 80) -> float:
+def _bisect(f: Callable[[float], float], a: float, b: float, iterations: int = 80) -> float:
     fa = f(a)
     for _ in range(iterations):
         m = 0.5 * (a + b)
@@ -64,7 +65,7 @@ def _bisect(f, a: float, b: float, iterations: int = 80) -> float:
     return 0.5 * (a + b)
 
 
-def _golden_max(f, a: float, b: float, iterations: int = 80) -> float:
+def _golden_max(f: Callable[[float], float], a: float, b: float, iterations: int = 80) -> float:
     g = (math.sqrt(5.0) - 1.0) / 2.0
     c, d = b - g * (b - a), a + g * (b - a)
     fc, fd = f(c), f(d)
