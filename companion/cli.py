@@ -9,6 +9,7 @@ import signal
 import sys
 import textwrap
 import threading
+from typing import TYPE_CHECKING
 
 from companion.config import ClockKind, CompanionConfig, OutputKind, parse_params
 from companion.config_file import config_argv, example_config, split_config
@@ -18,6 +19,11 @@ from companion.excitation import ExcitationKind
 from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
 from protocol.modelfile import is_model_path, parse_model_text
+
+if TYPE_CHECKING:
+    from companion.excitation import Excitation
+    from companion.link import Link
+    from companion.references import ReferencePlan
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -250,7 +256,7 @@ def _model(value: str) -> Model | RollModel:
     return RollModel(f"{mf.name} ({value})", num, den)
 
 
-def _excitation(args: argparse.Namespace):
+def _excitation(args: argparse.Namespace) -> Excitation | None:
     if args.excite is None:
         for opt, v in (("--unit-time", args.unit_time), ("--band", args.band)):
             if v is not None:
@@ -267,7 +273,7 @@ def _excitation(args: argparse.Namespace):
                       band_rad_s=band)
 
 
-def _load_plan(path: str | None, bank_limit_rad: float):
+def _load_plan(path: str | None, bank_limit_rad: float) -> ReferencePlan | None:
     """Read and check a --reference-file (ConfigError naming the option, the file and the line)."""
     if path is None:
         return None
@@ -333,7 +339,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
     )
 
 
-def _budget_warnings(config: CompanionConfig, link) -> list[str]:
+def _budget_warnings(config: CompanionConfig, link: Link) -> list[str]:
     from companion.link import serial_budget
     from protocol.mavlink import dialect
 

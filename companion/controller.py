@@ -36,6 +36,7 @@ from .design.registry import ControllerKind, controller_kind, entry, parameters,
 from .ff2dof import FF2DOFController
 
 __all__ = [
+    "RollController",
     "ControllerKind",
     "ControllerSpec",
     "ControlStep",
@@ -173,6 +174,7 @@ def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], N
         the one that flies (margins; the true-roll response too, except with a pre-filter,
         whose reference response is ``(K + K_r) G / (1 + K G)``).
     """
+    assert isinstance(spec.model, RollModel)  # ControllerSpec.__post_init__ resolved it
     cf = entry(spec.kind).closed_form(spec.parameters, spec.model)
     outputs = dict(cf.outputs)
     outputs.setdefault("w", np.zeros(1))
@@ -275,7 +277,7 @@ class DiscreteController:
         """A copy of the controller state."""
         return self._z[: self._n].copy()
 
-    def step(self, r_rad: float, y_rad: float) -> ControlStep:
+    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> ControlStep:
         """Advance one period.
 
         Parameters
@@ -284,6 +286,9 @@ class DiscreteController:
             Reference roll angle [rad].
         y_rad : float
             Measured (true) roll angle [rad].
+        r_ahead_rad : float, optional
+            Unused: these controllers do not preview (``lead_s`` is 0); accepted so that every
+            controller :func:`build_controller` returns steps alike (:data:`RollController`).
 
         Returns
         -------
@@ -299,6 +304,7 @@ class DiscreteController:
             z[n] = e
         else:
             if self._ref_pending:
+                assert self._x_ref is not None  # two inputs: a TwoInputRealisation
                 x0 = z[:n] + self._x_ref * y_rad
                 if not np.isfinite(x0).all():
                     return self._held()
@@ -363,13 +369,17 @@ class DiscreteController:
                 "scipy": scipy.__version__,
             },
         }
-        if two:
+        if isinstance(r, TwoInputRealisation):
             out["x_reference_per_rad"] = r.x_ref.tolist()
         return out
 
 
+RollController = DiscreteController | FF2DOFController
+"""What :func:`build_controller` returns: the run-time step of any registered kind."""
+
+
 def build_controller(spec: ControllerSpec, dt_s: float, *,
-                     u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> DiscreteController | FF2DOFController:
+                     u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> RollController:
     """Build a controller for a loop period: the registry entry's closed form, realised once.
 
     Parameters

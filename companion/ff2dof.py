@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import _ff2dof_tables as tables
 
@@ -81,28 +81,29 @@ def table_for_preview(preview_s: float) -> tuple[str, dict[str, Any]]:
 
     Returns ``("causal", table)`` for a preview shorter than the shortest shipped one.
     """
-    best = ("causal", tables.TABLES["causal"])
-    for key, tab in tables.TABLES.items():
+    all_tables: dict[str, dict[str, Any]] = tables.TABLES
+    best = ("causal", all_tables["causal"])
+    for key, tab in all_tables.items():
         s = float(tab["preview_s"])
         if 0.0 < s <= preview_s + 1e-9 and s > float(best[1]["preview_s"]):
             best = (key, tab)
     return best
 
 
-def _zoh_siso(num, den, dt_s: float, lag_s: float = 0.0
+def _zoh_siso(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float = 0.0
               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """``(Ad, Bd, C)`` of ``num/den`` (strictly proper), behind a first-order lag if ``lag_s`` > 0,
     sampled with a zero-order hold: controllable canonical form and one matrix exponential
     (written out so that the flight process needs no python-control)."""
     from scipy.linalg import expm
 
-    num = np.asarray(num, float)
-    den = np.asarray(den, float)
-    num, den = num / den[0], den / den[0]
-    n = den.size - 1
+    num_a = np.asarray(num, float)
+    den_a = np.asarray(den, float)
+    num_a, den_a = num_a / den_a[0], den_a / den_a[0]
+    n = den_a.size - 1
     m = n + (1 if lag_s > 0.0 else 0)
     a = np.zeros((m, m))
-    a[0, :n] = -den[1:]
+    a[0, :n] = -den_a[1:]
     a[1:n, : n - 1] = np.eye(n - 1)
     b = np.zeros((m, 1))
     if lag_s > 0.0:
@@ -112,7 +113,7 @@ def _zoh_siso(num, den, dt_s: float, lag_s: float = 0.0
     else:
         b[0, 0] = 1.0
     c = np.zeros(m)
-    c[n - num.size: n] = num
+    c[n - num_a.size: n] = num_a
     blk = np.zeros((m + 1, m + 1))
     blk[:m, :m] = a * dt_s
     blk[:m, m:] = b * dt_s

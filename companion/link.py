@@ -15,6 +15,7 @@ import select
 import socket
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before mavutil is imported)
 from companion.serial_port import PortEvent, SerialPort
@@ -123,7 +124,7 @@ class Link:
         self.connection = validate_connect_string(connect, baud)
         self.connect = connect
         self.port: SerialPort | None = None
-        self.conn = None
+        self.conn: Any = None  # the pymavlink connection when not on serial (pymavlink is untyped)
         self.events: list[PortEvent] = []
         self.send_errors = 0
         if self.connection.serial:

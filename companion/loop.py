@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import ClockKind, CompanionConfig
-from companion.controller import DiscreteController
+from companion.controller import RollController
 from companion.link import Link, Received
 from companion.pilot import Pilot
 from companion.recorder import Recorder
@@ -104,7 +104,7 @@ class _Runner:
         recorder: Recorder | None,
         stop: threading.Event,
         log: Callable[[str], None],
-        controller: DiscreteController | None = None,
+        controller: RollController | None = None,
     ) -> None:
         self.cfg = config
         self.link = link
@@ -313,7 +313,7 @@ def run(
     stop: threading.Event | None = None,
     log: Callable[[str], None] | None = None,
     link: Link | None = None,
-    controller: DiscreteController | None = None,
+    controller: RollController | None = None,
 ) -> RunResult:
     """Open the link (and the recording), fly until the duration ends or ``stop`` is set, release.
 

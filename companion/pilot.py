@@ -23,7 +23,7 @@ from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
 from companion.consent import EngageSwitch, GcsWatch
-from companion.controller import DiscreteController, build_controller
+from companion.controller import ControlStep, RollController, build_controller
 from companion.envelope import Breach, Envelope
 from companion.handshake import Handshake, RcConfig, Refusal
 from companion.output import command_message, release_message
@@ -90,7 +90,7 @@ class Pilot:
         Optional prebuilt controller (default: built from ``config`` at ``config.period_s``).
     """
 
-    def __init__(self, config: CompanionConfig, controller: DiscreteController | None = None) -> None:
+    def __init__(self, config: CompanionConfig, controller: RollController | None = None) -> None:
         self.config = config
         self.state = EngagementState()
         self.counters = PilotCounters()
@@ -444,10 +444,11 @@ class Pilot:
         if self.state.mode is Mode.ENGAGED and not self._attitude_fresh(now_s):
             self.counters.stale_events += 1
             timeout = self.config.effective_stale_timeout_s
-            wild = self._last_wild is not None and now_s - self._last_wild[0] <= timeout
-            if wild:
+            last_wild = self._last_wild
+            wild = last_wild is not None and now_s - last_wild[0] <= timeout
+            if wild and last_wild is not None:
                 why = (f"no valid ATTITUDE for {timeout:g} s: the autopilot sends wild values "
-                       f"({self._last_wild[1]}; {self.counters.attitude_invalid} so far)")
+                       f"({last_wild[1]}; {self.counters.attitude_invalid} so far)")
             else:
                 why = f"no ATTITUDE for {timeout:g} s"
             self._event("failsafe", why + "; aileron released",
@@ -563,10 +564,10 @@ class Pilot:
         plan = self.config.reference_plan
         if plan is not None:
             return plan.at(t_rel_s)
-        return reference_rad(
+        return float(reference_rad(  # a scalar time gives a scalar
             self.reference_kind, t_rel_s, self.config.amplitude_rad,
             start_s=self.config.reference_start_s, bank_limit_rad=self.config.bank_limit_rad,
-        )
+        ))
 
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> override."""
@@ -609,12 +610,14 @@ class Pilot:
         self.counters.ticks += 1
         if new_sample or self._last_pwm is None:
             self._stale_ticks = 0
-            r = self._reference(t_rel)
+            r: float | None = self._reference(t_rel)
+            step: ControlStep | SimpleNamespace
             if self.excitation is not None:
                 step = self._excite(t_rel, a.roll_rad)
                 r = None
             else:
                 lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
+                assert r is not None  # set just above (None only for an excitation)
                 step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
                         else self.controller.step(r, a.roll_rad))
             self.counters.controller_steps += 1

@@ -20,8 +20,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import IO, Any
 
 from companion._mcap_writer import (
     CONTROL_SCHEMA,
@@ -96,8 +97,8 @@ class _ForkedWriter:
         os.close(out_w)
         self.pid = pid
         self.returncode: int | None = None
-        self.stdin = os.fdopen(in_w, "wb")
-        self.stdout = os.fdopen(out_r, "rb")
+        self.stdin: IO[bytes] | None = os.fdopen(in_w, "wb")
+        self.stdout: IO[bytes] = os.fdopen(out_r, "rb")
 
     def wait(self, timeout: float | None = None) -> int:
         t_end = None if timeout is None else time.monotonic() + timeout
@@ -105,8 +106,8 @@ class _ForkedWriter:
             done, status = os.waitpid(self.pid, 0 if t_end is None else os.WNOHANG)
             if done:
                 self.returncode = os.waitstatus_to_exitcode(status)
-            elif time.monotonic() > t_end:
-                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout)
+            elif t_end is not None and time.monotonic() > t_end:
+                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout or 0.0)
             else:
                 time.sleep(0.002)
         return self.returncode
@@ -119,7 +120,7 @@ class _ForkedWriter:
             left = None if t_end is None else max(0.0, t_end - time.monotonic())
             r, _, _ = select.select([fd], [], [], left)
             if not r:
-                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout)
+                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout or 0.0)
             chunk = os.read(fd, 65536)
             if not chunk:
                 break
@@ -172,6 +173,7 @@ class Recorder:
         self._closed = False
         self._failed = False
         writer_argv = [path, str(chunk_size), str(flush_interval_s), str(int(max_bytes))]
+        self._proc: _ForkedWriter | subprocess.Popen[bytes]
         if WRITER_START == "fork" and threading.active_count() == 1:
             self._proc = _ForkedWriter(writer_argv)
         else:
@@ -179,7 +181,9 @@ class Recorder:
                 [sys.executable, "-m", "companion._mcap_writer", *writer_argv],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, close_fds=True,
             )
-        ready = self._proc.stdout.readline()
+        stdin, stdout = self._proc.stdin, self._proc.stdout
+        assert stdin is not None and stdout is not None  # both are pipes
+        ready = stdout.readline()
         try:
             status = json.loads(ready) if ready else {"ready": False, "error": "writer did not start"}
         except ValueError:
@@ -187,7 +191,7 @@ class Recorder:
         if not status.get("ready"):
             self._proc.wait(5)
             raise OSError(errno.EIO, f"cannot record to {path!r}: {status.get('error')}")
-        self._fd = self._proc.stdin.fileno()
+        self._fd = stdin.fileno()
         try:
             fcntl.fcntl(self._fd, _F_SETPIPE_SZ, 1 << 20)
         except OSError:
@@ -236,7 +240,7 @@ class Recorder:
             return
         self._guarded(self._write_once, batch, n)
 
-    def _guarded(self, write, data: bytes, n: int) -> None:
+    def _guarded(self, write: Callable[[bytes], object], data: bytes, n: int) -> None:
         try:
             write(data)
             self.stats.queued += n
@@ -299,7 +303,8 @@ class Recorder:
         self._closed = True
         try:
             os.set_blocking(self._fd, True)
-            self._proc.stdin.close()
+            if self._proc.stdin is not None:
+                self._proc.stdin.close()
         except OSError:
             pass
         self._proc.stdin = None  # closed: communicate() must not touch it

@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 from protocol.connection import Connection
 
@@ -72,7 +73,7 @@ class SerialPort:
         self.losses = 0
         self.tx_dropped = 0
         self._clock = clock
-        self._port = None
+        self._port: Any = None  # a serial.Serial while open (pyserial has no type information)
         self._fd: int | None = None
         self._tx = bytearray()
         self._next_try = 0.0
@@ -176,15 +177,17 @@ class SerialPort:
         pyserial opens the port with VMIN = VTIME = 0, so a read with no data also returns nothing;
         a device that is gone stays readable and empty, a live one soon delivers or stops being readable.
         """
+        fd = self._fd
+        assert fd is not None  # asked only of an open port
         for _ in range(tries):
             try:
-                r, _, _ = select.select([self._fd], [], [], 0.001)
+                r, _, _ = select.select([fd], [], [], 0.001)
             except (OSError, ValueError):
                 return True
             if not r:
                 return False
             try:
-                data = os.read(self._fd, _READ_SIZE)
+                data = os.read(fd, _READ_SIZE)
             except BlockingIOError:
                 return False
             except OSError:
