@@ -12,6 +12,7 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 __all__ = ["main"]
 
 
-def _per_call_us(fn, n: int) -> float:
+def _per_call_us(fn: Callable[..., object], n: int) -> float:
     t0 = time.perf_counter()
     for _ in range(n):
         fn()

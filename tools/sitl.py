@@ -17,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,7 @@ def _udp_bound_ports() -> set[int] | None:
     return out
 
 
-def wait_udp_bound(port: int, timeout_s: float, alive=lambda: True) -> bool:
+def wait_udp_bound(port: int, timeout_s: float, alive: Callable[[], bool] = lambda: True) -> bool:
     """Wait until some process listens on UDP ``port`` (True), or ``timeout_s`` passes / ``alive()`` fails.
 
     Read from /proc/net/udp, not by a probe bind, which could itself make the listener's bind
@@ -172,7 +173,7 @@ def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) 
     return comp_cmd, plant_cmd
 
 
-def run_sitl(args: argparse.Namespace, log=print, notes: list[str] | None = None) -> dict[str, Any]:
+def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
     out_dir = Path(args.out or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
     out_dir.mkdir(parents=True, exist_ok=True)
     mcap_path = out_dir / "flight.mcap"

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,8 @@ def _rss_kib(pid: int) -> int | None:
     return None
 
 
-def run_soak(minutes: float, rate_hz: float, out_dir: str, reference: str = "sine", log=print) -> dict[str, Any]:
+def run_soak(minutes: float, rate_hz: float, out_dir: str, reference: str = "sine",
+             log: Callable[[str], None] = print) -> dict[str, Any]:
     port = free_udp_port()
     rec = os.path.join(out_dir, "soak.mcap")
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")

@@ -140,7 +140,8 @@ def to_jsonable(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return to_jsonable(x.tolist())
     if isinstance(x, (complex, np.complexfloating)):
-        return [to_jsonable(float(np.real(x))), to_jsonable(float(np.imag(x)))]
+        c = complex(x)
+        return [to_jsonable(c.real), to_jsonable(c.imag)]
     if isinstance(x, (np.integer,)):
         return int(x)
     if isinstance(x, (float, np.floating)):

@@ -12,8 +12,12 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ._result import Options, Progress, StepResult, dumps
+
+if TYPE_CHECKING:
+    from protocol.modelfile import ModelFile
 
 __all__ = ["STEPS", "build_parser", "run_steps", "main"]
 
@@ -68,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_steps(names: list[str], opts: Options, progress: Progress, model=None) -> list[StepResult]:
+def run_steps(names: list[str], opts: Options, progress: Progress, model: ModelFile | None = None) -> list[StepResult]:
     """Run the named steps in order (on ``model``, a :class:`~protocol.modelfile.ModelFile`, when
     given: see :mod:`tools.design.plantfile`)."""
     out = []

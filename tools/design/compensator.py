@@ -11,6 +11,7 @@ import numpy as np
 from companion.controller import (
     ControllerKind,
     ControllerSpec,
+    DiscreteController,
     build_controller,
     closed_form,
     simulate_discrete_loop,
@@ -80,7 +81,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
         outs, den = closed_form(ControllerSpec(kind))
         m = loop_margins(ct.tf(outs["u"], den) * g)
         amp = math.radians(30.0)
-        sim = simulate_discrete_loop(build_controller(ControllerSpec(kind), DT), pd, np.full(n, amp))
+        ctl = build_controller(ControllerSpec(kind), DT)
+        assert isinstance(ctl, DiscreteController)  # a linear kind: one closed form
+        sim = simulate_discrete_loop(ctl, pd, np.full(n, amp))
         y = sim["y"] / amp
         di = ct.step_info(y, T=td, yfinal=float(tr.dcgain())) if abs(tr.dcgain()) > 0.5 else None
         row = {"controller": kind.value, "settling_s": info["SettlingTime"], "undershoot_pct": info["Undershoot"],

@@ -8,6 +8,7 @@ import control as ct
 import numpy as np
 
 from companion.design.analysis import step_metrics
+from companion.design.closed_forms import FFCSplit
 from companion.design.ffc import (
     THESIS_FFC,
     ffc_controller_tfs,
@@ -45,7 +46,7 @@ def _fr(sys: ct.LTI) -> np.ndarray:
     return np.asarray(sys(1j * _W), dtype=complex).ravel()
 
 
-def _loops(g: ct.TransferFunction, split, L: float) -> tuple[ct.TransferFunction, ct.TransferFunction]:
+def _loops(g: ct.TransferFunction, split: FFCSplit, L: float) -> tuple[ct.TransferFunction, ct.TransferFunction]:
     """(reference -> augmented output, reference -> true roll)."""
     c = THESIS_PI.tf()
     k_u, _ = ffc_controller_tfs(c, split, L)

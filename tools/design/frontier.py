@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import control as ct
 import numpy as np
@@ -56,7 +57,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
                        "bound_at_settling_pct": 100 * float(undershoot_bound(info["SettlingTime"], z)), "note": ""})
     res.tables["controllers_against_the_bound"] = points
     progress("frontier: searching (this is the long part)")
-    kw = dict(n_initial=600, n_rounds=3, n_children=4, max_parents=30) if opts.quick else {}
+    kw: dict[str, Any] = dict(n_initial=600, n_rounds=3, n_children=4, max_parents=30) if opts.quick else {}
     fr = search_frontier(g, seed=opts.seed, progress=lambda m: progress(f"frontier: {m}"), **kw)
     res.rows += [
         Row("designs screened", fr.n_screened, None, "", "ours", "random + refinement rounds"),

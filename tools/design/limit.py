@@ -61,7 +61,7 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     from .compensator import true_roll_tf
 
     t = np.linspace(0.0, 150.0, 7501)
-    points = []
+    points: list[dict[str, Any]] = []
     for kind in LINEAR_KINDS:
         tr = true_roll_tf(kind)
         if abs(tr.dcgain() - 1.0) > 0.05:

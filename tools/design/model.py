@@ -6,6 +6,7 @@ import time
 
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from companion.design.models import f16_lateral_tfs, f16_roll_tf, thesis_roll_tf
 
@@ -24,7 +25,7 @@ PRINTED_DEN: tuple[float, ...] = (1.0, 1.551, 4.848, 3.25, 0.199)
 _EQ = {"p/aileron": "eq. 2.3.5", "r/aileron": "eq. 2.3.6", "p/rudder": "eq. 2.3.7", "r/rudder": "eq. 2.3.8"}
 
 
-def _sorted(z: np.ndarray) -> np.ndarray:
+def _sorted(z: ArrayLike) -> np.ndarray:
     return np.sort_complex(np.asarray(z, dtype=complex))
 
 

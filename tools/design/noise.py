@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import control as ct
 import numpy as np
@@ -33,19 +34,19 @@ def run(opts: Options, progress: Progress) -> StepResult:
     clean = ffc_loop(THESIS_PI.tf(), split, L)
     wired = ct.feedback(open_loop + n, 1)  # Appendix A: G_tot13 = G_tot12 + G_noise
     series = {}
-    for kind, t_end in ((ReferenceKind.STEP, 150.0), (ReferenceKind.COMPLEX, 300.0)):
+    for ref_kind, t_end in ((ReferenceKind.STEP, 150.0), (ReferenceKind.COMPLEX, 300.0)):
         t = np.linspace(0.0, t_end, int(t_end * 20) + 1)
-        r = reference_signal(kind, t)
+        r = reference_signal(ref_kind, t)
         y0 = ct.forced_response(clean, T=t, U=r).outputs.ravel()
         y1 = ct.forced_response(wired, T=t, U=r).outputs.ravel()
-        res.rows.append(Row(f"thesis wiring, {kind.value} reference: max |y_noise - y| (augmented)",
+        res.rows.append(Row(f"thesis wiring, {ref_kind.value} reference: max |y_noise - y| (augmented)",
                             float(np.max(np.abs(y1 - y0))), None, "of the peak", "Figures 4.6.1-4.6.2",
                             "the thesis saw 'similar performance'"))
-        series[f"thesis_{kind.value}"] = {"t": t, "r": r, "clean": y0, "noise": y1}
+        series[f"thesis_{ref_kind.value}"] = {"t": t, "r": r, "clean": y0, "noise": y1}
     # As a disturbance: d = N applied to a unit step, added to the measured roll at t = 0.
     t = np.linspace(0.0, 150.0, 3001)
     d = ct.step_response(n, T=t).outputs.ravel()
-    dist = []
+    dist: list[dict[str, Any]] = []
     curves = {}
     for kind in LINEAR_KINDS:  # ff-2dof: its figures on the wire (README)
         outs, den = closed_form(ControllerSpec(kind))

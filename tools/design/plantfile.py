@@ -12,7 +12,10 @@ specific to thesis-roll: they say so and are refused for another model.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from importlib.resources import files
+from pathlib import Path
+from typing import Any
 
 import control as ct
 import numpy as np
@@ -144,7 +147,7 @@ def run_pi(mf: ModelFile, opts: Options, progress: Progress) -> StepResult:
     return res
 
 
-def file_figures(r: StepResult, out, plt, save) -> list[tuple[str, str]]:
+def file_figures(r: StepResult, out: Path, plt: Any, save: Callable[[Any, Path, str], str]) -> list[tuple[str, str]]:
     """Figures of :func:`run_model` / :func:`run_pi` results (called by :mod:`tools.design.figures`)."""
     s = r.series
     if r.step == "model":

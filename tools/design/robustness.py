@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 import control as ct
 import numpy as np
@@ -39,7 +41,7 @@ def _ffc_loop_pc(g: ct.TransferFunction, p: np.ndarray) -> ct.TransferFunction:
     return ffc_controller_tfs(THESIS_PI.tf(), s, p[4])[0] * g
 
 
-def _box_rows(name: str, box: rb.ParameterBox, char: rb.CharacteristicFn, loop_of, opts: Options,
+def _box_rows(name: str, box: rb.ParameterBox, char: rb.CharacteristicFn, loop_of: Callable[..., Any], opts: Options,
               progress: Progress) -> tuple[list[Row], dict]:
     n_sub = 50 if opts.quick else 200
     mc = rb.monte_carlo(char, box, n=opts.samples, seed=opts.seed)
