@@ -15,8 +15,9 @@ __all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    from plantsim.dynamics import SimulationConfig, make_plant
-    from plantsim.jsbsim_plant import AIRCRAFT, jsbsim_available
+    from plantsim.dynamics import SimulationConfig
+    from plantsim.jsbsim_plant import AIRCRAFT, JsbsimPlant, jsbsim_available
+    from plantsim.models import JsbsimAircraft
 
     if argv:
         print("usage: python -m tools jsbsim (no options)", file=sys.stderr)
@@ -26,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for name in AIRCRAFT:
         t0 = time.perf_counter()
-        p = make_plant(SimulationConfig(model=f"jsbsim:{name}"), seed=0)
+        p = JsbsimPlant(SimulationConfig(model=JsbsimAircraft(name)), seed=0)  # what make_plant builds
         t_load = time.perf_counter() - t0
         t0 = time.perf_counter()
         obs = [p.step(0.0, 0.0, 0.02) for _ in range(3000)]
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  60 s at the trim stick: max |roll| {max(abs(math.degrees(o.roll_rad)) for o in obs):.3f} deg, height "
               f"{_span([o.height_ft - s.height_ft for o in obs], 1)} ft, speed "
               f"{_span([o.airspeed_kcas - s.speed_kcas for o in obs], 2)} kt; {60.0 / wall:.0f}x real time")
-        p = make_plant(SimulationConfig(model=f"jsbsim:{name}"), seed=0)
+        p = JsbsimPlant(SimulationConfig(model=JsbsimAircraft(name)), seed=0)  # what make_plant builds
         o = p.observation
         obs = []
         for _ in range(3000):

@@ -9,6 +9,7 @@ import statistics
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -114,7 +115,7 @@ def _summary_lines(rows: list[dict[str, Any]]) -> list[str]:
 
 def run_campaign(spec_path: str, out: str, *, workers: int | None = None, scheduler: str | None = None,
                  resume: bool = False, retry_failed: bool = False, launch: str = "fork", plots: bool = True,
-                 log=None) -> dict[str, Any]:
+                 log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Fly the spec's runs into ``out``; return ``{"rows", "flown", "csv", "parquet", "figures", "wall_s"}``.
 
     Raises SpecError for a bad spec, FileExistsError when ``out`` holds a campaign and not ``resume``.

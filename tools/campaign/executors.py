@@ -41,7 +41,7 @@ def _lost_row(index: int, run: dict[str, Any], why: str) -> dict[str, Any]:
     from tools.campaign.flight import ROW_COLUMNS
     from tools.campaign.spec import RUN_KEYS, run_id
 
-    row = {k: None for k in ROW_COLUMNS}
+    row: dict[str, Any] = {k: None for k in ROW_COLUMNS}
     row.update({k: run.get(k) for k in (*RUN_KEYS, "draw")}, run_index=index, run_id=run_id(run),
                status="lost", error=why)
     row["params"] = json.dumps(run["params"], sort_keys=True)

@@ -126,6 +126,7 @@ class Launcher:
         proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=flight_env(),
                                 text=True, bufsize=1)
+        assert proc.stdin is not None and proc.stdout is not None  # both are pipes
         ready = proc.stdout.readline()
         try:
             status = json.loads(ready)
@@ -139,10 +140,12 @@ class Launcher:
 
     def call(self, **req: Any) -> dict[str, Any]:
         self.start()
+        proc = self._proc
+        assert proc is not None and proc.stdin is not None and proc.stdout is not None  # start() made it
         try:
-            self._proc.stdin.write(json.dumps(req) + "\n")
-            self._proc.stdin.flush()
-            line = self._proc.stdout.readline()
+            proc.stdin.write(json.dumps(req) + "\n")
+            proc.stdin.flush()
+            line = proc.stdout.readline()
         except OSError:
             line = ""
         if not line:
@@ -157,7 +160,8 @@ class Launcher:
         p, self._proc = self._proc, None
         if p is not None and p.poll() is None:
             try:
-                p.stdin.close()
+                if p.stdin is not None:
+                    p.stdin.close()
                 p.wait(5)
             except (OSError, subprocess.TimeoutExpired):
                 p.kill()
@@ -337,7 +341,7 @@ def fly_run(run: dict[str, Any], out_dir: str | Path, *, index: int = 0, timeout
 
     port = free_udp_port()
     comp_cmd, plant_cmd = _commands(run, port, mcap, timeout_s)
-    req = {"companion": comp_cmd, "plant": plant_cmd, "port": port, "timeout_s": timeout_s,
+    req: dict[str, Any] = {"companion": comp_cmd, "plant": plant_cmd, "port": port, "timeout_s": timeout_s,
            "companion_out": str(base) + ".companion.json", "companion_log": str(base) + ".companion.log",
            "plant_log": str(base) + ".plant.log"}
     wall0_ns = time.time_ns()

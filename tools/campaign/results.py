@@ -13,7 +13,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from tools.campaign.flight import ROW_COLUMNS
 
@@ -38,7 +38,7 @@ class Journal:
                     self.rows[row["run_id"]] = row  # a later line (a re-flown run) wins
                 except (ValueError, KeyError, TypeError):
                     self.bad_lines += 1  # a line cut short by a kill: that run is flown again
-        self._f = None
+        self._f: TextIO | None = None
 
     def append(self, row: dict[str, Any]) -> None:
         if self._f is None:

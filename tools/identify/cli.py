@@ -14,9 +14,10 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from protocol.modelfile import (
     DEFAULT_ACTUATOR,
@@ -29,6 +30,9 @@ from protocol.modelfile import (
 )
 
 from .fit import Identification, IdentificationError, identify, simulate
+
+if TYPE_CHECKING:
+    from .data import FlightData
 
 __all__ = ["build_parser", "main", "compare", "BAND_RAD_S"]
 
@@ -85,12 +89,12 @@ def _load_model(value: str) -> ModelFile:
     return load_model(value)
 
 
-def _freq(num, den, w: np.ndarray) -> np.ndarray:
+def _freq(num: ArrayLike, den: ArrayLike, w: np.ndarray) -> np.ndarray:
     s = 1j * w
-    return np.polyval(num, s) / np.polyval(den, s)
+    return np.polyval(np.asarray(num), s) / np.polyval(np.asarray(den), s)
 
 
-def compare(num, den, truth: ModelFile, band: tuple[float, float] = BAND_RAD_S) -> dict[str, float]:
+def compare(num: ArrayLike, den: ArrayLike, truth: ModelFile, band: tuple[float, float] = BAND_RAD_S) -> dict[str, float]:
     """Largest magnitude [dB] and phase [deg] difference of ``num/den`` from ``truth`` over ``band``."""
     w = np.geomspace(band[0], band[1], 400)
     tn, td = truth.roll_tf()
@@ -100,7 +104,8 @@ def compare(num, den, truth: ModelFile, band: tuple[float, float] = BAND_RAD_S) 
             "band_low_rad_s": band[0], "band_high_rad_s": band[1]}
 
 
-def _plot(path: str, data, ident: Identification, truth: ModelFile | None, truth_label: str, yhat) -> None:
+def _plot(path: str, data: FlightData, ident: Identification, truth: ModelFile | None, truth_label: str,
+          yhat: np.ndarray) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -161,11 +166,11 @@ def _plot(path: str, data, ident: Identification, truth: ModelFile | None, truth
     plt.close(fig)
 
 
-def _cplx(z) -> list[list[float]]:
+def _cplx(z: ArrayLike) -> list[list[float]]:
     return [[float(np.real(x)), float(np.imag(x))] for x in np.sort_complex(np.atleast_1d(z))]
 
 
-def _fmt_c(z) -> str:
+def _fmt_c(z: ArrayLike) -> str:
     zs = np.sort_complex(np.atleast_1d(z))
     return ", ".join(f"{x.real:.4g}{x.imag:+.4g}j" if abs(x.imag) > 1e-9 else f"{x.real:.4g}" for x in zs) or "none"
 
@@ -288,8 +293,8 @@ def main(argv: list[str] | None = None) -> int:
         if cmp is not None:
             print(f"  against {truth_label}: max {cmp['max_gain_error_db']:.3f} dB, "
                   f"{cmp['max_phase_error_deg']:.3f} deg over {BAND_RAD_S[0]}-{BAND_RAD_S[1]} rad/s")
-        for n in data.notes:
-            print(f"  note: {n}")
+        for note in data.notes:
+            print(f"  note: {note}")
         print(f"wrote {args.out}" + (f" and {plot}" if plot else ""))
     return 0
 

@@ -134,6 +134,6 @@ def flight_data(flight: Flight, *, aileron_full_scale_deg: float = 21.5, start_s
     moved = np.nonzero(np.abs(u - trim) > 1e-9)[0]
     quiet = int(moved[0]) if moved.size else n
     roll0 = float(np.mean(y[: max(1, min(quiet, int(round(1.0 / dt))))]))
-    return FlightData(t_s=t - lo, u_deg=u - trim, y_deg=y - roll0, dt_s=dt, aileron_source=src, trim_deg=trim,
+    return FlightData(t_s=np.asarray(t - lo, dtype=np.float64), u_deg=u - trim, y_deg=y - roll0, dt_s=dt, aileron_source=src, trim_deg=trim,
                       roll0_deg=roll0, actuator_in_data=actuator_in_data, notes=notes,
                       metadata={"config": flight.config})

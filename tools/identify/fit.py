@@ -23,6 +23,7 @@ held-out unexplained variance is within :data:`ORDER_TOLERANCE` of the best one'
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -146,11 +147,11 @@ class FitResult:
     trend: tuple[float, float] = (0.0, 0.0)  # (offset [deg], rate [deg/s]) fitted on the estimation part
 
     @property
-    def poles(self) -> NDArray[np.complex128]:
+    def poles(self) -> np.ndarray:  # complex, or real when every pole is (numpy's roots)
         return np.roots(self.den)
 
     @property
-    def zeros(self) -> NDArray[np.complex128]:
+    def zeros(self) -> np.ndarray:  # as poles
         return np.roots(self.num) if len(self.num) > 1 else np.array([], dtype=complex)
 
     @property
@@ -237,7 +238,7 @@ def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order
     ue, ye = u[:n_estimation], y[:n_estimation]
     scale = float(np.std(ye)) or 1.0
 
-    def project(theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def project(theta: NDArray[np.float64]) -> tuple[np.ndarray, np.ndarray]:
         den = _den_from_params(theta, order, free)
         phi = _basis(den, tau_s, ue, dt_s, nz)
         if trend:
@@ -309,8 +310,8 @@ def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order
 
 def identify(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, *, tau_s: float,
              order: int | None = None, orders: tuple[int, ...] = (1, 2, 3, 4, 5), estimation_fraction: float = 2 / 3,
-             band_rad_s: tuple[float, float] = (0.2, 5.0), seed: int = 0, progress=None,
-             allow_unstable: bool = False, trend: bool = False) -> Identification:
+             band_rad_s: tuple[float, float] = (0.2, 5.0), seed: int = 0,
+             progress: Callable[[str], None] | None = None, allow_unstable: bool = False, trend: bool = False) -> Identification:
     """Identify a model from one record (see the module docstring).
 
     Raises
