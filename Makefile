@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv sitl test lint bench soak clean
+.PHONY: venv sitl test check lint typecheck bench soak clean
 SOAK_MINUTES ?= 30
 
 $(PY):
@@ -22,14 +22,20 @@ SITL_ARGS ?=
 sitl: $(STAMP)
 	$(PY) -m tools sitl $(SITL_ARGS)
 
+# `make test` runs the static checks first (ruff, then mypy as configured in pyproject.toml).
 # Two pytest workers: most tests wait on real processes talking over loopback, so two in parallel
 # roughly halve the wall time on a 2-core machine (922 tests: 6 min against 10 serially).
 PYTEST_WORKERS ?= 2
-test: $(STAMP)
+test: check
 	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --durations=10
+
+check: lint typecheck
 
 lint: $(STAMP)
 	$(PY) -m ruff check protocol plantsim companion tools tests
+
+typecheck: $(STAMP)
+	$(PY) -m mypy
 
 bench: $(STAMP)
 	$(PY) -m tools bench

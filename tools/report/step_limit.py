@@ -61,7 +61,7 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     from ._kinds import kind_true_roll
 
     t = np.linspace(0.0, 150.0, 7501)
-    points = []
+    points: list[dict[str, Any]] = []
     for kind in LINEAR_KINDS:
         tr = kind_true_roll(kind)
         if abs(tr.dcgain() - 1.0) > 0.05:
