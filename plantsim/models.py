@@ -6,7 +6,7 @@ Two models, chosen by :class:`ModelKind`:
     The roll loop used throughout the thesis, eq. 4.3.9 with Appendix A's constant term:
     ``G(s) = (1.202 s^3 - 0.3684 s^2 - 5.064 s + 1.2685) / (s^4 + 1.551 s^3 + 4.848 s^2 + 3.25 s + 0.199)``,
     input aileron [deg], output roll angle [deg]. Realised in controllable canonical form. Numerically
-    this is the p/rudder transfer function of the lateral model (DESIGN.md section 3), used by the
+    this is the p/rudder transfer function of the lateral model (docs/design.md section 3), used by the
     thesis as roll/aileron; the plant keeps the thesis's label.
 ``f16-lateral``
     The lateral-directional state space of eq. 2.3.1-2.3.4: states (beta [rad], phi [rad], psi [rad],

@@ -3,7 +3,7 @@
 Both pacers take the wall-clock time as an argument and return the messages to send; the server
 reads the clock, owns the link and calls them.
 
-:class:`LockstepPacer` (DESIGN.md section 7): the plant sends ATTITUDE for t = 0 at start, and the
+:class:`LockstepPacer` (docs/design.md section 7): the plant sends ATTITUDE for t = 0 at start, and the
 first RC_CHANNELS_OVERRIDE it accepts after sending an ATTITUDE advances the simulation by exactly one
 period, after which it sends what fell due in simulated time and the ATTITUDE of the new state
 (time_boot_ms advanced by the period). The pacer is stop-and-wait: the new ATTITUDE goes out after

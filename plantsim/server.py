@@ -3,7 +3,7 @@
 :func:`run` opens the link, builds the :class:`~plantsim.autopilot.Autopilot` and the pacer for the
 chosen clock, and loops: wait for input or the pacer's next deadline, hand frames and the time to the
 pacer, send what it returns. In realtime the wait sleeps until ``spin_s`` before a deadline and then
-polls the link without sleeping, because this kind of VM wakes sleepers 0.05-3 ms late (DESIGN.md
+polls the link without sleeping, because this kind of VM wakes sleepers 0.05-3 ms late (docs/design.md
 section 8); in lockstep it polls for ``lockstep_poll_s`` after each send (the answer is usually that
 quick), then blocks until input or the next wall-clock deadline.
 """

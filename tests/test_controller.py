@@ -119,7 +119,7 @@ def test_discrete_loop_matches_continuous_at_50_hz(kind: ControllerKind, plant_d
 
 
 def test_pi_true_roll_step_info(plant_d: tuple[np.ndarray, ...]) -> None:
-    # DESIGN.md section 4 (python-control on the continuous loop): rise 8.26 s,
+    # docs/design.md section 4 (python-control on the continuous loop): rise 8.26 s,
     # settling 18.14 s, undershoot 35.86 %; here on the 50 Hz sampled loop, 30 deg step.
     amp = math.radians(30.0)
     t, sim = _run(ControllerKind.PI, amp, 150.0, plant_d)
@@ -133,7 +133,7 @@ def test_pi_true_roll_step_info(plant_d: tuple[np.ndarray, ...]) -> None:
 
 def test_ffc_thesis_augmented_tracks_true_roll_does_not(plant_d: tuple[np.ndarray, ...]) -> None:
     # Table 4.4.1 (augmented output, L = 100): settling min 0.9886, undershoot 0; the true
-    # roll settles at G2(0) / (L + G2(0)) = 0.00183 of the step (DESIGN.md: the trap).
+    # roll settles at G2(0) / (L + G2(0)) = 0.00183 of the step (docs/design.md: the trap).
     amp = math.radians(30.0)
     t, sim = _run(ControllerKind.PI_FFC_THESIS, amp, 300.0, plant_d)
     aug = sim["aug"] / amp

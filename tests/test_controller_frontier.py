@@ -26,7 +26,7 @@ from protocol.errors import ConfigError
 KIND = ControllerKind.PI_FFC_2DOF
 DT = 0.02
 LIMIT = math.radians(21.5)
-THESIS_PI_TRUE = (18.14, 35.86)  # DESIGN.md section 4: true-roll settling [s], undershoot [%]
+THESIS_PI_TRUE = (18.14, 35.86)  # docs/design.md section 4: true-roll settling [s], undershoot [%]
 STEP_TOL = 0.03
 
 

@@ -24,7 +24,7 @@ from companion.design.models import roll_tf
 from companion.design.pi import F16_PI, THESIS_PI
 
 W = np.geomspace(1e-3, 1e3, 300)
-THESIS_PI_TRUE_SETTLING_S = 18.14  # DESIGN.md section 4 (python-control)
+THESIS_PI_TRUE_SETTLING_S = 18.14  # docs/design.md section 4 (python-control)
 ONE_RHP_ZERO = ct.tf(np.polymul([-1.0, 1.0], [1.0, 3.0]), np.polymul([1.0, 0.5], [1.0, 0.8, 4.0]))
 
 

@@ -87,7 +87,7 @@ def test_zeros_of_G2_plus_L_eq_4_4_8(which: str, split: FFCSplit) -> None:
 @pytest.mark.parametrize("which, settling_min", [("printed", 0.9887), ("exact", 0.9877)])
 def test_augmented_output_table_4_4_1(which: str, settling_min: float, split: FFCSplit) -> None:
     # Table 4.4.1 (L = 100): settling min 0.9886, overshoot 1.3e-12, undershoot 0, and a
-    # "rise time" of 3e-13 s that is direct feed-through, not speed. DESIGN.md section 4:
+    # "rise time" of 3e-13 s that is direct feed-through, not speed. docs/design.md section 4:
     # python-control gives 0.9887 with the printed G1, G2; the exact split gives 0.9877.
     s = thesis_printed_split() if which == "printed" else split
     loop = ffc_loop(THESIS_PI.tf(), s, THESIS_FFC["L"])
@@ -129,7 +129,7 @@ def test_closed_form_is_proper_although_G1_is_not(split: FFCSplit) -> None:
 @pytest.mark.parametrize("L, printed, exact", [(100.0, 0.0017, 0.00183), (1.0, 0.14, 0.155)])
 def test_the_trap_true_roll_does_not_track(g: ct.TransferFunction, split: FFCSplit, L: float, printed: float,
                                            exact: float) -> None:
-    # DESIGN.md section 4: the loop's output is the augmented signal; on the true roll the
+    # docs/design.md section 4: the loop's output is the augmented signal; on the true roll the
     # controller K = Gc C / (1 + L C G1) has a finite DC gain and a unit step settles at
     # 0.0017 (L = 100) / 0.14 (L = 1). Those numbers come from the printed G1 (2.208);
     # with the exact split it is G2(0) / (L + G2(0)) = 0.00183 / 0.155.

@@ -22,7 +22,7 @@ from companion.design.limits import undershoot_bound
 from companion.design.models import roll_tf
 from companion.design.twodof import TwoDOFParams, two_dof_true_roll
 
-THESIS_PI_TRUE = (18.14, 35.86)  # DESIGN.md section 4: settling [s], undershoot [%] (python-control)
+THESIS_PI_TRUE = (18.14, 35.86)  # docs/design.md section 4: settling [s], undershoot [%] (python-control)
 STEP_TOL = 0.03
 
 
@@ -81,7 +81,7 @@ def test_small_search_invariants(small_search, g: ct.TransferFunction) -> None:
     assert np.all(f.gain_margin_db >= lim.min_gain_margin_db)
     assert np.all(f.delay_margin_s >= lim.min_delay_margin_s)
     assert np.all(f.worst_settling_time_s <= lim.max_settling_ratio * f.settling_time_s + 1e-9)
-    # every design lies above the RHP-zero bound (DESIGN.md section 4)
+    # every design lies above the RHP-zero bound (docs/design.md section 4)
     assert np.all(f.undershoot_pct / 100 >= undershoot_bound(f.settling_time_s, 0.2497))
     # the reference, evaluated on the search grid, is the thesis PI's true-roll point
     assert r.reference[0] == pytest.approx(THESIS_PI_TRUE[0], abs=0.08)
@@ -99,7 +99,7 @@ def test_search_is_deterministic(small_search, g: ct.TransferFunction) -> None:
 def test_shipped_frontier_design_beats_the_thesis_pi(g: ct.TransferFunction) -> None:
     # FRONTIER_THESIS_ROLL (companion.design.frontier): python-control on the continuous loop
     # gives true-roll settling 15.4 s and undershoot 30.6 % against the thesis PI's 18.14 s and
-    # 35.86 % (DESIGN.md section 4), with PM 61.7 deg, GM 7.37 dB, delay margin 0.88 s.
+    # 35.86 % (docs/design.md section 4), with PM 61.7 deg, GM 7.37 dB, delay margin 0.88 s.
     p = FRONTIER_THESIS_ROLL
     info = step_metrics(two_dof_true_roll(p, g), np.linspace(0, 150, 7501))
     assert info["SettlingTime"] < THESIS_PI_TRUE[0] and info["Undershoot"] < THESIS_PI_TRUE[1]

@@ -1,4 +1,4 @@
-"""The undershoot bound of a right-half-plane zero (DESIGN.md section 4) and where real loops sit against it."""
+"""The undershoot bound of a right-half-plane zero (docs/design.md section 4) and where real loops sit against it."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ from companion.design.limits import plant_undershoot_bound, rhp_real_zeros, unde
 from companion.design.models import roll_tf
 from companion.design.pi import THESIS_PI
 
-Z_SLOW = 0.2497  # DESIGN.md section 3: the plant's slow RHP zero [rad/s]
+Z_SLOW = 0.2497  # docs/design.md section 3: the plant's slow RHP zero [rad/s]
 
 
 def test_bound_numbers_of_design_md() -> None:
-    # DESIGN.md section 4: undershoot >= 0.98 / (exp(0.2497 ts) - 1): 15.4 % at 8 s,
+    # docs/design.md section 4: undershoot >= 0.98 / (exp(0.2497 ts) - 1): 15.4 % at 8 s,
     # 5.2 % at 12 s, 1.1 % at 18 s (stated to the printed digit, so 0.05 % absolute).
     got = 100 * undershoot_bound([8.0, 12.0, 18.0], Z_SLOW)
     np.testing.assert_allclose(got, [15.4, 5.2, 1.1], atol=0.05)
@@ -27,7 +27,7 @@ def test_bound_numbers_of_design_md() -> None:
 
 def test_rhp_zeros_of_the_plant() -> None:
     g = roll_tf("thesis-roll")
-    np.testing.assert_allclose(rhp_real_zeros(g), [0.2497, 2.0846], atol=1e-3)  # DESIGN.md section 3
+    np.testing.assert_allclose(rhp_real_zeros(g), [0.2497, 2.0846], atol=1e-3)  # docs/design.md section 3
     # the binding bound is the slow zero's
     ts = np.array([5.0, 10.0, 20.0])
     np.testing.assert_allclose(plant_undershoot_bound(g, ts), undershoot_bound(ts, rhp_real_zeros(g)[0]))

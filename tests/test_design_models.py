@@ -30,7 +30,7 @@ def _sorted(x: np.ndarray) -> np.ndarray:
 
 
 def test_thesis_roll_poles_zeros_dc_gain() -> None:
-    # Source: thesis eq. 2.3.10 (poles), section 4.3 (zeros 2.085, 0.2499), DESIGN.md section 3.
+    # Source: thesis eq. 2.3.10 (poles), section 4.3 (zeros 2.085, 0.2499), docs/design.md section 3.
     g = thesis_roll_tf()
     np.testing.assert_allclose(
         _sorted(g.poles()), _sorted([-0.3930 + 2.0113j, -0.3930 - 2.0113j, -0.6970, -0.0680]), atol=POLE_ZERO_TOL
@@ -54,7 +54,7 @@ def test_thesis_roll_open_loop_closed_without_controller_is_unstable() -> None:
 
 
 def test_erratum_eq_2_3_12_prints_4848_where_closed_loop_has_448() -> None:
-    # Erratum (DESIGN.md section 4): eq. 2.3.12 copies 4.848 from the open loop; the closed
+    # Erratum (docs/design.md section 4): eq. 2.3.12 copies 4.848 from the open loop; the closed
     # loop's s^2 coefficient is 4.848 - 0.3684 = 4.4796.
     den = ct.feedback(thesis_roll_tf(), 1).den[0][0]
     assert den[2] == pytest.approx(4.4796, abs=1e-4)
@@ -100,7 +100,7 @@ def test_f16_transfer_functions_against_eq_2_3_5_to_2_3_8(key: str) -> None:
 
 
 def test_thesis_G_is_numerically_p_over_rudder_not_roll_over_aileron() -> None:
-    # DESIGN.md section 3: the thesis's roll-loop G has p/rudder's numerator (1.2025 s^3
+    # docs/design.md section 3: the thesis's roll-loop G has p/rudder's numerator (1.2025 s^3
     # - 0.3464 s^2 - 5.0698 s + 0.2634 from A, B); its constant is 1.2685 in the script
     # and 0.2685 in eq. 2.3.7. Roll/aileron of the same model is quite different.
     pr = f16_lateral_tfs()["p/rudder"].num[0][0]
@@ -113,7 +113,7 @@ def test_thesis_G_is_numerically_p_over_rudder_not_roll_over_aileron() -> None:
 
 
 def test_f16_roll_over_aileron_matches_design_notes() -> None:
-    # DESIGN.md section 3: phi[rad]/aileron[deg] = (-0.1039 s^2 - 0.0445 s - 0.1357) /
+    # docs/design.md section 3: phi[rad]/aileron[deg] = (-0.1039 s^2 - 0.0445 s - 0.1357) /
     # (s^4 + 1.5693 s^3 + 4.8747 s^2 + 3.227 s + 0.1953), minimum phase (zeros
     # -0.214 +- 1.12j); roll_tf is that times 57.29578 (deg/deg).
     g = roll_tf("f16-lateral")

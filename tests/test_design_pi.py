@@ -20,7 +20,7 @@ def loop() -> ct.TransferFunction:
 
 
 def test_thesis_pi_step_info_python_control(loop: ct.TransferFunction) -> None:
-    # Source: DESIGN.md section 4, python-control step_info of feedback(C G, 1):
+    # Source: docs/design.md section 4, python-control step_info of feedback(C G, 1):
     # rise 8.26 s, settling 18.14 s, undershoot 35.86 %, settling min 0.901.
     info = step_metrics(ct.feedback(loop, 1))
     assert info["RiseTime"] == pytest.approx(8.26, rel=STEP_TOL)
@@ -45,7 +45,7 @@ def test_thesis_pi_step_info_matlab_convention_table_3_2_1(loop: ct.TransferFunc
 
 
 def test_thesis_pi_margins(loop: ct.TransferFunction) -> None:
-    # Source: DESIGN.md section 4: phase margin 59.96 deg at 0.102 rad/s, gain margin 2.33.
+    # Source: docs/design.md section 4: phase margin 59.96 deg at 0.102 rad/s, gain margin 2.33.
     m = loop_margins(loop)
     assert m.phase_margin_deg == pytest.approx(59.96, abs=0.05)
     assert m.gain_crossover_rad_s == pytest.approx(0.102, abs=1e-3)

@@ -35,7 +35,7 @@ def test_p_rule_is_the_edge_of_60_deg(g: ct.TransferFunction) -> None:
     assert t.margins.phase_margin_deg == pytest.approx(60.0, abs=0.05)
     assert np.all(ct.feedback(kp * g, 1).poles().real < 0)
     assert loop_margins(1.02 * kp * g).phase_margin_deg < 60.0, "a little more gain breaks the rule"
-    # A P leaves the steady-state error 1 / (1 + kp G(0)) (G(0) = 6.374, DESIGN.md section 3).
+    # A P leaves the steady-state error 1 / (1 + kp G(0)) (G(0) = 6.374, docs/design.md section 3).
     info = step_metrics(ct.feedback(kp * g, 1))
     assert info["SteadyStateValue"] == pytest.approx(kp * 6.374 / (1 + kp * 6.374), rel=1e-3)
 

@@ -105,7 +105,7 @@ def test_plant_box_vectorised_matches_python_control(kind: ControllerKind, g) ->
 
 
 def test_detects_instability_against_the_gain_margin(g) -> None:
-    # An oracle: the thesis PI's gain margin is 2.33 (DESIGN.md section 4), so a box of
+    # An oracle: the thesis PI's gain margin is 2.33 (docs/design.md section 4), so a box of
     # plant gains [0.5, 3] is unstable above 2.33: the fraction stable is (2.33 - 0.5) / 2.5,
     # the worst case sits at 3 and the stability margin factor reaches 2.33 at the box's top.
     num, den = g.num[0][0], g.den[0][0]

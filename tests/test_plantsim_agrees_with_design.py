@@ -1,4 +1,4 @@
-"""The plant and the companion's design code agree on the nominal model (DESIGN.md section 2).
+"""The plant and the companion's design code agree on the nominal model (docs/design.md section 2).
 
 They never import each other; this test imports both and compares what each believes.
 """

@@ -14,7 +14,7 @@ TOL = 1e-6
 # scipy warns about it, and the tests below trim it explicitly.
 pytestmark = pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
 
-# Oracles. thesis-roll: eq. 4.3.9 with Appendix A's constant 1.2685 (DESIGN.md section 3).
+# Oracles. thesis-roll: eq. 4.3.9 with Appendix A's constant 1.2685 (docs/design.md section 3).
 G_NUM = [1.202, -0.3684, -5.064, 1.2685]
 G_DEN = [1.0, 1.551, 4.848, 3.25, 0.199]
 
@@ -37,7 +37,7 @@ def test_thesis_roll_matches_eq_4_3_9() -> None:
     np.testing.assert_allclose(_sorted(sys.poles()), _sorted(np.roots(G_DEN)), atol=TOL)
     np.testing.assert_allclose(_sorted(sys.zeros()), _sorted(np.roots(G_NUM)), atol=TOL)
     assert ct.dcgain(sys) == pytest.approx(1.2685 / 0.199, abs=TOL)
-    # printed values, DESIGN.md section 3 (to their printed precision)
+    # printed values, docs/design.md section 3 (to their printed precision)
     np.testing.assert_allclose(
         _sorted(sys.poles()),
         _sorted([-0.393 + 2.011j, -0.393 - 2.011j, -0.6971, -0.0680]),
@@ -65,7 +65,7 @@ def test_f16_lateral_is_eq_2_3_1_with_row_3_completed() -> None:
 
 
 def test_f16_phi_over_aileron_matches_design_notes() -> None:
-    # DESIGN.md section 3: phi/aileron = (-0.1039 s^2 - 0.0445 s - 0.1357) /
+    # docs/design.md section 3: phi/aileron = (-0.1039 s^2 - 0.0445 s - 0.1357) /
     # (s^4 + 1.5693 s^3 + 4.8747 s^2 + 3.227 s + 0.1953) after the psi pole at 0 cancels.
     g = _siso(ModelKind.F16_LATERAL, 1, 0)
     num = np.ravel(g.num[0][0])
@@ -93,7 +93,7 @@ def test_f16_realisation_against_the_thesis_matrices_to_1e6() -> None:
 
 
 def test_f16_p_over_rudder_is_numerically_the_thesis_g() -> None:
-    # DESIGN.md section 3: p/rudder = 1.2025 s^3 - 0.3464 s^2 - 5.0698 s + 0.2634 (from A, B),
+    # docs/design.md section 3: p/rudder = 1.2025 s^3 - 0.3464 s^2 - 5.0698 s + 0.2634 (from A, B),
     # the thesis's G(s) apart from its printed constant term.
     g = _siso(ModelKind.F16_LATERAL, 3, 1)
     num = np.ravel(g.num[0][0])

@@ -1,7 +1,7 @@
 """End to end: plantsim and the companion as two processes over real UDP, lockstep, recorded to MCAP.
 
 The figures are checked on the TRUE roll angle (what the plant sends in ATTITUDE) and, separately,
-on the augmented output where a controller has one (DESIGN.md section 4).
+on the augmented output where a controller has one (docs/design.md section 4).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """``python -m tools design``: every step's reported numbers against the thesis's, the JSON, the text, the report.
 
-Tolerances (DESIGN.md section 4 and the issue): 3 % for time-grid-dependent step information
+Tolerances (docs/design.md section 4 and the issue): 3 % for time-grid-dependent step information
 (MATLAB and python-control sample differently), 1e-3 for poles and zeros (four printed digits).
 """
 
@@ -59,7 +59,7 @@ def test_pi_step_table_3_2_1_and_eq_4_2_1(results) -> None:
     for k in ("RiseTime", "SettlingTime", "Undershoot", "Peak"):  # Table 3.2.1, MATLAB convention
         row = _row(r, f"PI step, MATLAB convention (final = y(45 s)): {k}")
         assert row.ours == pytest.approx(row.thesis, rel=STEP_TOL) and row.source == "Table 3.2.1"
-    assert _row(r, "PI step: SettlingTime").ours == pytest.approx(18.14, rel=STEP_TOL)  # DESIGN.md section 4
+    assert _row(r, "PI step: SettlingTime").ours == pytest.approx(18.14, rel=STEP_TOL)  # docs/design.md section 4
     assert _row(r, "PI phase margin").ours == pytest.approx(59.96, abs=0.05)
     assert _row(r, "PI delay margin").ours == pytest.approx(10.3, abs=0.1)
     listed = [p for p in _rows(r, "closed-loop pole") if abs(complex(p.ours).imag) > 1]
@@ -76,7 +76,7 @@ def test_ffc_step_eq_4_4_8_table_4_4_1_and_the_trap(results) -> None:
         assert abs(float(z.ours) - float(z.thesis)) < POLE_ZERO_TOL and z.source == "eq. 4.4.8"
     assert _row(r, "L = 100 augmented output (printed split): SettlingMin").ours == pytest.approx(0.9886, rel=STEP_TOL)
     assert _row(r, "L = 100 augmented output (exact split): SettlingMin").ours == pytest.approx(0.9877, abs=5e-4)
-    # The trap, DESIGN.md section 4: 0.00168 / 0.144 (printed split), 0.00183 / 0.155 (exact).
+    # The trap, docs/design.md section 4: 0.00168 / 0.144 (printed split), 0.00183 / 0.155 (exact).
     for q, want in [("TRUE roll final value, L = 100 (printed split)", 0.00168),
                     ("TRUE roll final value, L = 1 (printed split)", 0.144),
                     ("TRUE roll final value, L = 100 (exact split)", 0.00183),
@@ -96,7 +96,7 @@ def test_compensator_and_frontier_steps(results) -> None:
     two = c["pi-ffc-2dof"]
     assert two["settling_s"] < 18.14 and two["undershoot_pct"] < 35.86, "beats the thesis PI on both counts"
     f = results["frontier"]
-    for ts, want in [(8, 15.4), (12, 5.2), (18, 1.1)]:  # DESIGN.md section 4
+    for ts, want in [(8, 15.4), (12, 5.2), (18, 1.1)]:  # docs/design.md section 4
         assert _row(f, f"undershoot bound at ts = {ts} s").ours == pytest.approx(want, abs=0.05)
     assert _row(f, "shipped: TRUE roll settling (python-control)").ours == pytest.approx(15.4, rel=STEP_TOL)
     assert _row(f, "shipped: TRUE roll undershoot (python-control)").ours == pytest.approx(30.6, rel=STEP_TOL)

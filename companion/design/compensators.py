@@ -12,7 +12,7 @@ true error and the roll angle settles on the reference (unlike the thesis's FFC)
 ``beta = 1`` and an exact model the true roll is ``C G / (1 + C Gmp)``, a loop designed on a
 minimum-phase plant times the all-pass ``G / Gmp``; ``beta`` in [0, 1] blends between the
 plain PI (0) and that full reflection (1). The RHP zeros stay in the true roll response
-whatever is done (the undershoot bound of DESIGN.md section 4).
+whatever is done (the undershoot bound of docs/design.md section 4).
 
 Full reflection is not the fastest on the true roll: as the loop gain grows the true roll
 tends to the all-pass ``G / Gmp`` itself, whose step response settles (2 %) only after

@@ -9,7 +9,7 @@ Closing the inner ``w`` loop analytically gives one controller on the TRUE error
     u = Gc C / (1 + L C G1) e          w = L G1 C / (1 + L C G1) e
 
 whose DC gain is finite (C's integrator cancels), so the true roll has a steady-state
-error: ``y/r -> G2(0) / (L + G2(0))`` (the trap, DESIGN.md section 4).
+error: ``y/r -> G2(0) / (L + G2(0))`` (the trap, docs/design.md section 4).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A synthetic flight recorded with the companion's own Recorder: real frames, known losses, known junk.
 
 For the log tools' unit tests and benchmarks when no plant is at hand. The aircraft is the thesis's
-roll model ``G(s)`` (DESIGN.md section 3) discretised by zero-order hold, flown by a plain discrete PI
+roll model ``G(s)`` (docs/design.md section 3) discretised by zero-order hold, flown by a plain discrete PI
 (Kp 0.223, Ki 0.0143) at ``rate_hz``; frames are encoded and parsed by ``protocol.codec`` exactly as on
 the wire, so sequence numbers, lengths and the rejected-input path are real. What the generator drops
 or injects it also returns, so tests have an exact oracle. This is NOT the companion's controller:
@@ -25,7 +25,7 @@ from protocol.recording import MODE_EVENT, mode_change
 
 __all__ = ["SyntheticFlight", "write_synthetic_flight", "THESIS_NUM", "THESIS_DEN"]
 
-THESIS_NUM = [1.202, -0.3684, -5.064, 1.2685]  # DESIGN.md section 3, eq. 4.3.9
+THESIS_NUM = [1.202, -0.3684, -5.064, 1.2685]  # docs/design.md section 3, eq. 4.3.9
 THESIS_DEN = [1.0, 1.551, 4.848, 3.25, 0.199]
 
 _PARAMS = {"RCMAP_ROLL": 1.0, "RC1_MIN": 1100.0, "RC1_TRIM": 1500.0, "RC1_MAX": 1900.0, "RC1_REVERSED": 0.0}

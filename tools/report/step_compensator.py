@@ -28,7 +28,7 @@ from ._result import Options, Progress, Row, StepResult
 __all__ = ["run", "THESIS_PI_TRUE"]
 
 THESIS_PI_TRUE = {"SettlingTime": 18.14, "Undershoot": 35.86}
-"""The thesis PI's true-roll step (DESIGN.md section 4, python-control)."""
+"""The thesis PI's true-roll step (docs/design.md section 4, python-control)."""
 
 DT = 0.02
 """The companion's default loop period [s] (50 Hz)."""
@@ -79,9 +79,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
     pf = by[ControllerKind.PI_FFC.value]
     res.rows += [
         Row("pi-ffc TRUE roll settling", pf["settling_s"], THESIS_PI_TRUE["SettlingTime"], "s",
-            "thesis PI's true roll (DESIGN.md section 4)", "faster than the thesis PI"),
+            "thesis PI's true roll (docs/design.md section 4)", "faster than the thesis PI"),
         Row("pi-ffc TRUE roll undershoot", pf["undershoot_pct"], THESIS_PI_TRUE["Undershoot"], "%",
-            "thesis PI's true roll (DESIGN.md section 4)", "but more undershoot: not better on both counts"),
+            "thesis PI's true roll (docs/design.md section 4)", "but more undershoot: not better on both counts"),
         Row("pi-ffc TRUE roll final value", pf["final_value"], 1.0, "-", "integral action kept (Gp(0) = 0)"),
         Row("pi-ffc augmented output undershoot", pf["augmented_undershoot_pct"], 0.0, "%",
             "Table 4.4.1's 'no undershoot', now on a loop whose true roll also tracks"),

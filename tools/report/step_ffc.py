@@ -93,7 +93,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
             _aug, true = ffc_responses(THESIS_PI.tf(), s, LL, g)
             res.rows.append(Row(f"TRUE roll final value, L = {LL:g} ({which} split)", float(true.dcgain()), 1.0, "-",
                                 "Table 4.4.1 (Peak 1: 'perfectly follows'; of the augmented output)",
-                                f"G2(0) / (L + G2(0)) = {ffc_true_roll_dc(s, LL):.5f}; DESIGN.md section 4: "
+                                f"G2(0) / (L + G2(0)) = {ffc_true_roll_dc(s, LL):.5f}; docs/design.md section 4: "
                                 "0.00168 / 0.144 printed split, 0.00183 / 0.155 exact"))
     for which, s in (("printed", printed), ("exact", exact)):
         a1, _t1 = ffc_responses(THESIS_PI.tf(), s, 1.0, g)
@@ -158,7 +158,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
                              for LL in (1.0, 10.0, 50.0, 100.0)}
     res.series["locus"] = {LL: ffc_responses(THESIS_PI.tf(), exact, LL, g)[1].poles() for LL in np.geomspace(1.0, 100.0, 60)}
     res.notes += [
-        "The trap (DESIGN.md section 4): the thesis's loop feedback(C G1 (G2 + L), 1) outputs the AUGMENTED signal "
+        "The trap (docs/design.md section 4): the thesis's loop feedback(C G1 (G2 + L), 1) outputs the AUGMENTED signal "
         "y + L G1 v, not the aircraft's roll. On the true roll the same controller is K = Gc C / (1 + L C G1), whose "
         "integrator is cancelled: a unit step settles at 0.0018 of the step for L = 100 (0.155 for L = 1) with the "
         "exact split; 0.0017 / 0.144 with the printed one. Table 4.4.1's 'perfect tracking' is tracking of the "

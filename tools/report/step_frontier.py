@@ -28,7 +28,7 @@ from .step_compensator import THESIS_PI_TRUE
 __all__ = ["run", "BOUND_POINTS"]
 
 BOUND_POINTS = {8.0: 15.4, 12.0: 5.2, 18.0: 1.1}
-"""DESIGN.md section 4: settling time [s] -> least undershoot [%]."""
+"""docs/design.md section 4: settling time [s] -> least undershoot [%]."""
 
 _T = np.linspace(0.0, 150.0, 7501)
 
@@ -43,10 +43,10 @@ def run(opts: Options, progress: Progress) -> StepResult:
     res = StepResult("frontier", "The limit and the frontier: undershoot bound, Pareto front, the design that ships")
     g = roll_tf("thesis-roll")
     z = float(rhp_real_zeros(g)[0])
-    res.rows.append(Row("slow RHP zero", z, 0.2499, "rad/s", "section 4.3 (printed 0.2499; DESIGN.md 0.2497)"))
+    res.rows.append(Row("slow RHP zero", z, 0.2499, "rad/s", "section 4.3 (printed 0.2499; docs/design.md 0.2497)"))
     for ts, th in BOUND_POINTS.items():
         res.rows.append(Row(f"undershoot bound at ts = {ts:g} s", 100 * float(undershoot_bound(ts, z)), th, "%",
-                            "DESIGN.md section 4: 0.98 / (exp(0.2497 ts) - 1)"))
+                            "docs/design.md section 4: 0.98 / (exp(0.2497 ts) - 1)"))
     points = []
     for kind in LINEAR_KINDS:  # ff-2dof: tools.report.step_limit (its reference path is a FIR)
         info = step_metrics(kind_true_roll(kind), _T)
@@ -65,9 +65,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
         Row("designs feasible (margins, robust settling)", len(fr.evaluated), None, "", "ours"),
         Row("designs on the front", len(fr.front), None, "", "ours"),
         Row("thesis PI on the search grid: settling", fr.reference[0], THESIS_PI_TRUE["SettlingTime"], "s",
-            "DESIGN.md section 4"),
+            "docs/design.md section 4"),
         Row("thesis PI on the search grid: undershoot", fr.reference[1], THESIS_PI_TRUE["Undershoot"], "%",
-            "DESIGN.md section 4"),
+            "docs/design.md section 4"),
     ]
     front_rows = []
     f = fr.front
@@ -113,9 +113,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
         Row("shipped pi-ffc-2dof", ", ".join(f"{k} {v:g}" for k, v in p.as_dict().items()), None, "",
             "companion.controller default_params('pi-ffc-2dof')"),
         Row("shipped: TRUE roll settling (python-control)", info["SettlingTime"], THESIS_PI_TRUE["SettlingTime"], "s",
-            "thesis PI's true roll (DESIGN.md section 4)", "beats it"),
+            "thesis PI's true roll (docs/design.md section 4)", "beats it"),
         Row("shipped: TRUE roll undershoot (python-control)", info["Undershoot"], THESIS_PI_TRUE["Undershoot"], "%",
-            "thesis PI's true roll (DESIGN.md section 4)", "beats it"),
+            "thesis PI's true roll (docs/design.md section 4)", "beats it"),
         Row("shipped: overshoot", info["Overshoot"], None, "%", "ours"),
         Row("shipped: rise time", info["RiseTime"], None, "s", "ours"),
         Row("shipped: bound at its settling time", 100 * float(undershoot_bound(info["SettlingTime"], z)), None, "%",

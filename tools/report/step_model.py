@@ -59,7 +59,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
                          strict=True):
         res.rows.append(Row("zero of G", complex(z), q, "rad/s", src,
                             "the printed 2.208 is a transposed 2.028 (erratum)" if q == -2.028 else ""))
-    res.rows.append(Row("DC gain of G", float(g.dcgain()), None, "deg/deg", "DESIGN.md section 3: 6.374"))
+    res.rows.append(Row("DC gain of G", float(g.dcgain()), None, "deg/deg", "docs/design.md section 3: 6.374"))
     cl = ct.feedback(g, 1)
     cd = cl.den[0][0]
     printed_cl = [2.753, 4.48, -1.814, 1.468]
@@ -74,9 +74,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
         res.rows.append(Row("pole of G/(1+G)", complex(p), complex(q), "rad/s", "below eq. 2.3.12", note))
     phi = f16_roll_tf()
     res.rows.append(Row("roll/aileron of the F-16 model: DC gain", float(phi.dcgain()), None, "deg/deg",
-                        "DESIGN.md section 3: -39.8 (positive aileron rolls left)"))
+                        "docs/design.md section 3: -39.8 (positive aileron rolls left)"))
     for z in _sorted(phi.zeros()):
-        res.rows.append(Row("roll/aileron zero (minimum phase)", complex(z), None, "rad/s", "DESIGN.md: -0.214 +- 1.12j"))
+        res.rows.append(Row("roll/aileron zero (minimum phase)", complex(z), None, "rad/s", "docs/design.md: -0.214 +- 1.12j"))
     res.notes += [
         "G(s) of the thesis's roll loop (eq. 4.3.9, Appendix A) is numerically the p/rudder transfer function of "
         "eq. 2.3.7 with the constant 1.2685 of the script (0.2685 in the equation, 0.2634 from A and B); the true "

@@ -41,7 +41,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         elif k in ("Peak", "PeakTime"):
             note = "MATLAB measured against the last sample of a ~45 s run, not the DC gain (see below)"
         elif k in ("RiseTime", "SettlingTime"):
-            note = "python-control on its own time grid (3 % tolerance, DESIGN.md section 4)"
+            note = "python-control on its own time grid (3 % tolerance, docs/design.md section 4)"
         res.rows.append(Row(f"PI step: {k}", info[k], th, _UNITS.get(k, ""), "Table 3.2.1", note))
     t45 = np.linspace(0.0, 45.0, 4501)
     y_end = float(ct.step_response(cl, T=t45).outputs.ravel()[-1])
@@ -51,10 +51,10 @@ def run(opts: Options, progress: Progress) -> StepResult:
                             _UNITS.get(k, ""), "Table 3.2.1", "reproduces the table: its Peak < 1 gives the convention away"))
     m = loop_margins(loop)
     res.rows += [
-        Row("PI phase margin", m.phase_margin_deg, None, "deg", "DESIGN.md section 4: 59.96"),
-        Row("PI gain crossover", m.gain_crossover_rad_s, None, "rad/s", "DESIGN.md section 4: 0.102"),
-        Row("PI gain margin", m.gain_margin, None, "-", "DESIGN.md section 4: 2.33"),
-        Row("PI delay margin", m.delay_margin_s, None, "s", "PM / wc; DESIGN.md section 4: 10.3"),
+        Row("PI phase margin", m.phase_margin_deg, None, "deg", "docs/design.md section 4: 59.96"),
+        Row("PI gain crossover", m.gain_crossover_rad_s, None, "rad/s", "docs/design.md section 4: 0.102"),
+        Row("PI gain margin", m.gain_margin, None, "-", "docs/design.md section 4: 2.33"),
+        Row("PI delay margin", m.delay_margin_s, None, "s", "PM / wc; docs/design.md section 4: 10.3"),
     ]
     den = cl.den[0][0]
     for i, (ours, th) in enumerate(zip(den[1:], EQ_4_2_1_DEN[1:], strict=True)):
