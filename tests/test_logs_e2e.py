@@ -345,3 +345,18 @@ def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
 
     st = flight_step_metrics(read_flight(str(path)))
     assert st["engagements"] == 2 and st["engagement"]["index"] == 0 and "FAILSAFE" in st["engagement"]["ended_by"]
+
+
+def test_replay_of_a_flight_ended_by_the_envelope_is_exact(tmp_path):
+    """kp = -0.5 runs the roll away and the envelope releases on one tick (mode PROTECTED, PWM 0 sent
+    although the controller stepped): the replay expects the release on that tick, and every other
+    command equal."""
+    out = tmp_path / "run"
+    p = subprocess.run([PY, "-m", "tools", "sitl", "--controller", "pi", "--param", "kp=-0.5", "--duration", "20",
+                        "--no-plot", "--out", str(out), "--timeout", "120"], env=ENV, capture_output=True, text=True,
+                       timeout=180)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["companion_exit"] == 4, p.stderr[-2000:]
+    res = replay.replay_offline(str(out / "flight.mcap"))
+    assert res.protected_ticks == 1
+    assert res.equal, res.first_divergence

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import parse_params
-from protocol import topics
+from protocol import ids, topics
 from protocol.errors import ConfigError
 from protocol.pwm import RcChannelMap
 from tools.logs._chunks import iter_raw_messages
@@ -107,6 +107,7 @@ class OfflineResult:
     tick_gaps: int = 0  # tick numbers missing from the control records (a recorder that dropped records)
     first_missing_tick: int | None = None
     diverged_only_after_missing: bool = False  # every command before the first missing tick was equal
+    protected_ticks: int = 0  # ticks on which the envelope released: the release went out, not the command
     control_records: int = 0
     messages_read: int = 0
 
@@ -333,6 +334,8 @@ def replay_offline(
         jumps = np.nonzero(np.diff(ticks_seen) > 1)[0]
         if jumps.size:
             res.first_missing_tick = int(ticks_seen[jumps[0]]) + 1
+    modes = cols.get("mode")
+    release_pwm = ids.RC_RELEASE if ch <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
     eng_i: int | None = None
     for i in idx:
         # the engagement this tick belongs to is the last one before it: reset when it changes
@@ -359,6 +362,10 @@ def replay_offline(
             "augmented_rad": step.augmented_rad,
             "error_rad": step.error_rad,
         }
+        if modes is not None and str(modes[i]) == "PROTECTED":
+            # the envelope released on this tick: the controller stepped, the release went out instead
+            replayed["aileron_pwm"] = release_pwm
+            res.protected_ticks += 1
         for name, col in rec_vals.items():
             rv = col[i]
             rec_v: Any = int(rv) if name == "aileron_pwm" and np.isfinite(rv) else (None if not np.isfinite(rv) else float(rv))
