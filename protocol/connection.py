@@ -8,7 +8,7 @@ Accepted, the way pymavlink spells them:
 - ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT`` (send), ``udp:HOST:PORT`` (pymavlink's alias of
   udpin), ``udpbcast:HOST:PORT``, ``tcp:HOST:PORT`` (connect), ``tcpin:HOST:PORT`` (listen);
 - a serial device, any path: ``/dev/ttyACM0``, ``/dev/serial/by-id/usb-...-if00``, a pseudo-terminal
-  or symlink anywhere (``/tmp/ap``), ``COM7`` on Windows; optionally followed by ``,BAUD``
+  or symlink anywhere (``ptys/autopilot``), ``COM7`` on Windows; optionally followed by ``,BAUD``
   (pymavlink's ``DEVICE,BAUD``), which is the same as ``--baud BAUD``.
 
 :data:`DEFAULT_BAUD` is the one default of both processes (57600: ArduPilot's default for its

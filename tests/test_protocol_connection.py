@@ -31,7 +31,7 @@ from protocol.mavlink import dialect
             "/dev/serial/by-id/usb-ArduPilot_Pixhawk6X_210028-if00",
             115200,
         ),
-        ("/tmp/ptys/autopilot", None, Scheme.SERIAL, "/tmp/ptys/autopilot", DEFAULT_BAUD),
+        ("/srv/links/autopilot", None, Scheme.SERIAL, "/srv/links/autopilot", DEFAULT_BAUD),
         ("relative/pty", 57600, Scheme.SERIAL, "relative/pty", 57600),
         ("COM7,57600", None, Scheme.SERIAL, "COM7", 57600),
         ("/dev/ttyUSB0,115200", 115200, Scheme.SERIAL, "/dev/ttyUSB0", 115200),
