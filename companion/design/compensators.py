@@ -97,23 +97,8 @@ def parallel_compensator(plant: ct.TransferFunction, beta: float = 1.0) -> ct.Tr
 def pi_ffc_closed_form(
     kp: float, ki: float, plant: ct.TransferFunction, beta: float = 1.0
 ) -> dict[str, NDArray[np.float64]]:
-    """Closed form of ``pi-ffc`` on the true error, as polynomials.
-
-    With ``C = (kp s + ki)/s = Nc/s``, ``G = N/D``, ``Gp = Np/D``::
-
-        den = s D + Nc Np
-        u = Nc D / den              (aileron: C / (1 + C Gp))
-        w = Nc Np / den             (augmentation: Gp u)
-        e_aug = (den - Nc Np) / den = s D / den     (the PI's input, e - w)
-
-    ``Np(0) = 0`` keeps the pole at 0 in ``den``. When ``Gp = 0`` (no RHP zero) this is
-    the PI, ``u = Nc / s``, returned in that (first-order) form.
-
-    Returns
-    -------
-    dict
-        ``{"den": ..., "u": ..., "w": ..., "e_aug": ...}`` coefficient arrays.
-    """
+    """:func:`~companion.design.closed_forms.pi_ffc_polys` (which documents the closed form) for a
+    python-control plant."""
     return pi_ffc_polys(kp, ki, plant.num[0][0], plant.den[0][0], beta)
 
 

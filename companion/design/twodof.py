@@ -45,24 +45,8 @@ def prefilter_tf(tz: float, tp: float, zeta: float) -> ct.TransferFunction:
 
 
 def two_dof_closed_form(params: TwoDOFParams, plant: ct.TransferFunction) -> dict[str, NDArray[np.float64]]:
-    """Closed form on the true error and the reference, as polynomials over one denominator.
-
-    With ``K = (u_k, w_k, e_aug_k) / den_k`` from :func:`~companion.design.compensators.pi_ffc_closed_form`
-    and ``F = Nf / Df``::
-
-        den = den_k Df
-        u = u_k Df          (K, the feedback path on e = r - y: the loop that flies)
-        u_r = u_k (Nf - Df) (K (F - 1), the reference feed-forward path)
-        w, e_aug likewise from w_k, e_aug_k (and w_r, e_aug_r)
-
-    so that ``u = (u e + u_r r) / den``.
-
-    Returns
-    -------
-    dict
-        ``den``, ``u``, ``u_r``, ``w``, ``w_r``, ``e_aug``, ``e_aug_r``; also the parts:
-        ``k_den``, ``k_u``, ``k_w``, ``k_e_aug`` (K alone), ``f_num``, ``f_den`` (F).
-    """
+    """:func:`~companion.design.closed_forms.two_dof_polys` (which documents the closed form) for a
+    python-control plant."""
     return two_dof_polys(params, plant.num[0][0], plant.den[0][0])
 
 
