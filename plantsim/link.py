@@ -20,7 +20,7 @@ import os
 import select
 import socket
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 # isort: off
@@ -94,6 +94,14 @@ def _check_port_free(ep: Endpoint) -> None:
             ) from None
 
 
+
+def _frames(codec: Codec, msgs: Iterable[MAVLinkMessage]) -> Iterator[bytes]:
+    """Each message encoded, the signing clock advanced once first (both links send this way)."""
+    if codec.signing:
+        codec.advance_signing_clock(signing_timestamp(time.time()))
+    for m in msgs:
+        yield codec.encode(m)
+
 class Link:
     """One open connection with its codec. Use :func:`open_link` to make one.
 
@@ -154,10 +162,7 @@ class Link:
         """Encode and write each message (one write, so one datagram, per frame)."""
         if self.closed:
             return
-        if self.codec.signing:
-            self.codec.advance_signing_clock(signing_timestamp(time.time()))
-        for m in msgs:
-            buf = self.codec.encode(m)
+        for buf in _frames(self.codec, msgs):
             try:
                 self.conn.write(buf)
             except OSError:
@@ -326,10 +331,7 @@ class SerialLink:
         """Queue each message's frame (dropped whole when the queue is full) and write what fits."""
         if self.closed:
             return
-        if self.codec.signing:
-            self.codec.advance_signing_clock(signing_timestamp(time.time()))
-        for m in msgs:
-            buf = self.codec.encode(m)  # encoded (and counted as sent) even while lost
+        for buf in _frames(self.codec, msgs):  # encoded (and counted as sent) even while lost
             if self._fd is None:
                 continue
             if len(self._tx) + len(buf) > SERIAL_TX_QUEUE_BYTES:
