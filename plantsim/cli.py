@@ -278,9 +278,20 @@ def build_parser() -> argparse.ArgumentParser:
         "f16-lateral is the lateral-directional state space (eq. 2.3.1-2.3.4, aileron and rudder "
         "in, beta/phi/psi/p/r); both fly behind the Table 2.1.2 actuators. PATH.toml flies a model "
         "file (transfer function or state space, behind its own [actuator]; see "
-        "protocol.modelfile). jsbsim:c172p and jsbsim:f16 fly a nonlinear JSBSim aircraft trimmed "
-        "straight and level (needs the jsbsim extra; see plantsim.jsbsim_plant) "
+        "protocol.modelfile). jsbsim:NAME flies a nonlinear aircraft of JSBSim's library (c172p, f16, "
+        "pa28, 737, ...; --list-aircraft) trimmed straight and level at its surveyed speed and height, "
+        "jsbsim:NAME@KCAS,FT at that condition (needs the jsbsim extra; see plantsim.jsbsim_plant) "
         "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--list-aircraft", action="store_true",
+        help="print JSBSim's aircraft: which trim straight and level, at what speed and height, with what "
+        "aileron, and why the others do not (the survey cached with the package; exit 0)",
+    )
+    p.add_argument(
+        "--survey", action="store_true",
+        help="with --list-aircraft: survey the installed JSBSim library again (trim, tune, fly each; a few "
+        "minutes) and print its JSON (what the cache holds) on stdout",
     )
     p.add_argument(
         "--clock",
@@ -384,10 +395,46 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
     )
 
 
+def _list_aircraft(resurvey: bool) -> int:
+    import json
+
+    from plantsim.jsbsim_aircraft import cached_survey, survey
+    from plantsim.jsbsim_plant import jsbsim_available
+
+    if resurvey:
+        if not jsbsim_available():
+            print("plantsim: error: --survey needs the jsbsim package: pip install 'rollpilot[jsbsim]'", file=sys.stderr)
+            return 2
+        data = survey(progress=lambda m: print(f"plantsim: survey: {m}", file=sys.stderr, flush=True))
+        print(json.dumps(data, indent=1, sort_keys=True))
+        return 0
+    data = cached_survey()
+    rows = data.get("aircraft", {})
+    print(f"JSBSim {data.get('jsbsim_version', '?')} library, surveyed: {sum(r.get('status') == 'trimmed' for r in rows.values())} "
+          f"of {len(rows)} trim straight and level (plantsim --list-aircraft --survey redoes it)")
+    for name, r in rows.items():
+        if r.get("status") == "trimmed":
+            c = r["condition"]
+            fcs = ", roll FCS off (patched)" if r.get("roll_fcs_patched") else ""
+            print(f"  jsbsim:{name:<16} trimmed at {c['speed_kcas']:g} KCAS, {c['height_ft']:g} ft; aileron "
+                  f"{r['aileron_full_scale_deg']:.3g} deg at full stick{fcs}")
+    for name, r in rows.items():
+        if r.get("status") != "trimmed":
+            why = r.get("reason") or (r.get("tried") or ["?"])[-1]
+            print(f"  {name:<23} {r.get('status')}: {why[:110]}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run plantsim with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.list_aircraft:
+        return _list_aircraft(args.survey)
+    if args.survey:
+        parser.print_usage(sys.stderr)
+        print("plantsim: error: --survey: only with --list-aircraft", file=sys.stderr)
+        return 2
     try:
         config = config_from_args(args)
     except ConfigError as exc:

@@ -38,59 +38,51 @@ is checked to exist after loading, and a missing one is a ConfigError naming it.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from plantsim.actuator import RUDDER, ActuatorSpec
 from plantsim.dynamics import Observation, SimulationConfig
+from plantsim.jsbsim_aircraft import (
+    F16_PATCHED,
+    FDM_RATE_HZ,
+    AircraftSetup,
+    Condition,
+    load_fdm,
+    set_throttle,
+    setup_for,
+    trim_fdm,
+)
 from plantsim.models import JsbsimAircraft, RollLoopGains
 from protocol.errors import ConfigError, LocalProtocolError
 
 __all__ = ["AircraftSetup", "AIRCRAFT", "FDM_RATE_HZ", "JsbsimPlant", "JsbsimObservation", "jsbsim_available"]
 
-FDM_RATE_HZ = 500
-"""JSBSim frames per simulated second (a divisor-friendly rate: 10 frames per 20 ms step)."""
-
 _FT = 0.3048  # m per ft
 
 
-@dataclass(frozen=True)
-class AircraftSetup:
-    """One JSBSim aircraft: where it is trimmed, its aileron, and the pilot's pitch/power hold gains."""
+class _Aircraft(dict[str, AircraftSetup]):
+    """``AIRCRAFT[name]``: the setup of a library aircraft at its surveyed condition (tuned on first use)."""
 
-    model: str
-    speed_kcas: float  # trimmed calibrated airspeed [kt]
-    height_ft: float  # trimmed height above sea level [ft]
-    aileron_full_scale_deg: float  # surface deflection at full stick [deg]
-    k_h: float  # pitch demand per height error [rad/ft]
-    k_hd: float  # pitch demand per climb rate [rad/(ft/s)]
-    k_theta: float  # elevator (norm) per pitch error [1/rad]
-    ki_theta: float  # elevator (norm) per integrated pitch error [1/(rad s)]
-    k_q: float  # elevator (norm) per pitch rate [1/(rad/s)]
-    k_v: float  # throttle (norm) per airspeed error [1/kt]
-    ki_v: float  # throttle (norm) per integrated airspeed error [1/(kt s)]
-    roll_loop: RollLoopGains = field(default_factory=lambda: RollLoopGains(kp=0.5, ki=0.02, kd=0.2))
-    patch_roll_fcs: bool = False
+    def __missing__(self, key: str) -> AircraftSetup:
+        plant = JsbsimPlant(SimulationConfig(model=JsbsimAircraft(key)), seed=0)
+        self[key] = plant.setup
+        return plant.setup
 
 
-AIRCRAFT: dict[str, AircraftSetup] = {
-    # Cessna 172P at 100 KCAS, 3000 ft; the aileron is direct (+20 deg at full stick: its upward limit)
-    "c172p": AircraftSetup("c172p", 100.0, 3000.0, 20.0, k_h=0.0005, k_hd=0.004, k_theta=2.5, ki_theta=0.8,
-                           k_q=0.6, k_v=0.04, ki_v=0.01, roll_loop=RollLoopGains(kp=0.6, ki=0.02, kd=0.25)),
-    # F-16 at 350 KCAS, 10000 ft, roll FCS off; aileron +-21.5 deg (0.375 rad) at full stick
-    "f16": AircraftSetup("f16", 350.0, 10000.0, 21.5, k_h=0.0002, k_hd=0.002, k_theta=2.0, ki_theta=0.5,
-                         k_q=0.4, k_v=0.02, ki_v=0.005, roll_loop=RollLoopGains(kp=0.3, ki=0.01, kd=0.1),
-                         patch_roll_fcs=True),
-}
-"""The aircraft ``--model jsbsim:NAME`` flies, with their trim conditions and hold gains."""
+AIRCRAFT: dict[str, AircraftSetup] = _Aircraft()
+"""The setups ``--model jsbsim:NAME`` flies at the surveyed condition (:mod:`plantsim.jsbsim_aircraft`)."""
+
+_ROLL_LOOP = {"c172p": RollLoopGains(kp=0.6, ki=0.02, kd=0.25), "f16": RollLoopGains(kp=0.3, ki=0.01, kd=0.1)}
+"""The plant's own FBWA roll loop (not the companion's) where one was tuned; others the default."""
+
 
 _READ = (
     "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad", "velocities/p-rad_sec",
@@ -124,24 +116,6 @@ class JsbsimObservation(Observation):
 class _ModelInfo:
     name: str
     roll_loop: RollLoopGains
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    # JSBSim prints a banner and load messages on the C stdout; plantsim's stdout carries nothing, but a
-    # user running it in a terminal (or a test capturing it) should not see them
-    try:
-        fd = os.dup(1)
-    except OSError:
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(fd, 1)
-        os.close(fd)
 
 
 def _patch_f16(src_root: str, dst_root: str) -> None:
@@ -189,15 +163,19 @@ class JsbsimPlant:
             raise ConfigError("--disturbance", "the section 4.6 disturbance is for the linear models only")
         self._jsbsim = jsbsim
         self.config = config
-        self.setup = AIRCRAFT[config.model.aircraft]
-        self.model = _ModelInfo(config.model.label, self.setup.roll_loop)
-        full = math.radians(self.setup.aileron_full_scale_deg)
-        self.specs: tuple[ActuatorSpec, ActuatorSpec] = (ActuatorSpec(full, math.inf, 0.0), RUDDER)
+        name, cond = config.model.aircraft, config.model.condition
         self._tmp: tempfile.TemporaryDirectory | None = None
         self._root = jsbsim.get_default_root_dir()
-        if self.setup.patch_roll_fcs:
+        if name in F16_PATCHED:
             self._tmp = tempfile.TemporaryDirectory(prefix="plantsim-jsbsim-")
             _patch_f16(self._root, self._tmp.name)
+        self._name = name
+        self._label = config.model.label
+        self.setup = setup_for(name, cond, self._trimmed)
+        self.model = _ModelInfo(config.model.label, _ROLL_LOOP.get(name, RollLoopGains(kp=0.5, ki=0.02, kd=0.2)))
+        full = math.radians(self.setup.aileron_full_scale_deg)
+        self.specs: tuple[ActuatorSpec, ActuatorSpec] = (ActuatorSpec(full, math.inf, 0.0), RUDDER)
+        self.speed_ref_kcas = self.setup.speed_kcas
         self._rng: np.random.Generator | None = None
         self._fdm: Any = None  # a jsbsim.FGFDMExec once loaded (jsbsim has no type information)
         self.internal_steps = 0
@@ -206,46 +184,24 @@ class JsbsimPlant:
 
     # -- set-up ---------------------------------------------------------------------------------
     def _load(self) -> Any:
-        jsbsim = self._jsbsim
-        with _quiet_stdout():
-            fdm = jsbsim.FGFDMExec(self._root if self._tmp is None else self._tmp.name)
-            fdm.set_debug_level(0)
-            if self._tmp is not None:
-                # the patched aircraft from the temporary tree; engines and systems from the package
-                fdm.set_engine_path(os.path.join(self._root, "engine"))
-                fdm.set_systems_path(os.path.join(self._root, "systems"))
-            if not fdm.load_model(self.setup.model):
-                raise ConfigError("--model", f"JSBSim could not load {self.setup.model!r}")
-        fdm.set_dt(1.0 / FDM_RATE_HZ)
-        names = _READ + _WRITE + (("fcs/roll-fcs-on",) if self.setup.patch_roll_fcs else ())
+        fdm = load_fdm(self._name, self._root, None if self._tmp is None else self._tmp.name)
+        names = _READ + _WRITE + (("fcs/roll-fcs-on",) if self._name in F16_PATCHED else ())
         for name in names:
             try:
                 fdm[name]
             except KeyError:
-                raise ConfigError("--model", f"{self.model.name}: JSBSim has no property {name}") from None
+                raise ConfigError("--model", f"{self._label}: JSBSim has no property {name}") from None
         return fdm
 
-    def _trim(self, fdm: Any) -> None:
-        s = self.setup
-        fdm["ic/h-sl-ft"] = s.height_ft
-        fdm["ic/vc-kts"] = s.speed_kcas
-        fdm["ic/psi-true-deg"] = 0.0
-        fdm["ic/gamma-deg"] = 0.0
-        fdm["ic/phi-deg"] = 0.0
-        with _quiet_stdout():
-            fdm.run_ic()
-            fdm["propulsion/set-running"] = -1
-            if "c172" in s.model:
-                fdm["fcs/mixture-cmd-norm"] = 1.0
-            fdm["fcs/throttle-cmd-norm"] = 0.7
-            try:
-                fdm["simulation/do_simple_trim"] = 1
-            except self._jsbsim.TrimFailureError as exc:
-                raise ConfigError("--model", f"{self.model.name}: JSBSim could not trim straight and level "
-                                  f"at {s.speed_kcas:g} KCAS, {s.height_ft:g} ft ({exc})") from None
-        if s.patch_roll_fcs:
-            fdm["fcs/roll-fcs-on"] = 0.0
-        self.trim = {k: float(fdm[k]) for k in (*_WRITE, "attitude/theta-rad", "position/h-sl-ft", "velocities/vc-kts")}
+    def _trimmed(self, cond: Condition) -> Any:
+        """A freshly loaded aircraft trimmed at ``cond`` (ConfigError when JSBSim cannot trim it)."""
+        fdm = self._load()
+        try:
+            trim_fdm(fdm, cond)
+        except self._jsbsim.TrimFailureError as exc:
+            raise ConfigError("--model", f"{self._label}: JSBSim could not trim straight and level "
+                              f"at {cond.speed_kcas:g} KCAS, {cond.height_ft:g} ft ({exc})") from None
+        return fdm
 
     # -- Simulation's interface ---------------------------------------------------------------------
     @property
@@ -264,8 +220,12 @@ class JsbsimPlant:
         """Back to the trimmed straight and level state at t = 0 (the flight model is reloaded)."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
-        self._fdm = self._load()
-        self._trim(self._fdm)
+        self._fdm = self._trimmed(Condition(self.setup.speed_kcas, self.setup.height_ft))
+        if self.setup.patch_roll_fcs:
+            self._fdm["fcs/roll-fcs-on"] = 0.0
+        fdm = self._fdm
+        self.trim = {k: float(fdm[k]) for k in (*_WRITE, "attitude/theta-rad", "position/h-sl-ft", "velocities/vc-kts")}
+        self.speed_ref_kcas = self.setup.speed_kcas
         self._frames = 0
         self._ti = 0.0  # pitch integrator [rad s]
         self._vi = 0.0  # speed integrator [kt s]
@@ -314,9 +274,9 @@ class JsbsimPlant:
         # positive elevator command pitches the nose down: the pitch-up demand enters negated
         elev = tr["fcs/elevator-cmd-norm"] - (s.k_theta * e + s.ki_theta * self._ti - s.k_q * fdm["velocities/q-rad_sec"])
         fdm["fcs/elevator-cmd-norm"] = max(-1.0, min(1.0, elev))
-        ev = tr["velocities/vc-kts"] - fdm["velocities/vc-kts"]
+        ev = self.speed_ref_kcas - fdm["velocities/vc-kts"]
         self._vi = max(-200.0, min(200.0, self._vi + ev * h))
-        fdm["fcs/throttle-cmd-norm"] = max(0.0, min(1.0, tr["fcs/throttle-cmd-norm"] + s.k_v * ev + s.ki_v * self._vi))
+        set_throttle(fdm, max(0.0, min(1.0, tr["fcs/throttle-cmd-norm"] + s.k_v * ev + s.ki_v * self._vi)))
 
     def _surface(self) -> float:
         fdm = self._fdm

@@ -21,8 +21,10 @@ plant's FBWA mode flies with.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -259,25 +261,37 @@ def lti_model(kind: ModelKind | str) -> LtiModel:
 # -- model files and other plants ------------------------------------------------------------------
 _JSBSIM_PREFIX = "jsbsim:"
 JSBSIM_AIRCRAFT = ("c172p", "f16")
+"""The aircraft the project was built around; any other of JSBSim's library flies too (--list-aircraft)."""
 
 
 @dataclass(frozen=True)
 class JsbsimAircraft:
-    """A nonlinear JSBSim aircraft flown by :mod:`plantsim.jsbsim_plant` (``--model jsbsim:NAME``)."""
+    """A nonlinear JSBSim aircraft flown by :mod:`plantsim.jsbsim_plant` (``--model jsbsim:NAME[@KCAS,FT]``).
+
+    ``condition`` is None for the surveyed condition (:mod:`plantsim.jsbsim_aircraft`); whether
+    JSBSim has the aircraft is checked when the plant loads it (the jsbsim package is optional).
+    """
 
     aircraft: str
+    condition: Any = None  # a plantsim.jsbsim_aircraft.Condition, or None
 
     def __post_init__(self) -> None:
-        if self.aircraft not in JSBSIM_AIRCRAFT:
-            raise ConfigError(
-                "--model",
-                f"unknown JSBSim aircraft {self.aircraft!r}; known: "
-                + ", ".join(_JSBSIM_PREFIX + a for a in JSBSIM_AIRCRAFT),
-            )
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.aircraft):
+            raise ConfigError("--model", f"jsbsim:{self.aircraft}: not an aircraft name "
+                              "(see plantsim --list-aircraft)")
+
+    @classmethod
+    def parse(cls, text: str) -> JsbsimAircraft:
+        from plantsim.jsbsim_aircraft import parse_jsbsim_name
+
+        name, cond = parse_jsbsim_name(text)
+        return cls(name, cond)
 
     @property
     def label(self) -> str:
-        return _JSBSIM_PREFIX + self.aircraft
+        if self.condition is None:
+            return _JSBSIM_PREFIX + self.aircraft
+        return f"{_JSBSIM_PREFIX}{self.aircraft}@{self.condition.speed_kcas:g},{self.condition.height_ft:g}"
 
 
 PlantModel = ModelKind | ModelFile | JsbsimAircraft
@@ -302,7 +316,7 @@ def plant_model(value: PlantModel | str) -> PlantModel:
     if not isinstance(value, str):
         raise ConfigError("--model", f"must be a model name or file, got {value!r}")
     if value.startswith(_JSBSIM_PREFIX):
-        return JsbsimAircraft(value[len(_JSBSIM_PREFIX) :])
+        return JsbsimAircraft.parse(value[len(_JSBSIM_PREFIX) :])
     if is_model_path(value):
         return load_model_file(value)
     try:

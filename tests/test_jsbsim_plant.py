@@ -61,16 +61,17 @@ def test_held_bank_pilot_holds_height_and_speed_without_the_aileron() -> None:
         return math.radians(0.5 * (20.0 - math.degrees(o.roll_rad))) - 0.3 * o.rollspeed_rad_s
 
     obs = _fly(p, 40.0, bank)
+    s = AIRCRAFT["c172p"]
     assert math.degrees(obs[-1].roll_rad) == pytest.approx(20.0, abs=1.0)
-    assert max(abs(o.height_ft - 3000.0) for o in obs) < 30.0
-    assert max(abs(o.airspeed_kcas - 100.0) for o in obs) < 2.0
+    assert max(abs(o.height_ft - s.height_ft) for o in obs) < 30.0
+    assert max(abs(o.airspeed_kcas - s.speed_kcas) for o in obs) < 2.0
 
 
 def test_f16_roll_fcs_is_off_in_the_patched_copy() -> None:
     p = make_plant(SimulationConfig(model="jsbsim:f16"), seed=0)
     fdm = p._fdm
     assert fdm["fcs/roll-fcs-on"] == 0.0
-    p.step(math.radians(2.15), 0.0, 0.02)  # stick 0.1
+    p.step(0.1 * p.aileron_full_scale_rad, 0.0, 0.02)  # stick 0.1
     # the roll channel's command is the stick itself, not the roll-rate PID's output
     assert fdm["fcs/roll-rate-command-switch"] == pytest.approx(fdm["fcs/aileron-cmd-norm"], abs=1e-12)
     assert fdm["fcs/aileron-cmd-norm"] == pytest.approx(p.trim["fcs/aileron-cmd-norm"] + 0.1, abs=1e-12)
