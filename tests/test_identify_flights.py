@@ -32,7 +32,7 @@ def test_model_recovered_from_its_own_3211_flight(tmp_path, capsys, model, ampli
                           "--seed", "3")
     assert any("3211, unit time 1.2 s" in x for x in lines)  # printed as chosen for the band
     out = tmp_path / "m.toml"
-    assert main([flight, "--out", str(out), "--truth", model, "--json", "--no-plot"]) == 0
+    assert main([flight, "--out", str(out), "--truth", model, "--json", "--no-plot", "--choose", "fit"]) == 0
     body = json.loads(capsys.readouterr().out)
     assert body["samples"] >= 50 * seconds
     assert body["order"] == order

@@ -29,7 +29,8 @@ from protocol.modelfile import (
     parse_model_text,
 )
 
-from .fit import Identification, IdentificationError, identify, simulate
+from .choose import as_seen_by_the_loop
+from .fit import MIN_VAF_PCT, Identification, IdentificationError, identify, simulate
 
 if TYPE_CHECKING:
     from .data import FlightData
@@ -42,10 +43,20 @@ BAND_RAD_S = (0.2, 5.0)
 _EPILOG = """\
 what is fitted:
   roll(s)/aileron(s) = N(s)/D(s) behind the aileron actuator lag 1/(tau s + 1) of the written file
-  (--actuator-lag, default thesis Table 2.1.2: 0.0495 s), so that N/D is the airframe alone; n poles
-  (stable by construction) and n-1 zeros; scipy least_squares on the simulated output (output
-  error), numerator by linear least squares at each step. The first 2/3 of the record estimates,
-  the last 1/3 validates (VAF = variance accounted for, on the simulated output).
+  (--actuator-lag), so that N/D is the airframe alone; n poles (stable by construction) and n-1 or
+  n-2 zeros; scipy least_squares on the simulated output (output error), numerator by linear least
+  squares at each step. The first 2/3 of the record estimates, the last 1/3 validates (VAF = variance
+  accounted for, on the simulated output).
+
+how the model is chosen (--choose loop, the default):
+  candidates: orders 1-4 (--order N or --choose fit: the fit-only choice, as before), n-1 and n-2 zeros, with and without a drift trend (or --trend),
+  actuator lag 0 and 0.0495 s (or --actuator-lag). Every candidate within 5 points of the best held-out
+  VAF is a plausible truth. The companion's controller for a model file (pi-ffc: the tuning rule's PI,
+  60 deg phase margin) is designed on each plausible model and its step simulated on every plausible
+  model (behind its lag and the 50 Hz loop's delay); the model whose controller has the best worst-case
+  settling wins. What was chosen, why, and the table are printed and written into the file's comment.
+  A short (< 20 s) or small excitation, or plausible models whose controllers fail on each other, give a
+  warning on stderr (and in the JSON).
 
 exit status: 0 model written; 1 no model (no excitation, no fit): the reason is printed;
 2 bad options or an unreadable file.
@@ -66,8 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Bode plot and time-domain fit (default: MODEL.toml with .png)")
     p.add_argument("--no-plot", action="store_true", help="write no plot")
     p.add_argument("--name", default=None, help="the model's name (default: identified-<flight stem>)")
-    p.add_argument("--actuator-lag", type=float, default=DEFAULT_ACTUATOR.lag_s, metavar="S",
-                   help="aileron lag time constant in front of the fitted airframe [s] (default %(default)s)")
+    p.add_argument("--actuator-lag", type=float, default=None, metavar="S",
+                   help="aileron lag time constant in front of the fitted airframe [s] (default: chosen with the "
+                   f"model between 0, a direct aileron, and {DEFAULT_ACTUATOR.lag_s:g} s, the thesis's servo)")
     p.add_argument("--aileron-full-scale-deg", type=float, default=DEFAULT_ACTUATOR.limit_deg, metavar="DEG",
                    help="aileron at full PWM travel, for flights without controller records (default %(default)s)")
     p.add_argument("--start", type=float, default=None, metavar="S", help="use the record from this vehicle time [s]")
@@ -75,9 +87,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-unstable", action="store_true",
                    help="let one real pole (odd orders) be unstable, e.g. an aircraft's slow spiral divergence; "
                    "the model file then says allow_unstable = true")
-    p.add_argument("--trend", action="store_true",
+    p.add_argument("--trend", action="store_true", default=None,
                    help="fit an offset and a constant drift rate of the roll beside the model (a slow motion the "
-                   "aileron does not explain, such as a spiral mode); the VAF is of model plus trend")
+                   "aileron does not explain, such as a spiral mode); the VAF is of model plus trend (default: "
+                   "with and without are both candidates)")
+    p.add_argument("--choose", choices=("loop", "fit"), default="loop",
+                   help="how the model is chosen among the candidates: loop (default) designs the controller on "
+                   "each plausible one and simulates it on the others, keeping the one whose controller holds "
+                   "them all best (tools.identify.choose); fit: the fewest parameters near the best held-out VAF")
     p.add_argument("--seed", type=int, default=0, help="seed of the fit's extra starting points (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     return p
@@ -175,12 +192,92 @@ def _fmt_c(z: ArrayLike) -> str:
     return ", ".join(f"{x.real:.4g}{x.imag:+.4g}j" if abs(x.imag) > 1e-9 else f"{x.real:.4g}" for x in zs) or "none"
 
 
+AUTO_ORDERS = (1, 2, 3, 4)
+"""Orders tried when the model is chosen by its loop (each with n-1 and n-2 zeros, with and without trend)."""
+MIN_EXCITATION_S = 20.0
+"""A record shorter than this gets a warning: too short to tell slow modes apart."""
+
+
+def _identify(args: argparse.Namespace, data: FlightData,
+              progress: Any) -> tuple[Identification, float, list[str], list[str]]:
+    """Fit the candidates and choose one; (identification, actuator lag, explanation, warnings)."""
+    from .choose import LOOP_DELAY_S, Candidate, choose
+
+    warnings: list[str] = []
+    duration = float(data.t_s[-1])
+    if duration < MIN_EXCITATION_S:
+        warnings.append(f"the record is {duration:.1f} s long, under {MIN_EXCITATION_S:g} s: too short to tell slow "
+                        "roll modes apart (fly --duration 40 or more)")
+    sd_u = float(np.std(data.u_deg))
+    if sd_u < 0.5:
+        warnings.append(f"the aileron excitation is small ({sd_u:.2g} deg standard deviation): the roll it causes may "
+                        "drown in noise and drift (fly --amplitude 1 or more)")
+    if data.actuator_in_data:
+        taus = [0.0]
+    elif args.actuator_lag is not None:
+        taus = [args.actuator_lag]
+    else:
+        taus = [0.0, DEFAULT_ACTUATOR.lag_s]
+    trends = [bool(args.trend)] if args.trend is not None else [False, True]
+    if args.choose == "fit" or args.order is not None:
+        # the shape as asked: one lag (asked, or the thesis's servo), trend only with --trend
+        lag = args.actuator_lag if args.actuator_lag is not None else DEFAULT_ACTUATOR.lag_s
+        tau = 0.0 if data.actuator_in_data else lag
+        trends = [bool(args.trend)]
+        ident = identify(data.u_deg, data.y_deg, data.dt_s, tau_s=tau, order=args.order, band_rad_s=BAND_RAD_S,
+                         seed=args.seed, progress=progress, allow_unstable=args.allow_unstable, trend=trends[-1])
+        return ident, lag, [], warnings
+    runs: list[tuple[float, bool, Identification]] = []
+    orders = AUTO_ORDERS
+    for tau in taus:
+        for trend in trends:
+            progress(f"candidates with actuator lag {tau:g} s, {'with' if trend else 'without'} trend")
+            runs.append((tau, trend, identify(data.u_deg, data.y_deg, data.dt_s, tau_s=tau, orders=orders,
+                                              band_rad_s=BAND_RAD_S, seed=args.seed, progress=None,
+                                              allow_unstable=args.allow_unstable, trend=trend, strict=False)))
+    cands: list[Candidate] = []
+    where: list[tuple[int, tuple[int, int]]] = []
+    for k, (tau, trend, ident) in enumerate(runs):
+        for (n, z), f in ident.fits.items():
+            if not math.isfinite(f.vaf_validation_pct):
+                continue
+            label = f"order {n}, {z} zero(s), lag {tau:g} s{', trend' if trend else ''}"
+            cands.append(Candidate(label, f.num, f.den, tau, f.vaf_validation_pct, n + z + 1 + (2 if trend else 0)))
+            where.append((k, (n, z)))
+    if not cands:
+        raise IdentificationError("the held-out part of the record has no roll variation to validate on")
+    progress(f"designing and cross-simulating the controllers of the plausible models among {len(cands)}")
+    ch = choose(cands)
+    k, shape = where[ch.index]
+    tau, trend, base = runs[k]
+    best = base.fits[shape]
+    if not best.vaf_validation_pct >= MIN_VAF_PCT:
+        raise IdentificationError(
+            f"no model fits: the best held-out VAF is {best.vaf_validation_pct:.1f} % (below {MIN_VAF_PCT:g} %); "
+            "the roll does not follow the aileron linearly (closed-loop disturbance, saturation, or too little excitation)")
+    lines = [f"chosen: {cands[ch.index].label}, because {ch.why}",
+             f"written as the loop sees it: the airframe behind the {tau:g} s actuator lag and the loop's "
+             f"{LOOP_DELAY_S:g} s delay (as a lag), in the transfer function; the file's actuator lag is 0"]
+    if ch.design:
+        lines.append(f"its controller: {ch.design}")
+    for i in ch.plausible:
+        mark = "*" if i == ch.index else " "
+        w = ch.worst[i]
+        lines.append(f"{mark} {cands[i].label}: held-out VAF {cands[i].vaf_validation_pct:.2f} %, worst settling "
+                     + ("fails" if w >= 1e3 else f"{w:.2f} s"))
+    warnings += ch.warnings
+    ident = Identification(best=best, scores=base.scores, chosen_by=f"{cands[ch.index].label} ({ch.why})",
+                           n_estimation=base.n_estimation, n_validation=base.n_validation, dt_s=base.dt_s,
+                           tau_s=tau, fits=base.fits)
+    return ident, tau, lines, warnings
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.order is not None and not 1 <= args.order <= 8:
         parser.error(f"--order must be in 1..8, got {args.order}")
-    if not (math.isfinite(args.actuator_lag) and 0.0 <= args.actuator_lag <= 10.0):
+    if args.actuator_lag is not None and not (math.isfinite(args.actuator_lag) and 0.0 <= args.actuator_lag <= 10.0):
         parser.error(f"--actuator-lag must be in [0, 10] s, got {args.actuator_lag}")
 
     def progress(msg: str) -> None:
@@ -222,9 +319,8 @@ def main(argv: list[str] | None = None) -> int:
                     truth = None
         progress(f"{len(data.u_deg)} samples at {1 / data.dt_s:.4g} Hz ({data.t_s[-1]:.1f} s); aileron: "
                  f"{data.aileron_source}")
-        tau = 0.0 if data.actuator_in_data else args.actuator_lag
-        ident = identify(data.u_deg, data.y_deg, data.dt_s, tau_s=tau, order=args.order, band_rad_s=BAND_RAD_S,
-                         seed=args.seed, progress=progress, allow_unstable=args.allow_unstable, trend=args.trend)
+        ident, lag, choice_lines, warnings = _identify(args, data, progress)
+        folded = bool(choice_lines)
     except IdentificationError as exc:
         print(f"identify: no model: {exc}", file=sys.stderr)
         if args.json:
@@ -232,10 +328,16 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     b = ident.best
     name = args.name or f"identified-{Path(args.flight).stem}"
-    actuator = ActuatorSpec(lag_s=args.actuator_lag, rate_deg_s=DEFAULT_ACTUATOR.rate_deg_s,
+    num_w, den_w, lag_w = b.num, b.den, lag
+    if folded:
+        # the model as the 50 Hz loop sees it: the lag and the loop's delay inside the transfer function
+        # (the companion designs on the transfer function alone), so the file's actuator adds none
+        num_w, den_w = as_seen_by_the_loop(b.num, b.den, lag)
+        lag_w = 0.0
+    actuator = ActuatorSpec(lag_s=lag_w, rate_deg_s=DEFAULT_ACTUATOR.rate_deg_s,
                             limit_deg=args.aileron_full_scale_deg)
     unstable = bool(np.any(b.poles.real > 0))
-    mf = ModelFile(name=name, model=TransferFunctionModel(num=b.num, den=b.den), actuator=actuator,
+    mf = ModelFile(name=name, model=TransferFunctionModel(num=num_w, den=den_w), actuator=actuator,
                    allow_unstable=unstable,
                    description=f"identified from {Path(args.flight).name}: order {b.order}, held-out VAF "
                    f"{b.vaf_validation_pct:.3f} %")
@@ -272,7 +374,8 @@ def main(argv: list[str] | None = None) -> int:
         "zeros": _cplx(b.zeros), "dc_gain": b.dc_gain, "vaf_estimation_pct": b.vaf_estimation_pct,
         "vaf_validation_pct": b.vaf_validation_pct, "samples": len(data.u_deg), "dt_s": data.dt_s,
         "trend_offset_deg": b.trend[0], "trend_rate_deg_s": b.trend[1],
-        "aileron_source": data.aileron_source, "actuator_lag_s": ident.tau_s,
+        "aileron_source": data.aileron_source, "actuator_lag_s": lag, "trend": bool(any(b.trend)),
+        "warnings": warnings, "choice": choice_lines,
         "orders": [{"order": s.order, "zeros": s.n_zeros, "vaf_estimation_pct": s.vaf_estimation_pct,
                     "vaf_validation_pct": s.vaf_validation_pct} for s in ident.scores],
         "truth": ({"label": truth_label, **cmp} if cmp is not None else None), "notes": data.notes,
@@ -293,8 +396,12 @@ def main(argv: list[str] | None = None) -> int:
         if cmp is not None:
             print(f"  against {truth_label}: max {cmp['max_gain_error_db']:.3f} dB, "
                   f"{cmp['max_phase_error_deg']:.3f} deg over {BAND_RAD_S[0]}-{BAND_RAD_S[1]} rad/s")
+        for line in choice_lines:
+            print(f"  {line}")
         for note in data.notes:
             print(f"  note: {note}")
+        for w in warnings:
+            print(f"identify: warning: {w}", file=sys.stderr)
         print(f"wrote {args.out}" + (f" and {plot}" if plot else ""))
     return 0
 

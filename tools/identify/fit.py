@@ -311,8 +311,10 @@ def fit_order(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, order
 def identify(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, *, tau_s: float,
              order: int | None = None, orders: tuple[int, ...] = (1, 2, 3, 4, 5), estimation_fraction: float = 2 / 3,
              band_rad_s: tuple[float, float] = (0.2, 5.0), seed: int = 0,
-             progress: Callable[[str], None] | None = None, allow_unstable: bool = False, trend: bool = False) -> Identification:
-    """Identify a model from one record (see the module docstring).
+             progress: Callable[[str], None] | None = None, allow_unstable: bool = False, trend: bool = False,
+             strict: bool = True) -> Identification:
+    """Identify a model from one record (see the module docstring); ``strict=False`` returns the fits
+    even when none reaches :data:`MIN_VAF_PCT` (the caller chooses).
 
     Raises
     ------
@@ -366,7 +368,7 @@ def identify(u: NDArray[np.float64], y: NDArray[np.float64], dt_s: float, *, tau
            f"+ {points:g} points (best VAF {top:.3f} %) among {len(shapes)} shapes (orders "
            f"{', '.join(map(str, candidates))}, n-1 or n-2 zeros)")
     best = fits[chosen]
-    if not best.vaf_validation_pct >= MIN_VAF_PCT:
+    if strict and not best.vaf_validation_pct >= MIN_VAF_PCT:
         raise IdentificationError(
             f"no model fits: the best held-out VAF is {best.vaf_validation_pct:.1f} % (below {MIN_VAF_PCT:g} %); "
             "the roll does not follow the aileron linearly (closed-loop disturbance, saturation, or too little excitation)")
