@@ -31,7 +31,7 @@ from protocol.errors import ConfigError
 
 from .design._poly import trim
 from .design.models import AILERON_LIMIT_DEG, Model, RollModel, roll_model
-from .design.realise import DiscretisationMethod, Realisation, TwoInputRealisation, zoh_plant
+from .design.realise import DiscretisationMethod, Realisation, TwoInputRealisation
 from .design.registry import ControllerKind, controller_kind, entry, parameters, realise_closed_form
 from .ff2dof import FF2DOFController
 
@@ -45,7 +45,6 @@ __all__ = [
     "build_controller",
     "closed_form",
     "simulate_discrete_loop",
-    "zoh_plant",
 ]
 
 
@@ -71,7 +70,7 @@ def default_params(kind: ControllerKind | str, model: str | Model | RollModel = 
         ``pi``: kp [rad/rad], ki [1/s] (thesis-roll: 0.223, 0.0143; f16-lateral: tuned from
         that model, negative like its roll gain). ``pi-ffc-thesis``: kp, ki, a1, a2, b1, b2
         [rad/s], L [-] (0.223 0.0143 5 1 6 10 100 on thesis-roll). ``pi-ffc``: kp, ki,
-        beta [-] (see ``companion.design.compensators``). ``pi-ffc-2dof``: kp, ki, beta and
+        beta [-] (see ``tools.design.compensators``). ``pi-ffc-2dof``: kp, ki, beta and
         the pre-filter's tz [s], tp [s], zeta [-] (thesis-roll: the frontier design,
         ``companion.design.params.FRONTIER_THESIS_ROLL``; f16-lateral, whose roll loop is
         minimum phase: its pi-ffc with no pre-filter, tz = tp = 0).
@@ -432,7 +431,7 @@ def simulate_discrete_loop(
     controller : DiscreteController
     plant_d : tuple of ndarray
         ``(A, B, C, D)`` of a strictly proper SISO plant at the controller's period
-        (see :func:`zoh_plant`), aileron [rad] -> roll [rad].
+        (e.g. ``tools.design.realise.zoh_plant``), aileron [rad] -> roll [rad].
     r_rad : ndarray
         Reference per tick [rad].
     output_noise_rad : ndarray, optional

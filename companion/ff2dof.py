@@ -4,7 +4,7 @@ Two degrees of freedom, each small and inspectable:
 
 - feed-forward ``u_ff``: a causal FIR on the reference increments. Every change ``dr`` of the
   reference starts a copy of the table's aileron response (the LP optimum for a unit step, see
-  :mod:`companion.design.feedforward`) scaled by ``dr``; the copies add up (superposition). With
+  :mod:`tools.design.feedforward`) scaled by ``dr``; the copies add up (superposition). With
   preview the FIR runs on the reference ``preview_s`` ahead and its table starts that long
   before the change. ``u_ff`` is clipped to the aileron limit, so overlapping changes never ask
   for more than the surface can give;
@@ -14,7 +14,7 @@ Two degrees of freedom, each small and inspectable:
 - feedback: ``pi-ffc``'s loop on ``e_fb = y_ff - y`` (the prediction minus the measured roll;
   0 when the model is exact, whatever the reference does): a PI on ``e_fb - w`` with the
   zero-DC-gain parallel compensator ``w = Gp u_fb``, ``Gp = beta (Gmp - G)``
-  (:mod:`companion.design.compensators`), driven by the feedback's share of the aileron as it
+  (:mod:`tools.design.compensators`), driven by the feedback's share of the aileron as it
   was applied (after the limit), and conditional integration: together the anti-windup. The
   loop it closes is ``K G`` with ``K = C / (1 + C Gp)``: PM 56 deg, GM 6.1 dB, delay margin
   0.88 s with the defaults; the feed-forward cannot change it.

@@ -22,18 +22,12 @@ from companion.controller import (
     simulate_discrete_loop,
 )
 from companion.design import registry
-from companion.design.analysis import step_metrics
-from companion.design.ffc import ffc_split, ffc_true_roll_dc
-from companion.design.models import (
-    THESIS_ROLL_DEN,
-    THESIS_ROLL_NUM,
-    Model,
-    RollModel,
-    roll_model,
-    roll_tf,
-)
-from companion.design.realise import zoh_plant
+from companion.design.models import THESIS_ROLL_DEN, THESIS_ROLL_NUM, Model, RollModel, roll_model
 from protocol.errors import ConfigError
+from tools.design.analysis import step_metrics
+from tools.design.ffc import ffc_split, ffc_true_roll_dc
+from tools.design.models import roll_tf
+from tools.design.realise import zoh_plant
 
 DT = 0.02  # 50 Hz
 STEP_TOL = 0.03

@@ -17,11 +17,11 @@ from companion.controller import (
     default_params,
     simulate_discrete_loop,
 )
-from companion.design.frontier import FRONTIER_THESIS_ROLL
-from companion.design.models import roll_tf
-from companion.design.realise import zoh_plant
-from companion.design.twodof import TwoInputRealisation, two_dof_true_roll
 from protocol.errors import ConfigError
+from tools.design.frontier import FRONTIER_THESIS_ROLL
+from tools.design.models import roll_tf
+from tools.design.realise import zoh_plant
+from tools.design.twodof import TwoInputRealisation, two_dof_true_roll
 
 KIND = ControllerKind.PI_FFC_2DOF
 DT = 0.02
@@ -67,7 +67,7 @@ def test_closed_form_gives_the_two_dof_reference_response() -> None:
 
 def test_sampled_loop_beats_thesis_pi_on_true_roll(plant_d: tuple[np.ndarray, ...]) -> None:
     # 50 Hz Tustin controller + ZOH plant, 30 deg step: the continuous figures (15.4 s, 30.6 %,
-    # companion.design.frontier) within the time-grid tolerance, and better than the thesis
+    # tools.design.frontier) within the time-grid tolerance, and better than the thesis
     # PI's 18.14 s / 35.86 % on both counts.
     amp = math.radians(30.0)
     c = build_controller(ControllerSpec(KIND), DT)

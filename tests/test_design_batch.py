@@ -6,11 +6,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design import batch
-from companion.design.analysis import loop_margins
-from companion.design.compensators import pi_ffc_controller_tfs
-from companion.design.models import roll_tf
-from companion.design.pi import THESIS_PI
+from tools.design import batch
+from tools.design.analysis import loop_margins
+from tools.design.compensators import pi_ffc_controller_tfs
+from tools.design.models import roll_tf
+from tools.design.pi import THESIS_PI, pi_tf
 
 RNG = np.random.default_rng(42)
 W = np.geomspace(1e-3, 1e3, 4000)
@@ -18,7 +18,7 @@ W = np.geomspace(1e-3, 1e3, 4000)
 
 def _loops() -> list[ct.TransferFunction]:
     g = roll_tf("thesis-roll")
-    out = [THESIS_PI.tf() * g]
+    out = [pi_tf(THESIS_PI) * g]
     for kp, ki, beta in [(0.5, 0.034, 0.5), (0.3, 0.02, 1.0), (0.8, 0.05, 0.3), (0.499, 0.0339, 0.651)]:
         out.append(pi_ffc_controller_tfs(kp, ki, g, beta)[0] * g)
     return out
@@ -52,7 +52,7 @@ def test_batched_roots_are_np_roots() -> None:
 @pytest.mark.parametrize("case", ["thesis-pi", "repeated-poles", "biproper"])
 def test_step_responses_match_python_control(case: str) -> None:
     if case == "thesis-pi":
-        sys = ct.feedback(THESIS_PI.tf() * roll_tf("thesis-roll"), 1)
+        sys = ct.feedback(pi_tf(THESIS_PI) * roll_tf("thesis-roll"), 1)
     elif case == "repeated-poles":  # (s + 1)^3: the modal formula would break here, ZOH does not
         sys = ct.tf([2.0, 1.0], [1.0, 3.0, 3.0, 1.0])
     else:
@@ -67,7 +67,7 @@ def test_step_responses_match_python_control(case: str) -> None:
 def test_step_stats_match_step_info_to_the_grid() -> None:
     # python-control's step_info interpolates nothing for settling: same definition, so the
     # two agree to one sample (0.05 s); rise time and undershoot to the grid as well.
-    sys = ct.feedback(THESIS_PI.tf() * roll_tf("thesis-roll"), 1)
+    sys = ct.feedback(pi_tf(THESIS_PI) * roll_tf("thesis-roll"), 1)
     dt = 0.05
     y = batch.step_responses(sys.num[0][0], sys.den[0][0], dt, 3001)
     s = batch.step_stats(y, dt)
@@ -105,7 +105,7 @@ def test_margins_without_crossings() -> None:
 def test_stacked_expm_matches_scipy() -> None:
     import scipy.linalg as sla
 
-    from companion.design.batch import _expm
+    from tools.design.batch import _expm
 
     m = RNG.normal(size=(200, 6, 6)) * 0.4
     m[:5] *= 30.0  # some need many squarings

@@ -1,4 +1,4 @@
-"""The causal limit LP (companion.design.causal_limit): against Middleton's bound, issue 11's figures, python-control."""
+"""The causal limit LP (tools.design.causal_limit): against Middleton's bound, issue 11's figures, python-control."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.causal_limit import (
+from tools.design.causal_limit import (
     SETTLING_TIMES_S,
     THESIS_ROLL_LIMIT_PCT,
     LimitProblem,
@@ -19,8 +19,8 @@ from companion.design.causal_limit import (
     solve_limit,
     times_the_limit,
 )
-from companion.design.limits import undershoot_bound
-from companion.design.models import aileron_actuator_tf, f16_roll_tf, thesis_roll_tf
+from tools.design.limits import undershoot_bound
+from tools.design.models import aileron_actuator_tf, f16_roll_tf, thesis_roll_tf
 
 Z_SLOW = 0.2497  # rad/s, the slow RHP zero of thesis-roll (README, eq. 4.3.9)
 

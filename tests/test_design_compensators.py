@@ -6,8 +6,8 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.analysis import loop_margins, step_metrics
-from companion.design.compensators import (
+from tools.design.analysis import loop_margins, step_metrics
+from tools.design.compensators import (
     PI_FFC_F16,
     PI_FFC_THESIS_ROLL,
     evaluate_pi_ffc,
@@ -20,8 +20,8 @@ from companion.design.compensators import (
     slowest_real_pole,
     tune_pi_ffc,
 )
-from companion.design.models import roll_tf
-from companion.design.pi import F16_PI, THESIS_PI
+from tools.design.models import roll_tf
+from tools.design.pi import F16_PI, THESIS_PI, pi_tf
 
 W = np.geomspace(1e-3, 1e3, 300)
 THESIS_PI_TRUE_SETTLING_S = 18.14  # docs/design.md section 4 (python-control)
@@ -95,7 +95,7 @@ def test_default_design_beats_thesis_pi_on_true_roll_with_margins(g: ct.Transfer
 def test_thesis_pi_is_the_beta_0_case(g: ct.TransferFunction) -> None:
     # pi-ffc with beta = 0 is the plain PI: same true roll as feedback(C G, 1).
     k_u, k_w = pi_ffc_controller_tfs(THESIS_PI.kp, THESIS_PI.ki, g, 0.0)
-    np.testing.assert_allclose(_fr(k_u), _fr(THESIS_PI.tf()), rtol=1e-9)
+    np.testing.assert_allclose(_fr(k_u), _fr(pi_tf(THESIS_PI)), rtol=1e-9)
     assert not np.any(pi_ffc_closed_form(THESIS_PI.kp, THESIS_PI.ki, g, 0.0)["w"])
 
 

@@ -6,8 +6,8 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.analysis import step_metrics
-from companion.design.ffc import (
+from tools.design.analysis import step_metrics
+from tools.design.ffc import (
     THESIS_FFC,
     FFCSplit,
     ffc_closed_form,
@@ -17,8 +17,8 @@ from companion.design.ffc import (
     ffc_true_roll_dc,
     thesis_printed_split,
 )
-from companion.design.models import roll_tf
-from companion.design.pi import THESIS_PI
+from tools.design.models import roll_tf
+from tools.design.pi import THESIS_PI, pi_tf
 
 POLE_ZERO_TOL = 1e-3
 STEP_TOL = 0.03
@@ -90,7 +90,7 @@ def test_augmented_output_table_4_4_1(which: str, settling_min: float, split: FF
     # "rise time" of 3e-13 s that is direct feed-through, not speed. docs/design.md section 4:
     # python-control gives 0.9887 with the printed G1, G2; the exact split gives 0.9877.
     s = thesis_printed_split() if which == "printed" else split
-    loop = ffc_loop(THESIS_PI.tf(), s, THESIS_FFC["L"])
+    loop = ffc_loop(pi_tf(THESIS_PI), s, THESIS_FFC["L"])
     info = step_metrics(loop)
     assert info["SettlingMin"] == pytest.approx(0.9886, rel=STEP_TOL)
     assert info["SettlingMin"] == pytest.approx(settling_min, abs=5e-4)
@@ -103,7 +103,7 @@ def test_augmented_output_table_4_4_1(which: str, settling_min: float, split: FF
 
 def test_closed_form_equals_block_diagram_on_true_roll(g: ct.TransferFunction, split: FFCSplit) -> None:
     # Block diagram (Figure 4.4.1): v = C (r - y - w), u = Gc v, y = G u, w = L G1 v.
-    c = THESIS_PI.tf()
+    c = pi_tf(THESIS_PI)
     L = THESIS_FFC["L"]
     t_bd = g * split.gc * c / (1 + c * g * split.gc + L * c * split.g1)
     k_u, k_w = ffc_controller_tfs(c, split, L)
@@ -133,7 +133,7 @@ def test_the_trap_true_roll_does_not_track(g: ct.TransferFunction, split: FFCSpl
     # controller K = Gc C / (1 + L C G1) has a finite DC gain and a unit step settles at
     # 0.0017 (L = 100) / 0.14 (L = 1). Those numbers come from the printed G1 (2.208);
     # with the exact split it is G2(0) / (L + G2(0)) = 0.00183 / 0.155.
-    c = THESIS_PI.tf()
+    c = pi_tf(THESIS_PI)
     for s, want, tol in ((thesis_printed_split(), printed, 0.05), (split, exact, 0.01)):
         k_u, _ = ffc_controller_tfs(c, s, L)
         assert np.isfinite(k_u.dcgain()), "the integrator is cancelled"

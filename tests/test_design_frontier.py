@@ -6,9 +6,9 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.analysis import loop_margins, step_metrics
-from companion.design.compensators import pi_ffc_controller_tfs
-from companion.design.frontier import (
+from tools.design.analysis import loop_margins, step_metrics
+from tools.design.compensators import pi_ffc_controller_tfs
+from tools.design.frontier import (
     FRONTIER_THESIS_ROLL,
     FeasibilityLimits,
     Structure,
@@ -18,9 +18,9 @@ from companion.design.frontier import (
     select_balanced,
     true_roll_step_stats,
 )
-from companion.design.limits import undershoot_bound
-from companion.design.models import roll_tf
-from companion.design.twodof import TwoDOFParams, two_dof_true_roll
+from tools.design.limits import undershoot_bound
+from tools.design.models import roll_tf
+from tools.design.twodof import TwoDOFParams, two_dof_true_roll
 
 THESIS_PI_TRUE = (18.14, 35.86)  # docs/design.md section 4: settling [s], undershoot [%] (python-control)
 STEP_TOL = 0.03
@@ -97,7 +97,7 @@ def test_search_is_deterministic(small_search, g: ct.TransferFunction) -> None:
 
 
 def test_shipped_frontier_design_beats_the_thesis_pi(g: ct.TransferFunction) -> None:
-    # FRONTIER_THESIS_ROLL (companion.design.frontier): python-control on the continuous loop
+    # FRONTIER_THESIS_ROLL (tools.design.frontier): python-control on the continuous loop
     # gives true-roll settling 15.4 s and undershoot 30.6 % against the thesis PI's 18.14 s and
     # 35.86 % (docs/design.md section 4), with PM 61.7 deg, GM 7.37 dB, delay margin 0.88 s.
     p = FRONTIER_THESIS_ROLL

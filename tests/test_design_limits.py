@@ -6,11 +6,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.analysis import step_metrics
-from companion.design.compensators import pi_ffc_true_roll
-from companion.design.limits import plant_undershoot_bound, rhp_real_zeros, undershoot_bound
-from companion.design.models import roll_tf
-from companion.design.pi import THESIS_PI
+from tools.design.analysis import step_metrics
+from tools.design.compensators import pi_ffc_true_roll
+from tools.design.limits import plant_undershoot_bound, rhp_real_zeros, undershoot_bound
+from tools.design.models import roll_tf
+from tools.design.pi import THESIS_PI, pi_tf
 
 Z_SLOW = 0.2497  # docs/design.md section 3: the plant's slow RHP zero [rad/s]
 
@@ -39,7 +39,7 @@ def test_real_loops_respect_the_bound(loop: str) -> None:
     # A property: every causal stable loop lies above the bound (thesis PI: 35.9 % at 18.1 s,
     # far above the 1.1 % the bound allows there).
     g = roll_tf("thesis-roll")
-    t_cl = (ct.feedback(THESIS_PI.tf() * g, 1) if loop == "thesis-pi"
+    t_cl = (ct.feedback(pi_tf(THESIS_PI) * g, 1) if loop == "thesis-pi"
             else pi_ffc_true_roll(0.5, 0.034, g, 0.5))
     info = step_metrics(t_cl)
     assert info["Undershoot"] / 100 > undershoot_bound(info["SettlingTime"], Z_SLOW)

@@ -6,12 +6,12 @@ import json
 
 import pytest
 
-from companion.design.pi import F16_PI
+from tools.design.pi import F16_PI
 from tools.report.cli import main
 
 
 def test_pi_on_f16_lateral_reproduces_the_companion_default(capsys) -> None:
-    # oracle: F16_PI is tune_pi(f16_roll_tf()) rounded to 4 digits (companion.design.pi)
+    # oracle: F16_PI is tune_pi(f16_roll_tf()) rounded to 4 digits (tools.design.pi)
     assert main(["pi", "--model", "f16-lateral", "--json"]) == 0
     rows = {r["quantity"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
     assert rows["PI kp"]["ours"] == pytest.approx(F16_PI.kp, rel=5e-4)

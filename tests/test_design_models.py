@@ -8,12 +8,14 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design import models
 from companion.design.models import (
     AILERON_LIMIT_DEG,
     AILERON_RATE_LIMIT_DEG_S,
     AILERON_TIME_CONSTANT_S,
     Model,
+)
+from tools.design.models import (
+    aileron_actuator_tf,
     f16_lateral_ss,
     f16_lateral_tfs,
     f16_roll_tf,
@@ -134,6 +136,6 @@ def test_roll_tf_names_and_unknown_model() -> None:
 def test_actuator_and_noise() -> None:
     # Table 2.1.2 (aileron row) and eq. 4.6.1.
     assert (AILERON_LIMIT_DEG, AILERON_RATE_LIMIT_DEG_S, AILERON_TIME_CONSTANT_S) == (21.5, 80.0, 0.0495)
-    assert models.aileron_actuator_tf().poles()[0] == pytest.approx(-1 / 0.0495)
+    assert aileron_actuator_tf().poles()[0] == pytest.approx(-1 / 0.0495)
     n = noise_tf()
     assert n.dcgain() == pytest.approx(0.125) and n.poles()[0] == pytest.approx(-4.0)

@@ -6,9 +6,9 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.analysis import loop_margins, step_metrics
-from companion.design.models import roll_tf
-from companion.design.pi import F16_PI, THESIS_PI, pi_gains, pi_tf, plant_sign, tune_pi
+from tools.design.analysis import loop_margins, step_metrics
+from tools.design.models import roll_tf
+from tools.design.pi import F16_PI, THESIS_PI, pi_gains, pi_tf, plant_sign, tune_pi
 
 STEP_TOL = 0.03  # time-grid-dependent step info: MATLAB vs python-control
 POLE_ZERO_TOL = 1e-3
@@ -16,7 +16,7 @@ POLE_ZERO_TOL = 1e-3
 
 @pytest.fixture(scope="module")
 def loop() -> ct.TransferFunction:
-    return THESIS_PI.tf() * roll_tf("thesis-roll")
+    return pi_tf(THESIS_PI) * roll_tf("thesis-roll")
 
 
 def test_thesis_pi_step_info_python_control(loop: ct.TransferFunction) -> None:
@@ -90,10 +90,10 @@ def test_tuner_on_f16_handles_the_negative_gain() -> None:
     # The stored F16_PI is this result rounded to 4 significant digits.
     assert F16_PI.kp == pytest.approx(t.gains.kp, rel=1e-3)
     assert F16_PI.ki == pytest.approx(t.gains.ki, rel=1e-3)
-    cl = ct.feedback(F16_PI.tf() * g, 1)
+    cl = ct.feedback(pi_tf(F16_PI) * g, 1)
     assert np.all(cl.poles().real < 0)
     assert cl.dcgain() == pytest.approx(1.0)
-    m = loop_margins(F16_PI.tf() * g)
+    m = loop_margins(pi_tf(F16_PI) * g)
     assert m.phase_margin_deg >= 59.5
 
 
@@ -101,9 +101,9 @@ def test_tuner_on_a_second_plant_gives_a_verified_loop() -> None:
     # A property, not a number: any plant the tuner accepts gets the phase margin asked for.
     g = ct.tf([-1.0, 1.0], [1.0, 3.0, 2.0])  # RHP zero at 1, poles -1, -2
     t = tune_pi(g, phase_margin_deg=50.0)
-    m = loop_margins(t.gains.tf() * g)
+    m = loop_margins(pi_tf(t.gains) * g)
     assert m.phase_margin_deg == pytest.approx(50.0, abs=0.5)
-    assert np.all(ct.feedback(t.gains.tf() * g, 1).poles().real < 0)
+    assert np.all(ct.feedback(pi_tf(t.gains) * g, 1).poles().real < 0)
 
 
 def test_default_gains_per_model() -> None:

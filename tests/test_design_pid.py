@@ -9,10 +9,10 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.analysis import loop_margins, step_metrics
-from companion.design.models import roll_tf
-from companion.design.pi import THESIS_PI, tune_pi
-from companion.design.pid import PIDGains, pid_tf, tune_p, tune_pid
+from tools.design.analysis import loop_margins, step_metrics
+from tools.design.models import roll_tf
+from tools.design.pi import THESIS_PI, tune_pi
+from tools.design.pid import PIDGains, pid_tf, tune_p, tune_pid
 
 
 @pytest.fixture(scope="module")

@@ -7,15 +7,11 @@ import numpy as np
 import pytest
 import scipy.signal as sig
 
-from companion.design.compensators import pi_ffc_closed_form
-from companion.design.ffc import ffc_closed_form, ffc_split
-from companion.design.models import roll_tf
-from companion.design.realise import (
-    DiscretisationMethod,
-    continuous_ss,
-    properise,
-    realise,
-)
+from companion.design.realise import DiscretisationMethod, properise, realise
+from tools.design.compensators import pi_ffc_closed_form
+from tools.design.ffc import ffc_closed_form, ffc_split
+from tools.design.models import roll_tf
+from tools.design.realise import continuous_ss, realisation_ss
 
 W = np.geomspace(1e-3, 10, 200)
 
@@ -56,7 +52,7 @@ def test_pi_with_ki_zero_is_a_pure_gain() -> None:
 def test_tustin_is_scipy_bilinear_once(name: str) -> None:
     outputs, den = CASES[name]
     r = realise(outputs, den, 0.02)
-    a, b, c, d = (np.asarray(m) for m in ct.ssdata(r.continuous))
+    a, b, c, d = (np.asarray(m) for m in ct.ssdata(realisation_ss(r)))
     ad, bd, cd, dd, _ = sig.cont2discrete((a, b, c, d), 0.02, method="bilinear")
     np.testing.assert_array_equal(r.a, ad)
     np.testing.assert_array_equal(r.d, dd)

@@ -1,4 +1,4 @@
-"""companion.design.responses: the true roll and the augmented output from a controller's closed form,
+"""tools.design.responses: the true roll and the augmented output from a controller's closed form,
 against formulas written independently (python-control's feedback on the PI, the reduced forms of
 pi-ffc and pi-ffc-2dof, the FFC's analytic final value)."""
 
@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from companion.controller import ControllerKind, ControllerSpec, closed_form
-from companion.design.compensators import pi_ffc_true_roll
-from companion.design.ffc import THESIS_FFC, ffc_split, ffc_true_roll_dc
-from companion.design.models import roll_tf
 from companion.design.params import FRONTIER_THESIS_ROLL, PI_FFC_THESIS_ROLL, THESIS_PI
-from companion.design.responses import augmented_tf, ffc_responses, true_roll_tf
-from companion.design.twodof import two_dof_true_roll
+from tools.design.compensators import pi_ffc_true_roll
+from tools.design.ffc import THESIS_FFC, ffc_split, ffc_true_roll_dc
+from tools.design.models import roll_tf
+from tools.design.pi import pi_tf
+from tools.design.responses import augmented_tf, ffc_responses, true_roll_tf
+from tools.design.twodof import two_dof_true_roll
 
 G = roll_tf("thesis-roll")
 W = 1j * np.geomspace(1e-3, 1e2, 400)
@@ -29,7 +30,7 @@ def _rel(a: ct.LTI, b: ct.LTI) -> float:
 
 
 @pytest.mark.parametrize(("kind", "oracle"), [
-    (ControllerKind.PI, ct.feedback(THESIS_PI.tf() * G, 1)),
+    (ControllerKind.PI, ct.feedback(pi_tf(THESIS_PI) * G, 1)),
     (ControllerKind.PI_FFC, pi_ffc_true_roll(PI_FFC_THESIS_ROLL.kp, PI_FFC_THESIS_ROLL.ki, G, PI_FFC_THESIS_ROLL.beta)),
     (ControllerKind.PI_FFC_2DOF, two_dof_true_roll(FRONTIER_THESIS_ROLL, G)),
 ])
@@ -52,7 +53,7 @@ def test_ffc_responses_true_roll_final_value():
     """The thesis FFC's true roll settles at G2(0) / (L + G2(0)) (0.00183 at L = 100, exact split);
     its augmented output is the thesis's loop, DC gain 1."""
     split = ffc_split(G)
-    aug, true = ffc_responses(THESIS_PI.tf(), split, THESIS_FFC["L"], G)
+    aug, true = ffc_responses(pi_tf(THESIS_PI), split, THESIS_FFC["L"], G)
     assert abs(float(true.dcgain()) - ffc_true_roll_dc(split, THESIS_FFC["L"])) < 1e-9
     assert abs(float(true.dcgain()) - 0.00183) < 5e-5
     assert abs(float(aug.dcgain()) - 1.0) < 1e-9

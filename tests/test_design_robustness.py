@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from companion.controller import ControllerKind, ControllerSpec, closed_form
-from companion.design import batch
-from companion.design import robustness as rb
-from companion.design.ffc import ffc_controller_tfs, ffc_loop, ffc_split
-from companion.design.models import roll_tf
-from companion.design.pi import THESIS_PI
+from tools.design import batch
+from tools.design import robustness as rb
+from tools.design.ffc import ffc_controller_tfs, ffc_loop, ffc_split
+from tools.design.models import roll_tf
+from tools.design.pi import THESIS_PI, pi_tf
 
 POLE_TOL = 1e-9  # same polynomial, two root finders
 
@@ -30,7 +30,7 @@ def ffc_char(g: ct.TransferFunction) -> rb.CharacteristicFn:
 
 def _ffc_loop_pc(g: ct.TransferFunction, p: np.ndarray) -> ct.TransferFunction:
     s = ffc_split(g, (p[0], p[1]), (p[2], p[3]))
-    return ffc_controller_tfs(THESIS_PI.tf(), s, p[4])[0] * g
+    return ffc_controller_tfs(pi_tf(THESIS_PI), s, p[4])[0] * g
 
 
 def _plant(p: np.ndarray) -> ct.TransferFunction:
@@ -63,7 +63,7 @@ def test_ffc_characteristic_is_the_flying_loop_and_d1_times_the_thesis_loop(g, f
     # = D1 (the plant's complex poles, cancelled by the controller's zeros) times the
     # denominator of the thesis's feedback(C G1 (G2 + L), 1).
     split = ffc_split(g)
-    thesis = ffc_loop(THESIS_PI.tf(), split, 100.0)
+    thesis = ffc_loop(pi_tf(THESIS_PI), split, 100.0)
     want = np.polymul(split.g1_den, thesis.den[0][0] / thesis.den[0][0][0])
     np.testing.assert_allclose(char / char[0], want, rtol=1e-8, atol=1e-10)
 

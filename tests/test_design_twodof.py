@@ -6,9 +6,10 @@ import control as ct
 import numpy as np
 import pytest
 
-from companion.design.compensators import pi_ffc_controller_tfs
-from companion.design.models import roll_tf
-from companion.design.twodof import (
+from tools.design.compensators import pi_ffc_controller_tfs
+from tools.design.models import roll_tf
+from tools.design.realise import realisation_ss
+from tools.design.twodof import (
     TwoDOFParams,
     prefilter_polys,
     prefilter_tf,
@@ -72,7 +73,7 @@ def test_two_input_realisation(g: ct.TransferFunction) -> None:
     # Continuous: r -> u is K F and y -> u is -K.
     k, _ = pi_ffc_controller_tfs(P.kp, P.ki, g, P.beta)
     f = prefilter_tf(P.tz, P.tp, P.zeta)
-    sys = r.continuous
+    sys = realisation_ss(r)
     got_r = np.array([complex(np.asarray(sys[0, 0](1j * w)).ravel()[0]) for w in W[::10]])
     got_y = np.array([complex(np.asarray(sys[0, 1](1j * w)).ravel()[0]) for w in W[::10]])
     np.testing.assert_allclose(got_r, np.asarray((k * f)(1j * W[::10])).ravel(), rtol=1e-7)

@@ -1,7 +1,7 @@
 """End to end: the default controller (ff-2dof) against the limit on the wire, robust, and with a planned manoeuvre.
 
 Real processes (plantsim and the companion over loopback UDP, lockstep), the MCAP read back. The
-oracle is the causal limit (companion.design.causal_limit, tested against Middleton's bound) and
+oracle is the causal limit (tools.design.causal_limit, tested against Middleton's bound) and
 issue 11's targets: 2 % settling <= 15 s and TRUE-roll undershoot <= 2x the limit at its own
 settling time; with the plant's gain 10 % off, stable, settled within 25 s, final within 2 %,
 undershoot <= 1.5x nominal + 1 point; a planned step (preview) undershoots <= 1 % of the step
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.design.causal_limit import limit_pct_at
+from tools.design.causal_limit import limit_pct_at
 from tools.logs.columns import read_flight
 from tools.logs.metrics import control_arrays, step_metrics
 

@@ -21,12 +21,14 @@ from conftest import free_udp_port
 from procs import Proc
 
 from companion.controller import ControllerKind, ControllerSpec, build_controller, closed_form
-from companion.design.compensators import pi_ffc_closed_form
-from companion.design.ffc import ffc_closed_form, ffc_split
-from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model, f16_roll_tf, roll_tf
-from companion.design.realise import DiscretisationMethod, discretise, tf2ss, zoh_plant
+from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model
+from companion.design.realise import DiscretisationMethod, discretise, tf2ss
 from companion.design.registry import LINEAR_KINDS
-from companion.design.twodof import two_dof_closed_form
+from tools.design.compensators import pi_ffc_closed_form
+from tools.design.ffc import ffc_closed_form, ffc_split
+from tools.design.models import f16_roll_tf, roll_tf
+from tools.design.realise import realisation_ss, zoh_plant
+from tools.design.twodof import two_dof_closed_form
 
 # Runs a program's main(argv), then writes one JSON line of sys.modules facts to stdout.
 _WRAPPER = """\
@@ -94,7 +96,7 @@ def _design_closed_form(kind: ControllerKind, model: str, p: dict[str, float]):
     if kind in (ControllerKind.PI_FFC, ControllerKind.FF_2DOF):  # ff-2dof's closed form: its feedback, pi-ffc's K
         cf = pi_ffc_closed_form(p["kp"], p["ki"], g, p["beta"])
         return {"u": cf["u"], "w": cf["w"]}, cf["den"]
-    from companion.design.twodof import TwoDOFParams
+    from tools.design.twodof import TwoDOFParams
 
     cf = two_dof_closed_form(TwoDOFParams(**p), g)
     return {"u": cf["u"], "u_r": cf["u_r"], "w": cf["w"], "w_r": cf["w_r"]}, cf["den"]
@@ -131,7 +133,7 @@ def test_flight_controller_equals_python_control_tustin(kind, model):
             got = _frd(r.a, r.b[:, 0], r.c[row], r.d[row, 0], Z)
             np.testing.assert_allclose(got, _tustin(outputs[name], den, Z), rtol=1e-9, atol=1e-12, err_msg=name)
     # oracle 2: python-control's own discretisation of the same continuous realisation, to 1e-9
-    sys_d = ct.sample_system(r.continuous, DT, method="tustin")
+    sys_d = ct.sample_system(realisation_ss(r), DT, method="tustin")
     for got, want in zip((r.a, r.b, r.c, r.d), ct.ssdata(sys_d), strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * max(1.0, float(np.abs(want).max())))
 

@@ -21,6 +21,7 @@ from protocol.modelfile import (
     dump_model,
     parse_model_text,
 )
+from tools.design.models import f16_roll_tf
 
 THIRD = """
 name = "third"
@@ -62,7 +63,7 @@ def test_f16_lateral_file_equals_both_builtins() -> None:
     # the file's roll channel is the companion's f16_roll_tf (psi removed); the numerator differs by
     # 8.5e-9 relative: rad -> deg is exact 180/pi here, the thesis's printed 57.29578 there
     num, den = mf.roll_tf()
-    g = cmodels.f16_roll_tf()
+    g = f16_roll_tf()
     np.testing.assert_allclose(num, g.num[0][0], rtol=2e-8)
     np.testing.assert_allclose(den, g.den[0][0], rtol=1e-9)
 

@@ -11,13 +11,12 @@ from companion.design.models import (
     THESIS_ROLL_DEN,
     THESIS_ROLL_NUM,
     RollModel,
-    f16_roll_tf,
-    thesis_roll_tf,
 )
 from companion.design.params import F16_PI, THESIS_PI
-from companion.design.pi import tune_pi
 from companion.design.pi_rule import file_model_design, tune_pi_poly
 from protocol.errors import ConfigError
+from tools.design.models import f16_roll_tf, thesis_roll_tf
+from tools.design.pi import tune_pi
 
 
 @pytest.mark.parametrize("num, den, g, shipped", [(THESIS_ROLL_NUM, THESIS_ROLL_DEN, thesis_roll_tf, THESIS_PI),

@@ -11,11 +11,12 @@ import control as ct
 import numpy as np
 import pytest
 
+from companion.design import models as cmodels
 from plantsim.actuator import AILERON
 from plantsim.models import ModelKind, lti_model
 
 design = pytest.importorskip(
-    "companion.design.models", reason="the companion's design code is not present"
+    "tools.design.models", reason="the design library is not present"
 )
 
 pytestmark = pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
@@ -43,6 +44,6 @@ def test_roll_transfer_function_agrees(kind: ModelKind) -> None:
 
 
 def test_actuator_constants_agree() -> None:
-    assert math.degrees(AILERON.limit_rad) == pytest.approx(design.AILERON_LIMIT_DEG)
-    assert math.degrees(AILERON.rate_limit_rad_s) == pytest.approx(design.AILERON_RATE_LIMIT_DEG_S)
-    assert AILERON.tau_s == design.AILERON_TIME_CONSTANT_S
+    assert math.degrees(AILERON.limit_rad) == pytest.approx(cmodels.AILERON_LIMIT_DEG)
+    assert math.degrees(AILERON.rate_limit_rad_s) == pytest.approx(cmodels.AILERON_RATE_LIMIT_DEG_S)
+    assert AILERON.tau_s == cmodels.AILERON_TIME_CONSTANT_S

@@ -162,14 +162,16 @@ def test_registered_in_the_tools_entry_point() -> None:
 
 
 def test_report_modules_are_named_apart_from_the_design_layer():
-    """No module of the report package shares a name with one of companion/design (the
-    steps are step_<name>.py), and every step the CLI lists has its module."""
+    """No module of the report package shares a name with one of the design layers (companion/design
+    and tools/design; the steps are step_<name>.py), and every step the CLI lists has its module."""
     import pathlib
 
     import companion.design
+    import tools.design
     import tools.report
 
-    design = {p.stem for p in pathlib.Path(companion.design.__file__).parent.glob("*.py")}
+    design = {p.stem for pkg in (companion.design, tools.design)
+              for p in pathlib.Path(pkg.__file__).parent.glob("*.py")}
     report = {p.stem for p in pathlib.Path(tools.report.__file__).parent.glob("*.py")}
     assert not (design - {"__init__"}) & report
     assert {f"step_{name}" for name in STEPS} <= report

@@ -236,7 +236,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     st = summary["step"]
     tr = st.get("true_roll") or {}
     if tr.get("settling_time_s") is not None:  # beside the limit at its own settling time (and preview)
-        from companion.design.causal_limit import against_limit
+        from tools.design.causal_limit import against_limit
         from tools.logs.metrics import control_arrays
 
         preview = args.preview if args.preview is not None else (20.0 if args.reference_file else 0.0)

@@ -4,25 +4,21 @@ The closed forms every controller kind is built from: the parallel compensator o
 (:func:`pi_ffc_polys`), the thesis's FFC split and inner loop (:func:`ffc_split_polys`,
 :func:`ffc_closed_form`) and the two-degree-of-freedom controller (:func:`prefilter_polys`,
 :func:`two_dof_polys`). A plant is ``(num, den)``: coefficient arrays, highest power first.
-The modules that take python-control transfer functions (:mod:`companion.design.compensators`,
-:mod:`companion.design.ffc`, :mod:`companion.design.twodof`) call these; a flight calls them
-directly and never loads python-control.
+The design library's modules that take python-control transfer functions
+(:mod:`tools.design.compensators`, :mod:`tools.design.ffc`, :mod:`tools.design.twodof`) call
+these; a flight calls them directly and never loads python-control.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._poly import pad_to, poly_from_roots, trim
 from .params import TwoDOFParams
-
-if TYPE_CHECKING:
-    import control as ct
 
 __all__ = [
     "FFCSplit",
@@ -131,27 +127,6 @@ class FFCSplit:
     gc_num: NDArray[np.floating]
     gc_den: NDArray[np.floating]
 
-    @property
-    def g1(self) -> ct.TransferFunction:
-        """G1 as a (possibly improper) transfer function (imports python-control)."""
-        import control as ct
-
-        return ct.tf(self.g1_num, self.g1_den)
-
-    @property
-    def g2(self) -> ct.TransferFunction:
-        """G2 as a transfer function (imports python-control)."""
-        import control as ct
-
-        return ct.tf(self.g2_num, self.g2_den)
-
-    @property
-    def gc(self) -> ct.TransferFunction:
-        """The augmentation Gc (imports python-control)."""
-        import control as ct
-
-        return ct.tf(self.gc_num, self.gc_den)
-
 
 def gc_polys(a: Sequence[float], b: Sequence[float]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``Gc(s) = prod(s + a_i) / prod(s + b_i)`` as (numerator, denominator) (eq. 4.3.11 / 4.4.1)."""
@@ -170,7 +145,7 @@ def ffc_split_polys(
 ) -> FFCSplit:
     """Augment the plant ``num / den`` with Gc and split it into G1 (minimum phase) and G2.
 
-    See :func:`companion.design.ffc.ffc_split` (the same on a transfer function).
+    See :func:`tools.design.ffc.ffc_split` (the same on a transfer function).
     """
     n = trim(num)
     d = trim(den)

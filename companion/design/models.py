@@ -9,15 +9,11 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ._poly import trim
-
-if TYPE_CHECKING:  # python-control is imported inside the functions that build its objects
-    import control as ct
 
 __all__ = [
     "Model",
@@ -38,13 +34,6 @@ __all__ = [
     "AILERON_LIMIT_DEG",
     "AILERON_RATE_LIMIT_DEG_S",
     "AILERON_TIME_CONSTANT_S",
-    "thesis_roll_tf",
-    "f16_lateral_ss",
-    "f16_lateral_tfs",
-    "f16_roll_tf",
-    "roll_tf",
-    "aileron_actuator_tf",
-    "noise_tf",
 ]
 
 RAD_TO_DEG = 57.29578
@@ -139,12 +128,6 @@ class RollModel:
         object.__setattr__(self, "num", num)
         object.__setattr__(self, "den", den)
 
-    def tf(self) -> ct.TransferFunction:
-        """As a python-control transfer function (imports python-control)."""
-        import control as ct
-
-        return ct.tf(list(self.num), list(self.den))
-
 
 ROLL_MODELS: dict[Model, RollModel] = {
     Model.THESIS_ROLL: RollModel(Model.THESIS_ROLL.value, THESIS_ROLL_NUM, THESIS_ROLL_DEN),
@@ -169,124 +152,3 @@ def roll_model(model: str | Model | RollModel) -> RollModel:
         known = ", ".join(x.value for x in Model)
         raise ValueError(f"unknown model {model!r}; known: {known}") from None
     return ROLL_MODELS[m]
-
-
-def thesis_roll_tf() -> ct.TransferFunction:
-    """The thesis's roll loop G(s) (eq. 4.3.9, Appendix A).
-
-    Returns
-    -------
-    control.TransferFunction
-        Aileron [deg] -> roll angle [deg]; two right-half-plane zeros (2.0846, 0.2497).
-    """
-    import control as ct
-
-    return ct.tf(list(THESIS_ROLL_NUM), list(THESIS_ROLL_DEN))
-
-
-def f16_lateral_ss() -> ct.StateSpace:
-    """The F-16 lateral-directional state space of eq. 2.3.1-2.3.4.
-
-    Returns
-    -------
-    control.StateSpace
-        Inputs aileron, rudder [deg]; outputs p, r [deg/s]; states beta, phi, psi [rad],
-        p, r [rad/s].
-    """
-    import control as ct
-
-    return ct.ss(
-        F16_A,
-        F16_B,
-        F16_C,
-        F16_D,
-        inputs=list(F16_INPUTS),
-        outputs=["p", "r"],
-        states=list(F16_STATES),
-    )
-
-
-def _without_psi(c: NDArray[np.float64], b: NDArray[np.float64]) -> ct.StateSpace:
-    # psi feeds no other state (its column of A is zero) and is not observed, so it is an
-    # unobservable integrator: deleting it is the exact form of "the psi pole at 0 cancels",
-    # with no numerical pole-zero cancellation.
-    import control as ct
-
-    keep = [0, 1, 3, 4]
-    return ct.ss(F16_A[np.ix_(keep, keep)], b[keep, :], c[:, keep], np.zeros((c.shape[0], b.shape[1])))
-
-
-def _siso_tf(sys: ct.StateSpace) -> ct.TransferFunction:
-    import control as ct
-
-    g = ct.ss2tf(sys)
-    return ct.tf(trim(g.num[0][0]), trim(g.den[0][0]))
-
-
-def f16_lateral_tfs() -> dict[str, ct.TransferFunction]:
-    """The four transfer functions of eq. 2.3.5-2.3.8, computed from the state space.
-
-    Returns
-    -------
-    dict of str to control.TransferFunction
-        Keys ``"p/aileron"``, ``"r/aileron"``, ``"p/rudder"``, ``"r/rudder"``:
-        rate [deg/s] per surface [deg], with the psi pole at 0 removed.
-    """
-    out: dict[str, ct.TransferFunction] = {}
-    for i, y in enumerate(("p", "r")):
-        for j, u in enumerate(F16_INPUTS):
-            out[f"{y}/{u}"] = _siso_tf(_without_psi(F16_C[[i], :], F16_B[:, [j]]))
-    return out
-
-
-def f16_roll_tf() -> ct.TransferFunction:
-    """Roll angle per aileron of the F-16 lateral model.
-
-    Returns
-    -------
-    control.TransferFunction
-        Aileron [deg] -> roll angle [deg] (``RAD_TO_DEG * phi[rad] / delta_a[deg]``);
-        minimum phase, DC gain about -39.8 (negative: positive aileron rolls left).
-    """
-    c_phi = np.zeros((1, 5))
-    c_phi[0, 1] = RAD_TO_DEG
-    return _siso_tf(_without_psi(c_phi, F16_B[:, [0]]))
-
-
-def roll_tf(model: str | Model) -> ct.TransferFunction:
-    """The roll transfer function a controller is designed on.
-
-    Parameters
-    ----------
-    model : str or Model
-        ``"thesis-roll"`` or ``"f16-lateral"``.
-
-    Returns
-    -------
-    control.TransferFunction
-        Aileron [deg] -> roll angle [deg], the same ratio in [rad/rad].
-
-    Raises
-    ------
-    ValueError
-        For an unknown model name (the message lists the known ones).
-    """
-    return roll_model(model).tf()
-
-
-def aileron_actuator_tf() -> ct.TransferFunction:
-    """Linear part of the aileron actuator (Table 2.1.2): ``1 / (0.0495 s + 1)``.
-
-    The +-21.5 deg limit and 80 deg/s rate limit are nonlinear; see the module constants.
-    """
-    import control as ct
-
-    return ct.tf([1.0], [AILERON_TIME_CONSTANT_S, 1.0])
-
-
-def noise_tf() -> ct.TransferFunction:
-    """The disturbance of section 4.6, ``N(s) = 0.5 / (s + 4)``, added to the loop output."""
-    import control as ct
-
-    return ct.tf([0.5], [1.0, 4.0])
-

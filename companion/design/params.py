@@ -2,8 +2,8 @@
 
 Everything here is data: no design math runs and nothing but the standard library is
 imported, so a flight can take its defaults from here without loading python-control. The
-tuners that produced these numbers live in :mod:`companion.design.pi`,
-:mod:`companion.design.compensators` and :mod:`companion.design.frontier` (which re-export
+tuners that produced these numbers live in :mod:`tools.design.pi`,
+:mod:`tools.design.compensators` and :mod:`tools.design.frontier` (which re-export
 the records and constants under their historical names); the tests re-run the tuners and
 check the constants against them.
 """
@@ -11,10 +11,6 @@ check the constants against them.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:  # only for annotations: python-control is imported where a TF is built
-    import control as ct
 
 __all__ = [
     "PIGains",
@@ -48,12 +44,6 @@ class PIGains:
 
     kp: float
     ki: float
-
-    def tf(self) -> ct.TransferFunction:
-        """``(kp s + ki) / s`` (imports python-control)."""
-        import control as ct
-
-        return ct.tf([float(self.kp), float(self.ki)], [1.0, 0.0])
 
     def as_dict(self) -> dict[str, float]:
         """Plain floats keyed like the companion's ``--param`` names."""

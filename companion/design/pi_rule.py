@@ -1,12 +1,12 @@
 """The PI tuning rule on plain polynomials (numpy only): for a model the companion designs at start-up.
 
-The same rule as :func:`companion.design.pi.tune_pi` (``TUNING_RULE``: phase margin 60 deg at the
+The same rule as :func:`tools.design.pi.tune_pi` (``TUNING_RULE``: phase margin 60 deg at the
 crossover that maximises the integral gain, loop verified), which reproduces MATLAB's pidtune on
 thesis-roll, written on ``(num, den)`` so that a flight designing for a model file never loads
 python-control, nor scipy.optimize (the flight process imports neither: a test checks it). So the
 two one-dimensional searches are written here: margins from a dense logarithmic frequency grid with
 each crossing refined by bisection, and the largest integral gain by golden-section search. The
-tests check the result against :func:`~companion.design.pi.tune_pi` (python-control and scipy)
+tests check the result against :func:`~tools.design.pi.tune_pi` (python-control and scipy)
 and the shipped gains.
 """
 
@@ -132,7 +132,7 @@ def poly_margins(lnum: ArrayLike, lden: ArrayLike, w_lo: float = 1e-4, w_hi: flo
 
 
 def _pi_for_crossover(num, den, w, pm_deg):
-    # the closed form of companion.design.pi: |C G(jw)| = 1 and arg C G(jw) = -180 + pm
+    # the closed form of tools.design.pi: |C G(jw)| = 1 and arg C G(jw) = -180 + pm
     g = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
     phi_c = np.deg2rad(-180.0 + pm_deg) - np.angle(g)
     phi_c = (phi_c + np.pi) % (2.0 * np.pi) - np.pi

@@ -10,9 +10,10 @@ here too (:func:`realise_two_dof`).
 A flight builds its controller with this module, so it needs numpy and scipy.linalg only:
 the controllable canonical form and the discretisations are written out (they are the
 formulas of scipy.signal's ``tf2ss`` and ``cont2discrete``, which would import
-scipy.signal's whole filter-design stack into the flight process), and python-control is
-imported only when a caller asks for a ``control.StateSpace`` (:func:`continuous_ss`,
-``Realisation.continuous``, :func:`zoh_plant`). The tests check both against the libraries.
+scipy.signal's whole filter-design stack into the flight process). python-control is not
+imported here: its adapters (a realisation as a ``control.StateSpace``, a plant sampled with
+a zero-order hold) are in :mod:`tools.design.realise`, and the tests check both against the
+libraries.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from __future__ import annotations
 import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
@@ -28,15 +28,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._poly import pad_to, strip_common_origin_roots, trim
 
-if TYPE_CHECKING:
-    import control as ct
-
 __all__ = [
     "DiscretisationMethod",
     "Realisation",
     "TwoInputRealisation",
     "StateSpaceArrays",
-    "continuous_ss",
     "continuous_arrays",
     "tf2ss",
     "discretise",
@@ -44,7 +40,6 @@ __all__ = [
     "realise_two_dof",
     "antiwindup_gain",
     "bumpless_direction",
-    "zoh_plant",
     "properise",
 ]
 
@@ -128,13 +123,6 @@ def continuous_arrays(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> State
     b = b / scale[:, None] + 0.0
     c = c * scale[None, :] + 0.0
     return a, b, c, dd
-
-
-def continuous_ss(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> ct.StateSpace:
-    """:func:`continuous_arrays` as a ``control.StateSpace`` (outputs named after the keys, input ``e``)."""
-    import control as ct
-
-    return ct.ss(*continuous_arrays(outputs, den), outputs=list(outputs), inputs=["e"])
 
 
 def discretise(sys_c: StateSpaceArrays, dt_s: float, method: DiscretisationMethod) -> StateSpaceArrays:
@@ -263,7 +251,7 @@ class Realisation:
     ----------
     continuous_abcd : tuple of ndarray
         The continuous state space ``(A, B, C, D)`` (rows of C, D follow ``outputs``);
-        ``continuous`` gives it as a ``control.StateSpace``.
+        ``tools.design.realise.realisation_ss`` gives it as a ``control.StateSpace``.
     a, b, c, d : ndarray
         Discrete matrices at ``dt_s``; rows of ``c``, ``d`` follow ``outputs``.
     h : ndarray
@@ -290,13 +278,6 @@ class Realisation:
     method: DiscretisationMethod
     outputs: tuple[str, ...]
     inputs: tuple[str, ...]
-
-    @property
-    def continuous(self) -> ct.StateSpace:
-        """The continuous state space as a ``control.StateSpace`` (imports python-control)."""
-        import control as ct
-
-        return ct.ss(*self.continuous_abcd, inputs=list(self.inputs), outputs=list(self.outputs))
 
 
 def realise(
@@ -448,15 +429,3 @@ def realise_two_dof(
         h=h, x1=x1, dt_s=float(dt_s), method=method, outputs=names, inputs=("r", "y"),
         x_ref=x_ref, n_prefilter=nf,
     )
-
-
-def zoh_plant(plant: ct.TransferFunction, dt_s: float) -> tuple[NDArray[np.float64], ...]:
-    """Zero-order-hold discretisation of a SISO plant, ``(A, B, C, D)`` at ``dt_s`` [s].
-
-    This is exact for a piecewise-constant aileron, i.e. what the loop applies.
-    (The plant's realisation is python-control's; a test and design helper, not used in flight.)
-    """
-    import control as ct
-
-    a, b, c, d = (np.asarray(m, dtype=float) for m in ct.ssdata(ct.ss(plant)))
-    return discretise((a, b, c, d), dt_s, DiscretisationMethod.ZOH)

@@ -90,7 +90,7 @@ class ControllerKind(str, enum.Enum):
     """PI plus a zero-DC-gain parallel compensator: the true roll keeps integral action."""
     PI_FFC_2DOF = "pi-ffc-2dof"
     """``pi-ffc`` with a reference pre-filter, ``u = K (F r - y)``: the design on the
-    settling-undershoot front that beats the thesis PI on both (``companion.design.frontier``)."""
+    settling-undershoot front that beats the thesis PI on both (``tools.design.frontier``)."""
     FF_2DOF = "ff-2dof"
     """Two degrees of freedom at the physical limit: the LP-optimal aileron for a step as a
     FIR on the reference changes, the model's prediction of the roll, and pi-ffc's loop on the

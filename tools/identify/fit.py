@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.signal import lfilter, ss2tf
 
-from companion.design.batch import _expm as expm_stack
+from tools.design.batch import _expm as expm_stack
 
 __all__ = [
     "IdentificationError",

@@ -75,7 +75,7 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
             st = s.get("step") or {}
             m = st.get("true_roll") or {}
             if m.get("settling_time_s") is not None and "amplitude_deg" in st:
-                from companion.design.causal_limit import against_limit
+                from tools.design.causal_limit import against_limit
 
                 lim = against_limit(m["settling_time_s"], m.get("undershoot_pct", math.nan),
                                     model=cfg.get("model") or "thesis-roll", amplitude_deg=st["amplitude_deg"])

@@ -7,7 +7,7 @@ figures beside the thesis's and formats them. One module per step, ``step_<name>
 ``run(options, progress) -> StepResult``; ``plantfile`` runs the steps that apply to any model on a
 model file; ``figures`` draws them, ``text`` formats them (terminal tables, Markdown), ``cli`` is
 the command line. The step modules are named apart from :mod:`companion.design`'s (``step_ffc``
-reports :mod:`companion.design.ffc`), so neither shadows the other in an import or a search.
+reports :mod:`tools.design.ffc`), so neither shadows the other in an import or a search.
 """
 
 from ._result import Options, Row, StepResult

@@ -1,13 +1,13 @@
 """Each controller kind with its default parameters, as the steps compare them: its closed form
-(:func:`companion.controller.closed_form`) handed to :mod:`companion.design.responses`."""
+(:func:`companion.controller.closed_form`) handed to :mod:`tools.design.responses`."""
 
 from __future__ import annotations
 
 import control as ct
 
 from companion.controller import ControllerKind, ControllerSpec, closed_form
-from companion.design.models import roll_tf
-from companion.design.responses import augmented_tf, true_roll_tf
+from tools.design.models import roll_tf
+from tools.design.responses import augmented_tf, true_roll_tf
 
 __all__ = ["kind_true_roll", "kind_augmented"]
 

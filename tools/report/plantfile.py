@@ -20,9 +20,6 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from companion.design.analysis import is_stable, loop_margins, step_metrics
-from companion.design.pi import TUNING_RULE, tune_pi
-from companion.design.pid import P_RULE, PID_RULE, tune_p, tune_pid
 from protocol.modelfile import (
     BUILTIN_MODEL_NAMES,
     BUILTIN_MODEL_PACKAGE,
@@ -31,6 +28,9 @@ from protocol.modelfile import (
     is_model_path,
     parse_model_text,
 )
+from tools.design.analysis import is_stable, loop_margins, step_metrics
+from tools.design.pi import TUNING_RULE, pi_tf, tune_pi
+from tools.design.pid import P_RULE, PID_RULE, tune_p, tune_pid
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -107,8 +107,8 @@ def run_pi(mf: ModelFile, opts: Options, progress: Progress) -> StepResult:
     res = StepResult("pi", f"PI for {_label(mf)}: the pidtune-like rule, P and PID, margins, closed-loop step")
     src = "ours (" + TUNING_RULE.split(" (")[0] + ")"
     tun = tune_pi(g)
-    m = loop_margins(tun.gains.tf() * g)
-    cl = ct.feedback(tun.gains.tf() * g, 1)
+    m = loop_margins(pi_tf(tun.gains) * g)
+    cl = ct.feedback(pi_tf(tun.gains) * g, 1)
     info = step_metrics(cl, _t_grid(cl))
     res.rows += [
         Row("PI kp", tun.gains.kp, None, "deg/deg", src, TUNING_RULE),
@@ -122,7 +122,7 @@ def run_pi(mf: ModelFile, opts: Options, progress: Progress) -> StepResult:
                  ("FinalValue", "")):
         res.rows.append(Row(f"PI step (true roll): {k}", info[k], None, u, "python-control step_info"))
     progress("pi: tuning P and PID")
-    variants = [("PI (ours)", tun.gains.tf(), TUNING_RULE)]
+    variants = [("PI (ours)", pi_tf(tun.gains), TUNING_RULE)]
     for name, fn, rule in (("P (ours)", tune_p, P_RULE), ("PID (ours)", tune_pid, PID_RULE)):
         try:
             variants.append((name, fn(g).gains.tf(), rule))
@@ -141,7 +141,7 @@ def run_pi(mf: ModelFile, opts: Options, progress: Progress) -> StepResult:
                       "final_value": ii["FinalValue"], "pm_deg": mm.phase_margin_deg, "gm_db": mm.gain_margin_db,
                       "delay_margin_s": mm.delay_margin_s, "rule": rule})
     res.tables["p_pi_pid"] = table
-    res.series.update(model_file=True, t=t, steps=steps, loop=tun.gains.tf() * g, label=_label(mf))
+    res.series.update(model_file=True, t=t, steps=steps, loop=pi_tf(tun.gains) * g, label=_label(mf))
     res.seconds = time.perf_counter() - t0
     progress(f"pi: done in {res.seconds:.1f} s")
     return res

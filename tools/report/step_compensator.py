@@ -16,11 +16,11 @@ from companion.controller import (
     closed_form,
     simulate_discrete_loop,
 )
-from companion.design.analysis import loop_margins, step_metrics
-from companion.design.compensators import PI_FFC_RULE, PI_FFC_THESIS_ROLL
-from companion.design.models import roll_tf
-from companion.design.realise import zoh_plant
 from companion.design.registry import LINEAR_KINDS
+from tools.design.analysis import loop_margins, step_metrics
+from tools.design.compensators import PI_FFC_RULE, PI_FFC_THESIS_ROLL
+from tools.design.models import roll_tf
+from tools.design.realise import zoh_plant
 
 from ._kinds import kind_augmented, kind_true_roll
 from ._result import Options, Progress, Row, StepResult
@@ -40,7 +40,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     res = StepResult("compensator", "The zero-DC-gain compensator (pi-ffc) and every controller on the TRUE roll")
     g = roll_tf("thesis-roll")
     p = PI_FFC_THESIS_ROLL
-    res.rows += [Row("pi-ffc kp", p.kp, None, "rad/rad", "companion.design.compensators", PI_FFC_RULE),
+    res.rows += [Row("pi-ffc kp", p.kp, None, "rad/rad", "tools.design.compensators", PI_FFC_RULE),
                  Row("pi-ffc ki", p.ki, None, "1/s", "ki = 0.068 kp: the PI zero on the plant's slow pole"),
                  Row("pi-ffc beta", p.beta, None, "-", "weight of Gp = beta (Gmp - G)")]
     t = np.linspace(0.0, 150.0, 7501)

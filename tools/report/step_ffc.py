@@ -7,17 +7,12 @@ import time
 import control as ct
 import numpy as np
 
-from companion.design.analysis import step_metrics
-from companion.design.ffc import (
-    THESIS_FFC,
-    ffc_split,
-    ffc_true_roll_dc,
-    thesis_printed_split,
-)
-from companion.design.models import roll_tf
-from companion.design.pi import THESIS_PI
-from companion.design.responses import ffc_responses
 from companion.references import ReferenceKind, reference_rad
+from tools.design.analysis import step_metrics
+from tools.design.ffc import THESIS_FFC, ffc_split, ffc_true_roll_dc, thesis_printed_split
+from tools.design.models import roll_tf
+from tools.design.pi import THESIS_PI, pi_tf
+from tools.design.responses import ffc_responses
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -75,7 +70,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         for z, th in zip(np.sort((s.g2 + 1.0).zeros().real), EQ_4_4_8, strict=True):
             res.rows.append(Row(f"zero of G2 + L, L = 1 ({which} split)", float(z), th, "rad/s", "eq. 4.4.8"))
     for which, s in (("printed", printed), ("exact", exact)):
-        aug, _true = ffc_responses(THESIS_PI.tf(), s, L, g)
+        aug, _true = ffc_responses(pi_tf(THESIS_PI), s, L, g)
         info = step_metrics(aug)
         for k, th in TABLE_4_4_1.items():
             note = ""
@@ -90,28 +85,28 @@ def run(opts: Options, progress: Progress) -> StepResult:
                                 "s" if "Time" in k else ("%" if "shoot" in k else ""), "Table 4.4.1", note))
     for which, s in (("printed", printed), ("exact", exact)):
         for LL in (100.0, 1.0):
-            _aug, true = ffc_responses(THESIS_PI.tf(), s, LL, g)
+            _aug, true = ffc_responses(pi_tf(THESIS_PI), s, LL, g)
             res.rows.append(Row(f"TRUE roll final value, L = {LL:g} ({which} split)", float(true.dcgain()), 1.0, "-",
                                 "Table 4.4.1 (Peak 1: 'perfectly follows'; of the augmented output)",
                                 f"G2(0) / (L + G2(0)) = {ffc_true_roll_dc(s, LL):.5f}; docs/design.md section 4: "
                                 "0.00168 / 0.144 printed split, 0.00183 / 0.155 exact"))
     for which, s in (("printed", printed), ("exact", exact)):
-        a1, _t1 = ffc_responses(THESIS_PI.tf(), s, 1.0, g)
+        a1, _t1 = ffc_responses(pi_tf(THESIS_PI), s, 1.0, g)
         res.rows.append(Row(f"L = 1 augmented output: settling time ({which} split)",
                             step_metrics(a1, np.linspace(0.0, 400.0, 40001))["SettlingTime"], 126.0, "s",
                             "section 4.4, after Figure 4.4.3 ('around 126 seconds', read off the plot)"))
-    h = complex(np.asarray(ct.feedback(THESIS_PI.tf() * g, 1)(1j * 1.0)).ravel()[0])
+    h = complex(np.asarray(ct.feedback(pi_tf(THESIS_PI) * g, 1)(1j * 1.0)).ravel()[0])
     res.rows += [
         Row("PI, sine reference (1 rad/s): lag behind the reference", float(-(np.angle(h) % (-2 * np.pi))), 5.0, "s",
             "section 4.4, after Figure 4.4.4 ('a phase shift of approximately 5 seconds')",
             "phase lag / frequency, the lag taken in (0, 2 pi)"),
         Row("PI, sine reference (1 rad/s): amplitude ratio", abs(h), None, "-", "ours"),
         Row("augmented output L = 1, sine reference (1 rad/s): amplitude ratio",
-            abs(complex(np.asarray(ffc_responses(THESIS_PI.tf(), exact, 1.0, g)[0](1j * 1.0)).ravel()[0])), None, "-",
+            abs(complex(np.asarray(ffc_responses(pi_tf(THESIS_PI), exact, 1.0, g)[0](1j * 1.0)).ravel()[0])), None, "-",
             "Figure 4.4.4 ('the issue with an amplitude exists')", "in phase, but short of the reference"),
     ]
-    aug, true = ffc_responses(THESIS_PI.tf(), exact, L, g)
-    c = THESIS_PI.tf()
+    aug, true = ffc_responses(pi_tf(THESIS_PI), exact, L, g)
+    c = pi_tf(THESIS_PI)
     t_bd = g * exact.gc * c / (1 + c * g * exact.gc + L * c * exact.g1)
     res.rows.append(Row("closed form K = Gc C / (1 + L C G1) vs block diagram, max rel. error",
                         float(np.max(np.abs(_fr(true) - _fr(t_bd)) / np.maximum(np.abs(_fr(t_bd)), 1e-12))), 0.0, "-",
@@ -127,7 +122,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     sine = np.sin(t_sine)
     sw_sine = {}
     for LL in L_SWEEP:
-        a, tr = ffc_responses(THESIS_PI.tf(), exact, LL, g)
+        a, tr = ffc_responses(pi_tf(THESIS_PI), exact, LL, g)
         ya = ct.step_response(a, T=t_sw).outputs.ravel()
         yt = ct.step_response(tr, T=t_sw).outputs.ravel()
         sw_aug[LL], sw_true[LL] = ya, yt
@@ -138,8 +133,8 @@ def run(opts: Options, progress: Progress) -> StepResult:
                       "true_roll_peak_abs": float(np.max(np.abs(yt)))})
     res.tables["L_sweep"] = sweep
     refs = {}
-    pi_cl = ct.feedback(THESIS_PI.tf() * g, 1)
-    aug1, true1 = ffc_responses(THESIS_PI.tf(), exact, 1.0, g)
+    pi_cl = ct.feedback(pi_tf(THESIS_PI) * g, 1)
+    aug1, true1 = ffc_responses(pi_tf(THESIS_PI), exact, 1.0, g)
     for kind in REFERENCES:
         t_end = {ReferenceKind.STEP: 150.0, ReferenceKind.SINE: 30.0, ReferenceKind.SQUARE: 20.0,
                  ReferenceKind.RAMP: 100.0, ReferenceKind.COMPLEX: 300.0}[kind]
@@ -154,9 +149,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
                       refs=refs)
     w = np.geomspace(1e-3, 1e2, 3000)
     res.series["nyquist_w"] = w
-    res.series["nyquist"] = {LL: np.asarray((THESIS_PI.tf() * exact.g1 * (exact.g2 + LL))(1j * w), dtype=complex).ravel()
+    res.series["nyquist"] = {LL: np.asarray((pi_tf(THESIS_PI) * exact.g1 * (exact.g2 + LL))(1j * w), dtype=complex).ravel()
                              for LL in (1.0, 10.0, 50.0, 100.0)}
-    res.series["locus"] = {LL: ffc_responses(THESIS_PI.tf(), exact, LL, g)[1].poles() for LL in np.geomspace(1.0, 100.0, 60)}
+    res.series["locus"] = {LL: ffc_responses(pi_tf(THESIS_PI), exact, LL, g)[1].poles() for LL in np.geomspace(1.0, 100.0, 60)}
     res.notes += [
         "The trap (docs/design.md section 4): the thesis's loop feedback(C G1 (G2 + L), 1) outputs the AUGMENTED signal "
         "y + L G1 v, not the aircraft's roll. On the true roll the same controller is K = Gc C / (1 + L C G1), whose "
@@ -167,7 +162,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
         "augmented output jumps to 1.0 at t = 0 (D = 1), dips to 0.989 (SettlingMin) and creeps back.",
         "The printed G1 (2.208) and the exact one (2.028) differ by 9 % at DC; the thesis's numbers come from the "
         "printed parts, which is why both are shown.",
-        "The constructor (companion.design.ffc.ffc_split) is general: on a second plant with one RHP zero the same "
+        "The constructor (tools.design.ffc.ffc_split) is general: on a second plant with one RHP zero the same "
         "properties hold (G Gc = G1 G2, G1 minimum phase, G2 carries the RHP zero).",
     ]
     res.seconds = time.perf_counter() - t0

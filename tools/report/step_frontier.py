@@ -8,18 +8,13 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from companion.design.analysis import loop_margins, step_metrics
-from companion.design.compensators import pi_ffc_controller_tfs
-from companion.design.frontier import (
-    FRONTIER_RULE,
-    FRONTIER_THESIS_ROLL,
-    Structure,
-    search_frontier,
-)
-from companion.design.limits import rhp_real_zeros, undershoot_bound
-from companion.design.models import roll_tf
 from companion.design.registry import LINEAR_KINDS
-from companion.design.twodof import TwoDOFParams, two_dof_true_roll
+from tools.design.analysis import loop_margins, step_metrics
+from tools.design.compensators import pi_ffc_controller_tfs
+from tools.design.frontier import FRONTIER_RULE, FRONTIER_THESIS_ROLL, Structure, search_frontier
+from tools.design.limits import rhp_real_zeros, undershoot_bound
+from tools.design.models import roll_tf
+from tools.design.twodof import TwoDOFParams, two_dof_true_roll
 
 from ._kinds import kind_true_roll
 from ._result import Options, Progress, Row, StepResult
@@ -100,7 +95,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
             Row("selected (rounded to 3 digits)", ", ".join(f"{k} {v:g}" for k, v in rounded.as_dict().items()), None,
                 "", "this run"),
             Row("same as the shipped design", rounded == FRONTIER_THESIS_ROLL, "yes", "",
-                "companion.design.frontier.FRONTIER_THESIS_ROLL",
+                "tools.design.frontier.FRONTIER_THESIS_ROLL",
                 "" if rounded == FRONTIER_THESIS_ROLL else "a different seed or --quick finds another point"),
         ]
         res.series["selected"] = found

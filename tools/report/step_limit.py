@@ -16,16 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from companion.design.causal_limit import (
+from protocol.modelfile import is_model_path
+from tools.design.causal_limit import (
     SETTLING_TIMES_S,
     LimitProblem,
     has_rhp_zero,
     limit_pct_at,
     solve_limit,
 )
-from companion.design.limits import rhp_real_zeros, undershoot_bound
-from companion.design.models import roll_tf
-from protocol.modelfile import is_model_path
+from tools.design.limits import rhp_real_zeros, undershoot_bound
+from tools.design.models import roll_tf
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -53,10 +53,10 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     """Each controller's true-roll step figures on thesis-roll (30 deg; design-level, not a flight)."""
     import control as ct
 
-    from companion.design.analysis import step_metrics
-    from companion.design.feedforward import simulate_ff2dof
     from companion.design.registry import LINEAR_KINDS
     from companion.ff2dof import FF2DOFParams, build_ff2dof
+    from tools.design.analysis import step_metrics
+    from tools.design.feedforward import simulate_ff2dof
 
     from ._kinds import kind_true_roll
 

@@ -8,7 +8,7 @@ import control as ct
 import numpy as np
 from numpy.typing import ArrayLike
 
-from companion.design.models import f16_lateral_tfs, f16_roll_tf, thesis_roll_tf
+from tools.design.models import f16_lateral_tfs, f16_roll_tf, thesis_roll_tf
 
 from ._result import Options, Progress, Row, StepResult
 

@@ -9,11 +9,11 @@ import control as ct
 import numpy as np
 
 from companion.controller import ControllerSpec, closed_form
-from companion.design.ffc import THESIS_FFC, ffc_loop, ffc_split
-from companion.design.models import noise_tf, roll_tf
-from companion.design.pi import THESIS_PI
 from companion.design.registry import LINEAR_KINDS
 from companion.references import ReferenceKind
+from tools.design.ffc import THESIS_FFC, ffc_loop, ffc_split
+from tools.design.models import noise_tf, roll_tf
+from tools.design.pi import THESIS_PI, pi_tf
 
 from ._kinds import kind_true_roll
 from ._result import Options, Progress, Row, StepResult
@@ -30,8 +30,8 @@ def run(opts: Options, progress: Progress) -> StepResult:
     n = noise_tf()
     split = ffc_split(g)
     L = THESIS_FFC["L"]
-    open_loop = THESIS_PI.tf() * split.g1 * (split.g2 + L)
-    clean = ffc_loop(THESIS_PI.tf(), split, L)
+    open_loop = pi_tf(THESIS_PI) * split.g1 * (split.g2 + L)
+    clean = ffc_loop(pi_tf(THESIS_PI), split, L)
     wired = ct.feedback(open_loop + n, 1)  # Appendix A: G_tot13 = G_tot12 + G_noise
     series = {}
     for ref_kind, t_end in ((ReferenceKind.STEP, 150.0), (ReferenceKind.COMPLEX, 300.0)):

@@ -7,10 +7,10 @@ import time
 import control as ct
 import numpy as np
 
-from companion.design.analysis import loop_margins, step_metrics
-from companion.design.models import roll_tf
-from companion.design.pi import THESIS_PI, TUNING_RULE, tune_pi
-from companion.design.pid import P_RULE, PID_RULE, tune_p, tune_pid
+from tools.design.analysis import loop_margins, step_metrics
+from tools.design.models import roll_tf
+from tools.design.pi import THESIS_PI, TUNING_RULE, pi_tf, tune_pi
+from tools.design.pid import P_RULE, PID_RULE, tune_p, tune_pid
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -31,7 +31,7 @@ def run(opts: Options, progress: Progress) -> StepResult:
     t0 = time.perf_counter()
     res = StepResult("pi", "PI controller (chapter 3): step info, margins, closed-loop poles, auto-tuner, P and PID")
     g = roll_tf("thesis-roll")
-    loop = THESIS_PI.tf() * g
+    loop = pi_tf(THESIS_PI) * g
     cl = ct.feedback(loop, 1)
     info = step_metrics(cl)
     for k, th in TABLE_3_2_1.items():
@@ -80,8 +80,8 @@ def run(opts: Options, progress: Progress) -> StepResult:
     progress("pi: tuning P and PID")
     p = tune_p(g)
     d = tune_pid(g)
-    variants = [("P (ours)", p.gains.tf(), P_RULE), ("PI (thesis, pidtune)", THESIS_PI.tf(), "MATLAB pidtune"),
-                ("PI (ours)", tun.gains.tf(), TUNING_RULE), ("PID (ours)", d.gains.tf(), PID_RULE)]
+    variants = [("P (ours)", p.gains.tf(), P_RULE), ("PI (thesis, pidtune)", pi_tf(THESIS_PI), "MATLAB pidtune"),
+                ("PI (ours)", pi_tf(tun.gains), TUNING_RULE), ("PID (ours)", d.gains.tf(), PID_RULE)]
     table = []
     for name, c, rule in variants:
         mm = loop_margins(c * g)

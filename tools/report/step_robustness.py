@@ -10,12 +10,12 @@ import control as ct
 import numpy as np
 
 from companion.controller import ControllerKind, ControllerSpec, closed_form
-from companion.design import robustness as rb
-from companion.design.analysis import loop_margins
-from companion.design.ffc import ffc_controller_tfs, ffc_split
-from companion.design.models import noise_tf, roll_tf
-from companion.design.pi import THESIS_PI, tune_pi
-from companion.design.pid import tune_p, tune_pid
+from tools.design import robustness as rb
+from tools.design.analysis import loop_margins
+from tools.design.ffc import ffc_controller_tfs, ffc_split
+from tools.design.models import noise_tf, roll_tf
+from tools.design.pi import THESIS_PI, pi_tf, tune_pi
+from tools.design.pid import tune_p, tune_pid
 
 from ._result import Options, Progress, Row, StepResult
 
@@ -38,7 +38,7 @@ def appendix_b_as_printed(kp: float = THESIS_PI.kp, ki: float = THESIS_PI.ki) ->
 
 def _ffc_loop_pc(g: ct.TransferFunction, p: np.ndarray) -> ct.TransferFunction:
     s = ffc_split(g, (p[0], p[1]), (p[2], p[3]))
-    return ffc_controller_tfs(THESIS_PI.tf(), s, p[4])[0] * g
+    return ffc_controller_tfs(pi_tf(THESIS_PI), s, p[4])[0] * g
 
 
 def _box_rows(name: str, box: rb.ParameterBox, char: rb.CharacteristicFn, loop_of: Callable[..., Any], opts: Options,
@@ -123,10 +123,10 @@ def run(opts: Options, progress: Progress) -> StepResult:
     tun = tune_pi(g)
     variants: list[tuple[str, ct.TransferFunction, str]] = [
         ("P (ours)", tune_p(g).gains.tf() * g, "loop C G"),
-        ("PI (thesis)", THESIS_PI.tf() * g, "loop C G"),
-        ("PI (ours)", tun.gains.tf() * g, "loop C G"),
+        ("PI (thesis)", pi_tf(THESIS_PI) * g, "loop C G"),
+        ("PI (ours)", pi_tf(tun.gains) * g, "loop C G"),
         ("PID (ours)", tune_pid(g).gains.tf() * g, "loop C G"),
-        ("FFC as the thesis analysed it", THESIS_PI.tf() * ffc_split(g).g1 * (ffc_split(g).g2 + 100.0),
+        ("FFC as the thesis analysed it", pi_tf(THESIS_PI) * ffc_split(g).g1 * (ffc_split(g).g2 + 100.0),
          "loop C G1 (G2 + L): not the loop around the aircraft"),
     ]
     for kind in ControllerKind:

@@ -22,7 +22,7 @@ command held over a sample, the rate is largest at the start of the sample,
 ``(u_k - delta_k) / tau``), so that the linear model is exact for the rate-limited actuator: the
 feed-forwards that must fly as predicted use it (about 6 % more undershoot).
 
-The LP lower-bounds Middleton's integral bound (:func:`companion.design.limits.undershoot_bound`)
+The LP lower-bounds Middleton's integral bound (:func:`tools.design.limits.undershoot_bound`)
 from above: that bound ignores the actuator limits, which bind at short settling times. A
 minimum-phase plant has no such limit: the LP returns 0.
 
@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .models import (
+from companion.design.models import (
     AILERON_LIMIT_DEG,
     AILERON_RATE_LIMIT_DEG_S,
     AILERON_TIME_CONSTANT_S,

@@ -1,7 +1,7 @@
 """P and PID controllers of Appendix A (``pidtune(G, 'P')``, ``pidtune(G, 'PID')``), by stated rules.
 
 MATLAB's ``pidtune`` targets a 60 deg phase margin and the highest bandwidth it can get; its
-exact algorithm is not published. Our rules, in the spirit of :func:`companion.design.pi.tune_pi`
+exact algorithm is not published. Our rules, in the spirit of :func:`tools.design.pi.tune_pi`
 (whose PI lands within 0.4 % of pidtune's):
 
 - **P**: the largest ``kp`` whose loop is stable with a phase margin of at least 60 deg at
@@ -23,8 +23,9 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from . import batch
-from ._poly import trim
+from companion.design._poly import trim
+from tools.design import batch
+
 from .analysis import Margins, loop_margins
 from .pi import plant_sign
 
@@ -147,7 +148,7 @@ def tune_pid(plant: ct.TransferFunction, phase_margin_deg: float = 60.0, *, n_fi
     fixes ``x`` (on the lag side of the PID's phase curve, where it is monotonic) and the
     magnitude fixes ``kp``. Among the crossovers whose loop is verified (stable, phase margin
     within 0.5 deg of the target at every crossover) the one with the largest ``ki = kp / Ti``
-    is taken, as :func:`companion.design.pi.tune_pi` does for the PI.
+    is taken, as :func:`tools.design.pi.tune_pi` does for the PI.
 
     Raises
     ------

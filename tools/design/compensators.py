@@ -30,13 +30,14 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from ._poly import pad_to, trim
+from companion.design._poly import pad_to, trim
+from companion.design.closed_forms import gp_num as _gp_num
+from companion.design.closed_forms import pi_ffc_polys
+from companion.design.closed_forms import reflected_num as _reflected_num
+from companion.design.models import Model
+from companion.design.params import PI_FFC_F16, PI_FFC_THESIS_ROLL, PIFFCParams
+
 from .analysis import Margins, loop_margins
-from .closed_forms import gp_num as _gp_num
-from .closed_forms import pi_ffc_polys
-from .closed_forms import reflected_num as _reflected_num
-from .models import Model
-from .params import PI_FFC_F16, PI_FFC_THESIS_ROLL, PIFFCParams
 from .pi import tune_pi
 
 __all__ = [

@@ -1,7 +1,7 @@
 """The Pareto front of true-roll settling time against undershoot, searched over 1-DOF and 2-DOF controllers.
 
 Four structures share one parameter vector ``(kp, ki, beta, tz, tp, zeta)`` (see
-:mod:`companion.design.twodof`): ``pi`` (beta = 0, no pre-filter), ``pi-ffc`` (beta > 0, no
+:mod:`tools.design.twodof`): ``pi`` (beta = 0, no pre-filter), ``pi-ffc`` (beta > 0, no
 pre-filter), ``pi+prefilter`` and ``pi-ffc+prefilter``. Every candidate must keep the feedback loop
 ``K G`` sound: the controller stable apart from its integrator, the closed loop stable, phase
 margin >= 45 deg and gain margin >= 6 dB (the pre-filter does not enter the loop, so it cannot
@@ -9,10 +9,10 @@ spoil them). The two objectives are the 2 % settling time and the undershoot of 
 unit-step response ``F K G / (1 + K G)``.
 
 The search (:func:`search_frontier`) is stochastic and fully vectorised: random feedback designs
-are screened by their margins on a frequency grid (:func:`companion.design.batch.margins`),
+are screened by their margins on a frequency grid (:func:`tools.design.batch.margins`),
 random pre-filters are paired with the feasible ones, and a few rounds of local perturbation
 of each structure's non-dominated points refine the front (a (mu + lambda) evolution strategy).
-Step responses are exact at the samples (:func:`companion.design.batch.step_responses`); the
+Step responses are exact at the samples (:func:`tools.design.batch.step_responses`); the
 design that ships is re-checked with python-control (``step_info``, ``stability_margins``).
 """
 
@@ -27,10 +27,11 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from . import batch
-from ._poly import trim
+from companion.design._poly import trim
+from companion.design.params import FRONTIER_THESIS_ROLL, TwoDOFParams
+from tools.design import batch
+
 from .compensators import _gp_num
-from .params import FRONTIER_THESIS_ROLL, TwoDOFParams
 
 __all__ = [
     "Structure",

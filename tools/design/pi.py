@@ -8,10 +8,11 @@ import control as ct
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from ._poly import trim
+from companion.design._poly import trim
+from companion.design.models import Model
+from companion.design.params import F16_PI, THESIS_PI, PIGains
+
 from .analysis import loop_margins
-from .models import Model
-from .params import F16_PI, THESIS_PI, PIGains
 
 __all__ = [
     "PIGains",
@@ -61,9 +62,15 @@ class PITuning:
     rule: str = TUNING_RULE
 
 
-def pi_tf(kp: float, ki: float) -> ct.TransferFunction:
-    """PI transfer function ``(kp s + ki) / s`` [rad/rad]."""
-    return ct.tf([float(kp), float(ki)], [1.0, 0.0])
+def pi_tf(kp: float | PIGains, ki: float | None = None) -> ct.TransferFunction:
+    """PI transfer function ``(kp s + ki) / s`` [rad/rad], of two gains or of a :class:`PIGains`."""
+    if isinstance(kp, PIGains):
+        gains = kp
+    elif ki is None:
+        raise TypeError("pi_tf needs ki with a numeric kp")
+    else:
+        gains = PIGains(kp, ki)
+    return ct.tf([float(gains.kp), float(gains.ki)], [1.0, 0.0])
 
 
 def plant_sign(plant: ct.TransferFunction) -> float:

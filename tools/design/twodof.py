@@ -9,7 +9,7 @@ unit DC gain::
 ``F`` acts on the reference only, outside the feedback loop: the loop ``K G`` and therefore
 every stability margin are those of ``K`` alone, while the reference response of the true roll
 becomes ``F K G / (1 + K G)``. That is the natural way to trade undershoot for settling time
-against the right-half-plane zero (see :mod:`companion.design.frontier`). A general 2-DOF
+against the right-half-plane zero (see :mod:`tools.design.frontier`). A general 2-DOF
 controller is ``u = C_r r - C_y y``; here ``C_r = K F`` and ``C_y = K``.
 
 In the companion's single-input convention (the true error ``e = r - y``) the same controller is
@@ -22,10 +22,11 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from .closed_forms import prefilter_polys, two_dof_polys
+from companion.design.closed_forms import prefilter_polys, two_dof_polys
+from companion.design.params import TwoDOFParams
+from companion.design.realise import TwoInputRealisation, realise_two_dof
+
 from .compensators import pi_ffc_true_roll
-from .params import TwoDOFParams
-from .realise import TwoInputRealisation, realise_two_dof
 
 __all__ = [
     "TwoDOFParams",

@@ -2,7 +2,7 @@
 
 A closed loop is stable when every root of its characteristic polynomial has a negative real
 part. For a box of uncertain parameters the polynomial's coefficients are assembled for all
-samples at once with numpy polynomial arithmetic (:mod:`companion.design.batch`) and all roots
+samples at once with numpy polynomial arithmetic (:mod:`tools.design.batch`) and all roots
 found together as eigenvalues of a stack of companion matrices. The figure of merit of a sample
 is the largest real part of its closed-loop poles [rad/s] (below 0: stable).
 
@@ -32,9 +32,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import differential_evolution
 
-from . import batch
-from ._poly import poly_from_roots, trim
-from .closed_forms import is_rhp as _is_rhp
+from companion.design._poly import poly_from_roots, trim
+from companion.design.closed_forms import is_rhp as _is_rhp
+from tools.design import batch
+
 from .ffc import THESIS_FFC
 
 __all__ = [
@@ -134,7 +135,7 @@ def ffc_characteristic(plant: ct.TransferFunction, kp: float, ki: float) -> Char
     """Characteristic polynomial of the thesis's FFC loop for samples of (a1, a2, b1, b2, L).
 
     The loop that flies is ``K = Gc C / (1 + L C G1)`` on the true error around the plant
-    ``G = N / D`` (see :mod:`companion.design.ffc`). With ``C = Nc / s``, ``Gc = Na / Db``,
+    ``G = N / D`` (see :mod:`tools.design.ffc`). With ``C = Nc / s``, ``Gc = Na / Db``,
     ``G1 = N1 / D1`` (``N1 = k N_lhp Na``, ``D1`` the plant's complex poles)::
 
         char = Db (s D1 + L Nc N1) D + Na Nc D1 N

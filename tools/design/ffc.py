@@ -14,15 +14,17 @@ error: ``y/r -> G2(0) / (L + G2(0))`` (the trap, docs/design.md section 4).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import control as ct
 import numpy as np
 
-from ._poly import poly_from_roots
-from .closed_forms import FFCSplit, ffc_closed_form, ffc_split_polys
-from .closed_forms import gc_polys as _gc_polys
-from .params import THESIS_FFC
+from companion.design import closed_forms
+from companion.design._poly import poly_from_roots
+from companion.design.closed_forms import ffc_closed_form, ffc_split_polys
+from companion.design.closed_forms import gc_polys as _gc_polys
+from companion.design.params import THESIS_FFC
 
 __all__ = [
     "FFCSplit",
@@ -35,6 +37,32 @@ __all__ = [
     "ffc_controller_tfs",
     "ffc_true_roll_dc",
 ]
+
+@dataclasses.dataclass(frozen=True)
+class FFCSplit(closed_forms.FFCSplit):
+    """The flight's :class:`companion.design.closed_forms.FFCSplit` with its parts as python-control
+    transfer functions (``g1``, ``g2``, ``gc``), for the design math and its tests."""
+
+    @classmethod
+    def of(cls, split: closed_forms.FFCSplit) -> FFCSplit:
+        """The same split (the polynomials shared, not copied)."""
+        return cls(**{f.name: getattr(split, f.name) for f in dataclasses.fields(split)})
+
+    @property
+    def g1(self) -> ct.TransferFunction:
+        """G1 as a (possibly improper) transfer function."""
+        return ct.tf(self.g1_num, self.g1_den)
+
+    @property
+    def g2(self) -> ct.TransferFunction:
+        """G2 as a transfer function."""
+        return ct.tf(self.g2_num, self.g2_den)
+
+    @property
+    def gc(self) -> ct.TransferFunction:
+        """The augmentation Gc."""
+        return ct.tf(self.gc_num, self.gc_den)
+
 
 def augmentation_tf(a: Sequence[float], b: Sequence[float]) -> ct.TransferFunction:
     """``Gc(s) = prod(s + a_i) / prod(s + b_i)`` (eq. 4.3.11 / 4.4.1).
@@ -73,7 +101,7 @@ def ffc_split(
     FFCSplit
         With ``G Gc = G1 G2`` exactly up to round-off in the roots.
     """
-    return ffc_split_polys(plant.num[0][0], plant.den[0][0], a, b, g1_poles=g1_poles)
+    return FFCSplit.of(ffc_split_polys(plant.num[0][0], plant.den[0][0], a, b, g1_poles=g1_poles))
 
 
 def thesis_printed_split(a1: float = 5.0, a2: float = 1.0, b1: float = 6.0, b2: float = 10.0) -> FFCSplit:

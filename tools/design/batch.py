@@ -277,7 +277,7 @@ class BatchMargins:
     The selection follows python-control's ``stability_margins``: the gain margin closest to
     1 (smallest ``|log GM|``) over the crossings of the negative real axis, the phase margin
     smallest in magnitude over the gain crossovers; the delay margin is ``min(PM_i / wc_i)``
-    as in :func:`companion.design.analysis.loop_margins`.
+    as in :func:`tools.design.analysis.loop_margins`.
 
     Attributes
     ----------
