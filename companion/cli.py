@@ -132,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "right-half-plane zero's cost falls from ~8 %% to ~0.3 %% of a 30 deg step with 20 s); "
                         "default 20 s with --reference-file, 0 (causal) otherwise")
     g.add_argument("--amplitude", type=float, default=None, metavar="DEG",
-                   help="reference amplitude (default 30 deg); with --excite the excitation's amplitude about trim (required)")
+                   help="reference amplitude (default 30 deg); with --excite the excitation's aileron amplitude about trim (default 2 deg)")
     g.add_argument("--bank-limit", type=float, default=45.0, metavar="DEG", help="reference is clipped to +-this (default 45 deg)")
     g.add_argument("--duration", type=float, default=120.0, metavar="S",
                    help="seconds to fly after the first engagement, then release and exit (default 120; 0 = until "
@@ -262,14 +262,13 @@ def _excitation(args: argparse.Namespace) -> Excitation | None:
             if v is not None:
                 raise ConfigError(opt, "only with --excite")
         return None
-    from companion.excitation import DEFAULT_BAND_RAD_S, Excitation
+    from companion.excitation import DEFAULT_AMPLITUDE_DEG, DEFAULT_BAND_RAD_S, Excitation
 
-    if args.amplitude is None:
-        raise ConfigError("--excite", "needs --amplitude DEG (the aileron excitation about trim)")
     if not args.duration > 1.0:
         raise ConfigError("--duration", f"an excitation needs a --duration beyond its 1 s start, got {args.duration:g}")
     band = tuple(args.band) if args.band is not None else DEFAULT_BAND_RAD_S
-    return Excitation(args.excite, args.amplitude, duration_s=args.duration - 1.0, unit_time_s=args.unit_time,
+    amplitude = DEFAULT_AMPLITUDE_DEG if args.amplitude is None else args.amplitude
+    return Excitation(args.excite, amplitude, duration_s=args.duration - 1.0, unit_time_s=args.unit_time,
                       band_rad_s=band)
 
 

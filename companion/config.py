@@ -203,6 +203,9 @@ class CompanionConfig:
         d["clock"] = self.clock.value
         d["controller"] = self.controller.value
         d["model"] = self.model_source or (self.model.value if isinstance(self.model, Model) else self.model.name)
+        # a model file's roll transfer function itself, so the flight replays without the file
+        d["model_tf"] = ({"name": self.model.name, "num": list(self.model.num), "den": list(self.model.den)}
+                         if isinstance(self.model, RollModel) else None)
         d["excitation"] = self.excitation.as_dict() if self.excitation is not None else None
         d["output"] = self.output.value
         return d

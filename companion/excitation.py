@@ -29,10 +29,14 @@ from dataclasses import dataclass
 
 from protocol.errors import ConfigError
 
-__all__ = ["ExcitationKind", "Excitation", "default_unit_time_s", "DEFAULT_BAND_RAD_S"]
+__all__ = ["ExcitationKind", "Excitation", "default_unit_time_s", "DEFAULT_BAND_RAD_S", "DEFAULT_AMPLITUDE_DEG"]
 
 DEFAULT_BAND_RAD_S = (0.2, 5.0)
 """Identification band [rad/s]: the default chirp range and the band the unit time is chosen for."""
+DEFAULT_AMPLITUDE_DEG = 2.0
+"""The excitation's aileron amplitude about trim without --amplitude: large enough to stand out of a
+light aircraft's turbulence and sensor noise, small enough to stay near trim (tools identify holds its
+choice between 1 and 3 deg)."""
 
 
 class ExcitationKind(str, enum.Enum):

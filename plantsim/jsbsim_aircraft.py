@@ -98,6 +98,7 @@ class AircraftSetup:
     k_v: float  # throttle (norm) per airspeed error [1/kt]
     ki_v: float  # throttle (norm) per integrated airspeed error [1/(kt s)]
     patch_roll_fcs: bool = False
+    aileron_surface: bool = True  # the aileron position properties follow the stick (else the stick is reported)
 
 
 @contextlib.contextmanager
@@ -240,7 +241,10 @@ def tune(make: Callable[[], Any], cond: Condition, *, model: str, patch: bool) -
     _run(fdm, 0.5)
     full = 0.5 * (float(fdm["fcs/left-aileron-pos-rad"]) - float(fdm["fcs/right-aileron-pos-rad"]))
     fdm["fcs/aileron-cmd-norm"] = a0
-    full_deg = abs(math.degrees(full)) if abs(math.degrees(full)) > 1.0 else 20.0
+    # an aircraft whose aileron properties stay put (its roll through spoilers or a surface named
+    # otherwise) is flown by the stick alone: 20 deg of "aileron" at full stick, the stick reported
+    moves = abs(math.degrees(full)) > 1.0
+    full_deg = abs(math.degrees(full)) if moves else 20.0
     wp = PITCH_OMEGA_RAD_S
     k_theta = wp * wp / m_de
     k_hd = HEIGHT_RATE_PER_V / vt
@@ -248,7 +252,7 @@ def tune(make: Callable[[], Any], cond: Condition, *, model: str, patch: bool) -
     return AircraftSetup(model, cond.speed_kcas, cond.height_ft, round(full_deg, 3),
                          k_h=HEIGHT_OMEGA * (1.0 + HEIGHT_RATE_PER_V) / vt, k_hd=k_hd, k_theta=k_theta,
                          ki_theta=PITCH_KI_RATIO * k_theta, k_q=2.0 * PITCH_ZETA * wp / m_de, k_v=k_v,
-                         ki_v=SPEED_KI_RATIO * k_v, patch_roll_fcs=patch)
+                         ki_v=SPEED_KI_RATIO * k_v, patch_roll_fcs=patch, aileron_surface=moves)
 
 
 def _check_flight(plant_factory: Callable[[], Any], setup: AircraftSetup) -> dict[str, float]:

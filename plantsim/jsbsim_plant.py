@@ -16,7 +16,9 @@ The aileron
     full-scale deflection) is added to the trimmed ``fcs/aileron-cmd-norm``, as a pilot's stick moves
     about the trim. ATTITUDE's roll, roll rate, pitch, yaw and yaw rate come from the flight model
     (``attitude/phi-rad``, ``velocities/p-rad_sec``, ...); the aileron reported (SERVO_OUTPUT_RAW) is
-    the actual surface, ``(left - right) / 2`` of the two aileron positions.
+    the actual surface, ``(left - right) / 2`` of the two aileron positions (an aircraft whose aileron
+    properties do not follow the stick, rolling through spoilers or surfaces named otherwise, reports
+    the stick times a nominal 20 deg full scale).
 The pilot's other hand
     In MANUAL a real pilot holds pitch and power while the companion flies roll. The plant models that
     as a simple hold, run every frame, that never touches the aileron: height -> pitch attitude
@@ -280,6 +282,8 @@ class JsbsimPlant:
 
     def _surface(self) -> float:
         fdm = self._fdm
+        if not self.setup.aileron_surface:  # the surfaces do not follow the stick: the stick as a deflection
+            return (float(fdm["fcs/aileron-cmd-norm"]) - self.trim["fcs/aileron-cmd-norm"]) * self.aileron_full_scale_rad
         return 0.5 * (float(fdm["fcs/left-aileron-pos-rad"]) - float(fdm["fcs/right-aileron-pos-rad"]))
 
     def _observe(self) -> JsbsimObservation:

@@ -118,8 +118,9 @@ def closed_loop_step(kp: float, ki: float, num: tuple[float, ...], den: tuple[fl
     if not np.all(poles.real < -1e-9):
         return LoopFigures(False, math.inf, math.inf, math.nan)
     t = np.linspace(0.0, horizon_s, int(horizon_s / 0.02) + 1)
-    _t, y = signal.step(signal.lti(cn, cd), T=t)
-    y = np.asarray(y, float)
+    # exact at the samples for a step (held constant): the zero-order-hold discretisation, filtered
+    dnum, dden, _dt = signal.cont2discrete((cn, cd), 0.02, method="zoh")
+    y = np.asarray(signal.lfilter(np.ravel(dnum), dden, np.ones(len(t))), float)
     out = np.nonzero(np.abs(y - 1.0) > SETTLE_BAND)[0]
     settle = 0.0 if out.size == 0 else (math.inf if out[-1] == len(t) - 1 else float(t[out[-1] + 1]))
     return LoopFigures(True, settle, max(0.0, float(np.max(y)) - 1.0), float(y[-1]))

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.signal import lfilter, ss2tf
+from scipy.signal import lfilter
 
 from tools.design.batch import _expm as expm_stack
 
@@ -118,7 +118,17 @@ def _basis(den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64], dt_s:
     M[:N, :N] = A * dt_s
     M[:N, N:] = B * dt_s
     E = expm_stack(M)
-    nums, dend = ss2tf(E[:N, :N], E[:N, N:], C, np.zeros((nz + 1, 1)))
+    Ad, Bd = E[:N, :N], E[:N, N]
+    # the discrete transfer functions from the Markov parameters h_k = C Ad^(k-1) Bd (k = 1..N): with
+    # a(z) = det(zI - Ad), each numerator is the first N+1 terms of a(z^-1) h(z^-1) (as ss2tf, one
+    # eigenvalue problem instead of one per output)
+    dend = np.real(np.poly(Ad))
+    h = np.zeros((nz + 1, N + 1))
+    x = Bd.copy()
+    for k in range(1, N + 1):
+        h[:, k] = C @ x
+        x = Ad @ x
+    nums = np.array([np.convolve(dend, h[i])[: N + 1] for i in range(nz + 1)])
     return np.column_stack([lfilter(nums[i], dend, u) for i in range(nz + 1)]) / lead
 
 

@@ -289,8 +289,17 @@ def replay_offline(
     except ValueError as exc:
         raise LogInputError(f"{path}: recorded controller {cfg['controller']!r} is not one this build knows") from exc
     limit = float(cfg["aileron_limit_rad"])
+    model: Any = cfg["model"]
+    if isinstance(cfg.get("model_tf"), dict):  # a model file's transfer function, recorded with the flight
+        from companion.design.models import RollModel
+
+        tf = cfg["model_tf"]
+        try:
+            model = RollModel(str(tf["name"]), tuple(tf["num"]), tuple(tf["den"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LogInputError(f"{path}: companion.config's model_tf is malformed ({exc})") from exc
     try:
-        spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
+        spec = ControllerSpec(kind=kind, model=model, params=params)
         controller = build_controller(spec, 1 / cfg["rate_hz"], u_limit_rad=limit)
     except ConfigError as exc:
         if exc.option in overrides:  # a parameter the user gave: name the option it came in
