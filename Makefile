@@ -1,19 +1,40 @@
 # Two commands on a fresh machine: `make sitl` and `make test`.
+# Another interpreter: `make test PYTHON=python3.13` (its own venv, .venv-3.13); every supported one:
+# `make test-matrix`.
 PYTHON ?= python3
-VENV ?= .venv
+
+# pyenv's shims run python3.X only for the versions pyenv has selected: select every installed one
+# (the current first, so python3 stays what it was) so that PYTHON=python3.13 finds an installed 3.13.
+ifneq ($(shell command -v pyenv 2>/dev/null),)
+ifeq ($(origin PYENV_VERSION),undefined)
+export PYENV_VERSION := $(shell pyenv version-name 2>/dev/null):$(shell pyenv versions --bare 2>/dev/null | tr '\n' ':')
+endif
+endif
+
+PYVER := $(shell $(if $(PYENV_VERSION),PYENV_VERSION='$(PYENV_VERSION)') $(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null)
+VENV ?= $(if $(filter python3,$(PYTHON)),.venv,.venv-$(PYVER))
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv sitl test check lint typecheck bench soak clean
+# The versions the suite is known to pass with (requirements/lock.txt, one file for Python 3.10-3.13,
+# made by `make lock` from pyproject.toml's ranges): `make test` and CI install exactly these.
+# pyproject.toml keeps ranges, for installing the package into an environment of one's own.
+LOCK := requirements/lock.txt
+LOCK_NO_DEPS := requirements/no-deps.txt
+EXTRAS := test,campaign,jsbsim
+LOCK_PYTHON := 3.10
+
+.PHONY: venv sitl test test-matrix check lint typecheck bench soak lock clean
 SOAK_MINUTES ?= 30
 
 $(PY):
+	@test -n "$(PYVER)" || { echo "make: PYTHON=$(PYTHON) does not run (not installed?)" >&2; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 
-$(STAMP): $(PY) pyproject.toml
-	$(PY) -m pip install -q -e '.[test,campaign,jsbsim]'
-	$(PY) -m pip install -q --no-deps mavproxy pyserial
+$(STAMP): $(PY) pyproject.toml $(LOCK) $(LOCK_NO_DEPS)
+	$(PY) -m pip install -q -r $(LOCK) -e '.[$(EXTRAS)]'
+	$(PY) -m pip install -q --no-deps -r $(LOCK_NO_DEPS)
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -43,5 +64,22 @@ bench: $(STAMP)
 soak: $(STAMP)
 	$(PY) -m tools soak --minutes $(SOAK_MINUTES) --rate 100
 
+# The suite on each supported Python that is installed (3.10 up, as pyproject.toml claims), each in
+# its own venv; a summary line per interpreter, and a failure if any failed or none was found.
+MATRIX ?= 3.10 3.11 3.12 3.13
+test-matrix:
+	@bash .ci/test-matrix $(MATRIX)
+
+# Refresh the lock from pyproject.toml's ranges (newest versions the registry has; then run the
+# suite, ideally `make test-matrix`, before committing it). uv resolves for every Python from
+# $(LOCK_PYTHON) up at once, with markers where they need different versions.
+lock: $(PY)
+	$(PY) -m pip install -q uv
+	UV_PYTHON_DOWNLOADS=never $(VENV)/bin/uv pip compile -q pyproject.toml --extra $(subst $(comma), --extra ,$(EXTRAS)) \
+		--universal --python-version $(LOCK_PYTHON) --custom-compile-command 'make lock' -o $(LOCK)
+	UV_PYTHON_DOWNLOADS=never $(VENV)/bin/uv pip compile -q requirements/no-deps.in --no-deps \
+		--universal --python-version $(LOCK_PYTHON) --custom-compile-command 'make lock' -o $(LOCK_NO_DEPS)
+comma := ,
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf .venv .venv-3.* build *.egg-info
