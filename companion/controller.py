@@ -153,6 +153,26 @@ class ControlStep:
     augmented_rad: float
     terms: dict[str, float]
 
+    def __eq__(self, other: object) -> bool:
+        """The same step: every value equal, NaN (not computed) equal to NaN in the same place.
+
+        Written out because a dataclass's ``__eq__`` leaves NaN to ``==``: before Python 3.13 it
+        compared tuples, where the identity shortcut made a NaN equal itself; from 3.13 on it
+        compares field by field and two held steps (NaN error) are never equal.
+        """
+        if not isinstance(other, ControlStep):
+            return NotImplemented
+        mine = (self.u_rad, self.u_unsat_rad, self.error_rad, self.augmented_rad)
+        theirs = (other.u_rad, other.u_unsat_rad, other.error_rad, other.augmented_rad)
+        return (self.terms.keys() == other.terms.keys()
+                and all(_same_value(a, b) for a, b in zip(mine, theirs, strict=True))
+                and all(_same_value(v, other.terms[k]) for k, v in self.terms.items()))
+
+
+def _same_value(a: float, b: float) -> bool:
+    """``a == b``, with NaN equal to NaN."""
+    return a == b or (a != a and b != b)
+
 
 def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
     """The continuous controller of a spec, on the true error, as polynomials.

@@ -231,6 +231,19 @@ def test_non_finite_input_holds_and_does_not_poison(kind: ControllerKind) -> Non
     assert np.all(np.isfinite(a.state))
 
 
+def test_step_equality_is_defined_where_nan_can_occur() -> None:
+    # a held step carries NaN (no error computed); two such steps are the same step on every Python
+    # (3.13's dataclass __eq__ compares field by field, where NaN != NaN)
+    nan = math.nan
+    held = ControlStep(0.1, 0.1, nan, nan, {"p": nan, "i": 0.1, "saturated": 0.0, "held": 1.0})
+    assert held == ControlStep(0.1, 0.1, float("nan"), float("nan"), {"p": float("nan"), "i": 0.1, "saturated": 0.0, "held": 1.0})
+    assert held != ControlStep(0.1, 0.1, nan, 0.0, dict(held.terms))
+    assert held != ControlStep(0.1, 0.1, nan, nan, {**held.terms, "p": 0.0})
+    assert held != ControlStep(0.1, 0.1, nan, nan, {"p": nan, "i": 0.1})
+    assert held != ControlStep(0.2, 0.1, nan, nan, dict(held.terms))
+    assert held != (0.1, 0.1, nan, nan, held.terms)
+
+
 @pytest.mark.parametrize("kind", list(ControllerKind))
 def test_deterministic_rebuild_is_bit_identical(kind: ControllerKind) -> None:
     rng = np.random.default_rng(7)

@@ -213,6 +213,16 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
+def _same_tree(a: Any, b: Any) -> bool:
+    """:func:`_same` through nested dicts and lists (a description read back from JSON): ``==`` on
+    containers would take two NaN read back separately for different values."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_tree(v, b[k]) for k, v in a.items())
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_tree(x, y) for x, y in zip(a, b, strict=True))
+    return _same(a, b)
+
+
 def _jsonable_describe(d: dict[str, Any]) -> Any:
     def default(o: Any) -> Any:
         if isinstance(o, np.ndarray):
@@ -316,7 +326,7 @@ def replay_offline(
         recorded_desc = flight.controller
         if recorded_desc:  # the design (matrices, parameters, method), not the library versions
             mine = {k: v for k, v in _jsonable_describe(controller.describe()).items() if k != "versions"}
-            res.describe_matches_metadata = mine == {k: v for k, v in recorded_desc.items() if k != "versions"}
+            res.describe_matches_metadata = _same_tree(mine, {k: v for k, v in recorded_desc.items() if k != "versions"})
 
     cols = ctl.columns
     stepped = cols["stepped"].astype(bool) if "stepped" in cols else np.ones(len(ctl), bool)
