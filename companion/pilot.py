@@ -502,7 +502,12 @@ class Pilot:
         if self.rc is not None and ch in self.servo_pwm:
             u0_norm = self.rc.rc_map.norm_from_pwm(self.servo_pwm[ch])
             u0 = u0_norm * self.config.aileron_limit_rad
-        self.controller.reset(u0)
+        if not automatic:
+            self.controller.reset(u0)
+        # else the controller resumes as it stopped, as the reference does (it was not stepped during
+        # the failsafe): a reset to the aileron's last position held the middle of a transient in
+        # the integrator and ran the roll past the reference, and one to r / G(0) overshoots as
+        # much (tests/test_reengagement.py flies each); neither is a steady state of the loop.
         self.envelope.reset(self.loop_time_s(now_s), u0_norm)
         if self.counters.engagements == 1:
             self._trim_rad = u0

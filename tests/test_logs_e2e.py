@@ -281,10 +281,25 @@ def test_recover_after_sigkill_mid_flight(tmp_path, udp_port, victim):
     assert res.equal and res.steps == len(ticks)
 
 
+def _flown_s(path: Path) -> float:
+    """The newest control record's time since engage [s] in a recording still being written (its
+    writer flushes at least every 0.5 s; the file ends mid-record)."""
+    t = -1.0
+    try:
+        with open(path, "rb") as f:
+            for _s, c, m in NonSeekingReader(f).iter_messages(log_time_order=False):
+                if c.topic == topics.CONTROL:
+                    t = max(t, float(json.loads(m.data).get("t_s") or -1.0))
+    except Exception:  # the file ends mid-record, or has no header yet
+        pass
+    return t
+
+
 def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
     """The plant stalls (SIGSTOP) longer than the ATTITUDE timeout: the companion releases, the autopilot
-    comes back, is configured afresh, and the companion re-engages from the aileron's position. The
-    replay resets at both engagements as the companion did and reproduces every command."""
+    comes back, is configured afresh, and the companion re-engages automatically, its controller
+    resuming as it stopped. The replay resets at the first engagement and resumes at the second as
+    the companion did, and reproduces every command."""
     path = tmp_path / "reengaged.mcap"
     comp = subprocess.Popen(
         [PY, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{udp_port}", "--clock", "lockstep", "--controller",
@@ -299,7 +314,9 @@ def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
         for line in comp.stderr:  # bounded: the companion gives up after --connect-timeout 30 s
             if "-> ENGAGED" in line or time.monotonic() > deadline:
                 break
-        time.sleep(0.4)  # flying, past the step
+        # flying, past the step (1 s after engaging) by the flight's own clock, whatever the load
+        while _flown_s(path) < 2.0 and time.monotonic() < deadline and comp.poll() is None:
+            time.sleep(0.05)
         plant.send_signal(signal.SIGSTOP)
         time.sleep(2.5)  # > the 2 s lockstep ATTITUDE timeout
         plant.send_signal(signal.SIGCONT)
@@ -315,15 +332,14 @@ def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
                 plant.wait(10)
             except subprocess.TimeoutExpired:
                 plant.kill()
-    # in some runs the PI, resumed bumplessly from the aileron's last reported position, lets the
-    # roll run ~10 deg past the reference with the aileron pushing further, and the envelope's
-    # wrong-way check releases after the re-engagement (exit 4); the replay must match either way
-    assert comp.returncode in (0, 4), err[-2000:]
-    if comp.returncode == 4:
-        assert "protection: wrong_way" in err or "protection: wrong_way_excursion" in err, err[-2000:]
+    # the plant stood still through the failsafe and the controller resumes as it stopped: the
+    # flight goes on as if uninterrupted, to its duration, without a protection release
+    assert comp.returncode == 0, err[-2000:]
+    assert "protection" not in err, err[-2000:]
     res = replay.replay_offline(str(path))
     assert len(res.engagements) == 2, [e.log_time_ns for e in res.engagements]
     first, second = res.engagements
+    assert not first.resumed and second.resumed
     assert first.u0_rad == 0.0 and second.servo_pwm is not None and second.servo_pwm != 1500
     assert second.u0_rad == second.rc.norm_from_pwm(second.servo_pwm) * math.radians(21.5)
     assert res.equal and res.tick_gaps == 0, res.first_divergence

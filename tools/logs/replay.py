@@ -84,6 +84,7 @@ class Engagement:
     servo_pwm: int | None  # the roll channel's SERVO_OUTPUT_RAW value u0 came from, None if none
     roll_channel: int = 1
     rc: RcChannelMap = field(default_factory=RcChannelMap)
+    resumed: bool = False  # automatic, after a link failsafe: the controller went on as it stopped, no reset
 
 
 @dataclass
@@ -171,8 +172,9 @@ def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float)
     configuration before it (the companion configures afresh when an autopilot comes back): the
     PARAM_VALUE messages up to the mode event with data ``event`` CONFIGURED before the engagement. The reset value
     comes from the autopilot's last SERVO_OUTPUT_RAW before the engagement (0 when there is none,
-    or the roll channel is above 8). Without mode events, one engagement just before the first
-    control record is assumed.
+    or the roll channel is above 8). An automatic re-engagement after a link failsafe (its event's
+    ``values.automatic``) resumes the controller instead of resetting it. Without mode events, one
+    engagement just before the first control record is assumed.
 
     Raises
     ------
@@ -188,6 +190,7 @@ def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float)
             return []
         times = [int(ctl.log_time_ns[0]) - 1]
     so = flight.topic(topics.rx_topic("SERVO_OUTPUT_RAW"))
+    automatic = _automatic_engagements(flight)
     out: list[Engagement] = []
     for t in times:
         before = [c for c in configured if c <= t]
@@ -200,8 +203,18 @@ def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float)
             if idx.size:
                 pwm = int(so[key][idx[-1]])
                 u0 = rc.norm_from_pwm(pwm) * limit_rad
-        out.append(Engagement(t, u0, pwm, ch, rc))
+        out.append(Engagement(t, u0, pwm, ch, rc, resumed=t in automatic))
     return out
+
+
+def _automatic_engagements(flight: Flight) -> set[int]:
+    """Log times [ns] of the mode events that engaged automatically after a link failsafe."""
+    ev = flight.topic(topics.EVENTS)
+    if ev is None or "data.values.automatic" not in ev.columns or "data.to" not in ev.columns:
+        return set()
+    auto, to = ev.columns["data.values.automatic"], ev.columns["data.to"]
+    return {int(ev.log_time_ns[i]) for i in range(len(ev))
+            if to[i] == "ENGAGED" and isinstance(auto[i], bool | np.bool_) and bool(auto[i])}
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -352,7 +365,8 @@ def replay_offline(
         k = max(bisect.bisect_left(eng_times, int(lt[i])) - 1, 0)
         if k != eng_i:
             eng_i = k
-            controller.reset(engs[k].u0_rad if engs else 0.0)
+            if not (engs and engs[k].resumed):
+                controller.reset(engs[k].u0_rad if engs else 0.0)
             if engs:
                 rc = engs[k].rc
         ti = int(tick[i])
