@@ -20,6 +20,20 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def udp_drops(port: int) -> int | None:
+    """Datagrams the kernel dropped for the socket bound to 127.0.0.1:``port`` (its receive buffer
+    was full), from /proc/net/udp; None where that table is not there (not Linux) or has no such
+    socket. Read it while the socket is open: the count goes with the socket."""
+    try:
+        with open("/proc/net/udp", encoding="ascii") as f:
+            rows = f.read().splitlines()[1:]
+    except OSError:
+        return None
+    local = f"0100007F:{port:04X}"
+    drops = [int(r.split()[-1]) for r in rows if r.split()[1] == local]
+    return sum(drops) if drops else None
+
+
 def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -14,7 +14,7 @@ import threading
 import time
 
 import jsonschema
-from conftest import free_udp_port
+from conftest import free_udp_port, udp_drops
 from mcap.reader import make_reader
 from procs import companion, plant
 
@@ -54,6 +54,9 @@ def _fly_and_fuzz(tmp_path, *, fuzz_companion: bool):
             # would; the plant answers every peer, the companion records it
             _request_sys_status(port)
         time.sleep(1.0)  # keep flying after the storm
+        # what the kernel dropped at the fuzzed socket's full receive buffer (the floods are 500
+        # datagrams back to back: how many depends on how busy the machine is), before it closes
+        sent["kernel_dropped"] = udp_drops(target)
         comp.signal(signal.SIGTERM)
         rc = comp.wait(30)
         summary = json.loads(comp.stdout())
@@ -102,12 +105,12 @@ def _check_file(rec, summary):
 def test_companion_survives_hostile_input(tmp_path):
     rec, summary, sent, _pl = _fly_and_fuzz(tmp_path, fuzz_companion=True)
     assert summary["rc"] == 0, summary["reason"]
-    assert sum(sent[k] for k in sent if k not in ("send_error", "expected_rejected")) >= N_HOSTILE
+    assert _hostile_sent(sent) >= N_HOSTILE
     counts = _check_file(rec, summary)
     link = summary["link"]
-    # what framing must reject (the oracle frames every datagram sent); a datagram the kernel dropped
-    # under the flood never reached the process, so allow a few percent less, never more
-    assert 0.95 * sent["expected_rejected"] <= link["rejected"] <= sent["expected_rejected"]
+    # what framing must reject (the oracle frames every datagram sent), less at most what the
+    # kernel dropped under the floods (it never reached the process), never more
+    assert _reached_lower_bound(sent) <= link["rejected"] <= sent["expected_rejected"]
     # every rejected input is in the recording, with its reason
     assert counts[topics.REJECTED_RX] == link["rejected"] == (
         link["bad_data"] + link["partial_dropped"] + link["unknown_id"])
@@ -125,7 +128,7 @@ def test_plant_survives_hostile_input(tmp_path):
     assert summary["rc"] in (0, EXIT_PROTECTION), summary["reason"]
     assert all(b["check"] == "servo" for b in summary["envelope"]["breaches"])
     assert (summary["rc"] == EXIT_PROTECTION) == bool(summary["envelope"]["breaches"])
-    assert sum(sent[k] for k in sent if k not in ("send_error", "expected_rejected")) >= N_HOSTILE
+    assert _hostile_sent(sent) >= N_HOSTILE
     _check_file(rec, summary)
     assert summary["pilot"]["engagements"] == 1 and summary["pilot"]["stale_events"] == 0
     # the plant counted what it refused, and told the GCS as it went (SYS_STATUS.errors_comm, as the
@@ -138,4 +141,16 @@ def test_plant_survives_hostile_input(tmp_path):
     pl.wait(10)
     m = re.search(r"rejected (\d+)\)", "\n".join(pl.lines))
     assert m, pl.lines
-    assert int(m.group(1)) >= 0.95 * sent["expected_rejected"]
+    assert int(m.group(1)) >= _reached_lower_bound(sent)
+
+
+def _hostile_sent(sent: dict) -> int:
+    return sum(v for k, v in sent.items() if k not in ("send_error", "expected_rejected", "kernel_dropped"))
+
+
+def _reached_lower_bound(sent: dict) -> float:
+    """The fewest of the datagrams framing must reject that reached the process: all but what the
+    kernel dropped (any datagram it dropped may have been one of them); where the drop count cannot
+    be read, all but 5 %."""
+    dropped = sent.get("kernel_dropped")
+    return 0.95 * sent["expected_rejected"] if dropped is None else sent["expected_rejected"] - dropped
