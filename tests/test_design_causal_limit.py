@@ -7,6 +7,7 @@ import math
 import control as ct
 import numpy as np
 import pytest
+from lp_tolerance import HIGHS_FEASIBILITY_TOL, output_tolerance
 
 from companion.design.causal_limit import (
     SETTLING_TIMES_S,
@@ -16,13 +17,22 @@ from companion.design.causal_limit import (
     against_limit,
     has_rhp_zero,
     limit_pct_at,
+    plant_with_actuator,
     solve_limit,
     times_the_limit,
+    zoh,
 )
 from companion.design.limits import undershoot_bound
 from companion.design.models import aileron_actuator_tf, f16_roll_tf, thesis_roll_tf
 
 Z_SLOW = 0.2497  # rad/s, the slow RHP zero of thesis-roll (README, eq. 4.3.9)
+TOL = HIGHS_FEASIBILITY_TOL  # a row or bound of the LP holds to this (tests/lp_tolerance.py)
+
+
+def _y_tol(p: LimitProblem) -> float:
+    """How far the roll re-simulated from a solution's aileron may be from the LP's own roll."""
+    a, b, c = plant_with_actuator(p.num, p.den, p.time_constant_s)
+    return output_tolerance(zoh(a, b, p.dt_s)[0], c)
 
 # Issue 11 "The limit, as a fact to compute" (ZOH 0.1 s, 70 s horizon, 30 deg step): ts -> %.
 ISSUE_11 = {8.0: 23.5, 10.0: 12.6, 12.0: 7.1, 15.0: 3.2, 18.0: 1.45, 22.0: 0.5}
@@ -70,11 +80,13 @@ def test_solution_meets_its_constraints_through_python_control(solutions):
     p = LimitProblem()
     g = ct.c2d(thesis_roll_tf() * aileron_actuator_tf(), p.dt_s, "zoh")
     y = ct.forced_response(g, T=sol.t_s[:-1], U=sol.u).outputs
-    assert np.max(np.abs(y - sol.y[:-1])) < 1e-6
-    assert np.max(np.abs(sol.u)) * 30.0 <= 21.5 + 1e-6
-    assert np.max(np.abs(np.diff(np.r_[0.0, sol.u]))) * 30.0 <= 80.0 * p.dt_s + 1e-6
+    # the LP's variables are per unit step: its bounds and rows hold to TOL there, its roll
+    # re-simulated from the aileron to the residuals summed through the model's memory
+    assert np.max(np.abs(y - sol.y[:-1])) <= _y_tol(p)
+    assert np.max(np.abs(sol.u)) <= 21.5 / 30.0 + TOL
+    assert np.max(np.abs(np.diff(np.r_[0.0, sol.u]))) <= 80.0 * p.dt_s / 30.0 + TOL
     after = sol.t_s >= 15.0
-    assert np.all(np.abs(sol.y[after] - 1.0) <= 0.02 + 1e-7)
+    assert np.all(np.abs(sol.y[after] - 1.0) <= 0.02 + TOL)
     assert -sol.y.min() == pytest.approx(sol.undershoot, abs=1e-9)
 
 
@@ -82,13 +94,13 @@ def test_surface_rate_model_is_stricter():
     p = LimitProblem()
     loose = solve_limit(p, 12.0)
     strict = solve_limit(p, 12.0, rate_model=RateModel.SURFACE)
-    assert strict.undershoot >= loose.undershoot - 1e-9
+    assert strict.undershoot >= loose.undershoot - TOL  # a subset of the loose one's sequences
     assert strict.undershoot <= 1.15 * loose.undershoot
     # with the surface rate model the lag's initial rate |u_k - delta_k| / tau stays within 80 deg/s
     tau = p.time_constant_s
     g = ct.c2d(ct.ss(aileron_actuator_tf()), p.dt_s, "zoh")
     delta = ct.forced_response(g, T=strict.t_s[:-1], U=strict.u).outputs
-    assert np.max(np.abs(strict.u - delta)) * 30.0 / tau <= 80.0 * (1 + 1e-6)
+    assert np.max(np.abs(strict.u - delta)) <= 80.0 * tau / 30.0 + _y_tol(p)  # delta re-simulated
 
 
 def test_preview_20s_at_8s_is_about_a_tenth_of_a_percent():
@@ -106,12 +118,14 @@ def test_minimum_phase_model_has_no_limit():
     assert has_rhp_zero(tuple(float(v) for v in thesis_roll_tf().num[0][0]))
     sol = solve_limit(LimitProblem(num=num, den=den), 10.0)
     assert sol.status == "optimal"
-    assert sol.undershoot_pct < 1e-6
+    assert sol.undershoot < TOL  # no undershoot, to the LP's tolerance
 
 
 def test_shipped_table_is_the_lp():
     p = LimitProblem()
     for ts in (7.0, 14.0, 25.0):
+        # the table is rounded to 1e-4 %; the undershoot is the LP's objective here, exact to
+        # its tolerance (1e-5 %): 1e-3 % leaves a tenfold margin over both
         assert solve_limit(p, ts).undershoot_pct == pytest.approx(THESIS_ROLL_LIMIT_PCT[ts], abs=1e-3)
     assert tuple(THESIS_ROLL_LIMIT_PCT) == SETTLING_TIMES_S
 
