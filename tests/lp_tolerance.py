@@ -1,7 +1,7 @@
 """What the limit LP's solver guarantees, for tests that compare its results (not a test module).
 
 An LP optimum is unique only up to the solver's tolerances: HiGHS (scipy's ``linprog(method="highs")``,
-which :func:`companion.design.causal_limit.solve_limit` calls with scipy's defaults) stops when every
+which :func:`tools.design.causal_limit.solve_limit` calls with scipy's defaults) stops when every
 row and bound holds to its primal feasibility tolerance and every reduced cost to its dual
 feasibility tolerance, both 1e-7. Two machines (another CPU's vector instructions, another BLAS
 thread count, another scipy within the allowed range) may return optima that differ by that much

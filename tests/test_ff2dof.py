@@ -1,6 +1,6 @@
 """``ff-2dof`` offline: the shipped tables, the discrete loop at 50 Hz against the limit, robustness, margins, limits.
 
-Oracles: the causal limit (companion.design.causal_limit, tested against Middleton's bound and
+Oracles: the causal limit (tools.design.causal_limit, tested against Middleton's bound and
 issue 11's figures), issue 11's targets (settling <= 15 s, undershoot <= 2x the limit; with
 the plant's gain 10 % off: stable, settled within 25 s, final within 2 %, undershoot <= 1.5x
 nominal + 1 point; PM >= 45 deg, GM >= 6 dB, delay margin >= 0.5 s), and properties
@@ -19,8 +19,9 @@ import pytest
 from lp_tolerance import HIGHS_FEASIBILITY_TOL, output_tolerance
 
 from companion import _ff2dof_tables as tables
-from companion.design.causal_limit import LimitProblem, limit_pct_at, plant_with_actuator, zoh
-from companion.design.feedforward import (
+from companion.ff2dof import FF2DOFParams, build_ff2dof, table_for_preview
+from tools.design.causal_limit import LimitProblem, limit_pct_at, plant_with_actuator, zoh
+from tools.design.feedforward import (
     CAUSAL_SPEC,
     PREVIEW_SPECS,
     TABLE_DT_S,
@@ -28,7 +29,6 @@ from companion.design.feedforward import (
     feedback_margins,
     simulate_ff2dof,
 )
-from companion.ff2dof import FF2DOFParams, build_ff2dof, table_for_preview
 
 DT = 0.02
 AMP = math.radians(30.0)
@@ -84,7 +84,7 @@ def _table_figures(spec, u: np.ndarray) -> dict[str, float]:
 
 
 def test_shipped_tables_are_the_design() -> None:
-    # The shipped tables (written by companion.design.feedforward.write_tables_module on one machine)
+    # The shipped tables (written by tools.design.feedforward.write_tables_module on one machine)
     # against the LP solved here, compared by what a table is for, never entry by entry: the LP's
     # optimum is unique only up to HiGHS's tolerances (tests/lp_tolerance.py), and its flat
     # directions let two CPUs return tables ~3e-6 apart that are equally optimal.
