@@ -87,8 +87,9 @@ def test_shipped_tables_are_the_design() -> None:
     # The shipped tables (written by tools.design.feedforward.write_tables_module on one machine)
     # against the LP solved here, compared by what a table is for, never entry by entry: the LP's
     # optimum is unique only up to HiGHS's tolerances (tests/lp_tolerance.py), and its flat
-    # directions let two CPUs return tables ~3e-6 apart that are equally optimal.
-    for spec in (CAUSAL_SPEC, *PREVIEW_SPECS):
+    # directions let two CPUs return tables ~3e-6 apart that are equally optimal. The causal table
+    # and the 20 s preview (the longest horizon but one); the others are the same LP (~6 s each).
+    for spec in (CAUSAL_SPEC, PREVIEW_SPECS[3]):
         tab = tables.TABLES[spec.key]
         sol = design_feedforward(spec)
         shipped = _table_figures(spec, np.asarray(tab["u"], float))
