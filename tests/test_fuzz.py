@@ -14,7 +14,7 @@ import threading
 import time
 
 import jsonschema
-from conftest import free_udp_port, udp_drops
+from conftest import free_udp_port, udp_drops, wait_udp_drained
 from mcap.reader import make_reader
 from procs import companion, plant
 
@@ -54,6 +54,9 @@ def _fly_and_fuzz(tmp_path, *, fuzz_companion: bool):
             # would; the plant answers every peer, the companion records it
             _request_sys_status(port)
         time.sleep(1.0)  # keep flying after the storm
+        # and until the fuzzed process has read all of it: on a loaded machine a flood can wait in
+        # its 4 MB receive buffer for seconds, and what is unread at SIGTERM is never counted
+        assert wait_udp_drained(target, 30.0), "the fuzzed process did not read its input within 30 s"
         # what the kernel dropped at the fuzzed socket's full receive buffer (the floods are 500
         # datagrams back to back: how many depends on how busy the machine is), before it closes
         sent["kernel_dropped"] = udp_drops(target)
