@@ -1,6 +1,6 @@
 """An ArduPilot Plane on the wire, sans-I/O: MAVLink messages and times in, MAVLink messages out.
 
-:class:`Autopilot` owns a :class:`~plantsim.dynamics.Simulation` and everything a ground station or
+:class:`Autopilot` owns a :class:`~plantsim.plant.Plant` and everything a ground station or
 companion sees of the vehicle: parameters, flight mode, arming, RC overrides, commands and the
 periodic telemetry. It never reads a clock: simulated time advances only through
 :meth:`Autopilot.advance_to`, and wall-clock time (HEARTBEAT, SYSTEM_TIME, STATUSTEXT rate limits)
@@ -49,7 +49,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from plantsim.actuator import RUDDER
-from plantsim.dynamics import Observation, Simulation, SimulationConfig, make_plant
+from plantsim.dynamics import Observation, SimulationConfig
 from plantsim.failsafe import (
     FailsafeEvent,
     FailsafeState,
@@ -59,6 +59,7 @@ from plantsim.failsafe import (
 )
 from plantsim.models import TRIM_PITCH_RAD
 from plantsim.parameters import ParameterStore
+from plantsim.plant import Plant, make_plant
 from plantsim.rc import MANUAL_CONTROL_AXES, RcOverrides, manual_control_pwm, override_values
 from plantsim.rollloop import RollLoop
 from plantsim.streams import (
@@ -344,7 +345,7 @@ class Autopilot:
     ) -> None:
         self.config = config if config is not None else AutopilotConfig()
         self.compid = self.config.component_id
-        self.sim: Simulation = make_plant(self.config.sim, seed=self.config.seed)
+        self.sim: Plant = make_plant(self.config.sim, seed=self.config.seed)
         self.firmware = self.config.firmware
         sysid_param = SYSID_THISMAV if self.firmware is Firmware.V4_6 else MAV_SYSID
         self._gcs_param, self._gcs_hi_param = gcs_sysid_params(self.firmware)

@@ -60,7 +60,6 @@ __all__ = [
     "SimulationConfig",
     "Observation",
     "Simulation",
-    "make_plant",
     "DISTURBANCE_POLE",
     "DISTURBANCE_GAIN",
 ]
@@ -382,14 +381,3 @@ class Simulation:
             f"Simulation(model={model_label(self.config.model)!r}, t={self._t:.6f} s, "
             f"roll={deg_from_rad(self.observation.roll_rad):.4f} deg)"
         )
-
-
-def make_plant(config: SimulationConfig, *, seed: int | None = None) -> Simulation:
-    """The plant for ``config``: a :class:`Simulation` of a linear model, or for a JSBSim aircraft a
-    :class:`~plantsim.jsbsim_plant.JsbsimPlant` (same interface: ``reset``, ``step``,
-    ``observation``, ``surfaces_rad``, ``aileron_full_scale_rad``, ``model.roll_loop``)."""
-    if isinstance(config.model, JsbsimAircraft):
-        from plantsim.jsbsim_plant import JsbsimPlant  # optional extra: imported only when flown
-
-        return JsbsimPlant(config, seed=seed)  # type: ignore[return-value]
-    return Simulation(config, seed=seed)

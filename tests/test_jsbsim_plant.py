@@ -11,8 +11,9 @@ import pytest
 pytest.importorskip("jsbsim")
 
 import protocol.mavlink  # noqa: E402,F401  (MAVLINK20 before pymavlink.mavutil)
-from plantsim.dynamics import SimulationConfig, make_plant  # noqa: E402
+from plantsim.dynamics import SimulationConfig  # noqa: E402
 from plantsim.jsbsim_plant import AIRCRAFT, JsbsimPlant  # noqa: E402
+from plantsim.plant import make_plant  # noqa: E402
 
 from pymavlink import mavutil  # noqa: E402  isort: skip
 
