@@ -9,30 +9,38 @@ import signal
 import sys
 import textwrap
 import threading
-from typing import TYPE_CHECKING
 
 from companion.config import ClockKind, CompanionConfig, OutputKind, parse_params
 from companion.config_file import config_argv, example_config, split_config
+from companion.controller import build_controller
 from companion.design.models import Model, RollModel
-from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
-from companion.excitation import ExcitationKind
+from companion.excitation import DEFAULT_BAND_RAD_S, Excitation, ExcitationKind
+from companion.link import Link, serial_budget
+from companion.loop import run
+from companion.references import ReferencePlan, parse_plan
+from companion.registry import (
+    DEFAULT_KIND,
+    ENTRIES,
+    ControllerKind,
+    controller_kind,
+    entry,
+    kind_name,
+    kind_names,
+)
 from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
+from protocol.mavlink import dialect
 from protocol.modelfile import is_model_path, parse_model_text
-
-if TYPE_CHECKING:
-    from companion.excitation import Excitation
-    from companion.link import Link
-    from companion.references import ReferencePlan
+from protocol.signing import load_key
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
 def _controller_help() -> str:
     # One paragraph per registry entry: adding a kind adds its help.
     lines = [f"controller (default {DEFAULT_KIND.value}):"]
-    for kind, e in ENTRIES.items():
+    for name, e in ENTRIES.items():
         text = textwrap.wrap(e.summary, 84)
-        lines.append(f"  {kind.value:<14} {text[0]}")
+        lines.append(f"  {name:<14} {text[0]}")
         lines.extend(f"  {'':<14} {t}" for t in text[1:])
     return "\n".join(lines) + "\n"
 
@@ -106,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
-    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=None,
+    g.add_argument("--controller", choices=kind_names(), default=None,
                    help=f"see above (default {DEFAULT_KIND.value}; for a --model file pi-ffc, designed for it)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
@@ -233,9 +241,9 @@ FILE_MODEL_DEFAULT = ControllerKind.PI_FFC
 thesis-roll only, so pi-ffc (designed for the file at start-up; on a minimum-phase model, its PI)."""
 
 
-def _controller(value: str | None, model: str) -> ControllerKind:
+def _controller(value: str | None, model: str) -> str:
     if value is not None:
-        return ControllerKind(value)
+        return controller_kind(value)
     return FILE_MODEL_DEFAULT if is_model_path(model) else DEFAULT_KIND
 
 
@@ -262,7 +270,6 @@ def _excitation(args: argparse.Namespace) -> Excitation | None:
             if v is not None:
                 raise ConfigError(opt, "only with --excite")
         return None
-    from companion.excitation import DEFAULT_BAND_RAD_S, Excitation
 
     if args.amplitude is None:
         raise ConfigError("--excite", "needs --amplitude DEG (the aileron excitation about trim)")
@@ -277,7 +284,6 @@ def _load_plan(path: str | None, bank_limit_rad: float) -> ReferencePlan | None:
     """Read and check a --reference-file (ConfigError naming the option, the file and the line)."""
     if path is None:
         return None
-    from companion.references import parse_plan
 
     try:
         with open(path, encoding="utf-8") as f:
@@ -340,8 +346,6 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
 
 
 def _budget_warnings(config: CompanionConfig, link: Link) -> list[str]:
-    from companion.link import serial_budget
-    from protocol.mavlink import dialect
 
     uplink = (dialect.MAVLINK_MSG_ID_MANUAL_CONTROL if config.output is OutputKind.MANUAL_CONTROL
               else dialect.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE)
@@ -408,12 +412,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         config = config_from_args(args)
-        from companion.controller import build_controller
 
         # built once, here (a bad parameter fails before the link opens), and flown by run()
         controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
-        from companion.link import Link
-        from protocol.signing import load_key
 
         key = load_key(file=config.signing_key_file, env=config.signing_key_env)
         if config.require_signing and key is None:
@@ -439,7 +440,6 @@ def main(argv: list[str] | None = None) -> int:
             link.close()
             return 2
 
-    from companion.loop import run
 
     stop = threading.Event()
 
@@ -454,20 +454,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"companion: warning: {line}", file=sys.stderr, flush=True)  # even with --quiet
     if not args.quiet:
         model_name = config.model.value if isinstance(config.model, Model) else config.model.name
-        log(f"companion: {config.controller.value} on {model_name}, {config.clock.value} "
+        log(f"companion: {kind_name(config.controller)} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
         if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
             log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
                 f"for the model file: {FILE_MODEL_DEFAULT.value}")
-        if isinstance(config.model, RollModel) and config.excitation is None:
-            from companion.design.pi_rule import file_model_design
-
-            try:
-                _v, text = file_model_design(config.controller.value, config.model.num, config.model.den)
-                log(f"companion: designed for {config.model.name}: {text}"
-                    + (" (--param overrides where given)" if config.params else ""))
-            except KeyError:
-                pass
+        design = entry(config.controller).design
+        if isinstance(config.model, RollModel) and config.excitation is None and design is not None:
+            _v, text = design(config.model)
+            log(f"companion: designed for {config.model.name}: {text}"
+                + (" (--param overrides where given)" if config.params else ""))
         if config.excitation is not None:
             log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
                 "from 1 s after engaging, about the trim aileron")

@@ -7,22 +7,22 @@ from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import TYPE_CHECKING, Any
 
+from companion.controller import ControllerSpec
 from companion.design.models import Model, RollModel
-from companion.design.registry import DEFAULT_KIND, ControllerKind
 from companion.envelope import EnvelopeLimits
 from companion.references import ReferencePlan
+from companion.registry import DEFAULT_KIND, controller_kind, entry, kind_name
 from protocol import ids
 from protocol.connection import parse_connection
 from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
-    from companion.controller import ControllerSpec
     from companion.excitation import Excitation
 
 __all__ = ["ClockKind", "OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
 
 DEFAULT_PLAN_PREVIEW_S = 20.0
-"""ff-2dof's look-ahead on a plan when --preview is not given [s]: the slow RHP zero's
+"""A previewing kind's (ff-2dof's) look-ahead on a plan when --preview is not given [s]: the slow RHP zero's
 anti-causal tail decays as exp(-0.25 t), to about 0.3 % of the step's undershoot in 20 s."""
 
 
@@ -47,7 +47,7 @@ class CompanionConfig:
     target_sysid: int | None = None  # None: the first autopilot that sends a heartbeat
     rate_hz: float = 50.0
     clock: ClockKind = ClockKind.REALTIME
-    controller: ControllerKind = DEFAULT_KIND  # a kind's name is accepted and converted
+    controller: str = DEFAULT_KIND  # a registered kind (companion.registry); a built-in's name is converted
     model: Model | RollModel = Model.THESIS_ROLL  # likewise; a RollModel from a model file (--model PATH.toml)
     model_source: str | None = None  # the model file's path, recorded so a tool can find the model
     params: dict[str, float] = field(default_factory=dict)
@@ -94,10 +94,9 @@ class CompanionConfig:
 
     def __post_init__(self) -> None:
         try:
-            object.__setattr__(self, "controller", ControllerKind(self.controller))
-        except ValueError:
-            known = ", ".join(k.value for k in ControllerKind)
-            raise ConfigError("--controller", f"unknown controller {self.controller!r}; known: {known}") from None
+            object.__setattr__(self, "controller", controller_kind(self.controller))
+        except ConfigError as exc:
+            raise ConfigError("--controller", exc.message) from None
         try:
             if not isinstance(self.model, RollModel):
                 object.__setattr__(self, "model", Model(self.model))
@@ -121,8 +120,8 @@ class CompanionConfig:
             raise ConfigError("--gcs-timeout", f"must be >= 0 s, got {self.gcs_timeout_s}")
         if self.preview_s is not None and not (math.isfinite(self.preview_s) and 0.0 <= self.preview_s <= 60.0):
             raise ConfigError("--preview", f"must be within 0..60 s, got {self.preview_s:g}")
-        if self.effective_preview_s > 0.0 and self.controller is not ControllerKind.FF_2DOF:
-            raise ConfigError("--preview", f"only ff-2dof looks ahead on the reference, not {self.controller.value}"
+        if self.effective_preview_s > 0.0 and not entry(self.controller).preview:
+            raise ConfigError("--preview", f"{kind_name(self.controller)} does not look ahead on the reference"
                                            + (" (a plan without preview: --preview 0)" if self.reference_plan else ""))
         if not (0 < self.sysid < 256):
             raise ConfigError("--sysid", f"must be 1..255, got {self.sysid}")
@@ -187,21 +186,19 @@ class CompanionConfig:
         """The look-ahead on the reference [s]: ``preview_s``, or 20 s with a plan and 0 without."""
         if self.preview_s is not None:
             return self.preview_s
-        return DEFAULT_PLAN_PREVIEW_S if self.reference_plan is not None and self.controller is ControllerKind.FF_2DOF else 0.0
+        return DEFAULT_PLAN_PREVIEW_S if self.reference_plan is not None and entry(self.controller).preview else 0.0
 
     def controller_spec(self) -> ControllerSpec:
         """The controller this configuration flies (kind, model, ``--param`` overrides), validated."""
-        from companion.controller import ControllerSpec
-
         params = dict(self.params)
-        if self.controller is ControllerKind.FF_2DOF and self.effective_preview_s > 0.0:
+        if entry(self.controller).preview and self.effective_preview_s > 0.0:
             params["preview_s"] = self.effective_preview_s
         return ControllerSpec(kind=self.controller, model=self.model, params=params)
 
     def as_json_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["clock"] = self.clock.value
-        d["controller"] = self.controller.value
+        d["controller"] = kind_name(self.controller)
         d["model"] = self.model_source or (self.model.value if isinstance(self.model, Model) else self.model.name)
         d["excitation"] = self.excitation.as_dict() if self.excitation is not None else None
         d["output"] = self.output.value

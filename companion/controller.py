@@ -1,7 +1,7 @@
 """Run-time roll controllers: spec, build once at the loop period, step at run time.
 
 What a controller kind is (its parameters, defaults, checks, closed form and recorded terms)
-is one entry of :mod:`companion.design.registry`. Here a :class:`ControllerSpec` picks a
+is one entry of :mod:`companion.registry`. Here a :class:`ControllerSpec` picks a
 kind, a model and parameter overrides (validated at once), :func:`build_controller` realises
 the entry's closed form at the loop period (Tustin, once), and :class:`DiscreteController`
 steps that realisation as ``x+ = M [x; e; sat(u)]`` (or ``M [x; r; y; sat(u)]`` when the kind
@@ -29,11 +29,18 @@ from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
 
+from .control_step import ControlStep, RollController
 from .design._poly import trim
 from .design.models import AILERON_LIMIT_DEG, Model, RollModel, roll_model
 from .design.realise import DiscretisationMethod, Realisation, TwoInputRealisation
-from .design.registry import ControllerKind, controller_kind, entry, parameters, realise_closed_form
-from .ff2dof import FF2DOFController
+from .registry import (
+    ControllerKind,
+    controller_kind,
+    entry,
+    kind_name,
+    parameters,
+    realise_closed_form,
+)
 
 __all__ = [
     "RollController",
@@ -55,12 +62,13 @@ def _model(model: str | Model | RollModel) -> RollModel:
         raise ConfigError("model", str(exc)) from None
 
 
-def default_params(kind: ControllerKind | str, model: str | Model | RollModel = Model.THESIS_ROLL) -> dict[str, float]:
+def default_params(kind: str, model: str | Model | RollModel = Model.THESIS_ROLL) -> dict[str, float]:
     """Default parameters of a controller designed for a model (the registry entry's defaults).
 
     Parameters
     ----------
-    kind : ControllerKind or str
+    kind : str
+        A registered kind (a :class:`ControllerKind` or a name).
     model : str, Model or RollModel
         ``"thesis-roll"`` (default), ``"f16-lateral"``, or a model's transfer function.
 
@@ -87,8 +95,9 @@ class ControllerSpec:
 
     Attributes
     ----------
-    kind : ControllerKind
-        (A kind's name is accepted and converted.)
+    kind : str
+        A registered kind: a :class:`ControllerKind` for a built-in one, else its name (a
+        built-in kind's name is accepted and converted).
     model : RollModel
         The model's transfer function; ``"thesis-roll"`` (default) or ``"f16-lateral"``
         (or a :class:`~companion.design.models.Model`) is accepted and converted.
@@ -98,7 +107,7 @@ class ControllerSpec:
         The typed parameters in effect (defaults updated with ``params``).
     """
 
-    kind: ControllerKind
+    kind: str
     model: RollModel | Model | str = Model.THESIS_ROLL
     params: Mapping[str, float] = field(default_factory=dict)
     parameters: Any = field(init=False, repr=False, compare=False)
@@ -122,35 +131,6 @@ class ControllerSpec:
     def effective_params(self) -> dict[str, float]:
         """Defaults for (kind, model) updated with the overrides, as plain floats."""
         return self.parameters.as_dict()
-
-
-@dataclass(frozen=True)
-class ControlStep:
-    """One controller step.
-
-    Attributes
-    ----------
-    u_rad : float
-        Aileron command, saturated to +-u_limit_rad, always finite [rad].
-    u_unsat_rad : float
-        The linear controller's output before the limit [rad].
-    error_rad : float
-        True error ``r - y`` [rad] (NaN when the input was not finite).
-    augmented_rad : float
-        ``y + w`` for kinds with an augmentation ``w`` [rad]; NaN otherwise or for a
-        non-finite input.
-    terms : dict of str to float
-        The signals the registry entry names (``pi``: p, i; ``pi-ffc-thesis``: v, the PI's
-        output, and w; ``pi-ffc``: e_aug, the PI's input e - w, p, i, w; ``pi-ffc-2dof``: the
-        same and r_f, the pre-filtered reference, e_aug = r_f - y - w); always
-        ``saturated`` and ``held`` (0 or 1).
-    """
-
-    u_rad: float
-    u_unsat_rad: float
-    error_rad: float
-    augmented_rad: float
-    terms: dict[str, float]
 
 
 def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:
@@ -287,7 +267,7 @@ class DiscreteController:
             Measured (true) roll angle [rad].
         r_ahead_rad : float, optional
             Unused: these controllers do not preview (``lead_s`` is 0); accepted so that every
-            controller :func:`build_controller` returns steps alike (:data:`RollController`).
+            controller :func:`build_controller` returns steps alike (:class:`RollController`).
 
         Returns
         -------
@@ -345,7 +325,7 @@ class DiscreteController:
         two = isinstance(r, TwoInputRealisation)
         rows = [0] if self._w_row is None else [0, self._w_row]
         out: dict[str, Any] = {
-            "kind": self.spec.kind.value,
+            "kind": kind_name(self.spec.kind),
             "model": self.spec.model_name,
             "params": dict(self.params),
             "dt_s": self.dt_s,
@@ -373,10 +353,6 @@ class DiscreteController:
         return out
 
 
-RollController = DiscreteController | FF2DOFController
-"""What :func:`build_controller` returns: the run-time step of any registered kind."""
-
-
 def build_controller(spec: ControllerSpec, dt_s: float, *,
                      u_limit_rad: float = math.radians(AILERON_LIMIT_DEG)) -> RollController:
     """Build a controller for a loop period: the registry entry's closed form, realised once.
@@ -391,8 +367,9 @@ def build_controller(spec: ControllerSpec, dt_s: float, *,
 
     Returns
     -------
-    DiscreteController or FF2DOFController
-        Reset to zero output (ff-2dof: its entry's own build, see ControllerEntry.build).
+    RollController
+        Reset to zero output: a :class:`DiscreteController`, or what the entry's own ``build``
+        makes (ff-2dof, see ``ControllerEntry.build``).
 
     Raises
     ------
@@ -406,9 +383,7 @@ def build_controller(spec: ControllerSpec, dt_s: float, *,
     e = entry(spec.kind)
     assert isinstance(spec.model, RollModel)
     if e.build is not None:  # a kind that is more than one closed form (ff-2dof) builds its own
-        built = e.build(spec.parameters, spec.model, float(dt_s), float(u_limit_rad))
-        built.spec = spec
-        return built
+        return e.build(spec.parameters, spec.model, float(dt_s), float(u_limit_rad))
     real = realise_closed_form(e.closed_form(spec.parameters, spec.model), float(dt_s))
     return DiscreteController(spec, real, u_limit_rad, e.terms)
 

@@ -32,8 +32,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
 
 from . import _ff2dof_tables as tables
+from .control_step import ControlStep
 
 __all__ = ["FF2DOFParams", "FF2DOF_TERMS", "FF2DOFController", "build_ff2dof", "table_for_preview",
            "AILERON_TIME_CONSTANT_S"]
@@ -95,8 +97,6 @@ def _zoh_siso(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float = 0.0
     """``(Ad, Bd, C)`` of ``num/den`` (strictly proper), behind a first-order lag if ``lag_s`` > 0,
     sampled with a zero-order hold: controllable canonical form and one matrix exponential
     (written out so that the flight process needs no python-control)."""
-    from scipy.linalg import expm
-
     num_a = np.asarray(num, float)
     den_a = np.asarray(den, float)
     num_a, den_a = num_a / den_a[0], den_a / den_a[0]
@@ -141,17 +141,13 @@ class FF2DOFController:
         Which shipped table flies (``causal`` or ``preview_<S>s``).
     """
 
-    def __init__(self, p: FF2DOFParams, dt_s: float, u_limit_rad: float) -> None:
+    def __init__(self, p: FF2DOFParams, dt_s: float, u_limit_rad: float, model_name: str = "thesis-roll") -> None:
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"dt_s must be a positive period, got {dt_s!r}")
         self.dt_s = float(dt_s)
         self.u_limit_rad = float(u_limit_rad)
-        self.spec: Any = None  # the ControllerSpec it was built from (set by companion.controller)
-        # imported here, not at module import: companion.controller builds this class
-        from .controller import ControlStep
-
-        self._step_type = ControlStep
-        self.terms = FF2DOF_TERMS
+        self.model_name = model_name
+        self.terms: tuple[str, ...] = FF2DOF_TERMS
         self.table_key, tab = table_for_preview(p.preview_s)
         self.lead_s = float(tab["preview_s"])
         self.params = {"kp": p.kp, "ki": p.ki, "beta": p.beta, "preview_s": p.preview_s,
@@ -223,7 +219,7 @@ class FF2DOFController:
             return self._h_inf * self._r_old
         return float(np.dot(self._h_rev, self._buf[pos: pos + n])) + self._h_inf * self._r_old
 
-    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> Any:
+    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> ControlStep:
         """Advance one period.
 
         Parameters
@@ -270,21 +266,20 @@ class FF2DOFController:
                  "ff_clipped": 1.0 if u_ff != u_ff_raw else 0.0,
                  "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
         # no augmented output: y_ff is a prediction, recorded as a term, never passed off as the roll
-        return self._step_type(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan, terms=terms)
+        return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan, terms=terms)
 
-    def _held(self) -> Any:
+    def _held(self) -> ControlStep:
         terms = {k: math.nan for k in FF2DOF_TERMS}
         terms.update(saturated=0.0, held=1.0)
-        return self._step_type(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
-                          augmented_rad=math.nan, terms=terms)
+        return ControlStep(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
+                           augmented_rad=math.nan, terms=terms)
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description: what was built (the table by name, the model matrices)."""
         tab = tables.TABLES[self.table_key]
-        spec = self.spec
         return {
             "kind": "ff-2dof",
-            "model": getattr(spec, "model_name", "thesis-roll"),
+            "model": self.model_name,
             "params": dict(self.params),
             "dt_s": self.dt_s,
             "u_limit_rad": self.u_limit_rad,
@@ -300,6 +295,7 @@ class FF2DOFController:
         }
 
 
-def build_ff2dof(params: FF2DOFParams, dt_s: float, u_limit_rad: float = math.radians(21.5)) -> FF2DOFController:
+def build_ff2dof(params: FF2DOFParams, dt_s: float, u_limit_rad: float = math.radians(21.5), *,
+                 model_name: str = "thesis-roll") -> FF2DOFController:
     """Build ``ff-2dof`` for a loop period (reset to zero output)."""
-    return FF2DOFController(params, dt_s, u_limit_rad)
+    return FF2DOFController(params, dt_s, u_limit_rad, model_name)

@@ -23,7 +23,9 @@ from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
 from companion.consent import EngageSwitch, GcsWatch
-from companion.controller import ControlStep, RollController, build_controller
+from companion.control_step import ControlStep, RollController
+from companion.controller import build_controller
+from companion.design.models import roll_model
 from companion.envelope import Breach, Envelope
 from companion.handshake import Handshake, RcConfig, Refusal
 from companion.output import command_message, release_message
@@ -696,8 +698,6 @@ def _plant_dc(model: Any) -> tuple[int, float]:
     import python-control; a model with a pole at the origin takes the sign of its lowest non-zero
     coefficients and 1 / G(0) = 0.
     """
-    from companion.design.models import roll_model
-
     m = roll_model(model)
     num = [c for c in reversed(m.num) if c != 0.0]
     den = [c for c in reversed(m.den) if c != 0.0]

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any
 
+from companion import _mcap_writer
 from companion._mcap_writer import (
     HEADER,
     KIND_FLUSH,
@@ -69,8 +70,6 @@ class _ForkedWriter:
     """The writer as a fork of this process, with the part of ``subprocess.Popen`` the recorder uses."""
 
     def __init__(self, argv: list[str]) -> None:
-        from companion import _mcap_writer
-
         in_r, in_w = os.pipe()
         out_r, out_w = os.pipe()
         sys.stdout.flush()

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.errors import ConfigError
+
 __all__ = [
     "ReferenceKind",
     "reference_rad",
@@ -181,8 +183,6 @@ def parse_plan(text: str, *, bank_limit_rad: float = math.radians(45.0), option:
         numbers, a negative time, a time before the previous row's, a third row at one time,
         a roll beyond ``bank_limit_rad``, or no rows at all.
     """
-    from protocol.errors import ConfigError
-
     def fail(line: int, why: str) -> ConfigError:
         return ConfigError(option, f"{source} line {line}: {why}")
 

@@ -21,3 +21,4 @@ class ConfigError(LocalProtocolError):
     def __init__(self, option: str, message: str) -> None:
         super().__init__(f"{option}: {message}")
         self.option = option
+        self.message = message

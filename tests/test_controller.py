@@ -10,6 +10,7 @@ import control as ct
 import numpy as np
 import pytest
 
+from companion import registry
 from companion.config import CompanionConfig
 from companion.controller import (
     ControllerKind,
@@ -21,7 +22,6 @@ from companion.controller import (
     default_params,
     simulate_discrete_loop,
 )
-from companion.design import registry
 from companion.design.models import THESIS_ROLL_DEN, THESIS_ROLL_NUM, Model, RollModel, roll_model
 from protocol.errors import ConfigError
 from tools.design.analysis import step_metrics
@@ -270,9 +270,9 @@ def test_a_model_given_by_its_transfer_function() -> None:
     with pytest.raises(ConfigError, match="model") as e:
         ControllerSpec(ControllerKind.PI_FFC_THESIS, model=copy, params={"kp": 0.5})
     assert "missing: ki, a1, a2, b1, b2, L" in str(e.value)
-    from companion.design.pi_rule import file_model_design
+    from companion.design.pi_rule import design_pi_ffc
 
-    designed, _text = file_model_design("pi-ffc", THESIS_ROLL_NUM, THESIS_ROLL_DEN)
+    designed, _text = design_pi_ffc(THESIS_ROLL_NUM, THESIS_ROLL_DEN)
     assert ControllerSpec(ControllerKind.PI_FFC, model=copy).effective_params() == pytest.approx(designed)
     p = default_params(ControllerKind.PI_FFC)
     mine = build_controller(ControllerSpec(ControllerKind.PI_FFC, model=copy, params=p), DT)

@@ -23,7 +23,7 @@ from procs import Proc
 from companion.controller import ControllerKind, ControllerSpec, build_controller, closed_form
 from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model
 from companion.design.realise import DiscretisationMethod, discretise, tf2ss
-from companion.design.registry import LINEAR_KINDS
+from companion.registry import LINEAR_KINDS
 from tools.design.compensators import pi_ffc_closed_form
 from tools.design.ffc import ffc_closed_form, ffc_split
 from tools.design.models import f16_roll_tf, roll_tf

@@ -13,7 +13,7 @@ from companion.design.models import (
     RollModel,
 )
 from companion.design.params import F16_PI, THESIS_PI
-from companion.design.pi_rule import file_model_design, tune_pi_poly
+from companion.design.pi_rule import design_pi_ffc, tune_pi_poly
 from protocol.errors import ConfigError
 from tools.design.models import f16_roll_tf, thesis_roll_tf
 from tools.design.pi import tune_pi
@@ -37,10 +37,10 @@ def test_a_file_model_gets_the_rule_through_the_registry() -> None:
     spec = ControllerSpec(kind="pi", model=m)
     d = tune_pi_poly(m.num, m.den)
     assert spec.effective_params() == pytest.approx({"kp": d.gains.kp, "ki": d.gains.ki})
-    params, text = file_model_design("pi-ffc", m.num, m.den)
+    params, text = design_pi_ffc(m.num, m.den)
     assert params["beta"] == 1.0 and "minimum phase" in text
     # with the thesis's RHP zeros the PI is designed on the reflection
-    _p, text = file_model_design("pi-ffc", THESIS_ROLL_NUM, THESIS_ROLL_DEN)
+    _p, text = design_pi_ffc(THESIS_ROLL_NUM, THESIS_ROLL_DEN)
     assert "minimum-phase reflection" in text
 
 

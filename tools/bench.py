@@ -50,7 +50,7 @@ def bench_codec(n: int = 20000) -> dict[str, Any]:
 
 def bench_controller(n: int = 20000) -> dict[str, Any]:
     from companion.controller import ControllerSpec, build_controller
-    from companion.design.registry import LINEAR_KINDS
+    from companion.registry import LINEAR_KINDS
 
     out: dict[str, Any] = {}
     for kind in LINEAR_KINDS:

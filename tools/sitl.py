@@ -74,9 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
         "beside that of the controller's augmented output, where it has one.",
     )
     from companion.design.models import Model
-    from companion.design.registry import DEFAULT_KIND, ControllerKind
+    from companion.registry import DEFAULT_KIND, kind_names
 
-    p.add_argument("--controller", default=DEFAULT_KIND.value, choices=[k.value for k in ControllerKind],
+    p.add_argument("--controller", default=DEFAULT_KIND.value, choices=kind_names(),
                    help=f"see 'companion --help' (default {DEFAULT_KIND.value})")
     p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")

@@ -20,9 +20,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._poly import trim
+from .closed_forms import reflected_num
 from .params import PIGains
 
-__all__ = ["PolyMargins", "PIDesign", "poly_margins", "tune_pi_poly", "reflected_min_phase"]
+__all__ = ["PolyMargins", "PIDesign", "poly_margins", "tune_pi_poly", "reflected_min_phase", "design_pi", "design_pi_ffc"]
 
 
 @dataclass(frozen=True)
@@ -89,8 +90,6 @@ def _sign(num: NDArray[np.float64], den: NDArray[np.float64]) -> float:
 
 def reflected_min_phase(num: ArrayLike) -> NDArray[np.float64]:
     """The numerator with every right-half-plane zero reflected (same magnitude, same DC gain)."""
-    from .closed_forms import reflected_num
-
     return reflected_num(num)
 
 
@@ -176,27 +175,31 @@ def tune_pi_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0,
     raise ValueError(f"no PI reaches a verified {phase_margin_deg:g} deg phase margin in [{lo:.3g}, {hi:.3g}] rad/s")
 
 
-def file_model_design(kind: str, num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str]:
-    """Parameters and a one-line account of the design a model without a shipped one gets.
+def design_pi(num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str]:
+    """``pi``'s start-up design for a model without a shipped one: the rule's PI on the model.
 
-    ``pi``: the rule's PI on the model. ``pi-ffc``: on a minimum-phase model its compensator is 0
-    and it is that PI (beta 1); with right-half-plane zeros the PI is designed on the minimum-phase
-    reflection ``Gmp`` that the compensator's inner loop presents (beta 1, so the PI sees ``Gmp``).
-    Other kinds have no rule here: ``KeyError``. A model the rule cannot control: ``ValueError``
-    with the reason.
+    Returns the parameters and a one-line account; ``ValueError`` with the reason for a model
+    the rule cannot control.
+    """
+    d = tune_pi_poly(trim(num), den)
+    return {"kp": d.gains.kp, "ki": d.gains.ki}, d.describe()
+
+
+def design_pi_ffc(num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str]:
+    """``pi-ffc``'s start-up design for a model without a shipped one.
+
+    On a minimum-phase model its compensator is 0 and it is the rule's PI (beta 1); with
+    right-half-plane zeros the PI is designed on the minimum-phase reflection ``Gmp`` that the
+    compensator's inner loop presents (beta 1, so the PI sees ``Gmp``). Returns the parameters
+    and a one-line account; ``ValueError`` with the reason for a model the rule cannot control.
     """
     n = trim(num)
     zeros = np.roots(n) if n.size > 1 else np.zeros(0)
     rhp = bool(np.any(zeros.real >= 0.0)) if zeros.size else False
-    if kind == "pi":
+    if not rhp:
         d = tune_pi_poly(n, den)
-        return {"kp": d.gains.kp, "ki": d.gains.ki}, d.describe()
-    if kind == "pi-ffc":
-        if not rhp:
-            d = tune_pi_poly(n, den)
-            return ({"kp": d.gains.kp, "ki": d.gains.ki, "beta": 1.0},
-                    d.describe() + "; minimum phase: the compensator is 0, pi-ffc is this PI")
-        d = tune_pi_poly(reflected_min_phase(n), den, designed_on="the minimum-phase reflection Gmp")
         return ({"kp": d.gains.kp, "ki": d.gains.ki, "beta": 1.0},
-                d.describe() + "; right-half-plane zeros: compensator Gp = Gmp - G (beta 1)")
-    raise KeyError(kind)
+                d.describe() + "; minimum phase: the compensator is 0, pi-ffc is this PI")
+    d = tune_pi_poly(reflected_min_phase(n), den, designed_on="the minimum-phase reflection Gmp")
+    return ({"kp": d.gains.kp, "ki": d.gains.ki, "beta": 1.0},
+            d.describe() + "; right-half-plane zeros: compensator Gp = Gmp - G (beta 1)")

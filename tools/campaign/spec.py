@@ -72,7 +72,7 @@ def _controllers() -> tuple[str, ...]:
 
 def _default_controller() -> str:
     """The companion's default controller kind (its registry's)."""
-    from companion.design.registry import DEFAULT_KIND
+    from companion.registry import DEFAULT_KIND
 
     return DEFAULT_KIND.value
 

@@ -16,7 +16,7 @@ from companion.controller import (
     closed_form,
     simulate_discrete_loop,
 )
-from companion.design.registry import LINEAR_KINDS
+from companion.registry import LINEAR_KINDS
 from tools.design.analysis import loop_margins, step_metrics
 from tools.design.compensators import PI_FFC_RULE, PI_FFC_THESIS_ROLL
 from tools.design.models import roll_tf

@@ -8,7 +8,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from companion.design.registry import LINEAR_KINDS
+from companion.registry import LINEAR_KINDS
 from tools.design.analysis import loop_margins, step_metrics
 from tools.design.compensators import pi_ffc_controller_tfs
 from tools.design.frontier import FRONTIER_RULE, FRONTIER_THESIS_ROLL, Structure, search_frontier

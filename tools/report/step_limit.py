@@ -53,8 +53,8 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     """Each controller's true-roll step figures on thesis-roll (30 deg; design-level, not a flight)."""
     import control as ct
 
-    from companion.design.registry import LINEAR_KINDS
     from companion.ff2dof import FF2DOFParams, build_ff2dof
+    from companion.registry import LINEAR_KINDS
     from tools.design.analysis import step_metrics
     from tools.design.feedforward import simulate_ff2dof
 

@@ -9,8 +9,8 @@ import control as ct
 import numpy as np
 
 from companion.controller import ControllerSpec, closed_form
-from companion.design.registry import LINEAR_KINDS
 from companion.references import ReferenceKind
+from companion.registry import LINEAR_KINDS
 from tools.design.ffc import THESIS_FFC, ffc_loop, ffc_split
 from tools.design.models import noise_tf, roll_tf
 from tools.design.pi import THESIS_PI, pi_tf

@@ -1,8 +1,7 @@
-"""The controller registry: one entry per controller kind (parameters, defaults, checks, closed form, terms).
+"""The controller registry: one entry per controller kind (parameters, defaults, checks, closed form, terms, capabilities).
 
 Every controller the companion can fly is one :class:`ControllerEntry` in :data:`ENTRIES`,
-keyed by its :class:`ControllerKind`. The rest of the program reads the entry and never
-compares kinds: the CLI's ``--controller`` choices and help, the parameter validation of
+keyed by its name. The rest of the program reads the entry and never compares kinds: the CLI's ``--controller`` choices and help, the parameter validation of
 ``--param``, the closed form the tools analyse, the realisation that flies
 (:func:`realise_closed_form`, stepped by ``companion.controller.DiscreteController``, which
 knows nothing of kinds) and the terms recorded each tick. Numpy only: no python-control.
@@ -15,22 +14,27 @@ pre-filter ``F``, in which case ``u = K (F r - y)`` and the realisation takes ``
 
 How to add a kind
 -----------------
-1. Add a member to :class:`ControllerKind` (its value is the ``--controller`` name).
-2. Write its parameter record: a frozen dataclass of floats, the field names being the
-   ``--param`` names (e.g. in :mod:`companion.design.params`, with its shipped designs as
-   constants).
-3. Add one :class:`ControllerEntry` to :data:`ENTRIES` (a kind that is more than one linear
-   closed form also gives ``build``, see :attr:`ControllerEntry.build`): ``summary`` (one line for
-   ``--help``), ``params_type``, ``defaults(model) -> params`` (a model is a
-   :class:`~companion.design.models.RollModel`: its name and its transfer function's
-   ``num``/``den``, so a model loaded from a file works as well as a built-in one; raise
-   :class:`NoDefaults` where there is no design, and the user must give every parameter),
-   ``check(params)`` (raise ``ConfigError(name, message)``; finiteness and unknown names
-   are checked for you), ``closed_form(params, model) -> ClosedForm`` (polynomials, see
-   :mod:`companion.design.closed_forms`), and ``terms``: the closed form's outputs
-   recorded each tick (besides ``u``; ``saturated`` and ``held`` are always added).
-Nothing else changes; the registry checks at import that every kind has its entry, and the
-tests of ``companion.controller`` run over every kind.
+Write its parameter record (a frozen dataclass of floats with ``as_dict``, the field names
+being the ``--param`` names) and one :class:`ControllerEntry`, then :func:`register` it (the
+built-in kinds are in :data:`ENTRIES` below, their names in :class:`ControllerKind`). The entry
+says everything the program asks about a kind:
+
+- ``kind``: its ``--controller`` name; ``summary``: one line for ``--help``;
+- ``params_type``, ``defaults(model) -> params`` (a model is a
+  :class:`~companion.design.models.RollModel`: its name and its transfer function's
+  ``num``/``den``; raise :class:`NoDefaults` where there is no shipped design) and
+  ``check(params)`` (raise ``ConfigError(name, message)``; finiteness and unknown names are
+  checked for you);
+- ``closed_form(params, model) -> ClosedForm`` (polynomials, see
+  :mod:`companion.design.closed_forms`) and ``terms``, the outputs recorded each tick (besides
+  ``u``; ``saturated`` and ``held`` are always added);
+- its capabilities: ``build`` (a kind that is more than one linear closed form makes its own
+  :class:`~companion.control_step.RollController`), ``design`` (a start-up design for a model
+  with no shipped one, e.g. a model file), ``models`` (the models it flies, None: any) and
+  ``preview`` (it reads the reference ahead: ``--preview``; its record has ``preview_s``).
+
+Nothing else changes: the CLI's choices and help, ``--param``, the recording and the tests of
+:mod:`companion.controller` read the registry.
 """
 
 from __future__ import annotations
@@ -46,11 +50,11 @@ from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
 
-from ..ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
-from ._poly import trim
-from .closed_forms import ffc_closed_form, ffc_split_polys, pi_ffc_polys, prefilter_polys
-from .models import Model, RollModel
-from .params import (
+from .control_step import RollController
+from .design._poly import trim
+from .design.closed_forms import ffc_closed_form, ffc_split_polys, pi_ffc_polys, prefilter_polys
+from .design.models import Model, RollModel
+from .design.params import (
     F16_PI,
     FRONTIER_THESIS_ROLL,
     PI_FFC_F16,
@@ -62,7 +66,9 @@ from .params import (
     PIGains,
     TwoDOFParams,
 )
-from .realise import DiscretisationMethod, Realisation, realise, realise_two_dof
+from .design.pi_rule import design_pi, design_pi_ffc
+from .design.realise import DiscretisationMethod, Realisation, realise, realise_two_dof
+from .ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
 
 __all__ = [
     "ControllerKind",
@@ -73,6 +79,9 @@ __all__ = [
     "NoDefaults",
     "ENTRIES",
     "entry",
+    "register",
+    "kind_names",
+    "kind_name",
     "controller_kind",
     "parameters",
     "realise_closed_form",
@@ -80,7 +89,7 @@ __all__ = [
 
 
 class ControllerKind(str, enum.Enum):
-    """The controllers the companion can fly (values are the ``--controller`` names)."""
+    """The built-in kinds' names (values are the ``--controller`` names; :func:`register` adds others)."""
 
     PI = "pi"
     """PI on the true error (thesis section 3.2)."""
@@ -95,6 +104,11 @@ class ControllerKind(str, enum.Enum):
     """Two degrees of freedom at the physical limit: the LP-optimal aileron for a step as a
     FIR on the reference changes, the model's prediction of the roll, and pi-ffc's loop on the
     difference (``companion.ff2dof``); 1.1-1.2 x the causal limit on the true roll."""
+
+
+def kind_name(kind: str) -> str:
+    """A kind's ``--controller`` name as a plain string (a :class:`ControllerKind` or a name)."""
+    return kind.value if isinstance(kind, ControllerKind) else str(kind)
 
 
 DEFAULT_KIND = ControllerKind.FF_2DOF
@@ -133,18 +147,30 @@ P = TypeVar("P")
 class ControllerEntry(Generic[P]):
     """One controller kind: see the module docstring for each field."""
 
-    kind: ControllerKind
+    kind: str
     summary: str
     params_type: type[P]
     defaults: Callable[[RollModel], P]
     check: Callable[[P], None]
     closed_form: Callable[[P, RollModel], ClosedForm]
     terms: tuple[str, ...]
-    build: Callable[[P, RollModel, float, float], Any] | None = None
+    build: Callable[[P, RollModel, float, float], RollController] | None = None
     """For a kind that is not one linear closed form (``ff-2dof``: a FIR and a model besides
-    its feedback): ``build(params, model, dt_s, u_limit_rad)`` makes the run-time controller
-    (``reset``, ``step``, ``state``, ``describe``, ``lead_s``); its ``closed_form`` is then the
-    feedback loop's ``K`` (margins, robustness), not the reference response."""
+    its feedback): ``build(params, model, dt_s, u_limit_rad)`` makes the run-time controller;
+    its ``closed_form`` is then the feedback loop's ``K`` (margins, robustness), not the
+    reference response."""
+    design: Callable[[RollModel], tuple[dict[str, float], str]] | None = None
+    """The start-up design for a model without a shipped one (a model file): its parameters
+    and a one-line account (printed at start-up); None: every parameter must be given."""
+    models: tuple[str, ...] | None = None
+    """The models the kind flies (e.g. the models its shipped tables are for); None: any."""
+    preview: bool = False
+    """Whether it reads the reference ahead (``--preview``; its record has ``preview_s``)."""
+
+    @property
+    def name(self) -> str:
+        """The ``--controller`` name (a plain string)."""
+        return kind_name(self.kind)
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -160,24 +186,6 @@ def _shipped(table: Mapping[Model, Any]) -> Callable[[RollModel], Any]:
             if model.name == m.value:
                 return design
         raise NoDefaults(model.name)
-
-    return defaults
-
-
-def _or_designed(shipped: Callable[[RollModel], Any], kind: str, params_type: type) -> Callable[[RollModel], Any]:
-    # a model without a shipped design (a model file) is designed at start-up by the PI rule
-    # (companion.design.pi_rule: numpy only, the flight process loads no design package)
-    def defaults(model: RollModel) -> Any:
-        try:
-            return shipped(model)
-        except NoDefaults:
-            from .pi_rule import file_model_design
-
-            try:
-                values, _text = file_model_design(kind, model.num, model.den)
-            except ValueError as exc:
-                raise ConfigError("model", f"cannot design {kind} for {model.name!r}: {exc}") from None
-            return params_type(**values)
 
     return defaults
 
@@ -260,11 +268,7 @@ def _two_dof_closed_form(p: TwoDOFParams, model: RollModel) -> ClosedForm:
     return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"], prefilter_polys(p.tz, p.tp, p.zeta))
 
 
-def _ff_2dof_defaults(model: RollModel) -> FF2DOFParams:
-    if model.name != Model.THESIS_ROLL.value:
-        raise ConfigError("model", f"ff-2dof flies thesis-roll only (its shipped feed-forward tables), not "
-                                   f"{model.name!r}; choose another --controller (f16-lateral's roll loop is "
-                                   "minimum phase: pi-ffc)")
+def _ff_2dof_defaults(_model: RollModel) -> FF2DOFParams:
     return FF2DOFParams()
 
 
@@ -282,24 +286,31 @@ def _ff_2dof_closed_form(p: FF2DOFParams, model: RollModel) -> ClosedForm:
     return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"])
 
 
-def _ff_2dof_build(p: FF2DOFParams, model: RollModel, dt_s: float, u_limit_rad: float) -> Any:
-    if model.name != Model.THESIS_ROLL.value:
-        raise ConfigError("model", f"ff-2dof has feed-forward tables for thesis-roll only, not {model.name!r}")
-    return build_ff2dof(p, dt_s, u_limit_rad)
+def _ff_2dof_build(p: FF2DOFParams, model: RollModel, dt_s: float, u_limit_rad: float) -> RollController:
+    return build_ff2dof(p, dt_s, u_limit_rad, model_name=model.name)
 
 
-ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
-    e.kind: e
+def _design_pi(model: RollModel) -> tuple[dict[str, float], str]:
+    return design_pi(model.num, model.den)
+
+
+def _design_pi_ffc(model: RollModel) -> tuple[dict[str, float], str]:
+    return design_pi_ffc(model.num, model.den)
+
+
+ENTRIES: dict[str, ControllerEntry[Any]] = {
+    e.name: e
     for e in (
         ControllerEntry(
             kind=ControllerKind.PI,
             summary="PI, kp 0.223 ki 0.0143 (thesis section 3.2, MATLAB pidtune) on thesis-roll; "
                     "gains tuned from the model for f16-lateral.",
             params_type=PIGains,
-            defaults=_or_designed(_shipped({Model.THESIS_ROLL: THESIS_PI, Model.F16_LATERAL: F16_PI}), "pi", PIGains),
+            defaults=_shipped({Model.THESIS_ROLL: THESIS_PI, Model.F16_LATERAL: F16_PI}),
             check=_no_check,
             closed_form=_pi_closed_form,
             terms=("p", "i"),
+            design=_design_pi,
         ),
         ControllerEntry(
             kind=ControllerKind.PI_FFC_THESIS,
@@ -319,11 +330,11 @@ ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
                     "plant), so the true roll angle keeps integral action and tracks the reference; "
                     "parameters kp ki beta.",
             params_type=PIFFCParams,
-            defaults=_or_designed(_shipped({Model.THESIS_ROLL: PI_FFC_THESIS_ROLL, Model.F16_LATERAL: PI_FFC_F16}),
-                                  "pi-ffc", PIFFCParams),
+            defaults=_shipped({Model.THESIS_ROLL: PI_FFC_THESIS_ROLL, Model.F16_LATERAL: PI_FFC_F16}),
             check=_pi_ffc_check,
             closed_form=_pi_ffc_closed_form,
             terms=("e_aug", "p", "i", "w"),
+            design=_design_pi_ffc,
         ),
         ControllerEntry(
             kind=ControllerKind.PI_FFC_2DOF,
@@ -349,52 +360,72 @@ ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
             closed_form=_ff_2dof_closed_form,
             terms=FF2DOF_TERMS,
             build=_ff_2dof_build,
+            models=(Model.THESIS_ROLL.value,),  # its shipped feed-forward tables
+            preview=True,
         ),
     )
 }
 """One entry per kind."""
 
-LINEAR_KINDS: tuple[ControllerKind, ...] = tuple(k for k, e in ENTRIES.items() if e.build is None)
-"""The kinds whose whole controller is their closed form (its reference response is
+LINEAR_KINDS: tuple[ControllerKind, ...] = tuple(ControllerKind(k) for k, e in ENTRIES.items() if e.build is None)
+"""The built-in kinds whose whole controller is their closed form (its reference response is
 ``(K + K_r) G / (1 + K G)``); the others build their own (:attr:`ControllerEntry.build`)."""
 
-_missing = [k.value for k in ControllerKind if k not in ENTRIES]
+_missing = [k.value for k in ControllerKind if k.value not in ENTRIES]
 if _missing:  # pragma: no cover - a programming error, caught by any test run
     raise RuntimeError(f"controller kinds without a registry entry: {', '.join(_missing)}")
 
 
 # --- using the registry -----------------------------------------------------------------------
 
-def controller_kind(kind: ControllerKind | str) -> ControllerKind:
-    """``kind`` as a :class:`ControllerKind`; ``ConfigError`` naming ``controller`` otherwise."""
+def kind_names() -> list[str]:
+    """Every registered kind's name, in registration order (the ``--controller`` choices)."""
+    return list(ENTRIES)
+
+
+def register(e: ControllerEntry[Any]) -> None:
+    """Add a kind: its entry (see the module docstring); ``ValueError`` if the name is taken."""
+    if e.name in ENTRIES:
+        raise ValueError(f"controller kind {e.name!r} is already registered")
+    ENTRIES[e.name] = e
+
+
+def controller_kind(kind: str) -> str:
+    """A registered kind: the :class:`ControllerKind` of a built-in one, else its name;
+    ``ConfigError`` naming ``controller`` for an unknown one."""
+    name = kind_name(kind)
+    if name not in ENTRIES:
+        raise ConfigError("controller", f"unknown controller {name!r}; known: {', '.join(ENTRIES)}")
     try:
-        return ControllerKind(kind)
+        return ControllerKind(name)
     except ValueError:
-        known = ", ".join(k.value for k in ControllerKind)
-        raise ConfigError("controller", f"unknown controller {kind!r}; known: {known}") from None
+        return name
 
 
-def entry(kind: ControllerKind | str) -> ControllerEntry[Any]:
+def entry(kind: str) -> ControllerEntry[Any]:
     """The registry entry of a kind."""
-    return ENTRIES[controller_kind(kind)]
+    return ENTRIES[kind_name(controller_kind(kind))]
 
 
-def parameters(kind: ControllerKind | str, model: RollModel, overrides: Mapping[str, Any] | None = None) -> Any:
+def parameters(kind: str, model: RollModel, overrides: Mapping[str, Any] | None = None) -> Any:
     """The typed, validated parameters of a kind for a model: its defaults updated with ``overrides``.
 
     Raises
     ------
     ConfigError
         Naming the parameter: unknown for the kind (the message lists the allowed ones), not
-        a finite number, or refused by the entry's check; naming ``model`` when the entry
-        has no design for the model and not every parameter was given.
+        a finite number, or refused by the entry's check; naming ``model`` when the kind does
+        not fly the model, or has no design for it and not every parameter was given.
     """
     e = entry(kind)
+    if e.models is not None and model.name not in e.models:
+        raise ConfigError("model", f"{e.name} flies {', '.join(e.models)} only, not {model.name!r}; "
+                                   "choose another --controller")
     names = e.param_names
     clean: dict[str, float] = {}
     for key, value in dict(overrides or {}).items():
         if key not in names:
-            raise ConfigError(key, f"unknown parameter for {e.kind.value}; allowed: {', '.join(names)}")
+            raise ConfigError(key, f"unknown parameter for {e.name}; allowed: {', '.join(names)}")
         try:
             v = float(value)
         except (TypeError, ValueError):
@@ -405,11 +436,16 @@ def parameters(kind: ControllerKind | str, model: RollModel, overrides: Mapping[
     try:
         base = {f.name: float(getattr(e.defaults(model), f.name)) for f in fields(e.params_type)}
     except NoDefaults:
-        missing = [n for n in names if n not in clean]
-        if missing:
-            raise ConfigError("model", f"{e.kind.value} has no shipped design for model {model.name!r}; "
-                                       f"give every parameter (missing: {', '.join(missing)})") from None
         base = {}
+        if e.design is not None:
+            try:
+                base, _text = e.design(model)
+            except ValueError as exc:
+                raise ConfigError("model", f"cannot design {e.name} for {model.name!r}: {exc}") from None
+        missing = [n for n in names if n not in clean and n not in base]
+        if missing:
+            raise ConfigError("model", f"{e.name} has no shipped design for model {model.name!r}; "
+                                       f"give every parameter (missing: {', '.join(missing)})") from None
     base.update(clean)
     p = e.params_type(**base)
     e.check(p)
