@@ -398,8 +398,9 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
 def _list_aircraft(resurvey: bool) -> int:
     import json
 
-    from plantsim.jsbsim_aircraft import cached_survey, survey
+    from plantsim.jsbsim_aircraft import cached_survey
     from plantsim.jsbsim_plant import jsbsim_available
+    from plantsim.jsbsim_survey import survey
 
     if resurvey:
         if not jsbsim_available():

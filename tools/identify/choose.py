@@ -7,7 +7,7 @@ tuning rule put its crossover at 100 rad/s). So :func:`choose` treats every cand
 held-out data well as a possible truth, and for each candidate:
 
 1. designs the companion's default controller for a model file on it, as the flight does at start-up
-   (:func:`companion.design.pi_rule.file_model_design`, ``pi-ffc``: the tuning rule's PI, phase margin
+   (:func:`companion.design.pi_rule.design_pi_ffc`: the tuning rule's PI, phase margin
    60 deg);
    on the model as the loop sees it (:func:`as_seen_by_the_loop`: the written model);
 2. simulates that loop's step response on every plausible candidate (itself included), each behind
@@ -127,7 +127,7 @@ def closed_loop_step(kp: float, ki: float, num: tuple[float, ...], den: tuple[fl
 
 def choose(cands: list[Candidate]) -> Choice:
     """Choose among ``cands`` (see the module docstring)."""
-    from companion.design.pi_rule import file_model_design
+    from companion.design.pi_rule import design_pi_ffc
 
     top = max(c.vaf_validation_pct for c in cands)
     plausible = [i for i, c in enumerate(cands)
@@ -137,7 +137,7 @@ def choose(cands: list[Candidate]) -> Choice:
     designs: dict[int, tuple[dict[str, float], str] | None] = {}
     for i in plausible:
         try:
-            designs[i] = file_model_design("pi-ffc", *cands[i].as_seen())
+            designs[i] = design_pi_ffc(*cands[i].as_seen())
         except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
             designs[i] = None
     table: list[list[LoopFigures | None]] = [[None] * len(cands) for _ in cands]
