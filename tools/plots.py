@@ -16,7 +16,7 @@ import numpy as np
 from tools.logs.columns import Flight
 from tools.logs.metrics import control_arrays, engagement_breaks, engagements
 
-__all__ = ["plot_flight", "draw_roll", "draw_limits", "finish_legend", "mark_engagements"]
+__all__ = ["plot_flight", "draw_roll", "draw_limits", "finish_legend", "mark_engagements", "mark_legs"]
 
 
 def _visible(line: Any) -> bool:
@@ -66,6 +66,35 @@ def mark_engagements(ax: Any, starts_s: Iterable[float]) -> None:
                    label="released, then re-engaged (line broken: not flown by us)" if i == 0 else None)
 
 
+def _leg_tag(leg: dict[str, Any]) -> str:
+    """A leg's label on a figure: its number and size, then its settling or verdict, and its ratio."""
+    m = leg.get("true_roll") or {}
+    head = f"{leg['index'] + 1}: {leg['size_deg']:+.3g} deg"
+    if m.get("verdict") == "tracked" and m.get("settling_time_s") is not None:
+        body = f"ts {m['settling_time_s']:.1f} s, U {leg.get('undershoot_pct') or 0.0:.2g} %"
+        lim = leg.get("limit") or {}
+        x = lim.get("x_the_limit")
+        xt = lim.get("x_the_least_time")
+        if isinstance(x, float) and math.isfinite(x):
+            body += f"\n{x:.2f} x the limit"
+        elif isinstance(xt, float) and math.isfinite(xt):
+            body += f"\n{xt:.2f} x least time"
+    else:
+        body = str(m.get("verdict", ""))
+    return f"{head}\n{body}"
+
+
+def mark_legs(ax: Any, legs: list[dict[str, Any]]) -> None:
+    """A vertical line at each change of the reference, labelled with the leg's figures (``tools.logs.legs``)."""
+    for i, leg in enumerate(legs):
+        t = float(leg["t_change_s"])
+        ax.axvline(t, color="0.45", lw=0.8, ls=":", label="change of the reference (a leg; its figures beside)"
+                   if i == 0 else None)
+        ax.annotate(_leg_tag(leg), xy=(t, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -3),
+                    textcoords="offset points", va="top", ha="left", fontsize=7, color="0.2",
+                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.75", "alpha": 0.85})
+
+
 def draw_roll(
     ax: Any,
     t: np.ndarray,
@@ -84,10 +113,12 @@ def draw_roll(
     ax.grid(True, alpha=0.3)
 
 
-def plot_flight(flight: Flight, path: str, title: str = "") -> str:
+def plot_flight(flight: Flight, path: str, title: str = "", legs: list[dict[str, Any]] | None = None) -> str:
     """Write a PNG of reference, true roll, augmented output and aileron (with its limit) against time.
 
-    Engagements are drawn apart: the lines break where the companion was released. Returns ``path``.
+    Engagements are drawn apart: the lines break where the companion was released. ``legs``
+    (:func:`tools.logs.legs.flight_legs`) are marked where the reference changes, each with its
+    own figures. Returns ``path``.
     """
     import matplotlib
 
@@ -112,6 +143,8 @@ def plot_flight(flight: Flight, path: str, title: str = "") -> str:
         starts = [float(c["t_s"][e.start]) for e in engs[1:]]
         mark_engagements(ax1, starts)
         mark_engagements(ax2, starts)
+        if legs:
+            mark_legs(ax1, legs)
     if limit_rad:
         draw_limits(ax2, math.degrees(limit_rad), f"aileron limit +-{math.degrees(limit_rad):.1f} deg")
         ax2.set_ylim(-1.15 * math.degrees(limit_rad), 1.15 * math.degrees(limit_rad))

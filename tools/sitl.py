@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import math
 import os
 import signal
 import socket
@@ -234,25 +233,23 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
         "companion": companion_summary,
     }
     st = summary["step"]
-    tr = st.get("true_roll") or {}
-    if tr.get("settling_time_s") is not None:  # beside the limit at its own settling time (and preview)
-        from companion.design.causal_limit import against_limit
-        from tools.logs.metrics import control_arrays
+    from tools.logs.legs import Plant, flight_legs
 
-        preview = args.preview if args.preview is not None else (20.0 if args.reference_file else 0.0)
-        amp_deg = math.degrees(st["amplitude_rad"])
-        if preview > 0.0:  # the roll moves before the planned step: its undershoot counts from engage on
-            c = control_arrays(flight)
-            st["undershoot_whole_flight_pct"] = float(max(0.0, -float(min(c["roll_rad"])) / st["amplitude_rad"]) * 100)
-        und = max(tr.get("undershoot_pct", float("nan")), st.get("undershoot_whole_flight_pct", 0.0))
-        st["against_limit"] = against_limit(tr["settling_time_s"], und, model=args.model, amplitude_deg=amp_deg,
-                                            preview_s=preview)
+    # every change of the reference on its own, each beside its limit on the plant that was flown
+    legs = flight_legs(flight, Plant(args.model, args.gain_scale))
+    summary["legs"] = legs
+    if st.get("step_time_s") is not None:
+        first = next((g for g in legs if abs(g["t_change_s"] - st["step_time_s"]) < 1e-6), None)
+        if first is not None and first.get("pre_action_undershoot_pct") is not None:
+            st["undershoot_whole_flight_pct"] = first["pre_action_undershoot_pct"]
+        if first is not None and "limit" in first:
+            st["against_limit"] = first["limit"]
     if not args.no_plot:
         from tools.plots import plot_flight
 
         png = out_dir / "flight.png"
         what = f"plan {Path(args.reference_file).name}" if args.reference_file else f"{args.reference} {args.amplitude:g} deg"
-        plot_flight(flight, str(png), title=f"{args.controller} on {args.model}: {what} ({args.clock})")
+        plot_flight(flight, str(png), title=f"{args.controller} on {args.model}: {what} ({args.clock})", legs=legs)
         summary["plot"] = str(png)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary
@@ -279,9 +276,9 @@ def format_summary(s: dict[str, Any]) -> str:
             lines.append(f"  figures from engagement {eng.get('index', 0) + 1} of {st.get('engagements', 1)}, "
                          f"up to t = {eng.get('t_end_s', float('nan')):.2f} s, ended by {eng.get('ended_by', '?')}")
         lines.append(_fmt_step("TRUE roll", st["true_roll"]))
-        if "undershoot_whole_flight_pct" in st:
-            lines.append(f"  TRUE roll undershoot over the whole flight (pre-action included): "
-                         f"{st['undershoot_whole_flight_pct']:.2f} %")
+        if st.get("undershoot_whole_flight_pct"):
+            lines.append(f"  TRUE roll wrong-way roll before the step (the preview's pre-action): "
+                         f"{st['undershoot_whole_flight_pct']:.2f} % of the step")
         if "against_limit" in st:
             lines.append(f"  TRUE roll against the limit: {st['against_limit']['text']}")
         if "augmented" in st:
@@ -289,6 +286,13 @@ def format_summary(s: dict[str, Any]) -> str:
             lines.append("  (the augmented output is the compensator's own signal, not the aircraft's roll)")
         if "aileron_max_abs_deg" in st:
             lines.append(f"  aileron max |{st['aileron_max_abs_deg']:.2f}| deg, saturated {st.get('aileron_saturated_s', 0):.2f} s")
+    legs = s.get("legs") or []
+    if len(legs) > 1:
+        from tools.logs.legs import format_legs
+
+        lines.append(f"legs: each change of the reference on its own ({len(legs)}; TRUE roll, figures in units of "
+                     "the leg's size):")
+        lines += format_legs(legs)
     tm = s.get("timing") or {}
     if tm:
         lat = tm.get("latency", {})

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from tools.logs.metrics import percentiles
-from tools.plots import draw_limits, draw_roll, finish_legend, mark_engagements
+from tools.plots import draw_limits, draw_roll, finish_legend, mark_engagements, mark_legs
 
 __all__ = ["plot_roll", "plot_aileron", "plot_timing"]
 
@@ -35,6 +35,10 @@ def plot_roll(path: str, series: dict[str, np.ndarray], bounds_s: list[float], t
     plt = _plt()
     fig, ax = plt.subplots(figsize=(10, 4.5))
     draw_roll(ax, series["t_s"], series.get("reference_deg"), series.get("roll_deg"), series.get("augmented_deg"))
+    legs = cast("list[dict[str, Any]]", series.get("_legs", []))
+    if legs:
+        mark_legs(ax, legs)  # the legs' own lines stand for the segment boundaries they start
+        bounds_s = [b for b in bounds_s if all(abs(b - g["t_change_s"]) > 1e-6 for g in legs)]
     _segment_lines(ax, bounds_s)
     mark_engagements(ax, series.get("_engaged_at", []))
     ax.set_xlabel(series.get("t_label", "loop time since engage [s]"))

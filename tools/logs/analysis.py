@@ -27,12 +27,16 @@ from tools.logs._mcapio import IMPORT_METADATA, check_indexed
 from tools.logs._progress import ProgressFn
 from tools.logs._segments import Segment, SegmentKind, segment_reference
 from tools.logs.columns import Flight, Topic, read_columns
+from tools.logs.legs import Plant, attach_limits, legs_of, plant_from_config, recorded_preview_s
 from tools.logs.metrics import (
+    DRY_RUN_DETAIL,
     PERIOD_ERROR_BINS_US,
     Engagement,
+    Verdict,
     control_arrays,
     engagement_breaks,
     engagements,
+    is_dry_run,
     mode_changes,
     no_step,
     step_metrics,
@@ -116,6 +120,8 @@ class FlightReport:
     config: dict[str, Any] | None
     unknown: list[str] = field(default_factory=list)
     segments: list[SegmentReport] | None = None
+    legs: list[dict[str, Any]] | None = None  # every change of the reference as its own step (tools.logs.legs)
+    plant: dict[str, Any] | None = None  # the plant the limits are against, and whether it is known
     engagements: list[EngagementReport] | None = None
     tracking_true_roll: dict[str, float] | None = None
     tracking_augmented: dict[str, float] | None = None
@@ -156,6 +162,7 @@ class FlightSeries:
     aileron_pwm_t_s: np.ndarray | None = None  # files without controller records: the override sent
     aileron_pwm: np.ndarray | None = None
     bounds_s: list[float] = field(default_factory=list)  # reference segment boundaries
+    legs: list[dict[str, Any]] = field(default_factory=list)  # the legs, marked on the roll figure
     engaged_at_s: list[float] = field(default_factory=list)  # re-engagements
     timing_us: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -166,6 +173,8 @@ class FlightSeries:
         d = _drop_none(d)
         d["_bounds"] = self.bounds_s
         d["_engaged_at"] = self.engaged_at_s
+        if self.legs:
+            d["_legs"] = self.legs
         if self.timing_us:
             d["_timing_us"] = self.timing_us
         return d
@@ -260,12 +269,17 @@ def segment_report(c: dict[str, np.ndarray], seg: Segment, index: int, limit_rad
             and seg.level_rad != seg.from_level_rad):
         amp = float(seg.level_rad - seg.from_level_rad)
         early = last_of_engagement and engagement is not None and not engagement.completed
-        step: dict[str, Any] = {
-            "amplitude_deg": math.degrees(amp),
-            "true_roll": step_metrics(tt, y - seg.from_level_rad, amp, ended_early=early),
-        }
-        if aug is not None and has_aug:
-            step["augmented"] = step_metrics(tt, aug - seg.from_level_rad, amp, ended_early=early)
+        end = "within the flight" if last_of_engagement else "before the next change of the reference"
+        step: dict[str, Any] = {"amplitude_deg": math.degrees(amp)}
+        if is_dry_run(c):
+            step["true_roll"] = no_step(DRY_RUN_DETAIL, Verdict.NOT_FLOWN)
+        else:
+            cut = not last_of_engagement
+            step["true_roll"] = step_metrics(tt, y - seg.from_level_rad, amp, ended_early=early, window_end=end,
+                                             interrupted=cut)
+            if aug is not None and has_aug:
+                step["augmented"] = step_metrics(tt, aug - seg.from_level_rad, amp, ended_early=early, window_end=end,
+                                                 interrupted=cut)
     else:
         step = {"true_roll": no_step(f"no step in this segment ({seg.kind.value})")}
     return SegmentReport(
@@ -568,8 +582,12 @@ def shadow_report(flight: Flight) -> dict[str, Any] | None:
     return out
 
 
-def analyze_columns(flight: Flight) -> Analysis:
-    """The report of a flight already in columns, and the series the figures are drawn from."""
+def analyze_columns(flight: Flight, plant: Plant | None = None) -> Analysis:
+    """The report of a flight already in columns, and the series the figures are drawn from.
+
+    ``plant`` is the plant that was flown, for each leg's limit; None: not known (the recording
+    names only the controller's design model), and no leg is put beside a limit.
+    """
     cfg = flight.config
     imported = flight.metadata.get(IMPORT_METADATA)
     n_msgs = sum(len(t) for t in flight.topics.values())
@@ -581,7 +599,8 @@ def analyze_columns(flight: Flight) -> Analysis:
                         source="tlog import" if imported is not None else ("companion" if cfg else "unknown"),
                         imported_from=dict(imported) if imported is not None else None),
         config={k: cfg.get(k) for k in ("controller", "model", "params", "rate_hz", "clock", "reference", "amplitude_rad",
-                                        "reference_start_s", "bank_limit_rad", "aileron_limit_rad", "duration_s")}
+                                        "reference_start_s", "bank_limit_rad", "aileron_limit_rad", "duration_s",
+                                        "preview_s", "dry_run")}
         if cfg else None,
     )
     ctl = flight.topic(topics.CONTROL)
@@ -602,6 +621,10 @@ def analyze_columns(flight: Flight) -> Analysis:
             bounds += [float(c["t_s"][sg.start]) for sg in segs[1:]]
             if e.index > 0:
                 bounds_eng.append(float(c["t_s"][e.start]))
+        report.legs = legs_of(c, engs, recorded_preview_s(cfg))
+        pl = plant if plant is not None else plant_from_config(cfg)
+        attach_limits(report.legs, pl)
+        report.plant = {"model": pl.model, "gain_scale": pl.gain_scale, "known": pl.known} if pl else None
         report.engagements = [EngagementReport(e.index, float(c["t_s"][e.start]), float(c["t_s"][e.stop - 1]), len(e),
                                                e.ended_by, e.completed) for e in engs]
         whole = Segment(SegmentKind.VARYING, 0, len(c["t_s"]))
@@ -639,6 +662,7 @@ def analyze_columns(flight: Flight) -> Analysis:
     report.events = _events(flight)
     report.shadow = shadow_report(flight)
     series.bounds_s = bounds
+    series.legs = report.legs or []
     if ctl is not None and len(ctl):
         st = ctl["stepped"].astype(bool) if "stepped" in ctl.columns else np.ones(len(ctl), bool)
         if "period_error_ns" in ctl.columns:
@@ -650,7 +674,7 @@ def analyze_columns(flight: Flight) -> Analysis:
     return Analysis(report, series)
 
 
-def analyze_flight(path: str, progress: ProgressFn | None = None) -> Analysis:
+def analyze_flight(path: str, progress: ProgressFn | None = None, plant: Plant | None = None) -> Analysis:
     """Read and analyse ``path``: the report and the figure series (see :func:`analyze_columns`).
 
     Raises
@@ -666,4 +690,4 @@ def analyze_flight(path: str, progress: ProgressFn | None = None) -> Analysis:
     if topics.CONTROL not in present:
         decode += _FALLBACK_DECODE
     flight = read_columns(path, decode=decode, progress=progress)
-    return analyze_columns(flight)
+    return analyze_columns(flight, plant)

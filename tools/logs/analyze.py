@@ -17,6 +17,7 @@ from tools.logs import analysis
 from tools.logs._progress import Progress, ProgressFn
 from tools.logs.analysis import IMPORT_METADATA, PERIOD_ERROR_BINS_US
 from tools.logs.errors import DamagedFileError, LogInputError
+from tools.logs.legs import Plant
 from tools.logs.markdown import format_markdown
 from tools.logs.metrics import timing_summary
 
@@ -35,14 +36,16 @@ __all__ = [
 timing_report = timing_summary  # the report's loop timing: the one timing summary of the log tools
 
 
-def analyze_columns(flight: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+def analyze_columns(flight: Any, plant: Plant | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """The JSON form of the report of a flight already in columns, and the figure series."""
-    a = analysis.analyze_columns(flight)
+    a = analysis.analyze_columns(flight, plant)
     return a.report.to_dict(), a.series.to_dict()
 
 
-def analyze_flight(path: str, progress: ProgressFn | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Read and analyse ``path``: the JSON form of the report and the figure series.
+def analyze_flight(path: str, progress: ProgressFn | None = None,
+                   plant: Plant | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Read and analyse ``path``: the JSON form of the report and the figure series (``plant``: the
+    plant flown, for the legs' limits; None: not known, no limit quoted).
 
     Raises
     ------
@@ -51,7 +54,7 @@ def analyze_flight(path: str, progress: ProgressFn | None = None) -> tuple[dict[
     DamagedFileError
         The file was not finished (no summary) or a chunk is corrupt: run ``recover`` first.
     """
-    a = analysis.analyze_flight(path, progress)
+    a = analysis.analyze_flight(path, progress, plant)
     return a.report.to_dict(), a.series.to_dict()
 
 
@@ -101,6 +104,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("flight", metavar="FLIGHT.mcap", help="the recorded flight")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="also write roll.png, aileron.png, timing.png, analysis.json and summary.md into DIR")
+    p.add_argument("--plant", metavar="MODEL", default=None,
+                   help="the plant that was flown (thesis-roll, f16-lateral, a PATH.toml model file, jsbsim:c172p): "
+                   "each leg (change of the reference) is put beside the limit on it ('x the limit'). The recording "
+                   "names only the controller's design model, so without --plant no limit is quoted")
+    p.add_argument("--plant-gain", type=float, default=1.0, metavar="K",
+                   help="with --plant: the plant's gain was K times its model's (plantsim --gain-scale; default 1)")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     return p
@@ -108,9 +117,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import math
+
+    if not (math.isfinite(args.plant_gain) and args.plant_gain > 0):
+        print(f"analyze: error: --plant-gain: must be a number > 0, got {args.plant_gain:g}", file=sys.stderr)
+        return 2
+    if args.plant_gain != 1.0 and args.plant is None:
+        print("analyze: error: --plant-gain: needs --plant (the model whose gain it scales)", file=sys.stderr)
+        return 2
+    plant = Plant(args.plant, args.plant_gain) if args.plant else None
+    if plant is not None:
+        from tools.logs.legs import plant_problem
+
+        why = plant_problem(plant)
+        if why:
+            print(f"analyze: error: --plant: {why}", file=sys.stderr)
+            return 2
     prog = None if args.quiet else Progress("analyze: reading")
     try:
-        report, series = analyze_flight(args.flight, progress=prog)
+        report, series = analyze_flight(args.flight, progress=prog, plant=plant)
     except (LogInputError, DamagedFileError) as exc:
         if prog is not None:
             prog.close()

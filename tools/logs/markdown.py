@@ -25,6 +25,34 @@ def _step_cells(m: dict[str, Any] | None) -> str:
             f"{_f(m.get('undershoot_pct'))} | {_f(m.get('final_value'), '.4f')}")
 
 
+def _legs_table(legs: list[dict[str, Any]], plant: dict[str, Any] | None) -> list[str]:
+    """Every change of the reference as its own step, each beside its own limit (``tools.logs.legs``)."""
+    if not legs:
+        return []
+    who = ("the plant flown, " + plant["model"] + (f" x{plant['gain_scale']:g}" if plant.get("gain_scale", 1) != 1 else "")
+           if plant and plant.get("known") else "not given: the recording does not say which plant was flown (--plant)")
+    L = ["## Legs: each change of the reference as its own step (TRUE roll, in units of the leg's size)", "",
+         f"Limits against {who}.", "",
+         "| leg | engagement | t [s] | from -> to [deg] | verdict | settling [s] | undershoot [%] | overshoot [%] | "
+         "final | from rest | against the limit |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    notes: list[str] = []
+    for g in legs:
+        m = g.get("true_roll") or {}
+        tracked = m.get("verdict") == "tracked"
+        lim = (g.get("limit") or {}).get("text", "")
+        rest = "yes" if g.get("from_rest") else ("no" if "from_rest" in g else "-")
+        L.append(f"| {g['index'] + 1} | {g['engagement'] + 1} | {g['t_change_s']:.2f} | {g['from_deg']:.1f} -> "
+                 f"{g['to_deg']:.1f} | {m.get('verdict', '-')} | {_f(m.get('settling_time_s'))} | "
+                 f"{_f(g.get('undershoot_pct') if tracked else None)} | {_f(m.get('overshoot_pct'))} | "
+                 f"{_f(m.get('final_value'), '.4f')} | {rest} | {lim} |")
+        if not tracked and m.get("verdict_detail"):
+            notes.append(f"- leg {g['index'] + 1}: {m['verdict']}: {m['verdict_detail']}")
+        if g.get("from_rest") is False and g.get("rest"):
+            notes.append(f"- leg {g['index'] + 1}: not from rest: {g['rest']}")
+    return L + [""] + (notes + [""] if notes else [])
+
+
 def format_markdown(report: dict[str, Any], figures: list[str] | None = None) -> str:
     """A short Markdown summary of ``report`` (the JSON form, :meth:`FlightReport.to_dict`, so the
     Markdown and ``--json`` show the same figures)."""
@@ -71,17 +99,7 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
                 if "amplitude_deg" in st and m.get("verdict") not in (None, "tracked"):
                     notes.append(f"- segment {s['index']}, {sig.replace('_', ' ')}: {m['verdict']}: {m.get('verdict_detail', '')}")
         L.append("")
-        for s in segs:  # each step beside the limit at its own settling time (the roll's own figures)
-            st = s.get("step") or {}
-            m = st.get("true_roll") or {}
-            if m.get("settling_time_s") is not None and "amplitude_deg" in st:
-                from companion.design.causal_limit import against_limit
-
-                lim = against_limit(m["settling_time_s"], m.get("undershoot_pct", math.nan),
-                                    model=cfg.get("model") or "thesis-roll", amplitude_deg=st["amplitude_deg"])
-                L.append(f"- step {s['index']}: TRUE roll settling {_f(m['settling_time_s'])} s, undershoot "
-                         f"{_f(m.get('undershoot_pct'))} %: {lim['text']}")
-        L.append("")
+        L += _legs_table(report.get("legs") or [], report.get("plant"))
         if notes:
             L += ["Steps that did not track (their shape figures are not quoted):", "", *notes, ""]
         engs = report.get("engagements") or []

@@ -21,6 +21,8 @@ __all__ = [
     "Engagement",
     "step_metrics",
     "no_step",
+    "DRY_RUN_DETAIL",
+    "is_dry_run",
     "format_step",
     "mode_changes",
     "engagements",
@@ -39,10 +41,12 @@ class Verdict(str, Enum):
 
     TRACKED = "tracked"  # inside the band around the reference, and stayed there
     OFF_REFERENCE = "settled off the reference"  # flat, but at another value (steady-state error)
-    NOT_SETTLED = "did not settle"  # still moving outside the band at the end of the window
+    NOT_SETTLED = "did not settle"  # still moving (or outside the band) at the end of the window: the
+    # flight, or the next change of the reference, came first; not a steady-state error
     DIVERGED = "diverged"  # the error grew past anything it was before (wrong-sign gain, instability)
     RELEASED_EARLY = "released early"  # the engagement ended before the response settled
     NO_STEP = "no step"  # the window holds no step of the reference
+    NOT_FLOWN = "not flown"  # a dry run: nothing was sent, the roll never answered the controller
     TOO_SHORT = "too few samples"
 
 
@@ -55,8 +59,28 @@ FIGURES_VALID = frozenset({Verdict.TRACKED, Verdict.OFF_REFERENCE})
 own final value for OFF_REFERENCE, as MATLAB's ``stepinfo`` measures them)."""
 
 
+DRIFT_FRACTION_OF_BAND = 0.25
+"""A response still moves when its trend over the last quarter of the window (at least
+:data:`DRIFT_MIN_S`) changes it by more than this fraction of the settling band: flat for a second
+is not flat enough to call an error steady (a slow integrator creeps for tens of seconds)."""
+DRIFT_MIN_S = 2.0
+
+
+def _drift(t: np.ndarray, yn: np.ndarray) -> tuple[float, float]:
+    """(change over the fitted span [of the step], span [s]) of the least-squares line through the
+    last quarter of the window (at least :data:`DRIFT_MIN_S`): how much the response still moves."""
+    span = max(0.25 * float(t[-1] - t[0]), DRIFT_MIN_S)
+    sel = t >= t[-1] - span
+    if np.count_nonzero(sel) < 3:
+        return 0.0, 0.0
+    tt, yy = t[sel], yn[sel]
+    slope = float(np.polyfit(tt - tt[0], yy, 1)[0])
+    width = float(tt[-1] - tt[0])
+    return slope * width, width
+
+
 def _judge(t: np.ndarray, yn: np.ndarray, yfinal: float, band: float, hold_s: float,
-           ended_early: bool) -> tuple[Verdict, str]:
+           ended_early: bool, window_end: str, interrupted: bool) -> tuple[Verdict, str]:
     """The verdict on a normalised response ``yn`` (1 = the reference) and a sentence saying why."""
     e = yn - 1.0
     window = float(t[-1] - t[0])
@@ -76,13 +100,25 @@ def _judge(t: np.ndarray, yn: np.ndarray, yfinal: float, band: float, hold_s: fl
     if ended_early:
         return Verdict.RELEASED_EARLY, (f"the engagement ended {window:.1f} s after the step, before the response "
                                         f"settled (last value {float(yn[-1]):.3f} of the step)")
+    change, span = _drift(t, yn)
+    moving = abs(change) > DRIFT_FRACTION_OF_BAND * band
     flat = np.nonzero(np.abs(yn - yfinal) > band)[0]
-    if abs(1.0 - yfinal) > band and (flat.size == 0 or t[-1] - t[min(flat[-1] + 1, t.size - 1)] >= hold_s):
+    if (abs(1.0 - yfinal) > band and not moving and not interrupted
+            and (flat.size == 0 or t[-1] - t[min(flat[-1] + 1, t.size - 1)] >= hold_s)):
         way = "" if yfinal > 0 else ", the wrong way"
         return Verdict.OFF_REFERENCE, (f"settled at {yfinal:.4f} of the step{way}: steady-state error "
-                                       f"{100 * (1.0 - yfinal):.1f} % of the step")
-    return Verdict.NOT_SETTLED, (f"still outside the {100 * band:g} % band at the end of the window ({window:.1f} s "
-                                 f"after the step; last value {float(yn[-1]):.3f} of the step)")
+                                       f"{100 * (1.0 - yfinal):.1f} % of the step (flat: it moved "
+                                       f"{100 * abs(change):.2f} % of the step over the last {span:.1f} s)")
+    last = float(yn[-1])
+    if moving:
+        toward = (change > 0) == (last < 1.0)
+        how = (f"still moving {'toward' if toward else 'away from'} the reference "
+               f"({100 * change / span:+.3f} % of the step per second over the last {span:.1f} s)")
+    else:
+        how = f"still outside the {100 * band:g} % band"
+    gap = f"{100 * abs(1.0 - last):.1f} % {'short of' if last < 1.0 else 'past'} the reference"
+    return Verdict.NOT_SETTLED, (f"did not settle {window_end}: {how}; last value {last:.4f} of the step "
+                                 f"({gap}) {window:.1f} s after the step")
 
 
 def _noise_sigma(yn: np.ndarray) -> float:
@@ -96,15 +132,22 @@ def _noise_sigma(yn: np.ndarray) -> float:
 
 
 def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_threshold: float = 0.02,
-                 hold_s: float = 1.0, ended_early: bool = False) -> dict[str, Any]:
+                 hold_s: float = 1.0, ended_early: bool = False, window_end: str = "within the flight",
+                 interrupted: bool = False) -> dict[str, Any]:
     """Verdict and step info of a response ``y`` to a step of ``amplitude`` applied at ``t_s[0]`` (y(t0) taken as 0).
 
     The verdict (:class:`Verdict`) comes first: a response is TRACKED when it is inside
     ``settling_threshold`` (of the step) around the reference at the end and has stayed there
     ``hold_s`` [s]; DIVERGED when its error in the last quarter of the window exceeds the step and
     every error before; RELEASED_EARLY when ``ended_early`` (the engagement was cut short) and it
-    had not tracked; OFF_REFERENCE when it is flat (inside the band around its own final value for
-    ``hold_s``) elsewhere; else NOT_SETTLED. ``verdict_detail`` says why in a sentence.
+    had not tracked; OFF_REFERENCE when it is flat elsewhere (inside the band around its own final
+    value for ``hold_s``, and its trend over the last quarter of the window, at least 2 s, moves it
+    by less than a quarter of the band): a steady-state error; else NOT_SETTLED: it did not settle
+    within the window, which ``window_end`` names for the sentence ("within the flight", "before
+    the next change of the reference"), so a response still creeping toward the reference when the flight ends is
+    not reported as an error it would have removed. A window ``interrupted`` by the next change of
+    the reference is never judged OFF_REFERENCE: a response can hold still for a while on its way
+    (a non-minimum-phase "hold, then go"). ``verdict_detail`` says why in a sentence.
 
     The shape figures (:data:`SHAPE_KEYS`: rise, settling, overshoot, undershoot, settling min/max,
     peak) come from python-control's ``step_info`` on the normalised response ``y / amplitude``
@@ -135,7 +178,7 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
         smooth = min(int(math.ceil((6.0 * noise / band) ** 2)), max(1, t.size // 10))
         ones = np.ones(smooth)
         yn = np.convolve(yn, ones, "same") / np.convolve(np.ones_like(yn), ones, "same")
-    verdict, detail = _judge(t, yn, yfinal, band, hold_s, ended_early)
+    verdict, detail = _judge(t, yn, yfinal, band, hold_s, ended_early, window_end, interrupted)
     if smooth > 1:
         detail += (f" (judged on a {smooth}-sample moving average: measurement noise {100 * noise:.2f} % of the "
                    "step, 1 sigma)")
@@ -168,9 +211,20 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
     return out
 
 
-def no_step(detail: str = "no step in this segment") -> dict[str, Any]:
-    """The step entry of a window without a step of the reference."""
-    return {"n": 0, "verdict": Verdict.NO_STEP.value, "verdict_detail": detail} | dict.fromkeys(SHAPE_KEYS)
+def no_step(detail: str = "no step in this segment", verdict: Verdict = Verdict.NO_STEP) -> dict[str, Any]:
+    """The step entry of a window without a step of the reference (or, ``Verdict.NOT_FLOWN``, of a
+    dry run's step, which the aircraft never answered)."""
+    return {"n": 0, "verdict": verdict.value, "verdict_detail": detail} | dict.fromkeys(SHAPE_KEYS)
+
+
+DRY_RUN_DETAIL = ("a dry run: the companion sent no aileron, so the roll never answered the controller; "
+                  "no step figures")
+
+
+def is_dry_run(c: dict[str, np.ndarray]) -> bool:
+    """Whether the control arrays ``c`` are a dry run's (shadow records: nothing was sent)."""
+    d = c.get("dry_run")
+    return d is not None and bool(np.any(np.asarray(d) == True))  # noqa: E712  (bools, None where absent)
 
 
 def format_step(m: dict[str, Any] | None) -> str:
@@ -186,6 +240,10 @@ def format_step(m: dict[str, Any] | None) -> str:
     if v == Verdict.OFF_REFERENCE.value:
         return (f"{m.get('verdict_detail')}; against that final value: rise {_num(m.get('rise_time_s'))} s, "
                 f"settling {_num(m.get('settling_time_s'))} s, undershoot {_num(m.get('undershoot_pct'))} %")
+    if v == Verdict.NOT_SETTLED.value:  # the detail starts "did not settle within ..."
+        d = str(m.get("verdict_detail", ""))
+        d = "DID NOT SETTLE" + d[len(v):] if d.startswith(v) else f"DID NOT SETTLE: {d}"
+        return f"{d}; no rise/settling/overshoot figures"
     return f"{v.upper()}: {m.get('verdict_detail', '')}; no rise/settling/overshoot figures"
 
 
@@ -321,6 +379,8 @@ def flight_step_metrics(flight: Flight) -> dict[str, Any]:
     engs = engagements(flight, c)
     if nz.size == 0:
         return {"engagements": len(engs), "true_roll": no_step("the reference never left 0: no step in this flight")}
+    if is_dry_run(c):
+        return {"engagements": len(engs), "dry_run": True, "true_roll": no_step(DRY_RUN_DETAIL, Verdict.NOT_FLOWN)}
     i0 = int(nz[0])
     eng = next(e for e in engs if e.start <= i0 < e.stop)
     amplitude = float(r[i0])
