@@ -19,7 +19,7 @@ import pytest
 from conftest import free_udp_port
 from procs import companion, plant
 
-from companion.design.causal_limit import limit_pct_at
+from tools.design.causal_limit import limit_pct_at
 from tools.logs.legs import Plant, against_limit, legs_of
 from tools.logs.metrics import Engagement, Verdict, step_metrics
 

@@ -12,7 +12,7 @@ plant that was flown (:class:`Plant`), for that leg's size and preview, at the l
 time: only where that limit is defined, i.e. the plant flown is known and has a linear model, and
 the leg started at rest (the limit is that of a step from rest); otherwise the entry says why not.
 For a plant with a right-half-plane zero the limit is the least undershoot at the leg's settling
-time (the LP of :mod:`companion.design.causal_limit`); for a minimum-phase plant, which needs no
+time (the LP of :mod:`tools.design.causal_limit`); for a minimum-phase plant, which needs no
 undershoot, it is the least settling time the actuator allows at the leg's own undershoot, found by
 bisection over the same LP ("x the least time").
 """
@@ -277,7 +277,7 @@ def _horizon(den: tuple[float, ...], ts: float) -> tuple[float, float]:
 @functools.lru_cache(maxsize=256)
 def _lp(model: str, gain: float, size_deg: float, preview_s: float, ts: float) -> float:
     """The LP's least undershoot [%] at ``ts`` for a step of ``size_deg`` on ``model`` x ``gain``."""
-    from companion.design.causal_limit import LimitProblem, solve_limit
+    from tools.design.causal_limit import LimitProblem, solve_limit
 
     lin = _linear(model)
     assert not isinstance(lin, str)
@@ -292,7 +292,7 @@ def _lp(model: str, gain: float, size_deg: float, preview_s: float, ts: float) -
 def leg_limit_pct(plant: Plant, size_deg: float, settling_time_s: float, preview_s: float = 0.0) -> float:
     """The least undershoot [%] any controller reaches on ``plant`` for a step of ``size_deg`` from rest,
     known ``preview_s`` ahead, settling in ``settling_time_s`` (NaN: none settles that fast)."""
-    from companion.design.causal_limit import SETTLING_TIMES_S, limit_pct_at
+    from tools.design.causal_limit import SETTLING_TIMES_S, limit_pct_at
 
     nominal = plant.model == "thesis-roll" and plant.gain_scale == 1.0
     if nominal and abs(abs(size_deg) - 30.0) < 1e-9 and preview_s == 0.0 and \
@@ -371,7 +371,7 @@ def against_limit(leg: dict[str, Any], plant: Plant | None, *, least_time: bool 
 
 def _against(out: dict[str, Any], plant: Plant, num: tuple[float, ...], size: float, ts: float, und: float,
              pv: float, least_time: bool | None) -> dict[str, Any]:
-    from companion.design.causal_limit import has_rhp_zero
+    from tools.design.causal_limit import has_rhp_zero
 
     what = "the limit" + (f" with {pv:g} s of preview" if pv > 0 else "")
     texts = []
