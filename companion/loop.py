@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import ClockKind, CompanionConfig
-from companion.controller import RollController
+from companion.control_step import RollController
 from companion.link import Link, Received
 from companion.pilot import Pilot
 from companion.recorder import Recorder
