@@ -55,8 +55,10 @@ check: lint typecheck
 lint: $(STAMP)
 	$(PY) -m ruff check protocol plantsim companion tools tests
 
+# As pyproject.toml's oldest Python (3.10) on the default venv; on another interpreter as that one,
+# since its locked stubs (numpy 2.5 from 3.12 on) describe no 3.10.
 typecheck: $(STAMP)
-	$(PY) -m mypy
+	$(PY) -m mypy $(if $(filter .venv,$(VENV)),,--python-version $(PYVER))
 
 bench: $(STAMP)
 	$(PY) -m tools bench

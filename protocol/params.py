@@ -142,7 +142,8 @@ class ParamType(IntEnum):
     REAL32 = dialect.MAV_PARAM_TYPE_REAL32
 
     @property
-    def is_integer(self) -> bool:
+    def integral(self) -> bool:
+        """An integer type (``is_integer`` would shadow ``int.is_integer``, a method from Python 3.12)."""
         return self is not ParamType.REAL32
 
 
@@ -367,7 +368,7 @@ def coerce_value(spec: ParamSpec, value: float) -> float:
     v = float(value)
     if not math.isfinite(v):
         raise ConfigError(spec.name, f"value {value!r} is not finite")
-    if spec.type.is_integer:
+    if spec.type.integral:
         v = float(round(v))
     if not (spec.minimum <= v <= spec.maximum):
         raise ConfigError(spec.name, f"value {v:g} outside [{spec.minimum:g}, {spec.maximum:g}]")
