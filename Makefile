@@ -12,7 +12,7 @@ $(PY):
 	$(PY) -m pip install -q --upgrade pip
 
 $(STAMP): $(PY) pyproject.toml
-	$(PY) -m pip install -q -e '.[test,campaign,jsbsim]'
+	$(PY) -m pip install -q -e '.[test,campaign,jsbsim,live]'
 	$(PY) -m pip install -q --no-deps mavproxy pyserial
 	touch $(STAMP)
 

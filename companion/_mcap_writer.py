@@ -20,7 +20,7 @@ import struct
 import sys
 import time
 
-from companion.mcap_file import RecordingFile
+from companion.mcap_file import RecordingFile, Tee
 
 __all__ = ["KIND_RX", "KIND_REJECTED", "KIND_TX", "KIND_JSON", "KIND_META", "KIND_FLUSH", "HEADER", "main"]
 
@@ -32,8 +32,8 @@ KIND_RX, KIND_REJECTED, KIND_TX, KIND_JSON, KIND_META, KIND_FLUSH = range(1, 7)
 class _PipeWriter:
     """The records of the pipe, written through the one :class:`RecordingFile`."""
 
-    def __init__(self, path: str, chunk_size: int) -> None:
-        self.out = RecordingFile(path, library="rollpilot-companion", chunk_size=chunk_size)
+    def __init__(self, path: str, chunk_size: int, live: Tee | None = None) -> None:
+        self.out = RecordingFile(path, library="rollpilot-companion", chunk_size=chunk_size, tee=live)
         self.stats = self.out.stats  # the file's counts, and the process's own beside them
         self.stats.update({"encode_errors": 0, "write_ns_max": 0, "error": None})
 
@@ -79,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     path, chunk_size, flush_interval_s = argv[0], int(argv[1]), float(argv[2])
     max_bytes = int(argv[3]) if len(argv) > 3 else 0
+    live_addr = argv[4] if len(argv) > 4 else ""
     # Ctrl-C in a terminal, and a service manager's or `timeout`'s SIGTERM, reach the whole process
     # group: the writer outlives them and finishes the file when the companion closes the pipe (or
     # dies, which closes it too), so a stop never leaves it without its index
@@ -93,13 +94,26 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (max_bytes, max_bytes))
     out = sys.stdout
+    live = None
+    if live_addr:
+        # the live view (companion --live): a second consumer of every record, served from this
+        # process so a viewer never reaches the loop; foxglove-sdk is imported only here
+        from companion.live import LiveServer, parse_live_address
+        from protocol.errors import ConfigError
+
+        try:
+            live = LiveServer(*parse_live_address(live_addr), name="rollpilot companion")
+        except ConfigError as exc:
+            out.write(json.dumps({"ready": False, "option": exc.option, "error": str(exc)}) + "\n")
+            out.flush()
+            return 1
     try:
-        fw = _PipeWriter(path, chunk_size)
+        fw = _PipeWriter(path, chunk_size, live)
     except OSError as exc:
         out.write(json.dumps({"ready": False, "error": f"{exc.strerror or exc}"}) + "\n")
         out.flush()
         return 1
-    out.write(json.dumps({"ready": True}) + "\n")
+    out.write(json.dumps({"ready": True, "live": live.url if live is not None else None}) + "\n")
     out.flush()
     fd = sys.stdin.fileno()
     buf = bytearray()
@@ -150,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
             fw.finish()
         except OSError as exc:
             fw.stats["error"] = f"{type(exc).__name__}: {exc}"
+    if live is not None:
+        live.close()
+        fw.stats["live"] = live.summary()
     try:
         out.write(json.dumps(fw.stats) + "\n")
         out.flush()

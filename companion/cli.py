@@ -221,6 +221,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write every frame and every tick to this MCAP file; an existing file is never replaced "
                         "unless --overwrite (exit 2)")
     g.add_argument("--overwrite", action="store_true", help="let --record replace an existing file")
+    g.add_argument("--live", metavar="[HOST:]PORT", default=None,
+                   help="serve what is recorded, as it is written, to Foxglove over its WebSocket protocol "
+                        "(Open connection > Foxglove WebSocket > ws://127.0.0.1:PORT); bound to 127.0.0.1 unless "
+                        "a HOST is given (0.0.0.0: every interface; the protocol has no authentication); port 0 "
+                        "picks a free one. Needs --record and foxglove-sdk (pip install 'rollpilot[live]'). "
+                        "A slow or stalled viewer loses messages (counted), never the loop's time")
     g.add_argument("--record-max-mb", type=float, default=0.0, metavar="MB",
                    help="stop recording (not flying) when the file reaches MB megabytes (default 0: no cap)")
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
@@ -315,6 +321,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         phase_lock=not args.no_phase_lock,
         record=args.record,
         record_max_bytes=int(args.record_max_mb * 1e6),
+        live=args.live,
         signing_key_file=args.signing_key_file,
         signing_key_env=args.signing_key_env,
         require_signing=args.require_signing,
@@ -378,6 +385,10 @@ def _print_summary(summary: dict) -> None:
         if rec.get("error"):
             line += f"; stopped early ({rec['error']}); the file is readable up to there: 'python -m tools recover'"
         print(line)
+        lv = rec.get("live")
+        if lv:
+            print(f"  live view {rec.get('live_url')}: {lv['clients']} viewer(s), {lv['logged']} messages served, "
+                  f"{lv['offered']} while subscribed, {lv['overflows']} viewer queue overflow(s) (oldest dropped)")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -471,7 +482,12 @@ def main(argv: list[str] | None = None) -> int:
         if config.excitation is not None:
             log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
                 "from 1 s after engaging, about the trim aileron")
-    result = run(config, stop=stop, log=log, link=link, controller=controller)
+    try:
+        result = run(config, stop=stop, log=log, link=link, controller=controller)
+    except ConfigError as exc:  # the live server could not start (the port is taken, no foxglove-sdk)
+        print(f"companion: error: {exc}", file=sys.stderr)
+        link.close()
+        return 2
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2, default=str))

@@ -67,6 +67,7 @@ class CompanionConfig:
     phase_lock: bool = True  # realtime: shift the schedule's phase to just after ATTITUDE arrivals
     record: str | None = None
     record_max_bytes: int = 0  # 0: no cap
+    live: str | None = None  # [HOST:]PORT: serve what is recorded over the Foxglove WebSocket protocol
     signing_key_file: str | None = None  # where the key comes from; the key itself is never in the config
     signing_key_env: str | None = None
     require_signing: bool = False  # drop unsigned or badly signed input
@@ -138,6 +139,12 @@ class CompanionConfig:
             raise ConfigError("--aileron-limit", f"must be within (0, 60] deg, got {math.degrees(self.aileron_limit_rad):g}")
         if self.record_max_bytes < 0:
             raise ConfigError("--record-max-mb", f"must be >= 0, got {self.record_max_bytes / 1e6:g}")
+        if self.live is not None:
+            from companion.live import parse_live_address
+
+            parse_live_address(self.live)
+            if not self.record:
+                raise ConfigError("--live", "needs --record PATH: the live view serves what is recorded, as it is written")
         if self.stale_ticks < 1:
             raise ConfigError("--stale-ticks", f"must be >= 1, got {self.stale_ticks}")
         if self.stale_timeout_s is not None and not (self.stale_timeout_s > 0):

@@ -154,6 +154,7 @@ class Envelope:
         self._cmd: deque[tuple[float, float]] = deque()
         self._mismatch_s = 0.0
         self._servo_t: float | None = None
+        self.usage: dict[str, float] = {}  # each check's value over its limit at the last step
         if t_s is not None and u_norm is not None:
             self._cmd.append((t_s, u_norm))
 
@@ -217,6 +218,15 @@ class Envelope:
             pk.longest_saturation_s = max(pk.longest_saturation_s, t_s - self._sat_since)
         else:
             self._sat_since = None
+        # how far along each check is, 1 = it trips (the live view and the recording plot these)
+        self.usage = {
+            Check.BANK.value: abs(roll_rad) / lim.bank_rad,
+            Check.ROLL_RATE.value: abs(rollspeed_rad_s) / lim.roll_rate_rad_s,
+            Check.WRONG_WAY.value: (t_s - self._wrong_since) / lim.wrong_way_s if self._wrong_since is not None else 0.0,
+            Check.SATURATION.value: (t_s - self._sat_since) / lim.saturation_s if self._sat_since is not None else 0.0,
+            Check.WRONG_WAY_EXCURSION.value: ratio / lim.excursion_ratio,
+            Check.SERVO.value: self._mismatch_s / lim.servo_s,
+        }
         if not lim.enabled:
             return None
         if abs(roll_rad) > lim.bank_rad:

@@ -326,10 +326,14 @@ def run(
     # realtime: never block the loop (a full pipe drops and counts); lockstep: the plant waits for
     # us, so the recording is lossless
     recorder = (
-        Recorder(config.record, drop_when_busy=config.clock is ClockKind.REALTIME, max_bytes=config.record_max_bytes)
+        Recorder(config.record, drop_when_busy=config.clock is ClockKind.REALTIME, max_bytes=config.record_max_bytes,
+                 live=config.live)
         if config.record
         else None
     )
+    if recorder is not None and recorder.stats.live_url:
+        log(f"companion: live view on {recorder.stats.live_url} (Foxglove: Open connection > Foxglove WebSocket; "
+            "layout docs/foxglove/rollpilot-layout.json)")
     runner = _Runner(config, link, recorder, stop, log, controller)
     if recorder is not None:
         recorder.metadata(topics.CONFIG_METADATA, {

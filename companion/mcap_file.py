@@ -11,7 +11,7 @@ does not import it: only its writer process does.
 from __future__ import annotations
 
 import json
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Protocol
 
 from mcap.writer import CompressionType, Writer
 
@@ -19,7 +19,7 @@ from protocol import recording, topics
 from protocol.codec import Codec, Frame
 from protocol.schema import encode_message_json
 
-__all__ = ["RecordingFile", "FLIGHT_CHUNK_SIZE", "BULK_CHUNK_SIZE", "COMPRESSION"]
+__all__ = ["RecordingFile", "Tee", "FLIGHT_CHUNK_SIZE", "BULK_CHUNK_SIZE", "COMPRESSION"]
 
 FLIGHT_CHUNK_SIZE = 64 * 1024
 """Uncompressed chunk size of a live recording [bytes]: small keeps each chunk close short (under 1 ms)
@@ -27,6 +27,16 @@ and bounds what a killed process loses."""
 BULK_CHUNK_SIZE = 1024 * 1024
 """Chunk size for files written in one go (imports) [bytes]: fewer, better-compressed chunks."""
 COMPRESSION = CompressionType.ZSTD
+
+
+class Tee(Protocol):
+    """A second consumer of what a recording holds (``companion.live.LiveServer``): told each channel
+    as it is registered and given each message as it is written, the same bytes at the same log time."""
+
+    def channel(self, topic: str, message_encoding: str, schema_name: str = "", schema_encoding: str = "",
+                schema_data: bytes = b"") -> None: ...
+
+    def log(self, topic: str, data: bytes, log_time_ns: int) -> None: ...
 
 
 class RecordingFile:
@@ -40,17 +50,21 @@ class RecordingFile:
         The writer named in the file's header (``rollpilot-companion``, ``rollpilot-tools tlog import``).
     chunk_size
         Uncompressed chunk size [bytes].
+    tee
+        Also hand every channel and message to this consumer (the live view), as they are written.
 
     ``stats`` counts what was written (``written``, per topic in ``topics``), ``redacted`` frames
     and ``flushes``.
     """
 
-    def __init__(self, path: str, *, library: str, chunk_size: int = FLIGHT_CHUNK_SIZE) -> None:
+    def __init__(self, path: str, *, library: str, chunk_size: int = FLIGHT_CHUNK_SIZE, tee: Tee | None = None) -> None:
         self.file: BinaryIO = open(path, "wb")
         self.writer = Writer(self.file, chunk_size=chunk_size, compression=COMPRESSION)
         self.writer.start(profile="", library=library)
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
+        self._schema_data: dict[str, bytes] = {}
+        self.tee = tee
         self._decoder = Codec(0, 0, datagram=True)  # one frame per call: a datagram
         self.stats: dict[str, Any] = {"written": 0, "flushes": 0, "redacted": 0, "topics": {}}
 
@@ -58,9 +72,10 @@ class RecordingFile:
     def _schema_id(self, name: str, schema: dict[str, Any]) -> int:
         sid = self._schemas.get(name)
         if sid is None:
-            sid = self.writer.register_schema(name=name, encoding=topics.JSONSCHEMA_ENCODING,
-                                              data=json.dumps(schema).encode())
+            data = json.dumps(schema).encode()
+            sid = self.writer.register_schema(name=name, encoding=topics.JSONSCHEMA_ENCODING, data=data)
             self._schemas[name] = sid
+            self._schema_data[name] = data
         return sid
 
     def _channel(self, topic: str, schema: tuple[str, dict[str, Any]] | None, encoding: str) -> int:
@@ -69,10 +84,17 @@ class RecordingFile:
             sid = self._schema_id(*schema) if schema is not None else 0
             cid = self.writer.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
             self._channels[topic] = cid
+            if self.tee is not None:
+                if schema is None:
+                    self.tee.channel(topic, encoding)
+                else:
+                    self.tee.channel(topic, encoding, schema[0], topics.JSONSCHEMA_ENCODING, self._schema_data[schema[0]])
         return cid
 
     def _add(self, topic: str, cid: int, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
         self.writer.add_message(channel_id=cid, log_time=log_time_ns, data=data, publish_time=publish_time_ns)
+        if self.tee is not None:
+            self.tee.log(topic, data, log_time_ns)
         self.stats["written"] += 1
         t = self.stats["topics"]
         t[topic] = t.get(topic, 0) + 1

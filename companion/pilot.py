@@ -139,6 +139,7 @@ class Pilot:
         self._last_stepped_ms: int | None = None
         self._last_pwm: int | None = None
         self._last_record: dict[str, Any] | None = None
+        self._limit_deg = math.degrees(config.aileron_limit_rad)  # recorded each tick: plots draw the limit
         self._stale_ticks = 0
         self._heartbeat_lost = False
         self._t_rel_last = 0.0
@@ -637,6 +638,7 @@ class Pilot:
                 "aileron_rad": step.u_rad,
                 "aileron_deg": math.degrees(step.u_rad),
                 "aileron_unsat_rad": step.u_unsat_rad,
+                "aileron_limit_deg": self._limit_deg,
                 "aileron_pwm": pwm,
                 "saturated": step.u_rad != step.u_unsat_rad,
                 "attitude_time_boot_ms": a.time_boot_ms,
@@ -652,6 +654,7 @@ class Pilot:
                 error_rad=step.error_rad if step.error_rad is not None else 0.0,
                 u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
             )
+            rec["envelope"] = self.envelope.usage
             if breach is not None and self.config.dry_run:
                 # a shadow flight: the pilot flies, so the tracking checks judge the pilot's roll,
                 # not ours; what the envelope would have done is recorded (once per check and

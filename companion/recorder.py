@@ -36,6 +36,7 @@ from companion._mcap_writer import (
 )
 from protocol import topics
 from protocol.codec import Frame
+from protocol.errors import ConfigError
 from protocol.mavlink import MAVLinkMessage
 
 __all__ = ["Recorder", "RecorderStats"]
@@ -59,6 +60,8 @@ class RecorderStats:
     encode_errors: int = 0
     redacted: int = 0  # messages never recorded because they carry a key (SETUP_SIGNING)
     error: str | None = None
+    live: dict[str, Any] | None = None  # the live view's figures (companion.live.LiveStats), if served
+    live_url: str | None = None
     enqueue_ns_max: int = 0
     enqueue_ns_total: int = 0
     write_ns_max: int = 0  # worst single record in the writer process
@@ -150,6 +153,10 @@ class Recorder:
     max_bytes
         Stop recording when the file would grow past this size [bytes] (0: no cap); the file stays
         readable up to there (``tools recover`` indexes it) and the loop is not affected.
+    live
+        ``[HOST:]PORT``: the writer process also serves every record, as it writes it, over the
+        Foxglove WebSocket protocol (:mod:`companion.live`); a server that cannot start raises
+        ConfigError naming ``--live``. The URL is in ``stats.live_url``.
     """
 
     def __init__(
@@ -160,6 +167,7 @@ class Recorder:
         flush_interval_s: float = 0.5,
         drop_when_busy: bool = False,
         max_bytes: int = 0,
+        live: str | None = None,
     ) -> None:
         self.path = path
         self.stats = RecorderStats()
@@ -168,7 +176,7 @@ class Recorder:
         self._batch_records = 0
         self._closed = False
         self._failed = False
-        writer_argv = [path, str(chunk_size), str(flush_interval_s), str(int(max_bytes))]
+        writer_argv = [path, str(chunk_size), str(flush_interval_s), str(int(max_bytes)), live or ""]
         self._proc: _ForkedWriter | subprocess.Popen[bytes]
         if WRITER_START == "fork" and threading.active_count() == 1:
             self._proc = _ForkedWriter(writer_argv)
@@ -186,7 +194,11 @@ class Recorder:
             status = {"ready": False, "error": ready.decode(errors="replace")}
         if not status.get("ready"):
             self._proc.wait(5)
+            if status.get("option"):
+                raise ConfigError(str(status["option"]), str(status.get("error")).split(": ", 1)[-1])
             raise OSError(errno.EIO, f"cannot record to {path!r}: {status.get('error')}")
+        url = status.get("live")
+        self.stats.live_url = str(url) if url else None
         self._fd = stdin.fileno()
         try:
             fcntl.fcntl(self._fd, _F_SETPIPE_SZ, 1 << 20)
@@ -316,7 +328,7 @@ class Recorder:
             except ValueError:
                 continue
             if isinstance(st, dict) and "written" in st:
-                for k in ("written", "flushes", "encode_errors", "redacted", "write_ns_max", "topics"):
+                for k in ("written", "flushes", "encode_errors", "redacted", "write_ns_max", "topics", "live"):
                     setattr(self.stats, k, st.get(k, getattr(self.stats, k)))
                 if st.get("error"):
                     self.stats.error = st["error"]

@@ -66,6 +66,7 @@ CONTROL_SCHEMA: dict[str, Any] = {
         "aileron_rad": {"type": ["number", "null"], "description": "commanded aileron after limits [rad]"},
         "aileron_deg": {"type": ["number", "null"]},
         "aileron_unsat_rad": {"type": ["number", "null"]},
+        "aileron_limit_deg": {"type": "number", "description": "the aileron limit the command is clipped to [deg]"},
         "aileron_pwm": {"type": "integer", "description": "PWM sent on the roll channel [us]"},
         "saturated": {"type": "boolean"},
         "attitude_time_boot_ms": {"type": ["integer", "null"]},
@@ -74,6 +75,9 @@ CONTROL_SCHEMA: dict[str, Any] = {
         "period_error_ns": {"type": ["integer", "null"], "description": "tick start - its deadline [ns]"},
         "latency_ns": {"type": ["integer", "null"], "description": "ATTITUDE receipt to override send [ns]"},
         "missed_deadlines": {"type": "integer", "description": "deadlines skipped so far"},
+        "envelope": {"type": "object", "additionalProperties": {"type": ["number", "null"]},
+                     "description": "each protection check's value over its limit (1 trips it): bank, roll_rate, "
+                                    "wrong_way, saturation, wrong_way_excursion, servo"},
     },
     "required": ["tick", "t_s", "mode", "aileron_pwm", "stepped"],
 }

@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "jsbsim": ("tools.jsbsim_check", "trim and pitch/power-hold figures of the JSBSim aircraft"),
     "campaign": ("tools.campaign.cli", "fly a grid / Monte-Carlo campaign of SITL flights on a pool or a Dask cluster"),
     "soak": ("tools.soak", "long realtime flight: deadlines, period error, memory growth, log size"),
+    "layout": ("tools.layout", "the Foxglove layout of a flight, and a picture of its panels from a recording"),
 }
 
 

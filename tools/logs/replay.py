@@ -12,6 +12,9 @@ see where it would have differed.
 Live (:func:`replay_live`): the recorded vehicle side (``mavlink/raw/rx``) is re-sent byte for byte
 to a pymavlink connection with the original log-time spacing scaled by 1/speed; frames that arrived
 in one datagram (one log time) go out in one write.
+
+Served (:func:`serve_live`): the whole recording, every topic, served to Foxglove over its WebSocket
+protocol by the companion's own live server (``companion --live``), at the flight's pace / speed.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -50,6 +53,10 @@ __all__ = [
     "replay_offline",
     "rx_datagrams",
     "replay_live",
+    "paced",
+    "recorded_messages",
+    "ServedResult",
+    "serve_live",
     "build_parser",
     "main",
 ]
@@ -429,6 +436,37 @@ def rx_datagrams(path: str, progress: ProgressFn | None = None) -> list[tuple[in
     return out
 
 
+def paced(
+    log_times_ns: list[int],
+    speed: float = 1.0,
+    *,
+    clock_ns: Callable[[], int] = time.monotonic_ns,
+    sleep: Callable[[float], None] = time.sleep,
+    spin_s: float = 0.002,
+) -> Iterator[tuple[int, int]]:
+    """Yield (index, lateness [ns]) of each of ``log_times_ns`` (ascending) when it is due.
+
+    Deadline scheduling on ``clock_ns`` (deadline k = start + (t_k - t_0) / speed, never a relative
+    sleep): sleep until ``spin_s`` before each deadline, then spin, so the OS's late wake-ups do not
+    become timing error.
+    """
+    if not speed > 0:
+        raise ConfigError("--speed", f"must be > 0, got {speed}")
+    if not log_times_ns:
+        return
+    t0_rec = log_times_ns[0]
+    spin_ns = int(spin_s * 1e9)
+    start = clock_ns()
+    for k, lt in enumerate(log_times_ns):
+        deadline = start + int((lt - t0_rec) / speed)
+        remaining = deadline - clock_ns()
+        if remaining > spin_ns:
+            sleep((remaining - spin_ns) / 1e9)
+        while clock_ns() < deadline:
+            pass
+        yield k, clock_ns() - deadline
+
+
 def replay_live(
     datagrams: list[tuple[int, bytes, int]],
     write: Callable[[bytes], Any],
@@ -439,30 +477,17 @@ def replay_live(
     spin_s: float = 0.002,
     progress: ProgressFn | None = None,
 ) -> LiveResult:
-    """Send ``datagrams`` with ``write`` on their recorded spacing divided by ``speed``.
-
-    Deadline scheduling on ``clock_ns`` (deadline k = start + (t_k - t_0) / speed, never a relative
-    sleep): sleep until ``spin_s`` before each deadline, then spin, so the OS's late wake-ups do not
-    become timing error.
-    """
+    """Send ``datagrams`` with ``write`` on their recorded spacing divided by ``speed`` (:func:`paced`)."""
     if not speed > 0:
         raise ConfigError("--speed", f"must be > 0, got {speed}")
     res = LiveResult(speed=speed)
     if not datagrams:
         return res
-    t0_rec = datagrams[0][0]
-    res.recorded_span_s = (datagrams[-1][0] - t0_rec) / 1e9
-    spin_ns = int(spin_s * 1e9)
+    res.recorded_span_s = (datagrams[-1][0] - datagrams[0][0]) / 1e9
     start = clock_ns()
     total = len(datagrams)
-    for k, (lt, data, nframes) in enumerate(datagrams):
-        deadline = start + int((lt - t0_rec) / speed)
-        remaining = deadline - clock_ns()
-        if remaining > spin_ns:
-            sleep((remaining - spin_ns) / 1e9)
-        while clock_ns() < deadline:
-            pass
-        late = clock_ns() - deadline
+    for k, late in paced([d[0] for d in datagrams], speed, clock_ns=clock_ns, sleep=sleep, spin_s=spin_s):
+        _lt, data, nframes = datagrams[k]
         try:
             write(data)
         except OSError:
@@ -476,6 +501,100 @@ def replay_live(
     res.wall_s = (clock_ns() - start) / 1e9
     if progress is not None:
         progress(total, total)
+    return res
+
+
+# -- served to Foxglove -------------------------------------------------------------------------
+@dataclass
+class ServedResult:
+    url: str = ""
+    messages: int = 0
+    topics: int = 0
+    recorded_span_s: float = 0.0
+    wall_s: float = 0.0
+    speed: float = 1.0
+    max_late_us: float = 0.0
+    waited_s: float = 0.0  # for the first viewer
+    live: dict[str, Any] = field(default_factory=dict)  # the server's figures (companion.live.LiveStats)
+
+
+def recorded_messages(path: str, progress: ProgressFn | None = None) -> tuple[list[tuple[str, str, str, str, bytes]], list[tuple[int, str, bytes]]]:
+    """Every channel of the file as (topic, message encoding, schema name, schema encoding, schema
+    data), and every message as (log time [ns], topic, bytes), in log-time order (file order among equals)."""
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise LogInputError(f"{path}: cannot open ({exc.strerror})") from exc
+    with f:
+        _reader, summary = open_indexed(f, path)
+        channels = []
+        topic_of: dict[int, str] = {}
+        for cid, ch in sorted(summary.channels.items()):
+            sc = summary.schemas.get(ch.schema_id)
+            channels.append((ch.topic, ch.message_encoding, sc.name if sc else "", sc.encoding if sc else "",
+                             bytes(sc.data) if sc else b""))
+            topic_of[cid] = ch.topic
+        try:
+            msgs = [(lt, topic_of[cid], data) for cid, lt, _pt, data in iter_raw_messages(f, summary, None, progress)]
+        except (ChunkError, ValueError) as exc:
+            raise DamagedFileError(f"{path}: damaged chunk ({exc}); run 'python -m tools recover {path} FIXED.mcap'") from exc
+    msgs.sort(key=lambda m: m[0])  # stable: file order among equal log times
+    return channels, msgs
+
+
+def serve_live(
+    path: str,
+    host: str,
+    port: int,
+    speed: float = 1.0,
+    *,
+    wait_viewer_s: float = 30.0,
+    on_ready: Callable[[str], None] | None = None,
+    progress: ProgressFn | None = None,
+) -> ServedResult:
+    """Serve the flight ``path`` over the Foxglove WebSocket protocol at its recorded pace / ``speed``.
+
+    Every channel of the file is advertised as it is recorded (topic, encoding, schema) and every
+    message sent at its log time (the clock clients are told follows it), from when the first
+    viewer subscribes, or after ``wait_viewer_s`` without one. The server is the companion's own
+    (:class:`companion.live.LiveServer`), so a replay looks to Foxglove exactly like the flight did.
+    """
+    from companion.live import LiveServer
+
+    if not speed > 0:
+        raise ConfigError("--speed", f"must be > 0, got {speed}")
+    channels, msgs = recorded_messages(path, progress)
+    res = ServedResult(speed=speed, messages=len(msgs), topics=len(channels))
+    if msgs:
+        res.recorded_span_s = (msgs[-1][0] - msgs[0][0]) / 1e9
+    with LiveServer(host, port, name=f"rollpilot replay {path.rsplit('/', 1)[-1]}", clock=True) as srv:
+        res.url = srv.url
+        for topic, enc, sname, senc, sdata in channels:
+            srv.channel(topic, enc, sname, senc, sdata)
+        if on_ready is not None:
+            on_ready(srv.url)
+        t0 = time.monotonic()
+        while srv.stats.subscriptions == 0 and time.monotonic() - t0 < wait_viewer_s:
+            time.sleep(0.02)
+        time.sleep(0.2 if srv.stats.subscriptions else 0.0)  # let a viewer subscribe to the rest of its topics
+        res.waited_s = time.monotonic() - t0
+        start = time.monotonic()
+        last_clock = -1
+        total = len(msgs)
+        for k, late in paced([m[0] for m in msgs], speed):
+            lt, topic, data = msgs[k]
+            if lt - last_clock >= 50_000_000:  # the viewer's clock, 20 times a (recorded) second
+                srv.time(lt)
+                last_clock = lt
+            srv.log(topic, data, lt)
+            res.max_late_us = max(res.max_late_us, late / 1e3)
+            if progress is not None and k % 256 == 0:
+                progress(k, total)
+        res.wall_s = time.monotonic() - start
+        if progress is not None:
+            progress(total, total)
+        time.sleep(0.5)  # what is queued reaches the viewers before the server stops
+        res.live = srv.summary()
     return res
 
 
@@ -511,7 +630,10 @@ def build_parser() -> argparse.ArgumentParser:
         "  commands (aileron rad, and PWM through the recorded RC mapping) equal the recorded ones EXACTLY.\n"
         "  Reports the first divergent tick. --param NAME=VALUE changes the controller to see where it diverges.\n"
         "--to CONNECTION: re-send the recorded vehicle side (rx frames) byte for byte to a live endpoint\n"
-        "  (any pymavlink connection string, e.g. udpout:127.0.0.1:14550), original timing / --speed.",
+        "  (any pymavlink connection string, e.g. udpout:127.0.0.1:14550), original timing / --speed.\n"
+        "--live [HOST:]PORT: serve the whole recording to Foxglove (Open connection > Foxglove WebSocket,\n"
+        "  ws://127.0.0.1:PORT) as the companion's --live serves a flight, original timing / --speed;\n"
+        "  playing starts when the first viewer subscribes (or after --wait-peer). Needs foxglove-sdk.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Exit status: 0 replayed (offline: every command equal), 1 offline divergence, 2 bad input.",
     )
@@ -519,13 +641,16 @@ def build_parser() -> argparse.ArgumentParser:
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--offline", action="store_true", help="replay through the rebuilt controller and compare")
     mode.add_argument("--to", metavar="CONNECTION", help="send the recorded rx frames to this pymavlink connection")
+    mode.add_argument("--live", metavar="[HOST:]PORT",
+                      help="serve the recording to Foxglove over WebSocket (host 127.0.0.1 unless given; port 0: any free)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="offline: override a controller parameter (repeatable), e.g. --param kp=0.3")
     p.add_argument("--no-attitude-check", action="store_true",
                    help="offline: skip checking each tick's roll against the received ATTITUDE stream")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="live: time scale (2 = twice as fast; default 1)")
     p.add_argument("--wait-peer", type=float, default=30.0, metavar="S",
-                   help="live, udpin: wait this long for the peer's first datagram (default 30 s)")
+                   help="--to udpin: wait this long for the peer's first datagram; --live: for the first viewer "
+                        "to subscribe, then play anyway (default 30 s)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     return p
@@ -591,6 +716,27 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("--speed", f"must be a positive number, got {args.speed}")
         if not (args.wait_peer >= 0 and math.isfinite(args.wait_peer)):
             raise ConfigError("--wait-peer", f"must be a number of seconds >= 0, got {args.wait_peer}")
+        if args.live is not None:
+            from companion.live import parse_live_address
+
+            host, port = parse_live_address(args.live)
+
+            def ready(url: str) -> None:
+                if prog is not None:
+                    prog.close()
+                print(f"replay: serving {args.flight} on {url} (Foxglove: Open connection > Foxglove WebSocket); "
+                      f"playing when a viewer subscribes (at most {args.wait_peer:g} s from now)", file=sys.stderr, flush=True)
+
+            served = serve_live(args.flight, host, port, args.speed, wait_viewer_s=args.wait_peer, on_ready=ready)
+            if args.json:
+                print(json.dumps(asdict(served)))
+            else:
+                lv = served.live
+                print(f"replay: served {served.messages} messages on {served.topics} topics at {served.url}: "
+                      f"{served.recorded_span_s:.3f} s recorded in {served.wall_s:.3f} s at --speed {args.speed:g}, "
+                      f"worst lateness {served.max_late_us:.0f} us; {lv.get('clients', 0)} viewer(s), "
+                      f"{lv.get('offered', 0)} messages offered to them, {lv.get('overflows', 0)} queue overflows")
+            return 0
         grams = rx_datagrams(args.flight, progress=prog)
         if prog is not None:
             prog.close()
