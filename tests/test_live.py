@@ -18,13 +18,13 @@ from collections import Counter
 import jsonschema
 import pytest
 from conftest import free_udp_port
-from foxglove_ws import FoxgloveClient, StalledClient
 from mcap.reader import make_reader
 from procs import Proc
 
 from companion.live import LiveServer, parse_live_address
 from protocol import topics
 from protocol.errors import ConfigError
+from tools.live_client import FoxgloveClient, StalledClient
 
 pytest.importorskip("foxglove")
 

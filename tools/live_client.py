@@ -1,12 +1,15 @@
-"""A Foxglove WebSocket protocol client for the tests, written from the protocol's specification.
+"""A Foxglove WebSocket protocol client, written from the protocol's specification: the viewer side of
+``companion --live`` for the tests and ``python -m tools bench --only live``.
 
-Deliberately not foxglove-sdk (the server under test): it speaks the protocol with the ``websockets``
-library, as the Foxglove app does: the subprotocol ``foxglove.sdk.v1`` in the handshake, the JSON
-``serverInfo`` and ``advertise`` messages, a JSON ``subscribe``, and binary Message Data frames
-(opcode 0x01, uint32 subscription id, uint64 log time [ns], the message bytes; little-endian).
+Deliberately not foxglove-sdk (the server): it speaks the protocol with the ``websockets`` library
+(optional extra ``live``), as the Foxglove app does: the subprotocol ``foxglove.sdk.v1`` in the
+handshake, the JSON ``serverInfo`` and ``advertise`` messages, a JSON ``subscribe``, and binary
+Message Data frames (opcode 0x01, uint32 subscription id, uint64 log time [ns], the message bytes;
+little-endian).
 
 :class:`StalledClient` is the viewer that stops reading: it does the same handshake and subscribe
-on a raw socket with a small receive buffer, then reads nothing more until it is closed.
+on a raw socket with a small receive buffer, then reads nothing more until it is closed (the
+handshake is written by hand because a WebSocket library would keep reading on its behalf).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from websockets.sync.client import connect
+from websockets.sync.client import connect  # optional extra 'live' (and the tests')
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 _MESSAGE_DATA = 0x01
@@ -160,9 +163,7 @@ class FoxgloveClient:
 class StalledClient:
     """A viewer that subscribes to ``topics`` and then stops reading (its socket stays open).
 
-    Raw socket and a hand-made handshake: nothing reads on its behalf (``websockets`` would keep
-    reading into its own queue). The receive buffer is made small so the server's send queue
-    fills within seconds.
+    The receive buffer is made small, so what the server sends piles up on its side.
     """
 
     def __init__(self, host: str, port: int, topics: list[str], timeout_s: float = 10.0) -> None:
