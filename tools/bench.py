@@ -232,11 +232,11 @@ def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools bench", description=__doc__)
     p.add_argument("--quick", action="store_true", help="shorter runs (for a smoke check)")
-    p.add_argument("--only", choices=["codec", "controller", "recorder", "sitl", "campaign"], action="append",
+    p.add_argument("--only", choices=["codec", "controller", "recorder", "sitl", "campaign", "live"], action="append",
                    help="run only these (repeatable)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    only = set(a.only or ["codec", "controller", "recorder", "sitl", "campaign"])
+    only = set(a.only or ["codec", "controller", "recorder", "sitl", "campaign", "live"])
     res: dict[str, Any] = {}
     dur = 5.0 if a.quick else 20.0
     if "codec" in only:
@@ -257,6 +257,11 @@ def main(argv: list[str] | None = None) -> int:
     if "campaign" in only:
         print("bench: campaign flights/min and per-flight start-up ...", file=sys.stderr)
         res["campaign"] = bench_campaign(6 if a.quick else 12, 10.0 if a.quick else 30.0, 2 if a.quick else 4)
+    if "live" in only:
+        from tools.bench_live import bench_live
+
+        print("bench: the live view's cost to real-time flights (and a stalled viewer) ...", file=sys.stderr)
+        res["live"] = bench_live(10.0 if a.quick else 30.0, 10.0, 1 if a.quick else 2)
     print(json.dumps(res, indent=2, default=lambda o: o if not isinstance(o, float) or math.isfinite(o) else None))
     return 0
 
