@@ -16,9 +16,10 @@ ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
 class Proc:
     """A child process whose stderr lines are collected as they come."""
 
-    def __init__(self, args: list[str], *, new_session: bool = False) -> None:
+    def __init__(self, args: list[str], *, new_session: bool = False, env: dict[str, str] | None = None) -> None:
         self.args = args
-        self.p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+        self.p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=ENV if env is None else {**ENV, **env},
                                   start_new_session=new_session)
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._pump, daemon=True)

@@ -10,6 +10,7 @@ give the discrete controllers that python-control and scipy.signal build, to 1e-
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 
@@ -38,7 +39,7 @@ main = import_module(sys.argv[1]).main
 rc = main(sys.argv[2:])
 mods = sorted(sys.modules)
 print(json.dumps({"rc": rc, "n_modules": len(mods),
-                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib")
+                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib", "foxglove", "websockets")
                                 or m.startswith(("scipy.signal", "scipy.optimize"))]}))
 """
 
@@ -54,7 +55,7 @@ def _facts(proc: Proc) -> dict:
 
 
 @pytest.mark.parametrize("controller", ["ff-2dof", "pi-ffc-2dof", "pi-ffc-thesis"])
-def test_a_lockstep_flight_imports_neither_control_nor_matplotlib(tmp_path, controller):
+def test_a_lockstep_flight_imports_neither_control_nor_matplotlib_nor_the_live_view(tmp_path, controller):
     port = free_udp_port()
     rec = tmp_path / "f.mcap"
     comp = _wrapped("companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
@@ -178,3 +179,26 @@ def test_f16_roll_constants_are_the_state_space_computation():
     g = f16_roll_tf()
     np.testing.assert_allclose(F16_ROLL_NUM, g.num[0][0], rtol=1e-12)
     np.testing.assert_allclose(F16_ROLL_DEN, g.den[0][0], rtol=1e-12)
+
+
+def test_a_flight_needs_no_live_extra(tmp_path):
+    """Without foxglove-sdk (the 'live' extra) a recorded flight flies; --live exits 2 and says what to install."""
+    shadow = tmp_path / "no_live"
+    (shadow / "foxglove").mkdir(parents=True)
+    (shadow / "foxglove" / "__init__.py").write_text("raise ImportError('foxglove-sdk is not installed here')\n")
+    env = {"PYTHONPATH": os.pathsep.join([str(shadow), os.environ.get("PYTHONPATH", "")])}
+    port = free_udp_port()
+    comp = Proc([sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
+                 "--duration", "5", "--record", str(tmp_path / "f.mcap"), "--quiet"], env=env)
+    time.sleep(0.3)
+    pl = Proc([sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}", "--clock", "lockstep",
+               "--quiet"], env=env)
+    try:
+        assert comp.wait(60) == 0, "\n".join(comp.lines[-20:])
+    finally:
+        pl.stop()
+        comp.stop()
+    live = Proc([sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{free_udp_port()}",
+                 "--record", str(tmp_path / "g.mcap"), "--live", "0"], env=env)
+    assert live.wait(30) == 2
+    assert any("--live" in ln and "rollpilot[live]" in ln for ln in live.lines), live.lines
