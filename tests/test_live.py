@@ -1,5 +1,5 @@
 """The live view: ``companion --live`` and ``tools replay --live`` serve what is recorded, to a client
-that speaks the Foxglove WebSocket protocol (tests/foxglove_ws.py, not the server's own library).
+that speaks the Foxglove WebSocket protocol (tools/live_client.py, not the server's own library).
 
 Real processes throughout: plantsim and the companion over UDP in real time, the recording's writer
 process serving WebSocket on loopback, the MCAP file read back. Timing is not asserted here (the
@@ -109,6 +109,7 @@ def test_a_live_flight_serves_every_recorded_message_with_its_schema(tmp_path):
         for _t, data in seen:
             validator.validate(json.loads(data))
 
+    print(f"subscriptions repeated after the server called an advertised channel unknown: {client.resubscribed}")
     live = summary["recorder"]["live"]
     assert live["clients"] == 1 and live["logged"] == summary["recorder"]["written"]
     assert live["overflows"] == 0

@@ -121,7 +121,12 @@ def _flight(duration_s: float, live: bool, viewer: str, stall_s: float, work: st
         plant.kill()
         plant.wait()
     with open(out_path) as f:
-        summary = json.load(f)
+        text = f.read()
+    if not text.strip():
+        with open(err_path) as f:
+            tail = f.read().splitlines()[-15:]
+        raise RuntimeError(f"bench live: {tag}: the companion exited {comp.returncode} without a summary:\n" + "\n".join(tail))
+    summary = json.loads(text)
     ticks = _ticks(rec)
     res: dict[str, Any] = {
         "exit": comp.returncode,

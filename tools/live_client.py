@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import json
 import os
+import re
 import socket
 import struct
 import threading
@@ -29,6 +30,7 @@ from websockets.sync.client import connect  # optional extra 'live' (and the tes
 SUBPROTOCOL = "foxglove.sdk.v1"
 _MESSAGE_DATA = 0x01
 _HEAD = struct.Struct("<BIQ")
+_UNKNOWN_CHANNEL = re.compile(r"Unknown channel ID: (\d+)")
 
 
 @dataclass
@@ -50,10 +52,12 @@ class FoxgloveClient:
     channels: dict[int, dict[str, Any]] = field(default_factory=dict)  # channel id -> advertisement
     messages: list[Received] = field(default_factory=list)
     statuses: list[dict[str, Any]] = field(default_factory=list)
+    resubscribed: dict[int, int] = field(default_factory=dict)  # channel id -> subscriptions repeated
     error: str | None = None
 
     def __post_init__(self) -> None:
         self._subs: dict[int, int] = {}  # subscription id -> channel id
+        self._next_sid = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         # entered as a context manager (websockets >= 17 warns otherwise); closed in close()
@@ -82,6 +86,9 @@ class FoxgloveClient:
                     self.channels.pop(cid, None)
         elif op == "status":
             self.statuses.append(msg)
+            m = _UNKNOWN_CHANNEL.match(str(msg.get("message", "")))
+            if m is not None:
+                self._resubscribe(int(m.group(1)))
 
     def _subscribe(self, channel_ids: list[int]) -> None:
         if not channel_ids:
@@ -89,10 +96,27 @@ class FoxgloveClient:
         subs = []
         with self._lock:
             for cid in channel_ids:
-                sid = len(self._subs) + 1
+                self._next_sid += 1
+                sid = self._next_sid
                 self._subs[sid] = cid
                 subs.append({"id": sid, "channelId": cid})
         self._ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def _resubscribe(self, channel_id: int) -> None:
+        """Subscribe again to a channel the server advertised and then called unknown.
+
+        foxglove-sdk (0.30) sends a channel's advertisement before it enters the channel in the
+        client's table, so a subscription that arrives within that window is refused; the channel
+        is there moments later.
+        """
+        with self._lock:
+            if channel_id not in self.channels or self.resubscribed.get(channel_id, 0) >= 5:
+                return
+            self.resubscribed[channel_id] = self.resubscribed.get(channel_id, 0) + 1
+            for sid in [s for s, c in self._subs.items() if c == channel_id]:
+                del self._subs[sid]
+        time.sleep(0.05)
+        self._subscribe([channel_id])
 
     def _run(self) -> None:
         try:
@@ -189,6 +213,7 @@ class StalledClient:
                 if msg.get("op") == "advertise":
                     found.update({c["topic"]: c["id"] for c in msg["channels"] if c["topic"] in topics})
         channels = list(found.values())
+        time.sleep(0.2)  # past foxglove-sdk's window between advertising a channel and knowing it (see _resubscribe)
         self._send_text(json.dumps({"op": "subscribe",
                                     "subscriptions": [{"id": i + 1, "channelId": c} for i, c in enumerate(channels)]}))
         self.subscribed = len(channels)
