@@ -371,6 +371,13 @@ def _print_summary(summary: dict) -> None:
               f"wrong-way run {pk['worst_excursion_ratio'] * 100:.0f} %, saturated {pk['longest_saturation_s']:.1f} s")
     link = summary["link"]
     print(f"  link: {link['frames_ok']} frames in, {link['frames_out']} out, {link['rejected']} rejected")
+    q = summary.get("link_quality")
+    if q:
+        from companion.link_quality import describe
+
+        print(f"  link quality: {describe(q)}")
+    if p.get("attitude_late"):
+        print(f"  late ATTITUDE (older than one already used, ignored): {p['attitude_late']}")
     rec = summary.get("recorder")
     if rec:
         line = f"  recording: {rec['written']} messages, {rec['dropped']} dropped"

@@ -23,6 +23,8 @@ import numpy as np
 from companion.config import ClockKind, CompanionConfig
 from companion.controller import RollController
 from companion.link import Link, Received
+from companion.link_quality import LinkQuality
+from companion.link_quality import describe as describe_quality
 from companion.pilot import Pilot
 from companion.recorder import Recorder
 from companion.serial_port import PortEventKind
@@ -38,6 +40,8 @@ EXIT_NO_AUTOPILOT = 3  # no autopilot configured, or no engagement, within --con
 EXIT_PROTECTION = 4  # the envelope protection (or the re-engagement limit) released the channel
 EXIT_INCOMPLETE = 5  # --duration passed since the first engagement without completing the flight
 EXIT_REFUSED = 6  # the run ended refused: the autopilot would ignore or drop our overrides
+
+_QUALITY_EVERY_S = 5.0  # a "link" event with the link quality so far, in the recording
 
 
 def versions() -> dict[str, str]:
@@ -80,6 +84,7 @@ class RunResult:
     timing: TimingStats
     link_counters: dict[str, int]
     recorder_stats: dict[str, Any] | None
+    link_quality: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -92,6 +97,7 @@ class RunResult:
             "pilot": vars(self.pilot.counters),
             "timing": self.timing.summary(),
             "link": self.link_counters,
+            "link_quality": self.link_quality,
             "recorder": self.recorder_stats,
         }
 
@@ -117,6 +123,8 @@ class _Runner:
         self._events_seen = 0
         self.bound_reached = False
         self._reported_rejects = 0
+        self.quality = LinkQuality()
+        self._next_quality_s = _QUALITY_EVERY_S
 
     # -- plumbing -------------------------------------------------------------------------------
     def now_s(self) -> float:
@@ -168,9 +176,14 @@ class _Runner:
             self.rec.rx(r.frame, r.log_time_ns)
         if not r.frame.ok or r.frame.msg is None:
             return
+        self.quality.on_frame(r.frame.msg)
         replies = self.pilot.on_message(r.frame.msg, self.now_s(), r.mono_ns)
         if replies:
             self.send(replies)
+
+    def quality_dict(self) -> dict[str, Any]:
+        """Sequence statistics per sender with the codec's rejections (:mod:`companion.link_quality`)."""
+        return self.quality.as_dict(self.link.codec.counters.as_dict())
 
     def commit(self) -> None:
         if self.rec is not None:
@@ -183,6 +196,11 @@ class _Runner:
             self.send(out)
         self.flush_events()
         self.commit()
+        now = self.now_s()
+        if self.rec is not None and now >= self._next_quality_s:
+            self._next_quality_s = now + _QUALITY_EVERY_S
+            q = self.quality_dict()
+            self.rec.event("link", f"link quality: {describe_quality(q)}", time.time_ns(), q)
         rej = self.link.codec.counters.rejected
         if rej and rej != self._reported_rejects and self.pilot.counters.ticks % 500 == 0:
             self._reported_rejects = rej
@@ -297,7 +315,7 @@ class _Runner:
             was_engaged = self.pilot.mode is Mode.ENGAGED
             self.housekeeping()
             just_engaged = not was_engaged and self.pilot.mode is Mode.ENGAGED
-            if (got or just_engaged) and self.pilot.mode in (Mode.ENGAGED, Mode.PROTECTED):
+            if (got or just_engaged) and self.pilot.mode in (Mode.ENGAGED, Mode.PROTECTED, Mode.STANDBY):
                 self.do_tick(time.monotonic_ns(), None)
             if self.pilot.finished:
                 return self.finish("duration reached")
@@ -361,10 +379,13 @@ def run(
         if runner.pilot.counters.protection_trips and code != EXIT_NO_AUTOPILOT:
             code = EXIT_PROTECTION
         link_counters = link.codec.counters.as_dict()
+        quality = runner.quality_dict()
         rstats = None
         if recorder is not None:
+            recorder.event("link", f"link quality: {describe_quality(quality)}", time.time_ns(), quality)
             recorder.event("summary", reason, time.time_ns(), {
                 "pilot": vars(runner.pilot.counters), "timing": runner.timing.summary(), "link": link_counters,
+                "link_quality": quality,
                 "exit_code": code, "envelope": {**runner.pilot.envelope.describe(),
                                                 "peaks": runner.pilot.envelope.peaks.as_dict(),
                                                 "breaches": [{"check": b.check.value, "reason": b.reason,
@@ -376,7 +397,7 @@ def run(
             rstats["topics"] = dict(s.topics)
             rstats["path"] = config.record
         link.close()
-    return RunResult(code, reason, runner.pilot, runner.timing, link_counters, rstats)
+    return RunResult(code, reason, runner.pilot, runner.timing, link_counters, rstats, quality)
 
 
 def _np_default(o: Any) -> Any:

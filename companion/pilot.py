@@ -40,6 +40,7 @@ _HELLO_PERIOD_S = 1.0  # until the autopilot is heard: one parameter read a seco
 _RECHECK_S = 5.0  # refused: re-read the offending parameters this often
 _RC_CHANNELS_INTERVAL_US = 50_000  # with --engage-channel: RC_CHANNELS at 20 Hz
 _OVERRIDE_NAMES = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL")
+_LATE_MS = 500  # an ATTITUDE at most this much older than the one held is late, not a restart
 
 
 @dataclass(frozen=True)
@@ -58,11 +59,12 @@ class PilotCounters:
     attitude_rx: int = 0  # valid ATTITUDE frames received (from any system, engaged or not)
     attitude_invalid: int = 0  # wild values: non-finite or out-of-range roll or rate (treated as missing)
     attitude_repeats: int = 0  # same time_boot_ms again (lockstep re-send)
+    attitude_late: int = 0  # older than the sample already held (overtaken on the link): ignored
     heartbeats_rx: int = 0
     foreign_rx: int = 0  # messages from systems other than our autopilot
     ticks: int = 0
     controller_steps: int = 0
-    held_ticks: int = 0  # ticks that repeated the last command for want of a new sample
+    held_ticks: int = 0  # ticks without a new sample (realtime: stepped on the held one; lockstep: command repeated)
     stale_events: int = 0
     engagements: int = 0
     reengagements: int = 0  # automatic ones, after a link failsafe
@@ -274,6 +276,11 @@ class Pilot:
             self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
+            if self.attitude is not None and 0 < self.attitude.time_boot_ms - int(msg.time_boot_ms) <= _LATE_MS:
+                # overtaken on the link (delay jitter): the newer sample already in hand stays; a
+                # jump back by more is a restarted autopilot clock, taken as it comes
+                self.counters.attitude_late += 1
+                return []
             self.attitude = Attitude(int(msg.time_boot_ms), roll, float(msg.rollspeed), now_s, mono_ns)
             return []
         if name == "RC_CHANNELS" and self.switch is not None:
@@ -572,10 +579,13 @@ class Pilot:
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> override."""
         res = TickResult()
-        if (self.state.mode is Mode.PROTECTED and self.config.clock is ClockKind.LOCKSTEP and self.rc is not None
-                and self.attitude is not None and self.attitude.time_boot_ms != self._protected_stepped_ms):
+        if (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
+                and self.rc is not None and self.attitude is not None
+                and self.attitude.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)):
             # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
-            # release lets the aircraft fly on without us, as it would in real time
+            # release lets the aircraft fly on without us, as it would in real time: after a
+            # protection trip, and while not engaged (the engage switch low, the ground station
+            # silent, the autopilot out of MANUAL), so that the switch or the mode can change at all
             self._protected_stepped_ms = self.attitude.time_boot_ms
             res.send.append(self._release_msg())
             return res
@@ -608,8 +618,17 @@ class Pilot:
             return res
         new_sample = a.time_boot_ms != self._last_stepped_ms
         self.counters.ticks += 1
-        if new_sample or self._last_pwm is None:
-            self._stale_ticks = 0
+        # realtime: a tick without a new sample steps the controller on the newest one held (a
+        # sampler's zero-order hold), so its discrete time keeps pace with the aircraft's; a link
+        # that loses or delays samples otherwise stretches the feed-forward and the prediction
+        # in time. Lockstep: no new sample means simulated time has not moved: nothing to step.
+        hold_sample = not new_sample and self._last_pwm is not None and self.config.clock is ClockKind.REALTIME
+        if new_sample or self._last_pwm is None or hold_sample:
+            if hold_sample:
+                self._stale_ticks += 1
+                self.counters.held_ticks += 1
+            else:
+                self._stale_ticks = 0
             r: float | None = self._reference(t_rel)
             step: ControlStep | SimpleNamespace
             if self.excitation is not None:
@@ -641,10 +660,12 @@ class Pilot:
                 "saturated": step.u_rad != step.u_unsat_rad,
                 "attitude_time_boot_ms": a.time_boot_ms,
                 "stepped": True,
-                "stale_ticks": 0,
+                "stale_ticks": self._stale_ticks,
                 "roll_rate_rad_s": a.rollspeed_rad_s,
                 "dry_run": self.config.dry_run,
             }
+            if hold_sample and self._stale_ticks >= self.config.stale_ticks:
+                rec["stale"] = True
             breach = self.envelope.step(
                 # an excitation has no reference: its error is neutral, the bank, rate, saturation
                 # and servo checks still hold

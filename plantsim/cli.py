@@ -11,7 +11,7 @@ from typing import TypedDict
 
 from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow, StickChange
-from plantsim.link import DEFAULT_CONNECT
+from plantsim.link import DEFAULT_CONNECT, LinkFaults
 from plantsim.models import ModelKind, plant_model
 from plantsim.server import ClockKind, ServerConfig, run
 from protocol.connection import DEFAULT_BAUD, MAX_BAUD, MIN_BAUD
@@ -19,7 +19,7 @@ from protocol.errors import ConfigError
 from protocol.params import DEFAULT_FIRMWARE, Firmware
 from protocol.signing import load_key
 
-__all__ = ["build_parser", "config_from_args", "main"]
+__all__ = ["build_parser", "config_from_args", "main", "add_link_fault_options", "link_faults_from_args"]
 
 _DESCRIPTION = """\
 A software-in-the-loop fixed-wing plant that behaves like an ArduPilot Plane over MAVLink 2:
@@ -226,6 +226,61 @@ def add_autopilot_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _probability(option: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        t = text.strip()
+        pct = t.endswith("%")
+        try:
+            v = float(t[:-1] if pct else t) / (100.0 if pct else 1.0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{option}: {text!r} is not a probability (0.1 or 10%)"
+            ) from None
+        if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+            raise argparse.ArgumentTypeError(f"{option}: must be in [0, 1] (or 0-100%), got {text!r}")
+        return v
+
+    return parse
+
+
+def add_link_fault_options(p: argparse.ArgumentParser) -> None:
+    """``--link-loss``, ``--link-delay-ms``, ``--link-jitter-ms``, ``--link-duplicate``, ``--link-corrupt``."""
+    g = p.add_argument_group(
+        "link faults",
+        "an imperfect link, applied by the plant to every frame in each direction (in and out), "
+        "seeded by --seed; delays on the wall clock under either --clock. In lockstep a lost "
+        "ATTITUDE or override is answered by a resend of the ATTITUDE after twice the worst delay "
+        "plus 30 ms, so the simulation never waits long for a frame that will not come",
+    )
+    g.add_argument("--link-loss", type=_probability("--link-loss"), default=0.0, metavar="P",
+                   help="probability that a frame is lost, e.g. 0.1 or 10%% (default: 0)")
+    g.add_argument("--link-delay-ms", type=_nonnegative_float("--link-delay-ms"), default=0.0,
+                   metavar="D", help="one-way delay [ms] of every frame (default: 0)")
+    g.add_argument("--link-jitter-ms", type=_nonnegative_float("--link-jitter-ms"), default=0.0,
+                   metavar="J", help="each frame's delay is D plus uniform in [-J, +J] ms, at least "
+                   "0; frames overtake each other (default: 0)")
+    g.add_argument("--link-duplicate", type=_probability("--link-duplicate"), default=0.0,
+                   metavar="P", help="probability that a frame arrives twice (default: 0)")
+    g.add_argument("--link-corrupt", type=_probability("--link-corrupt"), default=0.0, metavar="P",
+                   help="probability that one bit of a frame's payload or checksum flips; the "
+                   "receiver's CRC check rejects it (default: 0)")
+    g.add_argument("--link-faults-from", type=_nonnegative_float("--link-faults-from"), default=0.0,
+                   metavar="T", help="the faults begin at simulated second T; before it the link is "
+                   "perfect, so a companion configures and engages first (default: 0)")
+
+
+def link_faults_from_args(args: argparse.Namespace) -> LinkFaults:
+    """The :class:`~plantsim.link.LinkFaults` of :func:`add_link_fault_options` (ConfigError if invalid)."""
+    return LinkFaults(
+        loss=args.link_loss,
+        delay_ms=args.link_delay_ms,
+        jitter_ms=args.link_jitter_ms,
+        duplicate=args.link_duplicate,
+        corrupt=args.link_corrupt,
+        start_s=args.link_faults_from,
+    )
+
+
 class AutopilotOptions(TypedDict):
     """The :class:`~plantsim.server.ServerConfig` fields that :func:`add_autopilot_options` sets."""
 
@@ -360,6 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="print nothing to stderr but errors and warnings (no ready line, no exit summary)",
     )
     add_autopilot_options(p)
+    add_link_fault_options(p)
     return p
 
 
@@ -380,6 +436,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         max_time_s=args.max_time,
         signing_key=load_key(file=args.signing_key_file, env=args.signing_key_env),
         require_signing=args.require_signing,
+        link_faults=link_faults_from_args(args),
         **autopilot_options(args),
     )
 

@@ -16,11 +16,15 @@ that does not fit is dropped whole and counted, as an autopilot does when a port
 from __future__ import annotations
 
 import errno
+import heapq
+import math
 import os
+import random
 import select
 import socket
 import time
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 # isort: off
@@ -37,6 +41,8 @@ from protocol.signing import signing_timestamp
 
 __all__ = [
     "Endpoint",
+    "FaultyLink",
+    "LinkFaults",
     "Link",
     "parse_connect",
     "open_link",
@@ -137,8 +143,15 @@ class Link:
     def read(self) -> list[Frame]:
         """Everything readable now, framed (good and rejected frames, in order)."""
         frames: list[Frame] = []
+        for data in self.recv_raw():
+            frames += self.codec.feed(data)
+        return frames
+
+    def recv_raw(self) -> list[bytes]:
+        """Everything readable now, unframed: one item per datagram (or per stream read)."""
+        chunks: list[bytes] = []
         if self.closed:
-            return frames
+            return chunks
         for i in range(_MAX_READS):
             before = getattr(self.conn, "port", None)
             try:
@@ -155,18 +168,24 @@ class Link:
                 ):
                     self._peer_gone()  # readable but empty: the stream peer closed
                 break
-            frames += self.codec.feed(bytes(data))
-        return frames
+            chunks.append(bytes(data))
+        return chunks
 
     def send(self, msgs: Iterable[MAVLinkMessage]) -> None:
         """Encode and write each message (one write, so one datagram, per frame)."""
         if self.closed:
             return
         for buf in _frames(self.codec, msgs):
-            try:
-                self.conn.write(buf)
-            except OSError:
-                pass  # a peer that is not there yet (udpout) or has gone; counted as sent
+            self.write_raw(buf)
+
+    def write_raw(self, buf: bytes) -> None:
+        """Write one encoded frame (one datagram on UDP)."""
+        if self.closed:
+            return
+        try:
+            self.conn.write(buf)
+        except OSError:
+            pass  # a peer that is not there yet (udpout) or has gone; counted as sent
 
     def close(self) -> None:
         if not self.closed:
@@ -306,8 +325,15 @@ class SerialLink:
     def read(self) -> list[Frame]:
         """Everything readable now, framed; a vanished device is noticed here."""
         frames: list[Frame] = []
+        for data in self.recv_raw():
+            frames += self.codec.feed(data)
+        return frames
+
+    def recv_raw(self) -> list[bytes]:
+        """Everything readable now, unframed (one item per read of the device)."""
+        chunks: list[bytes] = []
         if self.closed or self._fd is None:
-            return frames
+            return chunks
         for i in range(_MAX_READS):
             try:
                 data = os.read(self._fd, _READ_SIZE)
@@ -323,22 +349,31 @@ class SerialLink:
             if self._down:
                 self._down = False
                 self.notices.append(f"plantsim: serial device {self.endpoint.device} is back")
-            frames += self.codec.feed(data)
+            chunks.append(data)
         self._flush()
-        return frames
+        return chunks
 
     def send(self, msgs: Iterable[MAVLinkMessage]) -> None:
         """Queue each message's frame (dropped whole when the queue is full) and write what fits."""
         if self.closed:
             return
         for buf in _frames(self.codec, msgs):  # encoded (and counted as sent) even while lost
-            if self._fd is None:
-                continue
-            if len(self._tx) + len(buf) > SERIAL_TX_QUEUE_BYTES:
-                self.tx_dropped += 1
-                continue
-            self._tx += buf
+            self._queue(buf)
         self._flush()
+
+    def write_raw(self, buf: bytes) -> None:
+        """Queue one encoded frame and write what fits."""
+        if not self.closed:
+            self._queue(buf)
+            self._flush()
+
+    def _queue(self, buf: bytes) -> None:
+        if self._fd is None:
+            return
+        if len(self._tx) + len(buf) > SERIAL_TX_QUEUE_BYTES:
+            self.tx_dropped += 1
+            return
+        self._tx += buf
 
     def _flush(self) -> None:
         if self._fd is None or not self._tx:
@@ -362,6 +397,247 @@ class SerialLink:
                     pass
             self._port = None
             self._fd = None
+
+
+@dataclass(frozen=True)
+class LinkFaults:
+    """What an imperfect link does to each frame, the same in each direction (``--link-*``).
+
+    Parameters
+    ----------
+    loss
+        Probability [0, 1] that a frame is lost (``--link-loss``).
+    delay_ms
+        Mean one-way delay [ms] added to every frame (``--link-delay-ms``).
+    jitter_ms
+        Each frame's delay is ``delay_ms`` plus a uniform draw in ``[-jitter_ms, +jitter_ms]``,
+        never below zero (``--link-jitter-ms``); frames then overtake one another, as on a real
+        radio link or netem with jitter.
+    duplicate
+        Probability that a frame is delivered twice, each copy with its own delay
+        (``--link-duplicate``).
+    corrupt
+        Probability that one bit of a frame's payload or checksum is flipped
+        (``--link-corrupt``): the receiver's CRC check rejects it. The header is left alone, so one
+        corrupted frame is one rejected frame (a hit in the length byte would also desynchronise
+        a stream parser).
+    start_s
+        The faults begin at this simulated time [s] (``--link-faults-from``); before it the link is
+        perfect, so a companion can configure itself and engage before the link degrades.
+    """
+
+    loss: float = 0.0
+    delay_ms: float = 0.0
+    jitter_ms: float = 0.0
+    duplicate: float = 0.0
+    corrupt: float = 0.0
+    start_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("loss", "duplicate", "corrupt"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ConfigError(f"--link-{name}", f"must be a probability in [0, 1], got {v!r}")
+        for name in ("delay_ms", "jitter_ms"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 60_000.0):
+                raise ConfigError(f"--link-{name.replace('_', '-')}", f"must be in [0, 60000] ms, got {v!r}")
+        if not (math.isfinite(self.start_s) and self.start_s >= 0.0):
+            raise ConfigError("--link-faults-from", f"must be a time >= 0 s, got {self.start_s!r}")
+
+    @property
+    def active(self) -> bool:
+        return any((self.loss, self.delay_ms, self.jitter_ms, self.duplicate, self.corrupt))
+
+    @property
+    def worst_delay_s(self) -> float:
+        return (self.delay_ms + self.jitter_ms) / 1000.0
+
+    def describe(self) -> str:
+        parts = []
+        if self.loss:
+            parts.append(f"{100 * self.loss:g} % lost")
+        if self.delay_ms or self.jitter_ms:
+            parts.append(f"delay {self.delay_ms:g} +- {self.jitter_ms:g} ms")
+        if self.duplicate:
+            parts.append(f"{100 * self.duplicate:g} % duplicated")
+        if self.corrupt:
+            parts.append(f"{100 * self.corrupt:g} % corrupted")
+        when = f" from {self.start_s:g} s" if self.start_s else ""
+        return f"link faults each way{when}: " + ", ".join(parts)
+
+
+@dataclass
+class FaultCounters:
+    """What one direction's fault layer did (frames offered to it, and their fates)."""
+
+    offered: int = 0
+    lost: int = 0
+    duplicated: int = 0
+    corrupted: int = 0
+    delivered: int = 0
+    reordered: int = 0  # delivered before a frame offered earlier (jitter)
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(vars(self))
+
+
+class _FaultChannel:
+    """One direction of :class:`FaultyLink`: each frame's fate drawn from its own seeded generator,
+    delayed frames held in a heap until due (wall clock)."""
+
+    def __init__(self, faults: LinkFaults, rng: random.Random) -> None:
+        self.faults = faults
+        self.rng = rng
+        self.on = faults.start_s <= 0.0  # set by the owner once simulated time reaches start_s
+        self.counters = FaultCounters()
+        self._heap: list[tuple[float, int, bytes]] = []
+        self._n = 0
+        self._last_order = -1
+
+    def offer(self, data: bytes, now_s: float) -> None:
+        f, rng = self.faults, self.rng
+        if not self.on:  # before --link-faults-from: a perfect link, no draws
+            heapq.heappush(self._heap, (now_s, self._n, data))
+            self._n += 1
+            return
+        self.counters.offered += 1
+        # one draw of each kind per frame, in a fixed order, so a seed gives the same fates
+        lost = rng.random() < f.loss
+        dup = rng.random() < f.duplicate
+        bad = rng.random() < f.corrupt
+        if lost:
+            self.counters.lost += 1
+            return
+        if bad:
+            data = self._corrupt(data)
+            self.counters.corrupted += 1
+        copies = 2 if dup else 1
+        if dup:
+            self.counters.duplicated += 1
+        for _ in range(copies):
+            delay = f.delay_ms + (rng.uniform(-f.jitter_ms, f.jitter_ms) if f.jitter_ms else 0.0)
+            heapq.heappush(self._heap, (now_s + max(0.0, delay) / 1000.0, self._n, data))
+            self._n += 1
+
+    def _corrupt(self, data: bytes) -> bytes:
+        b = bytearray(data)
+        head = 10 if b[:1] == b"\xfd" else 6  # MAVLink 2 / 1 header length
+        lo = head if len(b) > head else 0
+        i = self.rng.randrange(lo, len(b)) if b else 0
+        if b:
+            b[i] ^= 1 << self.rng.randrange(8)
+        return bytes(b)
+
+    def due(self, now_s: float) -> list[bytes]:
+        out = []
+        while self._heap and self._heap[0][0] <= now_s:
+            _t, order, data = heapq.heappop(self._heap)
+            if order < self._last_order:
+                self.counters.reordered += 1
+            self._last_order = max(self._last_order, order)
+            out.append(data)
+        self.counters.delivered += len(out)
+        return out
+
+    def next_due(self) -> float | None:
+        return self._heap[0][0] if self._heap else None
+
+
+class FaultyLink:
+    """A link with :class:`LinkFaults` in both directions, implemented here (netem needs root).
+
+    Wraps an open :class:`Link` or :class:`SerialLink` (``inner``) and offers the same interface.
+    Input: each datagram (or stream read) is lost, corrupted, duplicated or delayed before the
+    codec sees it, so the plant's own counters see what a faulty radio would deliver. Output: each
+    encoded frame likewise before it is written. Delays are on the wall clock in both ``--clock``
+    modes (a radio's delay does not care how fast simulated time runs). The two directions draw
+    from generators seeded by ``seed`` (``--seed``) and the direction, so a seed gives the same
+    sequence of fates; None draws unpredictably.
+    """
+
+    def __init__(
+        self,
+        inner: Link | SerialLink,
+        faults: LinkFaults,
+        seed: int | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.inner = inner
+        self.faults = faults
+        self._clock = clock
+        self.uplink = _FaultChannel(faults, random.Random(None if seed is None else f"{seed}:uplink"))
+        self.downlink = _FaultChannel(faults, random.Random(None if seed is None else f"{seed}:downlink"))
+        self.sim_time_s: Callable[[], float] = lambda: 0.0  # the server sets the autopilot's clock
+
+    def _switch_on(self) -> None:
+        if not self.downlink.on and self.sim_time_s() >= self.faults.start_s:
+            self.uplink.on = self.downlink.on = True
+
+    @property
+    def codec(self) -> Codec:
+        return self.inner.codec
+
+    @property
+    def closed(self) -> bool:
+        return self.inner.closed
+
+    @property
+    def peer_closed(self) -> bool:
+        return self.inner.peer_closed
+
+    def fileno(self) -> int | None:
+        return self.inner.fileno()
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        """What each direction did: ``{"uplink": ..., "downlink": ...}`` (uplink: into the plant)."""
+        return {"uplink": self.uplink.counters.as_dict(), "downlink": self.downlink.counters.as_dict()}
+
+    def _flush_out(self, now_s: float) -> None:
+        for buf in self.downlink.due(now_s):
+            self.inner.write_raw(buf)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait for input or a delayed input frame falling due; delayed output goes out meanwhile."""
+        now = self._clock()
+        self._flush_out(now)
+        if self.uplink.next_due() is not None and self.uplink.next_due() <= now:  # type: ignore[operator]
+            return True
+        until = now + max(0.0, timeout_s)
+        for t in (self.uplink.next_due(), self.downlink.next_due()):
+            if t is not None:
+                until = min(until, t)
+        readable = self.inner.wait(max(0.0, until - now))
+        now = self._clock()
+        self._flush_out(now)
+        due = self.uplink.next_due()
+        return readable or (due is not None and due <= now)
+
+    def read(self) -> list[Frame]:
+        """What the faulty link delivers now, framed."""
+        now = self._clock()
+        self._switch_on()
+        if not self.inner.closed and self.inner.wait(0.0):
+            for data in self.inner.recv_raw():
+                self.uplink.offer(data, now)
+        frames: list[Frame] = []
+        for data in self.uplink.due(now):
+            frames += self.inner.codec.feed(data)
+        self._flush_out(now)
+        return frames
+
+    def send(self, msgs: Iterable[MAVLinkMessage]) -> None:
+        """Encode each message (counted as sent) and hand its frame to the faulty downlink."""
+        if self.inner.closed:
+            return
+        now = self._clock()
+        self._switch_on()
+        for buf in _frames(self.inner.codec, msgs):
+            self.downlink.offer(buf, now)
+        self._flush_out(now)
+
+    def close(self) -> None:
+        self.inner.close()
 
 
 def open_link(

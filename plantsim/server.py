@@ -20,7 +20,15 @@ from enum import Enum
 from plantsim.autopilot import ID_ATTITUDE, ID_HEARTBEAT, Autopilot, AutopilotConfig
 from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow, StickChange
-from plantsim.link import DEFAULT_CONNECT, Link, SerialLink, open_link, parse_connect
+from plantsim.link import (
+    DEFAULT_CONNECT,
+    FaultyLink,
+    Link,
+    LinkFaults,
+    SerialLink,
+    open_link,
+    parse_connect,
+)
 from plantsim.models import model_label
 from plantsim.pacing import DEFAULT_RESEND_AFTER_S, LockstepPacer, RealtimePacer
 from plantsim.parameters import ParameterStore
@@ -98,6 +106,7 @@ class ServerConfig:
     gcs: bool = True
     gcs_lost: tuple[ReceiverWindow, ...] = ()
     rc_schedule: tuple[StickChange, ...] = ()  # --rc-channel N=PWM@T
+    link_faults: LinkFaults = field(default_factory=LinkFaults)  # --link-loss, --link-delay-ms, ...
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "clock", ClockKind(self.clock))
@@ -146,14 +155,24 @@ class RunSummary:
     unsigned_rejected: int = 0
     bad_signature: int = 0
     replay_rejected: int = 0
+    link_faults: dict[str, dict[str, int]] | None = None  # FaultyLink.counters()
 
     def line(self) -> str:
+        faults = ""
+        if self.link_faults is not None:
+            up, down = self.link_faults["uplink"], self.link_faults["downlink"]
+            faults = "".join(
+                f", {name}: {d['lost']} of {d['offered']} lost, {d['corrupted']} corrupted, "
+                f"{d['duplicated']} duplicated, {d['reordered']} reordered"
+                for name, d in (("link in", up), ("link out", down))
+            )
         return (
             f"plantsim: exit ({self.reason}): {self.steps} steps, {self.sim_time_s:.3f} s simulated in "
             f"{self.wall_time_s:.3f} s, frames in {self.frames_in} (rejected {self.rejected}), "
             f"frames out {self.frames_out}, overrides {self.overrides_accepted}, resends {self.resends}"
             + (f", signing: unsigned {self.unsigned_rejected} / bad {self.bad_signature} / replayed "
                f"{self.replay_rejected} rejected" if self.signing else "")
+            + faults
         )
 
 
@@ -242,6 +261,8 @@ def describe(config: ServerConfig) -> str:
         extras.append("no RC receiver")
     if not config.gcs:
         extras.append("no ground station")
+    if config.link_faults.active:
+        extras.append(config.link_faults.describe())
     tail = (", " + ", ".join(extras)) if extras else ""
     where = parse_connect(config.connect, config.baud).describe()
     return f"plantsim: {model_label(config.sim.model)}, {clock}, {where}{tail}"
@@ -253,7 +274,7 @@ def run(
     stop: Callable[[], bool] = lambda: False,
     on_ready: Callable[[str], None] | None = None,
     clock: Callable[[], float] = time.monotonic,
-    link: Link | SerialLink | None = None,
+    link: Link | SerialLink | FaultyLink | None = None,
     on_notice: Callable[[str], None] | None = None,
 ) -> RunSummary:
     """Serve the plant until ``stop()`` is true, the peer goes, or ``max_time_s`` is simulated.
@@ -281,6 +302,10 @@ def run(
     """
     own_link = link is None
     link = open_link(config.connect, baud=config.baud) if link is None else link
+    faults = config.link_faults
+    if faults.active and not isinstance(link, FaultyLink):
+        link = FaultyLink(link, faults, config.seed, clock)
+    raw_link = link.inner if isinstance(link, FaultyLink) else link
     notice = on_notice if on_notice is not None else (lambda _line: None)
     for line in link_budget(config):
         notice(line)
@@ -310,16 +335,21 @@ def run(
             link_counters=link.codec.counters,
             unix_offset_s=time.time() - clock(),
         )
+        if isinstance(link, FaultyLink):
+            link.sim_time_s = lambda: ap.time_s  # --link-faults-from is simulated time
         max_us = None if config.max_time_s is None else int(round(config.max_time_s * 1e6))
         pacer: LockstepPacer | RealtimePacer
         if lockstep:
-            pacer = LockstepPacer(
-                ap, config.period_us, resend_after_s=config.resend_after_s, max_time_us=max_us
-            )
+            resend = config.resend_after_s
+            if faults.loss or faults.corrupt:
+                # a lost ATTITUDE or override must not hold the pair for half a second each time:
+                # resend once the answer is clearly overdue (twice the worst one-way delay, plus margin)
+                resend = min(resend, 2.0 * faults.worst_delay_s + 0.03)
+            pacer = LockstepPacer(ap, config.period_us, resend_after_s=resend, max_time_us=max_us)
         else:
             pacer = RealtimePacer(ap, max_time_us=max_us)
         spin = 0.0 if lockstep else config.spin_s
-        serial = isinstance(link, SerialLink)
+        serial = isinstance(raw_link, SerialLink)
         attitude_iv = ap.sim_streams.interval_us(ID_ATTITUDE)
         wall0 = clock()
         link.send(pacer.start(wall0))
@@ -345,12 +375,12 @@ def run(
             else:
                 readable = link.wait(wait - spin if wait > spin else 0.0)
             now = clock()
-            if isinstance(link, SerialLink):
-                for line in link.notices:
+            if isinstance(raw_link, SerialLink):
+                for line in raw_link.notices:
                     notice(line)
-                link.notices.clear()
-                if link.reopened:  # the device is back: say who we are at once
-                    link.reopened = False
+                raw_link.notices.clear()
+                if raw_link.reopened:  # the device is back: say who we are at once
+                    raw_link.reopened = False
                     link.send([ap.heartbeat()])
             if readable:
                 frames = link.read()
@@ -382,6 +412,7 @@ def run(
             unsigned_rejected=c.unsigned_rejected,
             bad_signature=c.bad_signature,
             replay_rejected=c.replay_rejected,
+            link_faults=link.counters() if isinstance(link, FaultyLink) else None,
         )
     finally:
         if own_link:

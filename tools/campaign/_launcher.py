@@ -158,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     import importlib
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the process group: the parent decides
+    _die_with_parent()  # a worker that is terminated takes its launchers (and so their flights) with it
     entry, preload = PROGRAMS[argv[0]]
     t0 = time.monotonic()
     for name in preload:

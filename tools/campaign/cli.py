@@ -38,7 +38,14 @@ figures, the exit status and the MCAP path; a failed run is a row with its statu
 The same spec gives the same figures on one worker, a pool or a Dask cluster (the wall-clock
 columns latency_*, startup_s, flight_wall_s aside).
 
-exit status: 0 every run ok, 1 some runs failed (see their rows), 2 bad spec or options.
+Ctrl-C: the first starts no more flights and lets the running ones finish (their rows are written);
+a second cancels the running ones. Either way the campaign exits within seconds with every finished
+row in results.jsonl and results.csv and no process of its own left; --resume flies the rest.
+--resume refuses a directory holding runs that are not runs of SPEC (another campaign); a spec that
+only adds runs to the one flown there is fine.
+
+exit status: 0 every run ok, 1 some runs failed (see their rows), 2 bad spec or options, 130
+interrupted.
 """
 
 
@@ -121,6 +128,7 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
     Raises SpecError for a bad spec, FileExistsError when ``out`` holds a campaign and not ``resume``.
     """
     from tools.campaign.executors import (
+        Interrupt,
         connect_dask,
         default_workers,
         run_dask,
@@ -137,9 +145,15 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
     journal_exists = (out_dir / "results.jsonl").exists()
     if journal_exists and not resume:
         raise FileExistsError(f"{out_dir} already holds a campaign: --resume to continue it, or another --out")
+    if journal_exists:
+        foreign = set(Journal(out_dir).rows) - {run_id(r) for r in runs}
+        if foreign:
+            raise SpecError("--resume", f"{out_dir} holds {len(foreign)} runs that are not runs of {spec_path} "
+                            f"(it is another campaign, flown from {out_dir / 'spec.toml'}): give another --out, "
+                            "or a spec that includes those runs")
     out_dir.mkdir(parents=True, exist_ok=True)
-    if not (out_dir / "spec.toml").exists():
-        shutil.copyfile(spec_path, out_dir / "spec.toml")
+    if not (out_dir / "spec.toml").exists() or journal_exists:
+        shutil.copyfile(spec_path, out_dir / "spec.toml")  # the spec every row now belongs to
     journal = Journal(out_dir)
     done_status = {"ok", "failed", "timeout"} - ({"failed", "timeout"} if retry_failed else set())
     jobs = [(i, r) for i, r in enumerate(runs) if journal.rows.get(run_id(r), {}).get("status") not in done_status]
@@ -161,31 +175,43 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
     progress = CampaignProgress(len(jobs))
     flown: list[dict[str, Any]] = []
     failed = 0
+    intr = Interrupt(log)
+    restore = intr.install()
     try:
         if client is not None:
-            it = run_dask(jobs, out_dir, spec.timeout_s, client, launch, campaign_key=uuid.uuid4().hex[:8])
+            it = run_dask(jobs, out_dir, spec.timeout_s, client, launch, campaign_key=uuid.uuid4().hex[:8],
+                          interrupt=intr)
         elif n_workers > 1 and len(jobs) > 1:
-            it = run_pool(jobs, out_dir, spec.timeout_s, min(n_workers, len(jobs)), launch)
+            it = run_pool(jobs, out_dir, spec.timeout_s, min(n_workers, len(jobs)), launch, interrupt=intr)
         else:
-            it = run_serial(jobs, out_dir, spec.timeout_s, launch)
-        for _i, row in it:
-            journal.append(row)
-            flown.append(row)
-            failed += row["status"] != "ok"
-            progress.update(len(flown), failed)
+            it = run_serial(jobs, out_dir, spec.timeout_s, launch, interrupt=intr)
+        try:
+            for _i, row in it:
+                journal.append(row)  # flushed at once: a finished flight is never lost
+                flown.append(row)
+                failed += row["status"] != "ok"
+                progress.update(len(flown), failed)
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()  # the executor's clean-up now (workers, launchers), not at garbage collection
     finally:
+        restore()
         progress.close()
         journal.close()
     wall = time.monotonic() - t0
     rows = []
     for i, r in enumerate(runs):
-        row = dict(journal.rows[run_id(r)])
+        kept_row = journal.rows.get(run_id(r))
+        if kept_row is None:
+            continue  # not flown yet (interrupted): --resume flies it
+        row = dict(kept_row)
         row["run_index"] = i
         rows.append(row)
     csv_path = write_csv(rows, out_dir / CSV)
     pq = write_parquet(rows, out_dir / PARQUET)
     figures: list[Path] = []
-    if plots and rows:
+    if plots and rows and not intr.count:  # interrupted: out within seconds, no figures
         try:
             from tools.campaign.plots import plot_campaign
 
@@ -194,7 +220,7 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
         except ImportError:
             log("campaign: matplotlib is not installed: no figures (pip install 'rollpilot[campaign]')")
     return {"rows": rows, "flown": flown, "csv": csv_path, "parquet": pq, "figures": figures, "wall_s": wall,
-            "workers": where}
+            "workers": where, "interrupted": intr.count > 0, "runs": len(runs)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -229,6 +255,10 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 130
     rows, flown = res["rows"], res["flown"]
+    if res["interrupted"]:
+        print(f"campaign: interrupted: {len(flown)} flights finished now, {len(rows)} of {res['runs']} runs in "
+              f"{res['csv']}; --resume flies the other {res['runs'] - len(rows)}", file=sys.stderr)
+        return 130
     n_fail = sum(r["status"] != "ok" for r in rows)
     rate = len(flown) / res["wall_s"] * 60.0 if flown and res["wall_s"] > 0 else math.nan
     print(f"campaign: {len(rows)} runs, {len(rows) - n_fail} ok, {n_fail} failed; flew {len(flown)} in "

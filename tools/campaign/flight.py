@@ -24,7 +24,8 @@ from typing import Any
 
 from tools.campaign.spec import RUN_KEYS, run_id
 
-__all__ = ["Launcher", "fly_run", "sitl_namespace", "ROW_COLUMNS", "WALL_CLOCK_COLUMNS", "LAUNCH_MODES"]
+__all__ = ["Launcher", "fly_run", "sitl_namespace", "ROW_COLUMNS", "WALL_CLOCK_COLUMNS", "LAUNCH_MODES",
+           "cancel_flights", "die_with_parent"]
 
 LAUNCH_MODES = ("fork", "exec")
 
@@ -62,6 +63,32 @@ WALL_CLOCK_COLUMNS = frozenset({"latency_p50_us", "latency_p99_us", "flight_wall
 everything else is the same on any executor."""
 
 _LOG_TAIL_LINES = 12
+
+_ACTIVE: set[int] = set()  # pids of this process's flights (forked by its launchers, or exec'd) now flying
+
+
+def cancel_flights() -> None:
+    """SIGTERM every flight process this process started and that is still flying (safe in a signal
+    handler: the flight's own wait then returns, and its plant is stopped as usual)."""
+    import signal
+
+    for pid in list(_ACTIVE):
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except (ProcessLookupError, PermissionError):
+            _ACTIVE.discard(pid)
+
+
+def die_with_parent() -> None:
+    """Linux: SIGTERM this process when the one that started it dies (PR_SET_PDEATHSIG)."""
+    import signal
+
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
 
 
 def sitl_namespace(run: dict[str, Any], timeout_s: float) -> argparse.Namespace:
@@ -119,13 +146,25 @@ class Launcher:
             for la in p:
                 la.close()
 
+    @classmethod
+    def kill_pair(cls) -> None:
+        """Kill this thread's launchers at once (their flights die with them); for a worker told to stop."""
+        p = getattr(cls._local, "pair", None)
+        if p is not None:
+            for la in p:
+                proc, la._proc = la._proc, None
+                if proc is not None and proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+
     def start(self) -> None:
         """Start the launcher process now (else on the first request)."""
         if self._proc is not None and self._proc.poll() is None:
             return
+        # a session of its own: the terminal's Ctrl-C is the campaign's to handle (it dies with us)
         proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=flight_env(),
-                                text=True, bufsize=1)
+                                text=True, bufsize=1, start_new_session=True)
         assert proc.stdin is not None and proc.stdout is not None  # both are pipes
         ready = proc.stdout.readline()
         try:
@@ -178,6 +217,7 @@ def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
     t0 = time.monotonic()
     marks: dict[str, float] = {}
     comp = comp_l.call(op="spawn", argv=req["companion"][2:], out=req["companion_out"], log=req["companion_log"])["pid"]
+    _ACTIVE.add(comp)
     comp_exit: list[int] = []
 
     last_check = [0.0]
@@ -197,6 +237,7 @@ def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
         wait_udp_bound(req["port"], min(30.0, req["timeout_s"]), alive=alive)
         marks["bound"] = time.monotonic() - t0
         plant = plant_l.call(op="spawn", argv=req["plant"][2:], out=os.devnull, log=req["plant_log"])["pid"]
+        _ACTIVE.add(plant)
         marks["plant"] = time.monotonic() - t0
         timed_out = False
         if not comp_exit:
@@ -215,6 +256,9 @@ def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
                 comp_l.call(op="stop", pid=comp)
             except RuntimeError:
                 pass
+        _ACTIVE.discard(comp)
+        if plant is not None:
+            _ACTIVE.discard(plant)
     marks["plant_done"] = time.monotonic() - t0
     return {"companion_exit": comp_exit[0], "plant_exit": plant_exit, "timed_out": timed_out, "t": marks}
 
@@ -228,12 +272,22 @@ def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
     marks: dict[str, float] = {}
     with open(req["companion_out"], "wb") as out, open(req["companion_log"], "wb") as clog, \
             open(req["plant_log"], "wb") as plog:
+        # sessions of their own, as the launcher's forks: Ctrl-C is the campaign's (see cancel_flights)
         comp = subprocess.Popen([sys.executable, *req["companion"]], stdout=out, stderr=clog,
-                                stdin=subprocess.DEVNULL, env=env)
-        wait_udp_bound(req["port"], 30.0, alive=lambda: comp.poll() is None)
+                                stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        _ACTIVE.add(comp.pid)
+        plant = None
+        try:
+            wait_udp_bound(req["port"], 30.0, alive=lambda: comp.poll() is None)
+        except BaseException:
+            comp.kill()
+            comp.wait()
+            _ACTIVE.discard(comp.pid)
+            raise
         marks["bound"] = time.monotonic() - t0
         plant = subprocess.Popen([sys.executable, *req["plant"]], stdout=subprocess.DEVNULL, stderr=plog,
-                                 stdin=subprocess.DEVNULL, env=env)
+                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        _ACTIVE.add(plant.pid)
         marks["plant"] = time.monotonic() - t0
         timed_out = False
         try:
@@ -253,6 +307,8 @@ def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
         except subprocess.TimeoutExpired:
             plant.kill()
             plant.wait()
+        _ACTIVE.discard(comp.pid)
+        _ACTIVE.discard(plant.pid)
         marks["plant_done"] = time.monotonic() - t0
     return {"companion_exit": comp.returncode, "plant_exit": plant.returncode, "timed_out": timed_out, "t": marks}
 
