@@ -576,12 +576,21 @@ class Pilot:
             start_s=self.config.reference_start_s, bank_limit_rad=self.config.bank_limit_rad,
         ))
 
+    def _standby_flies_on(self, now_s: float) -> bool:
+        """Lockstep, not engaged: whether simulated time must move on without us. Not before the
+        first engagement when nothing but the configuration stands in its way (the companion
+        engages on the next sample, so every run engages at the same simulated instant); yes once
+        it has been engaged, or while the switch, the ground station or the mode says no."""
+        return (self.counters.engagements > 0 or self.consent_why_not(now_s) is not None
+                or (self.custom_mode is not None and self.custom_mode != ids.PlaneMode.MANUAL))
+
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> override."""
         res = TickResult()
         if (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
                 and self.rc is not None and self.attitude is not None
-                and self.attitude.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)):
+                and self.attitude.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+                and (self.state.mode is Mode.PROTECTED or self._standby_flies_on(now_s))):
             # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
             # release lets the aircraft fly on without us, as it would in real time: after a
             # protection trip, and while not engaged (the engage switch low, the ground station

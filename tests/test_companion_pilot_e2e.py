@@ -208,8 +208,10 @@ def test_manual_control_flies_the_same_step_in_lockstep(tmp_path):
     assert not any(t == "mavlink/tx/RC_CHANNELS_OVERRIDE" for t, _lt, _d in mc)
     assert len(tx_mc) == s_mc["pilot"]["ticks"] + 1 == 1001  # one per tick and the release
     assert tx_mc[-1]["y"] == 32767 and all(m["x"] == m["z"] == m["r"] == 32767 for m in tx_mc)
-    roll_mc = [dd["roll"] for t, _lt, dd in mc if t == "mavlink/rx/ATTITUDE"]
-    roll_rc = [dd["roll"] for t, _lt, dd in rc if t == "mavlink/rx/ATTITUDE"]
+    # one roll per simulated instant: the plant's re-sends of a sample (after half a second of
+    # silence while the companion configures, a wall-clock matter) repeat it, they are not the flight
+    roll_mc = list({dd["time_boot_ms"]: dd["roll"] for t, _lt, dd in mc if t == "mavlink/rx/ATTITUDE"}.values())
+    roll_rc = list({dd["time_boot_ms"]: dd["roll"] for t, _lt, dd in rc if t == "mavlink/rx/ATTITUDE"}.values())
     n = min(len(roll_mc), len(roll_rc))
     assert n > 990 and roll_mc[:n] == roll_rc[:n]  # the same surfaces, so the same flight, to the bit
     final_deg = roll_mc[n - 1] * 57.29577951308232
