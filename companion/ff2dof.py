@@ -20,8 +20,9 @@ Two degrees of freedom, each small and inspectable:
   0.88 s with the defaults; the feed-forward cannot change it.
 
 The aileron is ``u = clip(u_ff + u_fb)``. Only numpy and scipy.linalg (one matrix exponential
-at build time) are used: the tables are shipped constants (:mod:`companion._ff2dof_tables`), so
-the flight process needs neither python-control nor an LP solver. No I/O, no clock.
+at build time) are used: the tables are shipped data (``ff2dof_tables.json``, read by
+:mod:`companion._ff2dof_tables`), so the flight process needs neither python-control nor an
+LP solver. No I/O, no clock.
 """
 
 from __future__ import annotations

@@ -145,12 +145,9 @@ def test_the_processes_keep_their_imports_at_the_top():
     assert len(lazy) <= MAX_FUNCTION_IMPORTS, lazy
 
 
-GENERATED = {"companion/_ff2dof_tables.py"}  # numbers as source, until they are package data
-
-
 def test_no_source_line_longer_than_300_characters():
-    files = [p for pkg in (*PACKAGES, "tests") for p in sorted((ROOT / pkg).rglob("*.py"))
-             if str(p.relative_to(ROOT)) not in GENERATED]
+    # generated numbers are data (companion/ff2dof_tables.json), not source: no file is exempt
+    files = [p for pkg in (*PACKAGES, "tests") for p in sorted((ROOT / pkg).rglob("*.py"))]
     long = [f"{p.relative_to(ROOT)}:{i} ({len(line)})" for p in files
             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1) if len(line) > MAX_LINE]
     assert long == []

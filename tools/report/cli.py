@@ -1,5 +1,7 @@
 """``python -m tools design <step>``: reproduce the thesis's design math, correct it, and go past it.
 
+``python -m tools design tables --write | --check`` writes or checks the ff-2dof tables (:mod:`tools.report.tables`).
+
 Each step prints a table (ours, the thesis's, the difference); ``--json`` prints the same as JSON;
 ``--out DIR`` also writes PNG figures and a Markdown report (``DIR/report.md``). Progress of the
 long parts goes to stderr.
@@ -52,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m tools design",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Reproduce, correct and extend the thesis's control design (chapters 2-4, Appendices A-B).",
-        epilog=f"steps:\n{steps}\n  {'all':<12} every step above, in this order",
+        epilog=f"steps:\n{steps}\n  {'all':<12} every step above, in this order\n\n"
+               "python -m tools design tables --write | --check: write or check the ff-2dof tables the companion ships",
     )
     p.add_argument("step", choices=[*STEPS, "all"], help="what to compute")
     p.add_argument("--json", action="store_true", help="print machine-readable results instead of tables")
@@ -91,6 +94,12 @@ def run_steps(names: list[str], opts: Options, progress: Progress, model: ModelF
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 bad arguments)."""
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv[:1] == ["tables"]:
+        from . import tables
+
+        return tables.main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if not 100 <= args.samples <= 10_000_000:
