@@ -21,7 +21,7 @@ STAMP := $(VENV)/.installed
 # pyproject.toml keeps ranges, for installing the package into an environment of one's own.
 LOCK := requirements/lock.txt
 LOCK_NO_DEPS := requirements/no-deps.txt
-EXTRAS := test,campaign,jsbsim
+EXTRAS := test,campaign,jsbsim,live
 LOCK_PYTHON := 3.10
 
 .PHONY: venv sitl test test-matrix check lint typecheck bench soak lock clean

@@ -42,6 +42,7 @@ _HELLO_PERIOD_S = 1.0  # until the autopilot is heard: one parameter read a seco
 _RECHECK_S = 5.0  # refused: re-read the offending parameters this often
 _RC_CHANNELS_INTERVAL_US = 50_000  # with --engage-channel: RC_CHANNELS at 20 Hz
 _OVERRIDE_NAMES = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL")
+_LATE_MS = 500  # an ATTITUDE at most this much older than the one held is late, not a restart
 
 
 @dataclass(frozen=True)
@@ -60,11 +61,12 @@ class PilotCounters:
     attitude_rx: int = 0  # valid ATTITUDE frames received (from any system, engaged or not)
     attitude_invalid: int = 0  # wild values: non-finite or out-of-range roll or rate (treated as missing)
     attitude_repeats: int = 0  # same time_boot_ms again (lockstep re-send)
+    attitude_late: int = 0  # older than the sample already held (overtaken on the link): ignored
     heartbeats_rx: int = 0
     foreign_rx: int = 0  # messages from systems other than our autopilot
     ticks: int = 0
     controller_steps: int = 0
-    held_ticks: int = 0  # ticks that repeated the last command for want of a new sample
+    held_ticks: int = 0  # ticks without a new sample (realtime: stepped on the held one; lockstep: command repeated)
     stale_events: int = 0
     engagements: int = 0
     reengagements: int = 0  # automatic ones, after a link failsafe
@@ -141,6 +143,7 @@ class Pilot:
         self._last_stepped_ms: int | None = None
         self._last_pwm: int | None = None
         self._last_record: dict[str, Any] | None = None
+        self._limit_deg = math.degrees(config.aileron_limit_rad)  # recorded each tick: plots draw the limit
         self._stale_ticks = 0
         self._heartbeat_lost = False
         self._t_rel_last = 0.0
@@ -276,6 +279,11 @@ class Pilot:
             self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
+            if self.attitude is not None and 0 < self.attitude.time_boot_ms - int(msg.time_boot_ms) <= _LATE_MS:
+                # overtaken on the link (delay jitter): the newer sample already in hand stays; a
+                # jump back by more is a restarted autopilot clock, taken as it comes
+                self.counters.attitude_late += 1
+                return []
             self.attitude = Attitude(int(msg.time_boot_ms), roll, float(msg.rollspeed), now_s, mono_ns)
             return []
         if name == "RC_CHANNELS" and self.switch is not None:
@@ -576,13 +584,25 @@ class Pilot:
             start_s=self.config.reference_start_s, bank_limit_rad=self.config.bank_limit_rad,
         ))
 
+    def _standby_flies_on(self, now_s: float) -> bool:
+        """Lockstep, not engaged: whether simulated time must move on without us. Not before the
+        first engagement when nothing but the configuration stands in its way (the companion
+        engages on the next sample, so every run engages at the same simulated instant); yes once
+        it has been engaged, or while the switch, the ground station or the mode says no."""
+        return (self.counters.engagements > 0 or self.consent_why_not(now_s) is not None
+                or (self.custom_mode is not None and self.custom_mode != ids.PlaneMode.MANUAL))
+
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> override."""
         res = TickResult()
-        if (self.state.mode is Mode.PROTECTED and self.config.clock is ClockKind.LOCKSTEP and self.rc is not None
-                and self.attitude is not None and self.attitude.time_boot_ms != self._protected_stepped_ms):
+        if (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
+                and self.rc is not None and self.attitude is not None
+                and self.attitude.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+                and (self.state.mode is Mode.PROTECTED or self._standby_flies_on(now_s))):
             # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
-            # release lets the aircraft fly on without us, as it would in real time
+            # release lets the aircraft fly on without us, as it would in real time: after a
+            # protection trip, and while not engaged (the engage switch low, the ground station
+            # silent, the autopilot out of MANUAL), so that the switch or the mode can change at all
             self._protected_stepped_ms = self.attitude.time_boot_ms
             res.send.append(self._release_msg())
             return res
@@ -615,8 +635,17 @@ class Pilot:
             return res
         new_sample = a.time_boot_ms != self._last_stepped_ms
         self.counters.ticks += 1
-        if new_sample or self._last_pwm is None:
-            self._stale_ticks = 0
+        # realtime: a tick without a new sample steps the controller on the newest one held (a
+        # sampler's zero-order hold), so its discrete time keeps pace with the aircraft's; a link
+        # that loses or delays samples otherwise stretches the feed-forward and the prediction
+        # in time. Lockstep: no new sample means simulated time has not moved: nothing to step.
+        hold_sample = not new_sample and self._last_pwm is not None and self.config.clock is ClockKind.REALTIME
+        if new_sample or self._last_pwm is None or hold_sample:
+            if hold_sample:
+                self._stale_ticks += 1
+                self.counters.held_ticks += 1
+            else:
+                self._stale_ticks = 0
             r: float | None = self._reference(t_rel)
             step: ControlStep | SimpleNamespace
             if self.excitation is not None:
@@ -644,14 +673,17 @@ class Pilot:
                 "aileron_rad": step.u_rad,
                 "aileron_deg": math.degrees(step.u_rad),
                 "aileron_unsat_rad": step.u_unsat_rad,
+                "aileron_limit_deg": self._limit_deg,
                 "aileron_pwm": pwm,
                 "saturated": step.u_rad != step.u_unsat_rad,
                 "attitude_time_boot_ms": a.time_boot_ms,
                 "stepped": True,
-                "stale_ticks": 0,
+                "stale_ticks": self._stale_ticks,
                 "roll_rate_rad_s": a.rollspeed_rad_s,
                 "dry_run": self.config.dry_run,
             }
+            if hold_sample and self._stale_ticks >= self.config.stale_ticks:
+                rec["stale"] = True
             breach = self.envelope.step(
                 # an excitation has no reference: its error is neutral, the bank, rate, saturation
                 # and servo checks still hold
@@ -659,6 +691,7 @@ class Pilot:
                 error_rad=step.error_rad if step.error_rad is not None else 0.0,
                 u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
             )
+            rec["envelope"] = self.envelope.usage
             if breach is not None and self.config.dry_run:
                 # a shadow flight: the pilot flies, so the tracking checks judge the pilot's roll,
                 # not ours; what the envelope would have done is recorded (once per check and

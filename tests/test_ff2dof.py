@@ -22,12 +22,14 @@ from companion import _ff2dof_tables as tables
 from companion.ff2dof import FF2DOFParams, build_ff2dof, table_for_preview
 from tools.design.causal_limit import LimitProblem, limit_pct_at, plant_with_actuator, zoh
 from tools.design.feedforward import (
-    CAUSAL_SPEC,
-    PREVIEW_SPECS,
+    ALL_SPECS,
     TABLE_DT_S,
+    TABLE_U_TOL,
+    compare_table,
     design_feedforward,
     feedback_margins,
     simulate_ff2dof,
+    tables_text,
 )
 
 DT = 0.02
@@ -83,34 +85,59 @@ def _table_figures(spec, u: np.ndarray) -> dict[str, float]:
     }
 
 
-def test_shipped_tables_are_the_design() -> None:
-    # The shipped tables (written by tools.design.feedforward.write_tables_module on one machine)
-    # against the LP solved here, compared by what a table is for, never entry by entry: the LP's
-    # optimum is unique only up to HiGHS's tolerances (tests/lp_tolerance.py), and its flat
-    # directions let two CPUs return tables ~3e-6 apart that are equally optimal. The causal table
-    # and the 20 s preview (the longest horizon but one); the others are the same LP (~6 s each).
-    for spec in (CAUSAL_SPEC, PREVIEW_SPECS[3]):
-        tab = tables.TABLES[spec.key]
-        sol = design_feedforward(spec)
-        shipped = _table_figures(spec, np.asarray(tab["u"], float))
-        here = _table_figures(spec, sol.u)
-        tol_y, tol = shipped["y_tol"], HIGHS_FEASIBILITY_TOL
-        # each table's row of the LP's figures is rounded to 1e-9 per entry (far inside tol)
-        assert shipped["undershoot"] == pytest.approx(here["undershoot"], abs=tol_y), spec.key
-        assert tab["lp_undershoot_pct"] == pytest.approx(100 * sol.undershoot, abs=100 * tol_y + 5e-5), spec.key
-        # the constraints it was designed to meet: settled in the band, within the aileron's
-        # travel and rate (the surface rate model), ending on the aileron that holds the step
-        assert shipped["band_excess"] <= tol_y, spec.key
-        assert shipped["limit_excess"] <= tol, spec.key
-        assert shipped["rate_excess"] <= tol_y, spec.key
-        assert abs(shipped["final_u_error"]) <= tol, spec.key
-        # as good as the optimum found here: each term of the objective is off by at most its
-        # share of the tolerances (the undershoot and each tracked sample by tol_y, each of the
-        # total variation's 2 n changes by tol)
-        tol_j = tol_y * (1.0 + spec.tracking_weight * TABLE_DT_S * shipped["after"]) + spec.smoothness * 2 * len(tab["u"]) * tol
-        assert shipped["objective"] == pytest.approx(here["objective"], abs=tol_j), spec.key
-    assert set(tables.TABLES) == {s.key for s in (CAUSAL_SPEC, *PREVIEW_SPECS)}
-    assert tables.TABLE_DT_S == TABLE_DT_S
+@pytest.mark.parametrize("spec", ALL_SPECS, ids=[s.key for s in ALL_SPECS])
+def test_shipped_table_is_the_design(spec) -> None:
+    # The data file (companion/ff2dof_tables.json, written by `python -m tools design tables --write`
+    # on one machine) against the LP solved here, compared by what a table is for, never entry by
+    # entry: the LP's optimum is unique only up to HiGHS's tolerances (tests/lp_tolerance.py), and
+    # its flat directions let two CPUs return tables ~3e-6 apart that are equally optimal.
+    data = tables.load()
+    assert set(data["tables"]) == {s.key for s in ALL_SPECS}
+    assert data["table_dt_s"] == TABLE_DT_S
+    tab = data["tables"][spec.key]
+    assert tables.TABLES[spec.key]["u"] == tuple(tab["u"])
+    # the spec it was solved for is the spec of today's design (exact: these are inputs)
+    for k in ("settling_time_s", "preview_s", "smoothness", "tracking_weight", "amplitude_deg"):
+        assert tab[k] == getattr(spec, k), (spec.key, k)
+    sol = design_feedforward(spec)
+    shipped = _table_figures(spec, np.asarray(tab["u"], float))
+    here = _table_figures(spec, sol.u)
+    tol_y, tol = shipped["y_tol"], HIGHS_FEASIBILITY_TOL
+    # the file rounds u to 1e-9 per entry (far inside tol) and the LP's undershoot to 1e-4 points
+    assert shipped["undershoot"] == pytest.approx(here["undershoot"], abs=tol_y), spec.key
+    assert tab["lp_undershoot_pct"] == pytest.approx(100 * sol.undershoot, abs=100 * tol_y + 5e-5), spec.key
+    # the constraints it was designed to meet: settled in the band, within the aileron's
+    # travel and rate (the surface rate model), ending on the aileron that holds the step
+    assert shipped["band_excess"] <= tol_y, spec.key
+    assert shipped["limit_excess"] <= tol, spec.key
+    assert shipped["rate_excess"] <= tol_y, spec.key
+    assert abs(shipped["final_u_error"]) <= tol, spec.key
+    # as good as the optimum found here: each term of the objective is off by at most its
+    # share of the tolerances (the undershoot and each tracked sample by tol_y, each of the
+    # total variation's 2 n changes by tol)
+    tol_j = tol_y * (1.0 + spec.tracking_weight * TABLE_DT_S * shipped["after"]) + spec.smoothness * 2 * len(tab["u"]) * tol
+    assert shipped["objective"] == pytest.approx(here["objective"], abs=tol_j), spec.key
+
+
+def test_a_changed_table_is_found() -> None:
+    shipped = tables.load()["tables"]["causal"]
+    fresh = {**shipped, "u": list(shipped["u"])}
+    fresh["u"][100] += 2 * TABLE_U_TOL
+    fresh["settling_time_s"] = 13.0
+    bad = compare_table("causal", shipped, fresh)
+    assert len(bad) == 2 and "u[100]" in bad[1] and "settling_time_s" in bad[0]
+
+
+def test_the_tables_command_checks_a_table_and_reports_a_difference(tmp_path, monkeypatch) -> None:
+    from tools.report import tables as command
+
+    assert command.main(["--check", "--table", "preview_30s"]) == 0
+    data = tables.load()
+    data["tables"]["preview_30s"]["u"][5] += 1e-3
+    edited = tmp_path / "t.json"
+    edited.write_text(tables_text(data))
+    monkeypatch.setattr(command, "DATA_PATH", edited)
+    assert command.main(["--check", "--table", "preview_30s"]) == 1
 
 
 def test_nominal_step_near_the_limit(nominal) -> None:
