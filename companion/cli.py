@@ -9,30 +9,38 @@ import signal
 import sys
 import textwrap
 import threading
-from typing import TYPE_CHECKING
 
 from companion.config import ClockKind, CompanionConfig, OutputKind, parse_params
 from companion.config_file import config_argv, example_config, split_config
+from companion.controller import build_controller
 from companion.design.models import Model, RollModel
-from companion.design.registry import DEFAULT_KIND, ENTRIES, ControllerKind
-from companion.excitation import ExcitationKind
+from companion.excitation import DEFAULT_AMPLITUDE_DEG, DEFAULT_BAND_RAD_S, Excitation, ExcitationKind
+from companion.link import Link, serial_budget
+from companion.loop import run
+from companion.references import ReferencePlan, parse_plan
+from companion.registry import (
+    DEFAULT_KIND,
+    ENTRIES,
+    ControllerKind,
+    controller_kind,
+    entry,
+    kind_name,
+    kind_names,
+)
 from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
+from protocol.mavlink import dialect
 from protocol.modelfile import is_model_path, parse_model_text
-
-if TYPE_CHECKING:
-    from companion.excitation import Excitation
-    from companion.link import Link
-    from companion.references import ReferencePlan
+from protocol.signing import load_key
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
 def _controller_help() -> str:
     # One paragraph per registry entry: adding a kind adds its help.
     lines = [f"controller (default {DEFAULT_KIND.value}):"]
-    for kind, e in ENTRIES.items():
+    for name, e in ENTRIES.items():
         text = textwrap.wrap(e.summary, 84)
-        lines.append(f"  {kind.value:<14} {text[0]}")
+        lines.append(f"  {name:<14} {text[0]}")
         lines.extend(f"  {'':<14} {t}" for t in text[1:])
     return "\n".join(lines) + "\n"
 
@@ -106,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="realtime: fixed-rate deadline loop on the monotonic clock (default); "
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
-    g.add_argument("--controller", choices=[k.value for k in ControllerKind], default=None,
+    g.add_argument("--controller", choices=kind_names(), default=None,
                    help=f"see above (default {DEFAULT_KIND.value}; for a --model file pi-ffc, designed for it)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
@@ -221,6 +229,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write every frame and every tick to this MCAP file; an existing file is never replaced "
                         "unless --overwrite (exit 2)")
     g.add_argument("--overwrite", action="store_true", help="let --record replace an existing file")
+    g.add_argument("--live", metavar="[HOST:]PORT", default=None,
+                   help="serve what is recorded, as it is written, to Foxglove over its WebSocket protocol "
+                        "(Open connection > Foxglove WebSocket > ws://127.0.0.1:PORT); bound to 127.0.0.1 unless "
+                        "a HOST is given (0.0.0.0: every interface; the protocol has no authentication); port 0 "
+                        "picks a free one. Needs --record and foxglove-sdk (pip install 'rollpilot[live]'). "
+                        "A slow or stalled viewer loses messages (counted), never the loop's time")
     g.add_argument("--record-max-mb", type=float, default=0.0, metavar="MB",
                    help="stop recording (not flying) when the file reaches MB megabytes (default 0: no cap)")
     g.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
@@ -233,9 +247,9 @@ FILE_MODEL_DEFAULT = ControllerKind.PI_FFC
 thesis-roll only, so pi-ffc (designed for the file at start-up; on a minimum-phase model, its PI)."""
 
 
-def _controller(value: str | None, model: str) -> ControllerKind:
+def _controller(value: str | None, model: str) -> str:
     if value is not None:
-        return ControllerKind(value)
+        return controller_kind(value)
     return FILE_MODEL_DEFAULT if is_model_path(model) else DEFAULT_KIND
 
 
@@ -262,8 +276,6 @@ def _excitation(args: argparse.Namespace) -> Excitation | None:
             if v is not None:
                 raise ConfigError(opt, "only with --excite")
         return None
-    from companion.excitation import DEFAULT_AMPLITUDE_DEG, DEFAULT_BAND_RAD_S, Excitation
-
     if not args.duration > 1.0:
         raise ConfigError("--duration", f"an excitation needs a --duration beyond its 1 s start, got {args.duration:g}")
     band = tuple(args.band) if args.band is not None else DEFAULT_BAND_RAD_S
@@ -276,7 +288,6 @@ def _load_plan(path: str | None, bank_limit_rad: float) -> ReferencePlan | None:
     """Read and check a --reference-file (ConfigError naming the option, the file and the line)."""
     if path is None:
         return None
-    from companion.references import parse_plan
 
     try:
         with open(path, encoding="utf-8") as f:
@@ -314,6 +325,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         phase_lock=not args.no_phase_lock,
         record=args.record,
         record_max_bytes=int(args.record_max_mb * 1e6),
+        live=args.live,
         signing_key_file=args.signing_key_file,
         signing_key_env=args.signing_key_env,
         require_signing=args.require_signing,
@@ -339,8 +351,6 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
 
 
 def _budget_warnings(config: CompanionConfig, link: Link) -> list[str]:
-    from companion.link import serial_budget
-    from protocol.mavlink import dialect
 
     uplink = (dialect.MAVLINK_MSG_ID_MANUAL_CONTROL if config.output is OutputKind.MANUAL_CONTROL
               else dialect.MAVLINK_MSG_ID_RC_CHANNELS_OVERRIDE)
@@ -370,6 +380,13 @@ def _print_summary(summary: dict) -> None:
               f"wrong-way run {pk['worst_excursion_ratio'] * 100:.0f} %, saturated {pk['longest_saturation_s']:.1f} s")
     link = summary["link"]
     print(f"  link: {link['frames_ok']} frames in, {link['frames_out']} out, {link['rejected']} rejected")
+    q = summary.get("link_quality")
+    if q:
+        from companion.link_quality import describe
+
+        print(f"  link quality: {describe(q)}")
+    if p.get("attitude_late"):
+        print(f"  late ATTITUDE (older than one already used, ignored): {p['attitude_late']}")
     rec = summary.get("recorder")
     if rec:
         line = f"  recording: {rec['written']} messages, {rec['dropped']} dropped"
@@ -377,6 +394,10 @@ def _print_summary(summary: dict) -> None:
         if rec.get("error"):
             line += f"; stopped early ({rec['error']}); the file is readable up to there: 'python -m tools recover'"
         print(line)
+        lv = rec.get("live")
+        if lv:
+            print(f"  live view {rec.get('live_url')}: {lv['clients']} viewer(s), {lv['logged']} messages served, "
+                  f"{lv['offered']} while subscribed, {lv['overflows']} viewer queue overflow(s) (oldest dropped)")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -407,12 +428,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         config = config_from_args(args)
-        from companion.controller import build_controller
 
         # built once, here (a bad parameter fails before the link opens), and flown by run()
         controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
-        from companion.link import Link
-        from protocol.signing import load_key
 
         key = load_key(file=config.signing_key_file, env=config.signing_key_env)
         if config.require_signing and key is None:
@@ -438,7 +456,6 @@ def main(argv: list[str] | None = None) -> int:
             link.close()
             return 2
 
-    from companion.loop import run
 
     stop = threading.Event()
 
@@ -453,24 +470,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"companion: warning: {line}", file=sys.stderr, flush=True)  # even with --quiet
     if not args.quiet:
         model_name = config.model.value if isinstance(config.model, Model) else config.model.name
-        log(f"companion: {config.controller.value} on {model_name}, {config.clock.value} "
+        log(f"companion: {kind_name(config.controller)} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
         if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
             log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
                 f"for the model file: {FILE_MODEL_DEFAULT.value}")
-        if isinstance(config.model, RollModel) and config.excitation is None:
-            from companion.design.pi_rule import file_model_design
-
-            try:
-                _v, text = file_model_design(config.controller.value, config.model.num, config.model.den)
-                log(f"companion: designed for {config.model.name}: {text}"
-                    + (" (--param overrides where given)" if config.params else ""))
-            except KeyError:
-                pass
+        design = entry(config.controller).design
+        if isinstance(config.model, RollModel) and config.excitation is None and design is not None:
+            _v, text = design(config.model)
+            log(f"companion: designed for {config.model.name}: {text}"
+                + (" (--param overrides where given)" if config.params else ""))
         if config.excitation is not None:
             log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
                 "from 1 s after engaging, about the trim aileron")
-    result = run(config, stop=stop, log=log, link=link, controller=controller)
+    try:
+        result = run(config, stop=stop, log=log, link=link, controller=controller)
+    except ConfigError as exc:  # the live server could not start (the port is taken, no foxglove-sdk)
+        print(f"companion: error: {exc}", file=sys.stderr)
+        link.close()
+        return 2
     summary = result.summary()
     if args.json:
         print(json.dumps(summary, indent=2, default=str))

@@ -10,6 +10,7 @@ import control as ct
 import numpy as np
 import pytest
 
+from companion import registry
 from companion.config import CompanionConfig
 from companion.controller import (
     ControllerKind,
@@ -21,7 +22,6 @@ from companion.controller import (
     default_params,
     simulate_discrete_loop,
 )
-from companion.design import registry
 from companion.design.models import THESIS_ROLL_DEN, THESIS_ROLL_NUM, Model, RollModel, roll_model
 from protocol.errors import ConfigError
 from tools.design.analysis import step_metrics
@@ -225,6 +225,19 @@ def test_non_finite_input_holds_and_does_not_poison(kind: ControllerKind) -> Non
     assert np.all(np.isfinite(a.state))
 
 
+def test_step_equality_is_defined_where_nan_can_occur() -> None:
+    # a held step carries NaN (no error computed); two such steps are the same step on every Python
+    # (3.13's dataclass __eq__ compares field by field, where NaN != NaN)
+    nan = math.nan
+    held = ControlStep(0.1, 0.1, nan, nan, {"p": nan, "i": 0.1, "saturated": 0.0, "held": 1.0})
+    assert held == ControlStep(0.1, 0.1, float("nan"), float("nan"), {"p": float("nan"), "i": 0.1, "saturated": 0.0, "held": 1.0})
+    assert held != ControlStep(0.1, 0.1, nan, 0.0, dict(held.terms))
+    assert held != ControlStep(0.1, 0.1, nan, nan, {**held.terms, "p": 0.0})
+    assert held != ControlStep(0.1, 0.1, nan, nan, {"p": nan, "i": 0.1})
+    assert held != ControlStep(0.2, 0.1, nan, nan, dict(held.terms))
+    assert held != (0.1, 0.1, nan, nan, held.terms)
+
+
 @pytest.mark.parametrize("kind", list(ControllerKind))
 def test_deterministic_rebuild_is_bit_identical(kind: ControllerKind) -> None:
     rng = np.random.default_rng(7)
@@ -270,9 +283,9 @@ def test_a_model_given_by_its_transfer_function() -> None:
     with pytest.raises(ConfigError, match="model") as e:
         ControllerSpec(ControllerKind.PI_FFC_THESIS, model=copy, params={"kp": 0.5})
     assert "missing: ki, a1, a2, b1, b2, L" in str(e.value)
-    from companion.design.pi_rule import file_model_design
+    from companion.design.pi_rule import design_pi_ffc
 
-    designed, _text = file_model_design("pi-ffc", THESIS_ROLL_NUM, THESIS_ROLL_DEN)
+    designed, _text = design_pi_ffc(THESIS_ROLL_NUM, THESIS_ROLL_DEN)
     assert ControllerSpec(ControllerKind.PI_FFC, model=copy).effective_params() == pytest.approx(designed)
     p = default_params(ControllerKind.PI_FFC)
     mine = build_controller(ControllerSpec(ControllerKind.PI_FFC, model=copy, params=p), DT)
