@@ -14,7 +14,12 @@ from companion.config import ClockKind, CompanionConfig, OutputKind, parse_param
 from companion.config_file import config_argv, example_config, split_config
 from companion.controller import build_controller
 from companion.design.models import Model, RollModel
-from companion.excitation import DEFAULT_AMPLITUDE_DEG, DEFAULT_BAND_RAD_S, Excitation, ExcitationKind
+from companion.excitation import (
+    DEFAULT_AMPLITUDE_DEG,
+    DEFAULT_BAND_RAD_S,
+    Excitation,
+    ExcitationKind,
+)
 from companion.link import Link, serial_budget
 from companion.loop import run
 from companion.references import ReferencePlan, parse_plan
