@@ -16,9 +16,11 @@ The aileron
     full-scale deflection) is added to the trimmed ``fcs/aileron-cmd-norm``, as a pilot's stick moves
     about the trim. ATTITUDE's roll, roll rate, pitch, yaw and yaw rate come from the flight model
     (``attitude/phi-rad``, ``velocities/p-rad_sec``, ...); the aileron reported (SERVO_OUTPUT_RAW) is
-    the actual surface, ``(left - right) / 2`` of the two aileron positions (an aircraft whose aileron
-    properties do not follow the stick, rolling through spoilers or surfaces named otherwise, reports
-    the stick times a nominal 20 deg full scale).
+    the actual surface, ``(left - right) / 2`` of the two aileron positions, less the trimmed
+    surface (the trim is the rigging, as the stick is about it: the companion, which starts from the
+    servo it reads, would otherwise add the trim twice); an aircraft whose aileron properties do not
+    follow the stick, rolling through spoilers or surfaces named otherwise, reports the stick times a
+    nominal 20 deg full scale.
 The pilot's other hand
     In MANUAL a real pilot holds pitch and power while the companion flies roll. The plant models that
     as a simple hold, run every frame, that never touches the aileron: height -> pitch attitude
@@ -227,6 +229,8 @@ class JsbsimPlant:
             self._fdm["fcs/roll-fcs-on"] = 0.0
         fdm = self._fdm
         self.trim = {k: float(fdm[k]) for k in (*_WRITE, "attitude/theta-rad", "position/h-sl-ft", "velocities/vc-kts")}
+        self._trim_surface_rad = 0.0
+        self._trim_surface_rad = self._surface()
         self.speed_ref_kcas = self.setup.speed_kcas
         self._frames = 0
         self._ti = 0.0  # pitch integrator [rad s]
@@ -284,7 +288,8 @@ class JsbsimPlant:
         fdm = self._fdm
         if not self.setup.aileron_surface:  # the surfaces do not follow the stick: the stick as a deflection
             return (float(fdm["fcs/aileron-cmd-norm"]) - self.trim["fcs/aileron-cmd-norm"]) * self.aileron_full_scale_rad
-        return 0.5 * (float(fdm["fcs/left-aileron-pos-rad"]) - float(fdm["fcs/right-aileron-pos-rad"]))
+        surface = 0.5 * (float(fdm["fcs/left-aileron-pos-rad"]) - float(fdm["fcs/right-aileron-pos-rad"]))
+        return surface - self._trim_surface_rad
 
     def _observe(self) -> JsbsimObservation:
         fdm = self._fdm

@@ -75,9 +75,15 @@ def build_parser() -> argparse.ArgumentParser:
     from companion.design.models import Model
     from companion.registry import DEFAULT_KIND, kind_names
 
-    p.add_argument("--controller", default=DEFAULT_KIND.value, choices=kind_names(),
-                   help=f"see 'companion --help' (default {DEFAULT_KIND.value})")
-    p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
+    p.add_argument("--controller", default=None, choices=kind_names(),
+                   help=f"see 'companion --help' (default {DEFAULT_KIND.value}; pi-ffc for a model file, as the companion)")
+    p.add_argument("--model", default=Model.THESIS_ROLL.value, metavar="MODEL",
+                   help=f"what the plant flies and the controller is designed for: {', '.join(m.value for m in Model)} "
+                   "(default thesis-roll), a PATH.toml model file, or jsbsim:NAME[@KCAS,FT] (a JSBSim aircraft; "
+                   "the controller then designed for --design-model)")
+    p.add_argument("--design-model", default=None, metavar="MODEL",
+                   help="the model the companion designs for, when it is not --model: a built-in or a PATH.toml "
+                   "(default: --model; for a JSBSim aircraft, thesis-roll, said in the banner)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
     p.add_argument("--reference-file", default=None, metavar="PLAN.csv",
@@ -125,15 +131,21 @@ def check_args(args: argparse.Namespace) -> list[str]:
     if args.seed < 0:
         raise ConfigError("--seed", f"must be >= 0, got {args.seed}")
     params = parse_params(args.param)
+    notes: list[str] = []
+    resolve_models(args, notes)
+    from companion.cli import _controller, _model
+    from companion.registry import kind_name
+
+    args.controller = kind_name(_controller(args.controller, args.design_model))
     try:
         cfg = CompanionConfig(rate_hz=args.rate, amplitude_rad=math.radians(args.amplitude), controller=args.controller,
-                              model=args.model, params=params, reference=args.reference, duration_s=args.duration)
+                              model=_model(args.design_model), params=params, reference=args.reference,
+                              duration_s=args.duration)
         build_controller(cfg.controller_spec(), cfg.period_s, u_limit_rad=cfg.aileron_limit_rad)
     except ConfigError as exc:
         if exc.option in params:
             raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc
         raise
-    notes = []
     if abs(cfg.amplitude_rad) > cfg.bank_limit_rad:
         notes.append(f"--amplitude {args.amplitude:g} deg is beyond the companion's bank limit "
                      f"{math.degrees(cfg.bank_limit_rad):g} deg: the reference is clipped to "
@@ -141,13 +153,41 @@ def check_args(args: argparse.Namespace) -> list[str]:
     return notes
 
 
+def resolve_models(args: argparse.Namespace, notes: list[str] | None = None) -> None:
+    """Check ``--model`` as the plant reads it (ConfigError naming it) and fill ``args.design_model``:
+    the model itself when it is linear (a built-in or a file), thesis-roll for a JSBSim aircraft
+    unless given (a note says so)."""
+    from plantsim.models import JsbsimAircraft, plant_model
+    from protocol.errors import ConfigError
+
+    flown = plant_model(args.model)
+    if getattr(args, "design_model", None) is None:
+        if isinstance(flown, JsbsimAircraft):
+            args.design_model = "thesis-roll"
+            if notes is not None:
+                notes.append(f"{args.model} has no linear model: the controller is designed for thesis-roll "
+                             "(--design-model FILE.toml, e.g. from tools identify, designs for the aircraft)")
+        else:
+            args.design_model = args.model
+    elif str(args.design_model).startswith("jsbsim:"):
+        raise ConfigError("--design-model", f"{args.design_model}: a JSBSim aircraft has no linear model to design "
+                          "for; identify one (python -m tools identify) and give the file")
+
+
 def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) -> tuple[list[str], list[str]]:
     """The companion's and the plant's command lines for ``args`` (with ``-m companion.cli`` / ``-m plantsim.cli``)."""
     period = 1.0 / args.rate
+    if getattr(args, "design_model", None) is None:
+        resolve_models(args)
+    if args.controller is None:
+        from companion.cli import _controller
+        from companion.registry import kind_name
+
+        args.controller = kind_name(_controller(None, args.design_model))
     comp_cmd = [
         "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}",
         "--clock", args.clock, "--rate", f"{args.rate:g}", "--controller", args.controller,
-        "--model", args.model, "--reference", args.reference, "--amplitude", f"{args.amplitude:g}",
+        "--model", args.design_model, "--reference", args.reference, "--amplitude", f"{args.amplitude:g}",
         "--duration", f"{args.duration:g}", "--record", str(mcap_path), "--json", "--connect-timeout", "30",
     ]
     for prm in args.param:
@@ -218,6 +258,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     summary: dict[str, Any] = {
         "controller": args.controller,
         "model": args.model,
+        "design_model": args.design_model,
         "clock": args.clock,
         "reference": args.reference,
         "reference_file": args.reference_file,

@@ -110,6 +110,21 @@ def _choice(values: Callable[[], tuple[str, ...]]) -> Callable[[str, Any], str]:
     return check
 
 
+def _model(key: str, v: Any) -> str:
+    """A built-in model, a ``.toml`` model file (read and checked now; a path relative to the
+    directory the campaign runs in) or a JSBSim aircraft ``jsbsim:NAME[@KCAS,FT]``."""
+    from plantsim.models import plant_model
+    from protocol.errors import ConfigError
+
+    if not isinstance(v, str):
+        raise SpecError(key, f"must be a model name or file, got {v!r}")
+    try:
+        plant_model(v)
+    except ConfigError as exc:
+        raise SpecError(key, str(exc).split(": ", 1)[-1]) from None
+    return v
+
+
 def _seed(key: str, v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
         raise SpecError(key, f"must be an integer in [0, 2**63), got {v!r}")
@@ -131,7 +146,7 @@ def _params(key: str, v: Any) -> dict[str, float]:
 # run key -> validator; the companion checks controller parameters (an impossible one fails that run)
 _VALIDATORS: dict[str, Callable[[str, Any], Any]] = {
     "controller": _choice(_controllers),
-    "model": _choice(lambda: MODELS),
+    "model": _model,
     "reference": _choice(lambda: REFERENCES),
     "amplitude_deg": _check(lambda x: abs(x) <= 90.0, "within +-90 deg"),
     "duration_s": _check(lambda x: 0.0 < x <= 86400.0, "in (0, 86400] s"),
@@ -209,6 +224,7 @@ class CampaignSpec:
     mc: tuple[_Dist, ...] = ()
     timeout_s: float = 120.0
     source: str = ""
+    controller_given: bool = True  # False: each run flies the companion's default for its model
     _n: int = field(default=0, repr=False)
 
     def runs(self) -> list[dict[str, Any]]:
@@ -232,6 +248,13 @@ class CampaignSpec:
                             run[d.key] = _VALIDATORS[d.key](f"monte_carlo.{d.key} (draw {draw})", x)
                     run["draw"] = draw
                 run["params"] = dict(sorted(run["params"].items()))
+                if not self.controller_given:  # as the companion chooses without --controller
+                    from companion.cli import _controller
+                    from companion.registry import kind_name
+
+                    model = str(run["model"])
+                    model = "thesis-roll" if model.startswith("jsbsim:") else model
+                    run["controller"] = kind_name(_controller(None, model))
                 out.append(run)
         return out
 
@@ -344,8 +367,9 @@ def parse_spec(doc: dict[str, Any], source: str = "") -> CampaignSpec:
     if gs_used and not plant_has_option("--gain-scale"):
         raise SpecError("gain_scale", "this build's plantsim has no --gain-scale option")
     dists.sort(key=lambda d: d.key)
+    given = "controller" in doc or "controller" in varied
     return CampaignSpec(fixed=fixed, grid=checked_grid, mc_count=count, mc_seed=mc_seed, mc=tuple(dists),
-                        timeout_s=timeout_s, source=source)
+                        timeout_s=timeout_s, source=source, controller_given=given)
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
