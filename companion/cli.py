@@ -383,6 +383,12 @@ def _print_summary(summary: dict) -> None:
     if pk:
         print(f"  envelope peaks: |roll| {pk['max_abs_roll_deg']:.1f} deg, |rate| {pk['max_abs_rate_deg_s']:.1f} deg/s, "
               f"wrong-way run {pk['worst_excursion_ratio'] * 100:.0f} %, saturated {pk['longest_saturation_s']:.1f} s")
+    mc = summary.get("model_check")
+    if mc:
+        print(f"  model check: worst |roll - prediction| {mc['max_abs_error_deg']:.1f} deg, "
+              f"{'no report' if not mc['reports'] else 'REPORTED: the aircraft did not follow the model'}; "
+              f"the design settles in {mc['expected_settling_s']:.1f} s on its model, tracking limit "
+              f"{mc['tracking_s']:.1f} s")
     link = summary["link"]
     print(f"  link: {link['frames_ok']} frames in, {link['frames_out']} out, {link['rejected']} rejected")
     q = summary.get("link_quality")

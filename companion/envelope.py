@@ -11,6 +11,10 @@ Checks, each with its own limit (:class:`EnvelopeLimits`):
   way, judged by the sign of the design model's DC gain (a wrong-sign gain, a reversed channel);
 - saturation: the aileron has sat at its limit for ``saturation_s`` without a break (a loop that
   cannot track: a plant unlike the model, a surface that does not act);
+- tracking: the error has stayed beyond ``tracking_error_rad`` for ``Envelope.tracking_s`` (a loop
+  that holds a steady error of many degrees: a model that missed the aircraft); the time is set from
+  the designed loop's expected settling on its model (:mod:`companion.model_check`), so a slow
+  design is not judged by a fast one's clock;
 - servo: SERVO_OUTPUT_RAW on the aileron output has been away from every command we sent in the last
   ``servo_window_s`` by more than ``servo_tolerance`` (normalised) for ``servo_s`` (another
   controller on the channel, RC_OPTIONS ignoring overrides, a mixing or reversal surprise).
@@ -31,7 +35,7 @@ from typing import Any
 
 from protocol.errors import ConfigError
 
-__all__ = ["Check", "Breach", "EnvelopeLimits", "Envelope", "EnvelopePeaks"]
+__all__ = ["Check", "Breach", "EnvelopeLimits", "Envelope", "EnvelopePeaks", "tracking_time_s", "TRACKING_FLOOR_S"]
 
 
 class Check(str, Enum):
@@ -41,6 +45,7 @@ class Check(str, Enum):
     SATURATION = "saturation"
     WRONG_WAY_EXCURSION = "wrong_way_excursion"
     SERVO = "servo"
+    TRACKING = "tracking"
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,7 @@ class EnvelopeLimits:
     growth_deadband_rad: float = math.radians(0.5)  # ... by more than this (sensor noise)
     push_deadband_rad: float = math.radians(0.5)  # an aileron within this of the holding one pushes neither way
     wrong_way_min_error_rad: float = math.radians(3.0)  # smaller errors never count as pushed the wrong way
+    tracking_error_rad: float = math.radians(5.0)  # a steady error beyond this, held for Envelope.tracking_s
 
     def __post_init__(self) -> None:
         checks = {
@@ -104,6 +110,7 @@ class EnvelopePeaks:
     longest_servo_mismatch_s: float = 0.0
     worst_servo_mismatch: float = 0.0  # normalised, outside the command window
     servo_samples: int = 0
+    longest_off_track_s: float = 0.0  # error beyond tracking_error_rad without a break
 
     def as_dict(self) -> dict[str, float]:
         return {
@@ -115,7 +122,22 @@ class EnvelopePeaks:
             "longest_servo_mismatch_s": self.longest_servo_mismatch_s,
             "worst_servo_mismatch": self.worst_servo_mismatch,
             "servo_samples": self.servo_samples,
+            "longest_off_track_s": self.longest_off_track_s,
         }
+
+
+TRACKING_FLOOR_S = 15.0
+"""The tracking check's shortest time [s]; it is :data:`TRACKING_SETTLING_FACTOR` x the designed loop's
+expected settling when that is longer (:func:`tracking_time_s`)."""
+TRACKING_SETTLING_FACTOR = 4.0
+
+
+def tracking_time_s(expected_settling_s: float, lead_s: float = 0.0) -> float:
+    """The tracking check's time for a loop expected to settle in ``expected_settling_s`` (a
+    previewing controller's look-ahead ``lead_s`` added: it moves before the reference does)."""
+    if not math.isfinite(expected_settling_s):
+        return math.inf  # a design that does not settle on its own model: nothing to judge it against
+    return max(TRACKING_FLOOR_S, TRACKING_SETTLING_FACTOR * expected_settling_s) + lead_s
 
 
 def _sign(x: float, deadband: float) -> int:
@@ -139,6 +161,7 @@ class Envelope:
     limits: EnvelopeLimits = field(default_factory=EnvelopeLimits)
     plant_sign: int = 1
     plant_inv_dc_gain: float = 0.0  # 1 / G(0): aileron per roll at steady state (0: integrating model)
+    tracking_s: float = TRACKING_FLOOR_S  # the pilot sets it from the designed loop's expected settling
     peaks: EnvelopePeaks = field(default_factory=EnvelopePeaks)
 
     def __post_init__(self) -> None:
@@ -151,6 +174,7 @@ class Envelope:
         self._hist: deque[tuple[float, float]] = deque()  # (t, |e|) of the last excursion_history_s
         self._wrong_since: float | None = None
         self._sat_since: float | None = None
+        self._off_since: float | None = None
         self._cmd: deque[tuple[float, float]] = deque()
         self._mismatch_s = 0.0
         self._servo_t: float | None = None
@@ -218,6 +242,13 @@ class Envelope:
             pk.longest_saturation_s = max(pk.longest_saturation_s, t_s - self._sat_since)
         else:
             self._sat_since = None
+        if abs_e > lim.tracking_error_rad:
+            if self._off_since is None:
+                self._off_since = t_s
+            pk.longest_off_track_s = max(pk.longest_off_track_s, t_s - self._off_since)
+        else:
+            self._off_since = None
+        off_s = t_s - self._off_since if self._off_since is not None else 0.0
         # how far along each check is, 1 = it trips (the live view and the recording plot these)
         self.usage = {
             Check.BANK.value: abs(roll_rad) / lim.bank_rad,
@@ -226,6 +257,7 @@ class Envelope:
             Check.SATURATION.value: (t_s - self._sat_since) / lim.saturation_s if self._sat_since is not None else 0.0,
             Check.WRONG_WAY_EXCURSION.value: ratio / lim.excursion_ratio,
             Check.SERVO.value: self._mismatch_s / lim.servo_s,
+            Check.TRACKING.value: off_s / self.tracking_s if self.tracking_s > 0 else 0.0,
         }
         if not lim.enabled:
             return None
@@ -258,6 +290,15 @@ class Envelope:
                           {"seconds": t_s - self._sat_since, "limit_s": lim.saturation_s,
                            "aileron_deg": math.degrees(u_rad), "error_deg": math.degrees(error_rad),
                            "roll_deg": math.degrees(roll_rad)})
+        if self._off_since is not None and off_s >= self.tracking_s:
+            return Breach(Check.TRACKING,
+                          f"error {math.degrees(error_rad):.1f} deg (roll {math.degrees(roll_rad):.1f} deg) beyond "
+                          f"{math.degrees(lim.tracking_error_rad):g} deg for {off_s:.1f} s (limit {self.tracking_s:.1f} s, "
+                          "from the designed loop's expected settling): the loop does not track; the model may have "
+                          "missed the aircraft",
+                          {"seconds": off_s, "limit_s": self.tracking_s, "error_deg": math.degrees(error_rad),
+                           "roll_deg": math.degrees(roll_rad), "limit_deg": math.degrees(lim.tracking_error_rad),
+                           "aileron_deg": math.degrees(u_rad)})
         return None
 
     # -- each SERVO_OUTPUT_RAW ------------------------------------------------------------------
@@ -299,5 +340,6 @@ class Envelope:
             "enabled": lim.enabled, "bank_deg": math.degrees(lim.bank_rad),
             "roll_rate_deg_s": math.degrees(lim.roll_rate_rad_s), "wrong_way_s": lim.wrong_way_s,
             "saturation_s": lim.saturation_s, "excursion_ratio": lim.excursion_ratio, "servo_tolerance": lim.servo_tolerance, "servo_s": lim.servo_s,
-            "plant_sign": self.plant_sign,
+            "plant_sign": self.plant_sign, "tracking_error_deg": math.degrees(lim.tracking_error_rad),
+            "tracking_s": self.tracking_s,
         }

@@ -94,6 +94,7 @@ class RunResult:
             "envelope": {**self.pilot.envelope.describe(), "peaks": self.pilot.envelope.peaks.as_dict(),
                          "breaches": [{"check": b.check.value, "reason": b.reason, "values": b.values}
                                       for b in self.pilot.breaches]},
+            "model_check": self.pilot.model_check_summary(),
             "pilot": vars(self.pilot.counters),
             "timing": self.timing.summary(),
             "link": self.link_counters,
@@ -389,6 +390,7 @@ def run(
             recorder.event("link", f"link quality: {describe_quality(quality)}", time.time_ns(), quality)
             recorder.event("summary", reason, time.time_ns(), {
                 "pilot": vars(runner.pilot.counters), "timing": runner.timing.summary(), "link": link_counters,
+                "model_check": runner.pilot.model_check_summary(),
                 "link_quality": quality,
                 "exit_code": code, "envelope": {**runner.pilot.envelope.describe(),
                                                 "peaks": runner.pilot.envelope.peaks.as_dict(),

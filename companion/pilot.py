@@ -17,17 +17,21 @@ station's heartbeats stop, so the autopilot's GCS failsafe can act.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any
+
+import numpy as np
 
 from companion.config import ClockKind, CompanionConfig
 from companion.consent import EngageSwitch, GcsWatch
 from companion.control_step import ControlStep, RollController
 from companion.controller import build_controller
 from companion.design.models import roll_model
-from companion.envelope import Breach, Envelope
+from companion.envelope import Breach, Envelope, tracking_time_s
 from companion.handshake import Handshake, RcConfig, Refusal
+from companion.model_check import ModelCheck, expected_settling_s
 from companion.output import command_message, release_message
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
@@ -116,6 +120,8 @@ class Pilot:
         self.events: list[tuple[str, str, dict[str, Any]]] = []  # (kind, text, data): recording and console
         sign, inv_dc = _plant_dc(config.model)
         self.envelope = Envelope(config.envelope_limits, plant_sign=sign, plant_inv_dc_gain=inv_dc)
+        self.expected_settling_s: float | None = None  # the designed loop's, on its model (5 % band)
+        self.model_check = self._model_check(config, self.controller)
         self.breaches: list[Breach] = []
         self.first_engaged_s: float | None = None  # scheduler time of the first engagement (bounds the run)
         self._auto_reengagements = 0  # since the last explicit engagement
@@ -151,6 +157,32 @@ class Pilot:
         self.finished = False
 
     # -- helpers --------------------------------------------------------------------------------
+    def _model_check(self, config: CompanionConfig, controller: RollController) -> ModelCheck | None:
+        """The in-flight model check (none for an excitation: no loop to predict), and the envelope's
+        tracking time from the designed loop's expected settling on its model."""
+        if self.excitation is not None:
+            return None
+        try:
+            make = _shadow(config)  # the flight's controller, built again (fresh: never stepped)
+            check = ModelCheck(make, config.model, config.period_s)
+            key = (repr(config.controller_spec()), config.period_s, config.aileron_limit_rad)
+            if key not in _SETTLING:  # the same design's settling is the same: once per process
+                _SETTLING[key] = expected_settling_s(make, config.model, config.period_s)
+            settle = _SETTLING[key]
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError, ProtocolError):
+            return None
+        self.envelope.tracking_s = tracking_time_s(settle, controller.lead_s)
+        self.expected_settling_s = settle
+        return check
+
+    def model_check_summary(self) -> dict[str, Any] | None:
+        """The model check's figures for the run summary (None for an excitation)."""
+        mc = self.model_check
+        if mc is None:
+            return None
+        return {"expected_settling_s": self.expected_settling_s, "tracking_s": self.envelope.tracking_s,
+                "max_abs_error_deg": math.degrees(mc.max_abs_error_rad), "reports": mc.reports}
+
     def _event(self, kind: str, text: str, data: dict[str, Any] | None = None) -> None:
         self.events.append((kind, text, data or {}))
 
@@ -514,6 +546,8 @@ class Pilot:
             u0 = u0_norm * self.config.aileron_limit_rad
         if not automatic:
             self.controller.reset(u0)
+        if self.model_check is not None and self.attitude is not None:
+            self.model_check.reset(self.attitude.roll_rad, u0)
         # else the controller resumes as it stopped, as the reference does (it was not stepped during
         # the failsafe): a reset to the aileron's last position held the middle of a transient in
         # the integrator and ran the roll past the reference, and one to r / G(0) overshoots as
@@ -658,6 +692,16 @@ class Pilot:
                         else self.controller.step(r, a.roll_rad))
             self.counters.controller_steps += 1
             self._last_stepped_ms = a.time_boot_ms
+            predicted = None
+            if self.model_check is not None and r is not None:
+                lead = self.controller.lead_s
+                off = self.model_check.step(t_rel, r, a.roll_rad, self._reference(t_rel + lead) if lead > 0.0 else None)
+                predicted = self.model_check.predicted_rad
+                if off is not None:
+                    self._event("model", f"the aircraft does not follow the model: roll {off['roll_deg']:.1f} deg, "
+                                f"the designed loop on the model predicts {off['predicted_deg']:.1f} deg (error "
+                                f"{off['error_deg']:+.1f} deg beyond {off['limit_deg']:.1f} deg for {off['seconds']:.1f} s)",
+                                off)
             u_norm = step.u_rad / self.config.aileron_limit_rad
             pwm = self.rc.rc_map.pwm_from_norm(u_norm)
             self._last_pwm = pwm
@@ -681,6 +725,7 @@ class Pilot:
                 "stale_ticks": self._stale_ticks,
                 "roll_rate_rad_s": a.rollspeed_rad_s,
                 "dry_run": self.config.dry_run,
+                "predicted_roll_rad": predicted,
             }
             if hold_sample and self._stale_ticks >= self.config.stale_ticks:
                 rec["stale"] = True
@@ -727,6 +772,14 @@ class Pilot:
         res.send.append(self._override(pwm))
         res.record = rec
         return res
+
+
+_SETTLING: dict[tuple[str, float, float], float] = {}
+
+
+def _shadow(config: CompanionConfig) -> Callable[[], RollController]:
+    spec = config.controller_spec()
+    return lambda: build_controller(spec, config.period_s, u_limit_rad=config.aileron_limit_rad)
 
 
 def _plant_dc(model: Any) -> tuple[int, float]:

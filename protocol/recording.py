@@ -75,6 +75,9 @@ CONTROL_SCHEMA: dict[str, Any] = {
         "period_error_ns": {"type": ["integer", "null"], "description": "tick start - its deadline [ns]"},
         "latency_ns": {"type": ["integer", "null"], "description": "ATTITUDE receipt to override send [ns]"},
         "missed_deadlines": {"type": "integer", "description": "deadlines skipped so far"},
+        "predicted_roll_rad": {"type": ["number", "null"],
+                               "description": "the roll the designed loop flies on the design model from the same reference "
+                                              "(the in-flight model check; null for an excitation) [rad]"},
         "envelope": {"type": "object", "additionalProperties": {"type": ["number", "null"]},
                      "description": "each protection check's value over its limit (1 trips it): bank, roll_rate, "
                                     "wrong_way, saturation, wrong_way_excursion, servo"},

@@ -32,24 +32,24 @@ import numpy as np
 ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
 
 
-def _fly(comp_args: list[str], plant_args: list[str], timeout_s: float = 900.0) -> tuple[int, str]:
+def _fly(comp_args: list[str], plant_args: list[str], timeout_s: float = 900.0) -> tuple[int, str, str]:
     from tools.sitl import free_udp_port, wait_udp_bound
 
     port = free_udp_port()
     comp = subprocess.Popen([sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}",
                              "--clock", "lockstep", "--connect-timeout", "60", *comp_args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV, text=True)
     wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
     plant = subprocess.Popen([sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}",
                               "--clock", "lockstep", "--quiet", *plant_args],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
     try:
-        _out, err = comp.communicate(timeout=timeout_s)
+        out, err = comp.communicate(timeout=timeout_s)
     finally:
         if plant.poll() is None:
             plant.terminate()
             plant.wait(10)
-    return comp.returncode, err
+    return comp.returncode, out, err
 
 
 def hold_figures(path: str, target_deg: float = 20.0) -> dict[str, float]:
@@ -74,8 +74,12 @@ def run_case(aircraft: str, amplitude: float, args: argparse.Namespace, work: Pa
     from tools.identify.cli import main as identify
 
     tag = f"{aircraft}-{amplitude:g}"
+    if args.model_from:
+        return _step(aircraft, amplitude, args, work, Path(args.model_from) / f"{tag}.toml",
+                     {"aircraft": aircraft, "amplitude_deg": amplitude, "choice": "(model from an earlier run)",
+                      "identify_stderr": []})
     excite = str(work / f"{tag}-excite.mcap")
-    rc, err = _fly(["--excite", args.excite, "--amplitude", f"{amplitude:g}", "--duration", f"{args.excite_seconds + 1:g}",
+    rc, _out, err = _fly(["--excite", args.excite, "--amplitude", f"{amplitude:g}", "--duration", f"{args.excite_seconds + 1:g}",
                     "--record", excite], ["--model", f"jsbsim:{aircraft}", "--seed", "1", "--noise-deg", "0.05"])
     res: dict[str, Any] = {"aircraft": aircraft, "amplitude_deg": amplitude, "excite_exit": rc}
     if rc != 0:
@@ -96,6 +100,12 @@ def run_case(aircraft: str, amplitude: float, args: argparse.Namespace, work: Pa
     ident = json.loads(buf.getvalue())
     res["choice"] = (ident.get("choice") or [""])[0]
     res["order"] = ident.get("order")
+    return _step(aircraft, amplitude, args, work, model, res)
+
+
+def _step(aircraft: str, amplitude: float, args: argparse.Namespace, work: Path, model: Path,
+          res: dict[str, Any]) -> dict[str, Any]:
+    tag = f"{aircraft}-{amplitude:g}-x{args.speed_factor:g}"
     plant_model = f"jsbsim:{aircraft}"
     if args.speed_factor != 1.0:
         from plantsim.jsbsim_aircraft import setup_condition
@@ -105,12 +115,16 @@ def run_case(aircraft: str, amplitude: float, args: argparse.Namespace, work: Pa
     res["plant"] = plant_model
     step = str(work / f"{tag}-step.mcap")
     t0 = time.monotonic()
-    rc, err = _fly(["--model", str(model), "--reference", "step", "--amplitude", "20", "--duration",
-                    f"{args.step_seconds:g}", "--record", step, *args.companion_arg],
+    rc, out, err = _fly(["--model", str(model), "--reference", "step", "--amplitude", "20", "--duration",
+                         f"{args.step_seconds:g}", "--record", step, "--json", *args.companion_arg],
                    ["--model", plant_model, "--seed", "2", "--noise-deg", "0.05"])
     res["step_exit"] = rc
     res["step_wall_s"] = round(time.monotonic() - t0, 1)
-    res["releases"] = [x for x in err.splitlines() if "releas" in x.lower()][:2]
+    res["releases"] = [x for x in err.splitlines() if "releas" in x.lower() or "follow the model" in x][:3]
+    try:
+        res["model_check"] = json.loads(out).get("model_check") or {}
+    except ValueError:
+        res["model_check"] = {}
     res["warnings"] = [x for x in err.splitlines() if "warn" in x.lower()][:3]
     res.update(hold_figures(step))
     return res
@@ -126,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--step-seconds", type=float, default=60.0)
     p.add_argument("--speed-factor", type=float, default=1.0, help="fly the step at this multiple of the trim speed")
     p.add_argument("--companion-arg", action="append", default=[], metavar="ARG", help="extra companion argument")
+    p.add_argument("--model-from", default=None, metavar="DIR",
+                   help="skip the excitation and identification: fly the model files a --keep DIR of an earlier run holds")
     p.add_argument("--keep", default=None, metavar="DIR", help="keep the recordings and models here")
     args = p.parse_args(argv)
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_byo-"))
@@ -139,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             print(f"{ac:<10} {a:>4g}  {r['hold_deg']:6.2f} deg (mean {r['mean_last_deg']:.2f})  {r['reach_s']:6.1f} s"
                   f"  {r['peak_deg']:5.1f}  {r['step_exit']}  {r['choice']}", flush=True)
+            mc = r["model_check"]
+            if mc:
+                print(f"    model check: worst |roll - prediction| {mc['max_abs_error_deg']:.2f} deg, reports "
+                      f"{mc['reports']}; expected settling {mc['expected_settling_s']:.2f} s, tracking limit "
+                      f"{mc['tracking_s']:.1f} s", flush=True)
             for w in r["identify_stderr"] + r["warnings"] + r["releases"]:
                 print(f"    {w}", flush=True)
     return 0
