@@ -42,3 +42,32 @@ def test_bad_options_exit_2(capsys) -> None:
         assert exc.value.code == 2
         err = capsys.readouterr().err
         assert "--amplitude" in err or "--preview" in err
+
+
+def _file(tmp_path: Path, num: str, den: str) -> str:
+    f = tmp_path / "m.toml"
+    f.write_text(f'name = "m"\n[transfer_function]\nnum = {num}\nden = {den}\n')
+    return str(f)
+
+
+def test_integrating_non_minimum_phase_file_gets_a_limit(tmp_path: Path, capsys) -> None:
+    # (-0.5 s + 2) / (s (s + 1) (s + 2)): a roll angle's integrator and a zero at s = 4 (was a ZeroDivisionError)
+    m = _file(tmp_path, "[-0.5, 2.0]", "[1.0, 3.0, 2.0, 0.0]")
+    assert main(["limit", "--model", m, "--quick", "--json", "--amplitude", "20", "--preview", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = {r["quantity"]: r for r in out["rows"]}
+    t_min = rows["least settling time, any undershoot"]["ours"]
+    assert 0.5 < t_min < 10.0
+    curve = [r for r in out["rows"] if "settling_s" in r]
+    assert curve[0]["settling_s"] == pytest.approx(t_min, abs=0.01)
+    pct = [r["undershoot_pct"] for r in curve]
+    assert all(v >= 0.0 for v in pct) and pct[0] >= pct[-1]
+    assert "preview" in out["title"] and "20 deg" in out["title"]
+
+
+def test_integrating_minimum_phase_file_gets_its_least_time(tmp_path: Path, capsys) -> None:
+    m = _file(tmp_path, "[20.0]", "[1.0, 8.0, 0.0]")
+    assert main(["limit", "--model", m, "--json"]) == 0
+    rows = {r["quantity"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
+    # the actuator's 21.5 deg and 80 deg/s move 20 / (s (s + 8)) 30 deg in no less than ~0.8 s
+    assert 0.5 < rows["least settling time, no undershoot"]["ours"] < 1.5

@@ -33,9 +33,11 @@ as a sparse matrix (about 7 nonzeros per row), which HiGHS solves in well under 
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +60,9 @@ __all__ = [
     "has_rhp_zero",
     "solve_limit",
     "limit_curve",
+    "lp_sampling",
+    "problem_at",
+    "least_settling_time",
     "times_the_limit",
     "limit_pct_at",
     "against_limit",
@@ -126,7 +131,10 @@ class LimitProblem:
 
     @property
     def dc_gain(self) -> float:
-        """Plant gain at s = 0 [deg/deg]."""
+        """Plant gain at s = 0 [deg/deg]: infinite for an integrating plant (a pole at s = 0, as
+        the roll angle's own integrator), 0 for a plant with a zero there (no aileron holds a step)."""
+        if self.den[-1] == 0.0:
+            return math.inf if self.num[-1] != 0.0 else math.nan
         return self.num[-1] / self.den[-1]
 
 
@@ -208,6 +216,27 @@ def zoh(a: NDArray[np.float64], b: NDArray[np.float64], dt_s: float) -> tuple[ND
     return e[:n, :n], e[:n, n:]
 
 
+def _steady_state(ad: NDArray[np.float64], bd: NDArray[np.float64], c: NDArray[np.float64], y: float
+                  ) -> tuple[NDArray[np.float64], float]:
+    """The state and aileron ``(x, u)`` at rest with the roll at ``y``: ``x = Ad x + Bd u``, ``C x = y``.
+
+    One square system for every plant: with a DC gain, ``u = y / G(0)``; with an integrator (a pole
+    at s = 0, as a roll angle has), ``u = 0`` and the integrator's state carries the roll. A zero at
+    s = 0 (or a pole-zero cancellation there) leaves it singular: no aileron holds a step.
+    """
+    n = ad.shape[0]
+    m = np.zeros((n + 1, n + 1))
+    m[:n, :n] = np.eye(n) - ad
+    m[:n, n] = -bd[:, 0]
+    m[n, :n] = c[0]
+    rhs = np.zeros(n + 1)
+    rhs[n] = y
+    if np.linalg.cond(m) > 1e12:
+        raise ValueError("the plant has a zero at s = 0: no aileron holds a step at rest")
+    sol = np.linalg.solve(m, rhs)
+    return sol[:n], float(sol[n])
+
+
 def has_rhp_zero(num: ArrayLike, tol: float = 1e-9) -> bool:
     """Whether the numerator has a zero in the closed right half plane (a non-minimum-phase plant)."""
     z = np.roots(np.trim_zeros(np.asarray(num, float), "f"))
@@ -278,11 +307,7 @@ def solve_limit(problem: LimitProblem, settling_time_s: float, *, smoothness: fl
         sparse.eye(nk, nk + 1, k=1), eye)
     big_b = sparse.kron(sparse.identity(nk), -sparse.csr_matrix(bd))
     rows_eq.append(sparse.hstack([big_a, big_b, sparse.csr_matrix((n * nk, nv - iu - nk))]))
-    dc = p.dc_gain
-    if abs(dc) < 1e-12:
-        raise ValueError("the plant has no DC gain: a step cannot be held")
-    u_ss = (1.0 if p.amplitude_deg > 0 else -1.0) / dc
-    x_ss = np.linalg.solve(np.eye(n) - ad, bd[:, 0] * u_ss)
+    x_ss, u_ss = _steady_state(ad, bd, c_c, 1.0 if p.amplitude_deg > 0 else -1.0)
     sel = sparse.csr_matrix((np.ones(n), (np.arange(n), ix + n * nk + np.arange(n))), shape=(n, nv))
     last_u = sparse.csr_matrix(([1.0], ([0], [iu + nk - 1])), shape=(1, nv))
     a_eq = sparse.vstack(rows_eq + [sel, last_u]).tocsr()
@@ -348,6 +373,66 @@ def solve_limit(problem: LimitProblem, settling_time_s: float, *, smoothness: fl
     u = sign * xv[iu:iu + nk]
     und = max(0.0, float(-y.min()))
     return LimitSolution(float(settling_time_s), und, "optimal", t, u, y, smoothness)
+
+
+def lp_sampling(den: ArrayLike, settling_time_s: float) -> tuple[float, float]:
+    """``(dt_s, horizon_s)`` of the LP for a settling time on a plant with denominator ``den``.
+
+    0.1 s and 70 s (the shipped table's) for a slow step; finer for a fast one (0.05 s from 0.5 s,
+    0.02 s below), over long enough after the settling time for the slowest pole other than an
+    integrator to come to rest (five time constants, within 10-70 s; at most 30 s at 0.02 s, to
+    keep the LP small). A horizon too short for a slow mode makes a fast settling time look
+    infeasible: the plant must be at rest by the end.
+    """
+    poles = np.roots(np.trim_zeros(np.asarray(den, float), "f"))
+    slow = [abs(p.real) for p in poles if abs(p) > 1e-9 and abs(p.real) > 1e-9]
+    tail = 5.0 / min(slow) if slow else 10.0
+    ts = float(settling_time_s)
+    horizon = float(np.clip(ts + tail, 10.0, 70.0))
+    dt = 0.1 if ts >= 5.0 else (0.05 if ts >= 0.5 else 0.02)
+    if dt < 0.05:
+        horizon = min(horizon, 30.0)
+    return dt, horizon
+
+
+def problem_at(base: LimitProblem, settling_time_s: float) -> LimitProblem:
+    """``base`` with the sampling of :func:`lp_sampling` for ``settling_time_s`` (its preview
+    rounded to whole samples)."""
+    dt, horizon = lp_sampling(base.den, settling_time_s)
+    return dataclasses.replace(base, dt_s=dt, horizon_s=horizon, preview_s=round(base.preview_s / dt) * dt)
+
+
+def least_settling_time(limit_pct: Callable[[float], float], undershoot_pct: float = math.inf, *,
+                        hint_s: float = 10.0, resolution: float = 0.02) -> float:
+    """The least 2 % settling time [s] at which the least undershoot ``limit_pct(ts)`` [%] is at
+    most ``undershoot_pct`` (default: any; the actuator-limited minimum time), by bisection (the
+    least undershoot falls as the settling time grows) to ``resolution`` of the time (at least
+    0.02 s). NaN when none is found within 64 x ``hint_s``.
+
+    On a minimum-phase plant, with ``undershoot_pct`` 0, this is the fastest response the
+    actuator allows.
+    """
+    cap = max(float(undershoot_pct), 0.0) + 1e-6 if math.isfinite(undershoot_pct) else math.inf
+
+    def ok(ts: float) -> bool:
+        v = limit_pct(ts)
+        return math.isfinite(v) and v <= cap * (1 + 1e-6) + 1e-4
+
+    hi = max(float(hint_s), 0.1)
+    for _ in range(7):
+        if ok(hi):
+            break
+        hi *= 2.0
+    else:
+        return math.nan
+    lo = 0.02
+    while hi - lo > max(resolution * hi, 0.02):
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 def limit_curve(problem: LimitProblem, settling_times_s: ArrayLike = SETTLING_TIMES_S) -> NDArray[np.float64]:

@@ -261,32 +261,17 @@ def flight_legs(flight: Any, plant: Plant | None = None, *, limits: bool = True,
 
 
 # -- the limit of a leg ---------------------------------------------------------------------------
-def _horizon(den: tuple[float, ...], ts: float) -> tuple[float, float]:
-    """(ZOH period, horizon) [s] of the LP for a settling time ``ts``: 0.1 s and 70 s (the shipped
-    table's) for a slow step; finer for a fast one, over long enough for the slowest pole to rest."""
-    poles = np.roots(np.trim_zeros(np.asarray(den, float), "f"))
-    slow = [abs(p.real) for p in poles if abs(p) > 1e-9 and abs(p.real) > 1e-9]
-    tail = 5.0 / min(slow) if slow else 10.0
-    horizon = float(np.clip(ts + tail, 10.0, 70.0))
-    dt = 0.1 if ts >= 5.0 else (0.05 if ts >= 2.0 else 0.02)
-    if dt < 0.1:  # keep the LP small: a long horizon at a fine period is thousands of samples
-        horizon = min(horizon, max(10.0, 600 * dt))
-    return dt, horizon
-
-
 @functools.lru_cache(maxsize=256)
 def _lp(model: str, gain: float, size_deg: float, preview_s: float, ts: float) -> float:
     """The LP's least undershoot [%] at ``ts`` for a step of ``size_deg`` on ``model`` x ``gain``."""
-    from tools.design.causal_limit import LimitProblem, solve_limit
+    from tools.design.causal_limit import LimitProblem, problem_at, solve_limit
 
     lin = _linear(model)
     assert not isinstance(lin, str)
     num, den, lim, rate, lag = lin
-    dt, horizon = _horizon(den, ts)
-    p = LimitProblem(num=tuple(gain * v for v in num), den=den, amplitude_deg=size_deg, dt_s=dt, horizon_s=horizon,
-                     preview_s=round(preview_s / dt) * dt, aileron_limit_deg=lim, rate_limit_deg_s=rate,
-                     time_constant_s=lag)
-    return solve_limit(p, ts).undershoot_pct
+    p = LimitProblem(num=tuple(gain * v for v in num), den=den, amplitude_deg=size_deg, preview_s=preview_s,
+                     aileron_limit_deg=lim, rate_limit_deg_s=rate, time_constant_s=lag)
+    return solve_limit(problem_at(p, ts), ts).undershoot_pct
 
 
 def leg_limit_pct(plant: Plant, size_deg: float, settling_time_s: float, preview_s: float = 0.0) -> float:
@@ -307,27 +292,9 @@ def least_time_s(plant: Plant, size_deg: float, undershoot_pct: float, preview_s
     """The least 2 % settling time [s] any controller reaches on ``plant`` for a step of ``size_deg``
     from rest, known ``preview_s`` ahead, undershooting at most ``undershoot_pct``: a bisection over
     the LP (the least undershoot falls as the settling time grows), to 2 % of the time."""
-    cap = max(float(undershoot_pct), 0.0) + 1e-6
+    from tools.design.causal_limit import least_settling_time
 
-    def ok(ts: float) -> bool:
-        v = leg_limit_pct(plant, size_deg, ts, preview_s)
-        return math.isfinite(v) and v <= cap * (1 + 1e-6) + 1e-4
-
-    hi = max(float(hint_s), 0.1)
-    for _ in range(6):
-        if ok(hi):
-            break
-        hi *= 2.0
-    else:
-        return math.nan
-    lo = 0.02
-    while hi - lo > max(0.02 * hi, 0.02):
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    return least_settling_time(lambda ts: leg_limit_pct(plant, size_deg, ts, preview_s), undershoot_pct, hint_s=hint_s)
 
 
 def against_limit(leg: dict[str, Any], plant: Plant | None, *, least_time: bool | None = None) -> dict[str, Any]:

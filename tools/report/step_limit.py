@@ -1,9 +1,12 @@
 """Step ``limit``: the least undershoot any controller can reach for each settling time (the LP), beside Middleton.
 
-Options (``python -m tools design limit --model M --amplitude DEG --preview S``): the plant, the
-step, and how long before the step the aileron may start (0: causal). The table covers settling
-times 6-25 s; each controller's true-roll point (settling, undershoot) is placed against it as
-"N x the limit".
+Options (``python -m tools design limit --model M --amplitude DEG --preview S``): the plant (a
+built-in model or any model file, integrating ones included), the step, and how long before the
+step the aileron may start (0: causal). First the least settling time the actuator allows (any
+undershoot); on a minimum-phase plant, which no zero forces to undershoot, that and the least
+settling time with none are the answer. Otherwise the table covers settling times 6-25 s on
+thesis-roll (each controller's true-roll point placed against it as "N x the limit") and multiples
+of the least settling time on any other model.
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ from tools.design.causal_limit import (
     SETTLING_TIMES_S,
     LimitProblem,
     has_rhp_zero,
+    least_settling_time,
     limit_pct_at,
+    problem_at,
     solve_limit,
 )
 from tools.design.limits import rhp_real_zeros, undershoot_bound
@@ -86,8 +91,39 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     return points
 
 
+LEAST_TIME_FACTORS: tuple[float, ...] = (1.0, 1.1, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0)
+"""On a model other than thesis-roll the table's settling times are these multiples of the least
+settling time the actuator allows (the thesis's 6-25 s belong to its slow G(s))."""
+
+
+def _round_up(ts: float) -> float:
+    """``ts`` [s] rounded up to 0.01 s (0.1 s from 10 s): a settling time the LP met stays one it meets,
+    since the least undershoot falls as the settling time grows."""
+    if not math.isfinite(ts):
+        return ts
+    q = 100.0 if ts < 10.0 else 10.0
+    return math.ceil(ts * q - 1e-9) / q
+
+
+def _plant(model: str) -> tuple[tuple[float, ...], tuple[float, ...], Any, str]:
+    """``(num, den, actuator, where the actuator comes from)`` of a built-in model or a model file."""
+    from protocol.modelfile import DEFAULT_ACTUATOR
+
+    if is_model_path(model):
+        from .plantfile import load_model
+
+        mf = load_model(model)
+        num, den = mf.roll_tf()
+        return tuple(num), tuple(den), mf.actuator, "the model file's actuator"
+    g = roll_tf(model)
+    return (tuple(float(v) for v in g.num[0][0]), tuple(float(v) for v in g.den[0][0]), DEFAULT_ACTUATOR,
+            "the Table 2.1.2 actuator")
+
+
 def run(opts: Options, progress: Progress) -> StepResult:
     """Compute the step (see the module docstring)."""
+    import control as ct
+
     t0 = time.perf_counter()
     model = getattr(opts, "model", "thesis-roll")
     amplitude = float(getattr(opts, "amplitude_deg", 30.0))
@@ -95,64 +131,92 @@ def run(opts: Options, progress: Progress) -> StepResult:
     what = "causal" if preview == 0.0 else f"with {preview:g} s of preview"
     res = StepResult("limit", f"The limit ({what}): least true-roll undershoot per settling time, {model}, "
                               f"{amplitude:g} deg step")
-    if is_model_path(model):  # a model file (python -m tools design limit --model PATH.toml)
-        from .plantfile import load_model, model_tf
+    num, den, act, act_from = _plant(model)
+    base = LimitProblem(num=num, den=den, amplitude_deg=amplitude, preview_s=preview,
+                        aileron_limit_deg=act.limit_deg, rate_limit_deg_s=act.rate_deg_s, time_constant_s=act.lag_s)
+    integrating = den[-1] == 0.0
+    lps: dict[float, Any] = {}
 
-        g = model_tf(load_model(model))
-    else:
-        g = roll_tf(model)
-    num = tuple(float(v) for v in g.num[0][0])
-    den = tuple(float(v) for v in g.den[0][0])
-    if not has_rhp_zero(num):
-        res.rows.append(Row("right-half-plane zeros", "none", None, "", f"{model}'s roll/aileron numerator",
-                            "minimum phase: no such limit"))
-        res.notes.append(f"{model} is minimum phase (zeros {', '.join(f'{z:.4g}' for z in np.roots(num))}): "
-                         "no right-half-plane zero forces undershoot, so there is no such limit; a fast enough "
-                         "loop settles with none, within the actuator's limits.")
-        res.series.update(model=model, curve=None)
+    def solve(ts: float) -> Any:
+        ts = round(float(ts), 3)
+        if ts not in lps:
+            lps[ts] = solve_limit(problem_at(base, ts), ts)
+        return lps[ts]
+
+    def pct(ts: float) -> float:
+        return float(solve(ts).undershoot_pct)
+
+    rhp = has_rhp_zero(num)
+    t_min = math.nan
+    if model != "thesis-roll" or not rhp:  # thesis-roll's table is at 6-25 s, far above its least time
+        progress("limit: the least settling time the actuator allows (a bisection over the LP)")
+        t_min = _round_up(least_settling_time(pct, math.inf if rhp else 0.0))
+        res.rows.append(Row(f"least settling time, {'any' if rhp else 'no'} undershoot", t_min, None, "s",
+                            f"LP (HiGHS), {act_from}",
+                            f"|aileron| <= {act.limit_deg:g} deg, {act.rate_deg_s:g} deg/s, {act.lag_s:g} s lag"
+                            + ("; an integrating plant (a pole at s = 0)" if integrating else "")))
+    actuator_note = (f"{act_from} ({act.lag_s:g} s lag, |aileron| <= {act.limit_deg:g} deg, |rate| <= "
+                     f"{act.rate_deg_s:g} deg/s on the command)")
+    if not rhp:
+        zeros = np.roots(np.trim_zeros(np.asarray(num, float), "f"))
+        res.notes.append(f"{model} is minimum phase (zeros: {', '.join(f'{z:.4g}' for z in zeros) or 'none'}): "
+                         "no right-half-plane zero forces undershoot, so there is no such limit; the same LP gives "
+                         f"the least 2 % settling time of a {amplitude:g} deg step through {actuator_note}, "
+                         f"the fastest response the actuator allows: {t_min:.3g} s with no undershoot.")
+        res.series.update(model=model, curve=None, least_time_s=t_min)
         res.seconds = time.perf_counter() - t0
         return res
-    zs = rhp_real_zeros(g)
+    zs = rhp_real_zeros(ct.tf(list(num), list(den)))
     z = float(zs[0]) if zs.size else math.nan
-    problem = LimitProblem(num=num, den=den, amplitude_deg=amplitude, preview_s=preview)
-    settling = SETTLING_TIMES_S[::4] if opts.quick else SETTLING_TIMES_S
+    if model == "thesis-roll":
+        settling = SETTLING_TIMES_S[::4] if opts.quick else SETTLING_TIMES_S
+    else:
+        factors = LEAST_TIME_FACTORS[::2] if opts.quick else LEAST_TIME_FACTORS
+        settling = tuple(_round_up(t_min * k) for k in factors) if math.isfinite(t_min) else ()
     curve = []
     for i, ts in enumerate(settling, 1):
         progress(f"limit: LP {i}/{len(settling)} at ts = {ts:g} s")
-        sol = solve_limit(problem, ts)
+        sol = solve(ts)
         mid = 100.0 * float(undershoot_bound(ts, z)) if math.isfinite(z) else math.nan
         curve.append((ts, sol.undershoot_pct, mid, sol))
     res.rows.append(Row("slow real RHP zero", z, None, "rad/s", "roots of the numerator"))
-    for ts, pct, mid, sol in curve:
-        ratio = pct / mid if mid > 0 else math.nan
-        issue = ISSUE_FIGURES.get(ts) if (model == "thesis-roll" and amplitude == 30.0 and preview == 0.0) else None
-        res.rows.append(LimitRow(f"limit at ts = {ts:g} s", pct, issue, "%",
+    nominal = model == "thesis-roll" and amplitude == 30.0 and preview == 0.0
+    for ts, pct_, mid, sol in curve:
+        ratio = pct_ / mid if mid > 0 else math.nan
+        issue = ISSUE_FIGURES.get(ts) if nominal else None
+        res.rows.append(LimitRow(f"limit at ts = {ts:g} s", pct_, issue, "%",
                                  "issue 11 (round-one LP)" if issue is not None else "LP (HiGHS)",
                                  f"{sol.status}; {ratio:.2f} x Middleton ({mid:.3g} %)",
-                                 settling_s=ts, undershoot_pct=pct, middleton_pct=mid))
-    res.tables["limit"] = [{"settling_s": ts, "undershoot_pct": pct, "middleton_pct": mid,
-                            "lp_over_middleton": pct / mid if mid > 0 else math.nan} for ts, pct, mid, _ in curve]
+                                 settling_s=ts, undershoot_pct=pct_, middleton_pct=mid))
+    res.tables["limit"] = [{"settling_s": ts, "undershoot_pct": p, "middleton_pct": mid,
+                            "lp_over_middleton": p / mid if mid > 0 else math.nan} for ts, p, mid, _ in curve]
     points: list[dict[str, Any]] = []
-    if model == "thesis-roll" and amplitude == 30.0 and preview == 0.0:
+    if nominal:
         points = _controller_points(progress)
         res.tables["controllers_against_the_limit"] = points
+    sampling = ("zero-order hold at 0.1 s, 70 s horizon" if model == "thesis-roll" else
+                "zero-order hold at 0.1 s from 5 s of settling time, 0.05 s from 0.5 s, 0.02 s below; the horizon "
+                "five time constants of the slowest pole after the settling time, 10-70 s")
     res.notes += [
-        "The LP is over the aileron command sequence itself (zero-order hold at 0.1 s, 70 s horizon), through G(s) "
-        "behind the Table 2.1.2 actuator (0.0495 s lag, |aileron| <= 21.5 deg, |rate| <= 80 deg/s on the command): "
+        f"The LP is over the aileron command sequence itself ({sampling}), through G(s) behind {actuator_note}: "
         "minimise U such that y >= -U everywhere, |y - 1| <= 0.02 after ts, the plant at rest at its final value at "
-        "the end. Every controller, whatever its structure, produces one such sequence: none does better.",
+        "the end (for an integrating plant: the integrator holding the roll, the aileron back at 0). Every "
+        "controller, whatever its structure, produces one such sequence: none does better.",
         "Middleton's bound 0.98 / (exp(z ts) - 1) ignores the actuator; the LP sits above it everywhere, furthest at "
-        "short settling times where the 21.5 deg limit binds.",
+        "short settling times where the aileron limit binds.",
         "The optimum is bang-bang; ff-2dof flies a smoothed version (total-variation penalty) under a stricter rate "
-        "model (the lag's own rate within 80 deg/s) so that the plant does what its model predicts.",
+        "model (the lag's own rate within the limit) so that the plant does what its model predicts.",
     ]
+    if model != "thesis-roll":
+        res.notes.append(f"The settling times are {', '.join(f'{k:g}' for k in LEAST_TIME_FACTORS)} x the least "
+                         f"settling time the actuator allows ({t_min:.3g} s, with any undershoot).")
     if preview > 0.0:
         res.notes.append(f"With {preview:g} s of preview the aileron may start that long before the step (a planned "
                          "manoeuvre): the right-half-plane zero's cost falls by orders of magnitude.")
-    res.series.update(model=model, curve=[(ts, pct, mid) for ts, pct, mid, _ in curve], points=points, z=z,
-                      preview=preview, amplitude=amplitude,
+    res.series.update(model=model, curve=[(ts, p, mid) for ts, p, mid, _ in curve], points=points, z=z,
+                      preview=preview, amplitude=amplitude, least_time_s=t_min,
                       example={ts: (sol.t_s, sol.u * amplitude, sol.y) for ts, _p, _m, sol in curve
-                               if ts in (8.0, 15.0)})
+                               if ts in ((8.0, 15.0) if model == "thesis-roll" else settling[1:2] + settling[-2:-1])})
     res.seconds = time.perf_counter() - t0
     progress(f"limit: done in {res.seconds:.1f} s")
     return res
