@@ -151,8 +151,8 @@ def bench_live(duration_s: float = 30.0, stall_s: float = 10.0, repeats: int = 2
     out: dict[str, Any] = {"duration_s": duration_s, "flights": {k[0]: [] for k in kinds}}
     with tempfile.TemporaryDirectory() as work:
         for r in range(repeats):
-            for name, live, viewer in kinds:
-                f = _flight(duration_s, live, viewer, stall_s, work, f"{r}-{len(out['flights'][name])}-{name[:6]}")
+            for k, (name, live, viewer) in enumerate(kinds):
+                f = _flight(duration_s, live, viewer, stall_s, work, f"{r}-{k}")
                 out["flights"][name].append(f)
                 print(f"bench live: {name} #{r + 1}: cpu {f['cpu_s']:.2f} s, latency p99 "
                       f"{f['whole'].get('latency_p99_us', float('nan')):.0f} us, missed {f['whole'].get('missed_deadlines')}",
