@@ -25,11 +25,17 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
+from companion.control_step import ControlStep
 from protocol.errors import ConfigError
 
-__all__ = ["ExcitationKind", "Excitation", "default_unit_time_s", "DEFAULT_BAND_RAD_S"]
+__all__ = ["ExcitationKind", "Excitation", "ExcitationController", "default_unit_time_s", "DEFAULT_BAND_RAD_S"]
 
 DEFAULT_BAND_RAD_S = (0.2, 5.0)
 """Identification band [rad/s]: the default chirp range and the band the unit time is chosen for."""
@@ -145,3 +151,48 @@ class Excitation:
         """JSON-able parameters, for the recording's metadata."""
         return {"kind": self.kind.value, "amplitude_deg": self.amplitude_deg, "duration_s": self.duration_s,
                 "unit_time_s": self.unit_time_s, "band_rad_s": list(self.band_rad_s)}
+
+
+class ExcitationController:
+    """An excitation flown in place of the controller: a :class:`~companion.control_step.RollController`.
+
+    Its aileron is the trim (the aileron at the first engagement: the first :meth:`reset`) plus
+    the signal at ``clock() - start_s`` (``clock``: the flight's time since engaging [s]), limited
+    to +-``u_limit_rad`` like a controller's. It reads neither the reference nor the roll, so
+    its error and augmentation are NaN (recorded as null); its terms are ``trim_deg`` and
+    ``excitation_deg``.
+    """
+
+    def __init__(self, excitation: Excitation, u_limit_rad: float, dt_s: float, *, start_s: float,
+                 clock: Callable[[], float]) -> None:
+        self.excitation = excitation
+        self.u_limit_rad = float(u_limit_rad)
+        self.dt_s = float(dt_s)
+        self.params: dict[str, float] = {}
+        self.terms: tuple[str, ...] = ("trim_deg", "excitation_deg")
+        self.lead_s = 0.0
+        self._start_s = float(start_s)
+        self._clock = clock
+        self._trim_rad: float | None = None
+
+    def reset(self, u0_rad: float = 0.0, y0_rad: float | None = None) -> None:
+        """The first reset sets the trim; a re-engagement flies about the same one."""
+        if self._trim_rad is None:
+            self._trim_rad = float(u0_rad)
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        return np.zeros(0)
+
+    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> ControlStep:
+        trim = self._trim_rad if self._trim_rad is not None else 0.0
+        e_deg = self.excitation.value_deg(self._clock() - self._start_s)
+        u_unsat = trim + math.radians(e_deg)
+        u = max(-self.u_limit_rad, min(self.u_limit_rad, u_unsat))
+        return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=math.nan, augmented_rad=math.nan,
+                           terms={"trim_deg": math.degrees(trim), "excitation_deg": e_deg,
+                                  "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0})
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "excitation", "excitation": self.excitation.as_dict(), "u_limit_rad": self.u_limit_rad,
+                "dt_s": self.dt_s}

@@ -19,7 +19,7 @@ Every writer of a flight (the companion's writer process, ``tools tlog import``)
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import Any, TypedDict
 
 from protocol import topics
 from protocol.mavlink import MAVLinkMessage, dialect
@@ -27,6 +27,8 @@ from protocol.schema import json_schema_for, jsonable
 
 __all__ = [
     "CONTROL_SCHEMA",
+    "ControlRecord",
+    "strict",
     "EVENT_SCHEMA",
     "REJECTED_SCHEMA",
     "JSON_TOPICS",
@@ -74,9 +76,55 @@ CONTROL_SCHEMA: dict[str, Any] = {
         "period_error_ns": {"type": ["integer", "null"], "description": "tick start - its deadline [ns]"},
         "latency_ns": {"type": ["integer", "null"], "description": "ATTITUDE receipt to override send [ns]"},
         "missed_deadlines": {"type": "integer", "description": "deadlines skipped so far"},
+        "roll_rate_rad_s": {"type": ["number", "null"], "description": "roll rate from ATTITUDE [rad/s]"},
+        "dry_run": {"type": "boolean", "description": "a shadow flight: computed and recorded, never sent"},
+        "stale": {"type": "boolean", "description": "present (true) once the held sample is older than --stale-ticks ticks"},
+        "protection": {"type": "string", "description": "the envelope check that released the aileron on this tick"},
+        "protection_would_trip": {"type": "string", "description": "dry run: the envelope check that would have released"},
     },
     "required": ["tick", "t_s", "mode", "aileron_pwm", "stepped"],
 }
+"""Every key a control record may hold (:class:`ControlRecord`, the same keys, typed). Recordings
+are read by older and newer tools alike, so the schema written into a file admits more keys; the
+tests validate every record against :func:`strict` of it."""
+
+
+class _ControlRequired(TypedDict):
+    tick: int
+    t_s: float
+    mode: str
+    aileron_pwm: int
+    stepped: bool
+
+
+class ControlRecord(_ControlRequired, total=False):
+    """One control record as the companion builds it (the keys and types of :data:`CONTROL_SCHEMA`;
+    a NaN float is recorded as null)."""
+
+    reference_rad: float | None
+    roll_rad: float | None
+    augmented_rad: float | None
+    error_rad: float | None
+    terms: dict[str, float]
+    aileron_rad: float
+    aileron_deg: float
+    aileron_unsat_rad: float
+    saturated: bool
+    attitude_time_boot_ms: int
+    stale_ticks: int
+    period_error_ns: int | None
+    latency_ns: int | None
+    missed_deadlines: int
+    roll_rate_rad_s: float
+    dry_run: bool
+    stale: bool
+    protection: str
+    protection_would_trip: str
+
+
+def strict(schema: dict[str, Any]) -> dict[str, Any]:
+    """``schema`` admitting no key it does not declare (what the tests validate against)."""
+    return {**schema, "additionalProperties": False}
 
 MODE_EVENT = "mode"
 """The ``kind`` of the event recorded at every mode change; its ``data`` is :func:`mode_change`'s."""
