@@ -143,6 +143,7 @@ class Pilot:
         self._last_stepped_ms: int | None = None
         self._last_pwm: int | None = None
         self._last_record: dict[str, Any] | None = None
+        self._limit_deg = math.degrees(config.aileron_limit_rad)  # recorded each tick: plots draw the limit
         self._stale_ticks = 0
         self._heartbeat_lost = False
         self._t_rel_last = 0.0
@@ -511,7 +512,12 @@ class Pilot:
         if self.rc is not None and ch in self.servo_pwm:
             u0_norm = self.rc.rc_map.norm_from_pwm(self.servo_pwm[ch])
             u0 = u0_norm * self.config.aileron_limit_rad
-        self.controller.reset(u0)
+        if not automatic:
+            self.controller.reset(u0)
+        # else the controller resumes as it stopped, as the reference does (it was not stepped during
+        # the failsafe): a reset to the aileron's last position held the middle of a transient in
+        # the integrator and ran the roll past the reference, and one to r / G(0) overshoots as
+        # much (tests/test_reengagement.py flies each); neither is a steady state of the loop.
         self.envelope.reset(self.loop_time_s(now_s), u0_norm)
         if self.counters.engagements == 1:
             self._trim_rad = u0
@@ -667,6 +673,7 @@ class Pilot:
                 "aileron_rad": step.u_rad,
                 "aileron_deg": math.degrees(step.u_rad),
                 "aileron_unsat_rad": step.u_unsat_rad,
+                "aileron_limit_deg": self._limit_deg,
                 "aileron_pwm": pwm,
                 "saturated": step.u_rad != step.u_unsat_rad,
                 "attitude_time_boot_ms": a.time_boot_ms,
@@ -684,6 +691,7 @@ class Pilot:
                 error_rad=step.error_rad if step.error_rad is not None else 0.0,
                 u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
             )
+            rec["envelope"] = self.envelope.usage
             if breach is not None and self.config.dry_run:
                 # a shadow flight: the pilot flies, so the tracking checks judge the pilot's roll,
                 # not ours; what the envelope would have done is recorded (once per check and

@@ -68,6 +68,7 @@ CONTROL_SCHEMA: dict[str, Any] = {
         "aileron_rad": {"type": ["number", "null"], "description": "commanded aileron after limits [rad]"},
         "aileron_deg": {"type": ["number", "null"]},
         "aileron_unsat_rad": {"type": ["number", "null"]},
+        "aileron_limit_deg": {"type": "number", "description": "the aileron limit the command is clipped to [deg]"},
         "aileron_pwm": {"type": "integer", "description": "PWM sent on the roll channel [us]"},
         "saturated": {"type": "boolean"},
         "attitude_time_boot_ms": {"type": ["integer", "null"]},
@@ -81,6 +82,9 @@ CONTROL_SCHEMA: dict[str, Any] = {
         "stale": {"type": "boolean", "description": "present (true) once the held sample is older than --stale-ticks ticks"},
         "protection": {"type": "string", "description": "the envelope check that released the aileron on this tick"},
         "protection_would_trip": {"type": "string", "description": "dry run: the envelope check that would have released"},
+        "envelope": {"type": "object", "additionalProperties": {"type": ["number", "null"]},
+                     "description": "each protection check's value over its limit (1 trips it): bank, roll_rate, "
+                                    "wrong_way, saturation, wrong_way_excursion, servo"},
     },
     "required": ["tick", "t_s", "mode", "aileron_pwm", "stepped"],
 }
@@ -109,6 +113,7 @@ class ControlRecord(_ControlRequired, total=False):
     aileron_rad: float
     aileron_deg: float
     aileron_unsat_rad: float
+    aileron_limit_deg: float
     saturated: bool
     attitude_time_boot_ms: int
     stale_ticks: int
@@ -120,11 +125,13 @@ class ControlRecord(_ControlRequired, total=False):
     stale: bool
     protection: str
     protection_would_trip: str
+    envelope: dict[str, float | None]
 
 
 def strict(schema: dict[str, Any]) -> dict[str, Any]:
     """``schema`` admitting no key it does not declare (what the tests validate against)."""
     return {**schema, "additionalProperties": False}
+
 
 MODE_EVENT = "mode"
 """The ``kind`` of the event recorded at every mode change; its ``data`` is :func:`mode_change`'s."""

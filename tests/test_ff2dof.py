@@ -16,17 +16,19 @@ import sys
 import control as ct
 import numpy as np
 import pytest
+from lp_tolerance import HIGHS_FEASIBILITY_TOL, output_tolerance
 
 from companion import _ff2dof_tables as tables
 from companion.ff2dof import FF2DOFParams, build_ff2dof, table_for_preview
-from tools.design.causal_limit import limit_pct_at
+from tools.design.causal_limit import LimitProblem, limit_pct_at, plant_with_actuator, zoh
 from tools.design.feedforward import (
     ALL_SPECS,
+    TABLE_DT_S,
     TABLE_U_TOL,
     compare_table,
+    design_feedforward,
     feedback_margins,
     simulate_ff2dof,
-    table_data,
     tables_text,
 )
 
@@ -52,14 +54,69 @@ def nominal() -> dict[str, float]:
     return {**_info(sim), "u_max": float(np.max(np.abs(sim["u"]))), "pred_err": float(np.max(np.abs(sim["y_ff"] - sim["y"])))}
 
 
+def _table_figures(spec, u: np.ndarray) -> dict[str, float]:
+    """What a feed-forward table is for, from the table alone: the roll it gives on the LP's own
+    model (the ZOH plant behind the lag, re-simulated here), how far it leaves the settling band and
+    the limits, the aileron it ends on, and the LP's objective on it."""
+    p = LimitProblem(amplitude_deg=spec.amplitude_deg, dt_s=TABLE_DT_S, horizon_s=spec.horizon_s,
+                     preview_s=spec.preview_s)
+    a, b, c = plant_with_actuator(p.num, p.den, p.time_constant_s)
+    ad, bd = zoh(a, b, p.dt_s)
+    x = np.zeros(ad.shape[0])
+    y = np.empty(u.size + 1)
+    surface = np.empty(u.size)
+    for k, uk in enumerate(u):
+        y[k], surface[k] = c[0] @ x, x[-1]
+        x = ad @ x + bd[:, 0] * uk
+    y[-1] = c[0] @ x
+    t = (np.arange(u.size + 1) - int(round(p.preview_s / p.dt_s))) * p.dt_s
+    after = t >= spec.settling_time_s - 1e-9
+    undershoot = max(0.0, float(-y.min()))
+    return {
+        "undershoot": undershoot,
+        "band_excess": float(np.max(np.abs(y[after] - 1.0)) - p.band),
+        "limit_excess": float(np.max(np.abs(u)) - p.aileron_limit_deg / spec.amplitude_deg),
+        "rate_excess": float(np.max(np.abs(u - surface)) - p.rate_limit_deg_s * p.time_constant_s / spec.amplitude_deg),
+        "final_u_error": float(u[-1] * p.dc_gain - 1.0),
+        "objective": undershoot + spec.smoothness * float(np.sum(np.abs(np.diff(np.r_[0.0, u]))))
+        + spec.tracking_weight * p.dt_s * float(np.sum(np.abs(y[after] - 1.0))),
+        "y_tol": output_tolerance(ad, c),
+        "after": int(after.sum()),
+    }
+
+
 @pytest.mark.parametrize("spec", ALL_SPECS, ids=[s.key for s in ALL_SPECS])
 def test_shipped_table_is_the_design(spec) -> None:
-    # the data file (companion/ff2dof_tables.json, written by `python -m tools design tables --write`)
-    # against a fresh solve of the LP, within the solver's tolerances: what `--check` does, per table
-    shipped = tables.load()["tables"]
-    assert set(shipped) == {s.key for s in ALL_SPECS}
-    assert compare_table(spec.key, shipped[spec.key], table_data(spec)) == []
-    assert tables.TABLES[spec.key]["u"] == tuple(shipped[spec.key]["u"])
+    # The data file (companion/ff2dof_tables.json, written by `python -m tools design tables --write`
+    # on one machine) against the LP solved here, compared by what a table is for, never entry by
+    # entry: the LP's optimum is unique only up to HiGHS's tolerances (tests/lp_tolerance.py), and
+    # its flat directions let two CPUs return tables ~3e-6 apart that are equally optimal.
+    data = tables.load()
+    assert set(data["tables"]) == {s.key for s in ALL_SPECS}
+    assert data["table_dt_s"] == TABLE_DT_S
+    tab = data["tables"][spec.key]
+    assert tables.TABLES[spec.key]["u"] == tuple(tab["u"])
+    # the spec it was solved for is the spec of today's design (exact: these are inputs)
+    for k in ("settling_time_s", "preview_s", "smoothness", "tracking_weight", "amplitude_deg"):
+        assert tab[k] == getattr(spec, k), (spec.key, k)
+    sol = design_feedforward(spec)
+    shipped = _table_figures(spec, np.asarray(tab["u"], float))
+    here = _table_figures(spec, sol.u)
+    tol_y, tol = shipped["y_tol"], HIGHS_FEASIBILITY_TOL
+    # the file rounds u to 1e-9 per entry (far inside tol) and the LP's undershoot to 1e-4 points
+    assert shipped["undershoot"] == pytest.approx(here["undershoot"], abs=tol_y), spec.key
+    assert tab["lp_undershoot_pct"] == pytest.approx(100 * sol.undershoot, abs=100 * tol_y + 5e-5), spec.key
+    # the constraints it was designed to meet: settled in the band, within the aileron's
+    # travel and rate (the surface rate model), ending on the aileron that holds the step
+    assert shipped["band_excess"] <= tol_y, spec.key
+    assert shipped["limit_excess"] <= tol, spec.key
+    assert shipped["rate_excess"] <= tol_y, spec.key
+    assert abs(shipped["final_u_error"]) <= tol, spec.key
+    # as good as the optimum found here: each term of the objective is off by at most its
+    # share of the tolerances (the undershoot and each tracked sample by tol_y, each of the
+    # total variation's 2 n changes by tol)
+    tol_j = tol_y * (1.0 + spec.tracking_weight * TABLE_DT_S * shipped["after"]) + spec.smoothness * 2 * len(tab["u"]) * tol
+    assert shipped["objective"] == pytest.approx(here["objective"], abs=tol_j), spec.key
 
 
 def test_a_changed_table_is_found() -> None:
