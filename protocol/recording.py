@@ -125,7 +125,7 @@ class ControlRecord(_ControlRequired, total=False):
     stale: bool
     protection: str
     protection_would_trip: str
-    envelope: dict[str, float | None]
+    envelope: dict[str, float]
 
 
 def strict(schema: dict[str, Any]) -> dict[str, Any]:

@@ -20,6 +20,7 @@ import time
 from conftest import free_udp_port
 from mcap.reader import make_reader
 from procs import companion, plant
+from strict_records import validate_strict
 
 from protocol import topics
 from protocol.codec import Codec
@@ -174,6 +175,7 @@ def test_dry_run_sends_nothing_and_records_every_tick(tmp_path):
     assert not any(t in ("mavlink/tx/RC_CHANNELS_OVERRIDE", "mavlink/tx/MANUAL_CONTROL") for t, _lt, _d in msgs)
     ctl = [dd for t, _lt, dd in msgs if t == topics.CONTROL]
     assert ctl and all(c["dry_run"] for c in ctl)
+    assert "dry_run" in validate_strict(rec)[topics.CONTROL]  # every key declared
     assert [c["tick"] for c in ctl] == list(range(1, len(ctl) + 1))  # every tick, none missing
     assert len(ctl) == summary["pilot"]["ticks"] >= 0.9 * 3 * 50
     assert summary["pilot"]["dry_run_withheld"] >= len(ctl)

@@ -12,6 +12,7 @@ import pytest
 from conftest import free_udp_port
 from mcap.reader import NonSeekingReader, make_reader
 from procs import companion, plant
+from strict_records import validate_strict
 
 from protocol import topics
 
@@ -75,6 +76,7 @@ def test_plant_killed_companion_fails_safe(tmp_path):
     assert _overrides(msgs)[-1]["chan1_raw"] == 0
     events = [json.loads(m.data) for t, m in msgs if t == topics.EVENTS]
     assert any(e["kind"] == "failsafe" for e in events)
+    validate_strict(rec)  # the held ticks before the failsafe too: every key declared
 
 
 def test_plant_restarted_companion_reengages_same_file(tmp_path):

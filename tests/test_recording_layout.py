@@ -172,3 +172,14 @@ def test_every_event_kind_validates_against_the_event_schema(tmp_path):
             jsonschema.validate(json.loads(m.data), json.loads(schema.data))
             n += 1
     assert n == 3
+
+
+def test_the_typed_control_record_has_the_schema_s_keys():
+    """ControlRecord and CONTROL_SCHEMA name the same keys, and the same required ones."""
+    hints = recording.ControlRecord.__annotations__.keys() | recording._ControlRequired.__annotations__.keys()
+    assert set(hints) == set(recording.CONTROL_SCHEMA["properties"])
+    assert recording.ControlRecord.__required_keys__ == set(recording.CONTROL_SCHEMA["required"])
+    strict = recording.strict(recording.CONTROL_SCHEMA)
+    with pytest.raises(jsonschema.ValidationError, match="undeclared"):
+        jsonschema.validate({"tick": 1, "t_s": 0.0, "mode": "engaged", "aileron_pwm": 1500, "stepped": True,
+                             "undeclared": 1}, strict)

@@ -15,12 +15,14 @@ import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from strict_records import validate_strict
 
 from companion.controller import ControllerKind, ControllerSpec, build_controller
 from companion.references import ReferenceKind, reference_rad
 from plantsim.dynamics import Simulation, SimulationConfig
 from protocol import topics
 from protocol.pwm import RcChannelMap
+from protocol.recording import CONTROL_SCHEMA
 from tools.logs.columns import read_flight
 from tools.logs.metrics import control_arrays
 
@@ -150,6 +152,13 @@ def test_mcap_valid_schemas_and_counts_add_up(pi_flight):
     assert {"A", "B", "C", "D", "dt_s"} <= set(desc)
 
 
+def test_every_recorded_key_is_declared(pi_flight):
+    """Every message of the flight validates against its schema admitting no undeclared key."""
+    keys = validate_strict(pi_flight["mcap"])
+    assert keys[topics.CONTROL] >= set(CONTROL_SCHEMA["required"]) | {"roll_rate_rad_s", "dry_run", "envelope"}
+    assert "mavlink/rx/ATTITUDE" in keys and topics.EVENTS in keys
+
+
 def test_wrong_sign_gain_is_reported_diverged_without_step_figures(tmp_path):
     """kp = -0.5 drives the roll away from the reference: the summary says so and quotes no rise,
     settling or overshoot (they would describe a response that never tracked)."""
@@ -159,6 +168,7 @@ def test_wrong_sign_gain_is_reported_diverged_without_step_figures(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     m = summary["step"]["true_roll"]
     assert m["verdict"] == "diverged", m
+    assert "protection" in validate_strict(summary["mcap"])[topics.CONTROL]  # the releasing tick's record
     # released by the envelope (companion exit 4) before it ran far: the roll ends on the wrong side
     assert summary["companion_exit"] == 4
     assert m["rise_time_s"] is None and m["settling_time_s"] is None and m["final_value"] < 0
