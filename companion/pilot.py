@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 from typing import Any
 
 from companion.config import ClockKind, CompanionConfig
@@ -27,6 +26,7 @@ from companion.control_step import ControlStep, RollController
 from companion.controller import build_controller
 from companion.design.models import roll_model
 from companion.envelope import Breach, Envelope
+from companion.excitation import ExcitationController
 from companion.handshake import Handshake, RcConfig, Refusal
 from companion.output import command_message, release_message
 from companion.references import ReferenceKind, reference_rad
@@ -34,7 +34,7 @@ from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
 from protocol.errors import ProtocolError
 from protocol.mavlink import MAVLinkMessage, dialect
-from protocol.recording import MODE_EVENT, mode_change
+from protocol.recording import MODE_EVENT, ControlRecord, mode_change
 
 __all__ = ["Pilot", "TickResult", "Attitude", "PilotCounters"]
 
@@ -81,7 +81,7 @@ class PilotCounters:
 @dataclass
 class TickResult:
     send: list[MAVLinkMessage] = field(default_factory=list)
-    record: dict[str, Any] | None = None
+    record: ControlRecord | None = None
 
 
 class Pilot:
@@ -99,12 +99,15 @@ class Pilot:
         self.config = config
         self.state = EngagementState()
         self.counters = PilotCounters()
-        if controller is None:
+        self.excitation = config.excitation  # --excite: flown in place of the controller while engaged
+        if self.excitation is not None:
+            # open loop about the aileron at the first engagement, on the reference's clock
+            controller = ExcitationController(self.excitation, config.aileron_limit_rad, config.period_s,
+                                              start_s=config.reference_start_s, clock=lambda: self._t_rel_last)
+        elif controller is None:
             controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
         self.controller = controller
         self.reference_kind = ReferenceKind(config.reference)
-        self.excitation = config.excitation  # --excite: replaces the controller's output while engaged
-        self._trim_rad = 0.0  # the aileron at the first engagement: what an excitation is flown about
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID
         self.custom_mode: int | None = None
@@ -142,7 +145,7 @@ class Pilot:
         self._engaged_at_s: float | None = None
         self._last_stepped_ms: int | None = None
         self._last_pwm: int | None = None
-        self._last_record: dict[str, Any] | None = None
+        self._last_record: ControlRecord | None = None
         self._limit_deg = math.degrees(config.aileron_limit_rad)  # recorded each tick: plots draw the limit
         self._stale_ticks = 0
         self._heartbeat_lost = False
@@ -519,8 +522,6 @@ class Pilot:
         # the integrator and ran the roll past the reference, and one to r / G(0) overshoots as
         # much (tests/test_reengagement.py flies each); neither is a steady state of the loop.
         self.envelope.reset(self.loop_time_s(now_s), u0_norm)
-        if self.counters.engagements == 1:
-            self._trim_rad = u0
         self._resume = self.counters.engagements > 1
         self._last_stepped_ms = None
         self._stale_ticks = 0
@@ -558,16 +559,6 @@ class Pilot:
         return self._bound_s
 
     # -- control --------------------------------------------------------------------------------
-    def _excite(self, t_rel: float, roll_rad: float) -> SimpleNamespace:
-        """The open-loop excitation's step: trim + signal, limited like the controller's output."""
-        assert self.excitation is not None
-        e_deg = self.excitation.value_deg(t_rel - self.config.reference_start_s)
-        u_unsat = self._trim_rad + math.radians(e_deg)
-        lim = self.config.aileron_limit_rad
-        u = max(-lim, min(lim, u_unsat))
-        return SimpleNamespace(u_rad=u, u_unsat_rad=u_unsat, augmented_rad=None, error_rad=None,
-                               terms={"trim_deg": math.degrees(self._trim_rad), "excitation_deg": e_deg})
-
     def loop_time_s(self, now_s: float) -> float:
         """The controller's time: vehicle time in lockstep, scheduler time in realtime."""
         if self.config.clock is ClockKind.LOCKSTEP and self.attitude is not None:
@@ -593,22 +584,57 @@ class Pilot:
                 or (self.custom_mode is not None and self.custom_mode != ids.PlaneMode.MANUAL))
 
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
-        """One control step if engaged: newest ATTITUDE -> controller -> override."""
+        """One control step if engaged: newest ATTITUDE -> controller -> envelope -> override."""
         res = TickResult()
-        if (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
-                and self.rc is not None and self.attitude is not None
-                and self.attitude.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
-                and (self.state.mode is Mode.PROTECTED or self._standby_flies_on(now_s))):
-            # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
-            # release lets the aircraft fly on without us, as it would in real time: after a
-            # protection trip, and while not engaged (the engage switch low, the ground station
-            # silent, the autopilot out of MANUAL), so that the switch or the mode can change at all
-            self._protected_stepped_ms = self.attitude.time_boot_ms
+        if self._answers_unengaged(now_s):
             res.send.append(self._release_msg())
             return res
         if self.state.mode is not Mode.ENGAGED or self.attitude is None or self.rc is None:
             return res
+        t_rel = self._time_since_engage_s(now_s)
+        if self._flight_over(t_rel):
+            res.send += self.stop()
+            self.finished = True
+            return res
+        self.counters.ticks += 1
+        stepping = self._stepping()
+        if stepping is None:
+            rec = self._held_record(t_rel)
+        else:
+            r, step = self._control_step(t_rel, held=stepping)
+            rec = self._control_record(t_rel, r, step)
+            breach = self._judge(self.loop_time_s(now_s), step, rec)
+            if breach is not None:
+                res.send += self._protect(breach)
+                res.record = self._released_record(rec, breach, period_error_ns, missed)
+                return res
+        rec["period_error_ns"] = period_error_ns
+        rec["missed_deadlines"] = missed
+        self._last_record = rec
+        assert self._last_pwm is not None  # a stepped tick set it; a held one repeats it
+        res.send.append(self._override(self._last_pwm))
+        res.record = rec
+        return res
+
+    def _answers_unengaged(self, now_s: float) -> bool:
+        """Lockstep, protected or standing by: whether this tick answers the new ATTITUDE with a release.
+
+        The plant advances only on an override; answering each new ATTITUDE with a release lets
+        the aircraft fly on without us, as it would in real time: after a protection trip, and
+        while not engaged (the engage switch low, the ground station silent, the autopilot out of
+        MANUAL), so that the switch or the mode can change at all.
+        """
         a = self.attitude
+        due = (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
+               and self.rc is not None and a is not None
+               and a.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+               and (self.state.mode is Mode.PROTECTED or self._standby_flies_on(now_s)))
+        if due and a is not None:
+            self._protected_stepped_ms = a.time_boot_ms
+        return due
+
+    def _time_since_engage_s(self, now_s: float) -> float:
+        """The reference's time [s]: loop time since the first engagement, less the time not engaged."""
         t = self.loop_time_s(now_s)
         if self._engage_t_s is None:
             self._engage_t_s = t
@@ -620,113 +646,133 @@ class Pilot:
             # clock may have jumped, e.g. a restarted autopilot's time_boot_ms starts again at 0)
             self._engage_t_s = t - self._t_rel_last
         self._resume = False
-        t_rel = t - self._engage_t_s
-        self._t_rel_last = t_rel
+        self._t_rel_last = t - self._engage_t_s
+        return self._t_rel_last
+
+    def _flight_over(self, t_rel: float) -> bool:
+        """Whether the flight ends on this tick: its duration flown, or an excitation past the bank limit."""
         if self.config.duration_s > 0 and t_rel >= self.config.duration_s:
-            res.send += self.stop()
-            self.finished = True
-            return res
-        if self.excitation is not None and abs(a.roll_rad) > self.config.bank_limit_rad:
+            return True
+        a = self.attitude
+        if self.excitation is not None and a is not None and abs(a.roll_rad) > self.config.bank_limit_rad:
             # open loop nothing brings the wings back: past the bank limit the excitation ends
             self._event("safety", f"roll {math.degrees(a.roll_rad):.1f} deg beyond the bank limit "
                         f"{math.degrees(self.config.bank_limit_rad):g} deg during the excitation; aileron released")
-            res.send += self.stop()
-            self.finished = True
-            return res
-        new_sample = a.time_boot_ms != self._last_stepped_ms
-        self.counters.ticks += 1
-        # realtime: a tick without a new sample steps the controller on the newest one held (a
-        # sampler's zero-order hold), so its discrete time keeps pace with the aircraft's; a link
-        # that loses or delays samples otherwise stretches the feed-forward and the prediction
-        # in time. Lockstep: no new sample means simulated time has not moved: nothing to step.
+            return True
+        return False
+
+    def _stepping(self) -> bool | None:
+        """Whether the controller steps on this tick: None (the last command is repeated), False (on a
+        new sample), True (on the sample held).
+
+        Realtime: a tick without a new sample steps the controller on the newest one held (a
+        sampler's zero-order hold), so its discrete time keeps pace with the aircraft's; a link
+        that loses or delays samples otherwise stretches the feed-forward and the prediction in
+        time. Lockstep: no new sample means simulated time has not moved: nothing to step.
+        """
+        assert self.attitude is not None
+        new_sample = self.attitude.time_boot_ms != self._last_stepped_ms
         hold_sample = not new_sample and self._last_pwm is not None and self.config.clock is ClockKind.REALTIME
-        if new_sample or self._last_pwm is None or hold_sample:
-            if hold_sample:
-                self._stale_ticks += 1
-                self.counters.held_ticks += 1
-            else:
-                self._stale_ticks = 0
-            r: float | None = self._reference(t_rel)
-            step: ControlStep | SimpleNamespace
-            if self.excitation is not None:
-                step = self._excite(t_rel, a.roll_rad)
-                r = None
-            else:
-                lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
-                assert r is not None  # set just above (None only for an excitation)
-                step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
-                        else self.controller.step(r, a.roll_rad))
-            self.counters.controller_steps += 1
-            self._last_stepped_ms = a.time_boot_ms
-            u_norm = step.u_rad / self.config.aileron_limit_rad
-            pwm = self.rc.rc_map.pwm_from_norm(u_norm)
-            self._last_pwm = pwm
-            rec = {
-                "tick": self.counters.ticks,
-                "t_s": t_rel,
-                "mode": self.state.mode.value,
-                "reference_rad": r,
-                "roll_rad": a.roll_rad,
-                "augmented_rad": step.augmented_rad,
-                "error_rad": step.error_rad,
-                "terms": dict(step.terms),
-                "aileron_rad": step.u_rad,
-                "aileron_deg": math.degrees(step.u_rad),
-                "aileron_unsat_rad": step.u_unsat_rad,
-                "aileron_limit_deg": self._limit_deg,
-                "aileron_pwm": pwm,
-                "saturated": step.u_rad != step.u_unsat_rad,
-                "attitude_time_boot_ms": a.time_boot_ms,
-                "stepped": True,
-                "stale_ticks": self._stale_ticks,
-                "roll_rate_rad_s": a.rollspeed_rad_s,
-                "dry_run": self.config.dry_run,
-            }
-            if hold_sample and self._stale_ticks >= self.config.stale_ticks:
-                rec["stale"] = True
-            breach = self.envelope.step(
-                # an excitation has no reference: its error is neutral, the bank, rate, saturation
-                # and servo checks still hold
-                t, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s,
-                error_rad=step.error_rad if step.error_rad is not None else 0.0,
-                u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
-            )
-            rec["envelope"] = self.envelope.usage
-            if breach is not None and self.config.dry_run:
-                # a shadow flight: the pilot flies, so the tracking checks judge the pilot's roll,
-                # not ours; what the envelope would have done is recorded (once per check and
-                # engagement), and the shadow goes on
-                rec["protection_would_trip"] = breach.check.value
-                if breach.check.value not in self._dry_breaches:
-                    self._dry_breaches.add(breach.check.value)
-                    self._event("protection", f"dry run: would have released: {breach.check.value}: {breach.reason}",
-                                {"check": breach.check.value, "values": dict(breach.values), "dry_run": True})
-                breach = None
-            if breach is not None:
-                rec["mode"] = Mode.PROTECTED.value
-                rec["protection"] = breach.check.value
-                res.send += self._protect(breach)
-                rec["aileron_pwm"] = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
-                rec["period_error_ns"] = period_error_ns
-                rec["missed_deadlines"] = missed
-                self._last_record = None
-                res.record = rec
-                return res
-        else:
-            # no new sample: hold the last command, do not step the controller
+        if not (new_sample or self._last_pwm is None or hold_sample):
+            return None
+        return hold_sample
+
+    def _control_step(self, t_rel: float, *, held: bool) -> tuple[float | None, ControlStep]:
+        """Step the controller on the newest sample: (the reference, None for an open-loop
+        excitation; the step). Sets the command to send."""
+        a, rc = self.attitude, self.rc
+        assert a is not None and rc is not None
+        if held:
             self._stale_ticks += 1
             self.counters.held_ticks += 1
-            pwm = self._last_pwm
-            base = self._last_record or {}
-            rec = {**base, "tick": self.counters.ticks, "t_s": t_rel, "stepped": False, "stale_ticks": self._stale_ticks}
-            if self.config.clock is ClockKind.REALTIME and self._stale_ticks >= self.config.stale_ticks:
-                rec["stale"] = True
+        else:
+            self._stale_ticks = 0
+        r = self._reference(t_rel)
+        lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
+        step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
+                else self.controller.step(r, a.roll_rad))
+        self.counters.controller_steps += 1
+        self._last_stepped_ms = a.time_boot_ms
+        self._last_pwm = rc.rc_map.pwm_from_norm(step.u_rad / self.config.aileron_limit_rad)
+        return (None if self.excitation is not None else r), step
+
+    def _control_record(self, t_rel: float, r: float | None, step: ControlStep) -> ControlRecord:
+        """What a stepped tick records."""
+        a = self.attitude
+        assert a is not None and self._last_pwm is not None
+        rec: ControlRecord = {
+            "tick": self.counters.ticks,
+            "t_s": t_rel,
+            "mode": self.state.mode.value,
+            "reference_rad": r,
+            "roll_rad": a.roll_rad,
+            "augmented_rad": step.augmented_rad,
+            "error_rad": step.error_rad,
+            "terms": dict(step.terms),
+            "aileron_rad": step.u_rad,
+            "aileron_deg": math.degrees(step.u_rad),
+            "aileron_unsat_rad": step.u_unsat_rad,
+            "aileron_limit_deg": self._limit_deg,
+            "aileron_pwm": self._last_pwm,
+            "saturated": step.u_rad != step.u_unsat_rad,
+            "attitude_time_boot_ms": a.time_boot_ms,
+            "stepped": True,
+            "stale_ticks": self._stale_ticks,
+            "roll_rate_rad_s": a.rollspeed_rad_s,
+            "dry_run": self.config.dry_run,
+        }
+        if self._stale_ticks >= self.config.stale_ticks and self._stale_ticks > 0:
+            rec["stale"] = True
+        return rec
+
+    def _held_record(self, t_rel: float) -> ControlRecord:
+        """No new sample (lockstep): the last command is held and the controller not stepped."""
+        self._stale_ticks += 1
+        self.counters.held_ticks += 1
+        base = self._last_record
+        assert base is not None  # a held tick follows a stepped one
+        rec: ControlRecord = {**base, "tick": self.counters.ticks, "t_s": t_rel, "stepped": False,
+                              "stale_ticks": self._stale_ticks}
+        if self.config.clock is ClockKind.REALTIME and self._stale_ticks >= self.config.stale_ticks:
+            rec["stale"] = True
+        return rec
+
+    def _judge(self, t_s: float, step: ControlStep, rec: ControlRecord) -> Breach | None:
+        """The envelope's verdict on a stepped tick at loop time ``t_s`` (recorded in ``rec``); a dry
+        run records what would have tripped and flies on (None)."""
+        a, rc = self.attitude, self.rc
+        assert a is not None and rc is not None
+        breach = self.envelope.step(
+            # an excitation has no reference: its error is neutral, the bank, rate, saturation
+            # and servo checks still hold
+            t_s, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s,
+            error_rad=step.error_rad if self.excitation is None else 0.0,
+            u_rad=step.u_rad, saturated=rec["saturated"], u_norm=rc.rc_map.norm_from_pwm(rec["aileron_pwm"]),
+        )
+        rec["envelope"] = self.envelope.usage
+        if breach is not None and self.config.dry_run:
+            # a shadow flight: the pilot flies, so the tracking checks judge the pilot's roll,
+            # not ours; what the envelope would have done is recorded (once per check and
+            # engagement), and the shadow goes on
+            rec["protection_would_trip"] = breach.check.value
+            if breach.check.value not in self._dry_breaches:
+                self._dry_breaches.add(breach.check.value)
+                self._event("protection", f"dry run: would have released: {breach.check.value}: {breach.reason}",
+                            {"check": breach.check.value, "values": dict(breach.values), "dry_run": True})
+            return None
+        return breach
+
+    def _released_record(self, rec: ControlRecord, breach: Breach, period_error_ns: int | None,
+                         missed: int) -> ControlRecord:
+        """The record of a tick on which the envelope released the aileron."""
+        assert self.rc is not None
+        rec["mode"] = Mode.PROTECTED.value
+        rec["protection"] = breach.check.value
+        rec["aileron_pwm"] = ids.RC_RELEASE if self.rc.roll_channel <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
         rec["period_error_ns"] = period_error_ns
         rec["missed_deadlines"] = missed
-        self._last_record = rec
-        res.send.append(self._override(pwm))
-        res.record = rec
-        return res
+        self._last_record = None
+        return rec
 
 
 def _plant_dc(model: Any) -> tuple[int, float]:

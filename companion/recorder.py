@@ -20,7 +20,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -280,8 +280,8 @@ class Recorder:
         """A sent message, as its exact bytes (``msg`` is the same frame decoded)."""
         self._put(KIND_TX, STAMP.pack(log_time_ns, 0) + raw)
 
-    def control(self, record: dict[str, Any], log_time_ns: int, publish_time_ns: int) -> None:
-        self._put(KIND_JSON, STAMP.pack(log_time_ns, publish_time_ns) + marshal.dumps((topics.CONTROL, record)))
+    def control(self, record: Mapping[str, Any], log_time_ns: int, publish_time_ns: int) -> None:
+        self._put(KIND_JSON, STAMP.pack(log_time_ns, publish_time_ns) + marshal.dumps((topics.CONTROL, dict(record))))
 
     def event(self, kind: str, text: str, log_time_ns: int, data: dict[str, Any] | None = None) -> None:
         rec = {"kind": kind, "text": text, "data": data or {}}
