@@ -275,6 +275,14 @@ def _model(value: str) -> Model | RollModel:
     return RollModel(f"{mf.name} ({value})", num, den)
 
 
+def _model_airspeed(value: str) -> float | None:
+    """A model file's reference airspeed (``airspeed_m_s``), None for a built-in or a file without one."""
+    if not is_model_path(value):
+        return None
+    with open(value, encoding="utf-8") as f:  # read (and checked) by _model just before
+        return parse_model_text(f.read(), source=value).airspeed_m_s
+
+
 def _excitation(args: argparse.Namespace) -> Excitation | None:
     if args.excite is None:
         for opt, v in (("--unit-time", args.unit_time), ("--band", args.band)):
@@ -314,6 +322,7 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         controller=_controller(args.controller, args.model),
         model=_model(args.model),
         model_source=args.model if is_model_path(args.model) else None,
+        reference_airspeed_m_s=_model_airspeed(args.model),
         params=parse_params(args.param),
         reference=args.reference,
         reference_plan=_load_plan(args.reference_file, math.radians(args.bank_limit)),

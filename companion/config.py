@@ -50,6 +50,7 @@ class CompanionConfig:
     controller: str = DEFAULT_KIND  # a registered kind (companion.registry); a built-in's name is converted
     model: Model | RollModel = Model.THESIS_ROLL  # likewise; a RollModel from a model file (--model PATH.toml)
     model_source: str | None = None  # the model file's path, recorded so a tool can find the model
+    reference_airspeed_m_s: float | None = None  # the model file's airspeed_m_s: the loop is scaled by it / VFR_HUD's
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
     reference_plan: ReferencePlan | None = None  # a planned manoeuvre (--reference-file): replaces reference

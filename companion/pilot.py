@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.airspeed import MIN_AIRSPEED_M_S, airspeed_scale, scaled_step
 from companion.config import ClockKind, CompanionConfig
 from companion.consent import EngageSwitch, GcsWatch
 from companion.control_step import ControlStep, RollController
@@ -126,6 +127,9 @@ class Pilot:
         self.expected_settling_s: float | None = None  # the designed loop's, on its model (5 % band)
         self.model_check = self._model_check(config, self.controller)
         self._predicted: float | None = None  # the model check's roll for the last stepped tick
+        self.airspeed_m_s: float | None = None  # VFR_HUD's, the newest
+        self._scale = 1.0  # the airspeed scale of the last stepped tick
+        self._airspeed_missing_said = False
         self.breaches: list[Breach] = []
         self.first_engaged_s: float | None = None  # scheduler time of the first engagement (bounds the run)
         self._auto_reengagements = 0  # since the last explicit engagement
@@ -328,6 +332,10 @@ class Pilot:
                 why = self.switch.why_not(now_s)
                 if why is not None:  # released the moment it drops, not at the next housekeeping
                     return self._consent_lost(why, "engage-switch")
+            return []
+        if name == "VFR_HUD":
+            speed = float(msg.airspeed)
+            self.airspeed_m_s = speed if math.isfinite(speed) and speed >= MIN_AIRSPEED_M_S else None
             return []
         if name == "SERVO_OUTPUT_RAW":
             port = int(getattr(msg, "port", 0))
@@ -726,6 +734,14 @@ class Pilot:
         lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
         step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
                 else self.controller.step(r, a.roll_rad))
+        ref_v = self.config.reference_airspeed_m_s
+        if ref_v is not None and self.excitation is None:
+            if self.airspeed_m_s is None and not self._airspeed_missing_said:
+                self._airspeed_missing_said = True
+                self._event("warning", f"the model holds at {ref_v:g} m/s but the autopilot reports no airspeed "
+                            "(VFR_HUD): the loop flies unscaled", {"reference_airspeed_m_s": ref_v})
+            self._scale = airspeed_scale(ref_v, self.airspeed_m_s)
+            step = scaled_step(step, self._scale, self.config.aileron_limit_rad)
         self.counters.controller_steps += 1
         self._last_stepped_ms = a.time_boot_ms
         self._last_pwm = rc.rc_map.pwm_from_norm(step.u_rad / self.config.aileron_limit_rad)
@@ -766,6 +782,9 @@ class Pilot:
             "dry_run": self.config.dry_run,
             "predicted_roll_rad": self._predicted,
         }
+        if self.config.reference_airspeed_m_s is not None and self.excitation is None:
+            rec["airspeed_scale"] = self._scale
+            rec["airspeed_m_s"] = self.airspeed_m_s
         if self._stale_ticks >= self.config.stale_ticks and self._stale_ticks > 0:
             rec["stale"] = True
         return rec

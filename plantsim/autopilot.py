@@ -119,6 +119,10 @@ ID_RC_CHANNELS = dialect.MAVLINK_MSG_ID_RC_CHANNELS
 ID_SYS_STATUS = dialect.MAVLINK_MSG_ID_SYS_STATUS
 ID_SYSTEM_TIME = dialect.MAVLINK_MSG_ID_SYSTEM_TIME
 ID_SET_MODE = dialect.MAVLINK_MSG_ID_SET_MODE
+ID_VFR_HUD = dialect.MAVLINK_MSG_ID_VFR_HUD
+VFR_HUD_INTERVAL_US = 250_000
+"""VFR_HUD's interval from a plant with an airspeed (a JSBSim aircraft): 4 Hz, ArduPilot's SR_EXTRA2 default."""
+_KT_M_S = 0.514444
 MAV_CMD_GET_MESSAGE_INTERVAL = dialect.MAV_CMD_GET_MESSAGE_INTERVAL
 MAV_CMD_COMPONENT_ARM_DISARM = dialect.MAV_CMD_COMPONENT_ARM_DISARM
 
@@ -370,7 +374,10 @@ class Autopilot:
         self.link_counters = link_counters
         self.unix_offset_s = unix_offset_s
         self.roll_loop = RollLoop(self.sim.model.roll_loop, self.sim.aileron_full_scale_rad)
-        self.sim_streams = StreamSchedule(DEFAULT_SIM_INTERVALS_US)
+        sim_intervals = dict(DEFAULT_SIM_INTERVALS_US)
+        if hasattr(self.sim.observation, "airspeed_kcas"):  # a flight model: VFR_HUD as ArduPilot sends it
+            sim_intervals[ID_VFR_HUD] = VFR_HUD_INTERVAL_US
+        self.sim_streams = StreamSchedule(sim_intervals)
         self.wall_streams = StreamSchedule(DEFAULT_WALL_INTERVALS_US)
         self.time_us = 0
         self._grid = self.config.grid_us
@@ -914,6 +921,8 @@ class Autopilot:
             return self.rc_channels()
         if msg_id == ID_SYS_STATUS:
             return self.sys_status()
+        if msg_id == ID_VFR_HUD:
+            return self.vfr_hud()
         if msg_id == ID_SYSTEM_TIME:
             return self.system_time(wall_s)
         if msg_id == ID_HEARTBEAT:
@@ -981,6 +990,17 @@ class Autopilot:
         chans = [self.channel_pwm(ch) for ch in range(1, 17)] + [0, 0]
         count = 16 if self._receiver_has_frames() else 0
         return dialect.MAVLink_rc_channels_message(self.time_boot_ms, count, *chans, 255)
+
+    def vfr_hud(self) -> MAVLinkMessage:
+        """VFR_HUD as ArduPilot sends it: airspeed (the flight model's calibrated airspeed) and
+        groundspeed [m/s], heading [deg], throttle [%], altitude [m], climb [m/s]."""
+        obs = self.sim.observation
+        v = float(getattr(obs, "airspeed_kcas", 0.0)) * _KT_M_S
+        throttle = int(round(100.0 * float(getattr(obs, "throttle_norm", 0.0))))
+        return dialect.MAVLink_vfr_hud_message(
+            v, float(getattr(obs, "groundspeed_m_s", v)), int(round(math.degrees(obs.yaw_rad))) % 360,
+            max(0, min(100, throttle)), float(getattr(obs, "height_ft", 0.0)) * 0.3048,
+            float(getattr(obs, "climb_m_s", 0.0)))
 
     def sys_status(self) -> MAVLinkMessage:
         lc = self.link_counters

@@ -386,6 +386,13 @@ def build_parser() -> argparse.ArgumentParser:
         "correlation time 0.25 s) (default: off)",
     )
     p.add_argument(
+        "--speed-profile",
+        default=None,
+        metavar="T:KCAS,...",
+        help="a JSBSim aircraft's airspeed in flight: from simulated time T [s] on, fly KCAS (e.g. "
+        "30:63,60:117 flies the trimmed speed, then 63 KCAS from 30 s, 117 from 60 s)",
+    )
+    p.add_argument(
         "--gain-scale",
         type=_positive_float("--gain-scale"),
         default=1.0,
@@ -430,6 +437,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _speed_profile(text: str | None) -> tuple[tuple[float, float], ...]:
+    if not text:
+        return ()
+    out = []
+    for part in text.split(","):
+        t, sep, v = part.partition(":")
+        try:
+            if not sep:
+                raise ValueError
+            out.append((float(t), float(v)))
+        except ValueError:
+            raise ConfigError("--speed-profile", f"{part!r} is not T:KCAS (e.g. 30:63,60:117)") from None
+    return tuple(out)
+
+
 def config_from_args(args: argparse.Namespace) -> ServerConfig:
     """The :class:`~plantsim.server.ServerConfig` for parsed arguments (ConfigError if invalid)."""
     sim = SimulationConfig(
@@ -437,6 +459,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         roll_noise_rad=math.radians(args.noise_deg),
         disturbance=args.disturbance,
         gain_scale=args.gain_scale,
+        speed_profile=_speed_profile(args.speed_profile),
     )
     return ServerConfig(
         connect=args.connect,

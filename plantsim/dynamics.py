@@ -93,6 +93,10 @@ class SimulationConfig:
         Two-sided spectral density of the white noise driving the disturbance [deg^2 s].
     gain_scale
         Multiplies the model's gain (its input matrix): a plant that is not the nominal model.
+    speed_profile
+        A JSBSim aircraft's airspeed in flight: ``(t_s, kcas)`` pairs, times increasing; from each
+        time on, the pilot's speed hold flies that calibrated airspeed (before the first, the
+        trimmed one). Empty: the trimmed speed throughout.
     """
 
     model: PlantModel = ModelKind.THESIS_ROLL
@@ -102,9 +106,19 @@ class SimulationConfig:
     disturbance: bool = False
     disturbance_psd_deg2_s: float = 1.0
     gain_scale: float = 1.0
+    speed_profile: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "model", plant_model(self.model))
+        last = -math.inf
+        for t, v in self.speed_profile:
+            if not (math.isfinite(t) and t >= 0.0 and t > last and math.isfinite(v) and 20.0 <= v <= 1000.0):
+                raise ConfigError("--speed-profile", f"T:KCAS pairs with times >= 0 increasing and 20-1000 KCAS, "
+                                  f"got {t:g}:{v:g}")
+            last = t
+        if self.speed_profile and type(self.model).__name__ != "JsbsimAircraft":
+            raise ConfigError("--speed-profile", "only for a JSBSim aircraft (--model jsbsim:NAME): a linear model "
+                              "has no airspeed")
         if not (0.0 < self.max_internal_step_s <= 0.01):
             raise ConfigError(
                 "max_internal_step_s", f"must be in (0, 0.01] s, got {self.max_internal_step_s}"

@@ -114,6 +114,9 @@ class JsbsimObservation(Observation):
     pitchspeed_rad_s: float = 0.0
     airspeed_kcas: float = 0.0
     height_ft: float = 0.0
+    groundspeed_m_s: float = 0.0
+    climb_m_s: float = 0.0
+    throttle_norm: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -250,6 +253,9 @@ class JsbsimPlant:
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
             raise LocalProtocolError(f"dt_s must be finite and > 0, got {dt_s}")
         fdm = self._fdm
+        for t_s, kcas in self.config.speed_profile:  # the speed asked from each time on
+            if self.time_s + 1e-9 >= t_s:
+                self.speed_ref_kcas = kcas
         full = self.aileron_full_scale_rad
         stick = max(-1.0, min(1.0, aileron_cmd_rad / full))
         rud = max(-1.0, min(1.0, rudder_cmd_rad / RUDDER.limit_rad))
@@ -303,7 +309,8 @@ class JsbsimPlant:
             yawspeed_rad_s=float(fdm["velocities/r-rad_sec"]), aileron_rad=self._aileron_rad,
             rudder_rad=self._rudder_rad, disturbance_rad=0.0, pitch_rad=float(fdm["attitude/theta-rad"]),
             pitchspeed_rad_s=float(fdm["velocities/q-rad_sec"]), airspeed_kcas=float(fdm["velocities/vc-kts"]),
-            height_ft=float(fdm["position/h-sl-ft"]),
+            height_ft=float(fdm["position/h-sl-ft"]), groundspeed_m_s=float(fdm["velocities/vg-fps"]) * 0.3048,
+            climb_m_s=float(fdm["velocities/h-dot-fps"]) * 0.3048, throttle_norm=float(fdm["fcs/throttle-cmd-norm"]),
         )  # fmt: skip
 
     def __repr__(self) -> str:

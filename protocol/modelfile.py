@@ -36,6 +36,8 @@ Format (units are part of the format and stated in the file)::
     limit_deg = 21.5                     # deflection limit [deg]
 
     allow_unstable = false               # optional: accept poles in the right half plane
+    airspeed_m_s = 46.3                  # optional: the airspeed the model holds at (identified at);
+                                         # the companion scales its loop by this / measured airspeed
 
 Validation (:class:`ModelFileError`, a :class:`~protocol.errors.ConfigError` whose option is the
 offending key): unknown keys, missing or malformed fields, inconsistent dimensions, non-finite
@@ -162,6 +164,7 @@ class ModelFile:
     actuator: ActuatorSpec = DEFAULT_ACTUATOR
     description: str = ""
     allow_unstable: bool = False
+    airspeed_m_s: float | None = None  # the reference airspeed: the model holds at it
     source: str = field(default="", compare=False)
 
     def roll_tf(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -413,7 +416,8 @@ def parse_model(table: Mapping[str, Any], *, source: str = "") -> ModelFile:
     if not isinstance(table, Mapping):
         raise _err("model", f"must be a table, got {type(table).__name__}")
     _reject_unknown(
-        "", table, ("name", "description", "transfer_function", "state_space", "actuator", "allow_unstable")
+        "", table, ("name", "description", "transfer_function", "state_space", "actuator", "allow_unstable",
+                    "airspeed_m_s")
     )
     name = table.get("name")
     if not isinstance(name, str) or not name.strip():
@@ -424,6 +428,11 @@ def parse_model(table: Mapping[str, Any], *, source: str = "") -> ModelFile:
     allow = table.get("allow_unstable", False)
     if not isinstance(allow, bool):
         raise _err("allow_unstable", f"must be true or false, got {allow!r}")
+    airspeed = None
+    if "airspeed_m_s" in table:
+        airspeed = _number("airspeed_m_s", table["airspeed_m_s"])
+        if not 1.0 <= airspeed <= 1000.0:
+            raise _err("airspeed_m_s", f"must be an airspeed of 1..1000 m/s, got {airspeed:g}")
     has_tf, has_ss = "transfer_function" in table, "state_space" in table
     if has_tf == has_ss:
         raise _err(
@@ -434,7 +443,7 @@ def parse_model(table: Mapping[str, Any], *, source: str = "") -> ModelFile:
     model = _parse_tf(table["transfer_function"], allow) if has_tf else _parse_ss(table["state_space"], allow)
     act = _parse_actuator(table["actuator"]) if "actuator" in table else DEFAULT_ACTUATOR
     return ModelFile(name=name, model=model, actuator=act, description=desc, allow_unstable=allow,
-                     source=source)  # fmt: skip
+                     airspeed_m_s=airspeed, source=source)  # fmt: skip
 
 
 def parse_model_text(text: str, *, source: str = "") -> ModelFile:
@@ -468,6 +477,8 @@ def dump_model(mf: ModelFile, *, comment: str = "") -> str:
         lines.append(f"description = {_q(mf.description)}")
     if mf.allow_unstable:
         lines.append("allow_unstable = true")
+    if mf.airspeed_m_s is not None:
+        lines.append(f"airspeed_m_s = {_fmt(mf.airspeed_m_s)}  # the airspeed the model holds at")
     m = mf.model
     if isinstance(m, TransferFunctionModel):
         lines += [

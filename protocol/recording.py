@@ -82,6 +82,10 @@ CONTROL_SCHEMA: dict[str, Any] = {
         "stale": {"type": "boolean", "description": "present (true) once the held sample is older than --stale-ticks ticks"},
         "protection": {"type": "string", "description": "the envelope check that released the aileron on this tick"},
         "protection_would_trip": {"type": "string", "description": "dry run: the envelope check that would have released"},
+        "airspeed_scale": {"type": "number", "description": "the controller's aileron was multiplied by this: the "
+                           "model's reference airspeed / the measured one (companion.airspeed); only with a model "
+                           "that has a reference airspeed"},
+        "airspeed_m_s": {"type": ["number", "null"], "description": "VFR_HUD's airspeed the scale came from [m/s]"},
         "predicted_roll_rad": {"type": ["number", "null"],
                                "description": "the roll the designed loop flies on the design model from the same reference "
                                               "(the in-flight model check; null for an excitation) [rad]"},
@@ -129,6 +133,8 @@ class ControlRecord(_ControlRequired, total=False):
     protection: str
     protection_would_trip: str
     predicted_roll_rad: float | None
+    airspeed_scale: float
+    airspeed_m_s: float | None
     envelope: dict[str, float]
 
 

@@ -272,6 +272,17 @@ def _identify(args: argparse.Namespace, data: FlightData,
     return ident, tau, lines, warnings
 
 
+def _mean_airspeed(flight: Any) -> float | None:
+    """The mean airspeed VFR_HUD reported during the flight [m/s] (the model's reference airspeed), or
+    None when the recording has none (a plant or autopilot that sends no VFR_HUD)."""
+    hud = flight.topic("mavlink/rx/VFR_HUD")
+    if hud is None or "airspeed" not in hud.columns:
+        return None
+    v = np.asarray(hud["airspeed"], dtype=float)
+    v = v[np.isfinite(v) & (v > 1.0)]
+    return round(float(np.mean(v)), 2) if v.size else None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -291,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     try:
-        flight = read_columns(args.flight, decode=[ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC],
+        flight = read_columns(args.flight, decode=[ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC, "mavlink/rx/VFR_HUD"],
                               topic_filter=[ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC])
     except (LogInputError, DamagedFileError, OSError) as exc:
         print(f"identify: error: {exc}", file=sys.stderr)
@@ -337,8 +348,9 @@ def main(argv: list[str] | None = None) -> int:
     actuator = ActuatorSpec(lag_s=lag_w, rate_deg_s=DEFAULT_ACTUATOR.rate_deg_s,
                             limit_deg=args.aileron_full_scale_deg)
     unstable = bool(np.any(b.poles.real > 0))
+    airspeed = _mean_airspeed(flight)
     mf = ModelFile(name=name, model=TransferFunctionModel(num=num_w, den=den_w), actuator=actuator,
-                   allow_unstable=unstable,
+                   allow_unstable=unstable, airspeed_m_s=airspeed,
                    description=f"identified from {Path(args.flight).name}: order {b.order}, held-out VAF "
                    f"{b.vaf_validation_pct:.3f} %")
     cmp = compare(b.num, b.den, truth) if truth is not None else None

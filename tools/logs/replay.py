@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.airspeed import scaled_step
 from companion.config import parse_params
 from protocol import ids, topics
 from protocol.errors import ConfigError
@@ -366,6 +367,7 @@ def replay_offline(
     rec_vals = {k: cols[k] for k in (*COMPARED_COMMANDS, *_ALSO_COMPARED) if k in cols}
     att = _attitude_index(flight, sysid) if check_attitude else {}
     tb = cols.get("attitude_time_boot_ms")
+    scale_col = cols.get("airspeed_scale")
     eng_times = [e.log_time_ns for e in engs]
     ticks_seen = np.unique(tick[np.isfinite(tick)])
     if ticks_seen.size:
@@ -394,6 +396,8 @@ def replay_offline(
                 if a != y:
                     res.attitude_mismatches += 1
         step = controller.step(r, y)
+        if scale_col is not None and np.isfinite(scale_col[i]):  # the airspeed scale the companion applied
+            step = scaled_step(step, float(scale_col[i]), limit)
         u = step.u_rad
         replayed: dict[str, Any] = {
             "aileron_rad": u,
