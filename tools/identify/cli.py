@@ -272,10 +272,13 @@ def _identify(args: argparse.Namespace, data: FlightData,
     return ident, tau, lines, warnings
 
 
+HUD_TOPIC = "mavlink/rx/VFR_HUD"
+
+
 def _mean_airspeed(flight: Any) -> float | None:
     """The mean airspeed VFR_HUD reported during the flight [m/s] (the model's reference airspeed), or
     None when the recording has none (a plant or autopilot that sends no VFR_HUD)."""
-    hud = flight.topic("mavlink/rx/VFR_HUD")
+    hud = flight.topic(HUD_TOPIC)
     if hud is None or "airspeed" not in hud.columns:
         return None
     v = np.asarray(hud["airspeed"], dtype=float)
@@ -302,8 +305,8 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     try:
-        flight = read_columns(args.flight, decode=[ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC, "mavlink/rx/VFR_HUD"],
-                              topic_filter=[ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC])
+        topics_read = [ATTITUDE_TOPIC, CONTROL_TOPIC, SERVO_TOPIC, HUD_TOPIC]
+        flight = read_columns(args.flight, decode=topics_read, topic_filter=topics_read)
     except (LogInputError, DamagedFileError, OSError) as exc:
         print(f"identify: error: {exc}", file=sys.stderr)
         return 2
