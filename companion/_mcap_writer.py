@@ -167,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     if live is not None:
         live.close()
         fw.stats["live"] = live.summary()
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    fw.stats["cpu_s"] = ru.ru_utime + ru.ru_stime  # this process's own CPU, for the flight's cost figures
     try:
         out.write(json.dumps(fw.stats) + "\n")
         out.flush()

@@ -345,7 +345,7 @@ def run(
     # us, so the recording is lossless
     recorder = (
         Recorder(config.record, drop_when_busy=config.clock is ClockKind.REALTIME, max_bytes=config.record_max_bytes,
-                 live=config.live)
+                 live=config.live, gather=True)
         if config.record
         else None
     )

@@ -11,13 +11,17 @@ does not import it: only its writer process does.
 from __future__ import annotations
 
 import json
+import math
+import operator
+from collections.abc import Callable
+from json.encoder import encode_basestring_ascii
 from typing import Any, BinaryIO, Protocol
 
 from mcap.writer import CompressionType, Writer
 
 from protocol import recording, topics
 from protocol.codec import Codec, Frame
-from protocol.schema import encode_message_json
+from protocol.schema import jsonable
 
 __all__ = ["RecordingFile", "Tee", "FLIGHT_CHUNK_SIZE", "BULK_CHUNK_SIZE", "COMPRESSION"]
 
@@ -27,6 +31,58 @@ and bounds what a killed process loses."""
 BULK_CHUNK_SIZE = 1024 * 1024
 """Chunk size for files written in one go (imports) [bytes]: fewer, better-compressed chunks."""
 COMPRESSION = CompressionType.ZSTD
+
+
+def _message_encoder(msg: Any) -> Callable[[Any], bytes]:
+    """A function writing messages of ``msg``'s type as :func:`protocol.schema.encode_message_json`
+    does, byte for byte, without building the dict: the keys are laid out once per type. A message
+    whose fields are all plain ints and finite floats (almost every one) is one ``%`` format; any
+    other value is written as ``json.dumps`` writes it, through the reference encoder where it is
+    not a plain int, float or text."""
+    head = '{"mavpackettype":' + encode_basestring_ascii(msg.get_type())
+    names = list(msg.fieldnames)
+    fields = [(',' + encode_basestring_ascii(f) + ':', f, t == "char")
+              for f, t in zip(names, msg.fieldtypes, strict=False)]
+    tail = ',"_header":{"srcSystem":%d,"srcComponent":%d,"seq":%d,"signed":%s}}'
+    isfinite = math.isfinite
+    get_all = operator.attrgetter(*names) if len(names) > 1 else (lambda m: (getattr(m, names[0]),))
+    sample = get_all(msg) if names else ()
+    sig = tuple(type(v) for v in sample)
+    numeric = bool(names) and all(t in (int, float) for t in sig)
+    template = head + "".join(key + ("%r" if t is float else "%d") for (key, _, _), t in zip(fields, sig, strict=True)) + tail
+    float_at = [i for i, t in enumerate(sig) if t is float]
+
+    def slow(m: Any) -> bytes:
+        parts = [head]
+        for key, fname, is_char in fields:
+            v = getattr(m, fname)
+            t = type(v)
+            if t is float:
+                parts += (key, float.__repr__(v) if isfinite(v) else "null")
+            elif t is int:
+                parts += (key, int.__repr__(v))
+            elif t is bytes and is_char:
+                parts += (key, encode_basestring_ascii(v.decode("utf-8", errors="replace")))
+            elif t is str:
+                parts += (key, encode_basestring_ascii(v))
+            else:
+                parts += (key, json.dumps(jsonable(v), separators=(",", ":"), allow_nan=False))
+        parts.append(tail % (m.get_srcSystem(), m.get_srcComponent(), m.get_seq(),
+                             "true" if getattr(m, "_signed", False) else "false"))
+        return "".join(parts).encode()
+
+    if not numeric:
+        return slow
+
+    def fast(m: Any) -> bytes:
+        vals = get_all(m)
+        # a sum of floats is finite only if each one is (an overflow just takes the slow path)
+        if tuple(map(type, vals)) != sig or not isfinite(sum([vals[i] for i in float_at])):
+            return slow(m)
+        return (template % (*vals, m.get_srcSystem(), m.get_srcComponent(), m.get_seq(),
+                            "true" if getattr(m, "_signed", False) else "false")).encode()
+
+    return fast
 
 
 class Tee(Protocol):
@@ -64,6 +120,8 @@ class RecordingFile:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._schema_data: dict[str, bytes] = {}
+        self._message_channels: dict[tuple[str, str], tuple[str, int]] = {}  # (direction, name) -> (topic, id)
+        self._encoders: dict[str, Callable[[Any], bytes]] = {}
         self.tee = tee
         self._decoder = Codec(0, 0, datagram=True)  # one frame per call: a datagram
         self.stats: dict[str, Any] = {"written": 0, "flushes": 0, "redacted": 0, "topics": {}}
@@ -118,9 +176,16 @@ class RecordingFile:
         self._add(rt, self._channel(rt, None, topics.MAVLINK_ENCODING), raw, log_time_ns, pub)
         if msg is not None:
             name = msg.get_type()
-            mt = recording.message_topic(direction, name)
-            cid = self._channel(mt, recording.message_schema(name), topics.JSON_ENCODING)
-            self._add(mt, cid, encode_message_json(msg), log_time_ns, pub)
+            key = (direction, name)
+            known = self._message_channels.get(key)
+            if known is None:
+                mt = recording.message_topic(direction, name)
+                cid = self._channel(mt, recording.message_schema(name), topics.JSON_ENCODING)
+                known = self._message_channels[key] = (mt, cid)
+            enc = self._encoders.get(name)
+            if enc is None:
+                enc = self._encoders[name] = _message_encoder(msg)
+            self._add(known[0], known[1], enc(msg), log_time_ns, pub)
         return frames
 
     def rejected(self, reason: str, raw: bytes, log_time_ns: int) -> None:

@@ -50,6 +50,7 @@ a flight launcher (``tools.campaign``) sets it for the companions it forks."""
 
 _PIPE_BUF = 4096  # writes up to this size are atomic on a pipe
 _F_SETPIPE_SZ = 1031  # Linux fcntl: grow the pipe so bursts fit
+_BATCH_MAX = 64 * 1024  # lossless mode: hand over what has gathered once it reaches this [bytes]
 
 
 @dataclass
@@ -66,6 +67,7 @@ class RecorderStats:
     enqueue_ns_max: int = 0
     enqueue_ns_total: int = 0
     write_ns_max: int = 0  # worst single record in the writer process
+    writer_cpu_s: float | None = None  # the writer process's CPU time (user + system) [s], at close
     topics: dict[str, int] = field(default_factory=dict)
 
 
@@ -156,6 +158,10 @@ class Recorder:
         ``[HOST:]PORT``: the writer process also serves every record, as it writes it, over the
         Foxglove WebSocket protocol (:mod:`companion.live`); a server that cannot start raises
         ConfigError naming ``--live``. The URL is in ``stats.live_url``.
+    gather
+        Without ``drop_when_busy``: keep records until :meth:`commit` (a loop calls it once per
+        tick), :meth:`flush` or :meth:`close` and hand them over in one blocking write, instead of
+        one write per record. With ``drop_when_busy`` records are always gathered.
     """
 
     def __init__(
@@ -167,8 +173,10 @@ class Recorder:
         drop_when_busy: bool = False,
         max_bytes: int = 0,
         live: str | None = None,
+        gather: bool = False,
     ) -> None:
         self.path = path
+        self._gather = gather
         self.stats = RecorderStats()
         self._drop = drop_when_busy
         self._batch = bytearray()  # drop_when_busy: records gathered until commit(), one write each
@@ -213,8 +221,15 @@ class Recorder:
             self.stats.dropped += 1
             return
         rec = HEADER.pack(len(payload), kind) + payload
-        if not self._drop:
+        if not self._drop and not self._gather:
             self._guarded(self._write_all, rec, 1)
+        elif not self._drop:
+            # lossless and gathered: handed over whole at commit() (a blocking write, one wake-up
+            # of the writer per tick instead of one per record)
+            self._batch += rec
+            self._batch_records += 1
+            if len(self._batch) >= _BATCH_MAX:
+                self.commit()
         elif len(rec) > _PIPE_BUF:
             self.commit()
             os.set_blocking(self._fd, True)  # rare (metadata): a big record must not be split
@@ -235,7 +250,9 @@ class Recorder:
     def commit(self) -> None:
         """Hand the gathered records to the writer in one write (one wake-up of the writer per tick).
 
-        With ``drop_when_busy`` the loop calls this once per tick; a full pipe drops the batch (counted).
+        The loop calls this once per tick. With ``drop_when_busy`` a full pipe drops the batch
+        (counted); without, it blocks until the writer has taken it all. Records not yet committed
+        are handed over by :meth:`flush` and :meth:`close`, or once they reach 64 KiB.
         """
         if not self._batch:
             return
@@ -245,7 +262,7 @@ class Recorder:
         if self._closed or self._failed:
             self.stats.dropped += n
             return
-        self._guarded(self._write_once, batch, n)
+        self._guarded(self._write_once if self._drop else self._write_all, batch, n)
 
     def _guarded(self, write: Callable[[bytes], object], data: bytes, n: int) -> None:
         try:
@@ -293,6 +310,7 @@ class Recorder:
     def flush(self) -> None:
         """Ask the writer to close the current chunk and flush now."""
         self._put(KIND_FLUSH, b"")
+        self.commit()
 
     @property
     def failed(self) -> bool:
@@ -329,6 +347,8 @@ class Recorder:
             if isinstance(st, dict) and "written" in st:
                 for k in ("written", "flushes", "encode_errors", "redacted", "write_ns_max", "topics", "live"):
                     setattr(self.stats, k, st.get(k, getattr(self.stats, k)))
+                if st.get("cpu_s") is not None:
+                    self.stats.writer_cpu_s = float(st["cpu_s"])
                 if st.get("error"):
                     self.stats.error = st["error"]
                 break

@@ -9,6 +9,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -147,6 +148,53 @@ def bench_sitl(clock: str, rate: float, duration: float, controller: str = "pi-f
     out = {"clock": clock, "rate_hz": rate, "duration_s": duration, "wall_s": s["wall_time_s"], "timing": s["timing"]}
     if clock == "lockstep":
         out["simulated_s_per_wall_s"] = duration / s["wall_time_s"]
+    return out
+
+
+def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: str = "ff-2dof",
+                     clock: str = "lockstep") -> dict[str, Any]:
+    """CPU seconds of one recorded flight, per process: plant, companion (its flight process) and writer.
+
+    The two processes are started as ``tools sitl`` starts them and reaped with ``wait4``, whose
+    figure for the companion includes its writer (a child it waits for); the writer reports its own
+    time at close, and the companion's flight process is the difference.
+    """
+    import subprocess
+
+    from tools.sitl import build_parser, flight_commands, free_udp_port, wait_udp_bound
+
+    with tempfile.TemporaryDirectory() as tmp:
+        args = build_parser().parse_args(["--clock", clock, "--rate", f"{rate:g}", "--duration", f"{duration:g}",
+                                          "--controller", controller, "--no-plot", "--out", tmp])
+        port = free_udp_port()
+        comp_cmd, plant_cmd = flight_commands(args, port, os.path.join(tmp, "flight.mcap"))
+        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        t0 = time.monotonic()
+        comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, env=env, text=True)
+        wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
+        plant = subprocess.Popen([sys.executable, *plant_cmd], stdout=subprocess.DEVNULL, env=env)
+        assert comp.stdout is not None
+        comp_out = comp.stdout.read()
+        _, _, ru_c = os.wait4(comp.pid, 0)
+        comp.returncode = 0
+        wall = time.monotonic() - t0
+        os.kill(plant.pid, signal.SIGTERM)  # the plant serves until told to stop, as tools sitl does (not reaped yet)
+        _, _, ru_p = os.wait4(plant.pid, 0)
+        plant.returncode = 0
+    summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {}
+    rec = summary.get("recorder") or {}
+    both = ru_c.ru_utime + ru_c.ru_stime
+    writer = rec.get("writer_cpu_s")
+    plant_s = ru_p.ru_utime + ru_p.ru_stime
+    out: dict[str, Any] = {"clock": clock, "rate_hz": rate, "duration_s": duration, "controller": controller,
+                           "wall_s": wall, "cpu_s": {"plant": plant_s, "companion_and_writer": both}}
+    if writer is not None:
+        out["cpu_s"].update({"companion": both - writer, "writer": writer})
+    out["cpu_s"]["all"] = plant_s + both
+    out["cpu_s_per_simulated_s"] = {k: v / duration for k, v in out["cpu_s"].items()}
+    out["recorded_messages"] = rec.get("written")
+    out["dropped"] = rec.get("dropped")
+    out["timing"] = summary.get("timing")
     return out
 
 
