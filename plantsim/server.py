@@ -4,8 +4,8 @@
 chosen clock, and loops: wait for input or the pacer's next deadline, hand frames and the time to the
 pacer, send what it returns. In realtime the wait sleeps until ``spin_s`` before a deadline and then
 polls the link without sleeping, because this kind of VM wakes sleepers 0.05-3 ms late (docs/design.md
-section 8); in lockstep it polls for ``lockstep_poll_s`` after each send (the answer is usually that
-quick), then blocks until input or the next wall-clock deadline.
+section 8); in lockstep it blocks until input or the next wall-clock deadline (``lockstep_poll_s``
+polls first, off by default: see its note).
 """
 
 from __future__ import annotations
@@ -83,8 +83,10 @@ class ServerConfig:
         Realtime: busy-wait this long [s] before each deadline instead of sleeping.
     lockstep_poll_s
         Lockstep: after sending, poll the link without sleeping for this long [s] before
-        blocking, since the peer's answer usually comes sooner than a sleeping wake-up
-        (measured: about 100 instead of 70 simulated s per wall s at 50 Hz).
+        blocking, since the peer's answer usually comes sooner than a sleeping wake-up. Off (0)
+        by default: it bought one flight about 100 instead of 70 simulated s per wall s at 50 Hz,
+        but spent most of the plant's CPU spinning, which on a 2-core machine is taken from the
+        companion and from every other flight of a campaign.
     """
 
     connect: str = DEFAULT_CONNECT
@@ -95,7 +97,7 @@ class ServerConfig:
     max_time_s: float | None = None
     resend_after_s: float = DEFAULT_RESEND_AFTER_S
     spin_s: float = 0.001
-    lockstep_poll_s: float = 0.0005
+    lockstep_poll_s: float = 0.0
     signing_key: bytes | None = field(default=None, repr=False)  # never printed
     require_signing: bool = False
     baud: int | None = None
