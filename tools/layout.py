@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from protocol import topics
+from tools._outputs import refusal
 
 __all__ = ["LAYOUT_PATH", "PANELS", "Panel", "Series", "layout", "layout_text", "evaluate", "picture", "main"]
 
@@ -272,12 +273,19 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--write", nargs="?", const=LAYOUT_PATH, metavar="PATH")
     g.add_argument("--check", nargs="?", const=LAYOUT_PATH, metavar="PATH")
     g.add_argument("--picture", nargs=2, metavar=("FLIGHT.mcap", "OUT.png"))
+    p.add_argument("--overwrite", action="store_true",
+                   help="let --picture or --write PATH replace an existing file (--write regenerates the shipped "
+                   "layout without it)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.write:
+        overwrite = args.overwrite or os.path.abspath(args.write) == os.path.abspath(LAYOUT_PATH)
+        if (refused := refusal("--write", [args.write], overwrite)) is not None:
+            print(f"layout: error: {refused}", file=sys.stderr)
+            return 2
         os.makedirs(os.path.dirname(args.write) or ".", exist_ok=True)
         with open(args.write, "w", encoding="utf-8") as f:
             f.write(layout_text())
@@ -299,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     from tools.logs.errors import LogInputError
 
     flight, out = args.picture
+    if (refused := refusal("--picture OUT.png", [out], args.overwrite)) is not None:
+        print(f"layout: error: {refused}", file=sys.stderr)
+        return 2
     try:
         picture(flight, out)
     except LogInputError as exc:

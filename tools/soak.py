@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -19,6 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from tools._outputs import add_overwrite, refusal
 from tools.sitl import free_udp_port
 
 __all__ = ["main", "run_soak"]
@@ -94,12 +96,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="loop rate (default 100)")
     p.add_argument("--reference", default="sine", choices=["step", "ramp", "sine", "square", "complex"])
     p.add_argument("--out", default=None, metavar="DIR", help="keep soak.mcap here (default: a temporary directory)")
+    add_overwrite(p)
     a = p.parse_args(argv)
-    if a.minutes <= 0:
-        p.error("--minutes must be > 0")
+    if not (math.isfinite(a.minutes) and a.minutes > 0):
+        p.error(f"--minutes: must be a number > 0, got {a.minutes:g}")
+    if not (math.isfinite(a.rate) and 1 <= a.rate <= 2000):
+        p.error(f"--rate: must be within 1..2000 Hz, got {a.rate:g}")
+    if a.out and os.path.exists(a.out) and not os.path.isdir(a.out):
+        p.error(f"--out {a.out}: is a file, not a directory")
+    if a.out and (refused := refusal("--out", [os.path.join(a.out, "soak.mcap")], a.overwrite)) is not None:
+        p.error(refused)
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     if a.out:
         Path(a.out).mkdir(parents=True, exist_ok=True)
+        Path(a.out, "soak.mcap").unlink(missing_ok=True)  # refused above unless --overwrite
         res = run_soak(a.minutes, a.rate, a.out, a.reference, log)
     else:
         with tempfile.TemporaryDirectory() as tmp:

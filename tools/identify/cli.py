@@ -28,6 +28,7 @@ from protocol.modelfile import (
     dump_model,
     parse_model_text,
 )
+from tools._outputs import add_overwrite, refusal
 
 from .choose import as_seen_by_the_loop
 from .fit import MIN_VAF_PCT, Identification, IdentificationError, identify, simulate
@@ -97,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "them all best (tools.identify.choose); fit: the fewest parameters near the best held-out VAF")
     p.add_argument("--seed", type=int, default=0, help="seed of the fit's extra starting points (default 0)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_overwrite(p)
     return p
 
 
@@ -279,6 +281,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--order must be in 1..8, got {args.order}")
     if args.actuator_lag is not None and not (math.isfinite(args.actuator_lag) and 0.0 <= args.actuator_lag <= 10.0):
         parser.error(f"--actuator-lag must be in [0, 10] s, got {args.actuator_lag}")
+
+    outputs = [("--out", args.out)]
+    if not args.no_plot:
+        outputs.append(("--plot" if args.plot else "--out (its plot, .png)", args.plot or str(Path(args.out).with_suffix(".png"))))
+    for option, path in outputs:
+        if (refused := refusal(option, [path], args.overwrite)) is not None:
+            print(f"identify: error: {refused}", file=sys.stderr)
+            return 2
 
     def progress(msg: str) -> None:
         if not args.json:

@@ -13,6 +13,7 @@ import os
 import sys
 from typing import Any
 
+from tools._outputs import add_overwrite, refusal
 from tools.logs import analysis
 from tools.logs._progress import Progress, ProgressFn
 from tools.logs.analysis import IMPORT_METADATA, PERIOD_ERROR_BINS_US
@@ -23,6 +24,7 @@ from tools.logs.metrics import timing_summary
 
 __all__ = [
     "PERIOD_ERROR_BINS_US",
+    "REPORT_FILES",
     "IMPORT_METADATA",
     "analyze_flight",
     "analyze_columns",
@@ -32,6 +34,9 @@ __all__ = [
     "build_parser",
     "main",
 ]
+
+# what write_report may put in --out: a directory holding any of them holds a previous report
+REPORT_FILES = ("roll.png", "aileron.png", "timing.png", "analysis.json", "summary.md")
 
 timing_report = timing_summary  # the report's loop timing: the one timing summary of the log tools
 
@@ -112,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --plant: the plant's gain was K times its model's (plantsim --gain-scale; default 1)")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    add_overwrite(p)
     return p
 
 
@@ -133,6 +139,13 @@ def main(argv: list[str] | None = None) -> int:
         if why:
             print(f"analyze: error: --plant: {why}", file=sys.stderr)
             return 2
+    if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
+        print(f"analyze: error: --out {args.out}: is a file, not a directory", file=sys.stderr)
+        return 2
+    if args.out and (refused := refusal("--out", [os.path.join(args.out, n) for n in REPORT_FILES],
+                                        args.overwrite)) is not None:
+        print(f"analyze: error: {refused} (a previous report?)", file=sys.stderr)
+        return 2
     prog = None if args.quiet else Progress("analyze: reading")
     try:
         report, series = analyze_flight(args.flight, progress=prog, plant=plant)
@@ -144,9 +157,6 @@ def main(argv: list[str] | None = None) -> int:
     if prog is not None:
         prog.close()
     files: list[str] = []
-    if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
-        print(f"analyze: error: --out {args.out}: is a file, not a directory", file=sys.stderr)
-        return 2
     if args.out:
         try:
             files = write_report(report, series, args.out)

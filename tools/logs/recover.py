@@ -26,6 +26,7 @@ from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, 
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from tools._outputs import add_overwrite, refusal
 from tools.logs._progress import Progress, ProgressFn
 from tools.logs.errors import LogInputError
 
@@ -231,17 +232,25 @@ def build_parser() -> argparse.ArgumentParser:
         "valid indexed file. The input is read in file order with CRCs checked; every complete record (schemas, "
         "channels, messages, metadata, attachments) is kept. Lost: the bytes after the last complete record (what "
         "the writer had not flushed is not in the file at all), and any chunk that fails its CRC.",
-        epilog="Exit status: 0 nothing lost, 1 something lost (the output is still valid), 2 bad input.",
+        epilog="An existing FIXED.mcap is replaced only with --overwrite. Exit status: 0 nothing lost, 1 something lost "
+        "(the output is still valid), 2 bad input.",
     )
     p.add_argument("crashed", metavar="CRASHED.mcap", help="the damaged (or any) MCAP file")
     p.add_argument("fixed", metavar="FIXED.mcap", help="the file to write")
     p.add_argument("--json", action="store_true", help="print the counts as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    add_overwrite(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if os.path.exists(args.fixed) and os.path.exists(args.crashed) and os.path.samefile(args.crashed, args.fixed):
+        print(f"recover: error: {args.fixed}: is the input file; write the recovered file elsewhere", file=sys.stderr)
+        return 2
+    if (refused := refusal("FIXED.mcap", [args.fixed], args.overwrite)) is not None:
+        print(f"recover: error: {refused}", file=sys.stderr)
+        return 2
     prog = None if args.quiet else Progress("recover", unit="bytes")
     try:
         st = recover(args.crashed, args.fixed, progress=prog)

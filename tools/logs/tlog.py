@@ -33,6 +33,7 @@ from companion.mcap_file import BULK_CHUNK_SIZE, RecordingFile
 from protocol import ids, topics
 from protocol.codec import Codec
 from protocol.mavlink import dialect
+from tools._outputs import add_overwrite, refusal
 from tools.logs._chunks import iter_raw_messages
 from tools.logs._frames import frame_length, parse_header
 from tools.logs._mcapio import IMPORT_METADATA, open_indexed
@@ -359,7 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
         "        'tools analyze' reads the result. A tlog has no direction: frames from senders whose\n"
         "        HEARTBEAT says autopilot=INVALID (GCS, companion) become tx, autopilots' frames rx;\n"
         "        senders without a heartbeat are tx when their sysid is 255. --tx-sysid overrides.\n"
-        "export -> import -> export is byte-identical. Exit status: 0 done, 2 bad input.",
+        "export -> import -> export is byte-identical. An existing output file is replaced only with --overwrite.\n"
+        "Exit status: 0 done, 2 bad input.",
     )
     sub = p.add_subparsers(dest="action", required=True, metavar="{export,import}")
     e = sub.add_parser("export", help="MCAP -> tlog", description="Write every raw MAVLink frame of FLIGHT.mcap to OUT.tlog.")
@@ -367,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("tlog", metavar="OUT.tlog")
     e.add_argument("--json", action="store_true", help="print the counts as JSON")
     e.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    add_overwrite(e)
     i = sub.add_parser("import", help="tlog -> MCAP", description="Read IN.tlog into a new MCAP file OUT.mcap that 'tools analyze' reads.")
     i.add_argument("tlog", metavar="IN.tlog")
     i.add_argument("flight", metavar="OUT.mcap")
@@ -374,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames from this system id are tx (ours); repeatable; default: by heartbeat, see below")
     i.add_argument("--json", action="store_true", help="print the counts as JSON")
     i.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    add_overwrite(i)
     return p
 
 
@@ -384,11 +388,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.action == "export":
             if os.path.abspath(args.flight) == os.path.abspath(args.tlog):
                 raise LogInputError("OUT.tlog is the input file")
+            if (refused := refusal("OUT.tlog", [args.tlog], args.overwrite)) is not None:
+                raise LogInputError(refused)
             stats: Any = export_tlog(args.flight, args.tlog, progress=prog)
             text = f"tlog export: {stats.frames} frames ({stats.rx} rx, {stats.tx} tx, {stats.bytes} bytes) -> {args.tlog}"
         else:
             if os.path.abspath(args.flight) == os.path.abspath(args.tlog):
                 raise LogInputError("OUT.mcap is the input file")
+            if (refused := refusal("OUT.mcap", [args.flight], args.overwrite)) is not None:
+                raise LogInputError(refused)
             tx = set(args.tx_sysid) if args.tx_sysid else None
             stats = import_tlog(args.tlog, args.flight, tx_sysids=tx, progress=prog)
             text = (f"tlog import: {stats.frames} frames ({stats.rx} rx, {stats.tx} tx from {stats.tx_senders}), "

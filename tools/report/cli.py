@@ -16,6 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from tools._outputs import add_overwrite, refusal
+
 from ._result import Options, Progress, StepResult, dumps
 
 if TYPE_CHECKING:
@@ -60,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("step", choices=[*STEPS, "all"], help="what to compute")
     p.add_argument("--json", action="store_true", help="print machine-readable results instead of tables")
     p.add_argument("--out", metavar="DIR", default=None, help="write PNG figures and DIR/report.md")
+    add_overwrite(p)
     p.add_argument("--samples", type=int, default=10_000, metavar="N", help="Monte-Carlo samples per box (default 10000)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--quick", action="store_true", help="smaller frontier search and fewer samples (a first look)")
@@ -110,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         out_dir = Path(args.out)
         if out_dir.exists() and not out_dir.is_dir():
             parser.error(f"--out {args.out}: is a file, not a directory")
+        refused = refusal("--out", [out_dir / "report.md", out_dir / "results.json"], args.overwrite)
+        if refused is not None:
+            parser.error(f"{refused} (a previous report?)")
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
