@@ -68,7 +68,8 @@ ground station traffic while it is engaged, so with FS_GCS_ENABL on use --gcs-ti
 companion then releases when the ground station's own heartbeats stop, and the GCS failsafe acts.
 
 Exit status: 0 flight completed (or stopped by a signal), 2 bad option or config file (or --record
-would replace a file), 3 no autopilot configured or engaged within --connect-timeout, 4 the envelope
+would replace a file), 3 no autopilot configured or engaged within --connect-timeout (a serial device
+not there yet is waited for; a wrong signing key is named as a signature mismatch), 4 the envelope
 protection (or --max-reengagements) released the channel at least once, 5 --duration passed since
 the first engagement while not flying (failsafe, lost link; a failsafe recovered from before the end
 still completes the flight), 6 the run ended refused:

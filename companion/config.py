@@ -164,8 +164,8 @@ class CompanionConfig:
             raise ConfigError("--servo-channel", f"must be 1..16 (SERVO_OUTPUT_RAW servo1..16), got {self.servo_channel}")
         if self.max_reengagements < 0:
             raise ConfigError("--max-reengagements", f"must be >= 0, got {self.max_reengagements}")
-        if not (math.isfinite(self.duration_s)):
-            raise ConfigError("--duration", f"must be finite, got {self.duration_s}")
+        if not (math.isfinite(self.duration_s) and self.duration_s >= 0):
+            raise ConfigError("--duration", f"must be a number of seconds >= 0 (0: until stopped), got {self.duration_s:g}")
         if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s >= 0):
             raise ConfigError("--connect-timeout", f"must be >= 0 s, got {self.connect_timeout_s}")
 

@@ -167,6 +167,8 @@ class _Runner:
                 out = self.pilot.link_lost(ev.text)
                 if out:
                     self.send(out)
+            elif ev.kind is PortEventKind.WAITING:
+                self.pilot._event("link", ev.text, {"link": "waiting"})
             else:
                 self.pilot._event("link", ev.text, {"link": "back"})
         self.link.events.clear()
@@ -243,6 +245,19 @@ class _Runner:
         self.flush_events()
         return reason
 
+    def signing_mismatch(self) -> str | None:
+        """What the link refused for its signature, when nothing was accepted from an autopilot: the
+        usual sign of a wrong key (or of signing on one side only); None when signing refused nothing."""
+        c = self.link.codec.counters
+        parts = []
+        if c.bad_signature:
+            parts.append(f"{c.bad_signature} frames signed with another key (is --signing-key-* the autopilot's?)")
+        if c.unsigned_rejected:
+            parts.append(f"{c.unsigned_rejected} unsigned frames refused (--require-signing; the autopilot does not sign)")
+        if c.replay_rejected:
+            parts.append(f"{c.replay_rejected} frames refused as replays")
+        return "; ".join(parts) if parts else None
+
     def check_connect_timeout(self) -> str | None:
         """The run's bounds: --connect-timeout before the first engagement, --duration after it."""
         now = self.now_s()
@@ -251,6 +266,11 @@ class _Runner:
             if p.mode is Mode.REFUSED:
                 return "refused: " + "; ".join(r.text() for r in p.refused)
             if p.mode in (Mode.CONNECTING, Mode.CONFIGURING):
+                if not self.link.connected and self.link.port is not None:
+                    return (f"no autopilot configured within {self.cfg.connect_timeout_s:g} s: serial device "
+                            f"{self.link.connection.device} never appeared (or is gone)")
+                if (why := self.signing_mismatch()) is not None:
+                    return f"signature mismatch: {why} within {self.cfg.connect_timeout_s:g} s on {self.cfg.connect}"
                 return f"no autopilot configured within {self.cfg.connect_timeout_s:g} s on {self.cfg.connect}"
             return (f"no engagement within --connect-timeout {self.cfg.connect_timeout_s:g} s "
                     f"(autopilot mode {p.custom_mode}, MANUAL is {ids.PlaneMode.MANUAL.value}; or no fresh ATTITUDE)")
@@ -370,7 +390,7 @@ def run(
             reason = runner.run_lockstep()
         else:
             reason = runner.run_realtime()
-        if reason.startswith("no autopilot") or reason.startswith("no engagement"):
+        if reason.startswith(("no autopilot", "no engagement", "signature mismatch")):
             code = EXIT_NO_AUTOPILOT
         elif runner.pilot.refused and runner.pilot.state.history and \
                 runner.pilot.state.history[-1][0] is Mode.REFUSED:

@@ -34,13 +34,15 @@ _READ_SIZE = 4096
 
 
 class PortEventKind(str, Enum):
+    WAITING = "waiting"  # the device was not there at start (not enumerated yet): opened when it appears
     LOST = "lost"
     BACK = "back"
 
 
 @dataclass(frozen=True)
 class PortEvent:
-    """The device went away (``lost``) or delivered data again (``back``), with why, in words."""
+    """The device is not there yet (``waiting``), went away (``lost``) or delivered data again
+    (``back``), with why, in words."""
 
     kind: PortEventKind
     text: str
@@ -61,7 +63,9 @@ class SerialPort:
     Raises
     ------
     OSError
-        When the device cannot be opened at start (``serial.SerialException`` is an OSError).
+        When the device is there at start but cannot be opened (``serial.SerialException`` is an
+        OSError). A device path that does not exist yet is waited for: reported once as
+        ``waiting`` and opened as soon as it appears, as after a loss.
     """
 
     def __init__(
@@ -79,7 +83,19 @@ class SerialPort:
         self._next_try = 0.0
         self._down = False
         self._pending_data = b""  # bytes read while checking for a hang-up
-        self._open()
+        try:
+            self._open()
+        except (OSError, ValueError):
+            if os.path.exists(endpoint.device):
+                raise  # there, but it cannot be opened (permissions, not a tty): a person must look
+            # not there yet: at boot the flight controller's USB device often enumerates after the
+            # companion starts; wait for it as for a device lost (--connect-timeout bounds the wait)
+            self._down = True
+            self._next_try = self._clock() + REOPEN_EVERY_S
+            self.events.append(PortEvent(
+                PortEventKind.WAITING,
+                f"serial device {endpoint.device} is not there (yet); trying to open it every {REOPEN_EVERY_S:g} s",
+            ))
 
     @property
     def connected(self) -> bool:

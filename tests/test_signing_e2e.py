@@ -95,3 +95,24 @@ def test_plant_rejects_unsigned_badly_signed_and_replayed_overrides(tmp_path):
     assert m, pl.lines
     unsigned, bad, replayed = map(int, m.groups())
     assert unsigned >= 1 and bad >= 1 and replayed >= 1
+
+
+def test_a_wrong_key_is_named_a_signature_mismatch_not_a_missing_autopilot(tmp_path):
+    ours, theirs = tmp_path / "ours", tmp_path / "theirs"
+    ours.write_text(PASSPHRASE + "\n")
+    theirs.write_text("a different passphrase\n")
+    port = free_udp_port()
+    comp = companion(port, "--clock", "realtime", "--duration", "5", "--connect-timeout", "3",
+                     "--signing-key-file", str(ours), "--require-signing")
+    time.sleep(0.3)
+    pl = plant(port, "--clock", "realtime", "--signing-key-file", str(theirs), "--require-signing")
+    try:
+        rc = comp.wait(60)
+        text = "\n".join(comp.lines) + comp.stdout()
+    finally:
+        pl.stop()
+        comp.stop()
+    assert rc == 3, text
+    assert "signature mismatch" in text and "signed with another key" in text, text
+    assert "no autopilot configured" not in text
+    assert PASSPHRASE not in text

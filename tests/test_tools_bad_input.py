@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -28,7 +29,8 @@ def files(tmp_path_factory):
     (d / "adir").mkdir()
     (d / "afile").write_text("x")
     return {"good": good, **{p.name.replace(".", "_"): str(p) for p in d.iterdir()}, "missing": str(d / "missing.mcap"),
-            "out": str(d / "out.mcap"), "nodir": str(d / "no" / "such" / "dir" / "o.tlog")}
+            "out": str(d / "out.mcap"), "newdir": str(d / "new"),
+            "spec": str(Path(__file__).resolve().parents[1] / "tools" / "campaign" / "example.toml"), "nodir": str(d / "no" / "such" / "dir" / "o.tlog")}
 
 
 # (argv with {name} placeholders, text the error must contain)
@@ -49,6 +51,24 @@ TABLE = [
     ("sitl --param zz=1", "--param zz"),
     ("sitl --controller pi --param beta=0.5", "--param beta"),
     ("sitl --controller nope", "--controller"),
+    ("sitl --out {afile}", "--out"),
+    ("sitl --gain-scale -1", "--gain-scale"),
+    ("sitl --gain-scale nan", "--gain-scale"),
+    ("sitl --rate 1500", "--rate"),
+    # campaign: the scheduler's address and the directory, before anything starts
+    ("campaign {spec} --out {newdir} --scheduler notanaddress", "--scheduler"),
+    ("campaign {spec} --out {newdir} --scheduler http://127.0.0.1:8786", "--scheduler"),
+    ("campaign {spec} --out {newdir} --scheduler 127.0.0.1:0", "--scheduler"),
+    ("campaign {spec} --out {afile}", "--out"),
+    ("campaign {spec} --out {newdir} --workers 0", "--workers"),
+    ("campaign {missing} --out {newdir}", "missing.mcap"),
+    # soak, identify, layout
+    ("soak --minutes -1", "--minutes"),
+    ("soak --rate 0", "--rate"),
+    ("soak --out {afile}", "--out"),
+    ("identify {missing} --out {newdir}/m.toml", "missing.mcap"),
+    ("identify {good} --out {newdir}/m.toml --order 9", "--order"),
+    ("layout --picture {missing} {newdir}/p.png", "--picture"),
     # design
     ("design pi --samples 5", "--samples"),
     ("design pi --samples 100000000000", "--samples"),
@@ -123,3 +143,31 @@ def test_bad_input_exits_2_naming_the_option(row, expect, files, capsys):
 def test_bad_input_as_a_user_runs_it(row, files):
     p = subprocess.run([sys.executable, "-m", "tools", *_argv(row, files)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr and "error" in p.stderr, p.stderr[-2000:]
+
+
+def test_sitl_stops_at_once_when_the_plant_refuses(files, capsys):
+    """A plant that exits at start (here: a lockstep step below its 1 ms floor, past sitl's own check)
+    ends the run at once with the plant's status, not after the companion's connect timeout."""
+    import argparse
+
+    from tools.sitl import SitlError, build_parser, run_sitl
+
+    args: argparse.Namespace = build_parser().parse_args(["--rate", "1500", "--duration", "1", "--no-plot",
+                                                          "--out", files["newdir"] + "-plant", "--timeout", "120"])
+    with pytest.raises(SitlError, match="plant exited with status 2") as info:
+        run_sitl(args, log=lambda _m: None)
+    assert info.value.status == 2
+
+
+@pytest.mark.parametrize(("argv", "expect"), [(["--duration", "-1"], "--duration"),
+                                              (["--duration", "nan"], "--duration"),
+                                              (["--connect-timeout", "-1"], "--connect-timeout")])
+def test_companion_bad_input_exits_2_naming_the_option(argv, expect, capsys):
+    from companion.cli import main as companion_main
+
+    try:
+        rc = companion_main(["--connect", "udpin:127.0.0.1:14999", *argv])
+    except SystemExit as exc:
+        rc = exc.code
+    _out, err = capsys.readouterr()
+    assert rc == 2 and expect in err and "Traceback" not in err, err[-2000:]

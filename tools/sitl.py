@@ -101,7 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class SitlError(RuntimeError):
-    """The flight did not produce what the summary needs (the companion failed; its stderr says why)."""
+    """The flight did not produce what the summary needs (the companion failed; its stderr says why).
+
+    ``status`` is sitl's exit status for it: 2 when a process refused its input, else 1.
+    """
+
+    def __init__(self, message: str, status: int = 1) -> None:
+        super().__init__(message)
+        self.status = status
 
 
 def check_args(args: argparse.Namespace) -> list[str]:
@@ -120,6 +127,10 @@ def check_args(args: argparse.Namespace) -> list[str]:
     for opt, v, lo in (("--duration", args.duration, 0.0), ("--timeout", args.timeout, 0.0)):
         if not (math.isfinite(v) and v > lo):
             raise ConfigError(opt, f"must be a number of seconds > 0, got {v:g}")
+    if math.isfinite(args.rate) and args.rate > 1000.0:  # the plant's lockstep step is at least 1 ms
+        raise ConfigError("--rate", f"must be at most 1000 Hz (the plant steps at least 1 ms), got {args.rate:g}")
+    if not (math.isfinite(args.gain_scale) and args.gain_scale > 0):
+        raise ConfigError("--gain-scale", f"must be a positive number (the plant's gain x K), got {args.gain_scale:g}")
     if not (math.isfinite(args.noise_deg) and args.noise_deg >= 0):
         raise ConfigError("--noise-deg", f"must be a number of degrees >= 0, got {args.noise_deg:g}")
     if args.seed < 0:
@@ -172,9 +183,51 @@ def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) 
     return comp_cmd, plant_cmd
 
 
-def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
+def run_dir(args: argparse.Namespace) -> Path:
+    """Create (if need be) and return the run directory (ConfigError naming ``--out`` if it cannot be one)."""
+    from protocol.errors import ConfigError
+
     out_dir = Path(args.out or Path("runs") / _dt.datetime.now().strftime("%Y%m%d-%H%M%S"))
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError("--out", f"{str(out_dir)!r} is a file, not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError("--out", f"cannot create the directory {str(out_dir)!r} ({exc.strerror or exc})") from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise ConfigError("--out", f"{str(out_dir)!r} is not a directory one can write in")
+    return out_dir
+
+
+def _finish(comp: subprocess.Popen[str], plant: subprocess.Popen[bytes], timeout_s: float,
+            log: Callable[[str], None]) -> str:
+    """Wait for the companion (its stdout), stopping it at ``timeout_s`` or as soon as the plant fails."""
+    import threading
+
+    chunks: list[str] = []
+    assert comp.stdout is not None
+    reader = threading.Thread(target=lambda: chunks.append(comp.stdout.read()), daemon=True)  # type: ignore[union-attr]
+    reader.start()
+    deadline = time.monotonic() + timeout_s
+    while comp.poll() is None:
+        if plant.poll() not in (None, 0):  # the plant refused or crashed: nothing will ever fly
+            comp.send_signal(signal.SIGTERM)
+            comp.wait(timeout=20)
+            reader.join(timeout=5)
+            raise SitlError(f"the plant exited with status {plant.returncode} (its error is above); "
+                            "the companion was stopped", status=2 if plant.returncode == 2 else 1)
+        if time.monotonic() > deadline:
+            comp.send_signal(signal.SIGTERM)
+            comp.wait(timeout=20)
+            log("sitl: timed out; companion stopped")
+            break
+        time.sleep(0.05)
+    reader.join(timeout=20)
+    return "".join(chunks)
+
+
+def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
+    out_dir = run_dir(args)
     mcap_path = out_dir / "flight.mcap"
     port = free_udp_port()
     env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
@@ -190,11 +243,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
     plant = subprocess.Popen([sys.executable, *plant_cmd], stdout=subprocess.DEVNULL, stderr=None, env=env)
     try:
-        comp_out, _ = comp.communicate(timeout=args.timeout)
-    except subprocess.TimeoutExpired:
-        comp.send_signal(signal.SIGTERM)
-        comp_out, _ = comp.communicate(timeout=20)
-        log("sitl: timed out; companion stopped")
+        comp_out = _finish(comp, plant, args.timeout, log)
     finally:
         if plant.poll() is None:
             plant.send_signal(signal.SIGTERM)
@@ -324,6 +373,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         notes = check_args(args)
+        args.out = str(run_dir(args))
     except ConfigError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2
@@ -331,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_sitl(args, log=lambda m: print(m, file=sys.stderr, flush=True), notes=notes)
     except SitlError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
-        return 1
+        return exc.status
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shutil
 import statistics
 import sys
@@ -16,7 +17,7 @@ from typing import Any
 from tools.campaign.spec import SpecError, load_spec
 from tools.logs._progress import Progress
 
-__all__ = ["main", "build_parser", "run_campaign", "CampaignProgress"]
+__all__ = ["main", "build_parser", "run_campaign", "scheduler_problem", "CampaignProgress"]
 
 _EPILOG = """\
 spec (TOML): fixed settings at the top, [grid] lists whose product is the set of runs, and an
@@ -170,7 +171,7 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
             client = connect_dask(scheduler)
         except ImportError:
             raise SpecError("--scheduler", "needs Dask: pip install 'rollpilot[campaign]'") from None
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise SpecError("--scheduler", f"cannot reach {scheduler}: {exc}") from None
     progress = CampaignProgress(len(jobs))
     flown: list[dict[str, Any]] = []
@@ -223,15 +224,36 @@ def run_campaign(spec_path: str, out: str, *, workers: int | None = None, schedu
             "workers": where, "interrupted": intr.count > 0, "runs": len(runs)}
 
 
+_SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def scheduler_problem(address: str) -> str | None:
+    """Why ``address`` is not a Dask scheduler address ``[tcp://]HOST:PORT``, or None when it is one."""
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in _SCHEDULER_SCHEMES:
+        return f"{address!r}: unknown protocol {scheme!r} (one of {', '.join(_SCHEDULER_SCHEMES)})"
+    host, colon, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if not colon or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        return f"{address!r} is not a scheduler address: give HOST:PORT or tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
     if a.out is None and not a.dry_run:
         parser.error("--out: required (the campaign directory)")
+    if a.out is not None and os.path.exists(a.out) and not os.path.isdir(a.out):
+        parser.error(f"--out: {a.out!r} is a file, not a directory")
     if a.workers is not None and a.workers < 1:
         parser.error("--workers: must be >= 1")
     if a.scheduler is not None and a.workers is not None:
         parser.error("--workers: the Dask scheduler's workers fly the runs; give --workers or --scheduler")
+    if a.scheduler is not None and (why := scheduler_problem(a.scheduler)) is not None:
+        parser.error(f"--scheduler: {why}")
     try:
         if a.dry_run:
             spec = load_spec(a.spec)
