@@ -24,7 +24,7 @@ LOCK_NO_DEPS := requirements/no-deps.txt
 EXTRAS := test,campaign,jsbsim,live
 LOCK_PYTHON := 3.10
 
-.PHONY: venv sitl test test-matrix check lint typecheck bench soak lock clean
+.PHONY: venv sitl test test-matrix check lint typecheck bench soak chaos lock clean
 SOAK_MINUTES ?= 30
 
 $(PY):
@@ -65,6 +65,17 @@ bench: $(STAMP)
 
 soak: $(STAMP)
 	$(PY) -m tools soak --minutes $(SOAK_MINUTES) --rate 100
+
+# The chaos campaign (not in `make test`): 200 short lockstep flights through random link faults,
+# RC failsafes and gain errors (tools/campaign/chaos.toml), then `tools chaos` checks that every
+# flight ended classified, every recording reads back indexed and no engaged tick passed the
+# envelope, and writes $(CHAOS_DIR)/chaos.md and chaos.png. The campaign's own exit status is 1
+# when any flight did not complete (a released flight is an outcome here, not a failure): ignored.
+# It resumes an interrupted campaign. About 45 min on two loaded cores, niced.
+CHAOS_DIR ?= runs/chaos
+chaos: $(STAMP)
+	-nice $(PY) -m tools campaign tools/campaign/chaos.toml --out $(CHAOS_DIR) --resume --no-plots
+	nice $(PY) -m tools chaos $(CHAOS_DIR) --overwrite
 
 # The suite on each supported Python that is installed (3.10 up, as pyproject.toml claims), each in
 # its own venv; a summary line per interpreter, and a failure if any failed or none was found.

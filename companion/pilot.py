@@ -127,6 +127,7 @@ class Pilot:
         self._bound_s = 0.0  # lockstep: time since the first engagement, accumulated (see since_first_engagement_s)
         self._bound_mark: tuple[float, float] | None = None  # (scheduler, vehicle) time of the last update
         self._protected_stepped_ms: int | None = None
+        self._repeat_unanswered = False  # lockstep: the plant sent an ATTITUDE again (our answer was lost)
         self._next_hello_s = -math.inf
         self.refused: list[Refusal] = []
         self._refused_texts: tuple[str, ...] = ()
@@ -279,6 +280,7 @@ class Pilot:
             self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
+                self._repeat_unanswered = True
             if self.attitude is not None and 0 < self.attitude.time_boot_ms - int(msg.time_boot_ms) <= _LATE_MS:
                 # overtaken on the link (delay jitter): the newer sample already in hand stays; a
                 # jump back by more is a restarted autopilot clock, taken as it comes
@@ -597,13 +599,17 @@ class Pilot:
         res = TickResult()
         if (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
                 and self.rc is not None and self.attitude is not None
-                and self.attitude.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+                and (self.attitude.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+                     or self._repeat_unanswered)
                 and (self.state.mode is Mode.PROTECTED or self._standby_flies_on(now_s))):
             # lockstep: the plant advances only on an override; answering each new ATTITUDE with a
             # release lets the aircraft fly on without us, as it would in real time: after a
             # protection trip, and while not engaged (the engage switch low, the ground station
             # silent, the autopilot out of MANUAL), so that the switch or the mode can change at all
+            # a repeat of the sample already answered means the answer was lost on the link: answered
+            # again, or the plant would wait for it for ever (it steps at most once per ATTITUDE)
             self._protected_stepped_ms = self.attitude.time_boot_ms
+            self._repeat_unanswered = False
             res.send.append(self._release_msg())
             return res
         if self.state.mode is not Mode.ENGAGED or self.attitude is None or self.rc is None:

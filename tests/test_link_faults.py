@@ -161,6 +161,8 @@ def test_corrupted_frames_are_rejected_and_counted_on_both_sides_in_lockstep(tmp
                                     ["--clock", "lockstep", "--duration", "20"])
     assert rc == 0 and s["reason"] == "duration reached"
     link = s["link"]
+    print(f"\n2 % corrupted each way (lockstep): companion rejected {link['rejected']} of "
+          f"{link['rejected'] + link['frames_ok']} frames (bad CRC {link['bad_crc']}); plant: {plant_log.splitlines()[-1]}")
     assert link["bad_crc"] == link["rejected"] > 0.01 * link["frames_ok"]
     assert s["link_quality"]["rejected"] == link["rejected"]
     # the plant rejected exactly the companion's frames its own fault layer corrupted on the way in
@@ -200,3 +202,18 @@ def test_seventy_percent_loss_flies_on_or_releases_within_the_bank_limit(tmp_pat
     assert s["reason"].startswith("duration reached") or released_stale or rc == 5, s["reason"]
     assert worst <= 45.0  # the bank limit
     assert _indexed(rec)
+
+
+def test_lockstep_after_a_protection_trip_does_not_freeze_on_a_lost_release(tmp_path):
+    """After the envelope protection released (here: the RC failsafe holds the servo while our
+    overrides ask for more), the companion answers each ATTITUDE with a release so that simulated
+    time goes on; a lost answer is answered again when the plant resends, so the flight still ends
+    by its duration bound instead of waiting for ever."""
+    rc, s, rec, plant_log, comp = _fly(
+        tmp_path, ["--clock", "lockstep", "--link-loss", "0.2", "--rc-lost", "4:6"],
+        ["--clock", "lockstep", "--duration", "10"], timeout_s=240)
+    print(f"\nlockstep, 20 % loss, RC lost 4..6 s: exit {rc}, {s['reason']}; plant: {plant_log.splitlines()[-1]}")
+    assert rc in (0, 4, 5), s["reason"]  # ended by itself, classified
+    assert s["pilot"]["engagements"] >= 1 and _indexed(rec)
+    att = _attitudes(rec)
+    assert att[-1][0] >= 10_000  # simulated time went past the duration after the first engagement

@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "identify": ("tools.identify.cli", "fit a roll model (model file) to a recorded flight's aileron and roll"),
     "jsbsim": ("tools.jsbsim_check", "trim and pitch/power-hold figures of the JSBSim aircraft"),
     "campaign": ("tools.campaign.cli", "fly a grid / Monte-Carlo campaign of SITL flights on a pool or a Dask cluster"),
+    "chaos": ("tools.chaos", "check a chaos campaign: every flight classified, recordings readable, envelope kept"),
     "soak": ("tools.soak", "long realtime flight: deadlines, period error, memory growth, log size"),
     "layout": ("tools.layout", "the Foxglove layout of a flight, and a picture of its panels from a recording"),
 }

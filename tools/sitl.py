@@ -180,6 +180,7 @@ def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) 
         plant_cmd += ["--gain-scale", f"{args.gain_scale:g}"]
     if args.disturbance:
         plant_cmd += ["--disturbance"]
+    plant_cmd += getattr(args, "plant_extra", [])  # a campaign run's link faults and failsafes
     return comp_cmd, plant_cmd
 
 

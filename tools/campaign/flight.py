@@ -24,7 +24,7 @@ from typing import Any
 
 from tools.campaign.spec import RUN_KEYS, run_id
 
-__all__ = ["Launcher", "fly_run", "sitl_namespace", "ROW_COLUMNS", "WALL_CLOCK_COLUMNS", "LAUNCH_MODES",
+__all__ = ["Launcher", "fly_run", "sitl_namespace", "plant_fault_options", "ROW_COLUMNS", "WALL_CLOCK_COLUMNS", "LAUNCH_MODES",
            "cancel_flights", "die_with_parent"]
 
 LAUNCH_MODES = ("fork", "exec")
@@ -104,7 +104,24 @@ def sitl_namespace(run: dict[str, Any], timeout_s: float) -> argparse.Namespace:
         argv += ["--param", f"{k}={v:g}"]
     ns = build_parser().parse_args(argv)
     ns.gain_scale, ns.disturbance = run["gain_scale"], run["disturbance"]  # plant options flight_commands passes on
+    ns.plant_extra = plant_fault_options(run)
     return ns
+
+
+_LINK_OPTIONS = {"link_loss": "--link-loss", "link_delay_ms": "--link-delay-ms", "link_jitter_ms": "--link-jitter-ms",
+                 "link_duplicate": "--link-duplicate", "link_corrupt": "--link-corrupt"}
+
+
+def plant_fault_options(run: dict[str, Any]) -> list[str]:
+    """The plant's options for ``run``'s link faults and RC failsafe (none at their defaults)."""
+    out: list[str] = []
+    for key, option in _LINK_OPTIONS.items():
+        if run.get(key, 0.0):
+            out += [option, f"{run[key]:g}"]
+    if run.get("rc_lost_s", 0.0) > 0.0:
+        start = run.get("rc_lost_at_s", 0.0)
+        out += ["--rc-lost", f"{start:g}:{start + run['rc_lost_s']:g}"]
+    return out
 
 
 def _commands(run: dict[str, Any], port: int, mcap: Path, timeout_s: float) -> tuple[list[str], list[str]]:

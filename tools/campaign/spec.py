@@ -141,7 +141,21 @@ _VALIDATORS: dict[str, Callable[[str, Any], Any]] = {
     "disturbance": _bool,
     "gain_scale": _check(lambda x: x > 0.0, "> 0 (1 = the nominal plant)"),
     "params": _params,
+    # the plant's link faults (plantsim --link-*), each direction, seeded by the run's seed
+    "link_loss": _check(lambda x: 0.0 <= x <= 1.0, "a probability in [0, 1]"),
+    "link_delay_ms": _check(lambda x: 0.0 <= x <= 10_000.0, "within 0..10000 ms"),
+    "link_jitter_ms": _check(lambda x: 0.0 <= x <= 10_000.0, "within 0..10000 ms"),
+    "link_duplicate": _check(lambda x: 0.0 <= x <= 1.0, "a probability in [0, 1]"),
+    "link_corrupt": _check(lambda x: 0.0 <= x <= 1.0, "a probability in [0, 1]"),
+    # an RC failsafe: the plant's receiver silent for rc_lost_s simulated seconds from rc_lost_at_s
+    # (plantsim --rc-lost START:END; 0 s: none)
+    "rc_lost_at_s": _check(lambda x: 0.0 <= x <= 86400.0, "within 0..86400 s"),
+    "rc_lost_s": _check(lambda x: 0.0 <= x <= 86400.0, "within 0..86400 s (0: no failsafe)"),
 }
+# run keys added after campaigns were flown: in a run's id only when not at their default, so the
+# runs of an older campaign keep their ids (and --resume keeps matching them)
+_LATER_KEYS = ("link_loss", "link_delay_ms", "link_jitter_ms", "link_duplicate", "link_corrupt",
+               "rc_lost_at_s", "rc_lost_s")
 RUN_KEYS: tuple[str, ...] = tuple(_VALIDATORS)
 """The settings a run is made of, in the order of the results' columns."""
 
@@ -157,9 +171,16 @@ DEFAULTS: dict[str, Any] = {
     "disturbance": False,
     "gain_scale": 1.0,
     "params": {},
+    "link_loss": 0.0,
+    "link_delay_ms": 0.0,
+    "link_jitter_ms": 0.0,
+    "link_duplicate": 0.0,
+    "link_corrupt": 0.0,
+    "rc_lost_at_s": 0.0,
+    "rc_lost_s": 0.0,
 }
 _CAMPAIGN_KEYS = {"timeout_s": _check(lambda x: x > 0.0, "> 0 s")}
-_NUMERIC_KEYS = ("amplitude_deg", "duration_s", "rate_hz", "noise_deg", "gain_scale")
+_NUMERIC_KEYS = ("amplitude_deg", "duration_s", "rate_hz", "noise_deg", "gain_scale", *_LATER_KEYS)
 
 DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
     "uniform": ("low", "high"),
@@ -238,7 +259,8 @@ class CampaignSpec:
 
 def run_id(run: dict[str, Any]) -> str:
     """A run's key: a hash of its settings (what ``--resume`` matches on), 12 hex digits."""
-    canon = json.dumps({k: run.get(k) for k in (*RUN_KEYS, "draw")}, sort_keys=True, separators=(",", ":"))
+    keys = [k for k in (*RUN_KEYS, "draw") if k not in _LATER_KEYS or run.get(k, DEFAULTS[k]) != DEFAULTS[k]]
+    canon = json.dumps({k: run.get(k) for k in keys}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(canon.encode()).hexdigest()[:12]
 
 
