@@ -60,6 +60,7 @@ class FlightCheck:
     link_corrupt: float
     gain_scale: float
     rc_lost_s: float
+    breaches: list[str]  # the envelope checks that tripped (the flight's closing summary)
 
     @property
     def past_envelope(self) -> bool:
@@ -87,6 +88,7 @@ def check_flight(row: dict[str, Any], out_dir: Path) -> FlightCheck:
     readable, why = True, None
     max_roll, ticks, bank, lost, rejected = math.nan, 0, math.nan, math.nan, 0
     closing: dict[str, Any] = {}
+    breaches: list[str] = []
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
@@ -115,12 +117,14 @@ def check_flight(row: dict[str, Any], out_dir: Path) -> FlightCheck:
         q = closing.get("link_quality") or {}
         lost = float(q.get("lost_pct", math.nan)) if q.get("received") else math.nan
         rejected = int(q.get("rejected", 0))
+        breaches = [str(b.get("check")) for b in (closing.get("envelope") or {}).get("breaches") or []]
     return FlightCheck(
         run_index=int(row.get("run_index", -1)), controller=str(row.get("controller")), outcome=_outcome(row),
         readable=readable, why_unreadable=why, engaged_ticks=ticks, max_engaged_roll_deg=max_roll,
         envelope_bank_deg=bank, lost_pct=lost, rejected=rejected,
         link_loss=float(row.get("link_loss") or 0.0), link_corrupt=float(row.get("link_corrupt") or 0.0),
         gain_scale=float(row.get("gain_scale") or 1.0), rc_lost_s=float(row.get("rc_lost_s") or 0.0),
+        breaches=breaches,
     )
 
 
@@ -161,16 +165,25 @@ def markdown(checks: list[FlightCheck]) -> str:
               f"| no engaged tick past the envelope | {'yes' if not past else 'NO'}: largest engaged roll "
               + (f"{worst.max_engaged_roll_deg:.1f} deg (run {worst.run_index}) against the envelope's "
                  f"{_fmt(worst.envelope_bank_deg, 'g')} deg |" if worst else "none engaged |")]
-    pairs = [(c.link_loss, c.lost_pct) for c in checks if math.isfinite(c.lost_pct) and c.readable]
-    if pairs:
-        by: dict[float, list[float]] = {}
-        for p, m in pairs:
-            by.setdefault(p, []).append(m)
-        lines += ["", "| configured loss each way | flights | companion's measured loss, median (min..max) [%] |",
-                  "|---:|---:|---|"]
+    measured = [c for c in checks if math.isfinite(c.lost_pct) and c.readable]
+    if measured:
+        by: dict[float, list[FlightCheck]] = {}
+        for c in measured:
+            by.setdefault(c.link_loss, []).append(c)
+        # a corrupted frame is rejected, so it is also a gap in the sender's sequence numbers
+        lines += ["", "| configured loss each way | flights | loss + corruption configured, median [%] "
+                  "| companion's measured loss, median (min..max) [%] |", "|---:|---:|---:|---|"]
         for p in sorted(by):
-            v = np.array(by[p])
-            lines.append(f"| {100 * p:g} % | {v.size} | {np.median(v):.1f} ({v.min():.1f}..{v.max():.1f}) |")
+            v = np.array([c.lost_pct for c in by[p]])
+            w = np.array([100 * (c.link_loss + c.link_corrupt) for c in by[p]])
+            lines.append(f"| {100 * p:g} % | {v.size} | {np.median(w):.1f} | {np.median(v):.1f} "
+                         f"({v.min():.1f}..{v.max():.1f}) |")
+    tripped = [c for c in checks if c.breaches]
+    if tripped:
+        lines += ["", "| envelope check that released | flights | of them with an RC failsafe flown |", "|---|---:|---:|"]
+        for name, n in Counter(c.breaches[0] for c in tripped).most_common():
+            rc = sum(c.breaches[0] == name and c.rc_lost_s > 0 for c in tripped)
+            lines.append(f"| {name} | {n} | {rc} |")
     corrupt = [c for c in checks if c.link_corrupt > 0 and c.readable]
     if corrupt:
         lines.append(f"\ncorrupted frames: {sum(c.rejected for c in corrupt)} rejected by the companion over the "
