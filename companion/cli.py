@@ -10,7 +10,7 @@ import sys
 import textwrap
 import threading
 
-from companion.config import ClockKind, CompanionConfig, OutputKind, parse_params
+from companion.config import CompanionConfig, OutputKind, parse_params
 from companion.config_file import config_argv, example_config, split_config
 from companion.controller import build_controller
 from companion.design.models import Model, RollModel
@@ -27,6 +27,7 @@ from companion.registry import (
     kind_name,
     kind_names,
 )
+from protocol.clock import ClockKind
 from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
 from protocol.mavlink import dialect

@@ -13,22 +13,18 @@ from companion.envelope import EnvelopeLimits
 from companion.references import ReferencePlan
 from companion.registry import DEFAULT_KIND, controller_kind, entry, kind_name
 from protocol import ids
+from protocol.clock import ClockKind
 from protocol.connection import parse_connection
 from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     from companion.excitation import Excitation
 
-__all__ = ["ClockKind", "OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
+__all__ = ["OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
 
 DEFAULT_PLAN_PREVIEW_S = 20.0
 """A previewing kind's (ff-2dof's) look-ahead on a plan when --preview is not given [s]: the slow RHP zero's
 anti-causal tail decays as exp(-0.25 t), to about 0.3 % of the step's undershoot in 20 s."""
-
-
-class ClockKind(str, Enum):
-    REALTIME = "realtime"  # wall clock: fixed-rate deadline scheduling
-    LOCKSTEP = "lockstep"  # one tick per new ATTITUDE; the plant waits for us
 
 
 class OutputKind(str, Enum):

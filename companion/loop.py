@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.config import ClockKind, CompanionConfig
+from companion.config import CompanionConfig
 from companion.control_step import RollController
 from companion.link import Link, Received
 from companion.link_quality import LinkQuality
@@ -31,6 +31,7 @@ from companion.serial_port import PortEventKind
 from companion.state import Mode
 from companion.timing import Histogram, PhaseLock
 from protocol import ids, topics
+from protocol.clock import ClockKind
 
 __all__ = ["RunResult", "TimingStats", "run", "versions", "EXIT_NO_AUTOPILOT", "EXIT_PROTECTION", "EXIT_INCOMPLETE",
            "EXIT_REFUSED"]

@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.config import ClockKind, CompanionConfig
+from companion.config import CompanionConfig
 from companion.consent import EngageSwitch, GcsWatch
 from companion.control_step import ControlStep, RollController
 from companion.controller import build_controller
@@ -32,6 +32,7 @@ from companion.output import command_message, release_message
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
+from protocol.clock import ClockKind
 from protocol.errors import ProtocolError
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.recording import MODE_EVENT, ControlRecord, mode_change

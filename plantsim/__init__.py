@@ -23,7 +23,8 @@ from plantsim.models import LtiModel, ModelKind, RollLoopGains, lti_model
 from plantsim.pacing import LockstepPacer, RealtimePacer
 from plantsim.parameters import ParameterStore
 from plantsim.rc import RcOverrides
-from plantsim.server import ClockKind, RunSummary, ServerConfig, run
+from plantsim.server import RunSummary, ServerConfig, run
+from protocol.clock import ClockKind  # re-exported: the plant is started with it
 
 __all__ = [
     "AILERON",

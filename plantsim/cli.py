@@ -13,7 +13,8 @@ from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow, StickChange
 from plantsim.link import DEFAULT_CONNECT, LinkFaults
 from plantsim.models import ModelKind, plant_model
-from plantsim.server import ClockKind, ServerConfig, run
+from plantsim.server import ServerConfig, run
+from protocol.clock import ClockKind
 from protocol.connection import DEFAULT_BAUD, MAX_BAUD, MIN_BAUD
 from protocol.errors import ConfigError
 from protocol.params import DEFAULT_FIRMWARE, Firmware

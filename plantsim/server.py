@@ -15,7 +15,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
 
 from plantsim.autopilot import ID_ATTITUDE, ID_HEARTBEAT, Autopilot, AutopilotConfig
 from plantsim.dynamics import SimulationConfig
@@ -32,13 +31,14 @@ from plantsim.link import (
 from plantsim.models import model_label
 from plantsim.pacing import DEFAULT_RESEND_AFTER_S, LockstepPacer, RealtimePacer
 from plantsim.parameters import ParameterStore
+from protocol.clock import ClockKind
 from protocol.connection import serial_load
 from protocol.errors import ConfigError
 from protocol.mavlink import dialect
 from protocol.params import DEFAULT_FIRMWARE, Firmware, param_specs
 from protocol.signing import signing_timestamp
 
-__all__ = ["ClockKind", "ServerConfig", "RunSummary", "run", "describe", "check_params", "link_budget"]
+__all__ = ["ServerConfig", "RunSummary", "run", "describe", "check_params", "link_budget"]
 
 #: Names one firmware has where the other has another (for the --param error message).
 _RENAMED = {
@@ -50,13 +50,6 @@ _RENAMED = {
 
 _MAX_WAIT_S = 0.1  # longest single wait, so a stop request is noticed within this
 _REALTIME_GRID_US = 1000
-
-
-class ClockKind(str, Enum):
-    """``--clock``: what drives simulated time."""
-
-    REALTIME = "realtime"
-    LOCKSTEP = "lockstep"
 
 
 @dataclass(frozen=True)
