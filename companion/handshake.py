@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass, field
 
 from protocol import ids
+from protocol.errors import ConfigError, RemoteProtocolError
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.params import (
     MAV_GCS_SYSID,
@@ -148,13 +149,23 @@ class Handshake:
         return self.failed is None and not self._wanted_intervals() and not self._wanted_params()
 
     def result(self) -> RcConfig:
+        """The roll channel and its PWM map as the autopilot's parameters give them.
+
+        Raises
+        ------
+        RemoteProtocolError
+            When the autopilot's RC parameters make no usable map (the peer's values, not ours).
+        """
         ch = int(self.params[RCMAP_ROLL])
-        rc = RcChannelMap(
-            min_pwm=int(self.params[f"RC{ch}_MIN"]),
-            trim_pwm=int(self.params[f"RC{ch}_TRIM"]),
-            max_pwm=int(self.params[f"RC{ch}_MAX"]),
-            reversed=bool(int(self.params[f"RC{ch}_REVERSED"])),
-        )
+        try:
+            rc = RcChannelMap(
+                min_pwm=int(self.params[f"RC{ch}_MIN"]),
+                trim_pwm=int(self.params[f"RC{ch}_TRIM"]),
+                max_pwm=int(self.params[f"RC{ch}_MAX"]),
+                reversed=bool(int(self.params[f"RC{ch}_REVERSED"])),
+            )
+        except ConfigError as exc:
+            raise RemoteProtocolError(f"the autopilot's RC{ch} parameters: {exc}") from exc
         return RcConfig(roll_channel=ch, rc_map=rc)
 
     def gcs_ids(self) -> GcsIds | None:

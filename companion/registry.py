@@ -68,6 +68,7 @@ from .design.params import (
 )
 from .design.pi_rule import design_pi, design_pi_ffc
 from .design.realise import DiscretisationMethod, Realisation, realise, realise_two_dof
+from .errors import CompanionError
 from .ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
 
 __all__ = [
@@ -115,7 +116,7 @@ DEFAULT_KIND = ControllerKind.FF_2DOF
 """What the companion flies when no ``--controller`` is given."""
 
 
-class NoDefaults(LookupError):
+class NoDefaults(CompanionError, LookupError):
     """An entry has no shipped design for a model: every parameter must be given."""
 
 

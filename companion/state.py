@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-from protocol.errors import LocalProtocolError
+from companion.errors import CompanionError
 
 __all__ = ["Mode", "Event", "TRANSITIONS", "OWNS_CHANNEL", "EngagementState", "IllegalTransition"]
 
@@ -73,7 +73,7 @@ TRANSITIONS: dict[tuple[Mode, Event], Mode] = {
 OWNS_CHANNEL = frozenset({Mode.ENGAGED})
 
 
-class IllegalTransition(LocalProtocolError):
+class IllegalTransition(CompanionError, ValueError):
     """An event that the current mode has no transition for."""
 
 

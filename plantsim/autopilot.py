@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 
 from plantsim.actuator import RUDDER
 from plantsim.dynamics import Observation, SimulationConfig
+from plantsim.errors import PlantError
 from plantsim.failsafe import (
     FailsafeEvent,
     FailsafeState,
@@ -69,7 +70,7 @@ from plantsim.streams import (
     StreamSchedule,
 )
 from protocol.codec import CodecCounters
-from protocol.errors import ConfigError, LocalProtocolError
+from protocol.errors import ConfigError
 from protocol.ids import (
     AUTOPILOT_COMPID,
     AUTOPILOT_SYSID,
@@ -210,7 +211,7 @@ _TEXT_BURST = 5  # other STATUSTEXTs: a bucket of 5, refilled at 5 per second
 _TEXT_RATE_PER_S = 5.0
 
 
-class ModeError(LocalProtocolError):
+class ModeError(PlantError, ValueError):
     """A mode change the plant does not make (unsupported mode or missing transition)."""
 
 

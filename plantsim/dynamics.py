@@ -42,6 +42,7 @@ from plantsim.actuator import (
     actuator_step,
     lag_coefficients,
 )
+from plantsim.errors import StepError
 from plantsim.models import (
     JsbsimAircraft,
     LtiModel,
@@ -53,7 +54,7 @@ from plantsim.models import (
     model_label,
     plant_model,
 )
-from protocol.errors import ConfigError, LocalProtocolError
+from protocol.errors import ConfigError
 from protocol.units import deg_from_rad, rad_from_deg
 
 __all__ = [
@@ -294,15 +295,15 @@ class Simulation:
 
         Raises
         ------
-        LocalProtocolError
+        StepError
             If a command is not finite or ``dt_s`` is not a finite positive number.
         """
         if not (math.isfinite(aileron_cmd_rad) and math.isfinite(rudder_cmd_rad)):
-            raise LocalProtocolError(
+            raise StepError(
                 f"surface commands must be finite, got {aileron_cmd_rad}, {rudder_cmd_rad}"
             )
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
-            raise LocalProtocolError(f"dt_s must be finite and > 0, got {dt_s}")
+            raise StepError(f"dt_s must be finite and > 0, got {dt_s}")
         n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
         h = dt_s / n_steps
         data = self._step_cache.get(h)

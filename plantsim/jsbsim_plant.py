@@ -50,6 +50,7 @@ import numpy as np
 
 from plantsim.actuator import RUDDER, ActuatorSpec
 from plantsim.dynamics import Observation, SimulationConfig
+from plantsim.errors import StepError
 from plantsim.jsbsim_aircraft import (
     F16_PATCHED,
     FDM_RATE_HZ,
@@ -61,7 +62,7 @@ from plantsim.jsbsim_aircraft import (
     trim_fdm,
 )
 from plantsim.models import JsbsimAircraft, RollLoopGains
-from protocol.errors import ConfigError, LocalProtocolError
+from protocol.errors import ConfigError
 
 __all__ = ["AircraftSetup", "AIRCRAFT", "FDM_RATE_HZ", "JsbsimPlant", "JsbsimObservation", "jsbsim_available"]
 
@@ -240,9 +241,9 @@ class JsbsimPlant:
     def step(self, aileron_cmd_rad: float, rudder_cmd_rad: float = 0.0, dt_s: float = 0.02) -> JsbsimObservation:
         """Advance ``dt_s`` [s] (the whole JSBSim frames in it) with the stick held."""
         if not (math.isfinite(aileron_cmd_rad) and math.isfinite(rudder_cmd_rad)):
-            raise LocalProtocolError(f"surface commands must be finite, got {aileron_cmd_rad}, {rudder_cmd_rad}")
+            raise StepError(f"surface commands must be finite, got {aileron_cmd_rad}, {rudder_cmd_rad}")
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
-            raise LocalProtocolError(f"dt_s must be finite and > 0, got {dt_s}")
+            raise StepError(f"dt_s must be finite and > 0, got {dt_s}")
         fdm = self._fdm
         full = self.aileron_full_scale_rad
         stick = max(-1.0, min(1.0, aileron_cmd_rad / full))
@@ -255,7 +256,7 @@ class JsbsimPlant:
         while self._frames < target:
             self._hold(fdm, h)
             if not fdm.run():
-                raise LocalProtocolError(f"{self.model.name}: JSBSim stopped at t = {self.time_s:.3f} s")
+                raise StepError(f"{self.model.name}: JSBSim stopped at t = {self.time_s:.3f} s")
             self._frames += 1
             self.internal_steps += 1
         self._rudder_rad = rud * RUDDER.limit_rad

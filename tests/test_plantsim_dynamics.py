@@ -10,8 +10,9 @@ import pytest
 
 from plantsim.actuator import AILERON, RUDDER, actuator_step, lag_coefficients
 from plantsim.dynamics import Simulation, SimulationConfig
+from plantsim.errors import StepError
 from plantsim.models import ModelKind, lti_model
-from protocol.errors import ConfigError, LocalProtocolError
+from protocol.errors import ConfigError
 
 DT = 0.02
 
@@ -175,11 +176,11 @@ def test_disturbance_off_by_default_and_in_roll() -> None:
 
 def test_strict_with_local_input() -> None:
     sim = Simulation(seed=0)
-    with pytest.raises(LocalProtocolError):
+    with pytest.raises(StepError):
         sim.step(math.nan, 0.0, DT)
-    with pytest.raises(LocalProtocolError):
+    with pytest.raises(StepError):
         sim.step(0.0, math.inf, DT)
-    with pytest.raises(LocalProtocolError):
+    with pytest.raises(StepError):
         sim.step(0.0, 0.0, 0.0)
     with pytest.raises(ConfigError):
         SimulationConfig(roll_noise_rad=-1.0)

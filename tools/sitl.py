@@ -20,6 +20,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from tools.errors import ToolError
+
 __all__ = ["main", "SitlError", "check_args", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
            "wait_udp_bound"]
 
@@ -100,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class SitlError(RuntimeError):
+class SitlError(ToolError, RuntimeError):
     """The flight did not produce what the summary needs (the companion failed; its stderr says why)."""
 
 

@@ -35,6 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tools.errors import ToolError
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
@@ -56,7 +58,7 @@ REFERENCES = ("step", "ramp", "sine", "square", "complex")
 MODELS = ("thesis-roll", "f16-lateral")
 
 
-class SpecError(ValueError):
+class SpecError(ToolError, ValueError):
     """A campaign spec is malformed; ``key`` names the offending entry (``grid.seed``...)."""
 
     def __init__(self, key: str, message: str) -> None:

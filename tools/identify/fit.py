@@ -32,6 +32,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter, ss2tf
 
 from tools.design.batch import _expm as expm_stack
+from tools.errors import ToolError
 
 __all__ = [
     "IdentificationError",
@@ -57,7 +58,7 @@ MIN_VAF_PCT = 50.0
 """Below this held-out VAF [%] no model is offered."""
 
 
-class IdentificationError(ValueError):
+class IdentificationError(ToolError, ValueError):
     """The record cannot give a model (no excitation, too short, no fit); the message says why."""
 
 

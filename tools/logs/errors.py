@@ -1,5 +1,5 @@
 """The log tools' errors, one tree at the bottom of ``tools.logs`` (every module imports from here,
-this module imports nothing of the package).
+this module imports nothing of the package; its root is ``tools.errors.ToolError``).
 
 Split as the house style splits errors: what the user asked for that cannot be done (a missing file,
 a directory, a file that is no recording: :class:`LogInputError`) apart from a recording that is
@@ -8,10 +8,12 @@ damaged (:class:`DamagedFileError`, whose message says how to repair it). Both a
 
 from __future__ import annotations
 
+from tools.errors import ToolError
+
 __all__ = ["LogError", "LogInputError", "DamagedFileError", "ChunkError"]
 
 
-class LogError(ValueError):
+class LogError(ToolError, ValueError):
     """Base of every error the log tools raise about their input."""
 
 
