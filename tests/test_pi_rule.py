@@ -1,4 +1,4 @@
-"""The numpy-only PI rule against python-control's tuner and the shipped gains; designs for model files."""
+"""The one PI rule: its margins against python-control's of the same loop, its gains against the shipped ones; designs for model files."""
 
 from __future__ import annotations
 
@@ -21,13 +21,16 @@ from tools.design.pi import tune_pi
 
 @pytest.mark.parametrize("num, den, g, shipped", [(THESIS_ROLL_NUM, THESIS_ROLL_DEN, thesis_roll_tf, THESIS_PI),
                                                    (F16_ROLL_NUM, F16_ROLL_DEN, f16_roll_tf, F16_PI)])
-def test_same_rule_as_tune_pi(num, den, g, shipped) -> None:
+def test_one_rule_for_the_flight_and_the_tools(num, den, g, shipped) -> None:
     d = tune_pi_poly(num, den)
-    ref = tune_pi(g())
-    assert d.gains.kp == pytest.approx(ref.gains.kp, rel=1e-6)
-    assert d.gains.ki == pytest.approx(ref.gains.ki, rel=1e-6)
+    ref = tune_pi(g())  # the same rule on the python-control plant; its margins are python-control's
+    # (f16_roll_tf's polynomials are python-control's reduction of the state space: equal to 1e-8)
+    assert d.gains.kp == pytest.approx(ref.gains.kp, rel=1e-6) and d.gains.ki == pytest.approx(ref.gains.ki, rel=1e-6)
+    assert d.crossover_rad_s == pytest.approx(ref.crossover_rad_s, rel=1e-6)
     assert d.margins.phase_margin_deg == pytest.approx(60.0, abs=0.5)
+    assert d.margins.phase_margin_deg == pytest.approx(ref.phase_margin_deg, abs=1e-3)
     assert d.margins.gain_margin == pytest.approx(ref.gain_margin, rel=1e-4)
+    assert d.margins.delay_margin_s == pytest.approx(ref.delay_margin_s, rel=1e-4)
     # thesis section 3.2 (MATLAB pidtune) / F16_PI, to their printed digits
     assert d.gains.kp == pytest.approx(shipped.kp, rel=5e-3) and d.gains.ki == pytest.approx(shipped.ki, rel=5e-3)
 

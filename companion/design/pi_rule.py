@@ -1,13 +1,14 @@
 """The PI tuning rule on plain polynomials (numpy only): for a model the companion designs at start-up.
 
-The same rule as :func:`tools.design.pi.tune_pi` (``TUNING_RULE``: phase margin 60 deg at the
-crossover that maximises the integral gain, loop verified), which reproduces MATLAB's pidtune on
-thesis-roll, written on ``(num, den)`` so that a flight designing for a model file never loads
+The one PI rule of the project (``tools.design.pi.TUNING_RULE``: phase margin 60 deg at the
+crossover that maximises the integral gain, loop verified; :func:`tools.design.pi.tune_pi` runs it
+on a python-control plant), which reproduces MATLAB's pidtune on thesis-roll, written on
+``(num, den)`` so that a flight designing for a model file never loads
 python-control, nor scipy.optimize (the flight process imports neither: a test checks it). So the
 two one-dimensional searches are written here: margins from a dense logarithmic frequency grid with
 each crossing refined by bisection, and the largest integral gain by golden-section search. The
-tests check the result against :func:`~tools.design.pi.tune_pi` (python-control and scipy)
-and the shipped gains.
+tests check the margins against python-control's of the same loop, and the gains against the
+shipped ones (MATLAB pidtune's for thesis-roll).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from ._poly import trim
 from .closed_forms import reflected_num
 from .params import PIGains
 
-__all__ = ["PolyMargins", "PIDesign", "poly_margins", "tune_pi_poly", "reflected_min_phase", "design_pi", "design_pi_ffc"]
+__all__ = ["PolyMargins", "PIDesign", "gain_sign", "poly_margins", "tune_pi_poly", "reflected_min_phase", "design_pi", "design_pi_ffc"]
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,9 @@ def _golden_max(f: Callable[[float], float], a: float, b: float, iterations: int
     return 0.5 * (a + b)
 
 
-def _sign(num: NDArray[np.float64], den: NDArray[np.float64]) -> float:
+def gain_sign(num: NDArray[np.float64], den: NDArray[np.float64]) -> float:
+    """Sign of ``num / den``'s low-frequency gain (+1 or -1), from the lowest-order non-zero
+    coefficients (a plant with an integrator still has one)."""
     n0 = next(c for c in num[::-1] if c != 0.0)
     d0 = next(c for c in den[::-1] if c != 0.0)
     return 1.0 if n0 / d0 > 0 else -1.0
@@ -131,7 +134,9 @@ def poly_margins(lnum: ArrayLike, lden: ArrayLike, w_lo: float = 1e-4, w_hi: flo
 
 
 def _pi_for_crossover(num, den, w, pm_deg):
-    # the closed form of tools.design.pi: |C G(jw)| = 1 and arg C G(jw) = -180 + pm
+    # the closed form of "|C G(jw)| = 1 and arg C G(jw) = -180 + pm": the PI must supply the
+    # phase phi_c = -180 + pm - arg G(jw), wrapped to (-180, 180]; kp = cos(phi_c)/|G|,
+    # ki = -w sin(phi_c)/|G|. It is admissible (a true PI) only for phi_c in (-90, 0).
     g = np.polyval(num, 1j * w) / np.polyval(den, 1j * w)
     phi_c = np.deg2rad(-180.0 + pm_deg) - np.angle(g)
     phi_c = (phi_c + np.pi) % (2.0 * np.pi) - np.pi
@@ -140,8 +145,11 @@ def _pi_for_crossover(num, den, w, pm_deg):
 
 
 def tune_pi_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0, *, n_grid: int = 2000,
-                 designed_on: str = "the model") -> PIDesign:
+                 designed_on: str = "the model", w_range_rad_s: tuple[float, float] | None = None) -> PIDesign:
     """The tuning rule's PI for ``num / den`` (see the module docstring).
+
+    The crossover is searched in ``w_range_rad_s`` [rad/s], by default two decades either side
+    of the plant's poles and zeros, on ``n_grid`` points and then refined.
 
     Raises
     ------
@@ -150,12 +158,15 @@ def tune_pi_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0,
     """
     n = trim(num)
     d = trim(den)
-    sign = _sign(n, d)
+    sign = gain_sign(n, d)
     ns = sign * n
-    pz = np.concatenate([np.roots(d), np.roots(ns) if ns.size > 1 else np.zeros(0)])
-    mags = np.abs(pz[np.abs(pz) > 0])
-    lo = 0.01 * float(mags.min()) if mags.size else 1e-3
-    hi = 100.0 * float(mags.max()) if mags.size else 1e3
+    if w_range_rad_s is None:
+        pz = np.concatenate([np.roots(d), np.roots(ns) if ns.size > 1 else np.zeros(0)])
+        mags = np.abs(pz[np.abs(pz) > 0])
+        lo = 0.01 * float(mags.min()) if mags.size else 1e-3
+        hi = 100.0 * float(mags.max()) if mags.size else 1e3
+    else:
+        lo, hi = (float(x) for x in w_range_rad_s)
     w = np.geomspace(lo, hi, n_grid)
     kp, ki = _pi_for_crossover(ns, d, w, phase_margin_deg)
     score = np.where((kp > 0) & (ki > 0), ki, -np.inf)
