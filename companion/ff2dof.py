@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
+
+from protocol.sampling import zoh
 
 from . import _ff2dof_tables as tables
 from .control_step import ControlStep
@@ -96,7 +97,7 @@ def table_for_preview(preview_s: float) -> tuple[str, dict[str, Any]]:
 def _zoh_siso(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float = 0.0
               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """``(Ad, Bd, C)`` of ``num/den`` (strictly proper), behind a first-order lag if ``lag_s`` > 0,
-    sampled with a zero-order hold: controllable canonical form and one matrix exponential
+    sampled with a zero-order hold (:func:`protocol.sampling.zoh`) in controllable canonical form
     (written out so that the flight process needs no python-control)."""
     num_a = np.asarray(num, float)
     den_a = np.asarray(den, float)
@@ -115,11 +116,8 @@ def _zoh_siso(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float = 0.0
         b[0, 0] = 1.0
     c = np.zeros(m)
     c[n - num_a.size: n] = num_a
-    blk = np.zeros((m + 1, m + 1))
-    blk[:m, :m] = a * dt_s
-    blk[:m, m:] = b * dt_s
-    e = expm(blk)
-    return e[:m, :m], e[:m, m], c
+    ad, bd = zoh(a, b, dt_s)
+    return ad, bd[:, 0], c
 
 
 def _model_zoh(dt_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 
 from plantsim.actuator import (
     AILERON,
@@ -55,6 +54,7 @@ from plantsim.models import (
     plant_model,
 )
 from protocol.errors import ConfigError
+from protocol.sampling import zoh
 from protocol.units import deg_from_rad, rad_from_deg
 
 __all__ = [
@@ -151,12 +151,7 @@ class _StepData:
         self, model: LtiModel, b_rad: NDArray[np.float64], specs: tuple[ActuatorSpec, ...], h: float
     ):
         n, m = model.n_states, b_rad.shape[1]
-        M = np.zeros((n + m, n + m))
-        M[:n, :n] = model.A * h
-        M[:n, n:] = b_rad * h
-        E = expm(M)
-        self.ad = E[:n, :n].copy()
-        self.bd = E[:n, n:].copy()
+        self.ad, self.bd = zoh(model.A, b_rad, h)
         self.lags: tuple[LagCoefficients, ...] = tuple(lag_coefficients(s, h) for s in specs)
         decay = np.array([lg.decay for lg in self.lags])
         mean_w = np.array([lg.mean_w for lg in self.lags])

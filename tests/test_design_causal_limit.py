@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from lp_tolerance import HIGHS_FEASIBILITY_TOL, output_tolerance
 
+from protocol.sampling import zoh
 from tools.design.causal_limit import (
     SETTLING_TIMES_S,
     THESIS_ROLL_LIMIT_PCT,
@@ -20,7 +21,6 @@ from tools.design.causal_limit import (
     plant_with_actuator,
     solve_limit,
     times_the_limit,
-    zoh,
 )
 from tools.design.limits import undershoot_bound
 from tools.design.models import aileron_actuator_tf, f16_roll_tf, thesis_roll_tf

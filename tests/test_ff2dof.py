@@ -20,7 +20,8 @@ from lp_tolerance import HIGHS_FEASIBILITY_TOL, output_tolerance
 
 from companion import _ff2dof_tables as tables
 from companion.ff2dof import FF2DOFParams, build_ff2dof, table_for_preview
-from tools.design.causal_limit import LimitProblem, limit_pct_at, plant_with_actuator, zoh
+from protocol.sampling import zoh
+from tools.design.causal_limit import LimitProblem, limit_pct_at, plant_with_actuator
 from tools.design.feedforward import (
     ALL_SPECS,
     TABLE_DT_S,

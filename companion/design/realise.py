@@ -26,6 +26,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.sampling import zoh
+
 from ._poly import pad_to, strip_common_origin_roots, trim
 
 __all__ = [
@@ -146,10 +148,8 @@ def discretise(sys_c: StateSpaceArrays, dt_s: float, method: DiscretisationMetho
         dd = d + alpha * np.dot(c, bd)
         return ad, bd, cd, dd
     if method is DiscretisationMethod.ZOH:
-        m = b.shape[1]
-        em = np.vstack([np.hstack([a, b]), np.zeros((m, n + m))])
-        ms = sla.expm(dt_s * em)[:n, :]
-        return ms[:, :n], ms[:, n:], c, d
+        ad, bd = zoh(a, b, dt_s)
+        return ad, bd, c, d
     raise ValueError(f"unknown discretisation method {method!r}")
 
 

@@ -48,6 +48,7 @@ from companion.design.models import (
     THESIS_ROLL_DEN,
     THESIS_ROLL_NUM,
 )
+from protocol.sampling import zoh
 
 __all__ = [
     "LimitProblem",
@@ -194,18 +195,6 @@ def plant_with_actuator(num: ArrayLike, den: ArrayLike, time_constant_s: float
     cc = np.zeros((1, n + 1))
     cc[0, :n] = c[0]
     return aa, bb, cc
-
-
-def zoh(a: NDArray[np.float64], b: NDArray[np.float64], dt_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Zero-order-hold discretisation ``(Ad, Bd)`` by one matrix exponential (scipy.linalg)."""
-    from scipy.linalg import expm
-
-    n, m = b.shape
-    blk = np.zeros((n + m, n + m))
-    blk[:n, :n] = a * dt_s
-    blk[:n, n:] = b * dt_s
-    e = expm(blk)
-    return e[:n, :n], e[:n, n:]
 
 
 def has_rhp_zero(num: ArrayLike, tol: float = 1e-9) -> bool:

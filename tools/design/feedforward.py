@@ -220,8 +220,9 @@ def simulate_ff2dof(controller: FF2DOFController, t_end_s: float, reference_rad:
         ``t`` [s], ``r``, ``y`` (true roll), ``u``, ``u_ff``, ``y_ff`` [rad] per tick.
     """
     from companion.design.models import AILERON_TIME_CONSTANT_S
+    from protocol.sampling import zoh
 
-    from .causal_limit import plant_with_actuator, zoh
+    from .causal_limit import plant_with_actuator
 
     dt = controller.dt_s
     a, b, c = plant_with_actuator(num, den, AILERON_TIME_CONSTANT_S)

@@ -1,0 +1,26 @@
+"""The one zero-order-hold sampler against scipy.signal.cont2discrete, to the bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete
+
+from protocol.sampling import zoh
+
+
+@pytest.mark.parametrize("dt_s", [0.02, 0.001, 0.5])
+def test_zoh_is_cont2discrete_s(dt_s):
+    rng = np.random.default_rng(7)
+    a = rng.standard_normal((4, 4)) - 2.0 * np.eye(4)
+    b = rng.standard_normal((4, 2))
+    ad, bd, _c, _d, _dt = cont2discrete((a, b, np.eye(4), np.zeros((4, 2))), dt_s, method="zoh")
+    got_ad, got_bd = zoh(a, b, dt_s)
+    np.testing.assert_array_equal(got_ad, ad)
+    np.testing.assert_array_equal(got_bd, bd)
+
+
+def test_an_integrator_holds_the_input_for_the_period():
+    # property: x' = u, u held at 1 for T: x(T) = T exactly, Ad = 1
+    ad, bd = zoh([[0.0]], [[1.0]], 0.25)
+    assert ad[0, 0] == 1.0 and bd[0, 0] == pytest.approx(0.25, rel=1e-15)
