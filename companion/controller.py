@@ -152,6 +152,9 @@ class ControlStep:
     error_rad: float
     augmented_rad: float
     terms: dict[str, float]
+    predicted_rad: float = math.nan
+    """What the controller expects the roll to be now [rad] (its model's prediction, with the
+    right-half-plane dip); NaN for a kind that predicts nothing. The envelope judges against it."""
 
 
 def closed_form(spec: ControllerSpec) -> tuple[dict[str, NDArray[np.float64]], NDArray[np.float64]]:

@@ -1,0 +1,500 @@
+"""The ``plan`` run-time controller: the aileron planned for the reference actually flown, re-planned on events.
+
+Three parts, each small:
+
+- the plan (:mod:`companion.planner`): the constrained optimum of the aileron over the next
+  ``horizon_s`` for the reference as it is known (a step as it happens, held; with ``preview_s``
+  the planned reference that far ahead), from the model's state estimate, for the actuator's
+  deflection, rate and lag. It is solved in a process of its own (:mod:`companion._plan_worker`),
+  so a solve never holds up a tick: a request at tick ``k`` asks for the plan that starts at
+  ``k + d`` (``plan_delay_s``) from the state the model predicts there, and until it arrives the
+  controller flies the plan it has. A reference that jumps without warning gets, for those first
+  ticks, the planner's own unit-step plan scaled by the jump and added to the current plan (the
+  ``ff-2dof`` way, which is what it costs when a solve is late); the optimum takes over at
+  ``k + d``. In lockstep (``synchronous``) the flight waits at ``k + d`` for the answer, so a
+  lockstep flight is the realtime one with every solve on time, and deterministic.
+- the prediction ``y_pred``: the model driven by the plan's aileron from the plan's start state,
+  ``y_off + g C x``, with the roll's dip where the model has a right-half-plane zero. The envelope
+  judges the roll against it (:mod:`companion.envelope`).
+- the feedback: ``pi-ffc``'s loop (its parameters for the model) on ``y_pred - y``, with
+  conditional anti-windup on its share of the applied aileron; reset when a new plan starts,
+  since the plan then already contains what the feedback had done (its start state is the
+  estimate driven by the whole applied aileron).
+- the gain ``g``: the plant's gain relative to the model, estimated by least squares of the
+  measured roll change on the model's (driven by the applied aileron); when it moves by more
+  than ``gain_replan`` from the plan's, the plan is solved again with it, from the estimate.
+
+Only numpy and scipy.linalg are imported here (the solver lives in the worker). No I/O besides
+the worker's pipes, no clock.
+"""
+
+from __future__ import annotations
+
+import marshal
+import math
+import os
+import select
+import struct
+import subprocess
+import sys
+import weakref
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import IO, Any
+
+import numpy as np
+
+from protocol.errors import ConfigError
+
+from .planner import PlannerSettings, model_zoh
+
+__all__ = ["PlanParams", "PLAN_TERMS", "PlanController", "build_plan_controller"]
+
+PLAN_TERMS = ("u_plan", "y_pred", "e_fb", "u_fb", "i", "gain", "plan_id", "leg_start_s", "leg_from_rad",
+              "fallback", "solve_ms", "late_plans")
+"""The signals each step reports (besides ``saturated`` and ``held``): the planned aileron, the
+predicted roll, the feedback's input and output and its integral part, the gain estimate, the plan
+in force (its id: 0 is the start-up hold, -1 a fallback), when the leg being flown started [s since
+engage] and from which reference [rad], whether the fallback shape is flying (1) or the optimum (0),
+the adopted plan's solve time [ms] and how many answers came too late so far."""
+
+
+@dataclass(frozen=True)
+class PlanParams:
+    """Parameters of ``plan``.
+
+    Attributes
+    ----------
+    kp, ki, beta : float
+        The feedback: ``pi-ffc``'s loop on ``y_pred - y`` (defaults: ``pi-ffc``'s for the model).
+    preview_s : float
+        Look-ahead on a planned reference [s] (0: causal).
+    plan_delay_s : float
+        A plan requested now starts this much later [s] (the solve's budget).
+    horizon_s : float
+        Plan length [s].
+    undershoot_budget : float
+        The undershoot [fraction of the step] the planner may spend for speed: the settling time
+        planned for is the shortest at which a 30 deg step from rest undershoots no more than this
+        (a minimum-phase roll loop: the fastest the actuator allows).
+    gain_replan : float
+        Re-plan when the gain estimate moved by this fraction from the plan's (0: never estimate).
+    """
+
+    kp: float = 0.5
+    ki: float = 0.034
+    beta: float = 0.5
+    preview_s: float = 0.0
+    plan_delay_s: float = 0.2
+    horizon_s: float = 25.0
+    undershoot_budget: float = 0.08
+    gain_replan: float = 0.05
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+
+def _popen_worker() -> subprocess.Popen[bytes]:
+    env = dict(os.environ)
+    return subprocess.Popen([sys.executable, "-m", "companion._plan_worker"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, env=env, close_fds=True)
+
+
+def _stop_worker(proc: subprocess.Popen[bytes]) -> None:
+    try:
+        if proc.stdin is not None:
+            proc.stdin.close()
+    except OSError:
+        pass
+    try:
+        proc.wait(2.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(2.0)
+
+
+class _Pipe:
+    """Length-prefixed marshal messages over the worker's pipes; reads never block unless asked to."""
+
+    def __init__(self, fin: IO[bytes], fout: IO[bytes]) -> None:
+        self._w = fin
+        self._fd = fout.fileno()
+        os.set_blocking(self._fd, False)
+        self._buf = bytearray()
+
+    def send(self, msg: Any) -> None:
+        body = marshal.dumps(msg)
+        self._w.write(struct.pack("<I", len(body)) + body)
+        self._w.flush()
+
+    def poll(self, timeout_s: float = 0.0) -> Any:
+        """The next whole message, or None if there is none within ``timeout_s``."""
+        while True:
+            if len(self._buf) >= 4:
+                (n,) = struct.unpack_from("<I", self._buf)
+                if len(self._buf) >= 4 + n:
+                    body = bytes(self._buf[4:4 + n])
+                    del self._buf[:4 + n]
+                    return marshal.loads(body)
+            r, _, _ = select.select([self._fd], [], [], timeout_s)
+            if not r:
+                return None
+            try:
+                chunk = os.read(self._fd, 1 << 16)
+            except BlockingIOError:
+                continue
+            if not chunk:
+                raise EOFError("the planner process has gone")
+            self._buf += chunk
+
+
+class PlanController:
+    """``plan`` at a fixed period; build it with :func:`build_plan_controller`."""
+
+    synchronous = False
+    """Wait for each plan at its start tick (lockstep: deterministic); the pilot sets it."""
+    reads_ahead = True
+    """``step`` takes ``ahead`` (the reference ``s`` seconds ahead) when the pilot has a plan."""
+
+    def __init__(self, p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,
+                 bank_limit_rad: float = math.radians(75.0), model_name: str = "") -> None:
+        from .controller import ControlStep
+        from .design.closed_forms import pi_ffc_polys
+        from .design.realise import realise
+
+        self._step_type = ControlStep
+        self.spec: Any = None
+        self.dt_s = float(dt_s)
+        self.u_limit_rad = float(u_limit_rad)
+        self.terms = PLAN_TERMS
+        self.model_name = model_name
+        self.lead_s = float(p.preview_s)
+        self.params = p.as_dict()
+        self._p = p
+        self._n_sub = max(1, int(round(0.1 / self.dt_s)))
+        self.plan_dt_s = self._n_sub * self.dt_s
+        self._delay = max(1, int(math.ceil(p.plan_delay_s / self.dt_s - 1e-9)))
+        self._ad, self._bd, self._c = model_zoh(num, den, self.dt_s, PlannerSettings().time_constant_s)
+        self._m = self._ad.shape[0]
+        # the feedback: pi-ffc's K on y_pred - y (Tustin, observer anti-windup on its applied share)
+        cf = pi_ffc_polys(p.kp, p.ki, num, den, p.beta)
+        real = realise({"u": cf["u"], "e_aug": cf["e_aug"], "w": cf["w"]}, cf["den"], self.dt_s)
+        c_u, d_u = real.c[[0], :], real.d[[0], :]
+        self._fb_m = np.hstack([real.a - real.h @ c_u, real.b - real.h @ d_u, real.h])
+        self._fb_cd = np.hstack([real.c[0], real.d[0]])
+        self._fb_n = real.a.shape[0]
+        self._fb_z = np.zeros(self._fb_n + 2)
+        self._fb_i = 0.0
+        self._ki = float(p.ki)
+        settings = PlannerSettings(dt_s=self.plan_dt_s, horizon_s=p.horizon_s, aileron_limit_rad=self.u_limit_rad,
+                                   bank_limit_rad=bank_limit_rad)
+        self._nk = settings.n_samples
+        self._proc = _popen_worker()
+        self._finalizer = weakref.finalize(self, _stop_worker, self._proc)
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        self._pipe = _Pipe(self._proc.stdin, self._proc.stdout)
+        s_dict = {k: float(getattr(settings, k)) for k in settings.__dataclass_fields__}
+        self._pipe.send({"num": [float(v) for v in num], "den": [float(v) for v in den], "settings": s_dict,
+                         "amplitude": math.radians(30.0), "budget": float(p.undershoot_budget)})
+        try:
+            init = self._pipe.poll(60.0)
+        except EOFError:
+            init = None
+        if init is None or not init.get("ok"):
+            why = "no answer" if init is None else init.get("error", "?")
+            self.close()
+            raise ConfigError("controller", f"plan: the planner cannot plan for {model_name or 'this model'}: {why}")
+        self.settle_s = float(init["settle"])
+        self._unit = np.repeat(np.asarray(init["unit_u"], float), self._n_sub)  # per tick, per unit step
+        self.solve_ms: list[float] = []
+        self.late_plans = 0
+        self.log: list[dict[str, float]] = []  # the last plans adopted (for describe and the tests)
+        self.reset(0.0)
+
+    # ------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the planner process (also done when the controller is collected or at exit)."""
+        self._finalizer()
+
+    def reset(self, u0_rad: float = 0.0, y0_rad: float | None = None) -> None:
+        """Bumpless reset: hold ``u0_rad`` (clipped), the model at rest at the roll ``y0_rad``
+        (default: the roll measured at the next step), no plan but the hold."""
+        u0 = float(u0_rad) if math.isfinite(float(u0_rad)) else 0.0
+        self._u0 = min(max(u0, -self.u_limit_rad), self.u_limit_rad)
+        self._k = 0
+        self._x_hat = np.zeros(self._m)
+        self._x_p = np.zeros(self._m)
+        self._seq = np.zeros(1)  # planned aileron (deviation from u0) per tick from _seq_k0; holds its last
+        self._seq_k0 = 0
+        self._ref_k0 = 0  # the plan's assumed reference: samples at _ref_k0 + j n_sub, j = 0..
+        self._ref = np.zeros(1)
+        self._plan_gain = 1.0
+        self._plan_id = 0
+        self._fallback = False
+        self._last_solve_ms = math.nan
+        self._next_id = 1
+        self._pending: dict[str, Any] | None = None
+        self._pending_stale = False
+        self._ready: tuple[dict[str, Any], dict[str, Any]] | None = None
+        self._want = False
+        self._fb_z[:] = 0.0
+        self._fb_i = 0.0
+        self._sxx = self._sxy = 0.0
+        self._gain = 1.0
+        self._last_u = self._u0
+        self._y0: float | None = None
+        self._r_last: float | None = None
+        self._leg_from = 0.0
+        self._leg_k = 0
+        if y0_rad is not None and math.isfinite(float(y0_rad)):
+            self._start(float(y0_rad))
+        # answers to requests of a previous engagement are dropped when they come
+        self._drop_ids = True
+
+    def _start(self, y0: float) -> None:
+        self._y0 = y0
+        self._r_last = y0
+        self._leg_from = y0
+        self._ref = np.array([y0])
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.concatenate([self._x_hat, self._x_p, self._fb_z[: self._fb_n], [self._gain]])
+
+    # -- the plan in force ---------------------------------------------------------------------
+    def _seq_at(self, k: int) -> float:
+        j = k - self._seq_k0
+        s = self._seq
+        return float(s[j] if 0 <= j < s.size else (s[-1] if j >= s.size else 0.0))
+
+    def _assumed(self, k: int) -> float:
+        """The plan's reference at tick ``k`` (linear between its samples, its last held)."""
+        f = (k - self._ref_k0) / self._n_sub
+        ref = self._ref
+        if f <= 0.0:
+            return float(ref[0])
+        i = int(f)
+        if i + 1 >= ref.size:
+            return float(ref[-1])
+        return float(ref[i] + (ref[i + 1] - ref[i]) * (f - i))
+
+    def _window(self, ks: int, r_now: float, ahead: Callable[[float], float] | None) -> np.ndarray:
+        """The reference at the plan samples ``0 .. N`` of a plan starting at tick ``ks``."""
+        n = self._nk
+        if self.lead_s <= 0.0 or ahead is None:
+            return np.full(n + 1, r_now)
+        base = (ks - self._k) * self.dt_s
+        s = base + np.arange(n + 1) * self.plan_dt_s
+        s = np.minimum(s, self.lead_s)
+        return np.array([ahead(float(v)) for v in s])
+
+    def _request(self, r_now: float, ahead: Callable[[float], float] | None) -> None:
+        """Ask for the plan that starts ``d`` ticks from the next one, from the predicted state there."""
+        ks = self._k + self._delay  # called after the tick: the estimate is already the next tick's state
+        x = self._x_hat.copy()
+        for k in range(self._k, ks):  # the plan in force flies until then (feedback unknown: 0)
+            x = self._ad @ x + self._bd * self._clip_dev(self._seq_at(k))
+        ref = self._window(ks, r_now, ahead)
+        assert self._y0 is not None
+        y_now = self._y0 + self._gain * float(self._c @ x)
+        since = (ks - self._leg_k) * self.dt_s
+        req = {"id": self._next_id, "x0": x.tolist(), "ref": ref[1:].tolist(), "u_prev": self._seq_at(ks - 1),
+               "y_off": self._y0, "gain": self._gain, "y_now": y_now, "r_before": self._leg_from,
+               "since": since, "settle": self.settle_s}
+        try:
+            self._pipe.send(req)
+        except OSError:
+            return  # the worker is gone: the plan in force flies on
+        self._pending = {"id": self._next_id, "ks": ks, "x0": x, "ref": ref, "gain": self._gain}
+        self._pending_stale = False
+        self._next_id += 1
+        self._want = False
+
+    def _clip_dev(self, dev: float) -> float:
+        lim = self.u_limit_rad
+        return min(max(self._u0 + dev, -lim), lim) - self._u0
+
+    def _receive(self) -> None:
+        """Adopt an answer whose start tick has come; drop a stale or late one."""
+        pend = self._pending
+        if pend is None:
+            return
+        if self._k < pend["ks"]:
+            timeout = 0.0
+        else:
+            timeout = 30.0 if self.synchronous else 0.0
+        try:
+            while True:
+                ans = self._pipe.poll(timeout)
+                if ans is None:
+                    if self._k > pend["ks"]:  # the start tick passed without it: too late
+                        self.late_plans += 1
+                        self._pending = None
+                        self._want = True
+                    return
+                if ans.get("id") == pend["id"]:
+                    break
+        except EOFError:
+            self._pending = None
+            return
+        self._pending = None
+        if ans.get("status") != "optimal" or self._pending_stale:
+            self._want = self._want or self._pending_stale
+            return
+        if self._k > pend["ks"]:
+            self.late_plans += 1
+            self._want = True
+            return
+        self.solve_ms.append(1e3 * float(ans["solve_s"]))
+        if self._k < pend["ks"]:  # early: keep it until its tick
+            self._ready = (pend, ans)
+            return
+        self._adopt(pend, ans)
+
+    def _adopt(self, pend: dict[str, Any], ans: dict[str, Any]) -> None:
+        self._seq = np.repeat(np.asarray(ans["u"], float), self._n_sub)  # the plan is in deviations from u0
+        self._seq_k0 = pend["ks"]
+        self._ref = pend["ref"]
+        self._ref_k0 = pend["ks"]
+        self._x_p = pend["x0"].copy()
+        self._plan_gain = pend["gain"]
+        self._plan_id = pend["id"]
+        self._fallback = False
+        self._last_solve_ms = 1e3 * float(ans["solve_s"])
+        self.log.append({"id": pend["id"], "tick": pend["ks"], "gain": pend["gain"], "settle_s": ans["settle"],
+                         "tries": ans["tries"], "undershoot_rad": ans["undershoot"], "solve_ms": self._last_solve_ms})
+        del self.log[:-50]
+        self._fb_z[:] = 0.0  # the plan starts from the estimate that holds what the feedback did
+        self._fb_i = 0.0
+
+    # -- one tick ------------------------------------------------------------------------------
+    def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None,
+             ahead: Callable[[float], float] | None = None) -> Any:
+        """Advance one period: the reference now, the measured roll, (with preview) the reference
+        ``lead_s`` ahead and, from a pilot that has it, the reference ``s`` seconds ahead."""
+        if not (math.isfinite(r_rad) and math.isfinite(y_rad) and abs(r_rad) <= 2 * math.pi and abs(y_rad) <= 2 * math.pi):
+            return self._held()
+        if self._y0 is None:
+            self._start(float(y_rad))
+        if self._drop_ids:
+            self._drop_ids = False
+            self._pending = None
+            self._ready = None
+            self._want = True  # the first plan: from where the aircraft is, for the reference
+        k = self._k
+        # 1. a plan whose tick has come
+        ready = self._ready
+        if ready is not None and ready[0]["ks"] <= k:
+            self._ready = None
+            if not self._pending_stale:
+                self._adopt(*ready)
+        if self._pending is not None:
+            self._receive()
+            ready = self._ready
+            if ready is not None and ready[0]["ks"] <= k:
+                self._ready = None
+                self._adopt(*ready)
+        # 2. the reference against what the plan assumed
+        tol = math.radians(0.02)
+        assumed = self._assumed(k)
+        jump = r_rad - assumed
+        causal = self.lead_s <= 0.0 or ahead is None
+        assert self._r_last is not None
+        if abs(r_rad - self._r_last) > tol:  # a new leg (its size sets the band)
+            self._leg_from = self._r_last if abs(r_rad - self._r_last) > math.radians(0.5) else self._leg_from
+            if abs(r_rad - self._r_last) > math.radians(0.5):
+                self._leg_k = k
+        self._r_last = r_rad
+        if causal and abs(jump) > tol:
+            # unannounced: the unit-step plan scaled by the jump, on top of the plan in force, until
+            # the optimum for it starts
+            j = k - self._seq_k0
+            fut = np.array([self._seq_at(i) for i in range(k, k + self._unit.size)]) if j >= 0 else None
+            if fut is None:
+                fut = np.full(self._unit.size, self._seq_at(k))
+            self._seq = fut + jump / self._plan_gain * self._unit
+            self._seq_k0 = k
+            # the assumed reference becomes the new value (held)
+            self._ref = np.array([r_rad])
+            self._ref_k0 = k
+            self._fallback = True
+            self._plan_id = -1
+            self._pending_stale = self._pending is not None or self._ready is not None
+            self._ready = None
+            self._want = True
+        elif not causal:
+            end = ahead(self.lead_s) if ahead is not None else r_rad
+            if abs(end - self._assumed(k + int(round(self.lead_s / self.dt_s)))) > tol or abs(jump) > math.radians(0.5):
+                self._want = True
+        # 3. the aileron: plan + feedback on the prediction's error
+        lim = self.u_limit_rad
+        assert self._y0 is not None
+        u_plan = self._u0 + self._clip_dev(self._seq_at(k))
+        y_pred = self._y0 + self._plan_gain * float(self._c @ self._x_p)
+        e = y_pred - y_rad
+        z = self._fb_z
+        n = self._fb_n
+        z[n] = e
+        u_fb_unsat = float(self._fb_cd @ z[: n + 1])
+        u_unsat = u_plan + u_fb_unsat
+        u = min(max(u_unsat, -lim), lim)
+        z[n + 1] = u - u_plan
+        z[:n] = self._fb_m @ z
+        # 4. the estimate (driven by the applied aileron), the gain, the prediction
+        phi = float(self._c @ self._x_hat)
+        psi = y_rad - self._y0
+        if self._p.gain_replan > 0.0:
+            lam = math.exp(-self.dt_s / 20.0)
+            self._sxx = lam * self._sxx + phi * phi
+            self._sxy = lam * self._sxy + phi * psi
+            info = self._sxx * self.dt_s  # rad^2 s
+            # enough of the model's own motion to judge: a second of a tenth of the leg (the dip
+            # of a step on thesis-roll gives it in about 2 s)
+            leg = abs(r_rad - self._leg_from)
+            if info > max(0.1 * leg, math.radians(0.3)) ** 2 * 1.0:
+                self._gain = min(2.0, max(0.5, self._sxy / self._sxx))
+                if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain:
+                    self._want = True
+        self._x_hat = self._ad @ self._x_hat + self._bd * (u - self._u0)
+        self._x_p = self._ad @ self._x_p + self._bd * (u_plan - self._u0)
+        self._k = k + 1
+        if self._want and self._pending is None and self._ready is None:
+            self._request(r_rad, ahead)
+        self._last_u = u
+        terms = {"u_plan": u_plan, "y_pred": y_pred, "e_fb": e, "u_fb": u - u_plan, "i": float(z[0]) if n else 0.0,
+                 "gain": self._gain, "plan_id": float(self._plan_id), "leg_start_s": self._leg_k * self.dt_s,
+                 "leg_from_rad": self._leg_from, "fallback": 1.0 if self._fallback else 0.0,
+                 "solve_ms": self._last_solve_ms, "late_plans": float(self.late_plans),
+                 "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
+        return self._step_type(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
+                               terms=terms, predicted_rad=y_pred)
+
+    def _held(self) -> Any:
+        terms = {k: math.nan for k in PLAN_TERMS}
+        terms.update(saturated=0.0, held=1.0)
+        return self._step_type(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
+                               augmented_rad=math.nan, terms=terms)
+
+    def describe(self) -> dict[str, Any]:
+        sm = np.asarray(self.solve_ms, float)
+        return {
+            "kind": "plan",
+            "model": self.model_name,
+            "params": dict(self.params),
+            "dt_s": self.dt_s,
+            "plan_dt_s": self.plan_dt_s,
+            "plan_delay_ticks": self._delay,
+            "settle_s": self.settle_s,
+            "u_limit_rad": self.u_limit_rad,
+            "solves": int(sm.size),
+            "solve_ms_p50": float(np.median(sm)) if sm.size else math.nan,
+            "solve_ms_p99": float(np.percentile(sm, 99)) if sm.size else math.nan,
+            "late_plans": self.late_plans,
+            "input": "[r_rad, y_rad] (+ the reference ahead with preview); feedback on y_pred - y",
+        }
+
+
+def build_plan_controller(p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,
+                          model_name: str = "") -> PlanController:
+    """Build ``plan`` for a model and a loop period (starts its planner process)."""
+    return PlanController(p, num, den, dt_s, u_limit_rad, model_name=model_name)

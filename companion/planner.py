@@ -1,0 +1,496 @@
+"""The aileron plan for the reference actually flown: one small linear program, built once, re-solved on events.
+
+Given the state of the model (the plant behind its actuator lag, from the companion's estimate),
+the reference over a horizon (a step as it happens, held; or the known plan, with its preview),
+and the actuator (deflection limit, rate limit, lag), :class:`RollPlanner` computes the aileron
+sequence that is optimal for the actuator, sampled at ``dt_s`` (zero-order hold):
+
+    minimise   w_u (U + O)  +  sum_k c_k v_k  +  eps_e sum_k e_k dt  +  eps_d sum_k |u_k - u_(k-1)|
+
+over ``u_0 .. u_(N-1)`` where ``y_k`` is the predicted roll, and subject to
+
+- the model, ``x_(k+1) = A x_k + B u_k``, ``y_k = y_off + g C x_k`` (``g``: the plant's gain as
+  estimated in flight, 1 nominally), ``x_0`` the state estimate;
+- ``|u_k| <= limit``, and the surface's own rate within the limit, ``|u_k - delta_k| <= rate tau``
+  (``delta_k`` the lag's state: with the command held over a sample its rate is largest at the
+  start, so the rate-limited actuator flies exactly as the linear model says;
+  :mod:`companion.design.causal_limit`'s ``rate_model="surface"``);
+- ``|y_k| <= bank limit``;
+- the wrong-way run ``U`` and the overshoot ``O``: the roll stays within the hull of where it is
+  and every reference still ahead, ``min(y_now, r_j, j >= k) - U <= y_k <= max(...) + O``
+  (for a step from rest ``U`` is the undershoot of the limit LP);
+- the settling band's violation ``v_k >= |y_k - r_k| - band`` (``band``: 2 % of the change to
+  fly), weighed by ``c_k``, which grows with time: late violations cost most, so the roll enters
+  the band as early as the undershoot allows, and a minimum-phase roll loop (no undershoot to
+  pay) gets the fastest response the actuator allows; ``e_k = |y_k - r_k|`` (a small weight)
+  makes the roll go on to the reference inside the band; the aileron's total variation (a
+  smaller one) smooths the bang-bang optimum;
+- at the end of the horizon the model rests at the equilibrium of the last reference (so the
+  plan's tail holds; integrating models included: their equilibrium aileron is 0).
+
+The trade between undershoot and settling is ``w_u`` against ``c_k``; the default weights put a
+30 deg step on the thesis plant near its causal limit at about 12 s (docs/design.md section 9).
+
+The matrix is fixed for a model and a horizon: a solve changes bounds only (the state, the
+reference, the gain enter through them), so HiGHS (``highspy``: the solver without scipy's
+wrapper, which would add scipy.optimize's ~21 MB to the flight process) re-starts from the last
+basis. The LP is written by hand because python-control has no constrained optimiser and the
+flight process must not import one. No I/O, no clock, no threads: the caller decides when to
+solve (:mod:`companion.plan_control`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["PlannerSettings", "Plan", "RollPlanner", "model_zoh", "equilibrium"]
+
+AILERON_LIMIT_DEG = 21.5
+AILERON_RATE_LIMIT_DEG_S = 80.0
+AILERON_TIME_CONSTANT_S = 0.0495
+"""Table 2.1.2 (the same constants as companion.design.models)."""
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """What the planner optimises (see the module docstring for the symbols).
+
+    Attributes
+    ----------
+    dt_s : float
+        Plan sample period [s]; the loop holds each sample (its ticks fall inside it).
+    horizon_s : float
+        Plan length [s]; the model rests at the last reference's equilibrium at its end.
+    band : float
+        Settling band the plan keeps, a fraction of the change to fly (1.2 %: inside the 2 % that
+        settling is judged by, so the feedback and the sampling have room).
+    band_floor_rad : float
+        The band is never narrower than this [rad] (small changes; one PWM step is ~0.05 deg).
+    undershoot_weight : float
+        ``w_u``, per radian of ``U`` or ``O``.
+    band_penalty : float
+        Per radian-second outside the band where the plan must be in it (large: the band is a
+        constraint a plan breaks only where no aileron can keep it).
+    tracking_weight : float
+        ``eps_e`` [1/s] on ``|y - r|``.
+    smoothness : float
+        ``eps_d`` on the aileron's changes (per radian).
+    aileron_limit_rad, rate_limit_rad_s, time_constant_s : float
+        The actuator (Table 2.1.2).
+    bank_limit_rad : float
+        The plan never rolls past this [rad].
+    """
+
+    dt_s: float = 0.1
+    horizon_s: float = 30.0
+    band: float = 0.012
+    band_floor_rad: float = math.radians(0.1)
+    undershoot_weight: float = 1.0
+    band_penalty: float = 100.0
+    tracking_weight: float = 0.1
+    smoothness: float = 2e-3
+    aileron_limit_rad: float = math.radians(AILERON_LIMIT_DEG)
+    rate_limit_rad_s: float = math.radians(AILERON_RATE_LIMIT_DEG_S)
+    time_constant_s: float = AILERON_TIME_CONSTANT_S
+    bank_limit_rad: float = math.radians(75.0)
+
+    def __post_init__(self) -> None:
+        for name in ("dt_s", "horizon_s", "band", "undershoot_weight", "band_penalty",
+                     "aileron_limit_rad", "rate_limit_rad_s", "bank_limit_rad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name} must be positive and finite, got {v!r}")
+        for name in ("band_floor_rad", "tracking_weight", "smoothness", "time_constant_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be >= 0 and finite, got {v!r}")
+        if self.horizon_s < 10 * self.dt_s:
+            raise ValueError(f"horizon_s must be at least 10 samples, got {self.horizon_s!r}")
+
+    @property
+    def n_samples(self) -> int:
+        """Commands in the plan."""
+        return int(round(self.horizon_s / self.dt_s))
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One solve's result.
+
+    Attributes
+    ----------
+    u : ndarray
+        Aileron per plan sample [rad] (``N``; after the plan, the last value holds).
+    y : ndarray
+        Predicted roll at each sample [rad] (``N + 1``, from the start state).
+    x : ndarray
+        Model state at each sample (``N + 1`` rows).
+    status : str
+        ``"optimal"`` or why not (then ``u`` and ``y`` are empty).
+    solve_s : float
+        Wall time of the solve [s] (HiGHS and the bounds' update).
+    iterations : int
+        Simplex iterations (small when warm-started).
+    undershoot_rad, overshoot_rad : float
+        ``U`` and ``O`` of the solution [rad].
+    """
+
+    u: NDArray[np.float64]
+    y: NDArray[np.float64]
+    x: NDArray[np.float64]
+    status: str
+    solve_s: float
+    iterations: int = 0
+    undershoot_rad: float = math.nan
+    overshoot_rad: float = math.nan
+    gain: float = 1.0
+    meta: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "optimal"
+
+
+def model_zoh(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(Ad, Bd, C)`` of ``num/den`` (strictly proper) behind a first-order lag ``lag_s`` (may be 0),
+    zero-order hold at ``dt_s``. States: the plant's in controllable canonical form, then the
+    surface deflection (last) when there is a lag. One matrix exponential (scipy.linalg), written
+    out so that the flight process needs no python-control."""
+    from scipy.linalg import expm
+
+    num_a = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
+    den_a = np.trim_zeros(np.atleast_1d(np.asarray(den, float)), "f")
+    if num_a.size == 0 or den_a.size <= num_a.size:
+        raise ValueError("the model must be strictly proper with a non-zero numerator")
+    num_a, den_a = num_a / den_a[0], den_a / den_a[0]
+    n = den_a.size - 1
+    m = n + (1 if lag_s > 0.0 else 0)
+    a = np.zeros((m, m))
+    a[0, :n] = -den_a[1:]
+    a[1:n, : n - 1] = np.eye(n - 1)
+    b = np.zeros((m, 1))
+    if lag_s > 0.0:
+        a[0, n] = 1.0  # the surface drives the plant's first canonical state
+        a[n, n] = -1.0 / lag_s
+        b[n, 0] = 1.0 / lag_s
+    else:
+        b[0, 0] = 1.0
+    c = np.zeros(m)
+    c[n - num_a.size: n] = num_a
+    blk = np.zeros((m + 1, m + 1))
+    blk[:m, :m] = a * dt_s
+    blk[:m, m:] = b * dt_s
+    e = expm(blk)
+    return e[:m, :m], e[:m, m], c
+
+
+def equilibrium(ad: NDArray[np.float64], bd: NDArray[np.float64], c: NDArray[np.float64]
+                ) -> tuple[NDArray[np.float64], float]:
+    """The state and aileron that hold a unit output: ``x = A x + B u``, ``C x = 1``.
+
+    One square solve, valid for integrating models too (their aileron is 0) as long as the model
+    has no zero at s = 0 (then no aileron holds a bank).
+    """
+    m = ad.shape[0]
+    k = np.zeros((m + 1, m + 1))
+    k[:m, :m] = np.eye(m) - ad
+    k[:m, m] = -bd
+    k[m, :m] = c
+    rhs = np.zeros(m + 1)
+    rhs[m] = 1.0
+    try:
+        sol = np.linalg.solve(k, rhs)
+    except np.linalg.LinAlgError:
+        raise ValueError("the model cannot hold a bank (a zero at s = 0)") from None
+    return sol[:m], float(sol[m])
+
+
+class RollPlanner:
+    """The LP of the module docstring for one model, built once; :meth:`solve` per plan.
+
+    Parameters
+    ----------
+    num, den : array_like
+        The model, aileron -> roll (either both in degrees or both in radians: the ratio is the
+        same), highest power first; strictly proper.
+    settings : PlannerSettings
+    """
+
+    def __init__(self, num: ArrayLike, den: ArrayLike, settings: PlannerSettings | None = None) -> None:
+        import highspy  # the LP solver; imported here so that the module's import stays light
+
+        self.settings = s = settings or PlannerSettings()
+        self.ad, self.bd, self.c = model_zoh(num, den, s.dt_s, s.time_constant_s)
+        self.x_unit, self.u_unit = equilibrium(self.ad, self.bd, self.c)
+        self.has_lag = s.time_constant_s > 0.0
+        m = self.ad.shape[0]
+        nk = s.n_samples
+        self.m, self.nk = m, nk
+        # variables: x_0..x_N (m each), y_0..y_N, u_0..u_(N-1), U, O, v_1..v_N, e_1..v_N, d_0..d_(N-1)
+        self.ix = 0
+        self.iy = m * (nk + 1)
+        self.iu = self.iy + nk + 1
+        self.i_und = self.iu + nk
+        self.i_ovr = self.i_und + 1
+        self.iv = self.i_ovr + 1
+        self.ie = self.iv + nk
+        self.id = self.ie + nk
+        nv = self.id + nk
+        self.nv = nv
+        rows: list[tuple[list[int], list[float]]] = []  # each row: (columns, values)
+        lo: list[float] = []
+        hi: list[float] = []
+        inf = highspy.kHighsInf
+
+        def row(cols: list[int], vals: list[float], lower: float, upper: float) -> int:
+            rows.append((cols, vals))
+            lo.append(lower)
+            hi.append(upper)
+            return len(rows) - 1
+
+        def xcol(k: int, i: int) -> int:
+            return self.ix + m * k + i
+
+        # dynamics: x_(k+1) - A x_k - B u_k = 0
+        for k in range(nk):
+            for i in range(m):
+                cols = [xcol(k + 1, i)] + [xcol(k, j) for j in range(m) if self.ad[i, j] != 0.0]
+                vals = [1.0] + [-self.ad[i, j] for j in range(m) if self.ad[i, j] != 0.0]
+                if self.bd[i] != 0.0:
+                    cols.append(self.iu + k)
+                    vals.append(-self.bd[i])
+                row(cols, vals, 0.0, 0.0)
+        # y_k - C x_k = 0 (the model's output; the gain and offset enter through the bounds)
+        for k in range(nk + 1):
+            cols = [self.iy + k] + [xcol(k, j) for j in range(m) if self.c[j] != 0.0]
+            vals = [1.0] + [-self.c[j] for j in range(m) if self.c[j] != 0.0]
+            row(cols, vals, 0.0, 0.0)
+        # the surface's rate: |u_k - delta_k| <= rate tau
+        if self.has_lag:
+            lim = s.rate_limit_rad_s * s.time_constant_s
+            for k in range(nk):
+                row([self.iu + k, xcol(k, m - 1)], [1.0, -1.0], -lim, lim)
+        else:  # no lag: the command's own rate, |u_k - u_(k-1)| <= rate dt (the first against u_prev)
+            lim = s.rate_limit_rad_s * s.dt_s
+            for k in range(1, nk):
+                row([self.iu + k, self.iu + k - 1], [1.0, -1.0], -lim, lim)
+        # hull: y_k + U >= lo_k ; y_k - O <= hi_k (k = 1..N; the bounds are set per solve)
+        self.r_hull_lo = len(rows)
+        for k in range(1, nk + 1):
+            row([self.iy + k, self.i_und], [1.0, 1.0], -inf, inf)
+        self.r_hull_hi = len(rows)
+        for k in range(1, nk + 1):
+            row([self.iy + k, self.i_ovr], [1.0, -1.0], -inf, inf)
+        # band: y_k - v_k <= r_k + b ; y_k + v_k >= r_k - b
+        self.r_band_hi = len(rows)
+        for k in range(1, nk + 1):
+            row([self.iy + k, self.iv + k - 1], [1.0, -1.0], -inf, inf)
+        self.r_band_lo = len(rows)
+        for k in range(1, nk + 1):
+            row([self.iy + k, self.iv + k - 1], [1.0, 1.0], -inf, inf)
+        # tracking: y_k - e_k <= r_k ; y_k + e_k >= r_k
+        self.r_trk_hi = len(rows)
+        for k in range(1, nk + 1):
+            row([self.iy + k, self.ie + k - 1], [1.0, -1.0], -inf, inf)
+        self.r_trk_lo = len(rows)
+        for k in range(1, nk + 1):
+            row([self.iy + k, self.ie + k - 1], [1.0, 1.0], -inf, inf)
+        # total variation: d_k >= |u_k - u_(k-1)|, u_(-1) = u_prev (bounds of the first two rows)
+        self.r_tv = len(rows)
+        for k in range(nk):
+            if k == 0:
+                row([self.iu, self.id], [1.0, -1.0], -inf, 0.0)
+                row([self.iu, self.id], [1.0, 1.0], 0.0, inf)
+            else:
+                row([self.iu + k, self.iu + k - 1, self.id + k], [1.0, -1.0, -1.0], -inf, 0.0)
+                row([self.iu + k, self.iu + k - 1, self.id + k], [1.0, -1.0, 1.0], 0.0, inf)
+        nr = len(rows)
+        self.nr = nr
+        # column-wise sparse matrix
+        col_entries: list[list[tuple[int, float]]] = [[] for _ in range(nv)]
+        for r_i, (cols, vals) in enumerate(rows):
+            for cj, vj in zip(cols, vals, strict=True):
+                col_entries[cj].append((r_i, vj))
+        start = [0]
+        index: list[int] = []
+        value: list[float] = []
+        for entries in col_entries:
+            for r_i, vj in entries:
+                index.append(r_i)
+                value.append(vj)
+            start.append(len(index))
+        t_s = np.arange(1, nk + 1) * s.dt_s
+        self.t_s = np.concatenate([[0.0], t_s])
+        cost = np.zeros(nv)
+        cost[self.i_und] = cost[self.i_ovr] = s.undershoot_weight
+        cost[self.iv:self.iv + nk] = s.band_penalty * s.dt_s
+        cost[self.ie:self.ie + nk] = s.tracking_weight * s.dt_s
+        cost[self.id:self.id + nk] = s.smoothness
+        col_lo = np.full(nv, -inf)
+        col_hi = np.full(nv, inf)
+        col_lo[self.iu:self.iu + nk] = -s.aileron_limit_rad
+        col_hi[self.iu:self.iu + nk] = s.aileron_limit_rad
+        col_lo[self.i_und:] = 0.0  # U, O, v, e, d >= 0
+        lp = highspy.HighsLp()
+        lp.num_col_ = nv
+        lp.num_row_ = nr
+        lp.col_cost_ = cost
+        lp.col_lower_ = col_lo
+        lp.col_upper_ = col_hi
+        lp.row_lower_ = np.asarray(lo, float)
+        lp.row_upper_ = np.asarray(hi, float)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = np.asarray(start, np.int32)
+        lp.a_matrix_.index_ = np.asarray(index, np.int32)
+        lp.a_matrix_.value_ = np.asarray(value, float)
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        # re-solves change bounds only: the dual simplex restarts from the last basis, and presolve
+        # (which would discard it) is off
+        h.setOptionValue("presolve", "off")
+        h.setOptionValue("solver", "simplex")
+        h.passModel(lp)
+        self._h = h
+        self._inf = inf
+        self._kk = np.arange(1, nk + 1, dtype=np.int32)
+        self._optimal = highspy.HighsModelStatus.kOptimal
+        self.solves = 0
+
+    def _set_rows(self, first: int, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
+        idx = np.arange(first, first + lower.size, dtype=np.int32)
+        self._h.changeRowsBounds(idx.size, idx, lower, upper)
+
+    def band_mask(self, reference: NDArray[np.float64], r_before: float, since_change_s: float,
+                  settle_s: float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """Which samples ``1 .. N`` must be in the band, and each sample's leg size [rad].
+
+        A leg starts at each change of the reference (the first at ``-since_change_s``, from
+        ``r_before``); its samples ``settle_s`` or more after its start must be in the band. A ramp
+        (the reference changes every sample) never starts a leg long enough to be held to one.
+        """
+        s = self.settings
+        r = reference
+        nk = r.size
+        t = np.arange(1, nk + 1) * s.dt_s
+        prev = np.concatenate([[r[0]], r[:-1]])
+        tol = max(1e-9, 1e-6 * float(np.max(np.abs(r))))
+        moved = np.abs(r - prev) > tol
+        moved[0] = False
+        start_t = np.where(moved, t, -np.inf)
+        start_t[0] = -since_change_s if not moved[0] else t[0]
+        last_start = np.maximum.accumulate(start_t)
+        before = np.where(moved, prev, np.nan)
+        before[0] = r_before
+        # the reference before each leg, carried forward
+        idx = np.where(~np.isnan(before), np.arange(nk), 0)
+        np.maximum.accumulate(idx, out=idx)
+        leg = np.abs(r - before[idx])
+        return t - last_start >= settle_s - 1e-9, leg
+
+    def solve(self, x0: ArrayLike, reference: ArrayLike, *, u_prev: float = 0.0, y_off: float = 0.0,
+              gain: float = 1.0, y_now: float | None = None, r_before: float | None = None,
+              since_change_s: float = 0.0, settle_s: float = 12.0) -> Plan:
+        """The optimal plan from state ``x0``.
+
+        Parameters
+        ----------
+        x0 : array_like
+            Model state at the plan's start (``m`` values; the surface last).
+        reference : array_like
+            The reference at samples ``1 .. N`` [rad] (a shorter window is padded by holding its
+            last value).
+        u_prev : float
+            The aileron commanded just before the plan [rad] (the first change is counted from it).
+        y_off : float
+            Roll of the model's zero state [rad] (the roll at engagement).
+        gain : float
+            Plant gain relative to the model (1: nominal), > 0.
+        y_now : float, optional
+            The roll the plan leaves from [rad] (for the hull); default the model's ``y_off + g C x0``.
+        r_before : float, optional
+            The reference before the leg being flown [rad] (its size sets the band); default ``y_now``.
+        since_change_s : float
+            How long ago that leg started [s] (0: now).
+        settle_s : float
+            Each leg must be in its band from this long after its start [s] (softly: a plan that
+            cannot settle that fast pays ``band_penalty`` per radian-second outside).
+
+        Returns
+        -------
+        Plan
+        """
+        t0 = time.perf_counter()
+        s = self.settings
+        nk, m = self.nk, self.m
+        x0a = np.asarray(x0, float).reshape(m)
+        r = np.asarray(reference, float).reshape(-1)
+        if r.size < nk:
+            r = np.concatenate([r, np.full(nk - r.size, r[-1] if r.size else 0.0)])
+        r = r[:nk]
+        g = float(gain)
+        if not (math.isfinite(g) and g > 0.0):
+            raise ValueError(f"gain must be positive and finite, got {gain!r}")
+        y0 = y_off + g * float(self.c @ x0a) if y_now is None else float(y_now)
+        rb = y0 if r_before is None else float(r_before)
+        enforce, leg = self.band_mask(r, rb, since_change_s, settle_s)
+        # in the model's units: y_model = (roll - y_off) / g
+        rm = (r - y_off) / g
+        y0m = (y0 - y_off) / g
+        # hull of where the roll is and every reference still ahead (reverse running min / max)
+        ahead_lo = np.minimum.accumulate(rm[::-1])[::-1]
+        ahead_hi = np.maximum.accumulate(rm[::-1])[::-1]
+        hull_lo = np.minimum(ahead_lo, y0m)
+        hull_hi = np.maximum(ahead_hi, y0m)
+        band = np.maximum(s.band * leg, s.band_floor_rad) / g
+        inf = self._inf
+        infs = np.full(nk, inf)
+        self._set_rows(self.r_hull_lo, hull_lo, infs)
+        self._set_rows(self.r_hull_hi, -infs, hull_hi)
+        self._set_rows(self.r_band_hi, -infs, np.where(enforce, rm + band, inf))
+        self._set_rows(self.r_band_lo, np.where(enforce, rm - band, -inf), infs)
+        # tracking (to the centre of the band) only where the band holds: before, it would buy
+        # speed with undershoot
+        self._set_rows(self.r_trk_hi, -infs, np.where(enforce, rm, inf))
+        self._set_rows(self.r_trk_lo, np.where(enforce, rm, -inf), infs)
+        self._set_rows(self.r_tv, np.array([-inf, u_prev]), np.array([u_prev, inf]))
+        # columns: x_0 fixed, x_N at the last reference's equilibrium, u_(N-1) its aileron, |y| <= bank
+        r_end = float(rm[-1])
+        x_end = self.x_unit * r_end
+        u_end = self.u_unit * r_end
+        lim = s.aileron_limit_rad
+        if abs(u_end) > lim:
+            u_end = math.copysign(lim, u_end)  # the bank cannot be held: hold what the surface can
+            x_end = self.x_unit * (u_end / self.u_unit)
+        x0_cols = np.arange(self.ix, self.ix + m, dtype=np.int32)
+        xn_cols = np.arange(self.ix + m * nk, self.ix + m * (nk + 1), dtype=np.int32)
+        self._h.changeColsBounds(m, x0_cols, x0a, x0a)
+        self._h.changeColsBounds(m, xn_cols, x_end, x_end)
+        ylo = (-s.bank_limit_rad - y_off) / g
+        yhi = (s.bank_limit_rad - y_off) / g
+        y_cols = np.arange(self.iy + 1, self.iy + nk + 1, dtype=np.int32)
+        self._h.changeColsBounds(nk, y_cols, np.full(nk, min(ylo, y0m)), np.full(nk, max(yhi, y0m)))
+        ulast = np.array([self.iu + nk - 1], dtype=np.int32)
+        self._h.changeColsBounds(1, ulast, np.array([u_end]), np.array([u_end]))
+        self._h.run()
+        self.solves += 1
+        status = self._h.getModelStatus()
+        info = self._h.getInfo()
+        dt = time.perf_counter() - t0
+        if status != self._optimal:
+            empty = np.zeros(0)
+            return Plan(empty, empty, np.zeros((0, m)), f"not solved: {self._h.modelStatusToString(status)}", dt,
+                        int(info.simplex_iteration_count), gain=g)
+        xv = np.asarray(self._h.getSolution().col_value)
+        xs = xv[self.ix:self.ix + m * (nk + 1)].reshape(nk + 1, m)
+        y = y_off + g * xv[self.iy:self.iy + nk + 1]
+        u = xv[self.iu:self.iu + nk].copy()
+        outside = float(np.sum(xv[self.iv:self.iv + nk])) * g * s.dt_s
+        return Plan(u, y, xs, "optimal", dt, int(info.simplex_iteration_count),
+                    g * float(xv[self.i_und]), g * float(xv[self.i_ovr]), g,
+                    {"outside_band_rad_s": outside, "settle_s": settle_s})
