@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv sitl test check lint typecheck bench soak clean
+.PHONY: venv sitl test check lint typecheck bench bench-plan soak clean
 SOAK_MINUTES ?= 30
 
 $(PY):
@@ -39,6 +39,10 @@ typecheck: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m tools bench
+
+# the plan controller: every leg of steps, plans, gain errors and models against its limit (minutes)
+bench-plan: $(STAMP)
+	$(PY) -m tools bench-plan
 
 soak: $(STAMP)
 	$(PY) -m tools soak --minutes $(SOAK_MINUTES) --rate 100

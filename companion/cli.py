@@ -126,9 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--reference-file", metavar="PLAN.csv", default=None,
                      help="a planned manoeuvre instead of --reference: CSV with the header time_s,roll_deg "
                           "(time since engage), linear between rows, two rows with the same time make a step; "
-                          "ff-2dof looks --preview seconds ahead on it and pre-acts")
+                          "plan and ff-2dof look --preview seconds ahead on it and pre-act")
     g.add_argument("--preview", type=float, default=None, metavar="S",
-                   help="ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
+                   help="plan, ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
                         "right-half-plane zero's cost falls from ~8 %% to ~0.3 %% of a 30 deg step with 20 s); "
                         "default 20 s with --reference-file, 0 (causal) otherwise")
     g.add_argument("--amplitude", type=float, default=None, metavar="DEG",

@@ -8,7 +8,7 @@ from enum import Enum
 from typing import TYPE_CHECKING, Any
 
 from companion.design.models import Model, RollModel
-from companion.design.registry import DEFAULT_KIND, ControllerKind
+from companion.design.registry import DEFAULT_KIND, PREVIEW_KINDS, ControllerKind
 from companion.envelope import EnvelopeLimits
 from companion.references import ReferencePlan
 from protocol import ids
@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 __all__ = ["ClockKind", "OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
 
 DEFAULT_PLAN_PREVIEW_S = 20.0
-"""ff-2dof's look-ahead on a plan when --preview is not given [s]: the slow RHP zero's
+"""The look-ahead of a previewing kind (plan, ff-2dof) on a plan when --preview is not given [s]: the slow RHP zero's
 anti-causal tail decays as exp(-0.25 t), to about 0.3 % of the step's undershoot in 20 s."""
 
 
@@ -53,7 +53,7 @@ class CompanionConfig:
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
     reference_plan: ReferencePlan | None = None  # a planned manoeuvre (--reference-file): replaces reference
-    preview_s: float | None = None  # look-ahead on the reference (ff-2dof); None: 20 s with a plan, else 0
+    preview_s: float | None = None  # look-ahead on the reference (plan, ff-2dof); None: 20 s with a plan, else 0
     amplitude_rad: float = math.radians(30.0)
     reference_start_s: float = 1.0  # after engage
     bank_limit_rad: float = math.radians(45.0)
@@ -121,8 +121,9 @@ class CompanionConfig:
             raise ConfigError("--gcs-timeout", f"must be >= 0 s, got {self.gcs_timeout_s}")
         if self.preview_s is not None and not (math.isfinite(self.preview_s) and 0.0 <= self.preview_s <= 60.0):
             raise ConfigError("--preview", f"must be within 0..60 s, got {self.preview_s:g}")
-        if self.effective_preview_s > 0.0 and self.controller is not ControllerKind.FF_2DOF:
-            raise ConfigError("--preview", f"only ff-2dof looks ahead on the reference, not {self.controller.value}"
+        if self.effective_preview_s > 0.0 and self.controller not in PREVIEW_KINDS:
+            looks = ", ".join(k.value for k in PREVIEW_KINDS)
+            raise ConfigError("--preview", f"only {looks} look ahead on the reference, not {self.controller.value}"
                                            + (" (a plan without preview: --preview 0)" if self.reference_plan else ""))
         if not (0 < self.sysid < 256):
             raise ConfigError("--sysid", f"must be 1..255, got {self.sysid}")
@@ -187,14 +188,14 @@ class CompanionConfig:
         """The look-ahead on the reference [s]: ``preview_s``, or 20 s with a plan and 0 without."""
         if self.preview_s is not None:
             return self.preview_s
-        return DEFAULT_PLAN_PREVIEW_S if self.reference_plan is not None and self.controller is ControllerKind.FF_2DOF else 0.0
+        return DEFAULT_PLAN_PREVIEW_S if self.reference_plan is not None and self.controller in PREVIEW_KINDS else 0.0
 
     def controller_spec(self) -> ControllerSpec:
         """The controller this configuration flies (kind, model, ``--param`` overrides), validated."""
         from companion.controller import ControllerSpec
 
         params = dict(self.params)
-        if self.controller is ControllerKind.FF_2DOF and self.effective_preview_s > 0.0:
+        if self.controller in PREVIEW_KINDS and self.effective_preview_s > 0.0:
             params["preview_s"] = self.effective_preview_s
         return ControllerSpec(kind=self.controller, model=self.model, params=params)
 

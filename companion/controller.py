@@ -34,6 +34,7 @@ from .design.models import AILERON_LIMIT_DEG, Model, RollModel, roll_model
 from .design.realise import DiscretisationMethod, Realisation, TwoInputRealisation, zoh_plant
 from .design.registry import ControllerKind, controller_kind, entry, parameters, realise_closed_form
 from .ff2dof import FF2DOFController
+from .plan_control import PlanController
 
 __all__ = [
     "RollController",
@@ -377,7 +378,7 @@ class DiscreteController:
         return out
 
 
-RollController = DiscreteController | FF2DOFController
+RollController = DiscreteController | FF2DOFController | PlanController
 """What :func:`build_controller` returns: the run-time step of any registered kind."""
 
 

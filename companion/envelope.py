@@ -147,6 +147,7 @@ class Envelope:
     def reset(self, t_s: float | None = None, u_norm: float | None = None) -> None:
         """A new engagement at ``t_s``, the surface at ``u_norm`` (it starts from there)."""
         self._err: deque[tuple[float, float, float]] = deque()  # (t, |e|, roll)
+        self._against = "the reference"  # what the run-away checks judge the roll against (see step)
         self._away: tuple[float, float, int] | None = None  # wrong-way run: (|e| at start, base, sign e)
         self._hist: deque[tuple[float, float]] = deque()  # (t, |e|) of the last excursion_history_s
         self._wrong_since: float | None = None
@@ -159,8 +160,20 @@ class Envelope:
 
     # -- each control step ----------------------------------------------------------------------
     def step(self, t_s: float, *, roll_rad: float, rollspeed_rad_s: float, error_rad: float, u_rad: float,
-             saturated: bool, u_norm: float) -> Breach | None:
-        """Check one control step at loop time ``t_s`` [s]; the first breach, or None."""
+             saturated: bool, u_norm: float, predicted_rad: float = math.nan) -> Breach | None:
+        """Check one control step at loop time ``t_s`` [s]; the first breach, or None.
+
+        ``predicted_rad``: what the controller expects the roll to be now (its model's prediction
+        for the aileron it planned, dip included), where it has one. Then the run-away checks
+        (wrong way, excursion) judge the roll against that, not against the reference: a planned
+        manoeuvre (a preview's pre-action, a staircase, a reversal) moves the roll away from the
+        reference on purpose, and only a roll that leaves the prediction is running away.
+        """
+        if math.isfinite(predicted_rad):
+            error_rad = predicted_rad - roll_rad
+            self._against = "the controller's prediction"
+        else:
+            self._against = "the reference"
         lim = self.limits
         pk = self.peaks
         pk.max_abs_roll_rad = max(pk.max_abs_roll_rad, abs(roll_rad))
@@ -228,7 +241,7 @@ class Envelope:
                           {"roll_rate_deg_s": math.degrees(rollspeed_rad_s), "limit_deg_s": math.degrees(lim.roll_rate_rad_s)})
         if ratio > lim.excursion_ratio:
             return Breach(Check.WRONG_WAY_EXCURSION,
-                          f"roll ran {math.degrees(excursion):.1f} deg further away from the reference, "
+                          f"roll ran {math.degrees(excursion):.1f} deg further away from {self._against}, "
                           f"{ratio * 100:.0f} % of the error it had to correct (limit {lim.excursion_ratio * 100:g} %)",
                           {"excursion_deg": math.degrees(excursion), "ratio": ratio, "limit_ratio": lim.excursion_ratio,
                            "roll_deg": math.degrees(roll_rad), "error_deg": math.degrees(error_rad),

@@ -27,6 +27,7 @@ from companion.controller import ControlStep, RollController, build_controller
 from companion.envelope import Breach, Envelope
 from companion.handshake import Handshake, RcConfig, Refusal
 from companion.output import command_message, release_message
+from companion.plan_control import PlanController
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
@@ -98,6 +99,10 @@ class Pilot:
         if controller is None:
             controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
         self.controller = controller
+        if config.clock is ClockKind.LOCKSTEP and isinstance(controller, PlanController):
+            # lockstep: a planning controller waits for each plan at its start tick (deterministic;
+            # the plant waits for us anyway), as a realtime flight does when every solve is on time
+            controller.synchronous = True
         self.reference_kind = ReferenceKind(config.reference)
         self.excitation = config.excitation  # --excite: replaces the controller's output while engaged
         self._trim_rad = 0.0  # the aileron at the first engagement: what an excitation is flown about
@@ -618,8 +623,15 @@ class Pilot:
             else:
                 lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
                 assert r is not None  # set just above (None only for an excitation)
-                step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
-                        else self.controller.step(r, a.roll_rad))
+                if lead > 0.0 and isinstance(self.controller, PlanController):
+                    # a planning controller reads the reference anywhere within its preview
+                    t0 = t_rel
+                    step = self.controller.step(r, a.roll_rad, self._reference(t_rel + lead),
+                                                ahead=lambda s: self._reference(t0 + s))
+                elif lead > 0.0:
+                    step = self.controller.step(r, a.roll_rad, self._reference(t_rel + lead))
+                else:
+                    step = self.controller.step(r, a.roll_rad)
             self.counters.controller_steps += 1
             self._last_stepped_ms = a.time_boot_ms
             u_norm = step.u_rad / self.config.aileron_limit_rad
@@ -651,6 +663,7 @@ class Pilot:
                 t, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s,
                 error_rad=step.error_rad if step.error_rad is not None else 0.0,
                 u_rad=step.u_rad, saturated=rec["saturated"], u_norm=self.rc.rc_map.norm_from_pwm(pwm),
+                predicted_rad=getattr(step, "predicted_rad", math.nan),
             )
             if breach is not None and self.config.dry_run:
                 # a shadow flight: the pilot flies, so the tracking checks judge the pilot's roll,

@@ -72,7 +72,7 @@ class PlanParams:
     plan_delay_s : float
         A plan requested now starts this much later [s] (the solve's budget).
     horizon_s : float
-        Plan length [s].
+        Plan length [s] (at least ``preview_s`` + :data:`PREVIEW_SETTLE_S`).
     undershoot_budget : float
         The undershoot [fraction of the step] the planner may spend for speed: the settling time
         planned for is the shortest at which a 30 deg step from rest undershoots no more than this
@@ -85,13 +85,17 @@ class PlanParams:
     ki: float = 0.034
     beta: float = 0.5
     preview_s: float = 0.0
-    plan_delay_s: float = 0.2
+    plan_delay_s: float = 0.5
     horizon_s: float = 25.0
     undershoot_budget: float = 0.08
     gain_replan: float = 0.05
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+
+PREVIEW_SETTLE_S = 15.0
+"""The plan reaches this far past the preview [s] (a change seen at the preview's end settles in it)."""
 
 
 def _popen_worker() -> subprocess.Popen[bytes]:
@@ -186,7 +190,9 @@ class PlanController:
         self._fb_z = np.zeros(self._fb_n + 2)
         self._fb_i = 0.0
         self._ki = float(p.ki)
-        settings = PlannerSettings(dt_s=self.plan_dt_s, horizon_s=p.horizon_s, aileron_limit_rad=self.u_limit_rad,
+        # the horizon holds the preview and then a leg's settling (a change seen at the preview's end)
+        horizon_s = max(p.horizon_s, p.preview_s + PREVIEW_SETTLE_S)
+        settings = PlannerSettings(dt_s=self.plan_dt_s, horizon_s=horizon_s, aileron_limit_rad=self.u_limit_rad,
                                    bank_limit_rad=bank_limit_rad)
         self._nk = settings.n_samples
         self._proc = _popen_worker()
@@ -298,9 +304,10 @@ class PlanController:
         assert self._y0 is not None
         y_now = self._y0 + self._gain * float(self._c @ x)
         since = (ks - self._leg_k) * self.dt_s
-        req = {"id": self._next_id, "x0": x.tolist(), "ref": ref[1:].tolist(), "u_prev": self._seq_at(ks - 1),
-               "y_off": self._y0, "gain": self._gain, "y_now": y_now, "r_before": self._leg_from,
-               "since": since, "settle": self.settle_s}
+        # plain floats only (marshal writes a numpy scalar as bytes)
+        req = {"id": self._next_id, "x0": x.tolist(), "ref": ref[1:].tolist(), "u_prev": float(self._seq_at(ks - 1)),
+               "y_off": float(self._y0), "gain": float(self._gain), "y_now": float(y_now),
+               "r_before": float(self._leg_from), "since": float(since), "settle": float(self.settle_s)}
         try:
             self._pipe.send(req)
         except OSError:
@@ -372,6 +379,7 @@ class PlanController:
              ahead: Callable[[float], float] | None = None) -> Any:
         """Advance one period: the reference now, the measured roll, (with preview) the reference
         ``lead_s`` ahead and, from a pilot that has it, the reference ``s`` seconds ahead."""
+        r_rad, y_rad = float(r_rad), float(y_rad)  # plain floats: they go to the solver by marshal
         if not (math.isfinite(r_rad) and math.isfinite(y_rad) and abs(r_rad) <= 2 * math.pi and abs(y_rad) <= 2 * math.pi):
             return self._held()
         if self._y0 is None:
@@ -452,7 +460,7 @@ class PlanController:
             # of a step on thesis-roll gives it in about 2 s)
             leg = abs(r_rad - self._leg_from)
             if info > max(0.1 * leg, math.radians(0.3)) ** 2 * 1.0:
-                self._gain = min(2.0, max(0.5, self._sxy / self._sxx))
+                self._gain = min(2.0, max(0.5, float(self._sxy / self._sxx)))
                 if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain:
                     self._want = True
         self._x_hat = self._ad @ self._x_hat + self._bd * (u - self._u0)
@@ -476,7 +484,7 @@ class PlanController:
                                augmented_rad=math.nan, terms=terms)
 
     def describe(self) -> dict[str, Any]:
-        sm = np.asarray(self.solve_ms, float)
+        """JSON-able description of what was built (the same for a replay of the flight)."""
         return {
             "kind": "plan",
             "model": self.model_name,
@@ -484,14 +492,23 @@ class PlanController:
             "dt_s": self.dt_s,
             "plan_dt_s": self.plan_dt_s,
             "plan_delay_ticks": self._delay,
+            "plan_samples": self._nk,
             "settle_s": self.settle_s,
             "u_limit_rad": self.u_limit_rad,
-            "solves": int(sm.size),
-            "solve_ms_p50": float(np.median(sm)) if sm.size else math.nan,
-            "solve_ms_p99": float(np.percentile(sm, 99)) if sm.size else math.nan,
-            "late_plans": self.late_plans,
+            "model_Ad": self._ad.tolist(),
+            "model_Bd": self._bd.tolist(),
+            "model_C": self._c.tolist(),
             "input": "[r_rad, y_rad] (+ the reference ahead with preview); feedback on y_pred - y",
         }
+
+    def solver_stats(self) -> dict[str, float]:
+        """Solve times of the plans adopted so far [ms] and the answers that came too late."""
+        sm = np.asarray(self.solve_ms, float)
+        return {"solves": float(sm.size),
+                "solve_ms_p50": float(np.median(sm)) if sm.size else math.nan,
+                "solve_ms_p99": float(np.percentile(sm, 99)) if sm.size else math.nan,
+                "solve_ms_max": float(np.max(sm)) if sm.size else math.nan,
+                "late_plans": float(self.late_plans)}
 
 
 def build_plan_controller(p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,

@@ -76,6 +76,9 @@ class PlannerSettings:
     band_penalty : float
         Per radian-second outside the band where the plan must be in it (large: the band is a
         constraint a plan breaks only where no aileron can keep it).
+    pre_action_s : float
+        With a known next change (preview), the leg before it may leave its band this long before
+        that change [s], for the next leg's pre-action (its optimum starts seconds early).
     tracking_weight : float
         ``eps_e`` [1/s] on ``|y - r|``.
     smoothness : float
@@ -92,6 +95,7 @@ class PlannerSettings:
     band_floor_rad: float = math.radians(0.1)
     undershoot_weight: float = 1.0
     band_penalty: float = 100.0
+    pre_action_s: float = 6.0
     tracking_weight: float = 0.1
     smoothness: float = 2e-3
     aileron_limit_rad: float = math.radians(AILERON_LIMIT_DEG)
@@ -105,7 +109,7 @@ class PlannerSettings:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
-        for name in ("band_floor_rad", "tracking_weight", "smoothness", "time_constant_s"):
+        for name in ("band_floor_rad", "pre_action_s", "tracking_weight", "smoothness", "time_constant_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be >= 0 and finite, got {v!r}")
@@ -364,7 +368,7 @@ class RollPlanner:
 
     def _set_rows(self, first: int, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
         idx = np.arange(first, first + lower.size, dtype=np.int32)
-        self._h.changeRowsBounds(idx.size, idx, lower, upper)
+        self._h.changeRowsBounds(idx.size, idx, lower, upper)  # type: ignore[attr-defined]  # not in the stubs
 
     def band_mask(self, reference: NDArray[np.float64], r_before: float, since_change_s: float,
                   settle_s: float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
@@ -391,7 +395,13 @@ class RollPlanner:
         idx = np.where(~np.isnan(before), np.arange(nk), 0)
         np.maximum.accumulate(idx, out=idx)
         leg = np.abs(r - before[idx])
-        return t - last_start >= settle_s - 1e-9, leg
+        # the next leg's start after each sample: a leg need not hold its band in the last
+        # pre_action_s before the next one starts, so that the next leg can act ahead of its change
+        next_t = np.where(moved, t, np.inf)
+        next_t = np.minimum.accumulate(next_t[::-1])[::-1]
+        next_after = np.concatenate([next_t[1:], [np.inf]])
+        enforce = (t - last_start >= settle_s - 1e-9) & (next_after - t > s.pre_action_s)
+        return enforce, leg
 
     def solve(self, x0: ArrayLike, reference: ArrayLike, *, u_prev: float = 0.0, y_off: float = 0.0,
               gain: float = 1.0, y_now: float | None = None, r_before: float | None = None,

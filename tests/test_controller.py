@@ -56,9 +56,10 @@ def _run(kind: ControllerKind, amp_rad: float, t_end_s: float, plant_d: tuple[np
 
 
 def test_kinds_and_defaults() -> None:
-    assert [k.value for k in ControllerKind] == ["pi", "pi-ffc-thesis", "pi-ffc", "pi-ffc-2dof", "ff-2dof"]
-    # every kind but ff-2dof (a FIR and a model besides its feedback: tests/test_ff2dof.py) is its closed form
-    assert registry.LINEAR_KINDS == tuple(k for k in ControllerKind if k is not ControllerKind.FF_2DOF)
+    assert [k.value for k in ControllerKind] == ["pi", "pi-ffc-thesis", "pi-ffc", "pi-ffc-2dof", "ff-2dof", "plan"]
+    # every kind but ff-2dof and plan (a feed-forward and a model besides their feedback: tests/test_ff2dof.py,
+    # tests/test_planner.py) is its closed form
+    assert registry.LINEAR_KINDS == tuple(k for k in ControllerKind if k not in (ControllerKind.FF_2DOF, ControllerKind.PLAN))
     assert registry.DEFAULT_KIND is ControllerKind.FF_2DOF
     assert default_params("pi") == {"kp": 0.223, "ki": 0.0143}
     assert default_params(ControllerKind.PI_FFC_THESIS) == {

@@ -3,7 +3,8 @@
 A real lockstep flight (companion and plantsim as two processes over UDP) is run through a
 wrapper that calls each program's ``main`` and then reports what is in ``sys.modules``:
 neither process may have loaded python-control or matplotlib (nor scipy.signal, which the
-controller's realisation replaces by its formulas). The second half checks that those formulas
+controller's realisation replaces by its formulas; nor HiGHS, which ``plan`` runs in a solver process
+of its own). The second half checks that those formulas
 give the discrete controllers that python-control and scipy.signal build, to 1e-9.
 """
 
@@ -36,7 +37,7 @@ main = import_module(sys.argv[1]).main
 rc = main(sys.argv[2:])
 mods = sorted(sys.modules)
 print(json.dumps({"rc": rc, "n_modules": len(mods),
-                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib")
+                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib", "highspy")
                                 or m.startswith(("scipy.signal", "scipy.optimize"))]}))
 """
 
@@ -51,7 +52,7 @@ def _facts(proc: Proc) -> dict:
     return json.loads(out[-1])
 
 
-@pytest.mark.parametrize("controller", ["ff-2dof", "pi-ffc-2dof", "pi-ffc-thesis"])
+@pytest.mark.parametrize("controller", ["ff-2dof", "pi-ffc-2dof", "pi-ffc-thesis", "plan"])
 def test_a_lockstep_flight_imports_neither_control_nor_matplotlib(tmp_path, controller):
     port = free_udp_port()
     rec = tmp_path / "f.mcap"
@@ -91,7 +92,8 @@ def _design_closed_form(kind: ControllerKind, model: str, p: dict[str, float]):
     if kind is ControllerKind.PI_FFC_THESIS:
         cf = ffc_closed_form([p["kp"], p["ki"]], [1.0, 0.0], ffc_split(g, (p["a1"], p["a2"]), (p["b1"], p["b2"])), p["L"])
         return {"u": cf["u"], "w": cf["w"]}, cf["den"]
-    if kind in (ControllerKind.PI_FFC, ControllerKind.FF_2DOF):  # ff-2dof's closed form: its feedback, pi-ffc's K
+    if kind in (ControllerKind.PI_FFC, ControllerKind.FF_2DOF, ControllerKind.PLAN):
+        # ff-2dof's and plan's closed form: their feedback, pi-ffc's K
         cf = pi_ffc_closed_form(p["kp"], p["ki"], g, p["beta"])
         return {"u": cf["u"], "w": cf["w"]}, cf["den"]
     from companion.design.twodof import TwoDOFParams

@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tlog": ("tools.logs.tlog", "convert between MCAP and MAVProxy/QGC tlog"),
     "recover": ("tools.logs.recover", "rewrite a crashed MCAP file as a valid indexed one"),
     "bench": ("tools.bench", "benchmarks: codec, controller step, recorder, lockstep speed"),
+    "bench-plan": ("tools.bench_plan", "the plan controller leg by leg on the wire, and its solver timed"),
     "identify": ("tools.identify.cli", "fit a roll model (model file) to a recorded flight's aileron and roll"),
     "jsbsim": ("tools.jsbsim_check", "trim and pitch/power-hold figures of the JSBSim aircraft"),
     "campaign": ("tools.campaign.cli", "fly a grid / Monte-Carlo campaign of SITL flights on a pool or a Dask cluster"),

@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 from protocol.errors import ConfigError
 
 from ..ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
+from ..plan_control import PLAN_TERMS, PlanParams, build_plan_controller
 from ._poly import trim
 from .closed_forms import ffc_closed_form, ffc_split_polys, pi_ffc_polys, prefilter_polys
 from .models import Model, RollModel
@@ -68,6 +69,7 @@ __all__ = [
     "ControllerKind",
     "DEFAULT_KIND",
     "LINEAR_KINDS",
+    "PREVIEW_KINDS",
     "ClosedForm",
     "ControllerEntry",
     "NoDefaults",
@@ -95,6 +97,10 @@ class ControllerKind(str, enum.Enum):
     """Two degrees of freedom at the physical limit: the LP-optimal aileron for a step as a
     FIR on the reference changes, the model's prediction of the roll, and pi-ffc's loop on the
     difference (``companion.ff2dof``); 1.1-1.2 x the causal limit on the true roll."""
+    PLAN = "plan"
+    """The aileron planned for the reference actually flown (a small LP, re-solved when the
+    reference or the gain estimate changes, in a solver process), its predicted roll, and pi-ffc's
+    loop on the difference (``companion.plan_control``); any model."""
 
 
 DEFAULT_KIND = ControllerKind.FF_2DOF
@@ -282,6 +288,31 @@ def _ff_2dof_closed_form(p: FF2DOFParams, model: RollModel) -> ClosedForm:
     return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"])
 
 
+def _plan_closed_form(p: PlanParams, model: RollModel) -> ClosedForm:
+    # the feedback loop only, as ff-2dof's: pi-ffc's K on y_pred - y
+    cf = pi_ffc_polys(p.kp, p.ki, model.num, model.den, p.beta)
+    return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"])
+
+
+def _plan_defaults(model: RollModel) -> PlanParams:
+    # the feedback is pi-ffc's for the model (shipped or designed at start-up by the PI rule)
+    k = parameters(ControllerKind.PI_FFC, model)
+    return PlanParams(kp=k.kp, ki=k.ki, beta=k.beta)
+
+
+def _plan_check(p: PlanParams) -> None:
+    _unit_interval(p, "beta")
+    for n, lo, hi in (("preview_s", 0.0, 120.0), ("plan_delay_s", 0.0, 2.0), ("horizon_s", 5.0, 120.0),
+                      ("undershoot_budget", 0.0, 1.0), ("gain_replan", 0.0, 1.0)):
+        v = getattr(p, n)
+        if not lo <= v <= hi:
+            raise ConfigError(n, f"must be within {lo:g}..{hi:g}, got {v:g}")
+
+
+def _plan_build(p: PlanParams, model: RollModel, dt_s: float, u_limit_rad: float) -> Any:
+    return build_plan_controller(p, model.num, model.den, dt_s, u_limit_rad, model_name=model.name)
+
+
 def _ff_2dof_build(p: FF2DOFParams, model: RollModel, dt_s: float, u_limit_rad: float) -> Any:
     if model.name != Model.THESIS_ROLL.value:
         raise ConfigError("model", f"ff-2dof has feed-forward tables for thesis-roll only, not {model.name!r}")
@@ -350,9 +381,30 @@ ENTRIES: dict[ControllerKind, ControllerEntry[Any]] = {
             terms=FF2DOF_TERMS,
             build=_ff_2dof_build,
         ),
+        ControllerEntry(
+            kind=ControllerKind.PLAN,
+            summary="the aileron planned for the reference actually flown, on ANY model (thesis-roll, "
+                    "f16-lateral, a model file, an identified model): the constrained optimum for the "
+                    "actuator (21.5 deg, 80 deg/s, 0.0495 s lag) from the model's state, re-planned when "
+                    "the reference or the in-flight gain estimate changes (a small LP in a solver process; "
+                    "a late solve keeps the plan in force), the model's predicted roll, and pi-ffc's loop "
+                    "(kp ki beta) on prediction - roll. Non-minimum-phase roll (thesis-roll): the settling "
+                    "time whose undershoot is 8 % of a 30 deg step (about 12 s), near the causal limit at "
+                    "any step size; minimum phase (f16-lateral): the fastest step the actuator allows. "
+                    "--preview S plans a --reference-file S seconds ahead.",
+            params_type=PlanParams,
+            defaults=_plan_defaults,
+            check=_plan_check,
+            closed_form=_plan_closed_form,
+            terms=PLAN_TERMS,
+            build=_plan_build,
+        ),
     )
 }
 """One entry per kind."""
+
+PREVIEW_KINDS: tuple[ControllerKind, ...] = tuple(k for k, e in ENTRIES.items() if "preview_s" in e.param_names)
+"""The kinds that read a planned reference ahead (``--preview``): those with a ``preview_s`` parameter."""
 
 LINEAR_KINDS: tuple[ControllerKind, ...] = tuple(k for k, e in ENTRIES.items() if e.build is None)
 """The kinds whose whole controller is their closed form (its reference response is

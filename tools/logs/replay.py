@@ -292,6 +292,8 @@ def replay_offline(
     try:
         spec = ControllerSpec(kind=kind, model=cfg["model"], params=params)
         controller = build_controller(spec, 1 / cfg["rate_hz"], u_limit_rad=limit)
+        if hasattr(controller, "synchronous"):
+            controller.synchronous = True  # a planning controller: each plan at its start tick, as flown
     except ConfigError as exc:
         if exc.option in overrides:  # a parameter the user gave: name the option it came in
             raise ConfigError(f"--param {exc.option}", str(exc).split(": ", 1)[-1]) from exc

@@ -1,0 +1,239 @@
+"""The aileron planner (``companion.planner``) and the ``plan`` controller (``companion.plan_control``) offline.
+
+Oracles: the causal limit (``companion.design.causal_limit``'s LP, tested against Middleton's
+bound) for a step from rest on thesis-roll; the actuator's limits (the plan never leaves them);
+the model itself (the prediction equals the roll when plant and model agree); for a
+minimum-phase model, no undershoot and a settling time near the actuator-limited minimum
+(bisection on the same LP's feasibility); properties (an integrating model holds its bank with
+zero aileron; a warm re-solve needs fewer simplex iterations than the first).
+The closed-loop runs fly the controller at 50 Hz against the model's exact discretisation (the
+wire, with PWM and the rate limit, is ``make bench-plan``'s).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion._plan_worker import choose_settle_s
+from companion.design.causal_limit import LimitProblem, solve_limit
+from companion.design.models import (
+    F16_ROLL_DEN,
+    F16_ROLL_NUM,
+    THESIS_ROLL_DEN,
+    THESIS_ROLL_NUM,
+    roll_model,
+)
+from companion.design.registry import ControllerKind, parameters
+from companion.plan_control import PlanParams, build_plan_controller
+from companion.planner import PlannerSettings, RollPlanner, equilibrium, model_zoh
+
+DT = 0.02
+LIMIT = math.radians(21.5)
+AMP = math.radians(30.0)
+
+
+@pytest.fixture(scope="module")
+def thesis() -> RollPlanner:
+    return RollPlanner(THESIS_ROLL_NUM, THESIS_ROLL_DEN, PlannerSettings(horizon_s=25.0))
+
+
+def _settled(t: np.ndarray, y: np.ndarray, target: float, size: float, t0: float = 0.0) -> float:
+    out = np.nonzero(np.abs(y - target) > 0.02 * abs(size))[0]
+    if out.size == 0:
+        return 0.0
+    if out[-1] + 1 >= y.size:
+        return math.nan
+    return float(t[out[-1] + 1] - t0)
+
+
+def test_step_from_rest_is_at_the_causal_limit(thesis) -> None:
+    ts, plan = choose_settle_s(thesis, AMP, 0.08)
+    assert plan.ok and 10.0 <= ts <= 14.0, ts
+    assert np.max(np.abs(plan.u)) <= LIMIT + 1e-9
+    # the independent LP at the same settling time (the limit: the rate limit on the command; the
+    # plan keeps the surface's own rate within it, about 6 % dearer, so that it flies as planned)
+    lim = solve_limit(LimitProblem(num=tuple(THESIS_ROLL_NUM), den=tuple(THESIS_ROLL_DEN), amplitude_deg=30.0,
+                                   horizon_s=40.0), ts)
+    under = plan.undershoot_rad / AMP * 100
+    assert lim.status == "optimal"
+    assert under <= 1.15 * lim.undershoot_pct, (under, lim.undershoot_pct)
+    assert plan.y[-1] == pytest.approx(AMP, rel=1e-6)
+
+
+@pytest.mark.parametrize("deg", [5.0, 60.0])
+def test_any_step_size_gets_its_own_optimum(thesis, deg: float) -> None:
+    # not a scaled 30 deg plan: a 60 deg step needs the whole surface for longer, a 5 deg one little
+    amp = math.radians(deg)
+    plan = thesis.solve(np.zeros(thesis.m), np.full(thesis.nk, amp), r_before=0.0, settle_s=14.0)
+    assert plan.ok
+    assert np.max(np.abs(plan.u)) <= LIMIT + 1e-9
+    assert plan.meta["outside_band_rad_s"] <= 1e-6 * amp
+    lim = solve_limit(LimitProblem(num=tuple(THESIS_ROLL_NUM), den=tuple(THESIS_ROLL_DEN), amplitude_deg=deg,
+                                   horizon_s=40.0), 14.0)
+    assert plan.undershoot_rad / amp * 100 <= 1.2 * lim.undershoot_pct, (plan.undershoot_rad / amp, lim.undershoot_pct)
+
+
+def test_warm_re_solve_from_mid_manoeuvre(thesis) -> None:
+    first = thesis.solve(np.zeros(thesis.m), np.full(thesis.nk, AMP), r_before=0.0, settle_s=12.0)
+    x = first.x[30]  # 3 s in, then the pilot asks for 45 deg
+    again = thesis.solve(x, np.full(thesis.nk, math.radians(45.0)), u_prev=float(first.u[29]), r_before=AMP,
+                         since_change_s=0.0, settle_s=12.0)
+    assert again.ok
+    assert again.y[0] == pytest.approx(first.y[30], abs=1e-9)  # it leaves from where the first plan was
+    assert again.y[-1] == pytest.approx(math.radians(45.0), rel=1e-6)
+
+
+def test_gain_estimate_scales_the_plan(thesis) -> None:
+    nominal = thesis.solve(np.zeros(thesis.m), np.full(thesis.nk, AMP), r_before=0.0, settle_s=12.0)
+    hot = thesis.solve(np.zeros(thesis.m), np.full(thesis.nk, AMP), r_before=0.0, settle_s=12.0, gain=1.25)
+    assert hot.ok and hot.y[-1] == pytest.approx(AMP, rel=1e-6)
+    # the same roll from 1/1.25 of the aileron (no constraint binds less with more gain)
+    assert np.max(np.abs(hot.u)) <= np.max(np.abs(nominal.u)) + 1e-9
+
+
+def test_bank_limit_is_a_constraint() -> None:
+    p = RollPlanner(THESIS_ROLL_NUM, THESIS_ROLL_DEN, PlannerSettings(horizon_s=25.0, bank_limit_rad=math.radians(45)))
+    plan = p.solve(np.zeros(p.m), np.full(p.nk, math.radians(45.0)), r_before=0.0, settle_s=13.0)
+    assert plan.ok
+    assert np.max(plan.y) <= math.radians(45.0) + 1e-6
+
+
+def _min_time(num, den, deg: float) -> float:
+    prob = LimitProblem(num=tuple(num), den=tuple(den), amplitude_deg=deg, horizon_s=20.0, dt_s=0.05)
+    lo, hi = 0.05, 5.0
+    while hi - lo > 0.05:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if solve_limit(prob, mid).status == "optimal" else (mid, hi)
+    return hi
+
+
+@pytest.mark.parametrize("num,den", [(F16_ROLL_NUM, F16_ROLL_DEN), ((20.0,), (1.0, 8.0, 0.0))],
+                         ids=["f16-lateral", "20/(s(s+8))"])
+def test_minimum_phase_model_gets_the_fastest_step(num, den) -> None:
+    p = RollPlanner(num, den, PlannerSettings(horizon_s=25.0))  # f16-lateral's spiral mode: 15 s
+    ts, plan = choose_settle_s(p, AMP, 0.08)
+    assert plan.ok
+    assert plan.undershoot_rad <= 1e-6 * AMP
+    # the actuator-limited minimum time: the limit LP's (its DC gain must be finite), else about
+    # 0.9 s for 20/(s(s+8)) (the surface's 21.5 deg reached at 80 deg/s, bang-bang through the 1/8 s pole)
+    tmin = _min_time(num, den, 30.0) if den[-1] != 0.0 else 0.9
+    assert ts <= 1.5 * tmin, (ts, tmin)
+
+
+def test_integrating_model_holds_its_bank_with_no_aileron() -> None:
+    ad, bd, c = model_zoh((-0.5, 2.0), (1.0, 3.0, 2.0, 0.0), 0.1, 0.0495)
+    x1, u1 = equilibrium(ad, bd, c)
+    assert u1 == pytest.approx(0.0, abs=1e-12)
+    assert float(c @ x1) == pytest.approx(1.0)
+    p = RollPlanner((-0.5, 2.0), (1.0, 3.0, 2.0, 0.0), PlannerSettings(horizon_s=20.0))
+    ts, plan = choose_settle_s(p, AMP, 0.08)
+    assert plan.ok and ts < 10.0
+    assert plan.u[-1] == pytest.approx(0.0, abs=1e-9)
+
+
+# -- the controller ---------------------------------------------------------------------------
+
+def _fly(ctrl, num, den, seconds: float, ref, plant_gain: float = 1.0):
+    """The controller at DT against the model's exact ZOH (with the actuator lag), times plant_gain."""
+    ad, bd, c = model_zoh(num, den, DT, 0.0495)
+    x = np.zeros(ad.shape[0])
+    n = int(round(seconds / DT))
+    t = np.arange(n) * DT
+    y = np.zeros(n)
+    u = np.zeros(n)
+    pred = np.zeros(n)
+    for k in range(n):
+        y[k] = plant_gain * float(c @ x)
+        s = ctrl.step(ref(t[k]), y[k], ref(t[k] + ctrl.lead_s), ahead=lambda d, tk=t[k]: ref(tk + d))
+        u[k] = s.u_rad
+        pred[k] = s.predicted_rad
+        x = ad @ x + bd * s.u_rad
+    return t, y, u, pred
+
+
+def _controller(num=THESIS_ROLL_NUM, den=THESIS_ROLL_DEN, **kw):
+    ctrl = build_plan_controller(PlanParams(**kw), num, den, DT, LIMIT, model_name="test")
+    ctrl.synchronous = True
+    return ctrl
+
+
+def test_controller_flies_a_step_at_the_limit_and_predicts_the_roll() -> None:
+    ctrl = _controller()
+    try:
+        t, y, u, pred = _fly(ctrl, THESIS_ROLL_NUM, THESIS_ROLL_DEN, 30.0, lambda s: AMP if s >= 1.0 else 0.0)
+        st = ctrl.solver_stats()
+    finally:
+        ctrl.close()
+    ts = _settled(t, y, AMP, AMP, 1.0)
+    under = max(0.0, -float(np.min(y))) / AMP * 100
+    assert ts <= 14.0, ts
+    lim = solve_limit(LimitProblem(num=tuple(THESIS_ROLL_NUM), den=tuple(THESIS_ROLL_DEN), amplitude_deg=30.0,
+                                   horizon_s=40.0), round(ts, 2))
+    assert under <= 1.15 * lim.undershoot_pct, (under, lim.undershoot_pct, ts)
+    assert np.max(np.abs(u)) <= LIMIT
+    # the exact model: the roll is the prediction (its dip included), to the plan's sampling
+    assert np.max(np.abs(pred - y)) <= 0.01 * AMP
+    assert st["solves"] >= 1 and st["late_plans"] == 0
+
+
+@pytest.mark.parametrize("gain", [0.8, 1.2])
+def test_controller_corrects_a_gain_error(gain: float) -> None:
+    ctrl = _controller()
+    try:
+        t, y, _u, _p = _fly(ctrl, THESIS_ROLL_NUM, THESIS_ROLL_DEN, 40.0, lambda s: AMP if s >= 1.0 else 0.0,
+                            plant_gain=gain)
+        est = ctrl.state[-1]
+    finally:
+        ctrl.close()
+    ts = _settled(t, y, AMP, AMP, 1.0)
+    assert ts <= 20.0, ts
+    assert np.max(y) <= 1.15 * AMP
+    assert est == pytest.approx(gain, rel=0.05)
+
+
+def test_controller_previews_a_staircase_without_leaving_the_prediction() -> None:
+    def ref(s: float) -> float:
+        return 0.0 if s < 12.0 else (math.radians(15.0) if s < 17.0 else AMP)
+
+    ctrl = _controller(preview_s=10.0, horizon_s=30.0)
+    try:
+        t, y, _u, pred = _fly(ctrl, THESIS_ROLL_NUM, THESIS_ROLL_DEN, 40.0, ref)
+    finally:
+        ctrl.close()
+    ts = _settled(t, y, AMP, AMP - math.radians(15.0), 17.0)
+    assert ts <= 12.0, ts
+    assert np.max(np.abs(pred - y)) <= 0.01 * AMP
+
+
+def test_minimum_phase_controller_has_no_undershoot() -> None:
+    k = parameters(ControllerKind.PI_FFC, roll_model("f16-lateral"))  # the feedback the registry gives it
+    ctrl = _controller(F16_ROLL_NUM, F16_ROLL_DEN, kp=k.kp, ki=k.ki, beta=k.beta)
+    try:
+        t, y, _u, _p = _fly(ctrl, F16_ROLL_NUM, F16_ROLL_DEN, 8.0, lambda s: AMP if s >= 1.0 else 0.0)
+    finally:
+        ctrl.close()
+    assert _settled(t, y, AMP, AMP, 1.0) <= 3.0
+    assert np.max(y) <= 1.1 * AMP
+
+
+def test_reset_non_finite_input_and_a_dead_solver() -> None:
+    ctrl = _controller()
+    try:
+        s = ctrl.step(math.nan, 0.0)
+        assert s.terms["held"] == 1.0 and math.isfinite(s.u_rad)
+        for _ in range(60):
+            s = ctrl.step(AMP, 0.0)
+        assert s.terms["plan_id"] >= 1
+        ctrl._proc.kill()  # the solver gone: the plan in force and the feedback fly on
+        ctrl._proc.wait(5)
+        for _ in range(100):
+            s = ctrl.step(-AMP, 0.0)
+        assert math.isfinite(s.u_rad) and abs(s.u_rad) <= LIMIT
+        ctrl.reset(0.1)
+        s = ctrl.step(0.0, 0.0)
+        assert s.u_rad == pytest.approx(0.1, abs=1e-6)  # bumpless: the held surface, no plan yet
+    finally:
+        ctrl.close()
