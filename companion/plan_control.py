@@ -46,6 +46,9 @@ import numpy as np
 
 from protocol.errors import ConfigError
 
+from .control_step import ControlStep
+from .design.closed_forms import pi_ffc_polys
+from .design.realise import realise
 from .planner import PlannerSettings, model_zoh
 
 __all__ = ["PlanParams", "PLAN_TERMS", "PlanController", "build_plan_controller"]
@@ -162,11 +165,6 @@ class PlanController:
 
     def __init__(self, p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,
                  bank_limit_rad: float = math.radians(75.0), model_name: str = "") -> None:
-        from .controller import ControlStep
-        from .design.closed_forms import pi_ffc_polys
-        from .design.realise import realise
-
-        self._step_type = ControlStep
         self.spec: Any = None
         self.dt_s = float(dt_s)
         self.u_limit_rad = float(u_limit_rad)
@@ -474,13 +472,13 @@ class PlanController:
                  "leg_from_rad": self._leg_from, "fallback": 1.0 if self._fallback else 0.0,
                  "solve_ms": self._last_solve_ms, "late_plans": float(self.late_plans),
                  "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
-        return self._step_type(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
+        return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
                                terms=terms, predicted_rad=y_pred)
 
     def _held(self) -> Any:
         terms = {k: math.nan for k in PLAN_TERMS}
         terms.update(saturated=0.0, held=1.0)
-        return self._step_type(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
+        return ControlStep(u_rad=self._last_u, u_unsat_rad=self._last_u, error_rad=math.nan,
                                augmented_rad=math.nan, terms=terms)
 
     def describe(self) -> dict[str, Any]:

@@ -11,7 +11,7 @@ from typing import TypedDict
 
 from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow, StickChange
-from plantsim.link import DEFAULT_CONNECT
+from plantsim.link import DEFAULT_CONNECT, LinkFaults
 from plantsim.models import ModelKind, plant_model
 from plantsim.server import ClockKind, ServerConfig, run
 from protocol.connection import DEFAULT_BAUD, MAX_BAUD, MIN_BAUD
@@ -19,7 +19,7 @@ from protocol.errors import ConfigError
 from protocol.params import DEFAULT_FIRMWARE, Firmware
 from protocol.signing import load_key
 
-__all__ = ["build_parser", "config_from_args", "main"]
+__all__ = ["build_parser", "config_from_args", "main", "add_link_fault_options", "link_faults_from_args"]
 
 _DESCRIPTION = """\
 A software-in-the-loop fixed-wing plant that behaves like an ArduPilot Plane over MAVLink 2:
@@ -226,6 +226,61 @@ def add_autopilot_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _probability(option: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        t = text.strip()
+        pct = t.endswith("%")
+        try:
+            v = float(t[:-1] if pct else t) / (100.0 if pct else 1.0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{option}: {text!r} is not a probability (0.1 or 10%)"
+            ) from None
+        if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+            raise argparse.ArgumentTypeError(f"{option}: must be in [0, 1] (or 0-100%), got {text!r}")
+        return v
+
+    return parse
+
+
+def add_link_fault_options(p: argparse.ArgumentParser) -> None:
+    """``--link-loss``, ``--link-delay-ms``, ``--link-jitter-ms``, ``--link-duplicate``, ``--link-corrupt``."""
+    g = p.add_argument_group(
+        "link faults",
+        "an imperfect link, applied by the plant to every frame in each direction (in and out), "
+        "seeded by --seed; delays on the wall clock under either --clock. In lockstep a lost "
+        "ATTITUDE or override is answered by a resend of the ATTITUDE after twice the worst delay "
+        "plus 30 ms, so the simulation never waits long for a frame that will not come",
+    )
+    g.add_argument("--link-loss", type=_probability("--link-loss"), default=0.0, metavar="P",
+                   help="probability that a frame is lost, e.g. 0.1 or 10%% (default: 0)")
+    g.add_argument("--link-delay-ms", type=_nonnegative_float("--link-delay-ms"), default=0.0,
+                   metavar="D", help="one-way delay [ms] of every frame (default: 0)")
+    g.add_argument("--link-jitter-ms", type=_nonnegative_float("--link-jitter-ms"), default=0.0,
+                   metavar="J", help="each frame's delay is D plus uniform in [-J, +J] ms, at least "
+                   "0; frames overtake each other (default: 0)")
+    g.add_argument("--link-duplicate", type=_probability("--link-duplicate"), default=0.0,
+                   metavar="P", help="probability that a frame arrives twice (default: 0)")
+    g.add_argument("--link-corrupt", type=_probability("--link-corrupt"), default=0.0, metavar="P",
+                   help="probability that one bit of a frame's payload or checksum flips; the "
+                   "receiver's CRC check rejects it (default: 0)")
+    g.add_argument("--link-faults-from", type=_nonnegative_float("--link-faults-from"), default=0.0,
+                   metavar="T", help="the faults begin at simulated second T; before it the link is "
+                   "perfect, so a companion configures and engages first (default: 0)")
+
+
+def link_faults_from_args(args: argparse.Namespace) -> LinkFaults:
+    """The :class:`~plantsim.link.LinkFaults` of :func:`add_link_fault_options` (ConfigError if invalid)."""
+    return LinkFaults(
+        loss=args.link_loss,
+        delay_ms=args.link_delay_ms,
+        jitter_ms=args.link_jitter_ms,
+        duplicate=args.link_duplicate,
+        corrupt=args.link_corrupt,
+        start_s=args.link_faults_from,
+    )
+
+
 class AutopilotOptions(TypedDict):
     """The :class:`~plantsim.server.ServerConfig` fields that :func:`add_autopilot_options` sets."""
 
@@ -278,9 +333,20 @@ def build_parser() -> argparse.ArgumentParser:
         "f16-lateral is the lateral-directional state space (eq. 2.3.1-2.3.4, aileron and rudder "
         "in, beta/phi/psi/p/r); both fly behind the Table 2.1.2 actuators. PATH.toml flies a model "
         "file (transfer function or state space, behind its own [actuator]; see "
-        "protocol.modelfile). jsbsim:c172p and jsbsim:f16 fly a nonlinear JSBSim aircraft trimmed "
-        "straight and level (needs the jsbsim extra; see plantsim.jsbsim_plant) "
+        "protocol.modelfile). jsbsim:NAME flies a nonlinear aircraft of JSBSim's library (c172p, f16, "
+        "pa28, 737, ...; --list-aircraft) trimmed straight and level at its surveyed speed and height, "
+        "jsbsim:NAME@KCAS,FT at that condition (needs the jsbsim extra; see plantsim.jsbsim_plant) "
         "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--list-aircraft", action="store_true",
+        help="print JSBSim's aircraft: which trim straight and level, at what speed and height, with what "
+        "aileron, and why the others do not (the survey cached with the package; exit 0)",
+    )
+    p.add_argument(
+        "--survey", action="store_true",
+        help="with --list-aircraft: survey the installed JSBSim library again (trim, tune, fly each; a few "
+        "minutes) and print its JSON (what the cache holds) on stdout",
     )
     p.add_argument(
         "--clock",
@@ -360,6 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="print nothing to stderr but errors and warnings (no ready line, no exit summary)",
     )
     add_autopilot_options(p)
+    add_link_fault_options(p)
     return p
 
 
@@ -380,14 +447,52 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         max_time_s=args.max_time,
         signing_key=load_key(file=args.signing_key_file, env=args.signing_key_env),
         require_signing=args.require_signing,
+        link_faults=link_faults_from_args(args),
         **autopilot_options(args),
     )
+
+
+def _list_aircraft(resurvey: bool) -> int:
+    import json
+
+    from plantsim.jsbsim_aircraft import cached_survey
+    from plantsim.jsbsim_plant import jsbsim_available
+    from plantsim.jsbsim_survey import survey
+
+    if resurvey:
+        if not jsbsim_available():
+            print("plantsim: error: --survey needs the jsbsim package: pip install 'rollpilot[jsbsim]'", file=sys.stderr)
+            return 2
+        data = survey(progress=lambda m: print(f"plantsim: survey: {m}", file=sys.stderr, flush=True))
+        print(json.dumps(data, indent=1, sort_keys=True))
+        return 0
+    data = cached_survey()
+    rows = data.get("aircraft", {})
+    print(f"JSBSim {data.get('jsbsim_version', '?')} library, surveyed: {sum(r.get('status') == 'trimmed' for r in rows.values())} "
+          f"of {len(rows)} trim straight and level (plantsim --list-aircraft --survey redoes it)")
+    for name, r in rows.items():
+        if r.get("status") == "trimmed":
+            c = r["condition"]
+            fcs = ", roll FCS off (patched)" if r.get("roll_fcs_patched") else ""
+            print(f"  jsbsim:{name:<16} trimmed at {c['speed_kcas']:g} KCAS, {c['height_ft']:g} ft; aileron "
+                  f"{r['aileron_full_scale_deg']:.3g} deg at full stick{fcs}")
+    for name, r in rows.items():
+        if r.get("status") != "trimmed":
+            why = r.get("reason") or (r.get("tried") or ["?"])[-1]
+            print(f"  {name:<23} {r.get('status')}: {why[:110]}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run plantsim with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.list_aircraft:
+        return _list_aircraft(args.survey)
+    if args.survey:
+        parser.print_usage(sys.stderr)
+        print("plantsim: error: --survey: only with --list-aircraft", file=sys.stderr)
+        return 2
     try:
         config = config_from_args(args)
     except ConfigError as exc:

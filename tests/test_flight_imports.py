@@ -11,6 +11,7 @@ give the discrete controllers that python-control and scipy.signal build, to 1e-
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 
@@ -22,12 +23,14 @@ from conftest import free_udp_port
 from procs import Proc
 
 from companion.controller import ControllerKind, ControllerSpec, build_controller, closed_form
-from companion.design.compensators import pi_ffc_closed_form
-from companion.design.ffc import ffc_closed_form, ffc_split
-from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model, f16_roll_tf, roll_tf
-from companion.design.realise import DiscretisationMethod, discretise, tf2ss, zoh_plant
-from companion.design.registry import LINEAR_KINDS
-from companion.design.twodof import two_dof_closed_form
+from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model
+from companion.design.realise import DiscretisationMethod, discretise, tf2ss
+from companion.registry import LINEAR_KINDS
+from tools.design.compensators import pi_ffc_closed_form
+from tools.design.ffc import ffc_closed_form, ffc_split
+from tools.design.models import f16_roll_tf, roll_tf
+from tools.design.realise import realisation_ss, zoh_plant
+from tools.design.twodof import two_dof_closed_form
 
 # Runs a program's main(argv), then writes one JSON line of sys.modules facts to stdout.
 _WRAPPER = """\
@@ -37,7 +40,7 @@ main = import_module(sys.argv[1]).main
 rc = main(sys.argv[2:])
 mods = sorted(sys.modules)
 print(json.dumps({"rc": rc, "n_modules": len(mods),
-                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib", "highspy")
+                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib", "foxglove", "websockets", "highspy")
                                 or m.startswith(("scipy.signal", "scipy.optimize"))]}))
 """
 
@@ -53,7 +56,7 @@ def _facts(proc: Proc) -> dict:
 
 
 @pytest.mark.parametrize("controller", ["ff-2dof", "pi-ffc-2dof", "pi-ffc-thesis", "plan"])
-def test_a_lockstep_flight_imports_neither_control_nor_matplotlib(tmp_path, controller):
+def test_a_lockstep_flight_imports_neither_control_nor_matplotlib_nor_the_live_view(tmp_path, controller):
     port = free_udp_port()
     rec = tmp_path / "f.mcap"
     comp = _wrapped("companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
@@ -96,7 +99,7 @@ def _design_closed_form(kind: ControllerKind, model: str, p: dict[str, float]):
         # ff-2dof's and plan's closed form: their feedback, pi-ffc's K
         cf = pi_ffc_closed_form(p["kp"], p["ki"], g, p["beta"])
         return {"u": cf["u"], "w": cf["w"]}, cf["den"]
-    from companion.design.twodof import TwoDOFParams
+    from tools.design.twodof import TwoDOFParams
 
     cf = two_dof_closed_form(TwoDOFParams(**p), g)
     return {"u": cf["u"], "u_r": cf["u_r"], "w": cf["w"], "w_r": cf["w_r"]}, cf["den"]
@@ -133,7 +136,7 @@ def test_flight_controller_equals_python_control_tustin(kind, model):
             got = _frd(r.a, r.b[:, 0], r.c[row], r.d[row, 0], Z)
             np.testing.assert_allclose(got, _tustin(outputs[name], den, Z), rtol=1e-9, atol=1e-12, err_msg=name)
     # oracle 2: python-control's own discretisation of the same continuous realisation, to 1e-9
-    sys_d = ct.sample_system(r.continuous, DT, method="tustin")
+    sys_d = ct.sample_system(realisation_ss(r), DT, method="tustin")
     for got, want in zip((r.a, r.b, r.c, r.d), ct.ssdata(sys_d), strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * max(1.0, float(np.abs(want).max())))
 
@@ -178,3 +181,26 @@ def test_f16_roll_constants_are_the_state_space_computation():
     g = f16_roll_tf()
     np.testing.assert_allclose(F16_ROLL_NUM, g.num[0][0], rtol=1e-12)
     np.testing.assert_allclose(F16_ROLL_DEN, g.den[0][0], rtol=1e-12)
+
+
+def test_a_flight_needs_no_live_extra(tmp_path):
+    """Without foxglove-sdk (the 'live' extra) a recorded flight flies; --live exits 2 and says what to install."""
+    shadow = tmp_path / "no_live"
+    (shadow / "foxglove").mkdir(parents=True)
+    (shadow / "foxglove" / "__init__.py").write_text("raise ImportError('foxglove-sdk is not installed here')\n")
+    env = {"PYTHONPATH": os.pathsep.join([str(shadow), os.environ.get("PYTHONPATH", "")])}
+    port = free_udp_port()
+    comp = Proc([sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
+                 "--duration", "5", "--record", str(tmp_path / "f.mcap"), "--quiet"], env=env)
+    time.sleep(0.3)
+    pl = Proc([sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}", "--clock", "lockstep",
+               "--quiet"], env=env)
+    try:
+        assert comp.wait(60) == 0, "\n".join(comp.lines[-20:])
+    finally:
+        pl.stop()
+        comp.stop()
+    live = Proc([sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{free_udp_port()}",
+                 "--record", str(tmp_path / "g.mcap"), "--live", "0"], env=env)
+    assert live.wait(30) == 2
+    assert any("--live" in ln and "rollpilot[live]" in ln for ln in live.lines), live.lines
