@@ -168,7 +168,7 @@ class PlanController:
         self.spec: Any = None
         self.dt_s = float(dt_s)
         self.u_limit_rad = float(u_limit_rad)
-        self.terms = PLAN_TERMS
+        self.terms: tuple[str, ...] = PLAN_TERMS
         self.model_name = model_name
         self.lead_s = float(p.preview_s)
         self.params = p.as_dict()

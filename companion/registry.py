@@ -75,7 +75,6 @@ __all__ = [
     "ControllerKind",
     "DEFAULT_KIND",
     "LINEAR_KINDS",
-    "PREVIEW_KINDS",
     "ClosedForm",
     "ControllerEntry",
     "NoDefaults",

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from companion._plan_worker import choose_settle_s
-from companion.design.causal_limit import LimitProblem, solve_limit
 from companion.design.models import (
     F16_ROLL_DEN,
     F16_ROLL_NUM,
@@ -26,9 +25,10 @@ from companion.design.models import (
     THESIS_ROLL_NUM,
     roll_model,
 )
-from companion.design.registry import ControllerKind, parameters
 from companion.plan_control import PlanParams, build_plan_controller
 from companion.planner import PlannerSettings, RollPlanner, equilibrium, model_zoh
+from companion.registry import ControllerKind, parameters
+from tools.design.causal_limit import LimitProblem, solve_limit
 
 DT = 0.02
 LIMIT = math.radians(21.5)

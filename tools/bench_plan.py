@@ -174,7 +174,7 @@ def legs(t: np.ndarray, r: np.ndarray, y: np.ndarray, preview_s: float = 0.0) ->
 
 
 def _limit(num: Any, den: Any, amp_deg: float, ts: float, preview_s: float) -> float:
-    from companion.design.causal_limit import LimitProblem, solve_limit
+    from tools.design.causal_limit import LimitProblem, solve_limit
 
     if not (math.isfinite(ts) and ts > 0.2):
         return math.nan
@@ -185,7 +185,7 @@ def _limit(num: Any, den: Any, amp_deg: float, ts: float, preview_s: float) -> f
 
 def _min_time(num: Any, den: Any, amp_deg: float) -> float:
     """The shortest 2 % settling time the actuator allows a step (LP feasibility, bisection to 0.05 s)."""
-    from companion.design.causal_limit import LimitProblem, solve_limit
+    from tools.design.causal_limit import LimitProblem, solve_limit
 
     p = LimitProblem(num=tuple(num), den=tuple(den), amplitude_deg=abs(amp_deg), horizon_s=20.0, dt_s=0.05)
     lo, hi = 0.05, 10.0
@@ -342,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.monotonic()
             f = fly(case, Path(tmp))
             num, den = _model_polys(case)
-            from companion.design.causal_limit import has_rhp_zero
+            from tools.design.causal_limit import has_rhp_zero
 
             nmp = has_rhp_zero(num)
             trips = int((f.summary.get("pilot") or {}).get("protection_trips", -1))
