@@ -238,7 +238,8 @@ def fly(case: Case, workdir: Path) -> Flown:
     rec = d / "flight.mcap"
     comp = [sys.executable, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", case.clock,
             "--rate", f"{case.rate_hz:g}", "--model", model, "--duration", f"{case.duration_s:g}", "--record", str(rec),
-            "--json", "--quiet", "--connect-timeout", "30", *case.companion]
+            "--json", "--quiet", "--connect-timeout", "30",
+            *(() if "--controller" in case.companion else ("--controller", "plan")), *case.companion]
     if case.plan is not None:
         pf = d / "plan.csv"
         pf.write_text("time_s,roll_deg\n" + case.plan + "\n")
