@@ -91,6 +91,7 @@ class Engagement:
     servo_pwm: int | None  # the roll channel's SERVO_OUTPUT_RAW value u0 came from, None if none
     roll_channel: int = 1
     rc: RcChannelMap = field(default_factory=RcChannelMap)
+    resumed: bool = False  # automatic, after a link failsafe: the controller went on as it stopped, no reset
 
 
 @dataclass
@@ -178,8 +179,9 @@ def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float)
     configuration before it (the companion configures afresh when an autopilot comes back): the
     PARAM_VALUE messages up to the mode event with data ``event`` CONFIGURED before the engagement. The reset value
     comes from the autopilot's last SERVO_OUTPUT_RAW before the engagement (0 when there is none,
-    or the roll channel is above 8). Without mode events, one engagement just before the first
-    control record is assumed.
+    or the roll channel is above 8). An automatic re-engagement after a link failsafe (its event's
+    ``values.automatic``) resumes the controller instead of resetting it. Without mode events, one
+    engagement just before the first control record is assumed.
 
     Raises
     ------
@@ -195,6 +197,7 @@ def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float)
             return []
         times = [int(ctl.log_time_ns[0]) - 1]
     so = flight.topic(topics.rx_topic("SERVO_OUTPUT_RAW"))
+    automatic = _automatic_engagements(flight)
     out: list[Engagement] = []
     for t in times:
         before = [c for c in configured if c <= t]
@@ -207,8 +210,18 @@ def engagements_from_flight(flight: Flight, sysid: int | None, limit_rad: float)
             if idx.size:
                 pwm = int(so[key][idx[-1]])
                 u0 = rc.norm_from_pwm(pwm) * limit_rad
-        out.append(Engagement(t, u0, pwm, ch, rc))
+        out.append(Engagement(t, u0, pwm, ch, rc, resumed=t in automatic))
     return out
+
+
+def _automatic_engagements(flight: Flight) -> set[int]:
+    """Log times [ns] of the mode events that engaged automatically after a link failsafe."""
+    ev = flight.topic(topics.EVENTS)
+    if ev is None or "data.values.automatic" not in ev.columns or "data.to" not in ev.columns:
+        return set()
+    auto, to = ev.columns["data.values.automatic"], ev.columns["data.to"]
+    return {int(ev.log_time_ns[i]) for i in range(len(ev))
+            if to[i] == "ENGAGED" and isinstance(auto[i], bool | np.bool_) and bool(auto[i])}
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -218,6 +231,16 @@ def _same(a: Any, b: Any) -> bool:
     if an or bn:
         return an and bn
     return a == b
+
+
+def _same_tree(a: Any, b: Any) -> bool:
+    """:func:`_same` through nested dicts and lists (a description read back from JSON): ``==`` on
+    containers would take two NaN read back separately for different values."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_tree(v, b[k]) for k, v in a.items())
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_tree(x, y) for x, y in zip(a, b, strict=True))
+    return _same(a, b)
 
 
 def _jsonable_describe(d: dict[str, Any]) -> Any:
@@ -325,7 +348,7 @@ def replay_offline(
         recorded_desc = flight.controller
         if recorded_desc:  # the design (matrices, parameters, method), not the library versions
             mine = {k: v for k, v in _jsonable_describe(controller.describe()).items() if k != "versions"}
-            res.describe_matches_metadata = mine == {k: v for k, v in recorded_desc.items() if k != "versions"}
+            res.describe_matches_metadata = _same_tree(mine, {k: v for k, v in recorded_desc.items() if k != "versions"})
 
     cols = ctl.columns
     stepped = cols["stepped"].astype(bool) if "stepped" in cols else np.ones(len(ctl), bool)
@@ -351,7 +374,8 @@ def replay_offline(
         k = max(bisect.bisect_left(eng_times, int(lt[i])) - 1, 0)
         if k != eng_i:
             eng_i = k
-            controller.reset(engs[k].u0_rad if engs else 0.0)
+            if not (engs and engs[k].resumed):
+                controller.reset(engs[k].u0_rad if engs else 0.0)
             if engs:
                 rc = engs[k].rc
         ti = int(tick[i])
