@@ -49,7 +49,7 @@ class CompanionConfig:
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
     reference_plan: ReferencePlan | None = None  # a planned manoeuvre (--reference-file): replaces reference
-    preview_s: float | None = None  # look-ahead on the reference (ff-2dof); None: 20 s with a plan, else 0
+    preview_s: float | None = None  # look-ahead on the reference (plan, ff-2dof); None: 20 s with a plan, else 0
     amplitude_rad: float = math.radians(30.0)
     reference_start_s: float = 1.0  # after engage
     bank_limit_rad: float = math.radians(45.0)

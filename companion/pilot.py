@@ -108,6 +108,10 @@ class Pilot:
         elif controller is None:
             controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
         self.controller = controller
+        if config.clock is ClockKind.LOCKSTEP and hasattr(controller, "synchronous"):
+            # lockstep: a planning controller waits for each plan at its start tick (deterministic;
+            # the plant waits for us anyway), as a realtime flight does when every solve is on time
+            controller.synchronous = True
         self.reference_kind = ReferenceKind(config.reference)
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID
@@ -690,8 +694,14 @@ class Pilot:
             self._stale_ticks = 0
         r = self._reference(t_rel)
         lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
-        step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
-                else self.controller.step(r, a.roll_rad))
+        if lead > 0.0 and getattr(self.controller, "reads_ahead", False):
+            # a planning controller reads the reference anywhere within its preview
+            step = self.controller.step(r, a.roll_rad, self._reference(t_rel + lead),  # type: ignore[call-arg]
+                                        ahead=lambda s: self._reference(t_rel + s))
+        elif lead > 0.0:
+            step = self.controller.step(r, a.roll_rad, self._reference(t_rel + lead))
+        else:
+            step = self.controller.step(r, a.roll_rad)
         self.counters.controller_steps += 1
         self._last_stepped_ms = a.time_boot_ms
         self._last_pwm = rc.rc_map.pwm_from_norm(step.u_rad / self.config.aileron_limit_rad)
@@ -749,6 +759,7 @@ class Pilot:
             t_s, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s,
             error_rad=step.error_rad if self.excitation is None else 0.0,
             u_rad=step.u_rad, saturated=rec["saturated"], u_norm=rc.rc_map.norm_from_pwm(rec["aileron_pwm"]),
+            predicted_rad=step.predicted_rad if self.excitation is None else math.nan,
         )
         rec["envelope"] = self.envelope.usage
         if breach is not None and self.config.dry_run:

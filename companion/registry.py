@@ -70,6 +70,7 @@ from .design.pi_rule import design_pi, design_pi_ffc
 from .design.realise import DiscretisationMethod, Realisation, realise, realise_two_dof
 from .errors import CompanionError
 from .ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
+from .plan_control import PLAN_TERMS, PlanParams, build_plan_controller
 
 __all__ = [
     "ControllerKind",
@@ -105,6 +106,10 @@ class ControllerKind(str, enum.Enum):
     """Two degrees of freedom at the physical limit: the LP-optimal aileron for a step as a
     FIR on the reference changes, the model's prediction of the roll, and pi-ffc's loop on the
     difference (``companion.ff2dof``); 1.1-1.2 x the causal limit on the true roll."""
+    PLAN = "plan"
+    """The aileron planned for the reference actually flown (a small LP, re-solved when the
+    reference or the gain estimate changes, in a solver process), its predicted roll, and pi-ffc's
+    loop on the difference (``companion.plan_control``); any model."""
 
 
 def kind_name(kind: str) -> str:
@@ -291,6 +296,31 @@ def _ff_2dof_build(p: FF2DOFParams, model: RollModel, dt_s: float, u_limit_rad: 
     return build_ff2dof(p, dt_s, u_limit_rad, model_name=model.name)
 
 
+def _plan_closed_form(p: PlanParams, model: RollModel) -> ClosedForm:
+    # the feedback loop only, as ff-2dof's: pi-ffc's K on y_pred - y
+    cf = pi_ffc_polys(p.kp, p.ki, model.num, model.den, p.beta)
+    return ClosedForm(_with_pi_terms(p.kp, cf), cf["den"])
+
+
+def _plan_defaults(model: RollModel) -> PlanParams:
+    # the feedback is pi-ffc's for the model (shipped, or designed at start-up by the PI rule)
+    k = parameters(ControllerKind.PI_FFC, model)
+    return PlanParams(kp=k.kp, ki=k.ki, beta=k.beta)
+
+
+def _plan_check(p: PlanParams) -> None:
+    _unit_interval(p, "beta")
+    for n, lo, hi in (("preview_s", 0.0, 120.0), ("plan_delay_s", 0.0, 2.0), ("horizon_s", 5.0, 120.0),
+                      ("undershoot_budget", 0.0, 1.0), ("gain_replan", 0.0, 1.0)):
+        v = getattr(p, n)
+        if not lo <= v <= hi:
+            raise ConfigError(n, f"must be within {lo:g}..{hi:g}, got {v:g}")
+
+
+def _plan_build(p: PlanParams, model: RollModel, dt_s: float, u_limit_rad: float) -> RollController:
+    return build_plan_controller(p, model.num, model.den, dt_s, u_limit_rad, model_name=model.name)
+
+
 def _design_pi(model: RollModel) -> tuple[dict[str, float], str]:
     return design_pi(model.num, model.den)
 
@@ -362,6 +392,25 @@ ENTRIES: dict[str, ControllerEntry[Any]] = {
             terms=FF2DOF_TERMS,
             build=_ff_2dof_build,
             models=(Model.THESIS_ROLL.value,),  # its shipped feed-forward tables
+            preview=True,
+        ),
+        ControllerEntry(
+            kind=ControllerKind.PLAN,
+            summary="the aileron planned for the reference actually flown, on ANY model (thesis-roll, "
+                    "f16-lateral, a model file, an identified model): the constrained optimum for the "
+                    "actuator (21.5 deg, 80 deg/s, 0.0495 s lag) from the model's state, re-planned when "
+                    "the reference or the in-flight gain estimate changes (a small LP in a solver process; "
+                    "a late solve keeps the plan in force), the model's predicted roll, and pi-ffc's loop "
+                    "(kp ki beta) on prediction - roll. Non-minimum-phase roll (thesis-roll): the settling "
+                    "time whose undershoot is 8 % of a 30 deg step (about 12 s), near the causal limit at "
+                    "any step size; minimum phase (f16-lateral): the fastest step the actuator allows. "
+                    "--preview S plans a --reference-file S seconds ahead.",
+            params_type=PlanParams,
+            defaults=_plan_defaults,
+            check=_plan_check,
+            closed_form=_plan_closed_form,
+            terms=PLAN_TERMS,
+            build=_plan_build,
             preview=True,
         ),
     )
