@@ -24,7 +24,7 @@ LOCK_NO_DEPS := requirements/no-deps.txt
 EXTRAS := test,campaign,jsbsim,live
 LOCK_PYTHON := 3.10
 
-.PHONY: venv sitl test test-matrix check lint typecheck bench soak chaos lock clean
+.PHONY: venv sitl test test-matrix check lint typecheck bench bench-plan soak chaos lock clean
 SOAK_MINUTES ?= 30
 
 $(PY):
@@ -62,6 +62,10 @@ typecheck: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m tools bench
+
+# the plan controller: every leg of steps, plans, gain errors and models against its limit (minutes)
+bench-plan: $(STAMP)
+	$(PY) -m tools bench-plan
 
 soak: $(STAMP)
 	$(PY) -m tools soak --minutes $(SOAK_MINUTES) --rate 100

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 
 from plantsim.actuator import (
     AILERON,
@@ -42,6 +41,7 @@ from plantsim.actuator import (
     actuator_step,
     lag_coefficients,
 )
+from plantsim.errors import StepError
 from plantsim.models import (
     JsbsimAircraft,
     LtiModel,
@@ -53,7 +53,8 @@ from plantsim.models import (
     model_label,
     plant_model,
 )
-from protocol.errors import ConfigError, LocalProtocolError
+from protocol.errors import ConfigError
+from protocol.sampling import zoh
 from protocol.units import deg_from_rad, rad_from_deg
 
 __all__ = [
@@ -150,12 +151,7 @@ class _StepData:
         self, model: LtiModel, b_rad: NDArray[np.float64], specs: tuple[ActuatorSpec, ...], h: float
     ):
         n, m = model.n_states, b_rad.shape[1]
-        M = np.zeros((n + m, n + m))
-        M[:n, :n] = model.A * h
-        M[:n, n:] = b_rad * h
-        E = expm(M)
-        self.ad = E[:n, :n].copy()
-        self.bd = E[:n, n:].copy()
+        self.ad, self.bd = zoh(model.A, b_rad, h)
         self.lags: tuple[LagCoefficients, ...] = tuple(lag_coefficients(s, h) for s in specs)
         decay = np.array([lg.decay for lg in self.lags])
         mean_w = np.array([lg.mean_w for lg in self.lags])
@@ -294,15 +290,15 @@ class Simulation:
 
         Raises
         ------
-        LocalProtocolError
+        StepError
             If a command is not finite or ``dt_s`` is not a finite positive number.
         """
         if not (math.isfinite(aileron_cmd_rad) and math.isfinite(rudder_cmd_rad)):
-            raise LocalProtocolError(
+            raise StepError(
                 f"surface commands must be finite, got {aileron_cmd_rad}, {rudder_cmd_rad}"
             )
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
-            raise LocalProtocolError(f"dt_s must be finite and > 0, got {dt_s}")
+            raise StepError(f"dt_s must be finite and > 0, got {dt_s}")
         n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
         h = dt_s / n_steps
         data = self._step_cache.get(h)
