@@ -10,7 +10,7 @@ import sys
 import textwrap
 import threading
 
-from companion.config import ClockKind, CompanionConfig, OutputKind, parse_params
+from companion.config import CompanionConfig, OutputKind, parse_params
 from companion.config_file import config_argv, example_config, split_config
 from companion.controller import build_controller
 from companion.design.models import Model, RollModel
@@ -27,6 +27,7 @@ from companion.registry import (
     kind_name,
     kind_names,
 )
+from protocol.clock import ClockKind
 from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
 from protocol.mavlink import dialect
@@ -68,7 +69,8 @@ ground station traffic while it is engaged, so with FS_GCS_ENABL on use --gcs-ti
 companion then releases when the ground station's own heartbeats stop, and the GCS failsafe acts.
 
 Exit status: 0 flight completed (or stopped by a signal), 2 bad option or config file (or --record
-would replace a file), 3 no autopilot configured or engaged within --connect-timeout, 4 the envelope
+would replace a file), 3 no autopilot configured or engaged within --connect-timeout (a serial device
+not there yet is waited for; a wrong signing key is named as a signature mismatch), 4 the envelope
 protection (or --max-reengagements) released the channel at least once, 5 --duration passed since
 the first engagement while not flying (failsafe, lost link; a failsafe recovered from before the end
 still completes the flight), 6 the run ended refused:
@@ -134,9 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--reference-file", metavar="PLAN.csv", default=None,
                      help="a planned manoeuvre instead of --reference: CSV with the header time_s,roll_deg "
                           "(time since engage), linear between rows, two rows with the same time make a step; "
-                          "ff-2dof looks --preview seconds ahead on it and pre-acts")
+                          "plan and ff-2dof look --preview seconds ahead on it and pre-act")
     g.add_argument("--preview", type=float, default=None, metavar="S",
-                   help="ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
+                   help="plan, ff-2dof: read the reference S seconds ahead and start the aileron that early (the "
                         "right-half-plane zero's cost falls from ~8 %% to ~0.3 %% of a 30 deg step with 20 s); "
                         "default 20 s with --reference-file, 0 (causal) otherwise")
     g.add_argument("--amplitude", type=float, default=None, metavar="DEG",

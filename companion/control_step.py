@@ -8,6 +8,7 @@ two of them, and the pilot steps whichever was built without knowing its kind.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -42,6 +43,10 @@ class ControlStep:
     error_rad: float
     augmented_rad: float
     terms: dict[str, float]
+    predicted_rad: float = math.nan
+    """What the controller expects the roll to be now [rad] (its model's prediction of the
+    aileron it planned, a right-half-plane dip included); NaN for a kind that predicts nothing.
+    The envelope judges run-aways against it where it is finite."""
 
     def __eq__(self, other: object) -> bool:
         """The same step: every value equal, NaN (not computed) equal to NaN in the same place.
