@@ -102,6 +102,26 @@ def test_a_ramp_is_a_leg_from_its_start_to_the_next_change() -> None:
     assert leg["true_roll"]["verdict"] == Verdict.TRACKED.value
 
 
+def test_a_corner_between_two_slopes_starts_another_leg() -> None:
+    # a plan 0 -> 15 deg over 1 s, then on to 30 deg by 6 s: two ramps, two legs, each of its own size
+    c = _lag_flight([], 40.0)
+    t = c["t_s"]
+    r = np.radians(np.interp(t, [0.0, 1.0, 6.0], [0.0, 15.0, 30.0]))
+    y = np.zeros_like(t)
+    for k in range(1, t.size):
+        y[k] = r[k - 1] + (y[k - 1] - r[k - 1]) * math.exp(-DT / TAU)
+    c.update(reference_rad=r, roll_rad=y)
+    first, second = _legs(c)
+    assert first["kind"] == second["kind"] == "ramp"
+    assert (first["from_deg"], first["to_deg"]) == pytest.approx((0.0, 15.0), abs=1e-6)
+    assert (second["from_deg"], second["to_deg"]) == pytest.approx((15.0, 30.0), abs=1e-6)
+    assert second["t_change_s"] == pytest.approx(1.0, abs=1.5 * DT)
+    assert second["t_level_s"] == pytest.approx(6.0, abs=1.5 * DT)
+    # the second starts while the roll still follows the first: not from rest, so no "x the limit"
+    assert not second["from_rest"]
+    assert second["true_roll"]["verdict"] == Verdict.TRACKED.value
+
+
 def test_a_dry_run_has_no_step_figures() -> None:
     c = _lag_flight([(1.0, 0.2)], 10.0)
     c["roll_rad"] = np.zeros_like(c["t_s"])  # nothing was sent: the roll never moved
@@ -184,3 +204,45 @@ def test_design_flown_on_another_plant_is_not_put_beside_its_limit(tmp_path) -> 
     bad = subprocess.run([sys.executable, "-m", "tools", "analyze", str(rec), "--plant", "no-such-model"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--plant" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_a_staircase_plan_is_judged_leg_by_leg_on_the_wire(tmp_path) -> None:
+    """``sitl --reference-file``: each step of the plan with its own size, settling and limit; no
+    "step" block computed from the plan's first sample off 0."""
+    plan = tmp_path / "stairs.csv"
+    plan.write_text("time_s,roll_deg\n0,0\n2,0\n2,15\n22,15\n22,30\n")
+    args = ["--controller", "pi-ffc-2dof", "--reference-file", str(plan), "--duration", "45", "--no-plot",
+            "--out", str(tmp_path / "r")]
+    p = subprocess.run([sys.executable, "-m", "tools", "sitl", *args], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "legs: each change of the plan on its own (2;" in p.stdout and "step at t" not in p.stdout, p.stdout
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    first, second = s["legs"]
+    assert [round(g["size_deg"], 6) for g in s["legs"]] == [15.0, 15.0]
+    assert first["t_change_s"] == pytest.approx(2.0, abs=DT) and second["t_change_s"] == pytest.approx(22.0, abs=DT)
+    for g in (first, second):  # each settled before the next change and is put beside its own limit
+        assert g["true_roll"]["verdict"] == Verdict.TRACKED.value and g["from_rest"]
+        assert g["limit"]["kind"] == "undershoot" and "on thesis-roll" in g["limit"]["text"]
+        ts = g["true_roll"]["settling_time_s"]
+        assert g["limit"]["x_the_limit"] == pytest.approx(g["undershoot_pct"] / g["limit"]["limit_pct"])
+        assert f"at {ts:.1f} s" in g["limit"]["text"]
+
+
+def test_campaign_row_table_and_plot_say_did_not_settle(tmp_path, capsys) -> None:
+    """The same PI flight out of time in a campaign: its row, its table and its plot say "did not settle"."""
+    from tools.campaign.cli import main as campaign_main
+    from tools.campaign.results import read_csv
+
+    spec = tmp_path / "c.toml"
+    spec.write_text('controller = "pi"\nduration_s = 20\ngain_scale = 0.9\n')
+    out = tmp_path / "out"
+    assert campaign_main([str(spec), "--out", str(out), "--workers", "1"]) == 0
+    (row,) = read_csv(out / "results.csv")
+    assert row["verdict"] == Verdict.NOT_SETTLED.value and row["settling_s"] == "nan"
+    text = capsys.readouterr().out
+    lines = text.splitlines()
+    head, line = next((s, lines[i + 1]) for i, s in enumerate(lines) if s.strip().startswith("controller"))
+    cols = dict(zip(head.split()[:5], line.split()[:5], strict=True))  # controller runs ok tracked unsettled
+    assert cols["tracked"] == "0" and cols["unsettled"] == "1", text
+    assert "steady-state error" not in text
+    assert (out / "settling_vs_undershoot.png").stat().st_size > 0

@@ -267,7 +267,16 @@ def format_summary(s: dict[str, Any]) -> str:
              f"{s['duration_s']:g} s {s['clock']} in {s['wall_time_s']:.1f} s wall"]
     lines += [f"note: {n}" for n in s.get("notes") or []]
     st = s.get("step") or {}
-    if st and "step_time_s" not in st:
+    legs = s.get("legs") or []
+    plan = s.get("reference") == "plan"
+    if plan and legs:  # a plan's figures are its legs': the first sample off 0 is no step of the plan's size
+        if "aileron_max_abs_deg" in st:
+            lines.append(f"aileron max |{st['aileron_max_abs_deg']:.2f}| deg, saturated {st.get('aileron_saturated_s', 0):.2f} s")
+        eng = st.get("engagement") or {}
+        if st.get("engagements", 1) > 1 or not eng.get("completed", True):
+            lines.append(f"engagement {eng.get('index', 0) + 1} of {st.get('engagements', 1)} ended at "
+                         f"t = {eng.get('t_end_s', float('nan')):.2f} s by {eng.get('ended_by', '?')}")
+    elif st and "step_time_s" not in st:
         lines.append(_fmt_step("TRUE roll", st.get("true_roll") or {}))
     elif st:
         lines.append(f"step at t = {st['step_time_s']:.2f} s after engage (normalised to the step):")
@@ -286,12 +295,11 @@ def format_summary(s: dict[str, Any]) -> str:
             lines.append("  (the augmented output is the compensator's own signal, not the aircraft's roll)")
         if "aileron_max_abs_deg" in st:
             lines.append(f"  aileron max |{st['aileron_max_abs_deg']:.2f}| deg, saturated {st.get('aileron_saturated_s', 0):.2f} s")
-    legs = s.get("legs") or []
-    if len(legs) > 1:
+    if len(legs) > 1 or (plan and legs):
         from tools.logs.legs import format_legs
 
-        lines.append(f"legs: each change of the reference on its own ({len(legs)}; TRUE roll, figures in units of "
-                     "the leg's size):")
+        lines.append(f"legs: each change of the {'plan' if plan else 'reference'} on its own ({len(legs)}; TRUE roll, "
+                     "figures in units of the leg's size):")
         lines += format_legs(legs)
     tm = s.get("timing") or {}
     if tm:

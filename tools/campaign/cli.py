@@ -15,6 +15,7 @@ from typing import Any
 
 from tools.campaign.spec import SpecError, load_spec
 from tools.logs._progress import Progress
+from tools.logs.metrics import Verdict
 
 __all__ = ["main", "build_parser", "run_campaign", "CampaignProgress"]
 
@@ -106,17 +107,21 @@ def _median(rows: list[dict[str, Any]], key: str) -> float:
 
 def _summary_lines(rows: list[dict[str, Any]]) -> list[str]:
     """Per controller: runs, ok, tracked, and medians of the true roll's figures."""
-    lines = [f"{'controller':<16}{'runs':>5}{'ok':>5}{'tracked':>8}{'settling [s]':>14}{'undershoot [%]':>16}"
+    lines = [f"{'controller':<16}{'runs':>5}{'ok':>5}{'tracked':>8}{'unsettled':>10}{'off ref':>8}"
+             f"{'settling [s]':>14}{'undershoot [%]':>16}"
              f"{'undershoot max':>16}{'final':>8}{'aileron peak [deg]':>20}"]
     for c in sorted({r["controller"] for r in rows}):
         rs = [r for r in rows if r["controller"] == c]
         ok = [r for r in rs if r["status"] == "ok"]
         st = [r for r in ok if r.get("verdict") == "tracked"]
         us = [r["undershoot_pct"] for r in ok if isinstance(r.get("undershoot_pct"), float) and math.isfinite(r["undershoot_pct"])]
-        lines.append(f"{c:<16}{len(rs):>5}{len(ok):>5}{len(st):>8}{_median(st, 'settling_s'):>14.2f}"
+        unsettled = sum(r.get("verdict") == Verdict.NOT_SETTLED.value for r in ok)
+        off = sum(r.get("verdict") == Verdict.OFF_REFERENCE.value for r in ok)
+        lines.append(f"{c:<16}{len(rs):>5}{len(ok):>5}{len(st):>8}{unsettled:>10}{off:>8}{_median(st, 'settling_s'):>14.2f}"
                      f"{_median(ok, 'undershoot_pct'):>16.2f}{(max(us) if us else math.nan):>16.2f}"
                      f"{_median(ok, 'final'):>8.4f}{_median(ok, 'aileron_peak_deg'):>20.2f}")
-    lines.append("(medians over the ok runs; settling over the tracked ones; all of the TRUE roll)")
+    lines.append("(medians over the ok runs; settling over the tracked ones; all of the TRUE roll; unsettled: still "
+                 "moving when the flight ended; off ref: flat away from the reference)")
     return lines
 
 

@@ -63,8 +63,13 @@ def plot_campaign(rows: list[dict[str, Any]], out_dir: Path, varied: list[str]) 
         ax.set_xlabel(FIGURES["settling_s"])
         ax.set_ylabel(FIGURES["undershoot_pct"])
         note = []
-        if unsettled:
-            note.append(f"{unsettled} step runs did not track the step (not shown)")
+        if unsettled:  # by verdict: a run still moving at the end is no steady-state error
+            counts: dict[str, int] = {}
+            for r in step:
+                if r.get("verdict") != "tracked":
+                    counts[str(r.get("verdict") or "no verdict")] = counts.get(str(r.get("verdict") or "no verdict"), 0) + 1
+            note.append(f"{unsettled} step runs did not track the step (not shown: "
+                        + ", ".join(f"{n} {v}" for v, n in sorted(counts.items())) + ")")
         if failed:
             note.append(f"{failed} runs failed")
         ax.set_title("Each tracked run's true-roll step: settling against undershoot" + ("\n" + "; ".join(note) if note else ""),

@@ -72,6 +72,27 @@ def _runs(labels: np.ndarray) -> list[tuple[int, int, int]]:
     return [(int(labels[a]), int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
 
 
+def _slope_breaks(d: np.ndarray, start: int, stop: int, rtol: float) -> list[int]:
+    """Samples in ``start + 1:stop`` of a straight run where the slope changes (sample ``i`` ends
+    interval ``d[i - 1]``): where one ramp of a plan meets the next at another slope."""
+    out = []
+    for i in range(max(start + 1, 2), stop):
+        if abs(d[i - 1] - d[i - 2]) > rtol * max(abs(d[i - 1]), abs(d[i - 2])) and i - 1 > start:
+            out.append(i)
+    # a corner sample is itself a straight interval with each neighbour: keep only the first of a pair
+    # and none that leaves a ramp of one sample at the end (the corner where a ramp meets a hold)
+    return [b for k, b in enumerate(out) if (k == 0 or b - out[k - 1] > 1) and stop - b >= 2]
+
+
+def _same_slope(d: np.ndarray, p: Segment, s: Segment, rtol: float) -> bool:
+    """Whether ramp ``s`` goes on at ramp ``p``'s slope (one run split by a relabelling, not a
+    corner): ``p``'s last interval against the one into ``s``'s first sample."""
+    if p.stop < 2 or s.start < 1:
+        return True
+    dp, ds = float(d[p.stop - 2]), float(d[s.start - 1])
+    return abs(ds - dp) <= rtol * max(abs(ds), abs(dp))
+
+
 def segment_reference(
     r: np.ndarray,
     *,
@@ -153,17 +174,24 @@ def segment_reference(
             stop += 1
         if k == _HOLD:
             segs.append(Segment(SegmentKind.HOLD, j, stop, float(r[j])))
-        elif k == _LINEAR:
-            segs.append(Segment(SegmentKind.RAMP, j, stop))
+        elif k == _LINEAR:  # one ramp per slope: a plan's corner between two slopes starts another
+            a = j
+            for b in _slope_breaks(np.diff(r), j, stop, slope_rtol):
+                segs.append(Segment(SegmentKind.RAMP, a, b))
+                a = b
+            segs.append(Segment(SegmentKind.RAMP, a, stop))
         else:
             segs.append(Segment(SegmentKind.VARYING, j, stop))
         j = stop
-    # merge neighbours of the same moving kind (split by a relabelled run) and equal-level holds
+    # merge neighbours of the same moving kind (split by a relabelled run; ramps of one slope) and
+    # equal-level holds
+    d = np.diff(r)
     merged: list[Segment] = []
     for s in segs:
         if merged:
             p = merged[-1]
-            same_moving = s.kind is p.kind and s.kind in (SegmentKind.RAMP, SegmentKind.VARYING)
+            same_moving = s.kind is p.kind and (s.kind is SegmentKind.VARYING or (
+                s.kind is SegmentKind.RAMP and _same_slope(d, p, s, slope_rtol)))
             same_hold = s.kind is SegmentKind.HOLD and p.kind in (SegmentKind.HOLD, SegmentKind.STEP) and s.level_rad == p.level_rad
             if same_moving or same_hold:
                 merged[-1] = Segment(p.kind, p.start, s.stop, p.level_rad, p.from_level_rad)
