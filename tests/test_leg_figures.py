@@ -226,6 +226,13 @@ def test_a_staircase_plan_is_judged_leg_by_leg_on_the_wire(tmp_path) -> None:
         ts = g["true_roll"]["settling_time_s"]
         assert g["limit"]["x_the_limit"] == pytest.approx(g["undershoot_pct"] / g["limit"]["limit_pct"])
         assert f"at {ts:.1f} s" in g["limit"]["text"]
+    # tools analyze of the same recording: a plan, the same two legs beside the same limits
+    a = subprocess.run([sys.executable, "-m", "tools", "analyze", s["mcap"], "--quiet", "--plant", "thesis-roll"],
+                       capture_output=True, text=True, timeout=120)
+    assert a.returncode == 0, a.stderr
+    assert "a planned reference (5 points, up to 30 deg)" in a.stdout and "reference step" not in a.stdout
+    for g in (first, second):
+        assert g["limit"]["text"] in a.stdout, a.stdout
 
 
 def test_campaign_row_table_and_plot_say_did_not_settle(tmp_path, capsys) -> None:

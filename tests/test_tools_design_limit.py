@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -71,3 +72,15 @@ def test_integrating_minimum_phase_file_gets_its_least_time(tmp_path: Path, caps
     rows = {r["quantity"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
     # the actuator's 21.5 deg and 80 deg/s move 20 / (s (s + 8)) 30 deg in no less than ~0.8 s
     assert 0.5 < rows["least settling time, no undershoot"]["ours"] < 1.5
+
+
+def test_a_larger_step_on_thesis_roll_costs_more_and_says_how_fast_it_can_be(capsys) -> None:
+    assert main(["limit", "--quick", "--json", "--amplitude", "45"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = {r["quantity"]: r for r in out["rows"]}
+    t_min = rows["least settling time, any undershoot"]["ours"]
+    # property: the 21.5 deg aileron moves 45 deg slower than 30 deg (which settles at 6 s): no 6 s point
+    assert 6.0 < t_min < 10.0
+    assert rows["limit at ts = 6 s"]["ours"] in ("nan", None) or math.isnan(float(rows["limit at ts = 6 s"]["ours"]))
+    # the aileron limit binds harder: above the 30 deg step's 12.6 % at 10 s (issue 11)
+    assert rows["limit at ts = 10 s"]["ours"] > 12.6

@@ -62,6 +62,13 @@ __all__ = [
 ]
 
 
+
+def _plan_points(cfg: dict[str, Any]) -> dict[str, int]:
+    """``{"plan_points": N}``: how many points the flown plan has (``companion --reference-file``); empty
+    without a plan."""
+    plan = cfg.get("reference_plan")
+    return {"plan_points": len(plan.get("time_s") or [])} if isinstance(plan, dict) else {}
+
 def _drop_none(d: dict[str, Any], keep: tuple[str, ...] = ()) -> dict[str, Any]:
     return {k: v for k, v in d.items() if v is not None or k in keep}
 
@@ -601,6 +608,7 @@ def analyze_columns(flight: Flight, plant: Plant | None = None) -> Analysis:
         config={k: cfg.get(k) for k in ("controller", "model", "params", "rate_hz", "clock", "reference", "amplitude_rad",
                                         "reference_start_s", "bank_limit_rad", "aileron_limit_rad", "duration_s",
                                         "preview_s", "dry_run")}
+        | _plan_points(cfg)
         if cfg else None,
     )
     ctl = flight.topic(topics.CONTROL)

@@ -61,9 +61,11 @@ def format_markdown(report: dict[str, Any], figures: list[str] | None = None) ->
     L: list[str] = [f"# Flight analysis: {os.path.basename(f['path'])}", ""]
     if cfg:
         amp = cfg.get("amplitude_rad")
+        amp_deg = _f(math.degrees(amp) if amp is not None else None, 'g')
+        what = (f"a planned reference ({cfg['plan_points']} points, up to {amp_deg} deg)" if cfg.get("plan_points")
+                else f"reference {cfg.get('reference')} {amp_deg} deg")
         L.append(f"{cfg.get('controller')} on {cfg.get('model')}, {cfg.get('clock')} at {_f(cfg.get('rate_hz'), 'g')} Hz, "
-                 f"reference {cfg.get('reference')} {_f(math.degrees(amp) if amp is not None else None, 'g')} deg; "
-                 f"{f['messages']} messages over {f['wall_duration_s']:.1f} s wall ({f['source']}).")
+                 f"{what}; {f['messages']} messages over {f['wall_duration_s']:.1f} s wall ({f['source']}).")
         bank = cfg.get("bank_limit_rad")
         if amp is not None and bank and abs(amp) > bank:
             L.append(f"The reference was clipped at +-{math.degrees(bank):g} deg by the bank limit "

@@ -148,7 +148,8 @@ def run(opts: Options, progress: Progress) -> StepResult:
 
     rhp = has_rhp_zero(num)
     t_min = math.nan
-    if model != "thesis-roll" or not rhp:  # thesis-roll's table is at 6-25 s, far above its least time
+    nominal = model == "thesis-roll" and amplitude == 30.0 and preview == 0.0
+    if not nominal or not rhp:  # the nominal table is at 6-25 s, above its least time (a 45 deg step cannot settle in 6 s)
         progress("limit: the least settling time the actuator allows (a bisection over the LP)")
         t_min = _round_up(least_settling_time(pct, math.inf if rhp else 0.0))
         res.rows.append(Row(f"least settling time, {'any' if rhp else 'no'} undershoot", t_min, None, "s",
@@ -180,7 +181,6 @@ def run(opts: Options, progress: Progress) -> StepResult:
         mid = 100.0 * float(undershoot_bound(ts, z)) if math.isfinite(z) else math.nan
         curve.append((ts, sol.undershoot_pct, mid, sol))
     res.rows.append(Row("slow real RHP zero", z, None, "rad/s", "roots of the numerator"))
-    nominal = model == "thesis-roll" and amplitude == 30.0 and preview == 0.0
     for ts, pct_, mid, sol in curve:
         ratio = pct_ / mid if mid > 0 else math.nan
         issue = ISSUE_FIGURES.get(ts) if nominal else None
