@@ -13,22 +13,18 @@ from companion.envelope import EnvelopeLimits
 from companion.references import ReferencePlan
 from companion.registry import DEFAULT_KIND, controller_kind, entry, kind_name
 from protocol import ids
+from protocol.clock import ClockKind
 from protocol.connection import parse_connection
 from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     from companion.excitation import Excitation
 
-__all__ = ["ClockKind", "OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
+__all__ = ["OutputKind", "CompanionConfig", "parse_params", "DEFAULT_PLAN_PREVIEW_S"]
 
 DEFAULT_PLAN_PREVIEW_S = 20.0
 """A previewing kind's (ff-2dof's) look-ahead on a plan when --preview is not given [s]: the slow RHP zero's
 anti-causal tail decays as exp(-0.25 t), to about 0.3 % of the step's undershoot in 20 s."""
-
-
-class ClockKind(str, Enum):
-    REALTIME = "realtime"  # wall clock: fixed-rate deadline scheduling
-    LOCKSTEP = "lockstep"  # one tick per new ATTITUDE; the plant waits for us
 
 
 class OutputKind(str, Enum):
@@ -53,7 +49,7 @@ class CompanionConfig:
     params: dict[str, float] = field(default_factory=dict)
     reference: str = "step"
     reference_plan: ReferencePlan | None = None  # a planned manoeuvre (--reference-file): replaces reference
-    preview_s: float | None = None  # look-ahead on the reference (ff-2dof); None: 20 s with a plan, else 0
+    preview_s: float | None = None  # look-ahead on the reference (plan, ff-2dof); None: 20 s with a plan, else 0
     amplitude_rad: float = math.radians(30.0)
     reference_start_s: float = 1.0  # after engage
     bank_limit_rad: float = math.radians(45.0)
