@@ -122,6 +122,7 @@ class RecordingFile:
         self._schema_data: dict[str, bytes] = {}
         self._message_channels: dict[tuple[str, str], tuple[str, int]] = {}  # (direction, name) -> (topic, id)
         self._encoders: dict[str, Callable[[Any], bytes]] = {}
+        self._json_channels: dict[str, int] = {}
         self.tee = tee
         self._decoder = Codec(0, 0, datagram=True)  # one frame per call: a datagram
         self.stats: dict[str, Any] = {"written": 0, "flushes": 0, "redacted": 0, "topics": {}}
@@ -196,8 +197,15 @@ class RecordingFile:
 
     def json_record(self, topic: str, record: dict[str, Any], log_time_ns: int, publish_time_ns: int = 0) -> None:
         """A JSON record (a control tick, an event) on ``topic``; publish time 0 means the log time."""
-        cid = self._channel(topic, recording.json_topic_schema(topic), topics.JSON_ENCODING)
-        self._add(topic, cid, recording.json_body(record), log_time_ns, publish_time_ns or log_time_ns)
+        cid = self._json_channels.get(topic)
+        if cid is None:
+            cid = self._json_channels[topic] = self._channel(topic, recording.json_topic_schema(topic),
+                                                              topics.JSON_ENCODING)
+        try:  # plain values (most ticks): json.dumps writes them as recording.json_body does
+            body = json.dumps(record, separators=(",", ":"), allow_nan=False).encode()
+        except (ValueError, TypeError):  # a NaN, a numpy scalar, bytes: the reference's conversions
+            body = recording.json_body(record)
+        self._add(topic, cid, body, log_time_ns, publish_time_ns or log_time_ns)
 
     def metadata(self, name: str, data: dict[Any, Any]) -> None:
         self.writer.add_metadata(name, recording.metadata_record(data))

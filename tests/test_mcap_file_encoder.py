@@ -74,3 +74,24 @@ def test_awkward_values_take_the_reference_path():
         m = b.feed(a.encode(dialect.MAVLink_attitude_message(2, v, 0.2, 0.3, 0.0, 0.0, 0.0)))[0].msg
         assert enc(m) == encode_message_json(m)
         assert b'"roll":null' in enc(m)
+
+
+@pytest.mark.parametrize("record", [
+    {"tick": 1, "t_s": 0.02, "mode": "ENGAGED", "terms": {"p": 0.1, "i": -0.0}, "stepped": True, "latency_ns": None},
+    {"terms": {"u_ff": math.nan, "held": 1.0}, "x": math.inf},  # non-finite: null
+    {"a": (1, 2.5), "b": b"\x01\x02", "c": [1e-300, -3.4e38]},
+])
+def test_json_records_are_written_as_the_reference_writes_them(tmp_path, record):
+    import numpy as np
+    from mcap.reader import make_reader
+
+    from companion.mcap_file import RecordingFile
+    from protocol import recording
+
+    records = [record, {**record, "np": np.float64(0.25), "n": np.int64(3), "arr": np.arange(3)}]
+    with RecordingFile(str(tmp_path / "r.mcap"), library="test") as f:
+        for i, r in enumerate(records):
+            f.json_record("companion/control", r, 1000 + i)
+    with open(tmp_path / "r.mcap", "rb") as fh:
+        got = [m.data for _s, _c, m in make_reader(fh).iter_messages()]
+    assert got == [recording.json_body(r) for r in records]
