@@ -76,7 +76,7 @@ def _positive_float(option: str) -> Callable[[str], float]:
     return parse
 
 
-def _nonnegative_float(option: str) -> Callable[[str], float]:
+def _nonnegative_float(option: str, most: float = math.inf) -> Callable[[str], float]:
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -84,6 +84,8 @@ def _nonnegative_float(option: str) -> Callable[[str], float]:
             raise argparse.ArgumentTypeError(f"{option}: {text!r} is not a number") from None
         if not (math.isfinite(v) and v >= 0.0):
             raise argparse.ArgumentTypeError(f"{option}: must be a number >= 0, got {text!r}")
+        if v > most:
+            raise argparse.ArgumentTypeError(f"{option}: must be at most {most:g}, got {text!r}")
         return v
 
     return parse
@@ -422,6 +424,14 @@ def build_parser() -> argparse.ArgumentParser:
         "overrides included, as ArduPilot does once signing is set up",
     )
     p.add_argument(
+        "--lockstep-poll-ms",
+        type=_nonnegative_float("--lockstep-poll-ms", 10.0),
+        default=0.0,
+        metavar="MS",
+        help="lockstep: after each send, poll the link without sleeping for MS [ms] before blocking "
+        "(at most 10; default 0: a quicker single flight, at the price of a core spinning)",
+    )
+    p.add_argument(
         "--quiet",
         action="store_true",
         help="print nothing to stderr but errors and warnings (no ready line, no exit summary)",
@@ -449,6 +459,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         signing_key=load_key(file=args.signing_key_file, env=args.signing_key_env),
         require_signing=args.require_signing,
         link_faults=link_faults_from_args(args),
+        lockstep_poll_s=args.lockstep_poll_ms / 1000.0,
         **autopilot_options(args),
     )
 

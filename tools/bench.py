@@ -152,7 +152,7 @@ def bench_sitl(clock: str, rate: float, duration: float, controller: str = "pi-f
 
 
 def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: str = "ff-2dof",
-                     clock: str = "lockstep") -> dict[str, Any]:
+                     clock: str = "lockstep", plant_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """CPU seconds of one recorded flight, per process: plant, companion (its flight process) and writer.
 
     The two processes are started as ``tools sitl`` starts them and reaped with ``wait4``, whose
@@ -172,7 +172,7 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
         t0 = time.monotonic()
         comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, env=env, text=True)
         wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
-        plant = subprocess.Popen([sys.executable, *plant_cmd], stdout=subprocess.DEVNULL, env=env)
+        plant = subprocess.Popen([sys.executable, *plant_cmd, *plant_args], stdout=subprocess.DEVNULL, env=env)
         assert comp.stdout is not None
         comp_out = comp.stdout.read()
         _, _, ru_c = os.wait4(comp.pid, 0)
@@ -195,6 +195,44 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
     out["recorded_messages"] = rec.get("written")
     out["dropped"] = rec.get("dropped")
     out["timing"] = summary.get("timing")
+    return out
+
+
+PREVIOUS_FLIGHT_CPU_S = {"plant": 2.8, "companion_and_writer": 3.8, "all": 6.6}
+"""A 120 s lockstep ff-2dof flight before the recording and the plant were made cheaper (issue 21's
+figures, measured the same way on this 2-core machine); kept for the table beside today's."""
+PREVIOUS_CAMPAIGN_RATIO = 0.88
+"""Two campaign workers against one, flights per minute, measured then (14.5 s against 12.7 s)."""
+
+
+def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, Any]:
+    """CPU per simulated second per process of a recorded lockstep flight, today's plant beside the
+    plant busy-polling its link as it did by default before (``--lockstep-poll-ms 0.5``), the two
+    interleaved so that the machine's load weighs on both alike; the median of ``rounds`` each."""
+    runs: dict[str, list[dict[str, Any]]] = {"now": [], "plant_polling_0.5ms": []}
+    for _ in range(rounds):
+        runs["now"].append(bench_flight_cpu(duration))
+        runs["plant_polling_0.5ms"].append(bench_flight_cpu(duration, plant_args=("--lockstep-poll-ms", "0.5")))
+    out: dict[str, Any] = {"duration_s": duration, "rounds": rounds, "load_average_1min": os.getloadavg()[0]}
+    for name, rs in runs.items():
+        keys = set.intersection(*(set(r["cpu_s"]) for r in rs))
+        med = {k: float(np.median([r["cpu_s"][k] for r in rs])) for k in keys}
+        out[name] = {"cpu_s": med, "cpu_s_per_simulated_s": {k: v / duration for k, v in med.items()},
+                     "wall_s": float(np.median([r["wall_s"] for r in rs])),
+                     "recorded_messages": [r["recorded_messages"] for r in rs], "dropped": [r["dropped"] for r in rs]}
+    now, old = out["now"]["cpu_s"], out["plant_polling_0.5ms"]["cpu_s"]
+    lines = [f"flight cost bench: {duration:g} s lockstep ff-2dof flights at 50 Hz, recorded; CPU seconds (median of "
+             f"{rounds}), per simulated second in brackets; load average {out['load_average_1min']:.1f}",
+             f"  {'process':<22}{'now':>16}{'plant polling':>18}{'before (issue 21)':>20}"]
+    for k in ("plant", "companion", "writer", "companion_and_writer", "all"):
+        if k not in now:
+            continue
+        prev = PREVIOUS_FLIGHT_CPU_S.get(k)
+        lines.append(f"  {k:<22}{now[k]:7.2f} ({now[k] / duration:.4f}){old.get(k, math.nan):9.2f} "
+                     f"({old.get(k, math.nan) / duration:.4f})" + (f"{prev:11.2f} ({prev / 120:.4f})" if prev else ""))
+    lines.append(f"  wall: {out['now']['wall_s']:.1f} s now, {out['plant_polling_0.5ms']['wall_s']:.1f} s with the plant polling")
+    print("\n".join(lines), file=sys.stderr)
+    out["table"] = lines
     return out
 
 
@@ -268,6 +306,11 @@ def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights:
         else:
             lines.append(f"  {name:<11} {r['flights_per_min']:6.1f} flights/min  ({r['flights']} in {r['wall_s']:.1f} s, "
                          f"{r['failed']} failed)")
+    one, pool = rates["one_worker"], rates["pool"]
+    if one.get("flights_per_min") and pool.get("flights_per_min"):
+        out["ratio_pool_over_one_worker"] = pool["flights_per_min"] / one["flights_per_min"]
+        lines.append(f"  {pool['workers']} workers against 1: {out['ratio_pool_over_one_worker']:.2f}x the flights per "
+                     f"minute (before: {PREVIOUS_CAMPAIGN_RATIO:.2f}x)")
     for mode, p in per.items():
         label = "python -m (as tools sitl)" if mode == "exec" else "forked by the launcher"
         lines.append(f"  one {duration:g} s flight, {label:<26}: {p['flight_wall_s_median']:.2f} s end to end "
@@ -280,11 +323,12 @@ def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools bench", description=__doc__)
     p.add_argument("--quick", action="store_true", help="shorter runs (for a smoke check)")
-    p.add_argument("--only", choices=["codec", "controller", "recorder", "sitl", "campaign", "live"], action="append",
+    p.add_argument("--only", choices=["codec", "controller", "recorder", "flight", "sitl", "campaign", "live"],
+                   action="append",
                    help="run only these (repeatable)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    only = set(a.only or ["codec", "controller", "recorder", "sitl", "campaign", "live"])
+    only = set(a.only or ["codec", "controller", "recorder", "flight", "sitl", "campaign", "live"])
     res: dict[str, Any] = {}
     dur = 5.0 if a.quick else 20.0
     if "codec" in only:
@@ -296,6 +340,9 @@ def main(argv: list[str] | None = None) -> int:
     if "recorder" in only:
         print("bench: recorder ...", file=sys.stderr)
         res["recorder"] = bench_recorder()
+    if "flight" in only:
+        print("bench: CPU per process of recorded lockstep flights ...", file=sys.stderr)
+        res["flight_cpu"] = bench_flight_costs(30.0 if a.quick else 120.0, 1 if a.quick else 2)
     if "sitl" in only:
         print("bench: lockstep SITL 60 s ...", file=sys.stderr)
         res["lockstep_60s"] = bench_sitl("lockstep", 50.0, 15.0 if a.quick else 60.0)
