@@ -309,7 +309,7 @@ def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights:
     one, pool = rates["one_worker"], rates["pool"]
     if one.get("flights_per_min") and pool.get("flights_per_min"):
         out["ratio_pool_over_one_worker"] = pool["flights_per_min"] / one["flights_per_min"]
-        lines.append(f"  {pool['workers']} workers against 1: {out['ratio_pool_over_one_worker']:.2f}x the flights per "
+        lines.append(f"  {pool['workers']} against 1: {out['ratio_pool_over_one_worker']:.2f}x the flights per "
                      f"minute (before: {PREVIOUS_CAMPAIGN_RATIO:.2f}x)")
     for mode, p in per.items():
         label = "python -m (as tools sitl)" if mode == "exec" else "forked by the launcher"
