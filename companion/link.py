@@ -2,7 +2,7 @@
 
 Network links (udpin/udpout/tcp/tcpin) are opened by pymavlink's ``mavutil``; a serial device (any
 path, ``--baud`` or ``DEVICE,BAUD``, parsed by :mod:`protocol.connection` as the plant does) is
-opened by :class:`companion.serial_port.SerialPort`, which survives the device going away and
+opened by :class:`protocol.serial_port.SerialPort`, which survives the device going away and
 coming back (:attr:`Link.events` says when). This module reads raw bytes and frames them with the
 project's codec, so hostile datagrams are handled whole and counted (see protocol.codec), and every
 raw frame is available for the recording. :func:`serial_budget` says when a loop rate does not fit
@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before mavutil is imported)
-from companion.serial_port import PortEvent, SerialPort
 from protocol.codec import Codec, Frame
 from protocol.connection import Connection, parse_connection, serial_load
 from protocol.errors import ConfigError
 from protocol.mavlink import MAVLinkMessage, dialect
+from protocol.serial_port import PortEvent, SerialPort
 from protocol.signing import signing_timestamp
 
 from pymavlink import mavutil  # noqa: E402  isort: skip
@@ -113,7 +113,7 @@ class Link:
     Attributes
     ----------
     events
-        Serial only: the device was lost or is back (:class:`companion.serial_port.PortEvent`),
+        Serial only: the device was lost or is back (:class:`protocol.serial_port.PortEvent`),
         for the scheduler to hand to the pilot and the recording.
     """
 

@@ -27,11 +27,11 @@ from companion.link_quality import LinkQuality
 from companion.link_quality import describe as describe_quality
 from companion.pilot import Pilot
 from companion.recorder import Recorder
-from companion.serial_port import PortEventKind
 from companion.state import Mode
 from companion.timing import Histogram, PhaseLock
 from protocol import ids, topics
 from protocol.clock import ClockKind
+from protocol.serial_port import PortEventKind
 
 __all__ = ["RunResult", "TimingStats", "run", "versions", "EXIT_NO_AUTOPILOT", "EXIT_PROTECTION", "EXIT_INCOMPLETE",
            "EXIT_REFUSED"]

@@ -25,7 +25,6 @@ import socket
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any
 
 # isort: off
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before pymavlink.mavutil is first imported)
@@ -37,6 +36,7 @@ from protocol.connection import Connection, parse_connection
 from protocol.errors import ConfigError
 from protocol.ids import AUTOPILOT_COMPID, AUTOPILOT_SYSID
 from protocol.mavlink import MAVLinkMessage
+from protocol.serial_port import REOPEN_EVERY_S, PortEventKind, SerialPort
 from protocol.signing import signing_timestamp
 
 __all__ = [
@@ -52,7 +52,6 @@ __all__ = [
 ]
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:14550"
-REOPEN_EVERY_S = 0.5
 SERIAL_TX_QUEUE_BYTES = 4096
 _OPTION = "--connect"
 _READ_SIZE = 65536
@@ -219,7 +218,8 @@ class SerialLink:
     Same interface as :class:`Link` (``codec``, ``closed``, ``peer_closed``, :meth:`wait`,
     :meth:`read`, :meth:`send`, :meth:`close`), plus :attr:`notices`: lines for the operator
     (device lost, back) that the server prints, and :attr:`reopened`, set when the device came
-    back (the server then says HEARTBEAT at once).
+    back (the server then says HEARTBEAT at once). The device and its reopen policy are
+    :class:`protocol.serial_port.SerialPort`, the companion's too.
 
     Parameters
     ----------
@@ -238,89 +238,47 @@ class SerialLink:
         self.codec = codec
         self.closed = False
         self.peer_closed = False  # a serial link never ends by itself
-        self.reopened = False
         self.notices: list[str] = []
-        self.tx_dropped = 0
-        self.losses = 0
-        self._clock = clock
-        self._port: Any = None  # a serial.Serial while open (pyserial has no type information)
-        self._fd: int | None = None
-        self._tx = bytearray()
-        self._next_try = 0.0
-        self._down = False  # lost and not yet heard from again (one notice per outage)
-        self._open()
+        # the same codec goes on after a reopen: a frame cut by the loss is resynchronised over and counted
+        self.port = SerialPort(endpoint, clock=clock, tx_queue_bytes=SERIAL_TX_QUEUE_BYTES,
+                               read_size=_READ_SIZE, max_reads=_MAX_READS)
 
     @property
     def connected(self) -> bool:
-        return self._fd is not None
+        return self.port.connected
 
-    def _open(self) -> None:
-        import serial  # pyserial; imported here so network-only runs do not need it
+    @property
+    def losses(self) -> int:
+        return self.port.losses
 
-        port = serial.Serial(
-            self.endpoint.device,
-            self.endpoint.baud,
-            timeout=0,
-            write_timeout=0,
-            rtscts=False,
-            dsrdtr=False,
-            xonxoff=False,
-        )
-        self._port = port
-        self._fd = port.fileno()
-        os.set_blocking(self._fd, False)
+    @property
+    def tx_dropped(self) -> int:
+        return self.port.tx_dropped
 
-    def _lost(self, why: str) -> None:
-        if self._port is not None:
-            try:
-                self._port.close()
-            except (OSError, ValueError):
-                pass
-        self._port = None
-        self._fd = None
-        self._tx.clear()
-        if not self._down:
-            self._down = True
-            self.losses += 1
-            self.notices.append(
-                f"plantsim: warning: serial device {self.endpoint.device} lost ({why}); "
-                f"trying to reopen it every {REOPEN_EVERY_S:g} s, the simulation keeps running"
-            )
-        self._next_try = self._clock() + REOPEN_EVERY_S
+    @property
+    def reopened(self) -> bool:
+        return self.port.reopened
 
-    def _try_reopen(self) -> None:
-        now = self._clock()
-        if now < self._next_try:
-            return
-        self._next_try = now + REOPEN_EVERY_S
-        try:
-            self._open()
-        except (OSError, ValueError):
-            return  # not back yet (serial.SerialException is an OSError)
-        # the same codec goes on: a frame cut by the loss is resynchronised over and counted;
-        # "back" is said when the device delivers data (a path that opens but hangs up at once,
-        # like a pty whose other end is gone, is still lost)
-        self.reopened = True
+    @reopened.setter
+    def reopened(self, value: bool) -> None:
+        self.port.reopened = value
 
     def fileno(self) -> int | None:
-        return self._fd
+        return self.port.fileno()
+
+    def _say(self) -> None:
+        for ev in self.port.events:
+            self.notices.append(f"plantsim: warning: {ev.text}, the simulation keeps running"
+                                if ev.kind is PortEventKind.LOST else f"plantsim: {ev.text}")
+        self.port.events.clear()
 
     def wait(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` [s] for input (or, while the device is lost, for the next try)."""
         if self.closed:
             return False
-        if self._fd is None:
-            delay = max(0.0, min(timeout_s, self._next_try - self._clock()))
-            if delay > 0.0:
-                time.sleep(delay)
-            self._try_reopen()
-            return False
-        try:
-            r, _, _ = select.select([self._fd], [], [], max(0.0, timeout_s))
-        except (OSError, ValueError) as exc:
-            self._lost(str(exc))
-            return False
-        return bool(r)
+        readable = self.port.wait_readable(timeout_s)
+        self._say()
+        return readable
 
     def read(self) -> list[Frame]:
         """Everything readable now, framed; a vanished device is noticed here."""
@@ -331,26 +289,10 @@ class SerialLink:
 
     def recv_raw(self) -> list[bytes]:
         """Everything readable now, unframed (one item per read of the device)."""
-        chunks: list[bytes] = []
-        if self.closed or self._fd is None:
-            return chunks
-        for i in range(_MAX_READS):
-            try:
-                data = os.read(self._fd, _READ_SIZE)
-            except BlockingIOError:
-                break
-            except OSError as exc:
-                self._lost(exc.strerror or str(exc))
-                break
-            if not data:
-                if i == 0:
-                    self._lost("readable but no data: unplugged, or the other end closed")
-                break
-            if self._down:
-                self._down = False
-                self.notices.append(f"plantsim: serial device {self.endpoint.device} is back")
-            chunks.append(data)
-        self._flush()
+        if self.closed:
+            return []
+        chunks = self.port.read()
+        self._say()
         return chunks
 
     def send(self, msgs: Iterable[MAVLinkMessage]) -> None:
@@ -358,45 +300,19 @@ class SerialLink:
         if self.closed:
             return
         for buf in _frames(self.codec, msgs):  # encoded (and counted as sent) even while lost
-            self._queue(buf)
-        self._flush()
+            self.port.write(buf)
+        self._say()
 
     def write_raw(self, buf: bytes) -> None:
         """Queue one encoded frame and write what fits."""
         if not self.closed:
-            self._queue(buf)
-            self._flush()
-
-    def _queue(self, buf: bytes) -> None:
-        if self._fd is None:
-            return
-        if len(self._tx) + len(buf) > SERIAL_TX_QUEUE_BYTES:
-            self.tx_dropped += 1
-            return
-        self._tx += buf
-
-    def _flush(self) -> None:
-        if self._fd is None or not self._tx:
-            return
-        try:
-            n = os.write(self._fd, self._tx)
-        except BlockingIOError:
-            return
-        except OSError as exc:
-            self._lost(exc.strerror or str(exc))
-            return
-        del self._tx[:n]
+            self.port.write(buf)
+            self._say()
 
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            if self._port is not None:
-                try:
-                    self._port.close()
-                except (OSError, ValueError):
-                    pass
-            self._port = None
-            self._fd = None
+            self.port.close()
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,19 @@
-"""The companion's serial device: non-blocking bytes in and out, lost and reopened without a traceback.
+"""A serial device for either process: non-blocking bytes in and out, lost and reopened without a traceback.
 
 A USB adapter pulled out, a flight controller rebooting (its USB device goes away and comes back
 under the same ``/dev/serial/by-id/...`` name), or the other end of a pseudo-terminal closing all
 show up the same way: a read or write error, or a readable device that gives no data. The port then
 closes, reports the loss once (:attr:`SerialPort.events`), and tries to open the same path again
 every :data:`REOPEN_EVERY_S` until it succeeds; "back" is reported when the device delivers data
-again. What the companion does about a loss (release, wait, configure afresh) is the pilot's
-business, not this module's.
+again. What a process does about a loss is its own business, not this module's: the companion
+releases, waits and configures afresh (``companion.link``), the plant flies on and says so
+(``plantsim.link.SerialLink``).
 
-The plant has its own serial link with the same behaviour (``plantsim.link.SerialLink``): the two
-processes never import each other and ``protocol`` does no I/O, so each owns its port. pymavlink's
-``mavserial`` is not used because it opens the device once and reports a vanished one by raising
-from inside its reads.
+The one reopen policy of the project, so it is here, the one module of ``protocol`` that touches a
+device: the two processes never import each other. It reads no clock of its own (the reopen
+schedule runs on the ``clock`` it is given) and each process's ``link`` module owns the port it
+opens. pymavlink's ``mavserial`` is not used because it opens the device once and reports a
+vanished one by raising from inside its reads.
 """
 
 from __future__ import annotations
@@ -30,7 +32,6 @@ __all__ = ["SerialPort", "PortEvent", "PortEventKind", "REOPEN_EVERY_S", "TX_QUE
 
 REOPEN_EVERY_S = 0.5
 TX_QUEUE_BYTES = 4096  # about 45 overrides; a frame that does not fit is dropped whole and counted
-_READ_SIZE = 4096
 
 
 class PortEventKind(str, Enum):
@@ -57,6 +58,10 @@ class SerialPort:
         Monotonic clock [s] for the reopen schedule.
     flow_control
         RTS/CTS hardware flow control (for a flight controller port with BRD_SERn_RTSCTS = 1).
+    tx_queue_bytes
+        Bound of the transmit queue [bytes]: a write that does not fit is dropped whole and counted.
+    read_size, max_reads
+        Bytes asked of one read, and reads taken per :meth:`read` at the most.
 
     Raises
     ------
@@ -65,13 +70,18 @@ class SerialPort:
     """
 
     def __init__(
-        self, endpoint: Connection, *, clock: Callable[[], float] = time.monotonic, flow_control: bool = False
+        self, endpoint: Connection, *, clock: Callable[[], float] = time.monotonic, flow_control: bool = False,
+        tx_queue_bytes: int = TX_QUEUE_BYTES, read_size: int = 4096, max_reads: int = 64,
     ) -> None:
         self.endpoint = endpoint
         self.flow_control = flow_control
         self.events: list[PortEvent] = []
         self.losses = 0
         self.tx_dropped = 0
+        self.reopened = False  # set when the device opened again after a loss (the owner clears it)
+        self._tx_queue_bytes = tx_queue_bytes
+        self._read_size = read_size
+        self._max_reads = max_reads
         self._clock = clock
         self._port: Any = None  # a serial.Serial while open (pyserial has no type information)
         self._fd: int | None = None
@@ -125,7 +135,10 @@ class SerialPort:
         try:
             self._open()
         except (OSError, ValueError):
-            return  # not back yet
+            return  # not back yet (serial.SerialException is an OSError)
+        # "back" is said when the device delivers data (a path that opens but hangs up at once,
+        # like a pty whose other end is gone, is still lost)
+        self.reopened = True
 
     def wait_readable(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` [s] for input; while the device is lost, wait for the next reopen try."""
@@ -149,9 +162,9 @@ class SerialPort:
             self._try_reopen()
             if self._fd is None:
                 return out
-        for i in range(64):
+        for i in range(self._max_reads):
             try:
-                data = os.read(self._fd, _READ_SIZE)
+                data = os.read(self._fd, self._read_size)
             except BlockingIOError:
                 break
             except OSError as exc:
@@ -187,7 +200,7 @@ class SerialPort:
             if not r:
                 return False
             try:
-                data = os.read(fd, _READ_SIZE)
+                data = os.read(fd, self._read_size)
             except BlockingIOError:
                 return False
             except OSError:
@@ -201,7 +214,7 @@ class SerialPort:
         """Queue ``buf`` and write what the line takes now; False if it was dropped (lost, or queue full)."""
         if self._fd is None:
             return False
-        if len(self._tx) + len(buf) > TX_QUEUE_BYTES:
+        if len(self._tx) + len(buf) > self._tx_queue_bytes:
             self.tx_dropped += 1
             return False
         self._tx += buf
