@@ -110,13 +110,7 @@ class SerialPort:
         os.set_blocking(self._fd, False)
 
     def _lost(self, why: str) -> None:
-        if self._port is not None:
-            try:
-                self._port.close()
-            except (OSError, ValueError):
-                pass
-        self._port = None
-        self._fd = None
+        self.close()
         self._tx.clear()
         if not self._down:
             self._down = True
@@ -234,6 +228,7 @@ class SerialPort:
         del self._tx[:n]
 
     def close(self) -> None:
+        """Close the device now (its owner reads and waits on it no more)."""
         if self._port is not None:
             try:
                 self._port.close()
