@@ -35,7 +35,7 @@ except ImportError as exc:  # pragma: no cover - while the plant or the controll
 
 from protocol import topics
 from protocol.codec import Codec
-from tools.logs import analyze, recover, replay, tlog
+from tools.logs import analyze, recover, replay_offline, tlog
 from tools.logs.metrics import step_metrics
 
 PY = sys.executable
@@ -96,7 +96,7 @@ def _control_rows(path: str) -> list[dict]:
 
 @pytest.mark.parametrize("controller", list(DURATIONS))
 def test_offline_replay_reproduces_every_command(flights, controller):
-    res = replay.replay_offline(flights[controller])
+    res = replay_offline.replay_offline(flights[controller])
     stepped = [x for x in _control_rows(flights[controller]) if x["stepped"]]
     assert res.equal and res.first_divergence is None and res.mismatched_ticks == {}
     assert res.steps == len(stepped) > 0.9 * DURATIONS[controller] * 50
@@ -111,7 +111,7 @@ def test_offline_replay_reproduces_every_command(flights, controller):
 @pytest.mark.parametrize("controller", list(DURATIONS))
 def test_changed_parameter_reports_the_first_divergent_tick(flights, controller):
     name, value = CHANGED[controller].split("=")
-    res = replay.replay_offline(flights[controller], {name: float(value)})
+    res = replay_offline.replay_offline(flights[controller], {name: float(value)})
     assert not res.equal
     d = res.first_divergence
     rows = {x["tick"]: x for x in _control_rows(flights[controller]) if x["stepped"]}
@@ -146,7 +146,7 @@ def test_replay_of_a_recording_with_dropped_ticks_says_where_exactness_ends(flig
                 continue
             w.add_message(cid[c.id], m.log_time, m.data, m.publish_time)
         w.finish()
-    res = replay.replay_offline(str(dst))
+    res = replay_offline.replay_offline(str(dst))
     assert res.tick_gaps == 10 and res.first_missing_tick == 1000
     assert not res.equal and res.first_divergence.tick > 1000 and res.diverged_only_after_missing
     rep, _ = analyze.analyze_flight(str(dst))
@@ -277,7 +277,7 @@ def test_recover_after_sigkill_mid_flight(tmp_path, udp_port, victim):
     if victim == "companion alone":  # its writer finished the file: nothing lost at all
         assert st.complete_input and not st.lost_anything
     # and the recovered flight replays exactly, up to where it ends
-    res = replay.replay_offline(str(fixed))
+    res = replay_offline.replay_offline(str(fixed))
     assert res.equal and res.steps == len(ticks)
 
 
@@ -336,7 +336,7 @@ def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
     # flight goes on as if uninterrupted, to its duration, without a protection release
     assert comp.returncode == 0, err[-2000:]
     assert "protection" not in err, err[-2000:]
-    res = replay.replay_offline(str(path))
+    res = replay_offline.replay_offline(str(path))
     assert len(res.engagements) == 2, [e.log_time_ns for e in res.engagements]
     first, second = res.engagements
     assert not first.resumed and second.resumed
@@ -373,6 +373,6 @@ def test_replay_of_a_flight_ended_by_the_envelope_is_exact(tmp_path):
                        timeout=180)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["companion_exit"] == 4, p.stderr[-2000:]
-    res = replay.replay_offline(str(out / "flight.mcap"))
+    res = replay_offline.replay_offline(str(out / "flight.mcap"))
     assert res.protected_ticks == 1
     assert res.equal, res.first_divergence

@@ -10,9 +10,9 @@ import time
 
 import pytest
 
-from tools.logs import replay, tlog
+from tools.logs import replay_offline, tlog
 from tools.logs._synthetic import write_synthetic_flight
-from tools.logs.replay import replay_live, rx_datagrams
+from tools.logs.replay_live import replay_live, rx_datagrams
 
 PY = sys.executable
 
@@ -112,4 +112,4 @@ def test_bad_input_exit_2(flight, tmp_path):
     assert r.returncode == 2 and "--speed" in r.stderr
     r = subprocess.run([PY, "-m", "tools", "replay", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "EXACTLY" in r.stdout and "--param" in r.stdout
-    assert replay.COMPARED_COMMANDS == ("aileron_rad", "aileron_pwm")
+    assert replay_offline.COMPARED_COMMANDS == ("aileron_rad", "aileron_pwm")

@@ -52,7 +52,7 @@ def bench(flight: str, repeat: int = 3, workdir: str | None = None) -> dict[str,
     """Measure analyze, offline replay and pymavlink's tlog reading on ``flight``."""
     from tools.logs._mcapio import check_indexed
     from tools.logs.analyze import analyze_flight
-    from tools.logs.replay import replay_offline
+    from tools.logs.replay_offline import replay_offline
     from tools.logs.tlog import export_tlog
 
     summary = check_indexed(flight)
