@@ -32,9 +32,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from protocol.sampling import zoh
+from protocol.sampling import zoh_siso
 
 from . import _ff2dof_tables as tables
 from .control_step import ControlStep
@@ -94,35 +94,9 @@ def table_for_preview(preview_s: float) -> tuple[str, dict[str, Any]]:
     return best
 
 
-def _zoh_siso(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float = 0.0
-              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """``(Ad, Bd, C)`` of ``num/den`` (strictly proper), behind a first-order lag if ``lag_s`` > 0,
-    sampled with a zero-order hold (:func:`protocol.sampling.zoh`) in controllable canonical form
-    (written out so that the flight process needs no python-control)."""
-    num_a = np.asarray(num, float)
-    den_a = np.asarray(den, float)
-    num_a, den_a = num_a / den_a[0], den_a / den_a[0]
-    n = den_a.size - 1
-    m = n + (1 if lag_s > 0.0 else 0)
-    a = np.zeros((m, m))
-    a[0, :n] = -den_a[1:]
-    a[1:n, : n - 1] = np.eye(n - 1)
-    b = np.zeros((m, 1))
-    if lag_s > 0.0:
-        a[0, n] = 1.0  # the surface drives the plant's first canonical state
-        a[n, n] = -1.0 / lag_s
-        b[n, 0] = 1.0 / lag_s
-    else:
-        b[0, 0] = 1.0
-    c = np.zeros(m)
-    c[n - num_a.size: n] = num_a
-    ad, bd = zoh(a, b, dt_s)
-    return ad, bd[:, 0], c
-
-
 def _model_zoh(dt_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """The nominal plant behind its actuator lag, ZOH at ``dt_s``."""
-    return _zoh_siso(tables.PLANT_NUM, tables.PLANT_DEN, dt_s, AILERON_TIME_CONSTANT_S)
+    return zoh_siso(tables.PLANT_NUM, tables.PLANT_DEN, dt_s, AILERON_TIME_CONSTANT_S)
 
 
 class FF2DOFController:
@@ -156,7 +130,7 @@ class FF2DOFController:
         # depends on the feedback's aileron up to k-1 only: no algebraic loop
         gp_num = float(p.beta) * np.asarray(tables.GP_NUM_PER_BETA, float)
         self._has_gp = bool(np.any(gp_num != 0.0))
-        self._gd, self._gb, self._gc = _zoh_siso(gp_num if self._has_gp else [0.0], tables.PLANT_DEN, self.dt_s)
+        self._gd, self._gb, self._gc = zoh_siso(gp_num if self._has_gp else [0.0], tables.PLANT_DEN, self.dt_s)
         self._xg = np.zeros(self._gd.shape[0])
         u_tab = np.asarray(tab["u"], float)
         t_tab = float(tables.TABLE_DT_S)

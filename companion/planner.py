@@ -48,6 +48,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.sampling import zoh_siso
+
 __all__ = ["PlannerSettings", "Plan", "RollPlanner", "model_zoh", "equilibrium"]
 
 AILERON_LIMIT_DEG = 21.5
@@ -164,34 +166,13 @@ def model_zoh(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float
               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """``(Ad, Bd, C)`` of ``num/den`` (strictly proper) behind a first-order lag ``lag_s`` (may be 0),
     zero-order hold at ``dt_s``. States: the plant's in controllable canonical form, then the
-    surface deflection (last) when there is a lag. One matrix exponential (scipy.linalg), written
-    out so that the flight process needs no python-control."""
-    from scipy.linalg import expm
-
+    surface deflection (last) when there is a lag (:func:`protocol.sampling.zoh_siso`, so that the
+    flight process needs no python-control)."""
     num_a = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
     den_a = np.trim_zeros(np.atleast_1d(np.asarray(den, float)), "f")
     if num_a.size == 0 or den_a.size <= num_a.size:
         raise ValueError("the model must be strictly proper with a non-zero numerator")
-    num_a, den_a = num_a / den_a[0], den_a / den_a[0]
-    n = den_a.size - 1
-    m = n + (1 if lag_s > 0.0 else 0)
-    a = np.zeros((m, m))
-    a[0, :n] = -den_a[1:]
-    a[1:n, : n - 1] = np.eye(n - 1)
-    b = np.zeros((m, 1))
-    if lag_s > 0.0:
-        a[0, n] = 1.0  # the surface drives the plant's first canonical state
-        a[n, n] = -1.0 / lag_s
-        b[n, 0] = 1.0 / lag_s
-    else:
-        b[0, 0] = 1.0
-    c = np.zeros(m)
-    c[n - num_a.size: n] = num_a
-    blk = np.zeros((m + 1, m + 1))
-    blk[:m, :m] = a * dt_s
-    blk[:m, m:] = b * dt_s
-    e = expm(blk)
-    return e[:m, :m], e[:m, m], c
+    return zoh_siso(num_a, den_a, dt_s, lag_s)
 
 
 def equilibrium(ad: NDArray[np.float64], bd: NDArray[np.float64], c: NDArray[np.float64]
