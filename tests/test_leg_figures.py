@@ -143,6 +143,19 @@ def test_creeping_toward_the_reference_is_not_a_steady_state_error() -> None:
     assert m["verdict"] == Verdict.OFF_REFERENCE.value and "steady-state error 7.0 %" in m["verdict_detail"]
 
 
+def test_a_dip_cut_short_by_the_next_change_did_not_settle_it_did_not_diverge() -> None:
+    # a non-minimum-phase start: the roll goes the wrong way, 1.3 steps deep 2 s on, when a square
+    # wave's next edge comes: not enough of the response to call it a divergence
+    t = np.arange(0.0, 2.0, DT)
+    dip = -1.3 * np.sin(0.5 * math.pi * t / 2.0)
+    cut = step_metrics(t, dip, 1.0, window_end="before the next change of the reference", interrupted=True)
+    assert cut["verdict"] == Verdict.NOT_SETTLED.value
+    assert cut["verdict_detail"].startswith("did not settle before the next change of the reference: still moving "
+                                            "away from the reference")
+    # the same run-away to the end of the flight is one
+    assert step_metrics(t, dip, 1.0)["verdict"] == Verdict.DIVERGED.value
+
+
 # -- real flights: the wrong verdicts of issue 20 -------------------------------------------------
 def test_pi_out_of_time_did_not_settle_on_the_wire(tmp_path) -> None:
     """``sitl --controller pi --gain-scale 0.9 --duration 20``: was "settled at 0.9291 ...: steady-state error 7.1 %"."""

@@ -88,7 +88,9 @@ def _judge(t: np.ndarray, yn: np.ndarray, yfinal: float, band: float, hold_s: fl
     late, before = float(np.max(np.abs(e[q:]))), float(np.max(np.abs(e[:q])))
     # Diverged: the error in the last quarter of the window exceeds both the step itself and every
     # error before it (a non-minimum-phase undershoot stays in the first quarters and shrinks).
-    if late > 1.05 * max(before, 1.0):
+    # A window cut short by the next change is not long enough to tell: a non-minimum-phase dip
+    # still deepening when the reference moves on is no divergence (it did not settle, away from it).
+    if late > 1.05 * max(before, 1.0) and not interrupted:
         return Verdict.DIVERGED, (f"the error grew to {late:.2f} of the step by the end ({window:.1f} s after "
                                   f"the step; at most {before:.2f} before), final {yfinal:.3f} of the step")
     outside = np.nonzero(np.abs(e) > band)[0]
@@ -146,8 +148,9 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
     within the window, which ``window_end`` names for the sentence ("within the flight", "before
     the next change of the reference"), so a response still creeping toward the reference when the flight ends is
     not reported as an error it would have removed. A window ``interrupted`` by the next change of
-    the reference is never judged OFF_REFERENCE: a response can hold still for a while on its way
-    (a non-minimum-phase "hold, then go"). ``verdict_detail`` says why in a sentence.
+    the reference is never judged OFF_REFERENCE (a response can hold still for a while on its way:
+    a non-minimum-phase "hold, then go") nor DIVERGED (its dip may still deepen when the next change
+    comes). ``verdict_detail`` says why in a sentence.
 
     The shape figures (:data:`SHAPE_KEYS`: rise, settling, overshoot, undershoot, settling min/max,
     peak) come from python-control's ``step_info`` on the normalised response ``y / amplitude``
