@@ -11,6 +11,7 @@ import json
 
 import pytest
 from excite_flight import excite_flight
+from strict_records import validate_strict
 
 from protocol.modelfile import parse_model_text
 from tools.identify.cli import main
@@ -53,6 +54,8 @@ def test_excitation_is_recorded_and_limited(tmp_path) -> None:
     assert set(abs(x) for x in e if x == x) <= {0.0, 30.0}
     assert max(abs(x) for x in ctl["aileron_deg"]) == pytest.approx(21.5)  # --aileron-limit
     assert all(m == "ENGAGED" for m in ctl["mode"])
+    keys = validate_strict(flight)  # the excitation's records declare every key too
+    assert {"reference_rad", "error_rad", "terms"} <= keys["companion/control"]
 
 
 def test_bank_limit_ends_the_excitation(tmp_path) -> None:
