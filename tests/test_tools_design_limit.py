@@ -84,3 +84,16 @@ def test_a_larger_step_on_thesis_roll_costs_more_and_says_how_fast_it_can_be(cap
     assert rows["limit at ts = 6 s"]["ours"] in ("nan", None) or math.isnan(float(rows["limit at ts = 6 s"]["ours"]))
     # the aileron limit binds harder: above the 30 deg step's 12.6 % at 10 s (issue 11)
     assert rows["limit at ts = 10 s"]["ours"] > 12.6
+
+
+def test_a_step_no_aileron_can_hold_is_refused(tmp_path: Path, capsys) -> None:
+    # 2 / ((s + 1) (s + 2)): DC gain 1, so a 30 deg step needs 30 deg of aileron at rest, past 21.5 deg
+    stable = _file(tmp_path, "[2.0]", "[1.0, 3.0, 2.0]")
+    assert main(["limit", "--model", stable]) == 2
+    err = capsys.readouterr().err
+    assert "--amplitude 30" in err and "21.5 deg" in err and "Traceback" not in err
+    # a zero at s = 0: no aileron holds any step
+    (tmp_path / "z").mkdir()
+    washout = _file(tmp_path / "z", "[1.0, 0.0]", "[1.0, 3.0, 2.0]")
+    assert main(["limit", "--model", washout]) == 2
+    assert "zero at s = 0" in capsys.readouterr().err

@@ -135,6 +135,13 @@ def run(opts: Options, progress: Progress) -> StepResult:
     base = LimitProblem(num=num, den=den, amplitude_deg=amplitude, preview_s=preview,
                         aileron_limit_deg=act.limit_deg, rate_limit_deg_s=act.rate_deg_s, time_constant_s=act.lag_s)
     integrating = den[-1] == 0.0
+    if num[-1] == 0.0 and not integrating:
+        raise ValueError(f"{model} has a zero at s = 0: no aileron holds a step at rest, so no step settles")
+    if not integrating and abs(amplitude * den[-1] / num[-1]) > act.limit_deg:
+        u_deg = abs(amplitude * den[-1] / num[-1])
+        raise ValueError(f"--amplitude {amplitude:g}: {model} holds it with {u_deg:.3g} deg of aileron at rest "
+                         f"(DC gain {num[-1] / den[-1]:.4g}), more than its {act.limit_deg:g} deg limit: no step that "
+                         f"large settles; at most {act.limit_deg * abs(num[-1] / den[-1]):.3g} deg")
     lps: dict[float, Any] = {}
 
     def solve(ts: float) -> Any:
