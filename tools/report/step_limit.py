@@ -91,6 +91,11 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     return points
 
 
+LP_TOLERANCE = 1e-7
+"""HiGHS's primal feasibility tolerance (scipy's default) [of the step]: a least undershoot below it
+is no undershoot the LP can tell from none."""
+
+
 LEAST_TIME_FACTORS: tuple[float, ...] = (1.0, 1.1, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0)
 """On a model other than thesis-roll the table's settling times are these multiples of the least
 settling time the actuator allows (the thesis's 6-25 s belong to its slow G(s))."""
@@ -193,7 +198,9 @@ def run(opts: Options, progress: Progress) -> StepResult:
         issue = ISSUE_FIGURES.get(ts) if nominal else None
         res.rows.append(LimitRow(f"limit at ts = {ts:g} s", pct_, issue, "%",
                                  "issue 11 (round-one LP)" if issue is not None else "LP (HiGHS)",
-                                 f"{sol.status}; {ratio:.2f} x Middleton ({mid:.3g} %)",
+                                 f"{sol.status}; {ratio:.2f} x Middleton ({mid:.3g} %)" + (
+                                     "; at HiGHS's feasibility tolerance (1e-7 of the step): none within it"
+                                     if 0.0 <= pct_ < 100.0 * LP_TOLERANCE else ""),
                                  settling_s=ts, undershoot_pct=pct_, middleton_pct=mid))
     res.tables["limit"] = [{"settling_s": ts, "undershoot_pct": p, "middleton_pct": mid,
                             "lp_over_middleton": p / mid if mid > 0 else math.nan} for ts, p, mid, _ in curve]
