@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
@@ -9,21 +11,25 @@ from scipy.linalg import expm
 __all__ = ["zoh", "zoh_siso"]
 
 
-def zoh(a: ArrayLike, b: ArrayLike, dt_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def zoh(a: ArrayLike, b: ArrayLike, dt_s: float, *,
+        exp: Callable[[NDArray[np.float64]], NDArray[np.float64]] = expm,
+        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``(Ad, Bd)`` of ``x' = A x + B u`` with ``u`` held over each period ``dt_s`` [s].
 
-    ``[Ad Bd; 0 I] = expm([A B; 0 0] dt_s)``: exact at the samples for a piecewise-constant
-    input, evaluated as ``scipy.signal.cont2discrete`` does (the same numbers, bit for bit).
-    ``b`` has shape (n, m).
+    ``[Ad Bd; 0 I] = exp([A B; 0 0] dt_s)``: exact at the samples for a piecewise-constant
+    input; with scipy's ``expm`` (the default) evaluated as ``scipy.signal.cont2discrete`` does
+    (the same numbers, bit for bit). ``a`` has shape (..., n, n) and ``b`` (..., n, m): a stack
+    of systems is sampled at once by an ``exp`` that takes stacks (the design tools' batched
+    Taylor exponential, ``tools.design.batch``).
     """
     a_ = np.asarray(a, dtype=float)
     b_ = np.asarray(b, dtype=float)
-    n, m = b_.shape
-    em = np.zeros((n + m, n + m))
-    em[:n, :n] = a_
-    em[:n, n:] = b_
-    e = expm(dt_s * em)
-    return e[:n, :n].copy(), e[:n, n:].copy()
+    n, m = b_.shape[-2:]
+    em = np.zeros((*b_.shape[:-2], n + m, n + m))
+    em[..., :n, :n] = a_
+    em[..., :n, n:] = b_
+    e = exp(dt_s * em)
+    return e[..., :n, :n].copy(), e[..., :n, n:].copy()
 
 
 def zoh_siso(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float = 0.0

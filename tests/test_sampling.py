@@ -24,3 +24,17 @@ def test_an_integrator_holds_the_input_for_the_period():
     # property: x' = u, u held at 1 for T: x(T) = T exactly, Ad = 1
     ad, bd = zoh([[0.0]], [[1.0]], 0.25)
     assert ad[0, 0] == 1.0 and bd[0, 0] == pytest.approx(0.25, rel=1e-15)
+
+
+def test_a_stack_is_each_system_sampled():
+    # the design tools' batched exponential on a stack equals scipy's on each system (to rounding)
+    from tools.design.batch import _expm
+
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((5, 3, 3)) - 2.0 * np.eye(3)
+    b = rng.standard_normal((5, 3, 1))
+    ad, bd = zoh(a, b, 0.02, exp=_expm)
+    for k in range(5):
+        one_ad, one_bd = zoh(a[k], b[k], 0.02)
+        np.testing.assert_allclose(ad[k], one_ad, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(bd[k], one_bd, rtol=1e-13, atol=1e-15)

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.sampling import zoh
+
 __all__ = [
     "as_stack",
     "polymul",
@@ -202,12 +204,9 @@ def step_responses(num: ArrayLike, den: ArrayLike, dt_s: float, n_samples: int,
         if n == 0:
             out[lo:hi] = d[:, None]
             continue
-        m = np.zeros((hi - lo, n + 1, n + 1))
-        m[:, :n, :n] = a * dt_s
-        m[:, :n, n] = b * dt_s
-        e = _expm(m)
-        ad = np.ascontiguousarray(np.swapaxes(e[:, :n, :n], 1, 2))  # x @ Ad^T, row-vector form
-        bd = e[:, :n, n]
+        ad_t, bd_t = zoh(a, b[:, :, None], dt_s, exp=_expm)
+        ad = np.ascontiguousarray(np.swapaxes(ad_t, 1, 2))  # x @ Ad^T, row-vector form
+        bd = bd_t[:, :, 0]
         x = np.zeros((hi - lo, 1, n))
         cc = c[:, :, None]
         for k in range(n_samples):

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.signal import lfilter, ss2tf
 
+from protocol.sampling import zoh
 from tools.design.batch import _expm as expm_stack
 from tools.errors import ToolError
 
@@ -115,11 +116,8 @@ def _basis(den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64], dt_s:
         C[i, N - 1 - i] = 1.0
     # ZOH: exp([[A, B], [0, 0]] dt). scipy's expm takes ~12 ms on this sparse companion-form block
     # (scipy 1.17; 16 us on a dense matrix), so the design package's Taylor scaling-and-squaring is used
-    M = np.zeros((N + 1, N + 1))
-    M[:N, :N] = A * dt_s
-    M[:N, N:] = B * dt_s
-    E = expm_stack(M)
-    nums, dend = ss2tf(E[:N, :N], E[:N, N:], C, np.zeros((nz + 1, 1)))
+    ad, bd = zoh(A, B, dt_s, exp=expm_stack)
+    nums, dend = ss2tf(ad, bd, C, np.zeros((nz + 1, 1)))
     return np.column_stack([lfilter(nums[i], dend, u) for i in range(nz + 1)]) / lead
 
 
