@@ -122,6 +122,21 @@ def test_a_corner_between_two_slopes_starts_another_leg() -> None:
     assert second["true_roll"]["verdict"] == Verdict.TRACKED.value
 
 
+def test_a_step_released_at_its_change_is_released_early_not_no_step() -> None:
+    from tools.logs.legs import format_legs
+
+    c = _lag_flight([(1.0, 0.2), (30.0, -0.2)], 30.04)  # the engagement ends 2 samples after the reversal
+    n = c["t_s"].size
+    legs = legs_of(c, [Engagement(0, 0, n, "ENGAGED -> PROTECTED on BREACH", False)])
+    m = legs[1]["true_roll"]
+    assert m["verdict"] == Verdict.RELEASED_EARLY.value and m["settling_time_s"] is None
+    assert m["verdict_detail"] == ("the engagement ended 2 samples after the change (ENGAGED -> PROTECTED on BREACH): "
+                                   "too little of the step to judge")
+    legs[1]["limit"] = against_limit(legs[1], Plant("thesis-roll"))
+    text = "\n".join(format_legs(legs))
+    assert "released early" in text and "no settling time" not in text  # the verdict says why, once
+
+
 def test_a_dry_run_has_no_step_figures() -> None:
     c = _lag_flight([(1.0, 0.2)], 10.0)
     c["roll_rad"] = np.zeros_like(c["t_s"])  # nothing was sent: the roll never moved

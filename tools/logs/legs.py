@@ -212,9 +212,16 @@ def legs_of(c: dict[str, np.ndarray], engs: list[Engagement], preview_s: float =
                 "window_end": window_end,
             }
             if abs(size) < 1e-9 or stop - a < 3:
-                leg["true_roll"] = no_step("the reference came back to the level it left" if abs(size) < 1e-9 else
-                                           f"{'the engagement ended' if last else 'the next change came'} {stop - a} "
-                                           "samples after this one: nothing to judge")
+                n = stop - a
+                after = f"{n} sample{'s' if n != 1 else ''} after the change"
+                if abs(size) < 1e-9:
+                    leg["true_roll"] = no_step("the reference came back to the level it left")
+                elif last and not e.completed:  # a step the aircraft was released at: it was never flown
+                    leg["true_roll"] = no_step(f"the engagement ended {after} ({e.ended_by}): too little of the step to judge",
+                                               Verdict.RELEASED_EARLY)
+                else:
+                    leg["true_roll"] = no_step(f"{'the engagement ended' if last else 'the next change came'} {after}: "
+                                               "nothing to judge")
                 legs.append(leg)
                 prev_change = float(t[a])
                 continue
@@ -394,7 +401,7 @@ def format_legs(legs: list[dict[str, Any]], indent: str = "  ") -> list[str]:
         if not tracked and m.get("verdict_detail"):
             notes.append(f"{indent}   leg {g['index'] + 1}: {m['verdict_detail']}")
         lim = g.get("limit")
-        if lim:
+        if lim and (tracked or "no settling time" not in lim["text"]):  # else the verdict has said why
             notes.append(f"{indent}   leg {g['index'] + 1}: {lim['text']}")
         if g.get("kind") == "ramp":
             notes.append(f"{indent}   leg {g['index'] + 1}: a ramp, the new level reached at {g['t_level_s']:.2f} s; "
