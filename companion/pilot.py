@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from companion.airspeed import MIN_AIRSPEED_M_S, airspeed_scale, scaled_step
-from companion.config import ClockKind, CompanionConfig
+from companion.config import CompanionConfig
 from companion.consent import EngageSwitch, GcsWatch
 from companion.control_step import ControlStep, RollController
 from companion.controller import build_controller
@@ -37,6 +37,7 @@ from companion.output import command_message, release_message
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
+from protocol.clock import ClockKind
 from protocol.errors import ProtocolError
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.recording import MODE_EVENT, ControlRecord, mode_change
@@ -112,6 +113,10 @@ class Pilot:
         elif controller is None:
             controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
         self.controller = controller
+        if config.clock is ClockKind.LOCKSTEP and hasattr(controller, "synchronous"):
+            # lockstep: a planning controller waits for each plan at its start tick (deterministic;
+            # the plant waits for us anyway), as a realtime flight does when every solve is on time
+            controller.synchronous = True
         self.reference_kind = ReferenceKind(config.reference)
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID
@@ -141,6 +146,7 @@ class Pilot:
         self._bound_s = 0.0  # lockstep: time since the first engagement, accumulated (see since_first_engagement_s)
         self._bound_mark: tuple[float, float] | None = None  # (scheduler, vehicle) time of the last update
         self._protected_stepped_ms: int | None = None
+        self._repeat_unanswered = False  # lockstep: the plant sent an ATTITUDE again (our answer was lost)
         self._next_hello_s = -math.inf
         self.refused: list[Refusal] = []
         self._refused_texts: tuple[str, ...] = ()
@@ -170,6 +176,8 @@ class Pilot:
         tracking time from the designed loop's expected settling on its model."""
         if self.excitation is not None:
             return None
+        if getattr(controller, "reads_ahead", False) or hasattr(controller, "synchronous"):
+            return None  # a planning controller judges itself against its own plan's prediction
         try:
             make = _shadow(config)  # the flight's controller, built again (fresh: never stepped)
             check = ModelCheck(make, config.model, config.period_s)
@@ -319,6 +327,7 @@ class Pilot:
             self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
+                self._repeat_unanswered = True
             if self.attitude is not None and 0 < self.attitude.time_boot_ms - int(msg.time_boot_ms) <= _LATE_MS:
                 # overtaken on the link (delay jitter): the newer sample already in hand stays; a
                 # jump back by more is a restarted autopilot clock, taken as it comes
@@ -665,15 +674,19 @@ class Pilot:
         The plant advances only on an override; answering each new ATTITUDE with a release lets
         the aircraft fly on without us, as it would in real time: after a protection trip, and
         while not engaged (the engage switch low, the ground station silent, the autopilot out of
-        MANUAL), so that the switch or the mode can change at all.
+        MANUAL), so that the switch or the mode can change at all. A repeat of the sample already
+        answered means the answer was lost on the link: it is answered again, or the plant would
+        wait for it for ever (it steps at most once per ATTITUDE).
         """
         a = self.attitude
         due = (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
                and self.rc is not None and a is not None
-               and a.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+               and (a.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+                    or self._repeat_unanswered)
                and (self.state.mode is Mode.PROTECTED or self._standby_flies_on(now_s)))
         if due and a is not None:
             self._protected_stepped_ms = a.time_boot_ms
+            self._repeat_unanswered = False
         return due
 
     def _time_since_engage_s(self, now_s: float) -> float:
@@ -732,8 +745,14 @@ class Pilot:
             self._stale_ticks = 0
         r = self._reference(t_rel)
         lead = self.controller.lead_s  # a previewing controller also reads the reference ahead
-        step = (self.controller.step(r, a.roll_rad, self._reference(t_rel + lead)) if lead > 0.0
-                else self.controller.step(r, a.roll_rad))
+        if lead > 0.0 and getattr(self.controller, "reads_ahead", False):
+            # a planning controller reads the reference anywhere within its preview
+            step = self.controller.step(r, a.roll_rad, self._reference(t_rel + lead),  # type: ignore[call-arg]
+                                        ahead=lambda s: self._reference(t_rel + s))
+        elif lead > 0.0:
+            step = self.controller.step(r, a.roll_rad, self._reference(t_rel + lead))
+        else:
+            step = self.controller.step(r, a.roll_rad)
         ref_v = self.config.reference_airspeed_m_s
         if ref_v is not None and self.excitation is None:
             if self.airspeed_m_s is None and not self._airspeed_missing_said:
@@ -812,6 +831,7 @@ class Pilot:
             t_s, roll_rad=a.roll_rad, rollspeed_rad_s=a.rollspeed_rad_s,
             error_rad=step.error_rad if self.excitation is None else 0.0,
             u_rad=step.u_rad, saturated=rec["saturated"], u_norm=rc.rc_map.norm_from_pwm(rec["aileron_pwm"]),
+            predicted_rad=step.predicted_rad if self.excitation is None else math.nan,
         )
         rec["envelope"] = self.envelope.usage
         if breach is not None and self.config.dry_run:
