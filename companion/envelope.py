@@ -161,7 +161,7 @@ class Envelope:
     limits: EnvelopeLimits = field(default_factory=EnvelopeLimits)
     plant_sign: int = 1
     plant_inv_dc_gain: float = 0.0  # 1 / G(0): aileron per roll at steady state (0: integrating model)
-    tracking_s: float = TRACKING_FLOOR_S  # the pilot sets it from the designed loop's expected settling
+    tracking_s: float = math.inf  # off until set from the designed loop's expected settling (the pilot does)
     peaks: EnvelopePeaks = field(default_factory=EnvelopePeaks)
 
     def __post_init__(self) -> None:
