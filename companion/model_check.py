@@ -32,6 +32,7 @@ ERROR_FLOOR_RAD = math.radians(3.0)
 ERROR_FRACTION = 0.25  # of |reference|
 HOLD_S = 5.0
 SETTLE_BAND = 0.05
+SETTLED_FOR_S = 5.0
 
 
 def discrete_model(model: Any, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -51,17 +52,19 @@ def expected_settling_s(make: Callable[[], RollController], model: Any, dt_s: fl
     ctl.reset(0.0)
     x = np.zeros(a.shape[0])
     n = int(horizon_s / dt_s)
-    y = np.empty(n)
+    calm = int(SETTLED_FOR_S / dt_s)  # this long inside the band: settled (the rest is not simulated)
+    last_out = -1
     for k in range(n):
-        y[k] = float(c @ x)
-        s = ctl.step(amplitude_rad, y[k], amplitude_rad) if ctl.lead_s > 0.0 else ctl.step(amplitude_rad, y[k])
+        y = float(c @ x)
+        if abs(y / amplitude_rad - 1.0) > SETTLE_BAND:
+            last_out = k
+        elif k - last_out >= calm:
+            return float((last_out + 1) * dt_s)
+        s = ctl.step(amplitude_rad, y, amplitude_rad) if ctl.lead_s > 0.0 else ctl.step(amplitude_rad, y)
         x = a @ x + b * s.u_rad
         if not np.all(np.isfinite(x)):
             return math.inf
-    out = np.nonzero(np.abs(y / amplitude_rad - 1.0) > SETTLE_BAND)[0]
-    if out.size == 0:
-        return 0.0
-    return math.inf if out[-1] >= n - 1 else float((out[-1] + 1) * dt_s)
+    return math.inf
 
 
 class ModelCheck:

@@ -130,7 +130,11 @@ class Pilot:
         sign, inv_dc = _plant_dc(config.model)
         self.envelope = Envelope(config.envelope_limits, plant_sign=sign, plant_inv_dc_gain=inv_dc)
         self.expected_settling_s: float | None = None  # the designed loop's, on its model (5 % band)
-        self.model_check = self._model_check(config, self.controller)
+        self.model_check: ModelCheck | None = None  # in use from the engagement after it is built
+        self._built_check: ModelCheck | None = None
+        self._tracking_s = math.inf
+        self._check_thread: Any = None  # realtime: builds the model check, started once configured
+        self._start_model_check(config, self.controller)
         self._predicted: float | None = None  # the model check's roll for the last stepped tick
         self.airspeed_m_s: float | None = None  # VFR_HUD's, the newest
         self._scale = 1.0  # the airspeed scale of the last stepped tick
@@ -171,13 +175,26 @@ class Pilot:
         self.finished = False
 
     # -- helpers --------------------------------------------------------------------------------
-    def _model_check(self, config: CompanionConfig, controller: RollController) -> ModelCheck | None:
-        """The in-flight model check (none for an excitation: no loop to predict), and the envelope's
-        tracking time from the designed loop's expected settling on its model."""
+    def _start_model_check(self, config: CompanionConfig, controller: RollController) -> None:
+        """Build the in-flight model check (none for an excitation: no loop to predict; none for a
+        planning controller, which judges itself against its own plan) and the envelope's tracking
+        time from the designed loop's expected settling on its model. Lockstep: now (the flight is
+        the same on every run); realtime: on a thread started once configured, so neither the
+        start-up nor the configuration waits for the simulation (the check and the tracking time
+        hold from the next engagement)."""
         if self.excitation is not None:
-            return None
+            return
         if getattr(controller, "reads_ahead", False) or hasattr(controller, "synchronous"):
-            return None  # a planning controller judges itself against its own plan's prediction
+            return
+        if config.clock is ClockKind.LOCKSTEP:
+            self._build_model_check(config, controller.lead_s)
+        else:
+            import threading
+
+            self._check_thread = threading.Thread(target=self._build_model_check, args=(config, controller.lead_s),
+                                                  daemon=True, name="model-check")
+
+    def _build_model_check(self, config: CompanionConfig, lead_s: float) -> None:
         try:
             make = _shadow(config)  # the flight's controller, built again (fresh: never stepped)
             check = ModelCheck(make, config.model, config.period_s)
@@ -186,10 +203,10 @@ class Pilot:
                 _SETTLING[key] = expected_settling_s(make, config.model, config.period_s)
             settle = _SETTLING[key]
         except (ValueError, ArithmeticError, np.linalg.LinAlgError, ProtocolError):
-            return None
-        self.envelope.tracking_s = tracking_time_s(settle, controller.lead_s)
+            return
         self.expected_settling_s = settle
-        return check
+        self._tracking_s = tracking_time_s(settle, lead_s)
+        self._built_check = check  # last: the engagement takes both
 
     def model_check_summary(self) -> dict[str, Any] | None:
         """The model check's figures for the run summary (None for an excitation)."""
@@ -462,6 +479,8 @@ class Pilot:
                  "params": {k: v for k, v in hs.params.items()}},
             )
             self._fire(Event.CONFIGURED)
+            if self._check_thread is not None and self._check_thread.ident is None:
+                self._check_thread.start()  # realtime: the model check is built once configured
 
     # -- time -----------------------------------------------------------------------------------
     def housekeeping(self, now_s: float) -> list[MAVLinkMessage]:
@@ -567,6 +586,9 @@ class Pilot:
             u0 = u0_norm * self.config.aileron_limit_rad
         if not automatic:
             self.controller.reset(u0)
+        if self._built_check is not None and self.model_check is None:
+            self.model_check = self._built_check
+            self.envelope.tracking_s = self._tracking_s
         if self.model_check is not None and self.attitude is not None:
             self.model_check.reset(self.attitude.roll_rad, u0)
         # else the controller resumes as it stopped, as the reference does (it was not stepped during

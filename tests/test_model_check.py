@@ -17,6 +17,7 @@ from companion.controller import build_controller
 from companion.envelope import TRACKING_FLOOR_S, Check, Envelope, tracking_time_s
 from companion.model_check import ModelCheck, discrete_model, expected_settling_s
 from companion.pilot import Pilot
+from protocol.clock import ClockKind
 
 DT = 0.02
 C172 = 'name = "c172"\n[transfer_function]\nnum = [11.0]\nden = [1.0, 4.5, 0.0]\n'
@@ -76,11 +77,12 @@ def test_a_steady_error_of_many_degrees_is_released_after_the_tracking_time(tmp_
     f.write_text(C172)
     from companion.cli import _model
 
-    pilot = Pilot(CompanionConfig(controller="pi-ffc", model=_model(str(f)), model_source=str(f)))
+    pilot = Pilot(CompanionConfig(controller="pi-ffc", model=_model(str(f)), model_source=str(f),
+                                  clock=ClockKind.LOCKSTEP))  # (realtime: built on a thread)
     assert pilot.expected_settling_s is not None and pilot.expected_settling_s < 5.0
-    limit = pilot.envelope.tracking_s
+    limit = pilot._tracking_s  # the envelope takes it at the engagement
     assert limit == tracking_time_s(pilot.expected_settling_s) < 25.0
-    env = Envelope(tracking_s=pilot.envelope.tracking_s)
+    env = Envelope(tracking_s=limit)
     r, y = math.radians(20.0), math.radians(36.9)
     breach, t = None, 0.0
     while breach is None and t < 60.0:
