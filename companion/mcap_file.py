@@ -85,6 +85,9 @@ def _message_encoder(msg: Any) -> Callable[[Any], bytes]:
     return fast
 
 
+_IFLAG_SIGNED = 0x01  # the one MAVLink 2 incompatibility flag a parser accepts
+
+
 class Tee(Protocol):
     """A second consumer of what a recording holds (``companion.live.LiveServer``): told each channel
     as it is registered and given each message as it is written, the same bytes at the same log time."""
@@ -170,7 +173,9 @@ class RecordingFile:
         if recording.never_recorded(raw):
             self.stats["redacted"] += 1
             return None
-        frames = self._decoder.feed(raw)
+        frames = self._one_frame(raw)
+        if frames is None:
+            frames = self._decoder.feed(raw)
         msg = next((fr.msg for fr in frames if fr.msg is not None), None)
         pub = recording.publish_time_ns(msg, log_time_ns)
         rt = recording.raw_topic(direction)
@@ -188,6 +193,20 @@ class RecordingFile:
                 enc = self._encoders[name] = _message_encoder(msg)
             self._add(known[0], known[1], enc(msg), log_time_ns, pub)
         return frames
+
+    def _one_frame(self, raw: bytes) -> list[Frame] | None:
+        """``raw`` decoded directly when it is exactly one well-formed frame (what a flight records:
+        one frame per record), as the parser would decode it, without its byte-by-byte framing;
+        None for anything else (the parser then says what it is)."""
+        if len(raw) < 8 or raw[0] not in (0xFD, 0xFE) or (raw[0] == 0xFD and raw[2] & ~_IFLAG_SIGNED):
+            return None
+        try:
+            msg = self._decoder.mav.decode(bytearray(raw))
+        except Exception:  # bad CRC, length, payload: the parser's path reports it
+            return None
+        if msg.get_type().startswith("UNKNOWN_") or msg.get_type() == "BAD_DATA":
+            return None
+        return [Frame(raw, msg)]
 
     def rejected(self, reason: str, raw: bytes, log_time_ns: int) -> None:
         """Input that was not a valid frame: its reason, length and (unless redacted) first bytes."""

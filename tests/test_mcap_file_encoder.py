@@ -95,3 +95,49 @@ def test_json_records_are_written_as_the_reference_writes_them(tmp_path, record)
     with open(tmp_path / "r.mcap", "rb") as fh:
         got = [m.data for _s, _c, m in make_reader(fh).iter_messages()]
     assert got == [recording.json_body(r) for r in records]
+
+
+def _wire_samples() -> list[bytes]:
+    from protocol.signing import signing_timestamp
+
+    v2, v1 = Codec(1, 1), Codec(1, 1)
+    v1.mav.WIRE_PROTOCOL_VERSION = "1.0"
+    signed = Codec(1, 1)
+    signed.setup_signing(b"k" * 32, link_id=1, timestamp=signing_timestamp(1.7e9), allow_unsigned=True)
+    att = dialect.MAVLink_attitude_message(1234, 0.1, float("nan"), 0.3, 0.0, 0.0, 0.0)
+    ov = dialect.MAVLink_rc_channels_override_message(1, 1, *([1500] + [65535] * 17))
+    text = dialect.MAVLink_statustext_message(4, b"hello", 0, 0)
+    good = [v2.encode(att), v2.encode(ov), v2.encode(text), signed.encode(att)]
+    try:
+        good.append(v1.mav.heartbeat_encode(1, 3, 0, 0, 4, 3).pack(v1.mav))
+    except Exception:  # pragma: no cover - a pymavlink without MAVLink 1 packing
+        pass
+    bad_crc = bytearray(good[0])
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(good[0])
+    unknown[7] = 0xEE  # a message id nobody defines (the CRC is then wrong too)
+    flags = bytearray(good[0])
+    flags[2] = 0x02  # an incompatibility flag no parser accepts
+    return [*good, bytes(bad_crc), bytes(unknown), bytes(flags), good[0] + good[1], good[0][:-3], b"\xfd\x01"]
+
+
+def test_direct_decoding_records_what_the_parser_would(tmp_path, monkeypatch):
+    """Oracle: the same frames recorded through the parser alone (``_one_frame`` turned off)."""
+    from mcap.reader import make_reader
+
+    from companion.mcap_file import RecordingFile
+
+    def record(path, direct: bool) -> list[tuple[str, bytes, int]]:
+        with RecordingFile(str(path), library="test") as f:
+            if not direct:
+                monkeypatch.setattr(f, "_one_frame", lambda raw: None)
+            for i, raw in enumerate(_wire_samples()):
+                frames = f.frame("rx", raw, 1000 + i)
+                if frames is not None and not any(fr.msg is not None for fr in frames):
+                    f.rejected("undecodable frame", raw, 1000 + i)
+        with open(path, "rb") as fh:
+            return [(c.topic, m.data, m.publish_time) for _s, c, m in make_reader(fh).iter_messages()]
+
+    direct, parsed = record(tmp_path / "d.mcap", True), record(tmp_path / "p.mcap", False)
+    assert direct == parsed
+    assert any(t == "mavlink/rx/ATTITUDE" for t, _, _ in direct)
