@@ -137,6 +137,18 @@ def test_a_step_released_at_its_change_is_released_early_not_no_step() -> None:
     assert "released early" in text and "no settling time" not in text  # the verdict says why, once
 
 
+def test_a_leg_that_did_not_settle_shows_no_final_value_only_its_last() -> None:
+    from tools.logs.legs import format_legs
+
+    legs = _legs(_lag_flight([(1.0, 0.2), (30.0, 0.4), (32.0, 0.1)], 60.0))
+    rows = format_legs(legs)
+    second = next(r for r in rows if r.split()[:1] == ["2"])
+    assert "did not settle" in second and second.split()[-1] == "-"  # no "final" for a response still moving
+    assert any(r.strip().startswith("leg 2: did not settle before the next change") and "last value" in r for r in rows)
+    first = next(r for r in rows if r.split()[:1] == ["1"])
+    assert first.split()[-1] == f"{legs[0]['true_roll']['final_value']:.4f}"
+
+
 def test_a_dry_run_has_no_step_figures() -> None:
     c = _lag_flight([(1.0, 0.2)], 10.0)
     c["roll_rad"] = np.zeros_like(c["t_s"])  # nothing was sent: the roll never moved

@@ -29,6 +29,7 @@ import numpy as np
 from tools.logs._segments import SegmentKind, segment_reference
 from tools.logs.metrics import (
     DRY_RUN_DETAIL,
+    FIGURES_VALID,
     Engagement,
     Verdict,
     control_arrays,
@@ -397,7 +398,7 @@ def format_legs(legs: list[dict[str, Any]], indent: str = "  ") -> list[str]:
         out.append(indent + f"{g['index'] + 1:>2} {g['t_change_s']:>7.2f} {g['from_deg']:>7.1f} -> {g['to_deg']:<6.1f} "
                    f"{m.get('verdict', '-'):<26} {_n(m.get('settling_time_s')):>12} "
                    f"{_n(g.get('undershoot_pct') if tracked else None):>14} {_n(m.get('overshoot_pct')):>13} "
-                   f"{_n(m.get('final_value'), '.4f'):>7}")
+                   f"{_n(m.get('final_value') if Verdict(m.get('verdict', 'no step')) in FIGURES_VALID else None, '.4f'):>7}")
         if not tracked and m.get("verdict_detail"):
             notes.append(f"{indent}   leg {g['index'] + 1}: {m['verdict_detail']}")
         lim = g.get("limit")

@@ -6,6 +6,11 @@ import math
 import os
 from typing import Any
 
+from tools.logs.metrics import FIGURES_VALID
+
+SETTLED = frozenset(v.value for v in FIGURES_VALID)
+"""Verdicts with a final value (the others' windows end before the response settled)."""
+
 __all__ = ["format_markdown"]
 
 
@@ -19,8 +24,9 @@ def _step_cells(m: dict[str, Any] | None) -> str:
     """verdict | rise | settling | overshoot | undershoot | final: figures only where the verdict makes them valid."""
     m = m or {}
     v = m.get("verdict") or "n/a"
-    if m.get("rise_time_s") is None:
-        return f"{v} | - | - | - | - | {_f(m.get('final_value'), '.4f')}"
+    if m.get("rise_time_s") is None:  # no final value unless it settled (its last value is in the notes)
+        final = m.get("final_value") if v in SETTLED else None
+        return f"{v} | - | - | - | - | {_f(final, '.4f')}"
     return (f"{v} | {_f(m.get('rise_time_s'))} | {_f(m.get('settling_time_s'))} | {_f(m.get('overshoot_pct'))} | "
             f"{_f(m.get('undershoot_pct'))} | {_f(m.get('final_value'), '.4f')}")
 
@@ -40,12 +46,13 @@ def _legs_table(legs: list[dict[str, Any]], plant: dict[str, Any] | None) -> lis
     for g in legs:
         m = g.get("true_roll") or {}
         tracked = m.get("verdict") == "tracked"
+        settled = m.get("verdict") in SETTLED  # else no final value: the verdict's detail gives the last one
         lim = (g.get("limit") or {}).get("text", "")
         rest = "yes" if g.get("from_rest") else ("no" if "from_rest" in g else "-")
         L.append(f"| {g['index'] + 1} | {g['engagement'] + 1} | {g['t_change_s']:.2f} | {g['from_deg']:.1f} -> "
                  f"{g['to_deg']:.1f} | {m.get('verdict', '-')} | {_f(m.get('settling_time_s'))} | "
                  f"{_f(g.get('undershoot_pct') if tracked else None)} | {_f(m.get('overshoot_pct'))} | "
-                 f"{_f(m.get('final_value'), '.4f')} | {rest} | {lim} |")
+                 f"{_f(m.get('final_value') if settled else None, '.4f')} | {rest} | {lim} |")
         if not tracked and m.get("verdict_detail"):
             notes.append(f"- leg {g['index'] + 1}: {m['verdict']}: {m['verdict_detail']}")
         if g.get("from_rest") is False and g.get("rest"):
