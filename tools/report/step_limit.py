@@ -91,6 +91,11 @@ def _controller_points(progress: Progress) -> list[dict[str, Any]]:
     return points
 
 
+LP_TOLERANCE = 1e-7
+"""HiGHS's primal feasibility tolerance (scipy's default) [of the step]: a least undershoot below it
+is no undershoot the LP can tell from none."""
+
+
 LEAST_TIME_FACTORS: tuple[float, ...] = (1.0, 1.1, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0)
 """On a model other than thesis-roll the table's settling times are these multiples of the least
 settling time the actuator allows (the thesis's 6-25 s belong to its slow G(s))."""
@@ -135,6 +140,13 @@ def run(opts: Options, progress: Progress) -> StepResult:
     base = LimitProblem(num=num, den=den, amplitude_deg=amplitude, preview_s=preview,
                         aileron_limit_deg=act.limit_deg, rate_limit_deg_s=act.rate_deg_s, time_constant_s=act.lag_s)
     integrating = den[-1] == 0.0
+    if num[-1] == 0.0 and not integrating:
+        raise ValueError(f"{model} has a zero at s = 0: no aileron holds a step at rest, so no step settles")
+    if not integrating and abs(amplitude * den[-1] / num[-1]) > act.limit_deg:
+        u_deg = abs(amplitude * den[-1] / num[-1])
+        raise ValueError(f"--amplitude {amplitude:g}: {model} holds it with {u_deg:.3g} deg of aileron at rest "
+                         f"(DC gain {num[-1] / den[-1]:.4g}), more than its {act.limit_deg:g} deg limit: no step that "
+                         f"large settles; at most {act.limit_deg * abs(num[-1] / den[-1]):.3g} deg")
     lps: dict[float, Any] = {}
 
     def solve(ts: float) -> Any:
@@ -148,7 +160,8 @@ def run(opts: Options, progress: Progress) -> StepResult:
 
     rhp = has_rhp_zero(num)
     t_min = math.nan
-    if model != "thesis-roll" or not rhp:  # thesis-roll's table is at 6-25 s, far above its least time
+    nominal = model == "thesis-roll" and amplitude == 30.0 and preview == 0.0
+    if not nominal or not rhp:  # the nominal table is at 6-25 s, above its least time (a 45 deg step cannot settle in 6 s)
         progress("limit: the least settling time the actuator allows (a bisection over the LP)")
         t_min = _round_up(least_settling_time(pct, math.inf if rhp else 0.0))
         res.rows.append(Row(f"least settling time, {'any' if rhp else 'no'} undershoot", t_min, None, "s",
@@ -180,13 +193,14 @@ def run(opts: Options, progress: Progress) -> StepResult:
         mid = 100.0 * float(undershoot_bound(ts, z)) if math.isfinite(z) else math.nan
         curve.append((ts, sol.undershoot_pct, mid, sol))
     res.rows.append(Row("slow real RHP zero", z, None, "rad/s", "roots of the numerator"))
-    nominal = model == "thesis-roll" and amplitude == 30.0 and preview == 0.0
     for ts, pct_, mid, sol in curve:
         ratio = pct_ / mid if mid > 0 else math.nan
         issue = ISSUE_FIGURES.get(ts) if nominal else None
         res.rows.append(LimitRow(f"limit at ts = {ts:g} s", pct_, issue, "%",
                                  "issue 11 (round-one LP)" if issue is not None else "LP (HiGHS)",
-                                 f"{sol.status}; {ratio:.2f} x Middleton ({mid:.3g} %)",
+                                 f"{sol.status}; {ratio:.2f} x Middleton ({mid:.3g} %)" + (
+                                     "; at HiGHS's feasibility tolerance (1e-7 of the step): none within it"
+                                     if 0.0 <= pct_ < 100.0 * LP_TOLERANCE else ""),
                                  settling_s=ts, undershoot_pct=pct_, middleton_pct=mid))
     res.tables["limit"] = [{"settling_s": ts, "undershoot_pct": p, "middleton_pct": mid,
                             "lp_over_middleton": p / mid if mid > 0 else math.nan} for ts, p, mid, _ in curve]
