@@ -75,7 +75,7 @@ soak: $(STAMP)
 # flight ended classified, every recording reads back indexed and no engaged tick passed the
 # envelope, and writes $(CHAOS_DIR)/chaos.md and chaos.png. The campaign's own exit status is 1
 # when any flight did not complete (a released flight is an outcome here, not a failure): ignored.
-# It resumes an interrupted campaign. About 45 min on two loaded cores, niced.
+# It resumes an interrupted campaign. About 35 min on two cores loaded by other work, niced.
 CHAOS_DIR ?= runs/chaos
 chaos: $(STAMP)
 	-nice $(PY) -m tools campaign tools/campaign/chaos.toml --out $(CHAOS_DIR) --resume --no-plots

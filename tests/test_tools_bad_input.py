@@ -62,6 +62,9 @@ TABLE = [
     ("campaign {spec} --out {afile}", "--out"),
     ("campaign {spec} --out {newdir} --workers 0", "--workers"),
     ("campaign {missing} --out {newdir}", "missing.mcap"),
+    # chaos: a directory that holds no campaign
+    ("chaos {adir}", "results.jsonl"),
+    ("chaos {missing}", "results.jsonl"),
     # soak, identify, layout
     ("soak --minutes -1", "--minutes"),
     ("soak --rate 0", "--rate"),
