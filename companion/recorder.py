@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import gc
 import json
 import marshal
 import os
@@ -42,11 +43,12 @@ from protocol.mavlink import MAVLinkMessage
 
 __all__ = ["Recorder", "RecorderStats"]
 
-WRITER_START = "exec"
-"""How the writer process starts: ``"exec"``, a fresh ``python -m companion._mcap_writer`` (about
-0.15 s of interpreter start and imports), or ``"fork"``, a fork of this process, which has imported
-the writer's code already (milliseconds). Fork is used only while this process is single-threaded;
-a flight launcher (``tools.campaign``) sets it for the companions it forks."""
+WRITER_START = "fork"
+"""How the writer process starts: ``"fork"``, a fork of this process, which has imported the writer's
+code already (milliseconds; its CPU for a 30 s lockstep flight 0.2 s against 0.4 s exec'd), or
+``"exec"``, a fresh ``python -m companion._mcap_writer`` (about 0.2 s of CPU for interpreter start
+and imports). Fork is used only while this process is single-threaded (otherwise exec); the forked
+writer freezes the objects it inherited (``gc.freeze``), so its collections leave them alone."""
 
 _PIPE_BUF = 4096  # writes up to this size are atomic on a pipe
 _F_SETPIPE_SZ = 1031  # Linux fcntl: grow the pipe so bursts fit
@@ -83,10 +85,15 @@ class _ForkedWriter:
         if pid == 0:  # the writer: stdin/stdout are the pipes, nothing else of the companion's kept open
             code = 1
             try:
+                gc.freeze()  # the parent's objects: never scanned here, so their pages stay shared
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 os.dup2(in_r, 0)
                 os.dup2(out_w, 1)
                 os.closerange(3, 1 << 16)
+                # the writer speaks through sys.stdin/sys.stdout: make them the pipes whatever the
+                # parent had put there (a test runner's capture, a wrapped stream)
+                sys.stdin = open(0, encoding="utf-8", closefd=False)
+                sys.stdout = open(1, "w", encoding="utf-8", closefd=False)
                 code = _mcap_writer.main(argv)
             finally:
                 try:
