@@ -238,7 +238,7 @@ class PlanController:
         self._last_solve_ms = math.nan
         self._next_id = 1
         self._pending: dict[str, Any] | None = None
-        self._pending_stale = False
+        self._jumps: list[tuple[int, float]] = []  # (tick, size) of the jumps since the last request
         self._ready: tuple[dict[str, Any], dict[str, Any]] | None = None
         self._want = False
         self._fb_z[:] = 0.0
@@ -250,6 +250,8 @@ class PlanController:
         self._r_last: float | None = None
         self._leg_from = 0.0
         self._leg_k = 0
+        self._r_moving = False
+        self._r_change_k = 0
         if y0_rad is not None and math.isfinite(float(y0_rad)):
             self._start(float(y0_rad))
         # answers to requests of a previous engagement are dropped when they come
@@ -301,7 +303,9 @@ class PlanController:
         ref = self._window(ks, r_now, ahead)
         assert self._y0 is not None
         y_now = self._y0 + self._gain * float(self._c @ x)
-        since = (ks - self._leg_k) * self.dt_s
+        # the leg's settling is counted from the reference's last change (a step: the leg's start;
+        # a ramp: where it got to), as the planner counts it for the changes it sees ahead
+        since = (ks - self._r_change_k) * self.dt_s
         # plain floats only (marshal writes a numpy scalar as bytes)
         req = {"id": self._next_id, "x0": x.tolist(), "ref": ref[1:].tolist(), "u_prev": float(self._seq_at(ks - 1)),
                "y_off": float(self._y0), "gain": float(self._gain), "y_now": float(y_now),
@@ -311,7 +315,7 @@ class PlanController:
         except OSError:
             return  # the worker is gone: the plan in force flies on
         self._pending = {"id": self._next_id, "ks": ks, "x0": x, "ref": ref, "gain": self._gain}
-        self._pending_stale = False
+        self._jumps = []
         self._next_id += 1
         self._want = False
 
@@ -343,8 +347,7 @@ class PlanController:
             self._pending = None
             return
         self._pending = None
-        if ans.get("status") != "optimal" or self._pending_stale:
-            self._want = self._want or self._pending_stale
+        if ans.get("status") != "optimal":
             return
         if self._k > pend["ks"]:
             self.late_plans += 1
@@ -357,9 +360,24 @@ class PlanController:
         self._adopt(pend, ans)
 
     def _adopt(self, pend: dict[str, Any], ans: dict[str, Any]) -> None:
-        self._seq = np.repeat(np.asarray(ans["u"], float), self._n_sub)  # the plan is in deviations from u0
+        seq = np.repeat(np.asarray(ans["u"], float), self._n_sub)  # the plan is in deviations from u0
+        ref = pend["ref"]
+        if self._jumps:
+            # jumps of the reference after the request: each one's unit-step plan from its own
+            # tick on top of the optimum (the model is linear), as they were flown until now; the
+            # optimum for the reference as it is now is asked for next
+            ks, unit = pend["ks"], self._unit
+            n = max(seq.size, max(unit.size - (ks - kj) for kj, _ in self._jumps))
+            seq = np.concatenate([seq, np.full(max(0, n - seq.size), seq[-1])])
+            for kj, size in self._jumps:
+                idx = np.minimum(np.arange(n) + (ks - kj), unit.size - 1)
+                seq = seq + size / pend["gain"] * unit[idx]
+            ref = ref + sum(size for _, size in self._jumps)
+            self._jumps = []
+            self._want = True
+        self._seq = seq
         self._seq_k0 = pend["ks"]
-        self._ref = pend["ref"]
+        self._ref = ref
         self._ref_k0 = pend["ks"]
         self._x_p = pend["x0"].copy()
         self._plan_gain = pend["gain"]
@@ -392,8 +410,7 @@ class PlanController:
         ready = self._ready
         if ready is not None and ready[0]["ks"] <= k:
             self._ready = None
-            if not self._pending_stale:
-                self._adopt(*ready)
+            self._adopt(*ready)
         if self._pending is not None:
             self._receive()
             ready = self._ready
@@ -406,10 +423,15 @@ class PlanController:
         jump = r_rad - assumed
         causal = self.lead_s <= 0.0 or ahead is None
         assert self._r_last is not None
-        if abs(r_rad - self._r_last) > tol:  # a new leg (its size sets the band)
-            self._leg_from = self._r_last if abs(r_rad - self._r_last) > math.radians(0.5) else self._leg_from
-            if abs(r_rad - self._r_last) > math.radians(0.5):
-                self._leg_k = k
+        moved = abs(r_rad - self._r_last) > 1e-7  # a held reference is exactly constant; a slow ramp moves a little each tick
+        if moved and (abs(r_rad - self._r_last) > math.radians(0.5) or not self._r_moving):
+            # a new leg (its size sets the band, its start the settling time): a jump, or the
+            # reference moving again after it held (a ramp is one leg from where it began)
+            self._leg_from = self._r_last
+            self._leg_k = k
+        if moved:
+            self._r_change_k = k
+        self._r_moving = moved
         self._r_last = r_rad
         if causal and abs(jump) > tol:
             # unannounced: the unit-step plan scaled by the jump, on top of the plan in force, until
@@ -425,8 +447,8 @@ class PlanController:
             self._ref_k0 = k
             self._fallback = True
             self._plan_id = -1
-            self._pending_stale = self._pending is not None or self._ready is not None
-            self._ready = None
+            if self._pending is not None or self._ready is not None:
+                self._jumps.append((k, jump))  # the plan on its way is for the reference before it
             self._want = True
         elif not causal:
             end = ahead(self.lead_s) if ahead is not None else r_rad

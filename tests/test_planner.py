@@ -237,3 +237,22 @@ def test_reset_non_finite_input_and_a_dead_solver() -> None:
         assert s.u_rad == pytest.approx(0.1, abs=1e-6)  # bumpless: the held surface, no plan yet
     finally:
         ctrl.close()
+
+
+def test_a_ramp_is_one_leg_from_where_it_began() -> None:
+    # 0 -> 30 deg, held, then back to 0 in 10 s without preview: the ramp down is a leg of its own
+    # (from 30 deg, when it began), not the tail of the engagement's first leg, whose settling time
+    # had long passed (that asked the plan to be in the band at once and bought it with a dip the
+    # wrong way of most of the leg)
+    def ref(s: float) -> float:
+        return AMP if s < 25.0 else max(0.0, AMP * (1.0 - (s - 25.0) / 10.0))
+
+    ctrl = _controller()
+    try:
+        t, y, _u, _p = _fly(ctrl, THESIS_ROLL_NUM, THESIS_ROLL_DEN, 50.0, ref)
+    finally:
+        ctrl.close()
+    down = t >= 25.0
+    wrong_way = float(np.max(y[down])) - float(y[np.searchsorted(t, 25.0)])
+    assert wrong_way <= 0.15 * AMP, math.degrees(wrong_way)
+    assert _settled(t[down], y[down], 0.0, AMP, 25.0) <= 10.0 + 14.0  # the ramp, then a leg's settling
