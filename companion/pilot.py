@@ -149,6 +149,7 @@ class Pilot:
         self._engaged_at_s: float | None = None
         self._last_stepped_ms: int | None = None
         self._last_pwm: int | None = None
+        self._pwm_carry = 0.0  # a controller that asks for it: the rounding left over, sent on the next tick
         self._last_record: ControlRecord | None = None
         self._limit_deg = math.degrees(config.aileron_limit_rad)  # recorded each tick: plots draw the limit
         self._stale_ticks = 0
@@ -197,6 +198,7 @@ class Pilot:
     def _release(self) -> MAVLinkMessage:
         self.counters.releases += 1
         self._last_pwm = None
+        self._pwm_carry = 0.0
         return self._release_msg()
 
     def hello(self) -> MAVLinkMessage:
@@ -703,7 +705,18 @@ class Pilot:
             step = self.controller.step(r, a.roll_rad)
         self.counters.controller_steps += 1
         self._last_stepped_ms = a.time_boot_ms
-        self._last_pwm = rc.rc_map.pwm_from_norm(step.u_rad / self.config.aileron_limit_rad)
+        u_norm = step.u_rad / self.config.aileron_limit_rad
+        if getattr(self.controller, "spreads_rounding", False):
+            # one microsecond of PWM moves a non-integrating roll's steady state by more than a small
+            # step's settling band, so a loop with integral action cycles between two PWM values; the
+            # rounding left over is sent on the next tick instead (first-order error feedback): the
+            # mean PWM is the command, and the tick-to-tick alternation is far above the roll's band
+            want = rc.rc_map.pwm_float_from_norm(u_norm) + self._pwm_carry
+            pwm = min(max(int(round(want)), rc.rc_map.min_pwm), rc.rc_map.max_pwm)
+            self._pwm_carry = want - pwm if abs(want - pwm) < 1.0 else 0.0
+            self._last_pwm = pwm
+        else:
+            self._last_pwm = rc.rc_map.pwm_from_norm(u_norm)
         return (None if self.excitation is not None else r), step
 
     def _control_record(self, t_rel: float, r: float | None, step: ControlStep) -> ControlRecord:

@@ -162,6 +162,9 @@ class PlanController:
     """Wait for each plan at its start tick (lockstep: deterministic); the pilot sets it."""
     reads_ahead = True
     """``step`` takes ``ahead`` (the reference ``s`` seconds ahead) when the pilot has a plan."""
+    spreads_rounding = True
+    """The pilot carries each tick's PWM rounding to the next (the prediction and the integral
+    settle a 5 deg step inside 2 % only if the mean aileron can sit between two microseconds)."""
 
     def __init__(self, p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,
                  bank_limit_rad: float = math.radians(75.0), model_name: str = "") -> None:
