@@ -390,10 +390,13 @@ def main(argv: list[str] | None = None) -> int:
     if "solver" in groups:
         sw = solver_sweep()
         report["solver"] = sw
+        from companion.plan_control import PlanParams
+
+        delay_ms = 1e3 * PlanParams().plan_delay_s
         print(f"solver alone (thesis-roll, 250 samples of 0.1 s, warm): p50 {sw['p50_ms']:.1f} ms, "
               f"p99 {sw['p99_ms']:.1f} ms, max {sw['max_ms']:.1f} ms over {sw['n']:.0f} solves; the plan delay "
-              f"is 200 ms (10 ticks at 50 Hz, 50 at 250 Hz): a solve runs in its own process and never "
-              f"takes a tick's time")
+              f"is {delay_ms:.0f} ms ({delay_ms / 20:.0f} ticks at 50 Hz, {delay_ms / 4:.0f} at 250 Hz): a solve "
+              f"runs in its own process and never takes a tick's time (a late one: the plan in force flies on)")
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1, default=float))
     return 0
