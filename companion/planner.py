@@ -14,7 +14,7 @@ over ``u_0 .. u_(N-1)`` where ``y_k`` is the predicted roll, and subject to
 - ``|u_k| <= limit``, and the surface's own rate within the limit, ``|u_k - delta_k| <= rate tau``
   (``delta_k`` the lag's state: with the command held over a sample its rate is largest at the
   start, so the rate-limited actuator flies exactly as the linear model says;
-  :mod:`companion.design.causal_limit`'s ``rate_model="surface"``);
+  :mod:`tools.design.causal_limit`'s ``rate_model="surface"``);
 - ``|y_k| <= bank limit``;
 - the wrong-way run ``U`` and the overshoot ``O``: the roll stays within the hull of where it is
   and every reference still ahead, ``min(y_now, r_j, j >= k) - U <= y_k <= max(...) + O``

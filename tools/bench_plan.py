@@ -9,7 +9,7 @@ every reference change of the flight is judged as its own leg from the TRUE roll
   start when the controller looked ahead), overshoot: past the new reference, both in % of the leg;
 - for a step from rest on a non-minimum-phase model: "x the limit", the undershoot over the least
   any controller can reach at that settling time for that step (the LP of
-  ``companion.design.causal_limit``, with the flight's preview); on a minimum-phase model: the
+  ``tools.design.causal_limit``, with the flight's preview); on a minimum-phase model: the
   settling time over the actuator-limited minimum time (the shortest settling time at which that
   LP is feasible, by bisection);
 - whether protection released.
