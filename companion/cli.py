@@ -37,7 +37,8 @@ __all__ = ["build_parser", "config_from_args", "main"]
 
 def _controller_help() -> str:
     # One paragraph per registry entry: adding a kind adds its help.
-    lines = [f"controller (default {DEFAULT_KIND.value}):"]
+    lines = [f"controller (default {DEFAULT_KIND.value}; on f16-lateral {F16_DEFAULT.value}; for a model file "
+             f"{FILE_MODEL_DEFAULT.value}, designed for it):"]
     for name, e in ENTRIES.items():
         text = textwrap.wrap(e.summary, 84)
         lines.append(f"  {name:<14} {text[0]}")
@@ -115,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
     g.add_argument("--controller", choices=kind_names(), default=None,
-                   help=f"see above (default {DEFAULT_KIND.value}; for a --model file pi-ffc, designed for it)")
+                   help=f"see above (default {DEFAULT_KIND.value}; on f16-lateral {F16_DEFAULT.value}; for a --model file "
+                        f"{FILE_MODEL_DEFAULT.value}, designed for it)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
@@ -245,12 +247,18 @@ def build_parser() -> argparse.ArgumentParser:
 FILE_MODEL_DEFAULT = ControllerKind.PI_FFC
 """What a model file flies without --controller: the default kind's feed-forward tables are for
 thesis-roll only, so pi-ffc (designed for the file at start-up; on a minimum-phase model, its PI)."""
+F16_DEFAULT = ControllerKind.PLAN
+"""What f16-lateral flies without --controller: the default kind's tables are for thesis-roll only,
+and plan, which needs none, settles its steps within 1.3-2.8x the actuator-limited minimum time
+(``make bench-plan``)."""
 
 
 def _controller(value: str | None, model: str) -> str:
     if value is not None:
         return controller_kind(value)
-    return FILE_MODEL_DEFAULT if is_model_path(model) else DEFAULT_KIND
+    if is_model_path(model):
+        return FILE_MODEL_DEFAULT
+    return F16_DEFAULT if model == Model.F16_LATERAL.value else DEFAULT_KIND
 
 
 def _model(value: str) -> Model | RollModel:

@@ -256,3 +256,12 @@ def test_a_ramp_is_one_leg_from_where_it_began() -> None:
     wrong_way = float(np.max(y[down])) - float(y[np.searchsorted(t, 25.0)])
     assert wrong_way <= 0.15 * AMP, math.degrees(wrong_way)
     assert _settled(t[down], y[down], 0.0, AMP, 25.0) <= 10.0 + 14.0  # the ramp, then a leg's settling
+
+
+def test_f16_lateral_flies_plan_without_controller() -> None:
+    # ff-2dof, the default, has tables for thesis-roll only (it refuses f16-lateral); plan needs none
+    from companion.cli import config_from_args, parse_args
+
+    assert config_from_args(parse_args(["--model", "f16-lateral"])).controller is ControllerKind.PLAN
+    assert config_from_args(parse_args([])).controller is ControllerKind.FF_2DOF
+    assert config_from_args(parse_args(["--model", "f16-lateral", "--controller", "pi"])).controller is ControllerKind.PI

@@ -73,10 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
         "beside that of the controller's augmented output, where it has one.",
     )
     from companion.design.models import Model
-    from companion.registry import DEFAULT_KIND, kind_names
+    from companion.registry import DEFAULT_KIND, ControllerKind, kind_names
 
-    p.add_argument("--controller", default=DEFAULT_KIND.value, choices=kind_names(),
-                   help=f"see 'companion --help' (default {DEFAULT_KIND.value})")
+    p.add_argument("--controller", default=None, choices=kind_names(),
+                   help=f"see 'companion --help' (default {DEFAULT_KIND.value}; on f16-lateral {ControllerKind.PLAN.value})")
     p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
@@ -315,9 +315,13 @@ def format_summary(s: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from companion.design.models import Model
+    from companion.registry import DEFAULT_KIND, ControllerKind
     from protocol.errors import ConfigError
 
     args = build_parser().parse_args(argv)
+    if args.controller is None:  # as the companion chooses without --controller
+        args.controller = (ControllerKind.PLAN if args.model == Model.F16_LATERAL.value else DEFAULT_KIND).value
     if args.out and any((Path(args.out) / n).exists() for n in ("flight.mcap", "summary.json", "flight.png")):
         print(f"sitl: error: --out: {args.out!r} already holds a flight; choose an empty or new directory",
               file=sys.stderr)
