@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.config import ClockKind, CompanionConfig
+from companion.config import CompanionConfig
 from companion.consent import EngageSwitch, GcsWatch
 from companion.control_step import ControlStep, RollController
 from companion.controller import build_controller
@@ -32,6 +32,7 @@ from companion.output import command_message, release_message
 from companion.references import ReferenceKind, reference_rad
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
+from protocol.clock import ClockKind
 from protocol.errors import ProtocolError
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.recording import MODE_EVENT, ControlRecord, mode_change
@@ -134,6 +135,7 @@ class Pilot:
         self._bound_s = 0.0  # lockstep: time since the first engagement, accumulated (see since_first_engagement_s)
         self._bound_mark: tuple[float, float] | None = None  # (scheduler, vehicle) time of the last update
         self._protected_stepped_ms: int | None = None
+        self._repeat_unanswered = False  # lockstep: the plant sent an ATTITUDE again (our answer was lost)
         self._next_hello_s = -math.inf
         self.refused: list[Refusal] = []
         self._refused_texts: tuple[str, ...] = ()
@@ -288,6 +290,7 @@ class Pilot:
             self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
+                self._repeat_unanswered = True
             if self.attitude is not None and 0 < self.attitude.time_boot_ms - int(msg.time_boot_ms) <= _LATE_MS:
                 # overtaken on the link (delay jitter): the newer sample already in hand stays; a
                 # jump back by more is a restarted autopilot clock, taken as it comes
@@ -628,15 +631,19 @@ class Pilot:
         The plant advances only on an override; answering each new ATTITUDE with a release lets
         the aircraft fly on without us, as it would in real time: after a protection trip, and
         while not engaged (the engage switch low, the ground station silent, the autopilot out of
-        MANUAL), so that the switch or the mode can change at all.
+        MANUAL), so that the switch or the mode can change at all. A repeat of the sample already
+        answered means the answer was lost on the link: it is answered again, or the plant would
+        wait for it for ever (it steps at most once per ATTITUDE).
         """
         a = self.attitude
         due = (self.state.mode in (Mode.PROTECTED, Mode.STANDBY) and self.config.clock is ClockKind.LOCKSTEP
                and self.rc is not None and a is not None
-               and a.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+               and (a.time_boot_ms not in (self._protected_stepped_ms, self._last_stepped_ms)
+                    or self._repeat_unanswered)
                and (self.state.mode is Mode.PROTECTED or self._standby_flies_on(now_s)))
         if due and a is not None:
             self._protected_stepped_ms = a.time_boot_ms
+            self._repeat_unanswered = False
         return due
 
     def _time_since_engage_s(self, now_s: float) -> float:
