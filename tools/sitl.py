@@ -22,7 +22,7 @@ from typing import Any
 
 from tools.errors import ToolError
 
-__all__ = ["main", "SitlError", "check_args", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
+__all__ = ["main", "SitlError", "check_args", "default_controller", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
            "wait_udp_bound"]
 
 
@@ -113,6 +113,15 @@ class SitlError(ToolError, RuntimeError):
         self.status = status
 
 
+def default_controller(args: argparse.Namespace) -> None:
+    """Without --controller: what the companion flies on the model when it is given none."""
+    from companion.design.models import Model
+    from companion.registry import DEFAULT_KIND, ControllerKind
+
+    if args.controller is None:
+        args.controller = (ControllerKind.PLAN if args.model == Model.F16_LATERAL.value else DEFAULT_KIND).value
+
+
 def check_args(args: argparse.Namespace) -> list[str]:
     """Refuse what the run cannot do, with the option named (ConfigError); return notes on values a
     limit will change (each says the limit), for the banner and the summary.
@@ -126,6 +135,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
     from companion.controller import build_controller
     from protocol.errors import ConfigError
 
+    default_controller(args)
     for opt, v, lo in (("--duration", args.duration, 0.0), ("--timeout", args.timeout, 0.0)):
         if not (math.isfinite(v) and v > lo):
             raise ConfigError(opt, f"must be a number of seconds > 0, got {v:g}")
@@ -156,6 +166,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
 
 def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) -> tuple[list[str], list[str]]:
     """The companion's and the plant's command lines for ``args`` (with ``-m companion.cli`` / ``-m plantsim.cli``)."""
+    default_controller(args)
     period = 1.0 / args.rate
     comp_cmd = [
         "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}",
@@ -230,6 +241,7 @@ def _finish(comp: subprocess.Popen[str], plant: subprocess.Popen[bytes], timeout
 
 
 def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
+    default_controller(args)
     out_dir = run_dir(args)
     mcap_path = out_dir / "flight.mcap"
     port = free_udp_port()
@@ -375,13 +387,9 @@ def format_summary(s: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from companion.design.models import Model
-    from companion.registry import DEFAULT_KIND, ControllerKind
     from protocol.errors import ConfigError
 
     args = build_parser().parse_args(argv)
-    if args.controller is None:  # as the companion chooses without --controller
-        args.controller = (ControllerKind.PLAN if args.model == Model.F16_LATERAL.value else DEFAULT_KIND).value
     if args.out and any((Path(args.out) / n).exists() for n in ("flight.mcap", "summary.json", "flight.png")):
         print(f"sitl: error: --out: {args.out!r} already holds a flight; choose an empty or new directory",
               file=sys.stderr)
