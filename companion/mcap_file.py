@@ -85,6 +85,9 @@ def _message_encoder(msg: Any) -> Callable[[Any], bytes]:
     return fast
 
 
+_IFLAG_SIGNED = 0x01  # the one MAVLink 2 incompatibility flag a parser accepts
+
+
 class Tee(Protocol):
     """A second consumer of what a recording holds (``companion.live.LiveServer``): told each channel
     as it is registered and given each message as it is written, the same bytes at the same log time."""
@@ -122,6 +125,7 @@ class RecordingFile:
         self._schema_data: dict[str, bytes] = {}
         self._message_channels: dict[tuple[str, str], tuple[str, int]] = {}  # (direction, name) -> (topic, id)
         self._encoders: dict[str, Callable[[Any], bytes]] = {}
+        self._json_channels: dict[str, int] = {}
         self.tee = tee
         self._decoder = Codec(0, 0, datagram=True)  # one frame per call: a datagram
         self.stats: dict[str, Any] = {"written": 0, "flushes": 0, "redacted": 0, "topics": {}}
@@ -169,7 +173,9 @@ class RecordingFile:
         if recording.never_recorded(raw):
             self.stats["redacted"] += 1
             return None
-        frames = self._decoder.feed(raw)
+        frames = self._one_frame(raw)
+        if frames is None:
+            frames = self._decoder.feed(raw)
         msg = next((fr.msg for fr in frames if fr.msg is not None), None)
         pub = recording.publish_time_ns(msg, log_time_ns)
         rt = recording.raw_topic(direction)
@@ -188,6 +194,20 @@ class RecordingFile:
             self._add(known[0], known[1], enc(msg), log_time_ns, pub)
         return frames
 
+    def _one_frame(self, raw: bytes) -> list[Frame] | None:
+        """``raw`` decoded directly when it is exactly one well-formed frame (what a flight records:
+        one frame per record), as the parser would decode it, without its byte-by-byte framing;
+        None for anything else (the parser then says what it is)."""
+        if len(raw) < 8 or raw[0] not in (0xFD, 0xFE) or (raw[0] == 0xFD and raw[2] & ~_IFLAG_SIGNED):
+            return None
+        try:
+            msg = self._decoder.mav.decode(bytearray(raw))
+        except Exception:  # bad CRC, length, payload: the parser's path reports it
+            return None
+        if msg.get_type().startswith("UNKNOWN_") or msg.get_type() == "BAD_DATA":
+            return None
+        return [Frame(raw, msg)]
+
     def rejected(self, reason: str, raw: bytes, log_time_ns: int) -> None:
         """Input that was not a valid frame: its reason, length and (unless redacted) first bytes."""
         cid = self._channel(topics.REJECTED_RX, recording.json_topic_schema(topics.REJECTED_RX), topics.JSON_ENCODING)
@@ -196,8 +216,15 @@ class RecordingFile:
 
     def json_record(self, topic: str, record: dict[str, Any], log_time_ns: int, publish_time_ns: int = 0) -> None:
         """A JSON record (a control tick, an event) on ``topic``; publish time 0 means the log time."""
-        cid = self._channel(topic, recording.json_topic_schema(topic), topics.JSON_ENCODING)
-        self._add(topic, cid, recording.json_body(record), log_time_ns, publish_time_ns or log_time_ns)
+        cid = self._json_channels.get(topic)
+        if cid is None:
+            cid = self._json_channels[topic] = self._channel(topic, recording.json_topic_schema(topic),
+                                                              topics.JSON_ENCODING)
+        try:  # plain values (most ticks): json.dumps writes them as recording.json_body does
+            body = json.dumps(record, separators=(",", ":"), allow_nan=False).encode()
+        except (ValueError, TypeError):  # a NaN, a numpy scalar, bytes: the reference's conversions
+            body = recording.json_body(record)
+        self._add(topic, cid, body, log_time_ns, publish_time_ns or log_time_ns)
 
     def metadata(self, name: str, data: dict[Any, Any]) -> None:
         self.writer.add_metadata(name, recording.metadata_record(data))
