@@ -22,7 +22,7 @@ from typing import Any
 
 from tools.errors import ToolError
 
-__all__ = ["main", "SitlError", "check_args", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
+__all__ = ["main", "SitlError", "check_args", "default_controller", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
            "wait_udp_bound"]
 
 
@@ -75,10 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
         "beside that of the controller's augmented output, where it has one.",
     )
     from companion.design.models import Model
-    from companion.registry import DEFAULT_KIND, kind_names
+    from companion.registry import DEFAULT_KIND, ControllerKind, kind_names
 
-    p.add_argument("--controller", default=DEFAULT_KIND.value, choices=kind_names(),
-                   help=f"see 'companion --help' (default {DEFAULT_KIND.value})")
+    p.add_argument("--controller", default=None, choices=kind_names(),
+                   help=f"see 'companion --help' (default {DEFAULT_KIND.value}; on f16-lateral {ControllerKind.PLAN.value})")
     p.add_argument("--model", default=Model.THESIS_ROLL.value, choices=[m.value for m in Model])
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--reference", default="step", choices=["step", "ramp", "sine", "square", "complex"])
@@ -113,6 +113,15 @@ class SitlError(ToolError, RuntimeError):
         self.status = status
 
 
+def default_controller(args: argparse.Namespace) -> None:
+    """Without --controller: what the companion flies on the model when it is given none."""
+    from companion.design.models import Model
+    from companion.registry import DEFAULT_KIND, ControllerKind
+
+    if args.controller is None:
+        args.controller = (ControllerKind.PLAN if args.model == Model.F16_LATERAL.value else DEFAULT_KIND).value
+
+
 def check_args(args: argparse.Namespace) -> list[str]:
     """Refuse what the run cannot do, with the option named (ConfigError); return notes on values a
     limit will change (each says the limit), for the banner and the summary.
@@ -126,6 +135,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
     from companion.controller import build_controller
     from protocol.errors import ConfigError
 
+    default_controller(args)
     for opt, v, lo in (("--duration", args.duration, 0.0), ("--timeout", args.timeout, 0.0)):
         if not (math.isfinite(v) and v > lo):
             raise ConfigError(opt, f"must be a number of seconds > 0, got {v:g}")
@@ -156,6 +166,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
 
 def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) -> tuple[list[str], list[str]]:
     """The companion's and the plant's command lines for ``args`` (with ``-m companion.cli`` / ``-m plantsim.cli``)."""
+    default_controller(args)
     period = 1.0 / args.rate
     comp_cmd = [
         "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}",
@@ -230,6 +241,7 @@ def _finish(comp: subprocess.Popen[str], plant: subprocess.Popen[bytes], timeout
 
 
 def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
+    default_controller(args)
     out_dir = run_dir(args)
     mcap_path = out_dir / "flight.mcap"
     port = free_udp_port()
