@@ -179,6 +179,7 @@ class PlanController:
         self._n_sub = max(1, int(round(0.1 / self.dt_s)))
         self.plan_dt_s = self._n_sub * self.dt_s
         self._delay = max(1, int(math.ceil(p.plan_delay_s / self.dt_s - 1e-9)))
+        self._delay0 = self._delay  # as built (a late answer makes _delay longer)
         self._ad, self._bd, self._c = model_zoh(num, den, self.dt_s, PlannerSettings().time_constant_s)
         self._m = self._ad.shape[0]
         # the feedback: pi-ffc's K on y_pred - y (Tustin, observer anti-windup on its applied share)
@@ -340,7 +341,7 @@ class PlanController:
                 ans = self._pipe.poll(timeout)
                 if ans is None:
                     if self._k > pend["ks"]:  # the start tick passed without it: too late
-                        self.late_plans += 1
+                        self._late()
                         self._pending = None
                         self._want = True
                     return
@@ -353,7 +354,7 @@ class PlanController:
         if ans.get("status") != "optimal":
             return
         if self._k > pend["ks"]:
-            self.late_plans += 1
+            self._late()
             self._want = True
             return
         self.solve_ms.append(1e3 * float(ans["solve_s"]))
@@ -361,6 +362,12 @@ class PlanController:
             self._ready = (pend, ans)
             return
         self._adopt(pend, ans)
+
+    def _late(self) -> None:
+        """An answer missed its start tick: ask further ahead from now on (twice as far, at most
+        2 s), so that a loaded machine's slow solves stop queueing up behind each other."""
+        self.late_plans += 1
+        self._delay = min(2 * self._delay, max(self._delay, int(math.ceil(2.0 / self.dt_s))))
 
     def _adopt(self, pend: dict[str, Any], ans: dict[str, Any]) -> None:
         seq = np.repeat(np.asarray(ans["u"], float), self._n_sub)  # the plan is in deviations from u0
@@ -514,7 +521,7 @@ class PlanController:
             "params": dict(self.params),
             "dt_s": self.dt_s,
             "plan_dt_s": self.plan_dt_s,
-            "plan_delay_ticks": self._delay,
+            "plan_delay_ticks": self._delay0,
             "plan_samples": self._nk,
             "settle_s": self.settle_s,
             "u_limit_rad": self.u_limit_rad,
