@@ -265,3 +265,17 @@ def test_f16_lateral_flies_plan_without_controller() -> None:
     assert config_from_args(parse_args(["--model", "f16-lateral"])).controller is ControllerKind.PLAN
     assert config_from_args(parse_args([])).controller is ControllerKind.FF_2DOF
     assert config_from_args(parse_args(["--model", "f16-lateral", "--controller", "pi"])).controller is ControllerKind.PI
+
+
+def test_a_late_answer_asks_further_ahead() -> None:
+    ctrl = _controller()  # 0.5 s ahead at 50 Hz: 25 ticks
+    try:
+        assert ctrl._delay == 25
+        ctrl._late()
+        assert ctrl._delay == 50 and ctrl.late_plans == 1
+        for _ in range(5):
+            ctrl._late()
+        assert ctrl._delay == 100  # at most 2 s
+        assert ctrl.describe()["plan_delay_ticks"] == 25  # what was built
+    finally:
+        ctrl.close()
