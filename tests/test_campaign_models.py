@@ -26,7 +26,7 @@ def test_spec_takes_model_files_and_jsbsim_names(tmp_path) -> None:
     spec = parse_spec({"grid": {"model": ["jsbsim:c172p", "jsbsim:pa28@100,3000", str(f), "f16-lateral"]}})
     runs = spec.runs()
     assert [r["model"] for r in runs] == ["jsbsim:c172p", "jsbsim:pa28@100,3000", str(f), "f16-lateral"]
-    # no controller in the spec: each run flies the companion's default for its model (pi-ffc for a file)
+    # no controller in the spec: a model file's run flies what the companion flies on a file (pi-ffc)
     assert runs[2]["controller"] == "pi-ffc" and runs[0]["controller"] == runs[3]["controller"] == "ff-2dof"
     for bad, why in (("missing.toml", "cannot read"), ("jsbsim:c172p@fast", "@KCAS,FT"), ("nope", "unknown model")):
         with pytest.raises(SpecError, match=why) as ei:

@@ -237,3 +237,45 @@ def test_reset_non_finite_input_and_a_dead_solver() -> None:
         assert s.u_rad == pytest.approx(0.1, abs=1e-6)  # bumpless: the held surface, no plan yet
     finally:
         ctrl.close()
+
+
+def test_a_ramp_is_one_leg_from_where_it_began() -> None:
+    # 0 -> 30 deg, held, then back to 0 in 10 s without preview: the ramp down is a leg of its own
+    # (from 30 deg, when it began), not the tail of the engagement's first leg, whose settling time
+    # had long passed (that asked the plan to be in the band at once and bought it with a dip the
+    # wrong way of most of the leg)
+    def ref(s: float) -> float:
+        return AMP if s < 25.0 else max(0.0, AMP * (1.0 - (s - 25.0) / 10.0))
+
+    ctrl = _controller()
+    try:
+        t, y, _u, _p = _fly(ctrl, THESIS_ROLL_NUM, THESIS_ROLL_DEN, 50.0, ref)
+    finally:
+        ctrl.close()
+    down = t >= 25.0
+    wrong_way = float(np.max(y[down])) - float(y[np.searchsorted(t, 25.0)])
+    assert wrong_way <= 0.15 * AMP, math.degrees(wrong_way)
+    assert _settled(t[down], y[down], 0.0, AMP, 25.0) <= 10.0 + 14.0  # the ramp, then a leg's settling
+
+
+def test_f16_lateral_flies_plan_without_controller() -> None:
+    # ff-2dof, the default, has tables for thesis-roll only (it refuses f16-lateral); plan needs none
+    from companion.cli import config_from_args, parse_args
+
+    assert config_from_args(parse_args(["--model", "f16-lateral"])).controller is ControllerKind.PLAN
+    assert config_from_args(parse_args([])).controller is ControllerKind.FF_2DOF
+    assert config_from_args(parse_args(["--model", "f16-lateral", "--controller", "pi"])).controller is ControllerKind.PI
+
+
+def test_a_late_answer_asks_further_ahead() -> None:
+    ctrl = _controller()  # 0.5 s ahead at 50 Hz: 25 ticks
+    try:
+        assert ctrl._delay == 25
+        ctrl._late()
+        assert ctrl._delay == 50 and ctrl.late_plans == 1
+        for _ in range(5):
+            ctrl._late()
+        assert ctrl._delay == 100  # at most 2 s
+        assert ctrl.describe()["plan_delay_ticks"] == 25  # what was built
+    finally:
+        ctrl.close()

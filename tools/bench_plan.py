@@ -9,7 +9,7 @@ every reference change of the flight is judged as its own leg from the TRUE roll
   start when the controller looked ahead), overshoot: past the new reference, both in % of the leg;
 - for a step from rest on a non-minimum-phase model: "x the limit", the undershoot over the least
   any controller can reach at that settling time for that step (the LP of
-  ``companion.design.causal_limit``, with the flight's preview); on a minimum-phase model: the
+  ``tools.design.causal_limit``, with the flight's preview); on a minimum-phase model: the
   settling time over the actuator-limited minimum time (the shortest settling time at which that
   LP is feasible, by bisection);
 - whether protection released.
@@ -390,10 +390,13 @@ def main(argv: list[str] | None = None) -> int:
     if "solver" in groups:
         sw = solver_sweep()
         report["solver"] = sw
+        from companion.plan_control import PlanParams
+
+        delay_ms = 1e3 * PlanParams().plan_delay_s
         print(f"solver alone (thesis-roll, 250 samples of 0.1 s, warm): p50 {sw['p50_ms']:.1f} ms, "
               f"p99 {sw['p99_ms']:.1f} ms, max {sw['max_ms']:.1f} ms over {sw['n']:.0f} solves; the plan delay "
-              f"is 200 ms (10 ticks at 50 Hz, 50 at 250 Hz): a solve runs in its own process and never "
-              f"takes a tick's time")
+              f"is {delay_ms:.0f} ms ({delay_ms / 20:.0f} ticks at 50 Hz, {delay_ms / 4:.0f} at 250 Hz): a solve "
+              f"runs in its own process and never takes a tick's time (a late one: the plan in force flies on)")
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1, default=float))
     return 0

@@ -22,7 +22,7 @@ from typing import Any
 
 from tools.errors import ToolError
 
-__all__ = ["main", "SitlError", "check_args", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
+__all__ = ["main", "SitlError", "check_args", "default_controller", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
            "wait_udp_bound"]
 
 
@@ -75,10 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
         "beside that of the controller's augmented output, where it has one.",
     )
     from companion.design.models import Model
-    from companion.registry import DEFAULT_KIND, kind_names
+    from companion.registry import DEFAULT_KIND, ControllerKind, kind_names
 
     p.add_argument("--controller", default=None, choices=kind_names(),
-                   help=f"see 'companion --help' (default {DEFAULT_KIND.value}; pi-ffc for a model file, as the companion)")
+                   help=f"see 'companion --help' (default {DEFAULT_KIND.value}; on f16-lateral {ControllerKind.PLAN.value}; pi-ffc for a model file, as the companion)")
     p.add_argument("--model", default=Model.THESIS_ROLL.value, metavar="MODEL",
                    help=f"what the plant flies and the controller is designed for: {', '.join(m.value for m in Model)} "
                    "(default thesis-roll), a PATH.toml model file, or jsbsim:NAME[@KCAS,FT] (a JSBSim aircraft; "
@@ -119,6 +119,17 @@ class SitlError(ToolError, RuntimeError):
         self.status = status
 
 
+def default_controller(args: argparse.Namespace) -> None:
+    """Without --controller: what the companion flies on the model when it is given none."""
+    from companion.cli import _controller
+    from companion.registry import kind_name
+
+    if getattr(args, "design_model", None) is None:
+        resolve_models(args)
+    if args.controller is None:
+        args.controller = kind_name(_controller(None, args.design_model))
+
+
 def check_args(args: argparse.Namespace) -> list[str]:
     """Refuse what the run cannot do, with the option named (ConfigError); return notes on values a
     limit will change (each says the limit), for the banner and the summary.
@@ -132,6 +143,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
     from companion.controller import build_controller
     from protocol.errors import ConfigError
 
+    default_controller(args)
     for opt, v, lo in (("--duration", args.duration, 0.0), ("--timeout", args.timeout, 0.0)):
         if not (math.isfinite(v) and v > lo):
             raise ConfigError(opt, f"must be a number of seconds > 0, got {v:g}")
@@ -189,6 +201,7 @@ def resolve_models(args: argparse.Namespace, notes: list[str] | None = None) -> 
 
 def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) -> tuple[list[str], list[str]]:
     """The companion's and the plant's command lines for ``args`` (with ``-m companion.cli`` / ``-m plantsim.cli``)."""
+    default_controller(args)
     period = 1.0 / args.rate
     if getattr(args, "design_model", None) is None:
         resolve_models(args)
@@ -270,6 +283,7 @@ def _finish(comp: subprocess.Popen[str], plant: subprocess.Popen[bytes], timeout
 
 
 def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
+    default_controller(args)
     out_dir = run_dir(args)
     mcap_path = out_dir / "flight.mcap"
     port = free_udp_port()

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol.modelfile import is_model_path
 from tools.errors import ToolError
 
 if sys.version_info >= (3, 11):
@@ -247,7 +248,7 @@ class CampaignSpec:
     mc: tuple[_Dist, ...] = ()
     timeout_s: float = 120.0
     source: str = ""
-    controller_given: bool = True  # False: each run flies the companion's default for its model
+    controller_given: bool = True  # False: a model file's runs fly the companion's default for a file
     _n: int = field(default=0, repr=False)
 
     def runs(self) -> list[dict[str, Any]]:
@@ -271,13 +272,12 @@ class CampaignSpec:
                             run[d.key] = _VALIDATORS[d.key](f"monte_carlo.{d.key} (draw {draw})", x)
                     run["draw"] = draw
                 run["params"] = dict(sorted(run["params"].items()))
-                if not self.controller_given:  # as the companion chooses without --controller
-                    from companion.cli import _controller
-                    from companion.registry import kind_name
+                if not self.controller_given and is_model_path(str(run["model"])):
+                    # a model file flies what the companion flies on one without --controller (the
+                    # default kind's feed-forward tables are for thesis-roll only)
+                    from companion.cli import FILE_MODEL_DEFAULT
 
-                    model = str(run["model"])
-                    model = "thesis-roll" if model.startswith("jsbsim:") else model
-                    run["controller"] = kind_name(_controller(None, model))
+                    run["controller"] = FILE_MODEL_DEFAULT.value
                 out.append(run)
         return out
 
