@@ -21,7 +21,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy import signal
+from scipy.linalg import expm
 
 from companion.control_step import RollController
 from companion.design.models import RollModel, roll_model
@@ -36,11 +36,25 @@ SETTLED_FOR_S = 5.0
 
 
 def discrete_model(model: Any, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, C)`` of the model's roll transfer function sampled at ``dt_s`` (zero-order hold)."""
+    """``(A, B, C)`` of the model's roll transfer function sampled at ``dt_s`` (zero-order hold): its
+    controllable canonical form, sampled with one matrix exponential (numpy and scipy.linalg only:
+    the flight process loads no scipy.signal). ValueError for a model that is not strictly proper."""
     m: RollModel = roll_model(model)
-    a, b, c, _d = signal.tf2ss(np.asarray(m.num, float), np.asarray(m.den, float))
-    ad, bd, cd, _dd, _ = signal.cont2discrete((a, b, c, np.zeros((1, 1))), dt_s, method="zoh")
-    return np.asarray(ad, float), np.asarray(bd, float)[:, 0], np.asarray(cd, float)[0]
+    den = np.trim_zeros(np.asarray(m.den, float), "f")
+    num = np.trim_zeros(np.asarray(m.num, float), "f")
+    n = den.size - 1
+    if n < 1 or num.size > n:
+        raise ValueError(f"{m.name}: not strictly proper, no prediction without feed-through")
+    a = den[1:] / den[0]
+    b = np.concatenate([np.zeros(n - num.size), num / den[0]])
+    A = np.zeros((n, n))
+    A[0, :] = -a
+    A[1:, :-1] = np.eye(n - 1)
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A * dt_s
+    M[0, n] = dt_s
+    E = expm(M)
+    return E[:n, :n], E[:n, n].copy(), b
 
 
 def expected_settling_s(make: Callable[[], RollController], model: Any, dt_s: float, *,
