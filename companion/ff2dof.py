@@ -140,6 +140,18 @@ class FF2DOFController:
         self._h_rev = np.ascontiguousarray(u_tab[idx][::-1])
         self._h_inf = float(u_tab[-1])
         self._n_taps = n_taps
+        # A loop faster than the table holds each table value over several taps. Then the same sum
+        # is one term per table value: with C the running sum of the increments (the reference since
+        # the reset), sum_i h_i dr_(k-i) + h_inf C_(k-n) = sum_j (u_j - u_(j-1)) C_(k-a_j), a_j the
+        # first tap holding u_j: 3000 terms instead of 60000 at 1 kHz, the same value to rounding.
+        starts = np.flatnonzero(np.diff(idx, prepend=-1))
+        self._blocks = 2 * starts.size <= n_taps  # worth it from two taps per value on
+        if self._blocks:
+            w = u_tab[idx[starts]]
+            self._blk_d = np.diff(w, prepend=0.0)
+            self._blk_g = n_taps - starts  # C_(k-a) sits at window[n - a], the window holding C_(k-n)..C_k
+        self._cbuf = np.zeros(2 * (n_taps + 1) if self._blocks else 0)
+        self._c_now = 0.0
         self.lead_ticks = int(round(self.lead_s / self.dt_s))
         self._ad, self._bd, self._c = _model_zoh(self.dt_s)
         self._buf = np.zeros(2 * n_taps)
@@ -157,6 +169,8 @@ class FF2DOFController:
         u0 = float(u0_rad) if math.isfinite(float(u0_rad)) else 0.0
         self._u0 = min(max(u0, -self.u_limit_rad), self.u_limit_rad)
         self._buf[:] = 0.0
+        self._cbuf[:] = 0.0
+        self._c_now = 0.0
         self._pos = 0
         self._quiet = self._n_taps  # ticks since the last non-zero increment
         self._r_old = 0.0  # sum of increments older than the FIR (their response is constant)
@@ -177,6 +191,8 @@ class FF2DOFController:
 
     def _fir(self, dr: float) -> float:
         """Push one increment, return ``sum_i h_i dr_(k-i)`` + the constant tail."""
+        if self._blocks:
+            return self._fir_blocks(dr)
         n = self._n_taps
         pos = self._pos
         old = float(self._buf[pos])  # the increment leaving the window (n ticks old); plain floats throughout
@@ -191,6 +207,26 @@ class FF2DOFController:
         if self._quiet >= n:  # nothing moved within the window: only the tail remains
             return self._h_inf * self._r_old
         return float(np.dot(self._h_rev, self._buf[pos: pos + n])) + self._h_inf * self._r_old
+
+    def _fir_blocks(self, dr: float) -> float:
+        """:meth:`_fir` as one term per table value (see the constructor), over a window of C."""
+        n = self._n_taps
+        size = n + 1
+        c = self._c_now + dr
+        self._c_now = c
+        pos = self._pos
+        cb = self._cbuf
+        cb[pos] = c
+        cb[pos + size] = c
+        self._pos = pos = (pos + 1) % size
+        self._r_old = float(cb[pos])  # C_(k-n): the increments older than the window
+        if dr != 0.0:
+            self._quiet = 0
+        else:
+            self._quiet += 1
+        if self._quiet >= n:
+            return self._h_inf * self._r_old
+        return float(np.dot(self._blk_d, cb[pos: pos + size][self._blk_g]))
 
     def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None) -> ControlStep:
         """Advance one period.

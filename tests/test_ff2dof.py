@@ -241,3 +241,27 @@ def test_registry_entry_and_its_model() -> None:
         ControllerSpec(ControllerKind.FF_2DOF, model="f16-lateral")
     with pytest.raises(ConfigError, match="preview_s"):
         ControllerSpec(ControllerKind.FF_2DOF, params={"preview_s": -1.0})
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 250.0, 333.0, 1000.0])
+def test_fir_by_table_values_equals_the_direct_fir(rate_hz):
+    """Oracle: the same controller with the direct 1-per-tap FIR; equal to rounding (1e-12 rad)
+    over steps, a ramp, random changes and a hold longer than the window."""
+    import random
+
+    fast = build_ff2dof(FF2DOFParams(), 1.0 / rate_hz)
+    direct = build_ff2dof(FF2DOFParams(), 1.0 / rate_hz)
+    assert fast._blocks
+    direct._blocks = False
+    rng = random.Random(int(rate_hz))
+    r = 0.0
+    n = min(fast._n_taps + 2000, 25000)
+    for i in range(n):
+        if rng.random() < 0.002:
+            r = rng.uniform(-0.7, 0.7)
+        if 1000 < i < 1500:
+            r += 1e-4
+        y = 0.3 * math.sin(i * 0.001)
+        a, b = fast.step(r, y), direct.step(r, y)
+        assert abs(a.u_rad - b.u_rad) <= 1e-12 and abs(a.terms["u_ff"] - b.terms["u_ff"]) <= 1e-12, i
+    assert np.allclose(fast.state, direct.state, rtol=0, atol=1e-12)
