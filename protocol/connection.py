@@ -52,7 +52,7 @@ USAGE = (
     "tcp:HOST:PORT, tcpin:HOST:PORT, or a serial device path (e.g. /dev/ttyACM0, "
     "/dev/serial/by-id/..., COM7) with an optional ,BAUD"
 )
-_NETWORKISH = re.compile(r"^([A-Za-z][A-Za-z0-9]*):([^,]*):(\d*)$")
+_NETWORKISH = re.compile(r"^([A-Za-z][A-Za-z0-9_-]*):([^,]*):(\d*)$")  # a scheme-like word, e.g. a mistyped "udp-in"
 
 
 class Scheme(str, Enum):

@@ -62,6 +62,7 @@ def test_properties() -> None:
         ("udpin:127.0.0.1:70000", None, "--connect", "outside 1-65535"),
         ("udp://:14540", None, "--connect", "URL"),
         ("udpn:127.0.0.1:14550", None, "--connect", "unknown scheme"),
+        ("udp-in:127.0.0.1:1", None, "--connect", "unknown scheme"),  # not a device to wait for
         ("/dev/ttyACM0,57600", 115200, "--baud", "disagrees"),
         ("/dev/ttyACM0", 10, "--baud", "outside"),
         (",57600", None, "--connect", "no device"),
