@@ -72,6 +72,30 @@ def bench_controller(n: int = 20000) -> dict[str, Any]:
         base_us = _per_call_us(plain, n)
         out[kind.value] = {"order": int(A.shape[0]), "step_us": step_us, "baseline_plain_numpy_us": base_us,
                            "ratio_step_over_plain": step_us / base_us}
+    out["ff-2dof_fir"] = bench_ff2dof_fir(max(2000, n // 4))
+    return out
+
+
+def bench_ff2dof_fir(n: int = 5000) -> dict[str, Any]:
+    """ff-2dof's step at fast loops while its FIR is busy (a reference change every 0.5 s): the FIR
+    summed per table value (as flown) against the same controller's direct FIR, one term per tap."""
+    from companion.ff2dof import FF2DOFParams, build_ff2dof
+
+    out: dict[str, Any] = {}
+    for rate in (250.0, 1000.0):
+        per: dict[str, float] = {}
+        for name, blocks in (("per_table_value", True), ("baseline_per_tap", False)):
+            c = build_ff2dof(FF2DOFParams(), 1.0 / rate)
+            c._blocks = c._blocks and blocks
+            every = int(rate // 2)
+            refs = [0.1 * ((i // every) % 5) for i in range(n)]
+            t0 = time.perf_counter()
+            for r in refs:
+                c.step(r, 0.0)
+            per[name] = (time.perf_counter() - t0) / n * 1e6
+        out[f"{rate:g}_hz"] = {"taps": build_ff2dof(FF2DOFParams(), 1.0 / rate)._n_taps, "step_us": per["per_table_value"],
+                               "baseline_per_tap_step_us": per["baseline_per_tap"],
+                               "ratio_baseline_over_step": per["baseline_per_tap"] / per["per_table_value"]}
     return out
 
 
@@ -346,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
     if "sitl" in only:
         print("bench: lockstep SITL 60 s ...", file=sys.stderr)
         res["lockstep_60s"] = bench_sitl("lockstep", 50.0, 15.0 if a.quick else 60.0)
-        for rate in (50.0, 250.0):
+        for rate in (50.0, 250.0, 1000.0):
             print(f"bench: realtime SITL {dur:g} s at {rate:g} Hz ...", file=sys.stderr)
             res[f"realtime_{int(rate)}hz"] = bench_sitl("realtime", rate, dur)
     if "campaign" in only:
