@@ -166,7 +166,11 @@ def choose(cands: list[Candidate]) -> Choice:
                 warnings.append(f"{n_bad} of {len(plausible)} plausible models give a controller that fails on another "
                                 "plausible model; the chosen one holds them all")
     d = designs.get(pick)
-    why = (f"its controller's worst settling over the {len(plausible)} plausible models (held-out VAF within "
-           f"{PLAUSIBLE_POINTS:g} points of the best {top:.2f} %) is {worst[pick]:.3g} s, the best"
-           + (" (fewest parameters among those within 0.5 s)" if len(tied) > 1 else ""))
+    among = f"{len(plausible)} plausible models (held-out VAF within {PLAUSIBLE_POINTS:g} points of the best {top:.2f} %)"
+    if worst[pick] >= FAILED_S:
+        why = (f"no candidate's controller settles on every one of the {among}: the one with the fewest "
+               "parameters")
+    else:
+        why = (f"its controller's worst settling over the {among} is {worst[pick]:.3g} s, the best"
+               + (" (fewest parameters among those within 0.5 s)" if len(tied) > 1 else ""))
     return Choice(pick, d[0] if d else None, d[1] if d else "", worst, table, plausible, warnings, why)
