@@ -60,3 +60,5 @@ def test_sitl_refuses_a_bad_model_with_exit_2(capsys) -> None:
     assert "--design-model" in capsys.readouterr().err
     assert sitl(["--model", str(Path("/nonexistent.toml")), "--out", "/nonexistent/x"]) == 2
     assert "cannot read model file" in capsys.readouterr().err
+    assert sitl(["--model", "thesis-roll", "--speed-profile", "10:80", "--out", "/nonexistent/x"]) == 2
+    assert "--speed-profile" in capsys.readouterr().err

@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-deg", type=float, default=0.0, help="plant ATTITUDE roll noise, 1 sigma (default 0)")
     p.add_argument("--gain-scale", type=float, default=1.0, metavar="K",
                    help="plant gain x K (plantsim --gain-scale; default 1: the nominal model)")
+    p.add_argument("--speed-profile", default=None, metavar="T:KCAS,...",
+                   help="a JSBSim aircraft's airspeed in flight (plantsim --speed-profile)")
     p.add_argument("--disturbance", action="store_true", help="plant adds the section 4.6 disturbance N(s) = 0.5/(s+4)")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory (default runs/<timestamp>)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")
@@ -158,6 +160,11 @@ def check_args(args: argparse.Namespace) -> list[str]:
     params = parse_params(args.param)
     notes: list[str] = []
     resolve_models(args, notes)
+    if args.speed_profile:  # checked as the plant checks it
+        from plantsim.cli import _speed_profile
+        from plantsim.dynamics import SimulationConfig
+
+        SimulationConfig(model=args.model, speed_profile=_speed_profile(args.speed_profile))
     from companion.cli import _controller, _model
     from companion.registry import kind_name
 
@@ -235,6 +242,8 @@ def flight_commands(args: argparse.Namespace, port: int, mcap_path: Path | str) 
         plant_cmd += ["--gain-scale", f"{args.gain_scale:g}"]
     if args.disturbance:
         plant_cmd += ["--disturbance"]
+    if getattr(args, "speed_profile", None):
+        plant_cmd += ["--speed-profile", args.speed_profile]
     plant_cmd += getattr(args, "plant_extra", [])  # a campaign run's link faults and failsafes
     return comp_cmd, plant_cmd
 
