@@ -55,10 +55,16 @@ check: lint typecheck
 lint: $(STAMP)
 	$(PY) -m ruff check protocol plantsim companion tools tests
 
-# As pyproject.toml's oldest Python (3.10) on the default venv; on another interpreter as that one,
-# since its locked stubs (numpy 2.5 from 3.12 on) describe no 3.10.
+# mypy as pyproject.toml's oldest Python (3.10), against the default venv's locked stubs. The lock
+# holds a different numpy for each Python (2.2 on 3.10, 2.4 on 3.11, 2.5 from 3.12), whose type stubs
+# disagree about array shapes, so another interpreter's venv (`make test PYTHON=python3.X`) checks the
+# source's types once, here, and runs the suite for what that Python does at run time.
 typecheck: $(STAMP)
-	$(PY) -m mypy $(if $(filter .venv,$(VENV)),,--python-version $(PYVER))
+ifeq ($(VENV),.venv)
+	$(PY) -m mypy
+else
+	@echo "typecheck: checked on the default venv (make typecheck), not against $(VENV)'s numpy stubs"
+endif
 
 bench: $(STAMP)
 	$(PY) -m tools bench
