@@ -91,7 +91,7 @@ CONTROL_SCHEMA: dict[str, Any] = {
                                               "(the in-flight model check; null for an excitation) [rad]"},
         "envelope": {"type": "object", "additionalProperties": {"type": ["number", "null"]},
                      "description": "each protection check's value over its limit (1 trips it): bank, roll_rate, "
-                                    "wrong_way, saturation, wrong_way_excursion, servo"},
+                                    "wrong_way, saturation, wrong_way_excursion, servo, tracking"},
     },
     "required": ["tick", "t_s", "mode", "aileron_pwm", "stepped"],
 }
