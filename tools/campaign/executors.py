@@ -14,6 +14,7 @@ launchers and flights go with them) and their rows are not yielded: they are not
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures as cf
 import multiprocessing
 import os
@@ -227,7 +228,9 @@ def run_dask(jobs: list[Job], out_dir: Path, timeout_s: float, client: Any, laun
                 break
             try:
                 done, _ = wait(list(running), timeout=_POLL_S, return_when="FIRST_COMPLETED")
-            except TimeoutError:  # distributed raises when nothing completed within the timeout
+            # distributed raises when nothing completed within the timeout: asyncio's TimeoutError,
+            # which is the builtin one only from Python 3.11
+            except (TimeoutError, asyncio.TimeoutError):
                 done = set()
             if intr.cancelled.is_set():
                 break
