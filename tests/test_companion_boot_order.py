@@ -31,7 +31,12 @@ def test_a_device_that_appears_later_is_opened_and_flown(tmp_path: Path) -> None
         time.sleep(1.0)
         assert comp.p.poll() is None  # still waiting, not exited
         nm.plug(1)
-        comp.wait_line("ENGAGED on ENGAGE_OK", 30, start=i)
+        try:
+            comp.wait_line("ENGAGED on ENGAGE_OK", 30, start=i)
+        except AssertionError as exc:  # say which side went quiet: the cable, the plant or the companion
+            state = "running" if plant.p.poll() is None else f"exited {plant.p.returncode}"
+            raise AssertionError(f"{exc}\nnull modem bytes ap->ttyFC {nm.bytes[0]}, ttyFC->ap {nm.bytes[1]}; "
+                                 f"plant {state}; plant stderr:\n" + "\n".join(plant.lines[-20:])) from None
         comp.signal(15)
         assert comp.wait(20) == 0
     finally:
