@@ -44,42 +44,49 @@ class NullModem:
         self._t.start()
 
     def _run(self) -> None:
+        # One pass (select, read, write) runs under the lock that pull() takes to close an end: a
+        # descriptor closed between this thread's select and its read is soon reused by the process
+        # (a subprocess's stderr pipe, blocking), and a read on it would hang the cable for good.
         while not self._stop.is_set():
             with self._lock:
-                ends = list(self.ends)
-            fds = [e.master for e in ends if e is not None]
-            if not fds:
+                self._pass()
+            if not any(self.ends):
                 self._stop.wait(0.01)
+
+    def _pass(self) -> None:
+        ends = self.ends
+        fds = [e.master for e in ends if e is not None]
+        if not fds:
+            return
+        try:
+            r, _, _ = select.select(fds, [], [], 0.01)
+        except (OSError, ValueError):
+            return
+        for i, e in enumerate(ends):
+            if e is None or e.master not in r:
                 continue
             try:
-                r, _, _ = select.select(fds, [], [], 0.01)
-            except (OSError, ValueError):
+                data = os.read(e.master, 65536)
+            except OSError:
                 continue
-            for i, e in enumerate(ends):
-                if e is None or e.master not in r:
-                    continue
-                try:
-                    data = os.read(e.master, 65536)
-                except OSError:
-                    continue
-                other = ends[1 - i]
-                if other is None or not data:
-                    continue  # the other end is unplugged: bytes go nowhere, as on a loose cable
-                try:
-                    os.write(other.master, data)
-                    self.bytes[i] += len(data)
-                except OSError:
-                    pass
+            other = ends[1 - i]
+            if other is None or not data:
+                continue  # the other end is unplugged: bytes go nowhere, as on a loose cable
+            try:
+                os.write(other.master, data)
+                self.bytes[i] += len(data)
+            except OSError:
+                pass
 
     def pull(self, side: int) -> None:
         """Unplug end ``side`` (0 = a, 1 = b): its pty closes, its path goes."""
         with self._lock:
             e = self.ends[side]
             self.ends[side] = None
-        if e is not None:
-            e.close()
-            if e.link.is_symlink():
-                e.link.unlink()
+            if e is not None:
+                e.close()
+        if e is not None and e.link.is_symlink():
+            e.link.unlink()
 
     def plug(self, side: int) -> None:
         """Plug a new device in at end ``side``'s path."""
@@ -90,6 +97,7 @@ class NullModem:
     def close(self) -> None:
         self._stop.set()
         self._t.join(2)
-        for e in self.ends:
-            if e is not None:
-                e.close()
+        with self._lock:
+            for e in self.ends:
+                if e is not None:
+                    e.close()
