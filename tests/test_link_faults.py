@@ -176,14 +176,17 @@ def test_corrupted_frames_are_rejected_and_counted_on_both_sides_in_lockstep(tmp
 
 def test_lockstep_does_not_freeze_on_lost_frames(tmp_path):
     t0 = time.monotonic()
+    # The plant's HEARTBEAT is 1 Hz wall-clock business, lost like any frame: three in a row (0.8 % a
+    # second at 20 % loss) is a true 3 s heartbeat failsafe, which a loaded machine's 25 s of wall
+    # time meets now and then. That rule is not what this test is about: it gets 10 s here.
     rc, s, _rec, plant_log, _ = _fly(tmp_path, ["--clock", "lockstep", "--link-loss", "0.2"],
-                                     ["--clock", "lockstep", "--duration", "20"])
+                                     ["--clock", "lockstep", "--duration", "20", "--heartbeat-timeout", "10"])
     wall = time.monotonic() - t0
     resends = int(re.search(r"resends (\d+)", plant_log).group(1))
     print(f"\nlockstep, 20 % loss each way: 20 s flown in {wall:.1f} s wall, {resends} resends")
     assert rc == 0 and s["reason"] == "duration reached"
     assert resends > 100  # about a third of the steps lost a frame one way or the other
-    assert s["pilot"]["stale_events"] == 0  # resent well before the 2 s lockstep stale timeout
+    assert s["pilot"]["stale_events"] == 0  # ATTITUDE resent well before the 2 s lockstep stale timeout
 
 
 def test_seventy_percent_loss_flies_on_or_releases_within_the_bank_limit(tmp_path):
