@@ -53,6 +53,7 @@ from protocol.sampling import zoh_siso
 __all__ = ["PlannerSettings", "Plan", "RollPlanner", "model_zoh", "equilibrium"]
 
 AILERON_LIMIT_DEG = 21.5
+PLAN_TIME_LIMIT_S = 5.0  # the most one solve may take [s] (the largest measured take under 1 s on a loaded machine)
 AILERON_RATE_LIMIT_DEG_S = 80.0
 AILERON_TIME_CONSTANT_S = 0.0495
 """Table 2.1.2 (the same constants as companion.design.models)."""
@@ -340,6 +341,9 @@ class RollPlanner:
         # (which would discard it) is off
         h.setOptionValue("presolve", "off")
         h.setOptionValue("solver", "simplex")
+        # a solve that has not ended in this time is not waited for (per run, not cumulative; a
+        # realtime answer this late is stale anyway): "not solved: Time limit reached", the plan kept
+        h.setOptionValue("time_limit", PLAN_TIME_LIMIT_S)
         h.passModel(lp)
         self._h = h
         self._inf = inf

@@ -350,8 +350,12 @@ def solve_limit(problem: LimitProblem, settling_time_s: float, *, smoothness: fl
     bounds = ([(None, None)] * (n * (nk + 1)) + [(-u_max, u_max)] * nk + [(0.0, None)]
               + [(0.0, None)] * (nk + 1 + after.size))
     args = dict(A_ub=a_ub, b_ub=np.concatenate(b_ub), A_eq=a_eq, b_eq=b_eq, bounds=bounds)
-    res = linprog(cost, method="highs", **args)
-    if res.status == 4:  # numerical difficulties (degenerate optimum near 0 with preview): interior point
+    res = linprog(cost, method="highs", options={"time_limit": SIMPLEX_TIME_LIMIT_S}, **args)
+    # status 4, numerical difficulties (a degenerate optimum near 0 with preview), or 1, the time
+    # limit: the interior point method. The simplex of scipy 1.18's HiGHS never ends on some of these
+    # LPs (f16-lateral's at a 1.07 s settling time: no iteration counted, so maxiter cannot stop it),
+    # where scipy 1.17's finds it infeasible in 2 s and the interior point method in under 1 s.
+    if res.status in (1, 4):
         res = linprog(cost, method="highs-ipm", **args)
     if res.status != 0 or res.x is None:
         status = "infeasible" if res.status == 2 else f"not solved: {res.message}"
@@ -362,6 +366,11 @@ def solve_limit(problem: LimitProblem, settling_time_s: float, *, smoothness: fl
     u = sign * xv[iu:iu + nk]
     und = max(0.0, float(-y.min()))
     return LimitSolution(float(settling_time_s), und, "optimal", t, u, y, smoothness)
+
+
+SIMPLEX_TIME_LIMIT_S = 20.0
+"""Wall time [s] the simplex gets on one LP before the interior point method takes it over (the
+largest here solve in about 2.5 s)."""
 
 
 def lp_sampling(den: ArrayLike, settling_time_s: float) -> tuple[float, float]:
