@@ -62,11 +62,12 @@ from .design.params import (
     THESIS_FFC,
     THESIS_PI,
     FFCParams,
+    PIDParams,
     PIFFCParams,
     PIGains,
     TwoDOFParams,
 )
-from .design.pi_rule import design_pi, design_pi_ffc
+from .design.pi_rule import design_pi, design_pi_ffc, design_pid
 from .design.realise import DiscretisationMethod, Realisation, realise, realise_two_dof
 from .errors import CompanionError
 from .ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
@@ -106,6 +107,9 @@ class ControllerKind(str, enum.Enum):
     """Two degrees of freedom at the physical limit: the LP-optimal aileron for a step as a
     FIR on the reference changes, the model's prediction of the roll, and pi-ffc's loop on the
     difference (``companion.ff2dof``); 1.1-1.2 x the causal limit on the true roll."""
+    PID = "pid"
+    """PID on the true error, designed for the model at start-up by the PID rule: phase lead
+    where a PI's crossover is held low by a slow roll subsidence (any model)."""
     PLAN = "plan"
     """The aileron planned for the reference actually flown (a small LP, re-solved when the
     reference or the gain estimate changes, in a solver process), its predicted roll, and pi-ffc's
@@ -321,6 +325,23 @@ def _plan_build(p: PlanParams, model: RollModel, dt_s: float, u_limit_rad: float
     return build_plan_controller(p, model.num, model.den, dt_s, u_limit_rad, model_name=model.name)
 
 
+def _pid_closed_form(p: PIDParams, _model: RollModel) -> ClosedForm:
+    # C = [(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s], and its three parts over the
+    # same denominator: p = kp, i = ki (tf s + 1), d = kd s^2
+    den = np.array([p.tf_s, 1.0, 0.0])
+    u = np.array([p.kp * p.tf_s + p.kd, p.kp + p.ki * p.tf_s, p.ki])
+    return ClosedForm({"u": u, "p": p.kp * den, "i": np.array([p.ki * p.tf_s, p.ki]),
+                       "d": np.array([p.kd, 0.0, 0.0])}, den)
+
+
+def _pid_check(p: PIDParams) -> None:
+    _positive(p, "tf_s")
+
+
+def _design_pid(model: RollModel) -> tuple[dict[str, float], str]:
+    return design_pid(model.num, model.den)
+
+
 def _design_pi(model: RollModel) -> tuple[dict[str, float], str]:
     return design_pi(model.num, model.den)
 
@@ -393,6 +414,21 @@ ENTRIES: dict[str, ControllerEntry[Any]] = {
             build=_ff_2dof_build,
             models=(Model.THESIS_ROLL.value,),  # its shipped feed-forward tables
             preview=True,
+        ),
+        ControllerEntry(
+            kind=ControllerKind.PID,
+            summary="PID on the true error, kp ki kd tf_s, designed for the model at start-up (any model, "
+                    "none shipped): phase margin 60 deg at the crossover that maximises ki, Td = Ti/4, "
+                    "tf = Td/10. Its phase lead lets an aircraft with a slow roll subsidence (a pole "
+                    "near the crossover a PI is held below) roll quickly; a step kicks the aileron "
+                    "(the derivative acts on the error). For minimum-phase roll: on a right-half-plane "
+                    "zero (thesis-roll) it is slow, use the FFC kinds.",
+            params_type=PIDParams,
+            defaults=_shipped({}),
+            check=_pid_check,
+            closed_form=_pid_closed_form,
+            terms=("p", "i", "d"),
+            design=_design_pid,
         ),
         ControllerEntry(
             kind=ControllerKind.PLAN,

@@ -63,3 +63,28 @@ def test_defaults_hold_a_20_deg_bank(tmp_path, capsys, aircraft: str) -> None:
     end = roll[t >= t[-1] - 5.0]
     assert float(np.max(np.abs(end - 20.0))) < 1.0, (aircraft, float(np.mean(end)))
     assert float(np.max(roll)) < 30.0
+
+
+@pytest.mark.slow
+def test_pid_rolls_an_aircraft_whose_pi_is_held_low(tmp_path, capsys) -> None:
+    # The T-38 identified with defaults: its roll subsidence (-0.67 rad/s) holds the PI rule's
+    # crossover at 0.28 rad/s (20 +- 1 deg in 30 s with the default, bench_byo); the PID's lead does
+    # not. Oracle: the true roll within 1 deg of 20 by 12 s after the step and at the end, peak below 30.
+    excite = str(tmp_path / "excite.mcap")
+    _fly(("--excite", "3211", "--duration", "31", "--record", excite), ("--model", "jsbsim:T38", "--seed", "1"))
+    model = tmp_path / "model.toml"
+    assert identify([excite, "--out", str(model), "--json", "--no-plot"]) == 0
+    capsys.readouterr()
+    step = str(tmp_path / "step.mcap")
+    lines = _fly(("--model", str(model), "--controller", "pid", "--reference", "step", "--amplitude", "20",
+                  "--duration", "25", "--record", step), ("--model", "jsbsim:T38", "--seed", "2"))
+    assert any("designed for" in x and "PID kp" in x for x in lines), "\n".join(lines)
+    assert not any("PROTECTION" in x or "protection:" in x for x in lines), "\n".join(lines)
+    c = control_arrays(read_columns(step, decode=["companion/control"]))
+    t, roll, ref = c["t_s"], np.degrees(c["roll_rad"]), np.degrees(c["reference_rad"])
+    t_step = float(t[np.argmax(ref > 10.0)])
+    late = t >= t_step + 12.0
+    print(f"\nT-38, pid: |roll - 20| after 12 s at most {float(np.max(np.abs(roll[late] - 20.0))):.2f} deg, "
+          f"peak {float(np.max(roll)):.1f} deg")
+    assert float(np.max(np.abs(roll[late] - 20.0))) < 1.0
+    assert float(np.max(roll)) < 30.0

@@ -99,6 +99,11 @@ def _design_closed_form(kind: ControllerKind, model: str, p: dict[str, float]):
         # ff-2dof's and plan's closed form: their feedback, pi-ffc's K
         cf = pi_ffc_closed_form(p["kp"], p["ki"], g, p["beta"])
         return {"u": cf["u"], "w": cf["w"]}, cf["den"]
+    if kind is ControllerKind.PID:
+        from tools.design.pid import pid_tf
+
+        c = pid_tf(p["kp"], p["ki"], p["kd"], p["tf_s"])
+        return {"u": np.asarray(c.num[0][0], float)}, np.asarray(c.den[0][0], float)
     from tools.design.twodof import TwoDOFParams
 
     cf = two_dof_closed_form(TwoDOFParams(**p), g)

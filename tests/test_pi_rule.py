@@ -52,3 +52,36 @@ def test_a_model_without_a_rule_is_refused_with_the_reason() -> None:
     with pytest.raises(ConfigError) as ei:
         ControllerSpec(kind="pi", model=m)
     assert ei.value.option == "model" and "cannot design pi" in str(ei.value)
+
+
+# The T-38's model as tools identify wrote it from a 2 deg 3-2-1-1 (JSBSim T38 at 194 KCAS): roll
+# subsidence -0.67 rad/s, a lightly damped Dutch roll and near-integration. A PI at 60 deg is held
+# below 0.39 rad/s there (the plant's phase passes -120 deg at 0.67 tan 30 deg); the PID's lead is not.
+T38_NUM = (6.02517143824516, 2.4460727926123886, 9.69035321034507)
+T38_DEN = (0.03, 1.036776648184241, 1.3243947733825163, 3.342466902883089, 1.9642057810399622, 0.010321886110519683)
+
+
+@pytest.mark.parametrize("num, den", [(F16_ROLL_NUM, F16_ROLL_DEN), ((20.0,), (1.0, 8.0, 0.0)), (T38_NUM, T38_DEN),
+                                      ((-30.8,), (1.0, 10.66, 0.0))])
+def test_one_pid_rule_for_the_flight_and_the_tools(num, den) -> None:
+    import control as ct
+
+    from companion.design.pi_rule import tune_pid_poly
+    from tools.design.pid import tune_pid
+
+    d = tune_pid_poly(num, den)
+    ref = tune_pid(ct.tf(list(num), list(den)))  # the same closed form on the same grid, loop verified by python-control
+    for k in ("kp", "ki", "kd", "tf_s"):
+        assert getattr(d.params, k) == pytest.approx(getattr(ref.gains, k), rel=1e-9), k
+    assert d.margins.phase_margin_deg == pytest.approx(ref.margins.phase_margin_deg, abs=1e-3)
+    assert d.margins.delay_margin_s == pytest.approx(ref.margins.delay_margin_s, rel=1e-3)
+    assert d.margins.closed_loop_stable
+
+
+def test_pid_on_a_slow_roll_subsidence_crosses_over_ten_times_higher_than_pi() -> None:
+    from companion.design.pi_rule import tune_pid_poly
+
+    pi, pid = tune_pi_poly(T38_NUM, T38_DEN), tune_pid_poly(T38_NUM, T38_DEN)
+    assert pi.crossover_rad_s < 0.39 < 3.0 < pid.crossover_rad_s
+    spec = ControllerSpec(kind="pid", model=RollModel("t38 (file)", T38_NUM, T38_DEN))
+    assert spec.effective_params() == pytest.approx(pid.params.as_dict())

@@ -17,6 +17,7 @@ __all__ = [
     "FFCParams",
     "PIFFCParams",
     "TwoDOFParams",
+    "PIDParams",
     "THESIS_PI",
     "F16_PI",
     "THESIS_FFC",
@@ -131,6 +132,32 @@ class TwoDOFParams:
     tz: float
     tp: float
     zeta: float
+
+    def as_dict(self) -> dict[str, float]:
+        """Plain floats keyed like the companion's ``--param`` names."""
+        return _as_dict(self)
+
+
+@dataclass(frozen=True)
+class PIDParams:
+    """A PID controller ``C(s) = kp + ki / s + kd s / (tf_s s + 1)`` on the roll error.
+
+    Attributes
+    ----------
+    kp : float
+        Proportional gain [rad/rad].
+    ki : float
+        Integral gain [1/s].
+    kd : float
+        Derivative gain [s].
+    tf_s : float
+        Derivative filter time constant [s] (> 0).
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    tf_s: float
 
     def as_dict(self) -> dict[str, float]:
         """Plain floats keyed like the companion's ``--param`` names."""

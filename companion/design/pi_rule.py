@@ -22,9 +22,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._poly import trim
 from .closed_forms import reflected_num
-from .params import PIGains
+from .params import PIDParams, PIGains
 
-__all__ = ["PolyMargins", "PIDesign", "gain_sign", "poly_margins", "tune_pi_poly", "reflected_min_phase", "design_pi", "design_pi_ffc"]
+__all__ = ["PolyMargins", "PIDesign", "PIDDesign", "gain_sign", "poly_margins", "tune_pi_poly", "tune_pid_poly",
+           "reflected_min_phase", "design_pi", "design_pi_ffc", "design_pid"]
 
 
 @dataclass(frozen=True)
@@ -214,3 +215,95 @@ def design_pi_ffc(num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str
     d = tune_pi_poly(reflected_min_phase(n), den, designed_on="the minimum-phase reflection Gmp")
     return ({"kp": d.gains.kp, "ki": d.gains.ki, "beta": 1.0},
             d.describe() + "; right-half-plane zeros: compensator Gp = Gmp - G (beta 1)")
+
+
+PID_FILTER_N = 10.0
+"""The derivative filter's ratio: ``tf = Td / N`` (the PID rule's; ``tools.design.pid.PID_RULE``)."""
+
+
+@dataclass(frozen=True)
+class PIDDesign:
+    """The PID rule's controller for a plant, with the loop's verified margins."""
+
+    params: PIDParams
+    crossover_rad_s: float
+    margins: PolyMargins
+
+    def describe(self) -> str:
+        p, m = self.params, self.margins
+        gm = "inf" if not math.isfinite(m.gain_margin) else f"{m.gain_margin:.3g} ({20 * math.log10(m.gain_margin):.1f} dB)"
+        return (f"PID kp {p.kp:.4g}, ki {p.ki:.4g}, kd {p.kd:.4g}, tf {p.tf_s:.3g} s: crossover "
+                f"{self.crossover_rad_s:.3g} rad/s, phase margin {m.phase_margin_deg:.1f} deg, gain margin {gm}, "
+                f"delay margin {m.delay_margin_s:.3g} s")
+
+
+def _pid_shape(x: NDArray[np.float64]) -> NDArray[np.complex128]:
+    # C(jw) / kp with Ti = x / w, Td = Ti / 4, tf = Td / N: a function of x = w Ti alone
+    return 1.0 - 1j / x + 1j * (x / 4.0) / (1.0 + 1j * x / (4.0 * PID_FILTER_N))
+
+
+def _pid_polys(kp: float, x: float, w: float) -> tuple[PIDParams, NDArray[np.float64], NDArray[np.float64]]:
+    ti = x / w
+    td = ti / 4.0
+    tf = td / PID_FILTER_N
+    ki, kd = kp / ti, kp * td
+    # C = [(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s]
+    return (PIDParams(kp=kp, ki=ki, kd=kd, tf_s=tf), np.array([kp * tf + kd, kp + ki * tf, ki]),
+            np.array([tf, 1.0, 0.0]))
+
+
+def tune_pid_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0, *,
+                  n_grid: int = 3000) -> PIDDesign:
+    """The PID rule (``tools.design.pid.PID_RULE``) on ``num / den``: for each candidate crossover
+    ``wc`` the PID with ``Td = Ti / 4`` and ``tf = Td / 10`` that puts the loop at exactly
+    ``phase_margin_deg`` there, in closed form (``C(j wc) / kp`` depends on ``x = wc Ti`` only: the
+    phase fixes ``x`` on the lag side of the PID's phase curve, the magnitude ``kp``); of the
+    verified loops (closed loop stable, the smallest phase margin over all crossovers within
+    0.5 deg of the target) the one with the largest ``ki``, as the PI rule. Numpy only, as
+    :func:`tune_pi_poly` (``tools.design.pid.tune_pid`` is the python-control one; a test
+    compares them).
+
+    Raises
+    ------
+    ValueError
+        When no crossover gives a verified loop.
+    """
+    n = trim(num)
+    d = trim(den)
+    sign = gain_sign(n, d)
+    ns = sign * n
+    pz = np.concatenate([np.roots(d), np.roots(ns) if ns.size > 1 else np.zeros(0)])
+    mags = np.abs(pz[np.abs(pz) > 0])
+    lo = 0.01 * float(mags.min()) if mags.size else 1e-3
+    hi = 100.0 * float(mags.max()) if mags.size else 1e3
+    w = np.geomspace(lo, hi, n_grid)
+    xs = np.geomspace(1e-2, 1e3, 20000)
+    ph = np.angle(_pid_shape(xs))
+    top = int(np.argmax(ph))
+    xs, ph = xs[: top + 1], ph[: top + 1]  # increasing from -90 deg to the largest lead
+    g = np.polyval(ns, 1j * w) / np.polyval(d, 1j * w)
+    need = np.deg2rad(-180.0 + phase_margin_deg) - np.angle(g)
+    need = (need + np.pi) % (2.0 * np.pi) - np.pi
+    inside = (need > ph[0]) & (need < ph[-1])
+    x = np.interp(need, ph, xs)
+    kp = 1.0 / np.abs(_pid_shape(x) * g)
+    ki = np.where(inside, kp * w / x, -np.inf)
+    for i in np.argsort(-ki):
+        if not np.isfinite(ki[i]):
+            break
+        p, cn, cd = _pid_polys(float(kp[i]), float(x[i]), float(w[i]))
+        m = poly_margins(np.polymul(cn, ns), np.polymul(cd, d), lo / 10, hi * 10)
+        if not m.closed_loop_stable or m.phase_margin_deg < phase_margin_deg - 0.5:
+            continue
+        signed = PIDParams(kp=sign * p.kp, ki=sign * p.ki, kd=sign * p.kd, tf_s=p.tf_s)
+        return PIDDesign(signed, float(w[i]), m)
+    raise ValueError(f"no PID reaches a verified {phase_margin_deg:g} deg phase margin in [{lo:.3g}, {hi:.3g}] rad/s")
+
+
+def design_pid(num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str]:
+    """``pid``'s start-up design for any model: the PID rule's controller on the model (on a
+    non-minimum-phase one too: the rule verifies the loop, it does not reflect zeros). Returns
+    the parameters and a one-line account; ``ValueError`` with the reason for a model the rule
+    cannot control."""
+    d = tune_pid_poly(trim(num), den)
+    return d.params.as_dict(), d.describe()
