@@ -338,8 +338,17 @@ def _pid_check(p: PIDParams) -> None:
     _positive(p, "tf_s")
 
 
+_PID_DESIGNS: dict[tuple[tuple[float, ...], tuple[float, ...]], tuple[dict[str, float], str]] = {}
+
+
 def _design_pid(model: RollModel) -> tuple[dict[str, float], str]:
-    return design_pid(model.num, model.den)
+    # the rule's search takes a few tenths of a second on a model with a right-half-plane zero, and
+    # the tools ask for every kind's parameters many times: each model is designed once
+    key = (tuple(float(v) for v in model.num), tuple(float(v) for v in model.den))
+    if key not in _PID_DESIGNS:
+        _PID_DESIGNS[key] = design_pid(model.num, model.den)
+    params, text = _PID_DESIGNS[key]
+    return dict(params), text
 
 
 def _design_pi(model: RollModel) -> tuple[dict[str, float], str]:

@@ -292,7 +292,12 @@ def tune_pid_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0
         if not np.isfinite(ki[i]):
             break
         p, cn, cd = _pid_polys(float(kp[i]), float(x[i]), float(w[i]))
-        m = poly_margins(np.polymul(cn, ns), np.polymul(cd, d), lo / 10, hi * 10)
+        ln, ld = np.polymul(cn, ns), np.polymul(cd, d)
+        # the closed loop's roots first, as poly_margins takes them (the same test, so the same
+        # choice): on thesis-roll some 1400 candidates are unstable, and their margins cost 3 ms each
+        if not np.all(np.roots(trim(np.polyadd(ld, ln))).real < 0):
+            continue
+        m = poly_margins(ln, ld, lo / 10, hi * 10)
         if not m.closed_loop_stable or m.phase_margin_deg < phase_margin_deg - 0.5:
             continue
         signed = PIDParams(kp=sign * p.kp, ki=sign * p.ki, kd=sign * p.kd, tf_s=p.tf_s)
