@@ -326,16 +326,23 @@ def _plan_build(p: PlanParams, model: RollModel, dt_s: float, u_limit_rad: float
 
 
 def _pid_closed_form(p: PIDParams, _model: RollModel) -> ClosedForm:
-    # C = [(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s], and its three parts over the
-    # same denominator: p = kp, i = ki (tf s + 1), d = kd s^2
+    # K = [(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s], and its three parts over the same
+    # denominator: p = kp, i = ki (tf s + 1), d = kd s^2. The set-point weighting is the pre-filter
+    # F = (b kp + ki / s) / K = (b kp s + ki)(tf s + 1) / num(K): K F r is b kp r + ki r / s (unit DC
+    # gain; stable, as K's zeros are the rule's left-half-plane pair)
     den = np.array([p.tf_s, 1.0, 0.0])
     u = np.array([p.kp * p.tf_s + p.kd, p.kp + p.ki * p.tf_s, p.ki])
+    f_num = np.asarray(np.polymul([p.b * p.kp, p.ki], [p.tf_s, 1.0]), dtype=np.float64)
     return ClosedForm({"u": u, "p": p.kp * den, "i": np.array([p.ki * p.tf_s, p.ki]),
-                       "d": np.array([p.kd, 0.0, 0.0])}, den)
+                       "d": np.array([p.kd, 0.0, 0.0])}, den, (f_num, u))
 
 
 def _pid_check(p: PIDParams) -> None:
     _positive(p, "tf_s")
+    _unit_interval(p, "b")
+    if not np.all(np.roots(np.array([p.kp * p.tf_s + p.kd, p.kp + p.ki * p.tf_s, p.ki])).real < 0):
+        raise ConfigError("kd", "kp, ki, kd and tf_s put a zero of the PID in the right half plane "
+                                "(its set-point pre-filter would be unstable)")
 
 
 _PID_DESIGNS: dict[tuple[tuple[float, ...], tuple[float, ...]], tuple[dict[str, float], str]] = {}
@@ -426,17 +433,18 @@ ENTRIES: dict[str, ControllerEntry[Any]] = {
         ),
         ControllerEntry(
             kind=ControllerKind.PID,
-            summary="PID on the true error, kp ki kd tf_s, designed for the model at start-up (any model, "
-                    "none shipped): phase margin 60 deg at the crossover that maximises ki, Td = Ti/4, "
-                    "tf = Td/10. Its phase lead lets an aircraft with a slow roll subsidence (a pole "
-                    "near the crossover a PI is held below) roll quickly; a step kicks the aileron "
-                    "(the derivative acts on the error). For minimum-phase roll: on a right-half-plane "
-                    "zero (thesis-roll) it is slow, use the FFC kinds.",
+            summary="PID, kp ki kd tf_s b, designed for the model at start-up (any model, none shipped): "
+                    "phase margin 60 deg at the crossover that maximises ki, Td = Ti/4, tf = Td/10; the "
+                    "derivative acts on the measured roll and the proportional part on b r - y (b 0.5), so "
+                    "a step neither kicks the aileron nor overshoots by the controller's zeros. Its phase "
+                    "lead lets an aircraft with a slow roll subsidence (a pole near the crossover a PI is "
+                    "held below) roll quickly. For minimum-phase roll: on a right-half-plane zero "
+                    "(thesis-roll) it is slow, use the FFC kinds.",
             params_type=PIDParams,
             defaults=_shipped({}),
             check=_pid_check,
             closed_form=_pid_closed_form,
-            terms=("p", "i", "d"),
+            terms=("p", "i", "d", "r_f"),
             design=_design_pid,
         ),
         ControllerEntry(

@@ -165,11 +165,16 @@ def test_f16_pi_flies_its_own_model() -> None:
 @pytest.mark.parametrize("kind", registry.LINEAR_KINDS)
 def test_output_limited_and_no_windup(kind: ControllerKind, plant_d: tuple[np.ndarray, ...]) -> None:
     amp = math.radians(90.0)  # saturates the aileron for a long time
-    t, sim = _run(kind, amp, 200.0, plant_d)
+    model = "thesis-roll"
+    if kind is ControllerKind.PID:
+        # its design for thesis-roll is too gentle to reach the limit (0.25 rad at most here), and the
+        # reference enters only half its proportional part: f16-lateral's (kp -11.7) winds up
+        model, plant_d = "f16-lateral", zoh_plant(roll_tf("f16-lateral"), DT)
+    t, sim = _run(kind, amp, 200.0, plant_d, model)
     assert np.all(np.abs(sim["u"]) <= LIMIT) and np.all(np.isfinite(sim["u"]))
     if kind is not ControllerKind.PI_FFC_THESIS:
         assert np.any(np.abs(sim["u_unsat"]) > LIMIT)
-    c = build_controller(ControllerSpec(kind), DT)
+    c = build_controller(ControllerSpec(kind, model), DT)
     naive = DiscreteController(c.spec, dataclasses.replace(c.realisation, h=np.zeros_like(c.realisation.h)),
                                c.u_limit_rad, c.terms)
     sim_naive = simulate_discrete_loop(naive, plant_d, np.full(t.size, amp))
@@ -178,12 +183,8 @@ def test_output_limited_and_no_windup(kind: ControllerKind, plant_d: tuple[np.nd
     # With a winding integrator the roll overshoots further and stays out longer.
     over = np.max(sim["y"]) / amp - 1.0
     over_naive = np.max(sim_naive["y"]) / amp - 1.0
-    if kind is ControllerKind.PID:
-        # its proportional and derivative action bring the aileron off the limit early, so the naive
-        # integrator winds little (9.1 % against 9.0 % overshoot, measured): never worse, not 5 points
-        assert over <= over_naive + 1e-6
-    else:
-        assert over < over_naive - 0.05
+    print(f"\n{kind.value}: overshoot {100 * over:.1f} % with anti-windup, {100 * over_naive:.1f} % without")
+    assert over < over_naive - 0.05
     assert abs(sim["y"][-1] / amp - 1.0) < 2e-2
 
 

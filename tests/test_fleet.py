@@ -69,7 +69,7 @@ def test_defaults_hold_a_20_deg_bank(tmp_path, capsys, aircraft: str) -> None:
 def test_pid_rolls_an_aircraft_whose_pi_is_held_low(tmp_path, capsys) -> None:
     # The T-38 identified with defaults: its roll subsidence (-0.67 rad/s) holds the PI rule's
     # crossover at 0.28 rad/s (20 +- 1 deg in 30 s with the default, bench_byo); the PID's lead does
-    # not. Oracle: the true roll within 1 deg of 20 by 12 s after the step and at the end, peak below 30.
+    # not (5.0 s there). Oracle: the true roll within 1 deg of 20 from 12 s after the step, peak below 30.
     excite = str(tmp_path / "excite.mcap")
     _fly(("--excite", "3211", "--duration", "31", "--record", excite), ("--model", "jsbsim:T38", "--seed", "1"))
     model = tmp_path / "model.toml"

@@ -102,8 +102,15 @@ def _design_closed_form(kind: ControllerKind, model: str, p: dict[str, float]):
     if kind is ControllerKind.PID:
         from tools.design.pid import pid_tf
 
+        # K from python-control, scaled to the registry's denominator s (tf s + 1); the set-point
+        # weighting is F = (b kp s + ki)(tf s + 1) / num(K), and with it (as closed_form writes it)
+        # den = den(K) num(K), u = num(K)^2, u_r = num(K) (num(F) - num(K))
         c = pid_tf(p["kp"], p["ki"], p["kd"], p["tf_s"])
-        return {"u": np.asarray(c.num[0][0], float)}, np.asarray(c.den[0][0], float)
+        scale = p["tf_s"] / float(c.den[0][0][0])
+        k_num, k_den = scale * np.asarray(c.num[0][0], float), scale * np.asarray(c.den[0][0], float)
+        f_num = np.polymul([p["b"] * p["kp"], p["ki"]], [p["tf_s"], 1.0])
+        return ({"u": np.polymul(k_num, k_num), "u_r": np.polymul(k_num, np.polysub(f_num, k_num))},
+                np.polymul(k_den, k_num))
     from tools.design.twodof import TwoDOFParams
 
     cf = two_dof_closed_form(TwoDOFParams(**p), g)
@@ -129,7 +136,7 @@ def test_flight_controller_equals_python_control_tustin(kind, model):
         if name not in outputs:
             continue
         row = r.outputs.index(name)
-        if kind is ControllerKind.PI_FFC_2DOF:
+        if kind in (ControllerKind.PI_FFC_2DOF, ControllerKind.PID):
             # inputs [r, y]: y -> out is -num/den; r -> out is (num + num_r)/den
             want_r = _tustin(np.polyadd(outputs[name], outputs[f"{name}_r"]), den, Z)
             got_r = _frd(r.a, r.b[:, 0], r.c[row], r.d[row, 0], Z)

@@ -140,7 +140,11 @@ class TwoDOFParams:
 
 @dataclass(frozen=True)
 class PIDParams:
-    """A PID controller ``C(s) = kp + ki / s + kd s / (tf_s s + 1)`` on the roll error.
+    """A PID with set-point weighting: ``u = kp (b r - y) + ki / s (r - y) - kd s / (tf_s s + 1) y``.
+
+    The loop is ``C(s) = kp + ki / s + kd s / (tf_s s + 1)``; the reference enters the
+    proportional part weighted by ``b`` and the derivative not at all (it acts on the measured
+    roll), so a step does not kick the aileron and the controller's zeros do not overshoot.
 
     Attributes
     ----------
@@ -152,12 +156,16 @@ class PIDParams:
         Derivative gain [s].
     tf_s : float
         Derivative filter time constant [s] (> 0).
+    b : float
+        Set-point weight of the proportional part [-] (0..1; 1 with the derivative on the
+        measurement only).
     """
 
     kp: float
     ki: float
     kd: float
     tf_s: float
+    b: float = 0.5
 
     def as_dict(self) -> dict[str, float]:
         """Plain floats keyed like the companion's ``--param`` names."""

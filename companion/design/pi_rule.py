@@ -217,6 +217,11 @@ def design_pi_ffc(num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str
             d.describe() + "; right-half-plane zeros: compensator Gp = Gmp - G (beta 1)")
 
 
+PID_SETPOINT_WEIGHT = 0.5
+"""``b`` of the start-up design: the proportional part sees half the reference (the derivative none).
+Simulated on 23 JSBSim aircraft's identified models for a 20 deg step, the 50 Hz loop and the aileron
+limit: b = 1 peaks at up to 25.3 deg, 0.5 at up to 22.7 deg, 0 reaches the band later."""
+
 PID_FILTER_N = 10.0
 """The derivative filter's ratio: ``tf = Td / N`` (the PID rule's; ``tools.design.pid.PID_RULE``)."""
 
@@ -232,7 +237,7 @@ class PIDDesign:
     def describe(self) -> str:
         p, m = self.params, self.margins
         gm = "inf" if not math.isfinite(m.gain_margin) else f"{m.gain_margin:.3g} ({20 * math.log10(m.gain_margin):.1f} dB)"
-        return (f"PID kp {p.kp:.4g}, ki {p.ki:.4g}, kd {p.kd:.4g}, tf {p.tf_s:.3g} s: crossover "
+        return (f"PID kp {p.kp:.4g}, ki {p.ki:.4g}, kd {p.kd:.4g}, tf {p.tf_s:.3g} s, set-point weight {p.b:g}: crossover "
                 f"{self.crossover_rad_s:.3g} rad/s, phase margin {m.phase_margin_deg:.1f} deg, gain margin {gm}, "
                 f"delay margin {m.delay_margin_s:.3g} s")
 
@@ -300,7 +305,7 @@ def tune_pid_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0
         m = poly_margins(ln, ld, lo / 10, hi * 10)
         if not m.closed_loop_stable or m.phase_margin_deg < phase_margin_deg - 0.5:
             continue
-        signed = PIDParams(kp=sign * p.kp, ki=sign * p.ki, kd=sign * p.kd, tf_s=p.tf_s)
+        signed = PIDParams(kp=sign * p.kp, ki=sign * p.ki, kd=sign * p.kd, tf_s=p.tf_s, b=PID_SETPOINT_WEIGHT)
         return PIDDesign(signed, float(w[i]), m)
     raise ValueError(f"no PID reaches a verified {phase_margin_deg:g} deg phase margin in [{lo:.3g}, {hi:.3g}] rad/s")
 
