@@ -219,8 +219,8 @@ def design_pi_ffc(num: ArrayLike, den: ArrayLike) -> tuple[dict[str, float], str
 
 PID_SETPOINT_WEIGHT = 0.5
 """``b`` of the start-up design: the proportional part sees half the reference (the derivative none).
-Simulated on 23 JSBSim aircraft's identified models for a 20 deg step, the 50 Hz loop and the aileron
-limit: b = 1 peaks at up to 25.3 deg, 0.5 at up to 22.7 deg, 0 reaches the band later."""
+Flown on the 23 JSBSim aircraft's models identified with defaults (``python -m tools.bench_byo``, a
+20 deg step): peaks of 20.4-30.0 deg, against 24.6-33.3 deg with the whole PID on the error."""
 
 PID_FILTER_N = 10.0
 """The derivative filter's ratio: ``tf = Td / N`` (the PID rule's; ``tools.design.pid.PID_RULE``)."""
