@@ -63,16 +63,17 @@ T38_DEN = (0.03, 1.036776648184241, 1.3243947733825163, 3.342466902883089, 1.964
 
 @pytest.mark.parametrize("num, den", [(F16_ROLL_NUM, F16_ROLL_DEN), ((20.0,), (1.0, 8.0, 0.0)), (T38_NUM, T38_DEN),
                                       ((-30.8,), (1.0, 10.66, 0.0))])
-def test_one_pid_rule_for_the_flight_and_the_tools(num, den) -> None:
+def test_one_pid_rule_for_the_flight_and_the_tools_margins_as_python_control_says(num, den) -> None:
     import control as ct
 
     from companion.design.pi_rule import tune_pid_poly
     from tools.design.pid import tune_pid
 
     d = tune_pid_poly(num, den)
-    ref = tune_pid(ct.tf(list(num), list(den)))  # the same closed form on the same grid, loop verified by python-control
+    ref = tune_pid(ct.tf(list(num), list(den)))  # the same rule; its margins are python-control's of the loop
     for k in ("kp", "ki", "kd", "tf_s"):
-        assert getattr(d.params, k) == pytest.approx(getattr(ref.gains, k), rel=1e-9), k
+        assert getattr(d.params, k) == pytest.approx(getattr(ref.gains, k), rel=1e-12), k
+    assert d.margins.phase_margin_deg == pytest.approx(60.0, abs=0.5)
     assert d.margins.phase_margin_deg == pytest.approx(ref.margins.phase_margin_deg, abs=1e-3)
     assert d.margins.delay_margin_s == pytest.approx(ref.margins.delay_margin_s, rel=1e-3)
     assert d.margins.closed_loop_stable

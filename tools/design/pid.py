@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from companion.design._poly import trim
+from companion.design.pi_rule import tune_pid_poly
 from tools.design import batch
 
 from .analysis import Margins, loop_margins
@@ -133,65 +134,22 @@ def tune_p(plant: ct.TransferFunction, phase_margin_deg: float = 60.0) -> PIDTun
     return PIDTuning(gains=gains, margins=loop_margins(gains.tf() * plant), rule=P_RULE)
 
 
-def _pid_shape(x: NDArray[np.float64], n_filter: float) -> NDArray[np.complexfloating]:
-    # C(jw) / kp with Ti = x / w, Td = Ti / 4, tf = Td / N: a function of x = w Ti alone.
-    return 1.0 - 1j / x + 1j * (x / 4.0) / (1.0 + 1j * x / (4.0 * n_filter))
-
-
-def tune_pid(plant: ct.TransferFunction, phase_margin_deg: float = 60.0, *, n_filter: float = 10.0,
-             n_grid: int = 3000) -> PIDTuning:
+def tune_pid(plant: ct.TransferFunction, phase_margin_deg: float = 60.0) -> PIDTuning:
     """PID controller by :data:`PID_RULE` (sign-corrected for a plant of negative gain).
 
-    For every candidate crossover ``wc`` the PID that puts the loop at exactly
-    ``phase_margin_deg`` there is found in closed form: with ``Td = Ti / 4`` and the filter
-    ``tf = Td / N``, ``C(j wc) / kp`` depends on ``x = wc Ti`` only, so the required phase
-    fixes ``x`` (on the lag side of the PID's phase curve, where it is monotonic) and the
-    magnitude fixes ``kp``. Among the crossovers whose loop is verified (stable, phase margin
-    within 0.5 deg of the target at every crossover) the one with the largest ``ki = kp / Ti``
-    is taken, as :func:`tools.design.pi.tune_pi` does for the PI.
+    The rule is :func:`companion.design.pi_rule.tune_pid_poly`'s (what ``--controller pid`` designs
+    at start-up), run on the plant's polynomials: for every candidate crossover ``wc`` the PID that
+    puts the loop at exactly ``phase_margin_deg`` there, in closed form (with ``Td = Ti / 4`` and
+    ``tf = Td / N``, ``C(j wc) / kp`` depends on ``x = wc Ti`` only), the verified loop with the
+    largest ``ki = kp / Ti``, as :func:`tools.design.pi.tune_pi` does for the PI. The margins here
+    are python-control's of the same loop.
 
     Raises
     ------
     ValueError
         When no crossover gives a verified loop.
     """
-    sign = plant_sign(plant)
-    g = sign * plant
-    pz = np.concatenate([np.atleast_1d(g.poles()), np.atleast_1d(g.zeros())])
-    mags = np.abs(pz[np.abs(pz) > 0])
-    w = np.geomspace(0.01 * float(mags.min()), 100.0 * float(mags.max()), n_grid)
-    xs = np.geomspace(1e-2, 1e3, 20000)
-    ph = np.angle(_pid_shape(xs, n_filter))
-    top = int(np.argmax(ph))
-    xs, ph = xs[: top + 1], ph[: top + 1]  # increasing from -90 deg to the largest lead
-    gj = np.asarray(g(1j * w), dtype=complex).reshape(w.shape)
-    need = np.deg2rad(-180.0 + phase_margin_deg) - np.angle(gj)
-    need = (need + np.pi) % (2.0 * np.pi) - np.pi
-    inside = (need > ph[0]) & (need < ph[-1])
-    x = np.interp(need, ph, xs)
-    kp = 1.0 / np.abs(_pid_shape(x, n_filter) * gj)
-    ki = np.where(inside, kp * w / x, -np.inf)
-    # Screen every candidate at once (margins on a grid, closed-loop roots), verify the best.
-    ti = x / w
-    td = ti / 4.0
-    num, den = _polys(kp, kp / ti, kp * td, td / n_filter)
-    gn, gd = trim(g.num[0][0]), trim(g.den[0][0])
-    ln, ld = batch.polymul(num, gn), batch.polymul(den, gd)
-    m = batch.margins(ln, ld, np.geomspace(1e-4, 1e3, 2000))
-    stable = batch.max_real_part(batch.polyadd(ld, ln)) < 0.0
-    ki = np.where(stable & (m.phase_margin_deg >= phase_margin_deg - 0.5), ki, -np.inf)
-    for i in np.argsort(-ki):
-        if not np.isfinite(ki[i]):
-            break
-        ti = float(x[i] / w[i])
-        td = ti / 4.0
-        cand = PIDGains(kp=float(kp[i]), ki=float(kp[i] / ti), kd=float(kp[i] * td), tf_s=td / n_filter)
-        loop = cand.tf() * g
-        if not np.all(ct.feedback(loop, 1).poles().real < 0):
-            continue
-        lm = loop_margins(loop)
-        if lm.phase_margin_deg < phase_margin_deg - 0.5:
-            continue
-        gains = PIDGains(kp=sign * cand.kp, ki=sign * cand.ki, kd=sign * cand.kd, tf_s=cand.tf_s)
-        return PIDTuning(gains=gains, margins=loop_margins(gains.tf() * plant), rule=PID_RULE)
-    raise ValueError(f"no PID reaches a verified {phase_margin_deg} deg phase margin")
+    d = tune_pid_poly(trim(plant.num[0][0]), trim(plant.den[0][0]), phase_margin_deg)
+    p = d.params
+    gains = PIDGains(kp=p.kp, ki=p.ki, kd=p.kd, tf_s=p.tf_s)
+    return PIDTuning(gains=gains, margins=loop_margins(gains.tf() * plant), rule=PID_RULE)
