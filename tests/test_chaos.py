@@ -26,7 +26,7 @@ _OLD_KEYS = ("controller", "model", "reference", "amplitude_deg", "duration_s", 
 def test_link_faults_and_rc_failsafe_reach_the_plant_command():
     run = parse_spec({"link_loss": 0.1, "link_delay_ms": 20, "link_jitter_ms": 10, "link_corrupt": 0.02,
                       "link_duplicate": 0.01, "rc_lost_at_s": 4, "rc_lost_s": 2}).runs()[0]
-    _comp, plant = flight_commands(sitl_namespace(run, 60.0), 14555, "/tmp/x.mcap")
+    _comp, plant = flight_commands(sitl_namespace(run, 60.0), 14555, "x.mcap")  # the file is never written
     text = " ".join(plant)
     for part in ("--link-loss 0.1", "--link-delay-ms 20", "--link-jitter-ms 10", "--link-corrupt 0.02",
                  "--link-duplicate 0.01", "--rc-lost 4:6"):
