@@ -53,10 +53,10 @@ from protocol.sampling import zoh_siso
 __all__ = ["PlannerSettings", "Plan", "RollPlanner", "model_zoh", "equilibrium"]
 
 AILERON_LIMIT_DEG = 21.5
-PLAN_TIME_LIMIT_S = 5.0  # the most one solve may take [s] (the largest measured take under 1 s on a loaded machine)
 AILERON_RATE_LIMIT_DEG_S = 80.0
 AILERON_TIME_CONSTANT_S = 0.0495
 """Table 2.1.2 (the same constants as companion.design.models)."""
+PLAN_TIME_LIMIT_S = 5.0  # the most one solve may take [s] (the largest measured take under 1 s on a loaded machine)
 
 
 @dataclass(frozen=True)

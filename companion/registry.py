@@ -40,6 +40,7 @@ Nothing else changes: the CLI's choices and help, ``--param``, the recording and
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
@@ -67,7 +68,7 @@ from .design.params import (
     PIGains,
     TwoDOFParams,
 )
-from .design.pi_rule import design_pi, design_pi_ffc, design_pid
+from .design.pi_rule import design_pi, design_pi_ffc, design_pid, pid_polys
 from .design.realise import DiscretisationMethod, Realisation, realise, realise_two_dof
 from .errors import CompanionError
 from .ff2dof import FF2DOF_TERMS, FF2DOFParams, build_ff2dof
@@ -108,8 +109,9 @@ class ControllerKind(str, enum.Enum):
     FIR on the reference changes, the model's prediction of the roll, and pi-ffc's loop on the
     difference (``companion.ff2dof``); 1.1-1.2 x the causal limit on the true roll."""
     PID = "pid"
-    """PID on the true error, designed for the model at start-up by the PID rule: phase lead
-    where a PI's crossover is held low by a slow roll subsidence (any model)."""
+    """PID designed for the model at start-up by the PID rule, the derivative on the measured roll
+    and the reference weighted in the proportional part: phase lead where a PI's crossover is
+    held low by a slow roll subsidence (any model)."""
     PLAN = "plan"
     """The aileron planned for the reference actually flown (a small LP, re-solved when the
     reference or the gain estimate changes, in a solver process), its predicted roll, and pi-ffc's
@@ -330,8 +332,7 @@ def _pid_closed_form(p: PIDParams, _model: RollModel) -> ClosedForm:
     # denominator: p = kp, i = ki (tf s + 1), d = kd s^2. The set-point weighting is the pre-filter
     # F = (b kp + ki / s) / K = (b kp s + ki)(tf s + 1) / num(K): K F r is b kp r + ki r / s (unit DC
     # gain; stable, as K's zeros are the rule's left-half-plane pair)
-    den = np.array([p.tf_s, 1.0, 0.0])
-    u = np.array([p.kp * p.tf_s + p.kd, p.kp + p.ki * p.tf_s, p.ki])
+    u, den = pid_polys(p.kp, p.ki, p.kd, p.tf_s)
     f_num = np.asarray(np.polymul([p.b * p.kp, p.ki], [p.tf_s, 1.0]), dtype=np.float64)
     return ClosedForm({"u": u, "p": p.kp * den, "i": np.array([p.ki * p.tf_s, p.ki]),
                        "d": np.array([p.kd, 0.0, 0.0])}, den, (f_num, u))
@@ -340,22 +341,21 @@ def _pid_closed_form(p: PIDParams, _model: RollModel) -> ClosedForm:
 def _pid_check(p: PIDParams) -> None:
     _positive(p, "tf_s")
     _unit_interval(p, "b")
-    if not np.all(np.roots(np.array([p.kp * p.tf_s + p.kd, p.kp + p.ki * p.tf_s, p.ki])).real < 0):
+    if not np.all(np.roots(pid_polys(p.kp, p.ki, p.kd, p.tf_s)[0]).real < 0):
         raise ConfigError("kd", "kp, ki, kd and tf_s put a zero of the PID in the right half plane "
                                 "(its set-point pre-filter would be unstable)")
 
 
-_PID_DESIGNS: dict[tuple[tuple[float, ...], tuple[float, ...]], tuple[dict[str, float], str]] = {}
-
-
 def _design_pid(model: RollModel) -> tuple[dict[str, float], str]:
+    params, text = _design_pid_once(tuple(model.num), tuple(model.den))
+    return dict(params), text
+
+
+@functools.lru_cache(maxsize=64)
+def _design_pid_once(num: tuple[float, ...], den: tuple[float, ...]) -> tuple[dict[str, float], str]:
     # the rule's search takes a few tenths of a second on a model with a right-half-plane zero, and
     # the tools ask for every kind's parameters many times: each model is designed once
-    key = (tuple(float(v) for v in model.num), tuple(float(v) for v in model.den))
-    if key not in _PID_DESIGNS:
-        _PID_DESIGNS[key] = design_pid(model.num, model.den)
-    params, text = _PID_DESIGNS[key]
-    return dict(params), text
+    return design_pid(num, den)
 
 
 def _design_pi(model: RollModel) -> tuple[dict[str, float], str]:

@@ -25,7 +25,7 @@ from .closed_forms import reflected_num
 from .params import PIDParams, PIGains
 
 __all__ = ["PolyMargins", "PIDesign", "PIDDesign", "gain_sign", "poly_margins", "tune_pi_poly", "tune_pid_poly",
-           "reflected_min_phase", "design_pi", "design_pi_ffc", "design_pid"]
+           "pid_polys", "reflected_min_phase", "design_pi", "design_pi_ffc", "design_pid"]
 
 
 @dataclass(frozen=True)
@@ -247,14 +247,17 @@ def _pid_shape(x: NDArray[np.float64]) -> NDArray[np.complex128]:
     return 1.0 - 1j / x + 1j * (x / 4.0) / (1.0 + 1j * x / (4.0 * PID_FILTER_N))
 
 
+def pid_polys(kp: float, ki: float, kd: float, tf_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``C = kp + ki / s + kd s / (tf_s s + 1)`` as ``[(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s]``
+    (highest power first, not reduced: a P has leading zeros)."""
+    return np.array([kp * tf_s + kd, kp + ki * tf_s, ki]), np.array([tf_s, 1.0, 0.0])
+
+
 def _pid_polys(kp: float, x: float, w: float) -> tuple[PIDParams, NDArray[np.float64], NDArray[np.float64]]:
     ti = x / w
     td = ti / 4.0
-    tf = td / PID_FILTER_N
-    ki, kd = kp / ti, kp * td
-    # C = [(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s]
-    return (PIDParams(kp=kp, ki=ki, kd=kd, tf_s=tf), np.array([kp * tf + kd, kp + ki * tf, ki]),
-            np.array([tf, 1.0, 0.0]))
+    p = PIDParams(kp=kp, ki=kp / ti, kd=kp * td, tf_s=td / PID_FILTER_N)
+    return (p, *pid_polys(p.kp, p.ki, p.kd, p.tf_s))
 
 
 def tune_pid_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0, *,
@@ -265,8 +268,8 @@ def tune_pid_poly(num: ArrayLike, den: ArrayLike, phase_margin_deg: float = 60.0
     phase fixes ``x`` on the lag side of the PID's phase curve, the magnitude ``kp``); of the
     verified loops (closed loop stable, the smallest phase margin over all crossovers within
     0.5 deg of the target) the one with the largest ``ki``, as the PI rule. Numpy only, as
-    :func:`tune_pi_poly` (``tools.design.pid.tune_pid`` is the python-control one; a test
-    compares them).
+    :func:`tune_pi_poly` (``tools.design.pid.tune_pid`` runs it and adds python-control's
+    margins; a test compares them with these).
 
     Raises
     ------

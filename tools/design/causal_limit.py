@@ -370,7 +370,7 @@ def solve_limit(problem: LimitProblem, settling_time_s: float, *, smoothness: fl
 
 SIMPLEX_TIME_LIMIT_S = 20.0
 """Wall time [s] the simplex gets on one LP before the interior point method takes it over (the
-largest here solve in about 2.5 s)."""
+largest LPs here take about 2.5 s)."""
 
 
 def lp_sampling(den: ArrayLike, settling_time_s: float) -> tuple[float, float]:

@@ -21,10 +21,9 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
-from numpy.typing import NDArray
 
 from companion.design._poly import trim
-from companion.design.pi_rule import tune_pid_poly
+from companion.design.pi_rule import pid_polys, tune_pid_poly
 from tools.design import batch
 
 from .analysis import Margins, loop_margins
@@ -83,22 +82,12 @@ class PIDTuning:
     rule: str
 
 
-def _polys(kp: NDArray[np.float64], ki: NDArray[np.float64], kd: NDArray[np.float64],
-           tf: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    # C = [(kp tf + kd) s^2 + (kp + ki tf) s + ki] / [tf s^2 + s]  (a P has ki = kd = tf = 0;
-    # with tf > 0 the leading coefficients are non-zero, as the batched roots need)
-    num = np.stack([kp * tf + kd, kp + ki * tf, ki], axis=1)
-    den = np.stack([tf, np.ones_like(kp), np.zeros_like(kp)], axis=1)
-    return num, den
-
-
 def pid_tf(kp: float, ki: float = 0.0, kd: float = 0.0, tf_s: float = 0.0) -> ct.TransferFunction:
     """``kp + ki / s + kd s / (tf_s s + 1)`` in reduced form (a P is a constant, a PI ``(kp s + ki) / s``)."""
-    num, den = _polys(*(np.array([float(v)]) for v in (kp, ki, kd, tf_s)))
-    n, d = trim(num[0]), trim(den[0])
     if ki == 0.0 and kd == 0.0:
         return ct.tf([float(kp)], [1.0])
-    return ct.tf(n, d)
+    num, den = pid_polys(float(kp), float(ki), float(kd), float(tf_s))
+    return ct.tf(trim(num), trim(den))
 
 
 def tune_p(plant: ct.TransferFunction, phase_margin_deg: float = 60.0) -> PIDTuning:
