@@ -44,7 +44,7 @@ __all__ = ["build_parser", "config_from_args", "main"]
 def _controller_help() -> str:
     # One paragraph per registry entry: adding a kind adds its help.
     lines = [f"controller (default {DEFAULT_KIND.value}; on f16-lateral {F16_DEFAULT.value}; for a model file "
-             f"{FILE_MODEL_DEFAULT.value}, designed for it):"]
+             f"its controller = \"KIND\" (what tools identify validated it with) or {FILE_MODEL_DEFAULT.value}, designed for it):"]
     for name, e in ENTRIES.items():
         text = textwrap.wrap(e.summary, 84)
         lines.append(f"  {name:<14} {text[0]}")
@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
     g.add_argument("--controller", choices=kind_names(), default=None,
                    help=f"see above (default {DEFAULT_KIND.value}; on f16-lateral {F16_DEFAULT.value}; for a --model file "
-                        f"{FILE_MODEL_DEFAULT.value}, designed for it)")
+                        f"its controller = \"KIND\" or {FILE_MODEL_DEFAULT.value}, designed for it)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
@@ -261,11 +261,32 @@ and plan, which needs none, settles its steps within 1.3-2.8x the actuator-limit
 
 
 def _controller(value: str | None, model: str) -> str:
+    """The kind flown: ``--controller``, else the model file's ``controller`` (the kind ``tools identify``
+    validated the model with), else the default for the model."""
     if value is not None:
         return controller_kind(value)
     if is_model_path(model):
-        return FILE_MODEL_DEFAULT
+        asked = _file_controller(model)
+        return controller_kind(asked) if asked is not None else FILE_MODEL_DEFAULT
     return F16_DEFAULT if model == Model.F16_LATERAL.value else DEFAULT_KIND
+
+
+def _file_controller(path: str) -> str | None:
+    """A model file's ``controller`` (checked against the registry), None without one or unreadable
+    (the model's own reading says why)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except OSError:
+        return None
+    asked = parse_model_text(text, source=path).controller
+    if asked is not None:
+        try:
+            controller_kind(asked)
+        except ConfigError:
+            raise ConfigError("--model", f"{path}: controller = {asked!r} is not a controller kind; known: "
+                              + ", ".join(k for k in kind_names())) from None
+    return asked
 
 
 def _model(value: str) -> Model | RollModel:
@@ -503,8 +524,13 @@ def main(argv: list[str] | None = None) -> int:
         log(f"companion: {kind_name(config.controller)} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
         if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
-            log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
-                f"for the model file: {FILE_MODEL_DEFAULT.value}")
+            asked = _file_controller(args.model)
+            if asked is not None:
+                log(f"companion: {kind_name(config.controller)}: the model file's controller (the kind its model was "
+                    "validated with)")
+            else:
+                log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
+                    f"for the model file: {FILE_MODEL_DEFAULT.value}")
         design = entry(config.controller).design
         if isinstance(config.model, RollModel) and config.excitation is None and design is not None:
             _v, text = design(config.model)

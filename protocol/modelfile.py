@@ -38,6 +38,8 @@ Format (units are part of the format and stated in the file)::
     allow_unstable = false               # optional: accept poles in the right half plane
     airspeed_m_s = 46.3                  # optional: the airspeed the model holds at (identified at);
                                          # the companion scales its loop by this / measured airspeed
+    controller = "pid"                   # optional: the controller kind the model was validated with
+                                         # (tools identify writes it); the companion's default for the file
 
 Validation (:class:`ModelFileError`, a :class:`~protocol.errors.ConfigError` whose option is the
 offending key): unknown keys, missing or malformed fields, inconsistent dimensions, non-finite
@@ -165,6 +167,7 @@ class ModelFile:
     description: str = ""
     allow_unstable: bool = False
     airspeed_m_s: float | None = None  # the reference airspeed: the model holds at it
+    controller: str | None = None  # the kind the model was validated with: the companion's default for it
     source: str = field(default="", compare=False)
 
     def roll_tf(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -417,7 +420,7 @@ def parse_model(table: Mapping[str, Any], *, source: str = "") -> ModelFile:
         raise _err("model", f"must be a table, got {type(table).__name__}")
     _reject_unknown(
         "", table, ("name", "description", "transfer_function", "state_space", "actuator", "allow_unstable",
-                    "airspeed_m_s")
+                    "airspeed_m_s", "controller")
     )
     name = table.get("name")
     if not isinstance(name, str) or not name.strip():
@@ -433,6 +436,10 @@ def parse_model(table: Mapping[str, Any], *, source: str = "") -> ModelFile:
         airspeed = _number("airspeed_m_s", table["airspeed_m_s"])
         if not 1.0 <= airspeed <= 1000.0:
             raise _err("airspeed_m_s", f"must be an airspeed of 1..1000 m/s, got {airspeed:g}")
+    controller = table.get("controller")
+    if controller is not None and not (isinstance(controller, str) and controller.strip()
+                                       and all(c.isalnum() or c == "-" for c in controller)):
+        raise _err("controller", f"must be a controller kind's name, such as \"pid\", got {controller!r}")
     has_tf, has_ss = "transfer_function" in table, "state_space" in table
     if has_tf == has_ss:
         raise _err(
@@ -443,7 +450,7 @@ def parse_model(table: Mapping[str, Any], *, source: str = "") -> ModelFile:
     model = _parse_tf(table["transfer_function"], allow) if has_tf else _parse_ss(table["state_space"], allow)
     act = _parse_actuator(table["actuator"]) if "actuator" in table else DEFAULT_ACTUATOR
     return ModelFile(name=name, model=model, actuator=act, description=desc, allow_unstable=allow,
-                     airspeed_m_s=airspeed, source=source)  # fmt: skip
+                     airspeed_m_s=airspeed, controller=controller, source=source)  # fmt: skip
 
 
 def parse_model_text(text: str, *, source: str = "") -> ModelFile:
@@ -479,6 +486,8 @@ def dump_model(mf: ModelFile, *, comment: str = "") -> str:
         lines.append("allow_unstable = true")
     if mf.airspeed_m_s is not None:
         lines.append(f"airspeed_m_s = {_fmt(mf.airspeed_m_s)}  # the airspeed the model holds at")
+    if mf.controller is not None:
+        lines.append(f"controller = {_q(mf.controller)}  # the kind the model was validated with: the companion's default")
     m = mf.model
     if isinstance(m, TransferFunctionModel):
         lines += [

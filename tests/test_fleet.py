@@ -68,15 +68,18 @@ def test_defaults_hold_a_20_deg_bank(tmp_path, capsys, aircraft: str) -> None:
 @pytest.mark.slow
 def test_pid_rolls_an_aircraft_whose_pi_is_held_low(tmp_path, capsys) -> None:
     # The T-38 identified with defaults: its roll subsidence (-0.67 rad/s) holds the PI rule's
-    # crossover at 0.28 rad/s (20 +- 1 deg in 30 s with the default, bench_byo); the PID's lead does
-    # not (5.0 s there). Oracle: the true roll within 1 deg of 20 from 12 s after the step, peak below 30.
+    # crossover at 0.28 rad/s (20 +- 1 deg in 30 s with pi-ffc, bench_byo); identify sees the PI slow
+    # on every plausible model and a PID that holds them all, and writes controller = "pid", which
+    # the companion then flies without being told. Oracle: the true roll within 1 deg of 20 from
+    # 12 s after the step, peak below 30.
     excite = str(tmp_path / "excite.mcap")
     _fly(("--excite", "3211", "--duration", "31", "--record", excite), ("--model", "jsbsim:T38", "--seed", "1"))
     model = tmp_path / "model.toml"
     assert identify([excite, "--out", str(model), "--json", "--no-plot"]) == 0
-    capsys.readouterr()
+    assert json.loads(capsys.readouterr().out)["controller"] == "pid"
+    assert 'controller = "pid"' in model.read_text()
     step = str(tmp_path / "step.mcap")
-    lines = _fly(("--model", str(model), "--controller", "pid", "--reference", "step", "--amplitude", "20",
+    lines = _fly(("--model", str(model), "--reference", "step", "--amplitude", "20",
                   "--duration", "25", "--record", step), ("--model", "jsbsim:T38", "--seed", "2"))
     assert any("designed for" in x and "PID kp" in x for x in lines), "\n".join(lines)
     assert not any("PROTECTION" in x or "protection:" in x for x in lines), "\n".join(lines)

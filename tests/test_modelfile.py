@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from importlib.resources import files
 
@@ -164,3 +165,30 @@ def test_plantsim_model_option(tmp_path) -> None:
     p.write_text('name="x"\n[transfer_function]\nnum=[1.0]\nden=[1.0, -1.0]\n')
     assert main(["--model", str(p), "--clock", "lockstep"]) == 2
     assert main(["--model", "no-such-model"]) == 2
+
+
+def test_the_controller_a_model_was_validated_with_is_kept_and_checked(tmp_path) -> None:
+    # identify writes the kind it validated the model with; the file reads back equal, a wrong value
+    # is refused naming the key, and the companion flies the kind unless --controller says otherwise
+    from companion.cli import config_from_args, parse_args
+    from companion.registry import ControllerKind
+    from protocol.errors import ConfigError
+
+    mf = parse_model_text(THIRD + '\n', source="third")
+    text = dump_model(dataclasses.replace(mf, controller="pid"))
+    assert 'controller = "pid"' in text
+    again = parse_model_text(text)
+    assert again.controller == "pid" and again.model == mf.model
+    with pytest.raises(ModelFileError) as e:
+        parse_model_text('controller = "p i d"\n' + THIRD)
+    assert e.value.option == "controller"
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    assert config_from_args(parse_args(["--model", str(path)])).controller is ControllerKind.PID
+    assert config_from_args(parse_args(["--model", str(path), "--controller", "pi"])).controller is ControllerKind.PI
+    path.write_text('controller = "nosuch"\n' + THIRD)
+    with pytest.raises(ConfigError) as e2:
+        config_from_args(parse_args(["--model", str(path)]))
+    assert e2.value.option == "--model" and "not a controller kind" in str(e2.value)
+    path.write_text(THIRD)
+    assert config_from_args(parse_args(["--model", str(path)])).controller is ControllerKind.PI_FFC

@@ -273,11 +273,12 @@ class CampaignSpec:
                     run["draw"] = draw
                 run["params"] = dict(sorted(run["params"].items()))
                 if not self.controller_given and is_model_path(str(run["model"])):
-                    # a model file flies what the companion flies on one without --controller (the
-                    # default kind's feed-forward tables are for thesis-roll only)
-                    from companion.cli import FILE_MODEL_DEFAULT
+                    # a model file flies what the companion flies on one without --controller (its
+                    # controller key, else the default for files)
+                    from companion.cli import _controller
+                    from companion.registry import kind_name
 
-                    run["controller"] = FILE_MODEL_DEFAULT.value
+                    run["controller"] = kind_name(_controller(None, str(run["model"])))
                 out.append(run)
         return out
 

@@ -20,6 +20,16 @@ held-out data well as a possible truth, and for each candidate:
 The candidate with the best worst case wins (fewer parameters on a tie within :data:`TIE_S`). When even
 the winner fails on some plausible candidate, or the plausible candidates' controllers disagree by more
 than :data:`DISAGREE_RATIO`, the record was too short or too small to tell: a warning says so.
+
+The same is done for the ``pid`` kind (:func:`companion.design.pi_rule.design_pid`: the PID rule, the
+derivative on the measured roll, the proportional part on ``b r - y``). The PI is the default and
+stays unless it is slow where the PID is not: when the PI's best worst case is beyond
+:data:`PI_SLOW_S` (a slow roll subsidence caps a PI's crossover) and the PID's best worst case is
+at least :data:`PID_RATIO` times shorter, holding EVERY plausible model within
+:data:`PID_MAX_OVERSHOOT`. A PID that fails on some plausible model is never chosen: where the
+record cannot tell the models apart, the derivative is the riskier bet (the JSBSim F-15: every
+candidate's PI and PID fails on some plausible model; its PI flies, its PID does not). The file then
+says ``controller = "pid"`` and the companion flies that kind for it by default.
 """
 
 from __future__ import annotations
@@ -30,7 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Candidate", "Choice", "closed_loop_step", "choose", "SETTLE_BAND", "FAILED_S"]
+__all__ = ["Candidate", "Choice", "closed_loop_step", "pid_loop_step", "choose", "SETTLE_BAND", "FAILED_S",
+           "PI_SLOW_S", "PID_RATIO", "PID_MAX_OVERSHOOT"]
 
 SETTLE_BAND = 0.05
 """Settled: within 5 % of the step (1 deg of a 20 deg bank)."""
@@ -42,6 +53,14 @@ HORIZON_S = 60.0
 LOOP_DELAY_S = 0.03  # one 50 Hz control step and the zero-order hold's half step
 PLAUSIBLE_POINTS = 5.0  # held-out VAF within this many points of the best
 PLAUSIBLE_MIN_VAF = 80.0
+SETTLED_FOR_S = 5.0  # as companion.model_check's: this long inside the band is settled
+PI_SLOW_S = 10.0
+"""The PI's worst-case settling [s] beyond which the PID is considered (the 12 s a 20 deg bank should
+take at most, less a margin for what the linear simulation leaves out)."""
+PID_RATIO = 2.0
+"""The PID replaces the PI only if its worst case is at least this many times shorter."""
+PID_MAX_OVERSHOOT = 0.2
+"""... and it overshoots no plausible model by more than this (a 20 deg bank: 24 deg)."""
 
 
 @dataclass(frozen=True)
@@ -96,15 +115,19 @@ class Choice:
     plausible: list[int]
     warnings: list[str]
     why: str
+    kind: str = "pi-ffc"  # the controller kind the model was chosen with (what the file asks the companion to fly)
+    worst_pid: list[float] | None = None  # per candidate: the PID's worst settling over the plausible set [s]
 
 
 def _padé(delay_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     return np.array([-delay_s / 2, 1.0]), np.array([delay_s / 2, 1.0])
 
 
-def closed_loop_step(kp: float, ki: float, num: tuple[float, ...], den: tuple[float, ...], tau_s: float,
-                     delay_s: float = LOOP_DELAY_S, horizon_s: float = HORIZON_S) -> LoopFigures:
-    """The unit step of the PI ``kp + ki/s`` closing the loop on ``num/den`` behind lag and delay."""
+def _loop_step(cn: NDArray[np.float64], crn: NDArray[np.float64], cd: NDArray[np.float64],
+               num: tuple[float, ...], den: tuple[float, ...], tau_s: float, delay_s: float,
+               horizon_s: float) -> LoopFigures:
+    """The unit step of the two-input controller ``U = (crn R - cn Y) / cd`` closing the loop on
+    ``num/den`` behind lag and delay (``crn = cn``: the whole controller on the error)."""
     from scipy import signal  # offline tool: scipy's LTI simulation
 
     pn, pd = np.asarray(num, float), np.asarray(den, float)
@@ -112,23 +135,78 @@ def closed_loop_step(kp: float, ki: float, num: tuple[float, ...], den: tuple[fl
         pd = np.polymul(pd, [tau_s, 1.0])
     dn, dd = _padé(delay_s)
     gn, gd = np.polymul(pn, dn), np.polymul(pd, dd)
-    ln, ld = np.polymul([kp, ki], gn), np.polymul([1.0, 0.0], gd)
-    cn, cd = ln, np.polyadd(ld, ln)
-    poles = np.roots(cd)
+    yn, yd = np.polymul(gn, crn), np.polyadd(np.polymul(gd, cd), np.polymul(gn, cn))
+    poles = np.roots(yd)
     if not np.all(poles.real < -1e-9):
         return LoopFigures(False, math.inf, math.inf, math.nan)
     t = np.linspace(0.0, horizon_s, int(horizon_s / 0.02) + 1)
     # exact at the samples for a step (held constant): the zero-order-hold discretisation, filtered
-    dnum, dden, _dt = signal.cont2discrete((cn, cd), 0.02, method="zoh")
+    dnum, dden, _dt = signal.cont2discrete((yn, yd), 0.02, method="zoh")
     y = np.asarray(signal.lfilter(np.ravel(dnum), dden, np.ones(len(t))), float)
     out = np.nonzero(np.abs(y - 1.0) > SETTLE_BAND)[0]
     settle = 0.0 if out.size == 0 else (math.inf if out[-1] == len(t) - 1 else float(t[out[-1] + 1]))
     return LoopFigures(True, settle, max(0.0, float(np.max(y)) - 1.0), float(y[-1]))
 
 
-def choose(cands: list[Candidate]) -> Choice:
-    """Choose among ``cands`` (see the module docstring)."""
-    from companion.design.pi_rule import design_pi_ffc
+def closed_loop_step(kp: float, ki: float, num: tuple[float, ...], den: tuple[float, ...], tau_s: float,
+                     delay_s: float = LOOP_DELAY_S, horizon_s: float = HORIZON_S) -> LoopFigures:
+    """The unit step of the PI ``kp + ki/s`` closing the loop on ``num/den`` behind lag and delay."""
+    c = np.array([kp, ki])
+    return _loop_step(c, c, np.array([1.0, 0.0]), num, den, tau_s, delay_s, horizon_s)
+
+
+def pid_loop_step(p: dict[str, float], num: tuple[float, ...], den: tuple[float, ...], tau_s: float,
+                  delay_s: float = LOOP_DELAY_S, horizon_s: float = HORIZON_S) -> LoopFigures:
+    """The unit step of ``pid`` (its parameters ``kp ki kd tf_s b``: the PID on the measured roll, the
+    set-point through ``b kp + ki/s``, as the companion flies it) on ``num/den`` behind lag and delay."""
+    from companion.design.pi_rule import pid_polys
+
+    cn, cd = pid_polys(p["kp"], p["ki"], p["kd"], p["tf_s"])
+    crn = np.asarray(np.polymul([p["b"] * p["kp"], p["ki"]], [p["tf_s"], 1.0]), float)  # (b kp + ki/s) over the PID's denominator
+    return _loop_step(cn, crn, cd, num, den, tau_s, delay_s, horizon_s)
+
+
+def saturated_step(kind: str, params: dict[str, float], design: tuple[tuple[float, ...], tuple[float, ...]],
+                   plant: tuple[tuple[float, ...], tuple[float, ...]], u_limit_rad: float,
+                   amplitude_rad: float = math.radians(20.0), dt_s: float = 0.02,
+                   horizon_s: float = HORIZON_S) -> LoopFigures:
+    """The step of ``amplitude_rad`` of the companion's own controller (``kind`` with ``params``, built
+    for the ``design`` model as the flight builds it, its aileron clipped at ``u_limit_rad``) on the
+    ``plant`` model as the loop sees it (both ``(num, den)``), sampled at ``dt_s``: what the linear
+    simulation leaves out is the aileron's limit, where a high-gain design turns bang-bang."""
+    from companion.controller import ControllerSpec, build_controller
+    from companion.design.models import RollModel
+    from companion.model_check import discrete_model
+
+    ctl = build_controller(ControllerSpec(kind, RollModel("design", *design), params), dt_s, u_limit_rad=u_limit_rad)
+    a, b, c = discrete_model(RollModel("plant", *plant), dt_s)
+    ctl.reset(0.0)
+    x = np.zeros(a.shape[0])
+    calm = int(SETTLED_FOR_S / dt_s)
+    last_out, peak = -1, 0.0
+    for k in range(int(horizon_s / dt_s)):
+        y = float(c @ x) / amplitude_rad
+        if not math.isfinite(y) or abs(y) > 10.0:
+            return LoopFigures(False, math.inf, math.inf, math.nan)
+        peak = max(peak, y)
+        if abs(y - 1.0) > SETTLE_BAND:
+            last_out = k
+        elif k - last_out >= calm:
+            return LoopFigures(True, (last_out + 1) * dt_s, max(0.0, peak - 1.0), y)
+        x = a @ x + b * ctl.step(amplitude_rad, y * amplitude_rad).u_rad
+    return LoopFigures(True, math.inf, max(0.0, peak - 1.0), float(c @ x) / amplitude_rad)
+
+
+def _worst(table_row: list[LoopFigures | None], plausible: list[int], max_overshoot: float) -> float:
+    def score(f: LoopFigures) -> float:
+        return f.score_s if f.overshoot <= max_overshoot else FAILED_S
+    return max(score(f) for f in (table_row[j] for j in plausible) if f is not None)
+
+
+def choose(cands: list[Candidate], u_limit_rad: float = math.radians(20.0)) -> Choice:
+    """Choose among ``cands`` (see the module docstring); ``u_limit_rad`` is the aileron's limit the
+    PID is checked at."""
+    from companion.design.pi_rule import design_pi_ffc, design_pid
 
     top = max(c.vaf_validation_pct for c in cands)
     plausible = [i for i, c in enumerate(cands)
@@ -150,10 +228,46 @@ def choose(cands: list[Candidate]) -> Choice:
         kp, ki = d[0]["kp"], d[0]["ki"]
         for j in plausible:
             table[i][j] = closed_loop_step(kp, ki, cands[j].num, cands[j].den, cands[j].tau_s)
-        worst[i] = max(f.score_s for f in (table[i][j] for j in plausible) if f is not None)
+        worst[i] = _worst(table[i], plausible, MAX_OVERSHOOT)
     best_worst = min(worst[i] for i in plausible)
     tied = [i for i in plausible if worst[i] <= best_worst + TIE_S]
     pick = min(tied, key=lambda i: (cands[i].n_params, -cands[i].vaf_validation_pct))
+    # the PID, only where the PI is slow (see the module docstring)
+    worst_pid: list[float] | None = None
+    pid_designs: dict[int, tuple[dict[str, float], str]] = {}
+    if best_worst > PI_SLOW_S:
+        worst_pid = [FAILED_S] * len(cands)
+        for i in plausible:
+            try:
+                pid_designs[i] = design_pid(*cands[i].as_seen())
+            except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
+                continue
+            row = [pid_loop_step(pid_designs[i][0], cands[j].num, cands[j].den, cands[j].tau_s) if j in plausible
+                   else None for j in range(len(cands))]
+            worst_pid[i] = _worst(row, plausible, PID_MAX_OVERSHOOT)
+        # the linear verdict first (cheap), then the best few with the aileron's limit (the flight's
+        # controller on each plausible model): the first that still holds them all wins
+        order = sorted((i for i in plausible if worst_pid[i] * PID_RATIO <= worst[pick] and worst_pid[i] < FAILED_S),
+                       key=lambda i: (worst_pid[i], cands[i].n_params))
+        need_s = worst[pick] / PID_RATIO  # a PID slower than this on any plausible model is not taken
+        for i in order:
+            sat = 0.0
+            for j in plausible:  # stops at the first model it does not hold fast enough
+                f = saturated_step("pid", pid_designs[i][0], cands[i].as_seen(), cands[j].as_seen(), u_limit_rad,
+                                   horizon_s=need_s + SETTLED_FOR_S + 0.1)
+                sat = max(sat, f.score_s if f.overshoot <= PID_MAX_OVERSHOOT else FAILED_S)
+                if sat > need_s:
+                    break
+            if sat > need_s:
+                continue
+            among = (f"{len(plausible)} plausible models (held-out VAF within {PLAUSIBLE_POINTS:g} points of the best "
+                     f"{top:.2f} %)")
+            why = (f"the PI's best worst-case settling over the {among} is {worst[pick]:.3g} s (beyond "
+                   f"{PI_SLOW_S:g} s); this model's PID holds them all within {worst_pid[i]:.3g} s and "
+                   f"{100 * PID_MAX_OVERSHOOT:g} % overshoot, {sat:.3g} s with the aileron's "
+                   f"{math.degrees(u_limit_rad):.3g} deg limit: the file asks for pid")
+            return Choice(i, pid_designs[i][0], pid_designs[i][1], worst, table, plausible, [], why,
+                          kind="pid", worst_pid=worst_pid)
     warnings = []
     if worst[pick] >= FAILED_S:
         warnings.append("no candidate's controller holds every plausible model: the record cannot tell them apart "
@@ -173,4 +287,10 @@ def choose(cands: list[Candidate]) -> Choice:
     else:
         why = (f"its controller's worst settling over the {among} is {worst[pick]:.3g} s, the best"
                + (" (fewest parameters among those within 0.5 s)" if len(tied) > 1 else ""))
-    return Choice(pick, d[0] if d else None, d[1] if d else "", worst, table, plausible, warnings, why)
+    if worst_pid is not None:
+        best_pid = min(worst_pid[i] for i in plausible)
+        why += (f"; the PI is slow (beyond {PI_SLOW_S:g} s), but no PID holds every plausible model "
+                f"{PID_RATIO:g}x faster with the aileron's limit (best linear worst case: "
+                + ("fails" if best_pid >= FAILED_S else f"{best_pid:.3g} s") + "): pi-ffc")
+    return Choice(pick, d[0] if d else None, d[1] if d else "", worst, table, plausible, warnings, why,
+                  worst_pid=worst_pid)

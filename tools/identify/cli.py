@@ -55,7 +55,11 @@ how the model is chosen (--choose loop, the default):
   VAF is a plausible truth. The companion's controller for a model file (pi-ffc: the tuning rule's PI,
   60 deg phase margin) is designed on each plausible model and its step simulated on every plausible
   model (behind its lag and the 50 Hz loop's delay); the model whose controller has the best worst-case
-  settling wins. What was chosen, why, and the table are printed and written into the file's comment.
+  settling wins. Where that PI is slow (worst case beyond 10 s: a slow roll subsidence caps a PI's
+  crossover), the same is done for pid (the PID rule); the PID is chosen only if it holds EVERY plausible
+  model at least 2x faster with <= 20 % overshoot. The file says which kind it was validated with
+  (controller = "pi-ffc" or "pid"): the companion flies that kind for it unless --controller says
+  otherwise. What was chosen, why, and the table are printed and written into the file's comment.
   A short (< 20 s) or small excitation, or plausible models whose controllers fail on each other, give a
   warning on stderr (and in the JSON).
 
@@ -201,8 +205,9 @@ MIN_EXCITATION_S = 20.0
 
 
 def _identify(args: argparse.Namespace, data: FlightData,
-              progress: Any) -> tuple[Identification, float, list[str], list[str]]:
-    """Fit the candidates and choose one; (identification, actuator lag, explanation, warnings)."""
+              progress: Any) -> tuple[Identification, float, list[str], list[str], str | None]:
+    """Fit the candidates and choose one; (identification, actuator lag, explanation, warnings, the
+    controller kind the choice validated: None when the model was not chosen by its loop)."""
     from .choose import LOOP_DELAY_S, Candidate, choose
 
     warnings: list[str] = []
@@ -228,7 +233,7 @@ def _identify(args: argparse.Namespace, data: FlightData,
         trends = [bool(args.trend)]
         ident = identify(data.u_deg, data.y_deg, data.dt_s, tau_s=tau, order=args.order, band_rad_s=BAND_RAD_S,
                          seed=args.seed, progress=progress, allow_unstable=args.allow_unstable, trend=trends[-1])
-        return ident, lag, [], warnings
+        return ident, lag, [], warnings, None
     runs: list[tuple[float, bool, Identification]] = []
     orders = AUTO_ORDERS
     for tau in taus:
@@ -249,7 +254,7 @@ def _identify(args: argparse.Namespace, data: FlightData,
     if not cands:
         raise IdentificationError("the held-out part of the record has no roll variation to validate on")
     progress(f"designing and cross-simulating the controllers of the plausible models among {len(cands)}")
-    ch = choose(cands)
+    ch = choose(cands, u_limit_rad=math.radians(args.aileron_full_scale_deg))
     k, shape = where[ch.index]
     tau, trend, base = runs[k]
     best = base.fits[shape]
@@ -262,16 +267,19 @@ def _identify(args: argparse.Namespace, data: FlightData,
              f"{LOOP_DELAY_S:g} s delay (as a lag), in the transfer function; the file's actuator lag is 0"]
     if ch.design:
         lines.append(f"its controller: {ch.design}")
+    def fmt(w: float) -> str:
+        return "fails" if w >= 1e3 else f"{w:.2f} s"
+
     for i in ch.plausible:
         mark = "*" if i == ch.index else " "
-        w = ch.worst[i]
         lines.append(f"{mark} {cands[i].label}: held-out VAF {cands[i].vaf_validation_pct:.2f} %, worst settling "
-                     + ("fails" if w >= 1e3 else f"{w:.2f} s"))
+                     + (f"pi-ffc {fmt(ch.worst[i])}, pid {fmt(ch.worst_pid[i])}" if ch.worst_pid is not None
+                        else fmt(ch.worst[i])))
     warnings += ch.warnings
     ident = Identification(best=best, scores=base.scores, chosen_by=f"{cands[ch.index].label} ({ch.why})",
                            n_estimation=base.n_estimation, n_validation=base.n_validation, dt_s=base.dt_s,
                            tau_s=tau, fits=base.fits)
-    return ident, tau, lines, warnings
+    return ident, tau, lines, warnings, ch.kind
 
 
 HUD_TOPIC = "mavlink/rx/VFR_HUD"
@@ -343,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
                     truth = None
         progress(f"{len(data.u_deg)} samples at {1 / data.dt_s:.4g} Hz ({data.t_s[-1]:.1f} s); aileron: "
                  f"{data.aileron_source}")
-        ident, lag, choice_lines, warnings = _identify(args, data, progress)
+        ident, lag, choice_lines, warnings, kind = _identify(args, data, progress)
         folded = bool(choice_lines)
     except IdentificationError as exc:
         print(f"identify: no model: {exc}", file=sys.stderr)
@@ -363,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     unstable = bool(np.any(b.poles.real > 0))
     airspeed = _mean_airspeed(flight)
     mf = ModelFile(name=name, model=TransferFunctionModel(num=num_w, den=den_w), actuator=actuator,
-                   allow_unstable=unstable, airspeed_m_s=airspeed,
+                   allow_unstable=unstable, airspeed_m_s=airspeed, controller=kind,
                    description=f"identified from {Path(args.flight).name}: order {b.order}, held-out VAF "
                    f"{b.vaf_validation_pct:.3f} %")
     cmp = compare(b.num, b.den, truth) if truth is not None else None
@@ -400,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
         "vaf_validation_pct": b.vaf_validation_pct, "samples": len(data.u_deg), "dt_s": data.dt_s,
         "trend_offset_deg": b.trend[0], "trend_rate_deg_s": b.trend[1],
         "aileron_source": data.aileron_source, "actuator_lag_s": lag, "trend": bool(any(b.trend)),
-        "warnings": warnings, "choice": choice_lines,
+        "warnings": warnings, "choice": choice_lines, "controller": kind,
         "orders": [{"order": s.order, "zeros": s.n_zeros, "vaf_estimation_pct": s.vaf_estimation_pct,
                     "vaf_validation_pct": s.vaf_validation_pct} for s in ident.scores],
         "truth": ({"label": truth_label, **cmp} if cmp is not None else None), "notes": data.notes,
