@@ -18,16 +18,21 @@ from tools.campaign.spec import SpecError, parse_spec
 from tools.logs.replay import replay_offline
 
 THIRD = 'name = "third"\n[transfer_function]\nnum = [4.0, 6.0]\nden = [1.0, 1.7, 4.6, 2.0]\n'
+THIRD_PID = 'controller = "pid"\n' + THIRD  # as identify writes a model it validated with the PID
 
 
 def test_spec_takes_model_files_and_jsbsim_names(tmp_path) -> None:
     f = tmp_path / "third.toml"
     f.write_text(THIRD)
-    spec = parse_spec({"grid": {"model": ["jsbsim:c172p", "jsbsim:pa28@100,3000", str(f), "f16-lateral"]}})
+    g = tmp_path / "third-pid.toml"
+    g.write_text(THIRD_PID)
+    spec = parse_spec({"grid": {"model": ["jsbsim:c172p", "jsbsim:pa28@100,3000", str(f), "f16-lateral", str(g)]}})
     runs = spec.runs()
-    assert [r["model"] for r in runs] == ["jsbsim:c172p", "jsbsim:pa28@100,3000", str(f), "f16-lateral"]
-    # no controller in the spec: a model file's run flies what the companion flies on a file (pi-ffc)
+    assert [r["model"] for r in runs] == ["jsbsim:c172p", "jsbsim:pa28@100,3000", str(f), "f16-lateral", str(g)]
+    # no controller in the spec: a model file's run flies what the companion flies on the file (its
+    # controller key, else pi-ffc)
     assert runs[2]["controller"] == "pi-ffc" and runs[0]["controller"] == runs[3]["controller"] == "ff-2dof"
+    assert runs[4]["controller"] == "pid"
     for bad, why in (("missing.toml", "cannot read"), ("jsbsim:c172p@fast", "@KCAS,FT"), ("nope", "unknown model")):
         with pytest.raises(SpecError, match=why) as ei:
             parse_spec({"grid": {"model": [bad]}})
@@ -38,15 +43,19 @@ def test_campaign_over_jsbsim_aircraft_and_a_model_file_replays_bit_for_bit(tmp_
     pytest.importorskip("jsbsim")
     model = tmp_path / "third.toml"
     model.write_text(THIRD)
+    pid_model = tmp_path / "third-pid.toml"
+    pid_model.write_text(THIRD_PID)
     spec = tmp_path / "spec.toml"
     spec.write_text(f'duration_s = 6\namplitude_deg = 10\nnoise_deg = 0.05\n\n[grid]\n'
-                    f'model = ["jsbsim:c172p", "jsbsim:pa28", "{model}"]\n')
+                    f'model = ["jsbsim:c172p", "jsbsim:pa28", "{model}", "{pid_model}"]\n')
     out = tmp_path / "out"
     assert campaign_main([str(spec), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
     rows = read_csv(out / "results.csv")
-    assert [r["model"] for r in rows] == ["jsbsim:c172p", "jsbsim:pa28", str(model)]
+    assert [r["model"] for r in rows] == ["jsbsim:c172p", "jsbsim:pa28", str(model), str(pid_model)]
     assert all(r["status"] == "ok" and r["companion_exit"] == "0" for r in rows), rows
+    assert rows[3]["controller"] == "pid"
     model.unlink()  # the replay needs the recording alone
+    pid_model.unlink()
     for r in rows:
         res = replay_offline(str(out / r["mcap"]))
         assert res.steps == 300 and res.equal, (r["model"], res.first_divergence)
