@@ -32,7 +32,8 @@ import numpy as np
 ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
 
 
-def _fly(comp_args: list[str], plant_args: list[str], timeout_s: float = 900.0) -> tuple[int, str, str]:
+def _fly(comp_args: list[str], plant_args: list[str], timeout_s: float = 900.0) -> tuple[int, str, str, str]:
+    """One lockstep flight: the companion's exit, stdout and stderr, and the plant's stderr."""
     from tools.sitl import free_udp_port, wait_udp_bound
 
     port = free_udp_port()
@@ -40,16 +41,20 @@ def _fly(comp_args: list[str], plant_args: list[str], timeout_s: float = 900.0) 
                              "--clock", "lockstep", "--connect-timeout", "60", *comp_args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV, text=True)
     wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
+    plant_err = tempfile.TemporaryFile(mode="w+")
     plant = subprocess.Popen([sys.executable, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}",
                               "--clock", "lockstep", "--quiet", *plant_args],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
+                             stdout=subprocess.DEVNULL, stderr=plant_err, env=ENV)
     try:
         out, err = comp.communicate(timeout=timeout_s)
     finally:
         if plant.poll() is None:
             plant.terminate()
             plant.wait(10)
-    return comp.returncode, out, err
+        plant_err.seek(0)
+        perr = plant_err.read()
+        plant_err.close()
+    return comp.returncode, out, err, perr
 
 
 def hold_figures(path: str, target_deg: float = 20.0) -> dict[str, float]:
@@ -79,7 +84,7 @@ def run_case(aircraft: str, amplitude: float, args: argparse.Namespace, work: Pa
                      {"aircraft": aircraft, "amplitude_deg": amplitude, "choice": "(model from an earlier run)",
                       "identify_stderr": []})
     excite = str(work / f"{tag}-excite.mcap")
-    rc, _out, err = _fly(["--excite", args.excite, "--amplitude", f"{amplitude:g}", "--duration", f"{args.excite_seconds + 1:g}",
+    rc, _out, err, _perr = _fly(["--excite", args.excite, "--amplitude", f"{amplitude:g}", "--duration", f"{args.excite_seconds + 1:g}",
                     "--record", excite], ["--model", f"jsbsim:{aircraft}", "--seed", "1", "--noise-deg", "0.05"])
     res: dict[str, Any] = {"aircraft": aircraft, "amplitude_deg": amplitude, "excite_exit": rc}
     if rc != 0:
@@ -115,7 +120,7 @@ def _step(aircraft: str, amplitude: float, args: argparse.Namespace, work: Path,
     res["plant"] = plant_model
     step = str(work / f"{tag}-step.mcap")
     t0 = time.monotonic()
-    rc, out, err = _fly(["--model", str(model), "--reference", "step", "--amplitude", "20", "--duration",
+    rc, out, err, perr = _fly(["--model", str(model), "--reference", "step", "--amplitude", "20", "--duration",
                          f"{args.step_seconds:g}", "--record", step, "--json", *args.companion_arg],
                    ["--model", plant_model, "--seed", "2", "--noise-deg", "0.05"])
     res["step_exit"] = rc
@@ -126,7 +131,12 @@ def _step(aircraft: str, amplitude: float, args: argparse.Namespace, work: Path,
     except ValueError:
         res["model_check"] = {}
     res["warnings"] = [x for x in err.splitlines() if "warn" in x.lower()][:3]
-    res.update(hold_figures(step))
+    try:
+        res.update(hold_figures(step))
+    except (KeyError, IndexError, ValueError, OSError):
+        # no control records: the flight did not happen (a plant that cannot trim there, ...)
+        why = (perr.strip().splitlines() or err.strip().splitlines() or ["no control records"])[-1]
+        res["error"] = f"{plant_model}: {why}"
     return res
 
 
