@@ -13,10 +13,13 @@ from __future__ import annotations
 import json
 import math
 import operator
+import struct
 from collections.abc import Callable
 from json.encoder import encode_basestring_ascii
 from typing import Any, BinaryIO, Protocol
 
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from protocol import recording, topics
@@ -85,6 +88,101 @@ def _message_encoder(msg: Any) -> Callable[[Any], bytes]:
     return fast
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's message index record, written in one ``struct.pack`` (the same bytes as its own
+    ``write``, which packs each of the chunk's entries apart)."""
+
+    def write(self, stream: Any) -> None:
+        n = len(self.records)
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write(struct.pack(f"<HI{2 * n}Q", self.channel_id, n * 16, *[v for rec in self.records for v in rec]))
+        stream.finish_record()
+
+
+def _message_adder(writer: Writer) -> Callable[[int, int, bytes, int], None]:
+    """``writer.add_message(channel_id, log_time, data, publish_time)`` as mcap's chunked writer does
+    it, byte for byte, in a few lines instead of its chain of record builders (a third of what the
+    recording's writer process spent per message); the public method where the writer does not have
+    the layout this was written against (another mcap version, no chunks)."""
+    public = writer.add_message
+
+    def add_public(cid: int, log_time: int, data: bytes, publish_time: int) -> None:
+        public(channel_id=cid, log_time=log_time, data=data, publish_time=publish_time)
+
+    stats = getattr(writer, "_Writer__statistics", None)
+    cb = getattr(writer, "_Writer__chunk_builder", None)
+    chunk_size = getattr(writer, "_Writer__chunk_size", None)
+    finalize = getattr(writer, "_Writer__finalize_chunk", None)
+    rw = getattr(cb, "record_writer", None)
+    if (stats is None or cb is None or not isinstance(chunk_size, int) or finalize is None
+            or not hasattr(rw, "_buffer") or not isinstance(getattr(cb, "message_indices", None), dict)
+            or not all(hasattr(cb, a) for a in ("num_messages", "message_start_time", "message_end_time"))
+            or not all(hasattr(stats, a) for a in ("message_count", "message_start_time", "message_end_time",
+                                                    "channel_message_counts"))):
+        return add_public
+    pack = _MESSAGE_HEAD.pack
+    opcode = int(Opcode.MESSAGE)
+    indices = cb.message_indices
+    counts = stats.channel_message_counts
+
+    def add(cid: int, log_time: int, data: bytes, publish_time: int) -> None:
+        # Writer.add_message: the file's statistics
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        counts[cid] += 1
+        stats.message_count += 1
+        # ChunkBuilder.add_message: the chunk's times and message index, then Message.write
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        buf = rw._buffer  # replaced by a new one each time the chunk is closed
+        index = indices.get(cid)
+        if index is None:
+            index = indices[cid] = _MessageIndex(channel_id=cid, records=[])
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(pack(opcode, 22 + len(data), cid, 0, log_time, publish_time))
+        buf.write(data)
+        if buf.tell() > chunk_size:
+            finalize()
+
+    return add
+
+
+_dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+
+
+def _finite(record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` with its non-finite floats, and those of the dicts it holds, as None (what
+    :func:`protocol.schema.jsonable` makes of them; a control record holds a NaN on every tick of a
+    controller without augmentation); the record itself when it has none."""
+    isfinite = math.isfinite
+    out = None
+    for k, v in record.items():
+        t = type(v)
+        if t is float:
+            if isfinite(v):
+                continue
+            v = None
+        elif t is dict:
+            w = _finite(v)
+            if w is v:
+                continue
+            v = w
+        else:
+            continue
+        if out is None:
+            out = dict(record)
+        out[k] = v
+    return record if out is None else out
+
+
 _IFLAG_SIGNED = 0x01  # the one MAVLink 2 incompatibility flag a parser accepts
 
 
@@ -120,6 +218,7 @@ class RecordingFile:
         self.file: BinaryIO = open(path, "wb")
         self.writer = Writer(self.file, chunk_size=chunk_size, compression=COMPRESSION)
         self.writer.start(profile="", library=library)
+        self._add_message = _message_adder(self.writer)
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._schema_data: dict[str, bytes] = {}
@@ -154,7 +253,7 @@ class RecordingFile:
         return cid
 
     def _add(self, topic: str, cid: int, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        self.writer.add_message(channel_id=cid, log_time=log_time_ns, data=data, publish_time=publish_time_ns)
+        self._add_message(cid, log_time_ns, data, publish_time_ns)
         if self.tee is not None:
             self.tee.log(topic, data, log_time_ns)
         self.stats["written"] += 1
@@ -221,8 +320,8 @@ class RecordingFile:
             cid = self._json_channels[topic] = self._channel(topic, recording.json_topic_schema(topic),
                                                               topics.JSON_ENCODING)
         try:  # plain values (most ticks): json.dumps writes them as recording.json_body does
-            body = json.dumps(record, separators=(",", ":"), allow_nan=False).encode()
-        except (ValueError, TypeError):  # a NaN, a numpy scalar, bytes: the reference's conversions
+            body = _dumps(_finite(record)).encode()
+        except (ValueError, TypeError):  # a NaN deeper down, a numpy scalar, bytes: the reference's conversions
             body = recording.json_body(record)
         self._add(topic, cid, body, log_time_ns, publish_time_ns or log_time_ns)
 

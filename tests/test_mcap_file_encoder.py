@@ -80,6 +80,8 @@ def test_awkward_values_take_the_reference_path():
     {"tick": 1, "t_s": 0.02, "mode": "ENGAGED", "terms": {"p": 0.1, "i": -0.0}, "stepped": True, "latency_ns": None},
     {"terms": {"u_ff": math.nan, "held": 1.0}, "x": math.inf},  # non-finite: null
     {"a": (1, 2.5), "b": b"\x01\x02", "c": [1e-300, -3.4e38]},
+    {"augmented_rad": math.nan, "envelope": {"bank": 0.5, "inner": {"x": -math.inf}}, "ok": True},  # as a tick has
+    {"l": [1.0, math.nan], "d": {"e": math.nan}},  # a NaN in a list: the reference's path
 ])
 def test_json_records_are_written_as_the_reference_writes_them(tmp_path, record):
     import numpy as np
@@ -141,3 +143,39 @@ def test_direct_decoding_records_what_the_parser_would(tmp_path, monkeypatch):
     direct, parsed = record(tmp_path / "d.mcap", True), record(tmp_path / "p.mcap", False)
     assert direct == parsed
     assert any(t == "mavlink/rx/ATTITUDE" for t, _, _ in direct)
+
+
+def test_the_fast_message_adder_writes_the_file_mcap_writes(tmp_path):
+    # oracle: mcap's own Writer.add_message; the same calls through both make the same bytes, over
+    # several chunks (each closed by size or by a flush), interleaved channels, metadata and times
+    # that go backwards
+    import random
+
+    from mcap.writer import CompressionType, Writer
+
+    from companion.mcap_file import _message_adder
+
+    rng = random.Random(7)
+    calls = [(rng.randrange(3), 10_000 + i * 20 - rng.randrange(60), rng.randbytes(rng.randrange(1, 300)),
+              rng.choice([0, 5_000 + i])) for i in range(3000)]
+    files = []
+    for fast in (False, True):
+        path = tmp_path / f"{fast}.mcap"
+        with open(path, "wb") as fh:
+            w = Writer(fh, chunk_size=16 * 1024, compression=CompressionType.ZSTD)
+            w.start(profile="", library="test")
+            sid = w.register_schema(name="s", encoding="jsonschema", data=b"{}")
+            ids = [w.register_channel(topic=f"t{i}", message_encoding="json", schema_id=sid) for i in range(3)]
+            if fast:
+                assert _message_adder(w).__name__ == "add"  # the fast path, not the public method's wrapper
+            add = _message_adder(w) if fast else (lambda c, t, d, p, w=w: w.add_message(channel_id=c, log_time=t, data=d,
+                                                                                        publish_time=p))
+            for n, (ch, t, data, pub) in enumerate(calls):
+                add(ids[ch], t, data, pub)
+                if n % 700 == 0:
+                    w.flush()
+                if n == 1500:
+                    w.add_metadata("m", {"k": "v"})
+            w.finish()
+        files.append(path.read_bytes())
+    assert files[0] == files[1]
