@@ -43,6 +43,7 @@ EXIT_INCOMPLETE = 5  # --duration passed since the first engagement without comp
 EXIT_REFUSED = 6  # the run ended refused: the autopilot would ignore or drop our overrides
 
 _QUALITY_EVERY_S = 5.0  # a "link" event with the link quality so far, in the recording
+_LOCKSTEP_GATHER_S = 0.05  # lockstep: records handed to the writer at most this often [s of wall time]
 
 
 def versions() -> dict[str, str]:
@@ -364,10 +365,12 @@ def run(
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     link = link or Link(config.connect, config.sysid, config.compid, config.baud)
     # realtime: never block the loop (a full pipe drops and counts); lockstep: the plant waits for
-    # us, so the recording is lossless
+    # us, so the recording is lossless, handed to the writer every 50 ms of wall time (1.5 s of
+    # flight at lockstep's pace) rather than every tick
+    lockstep = config.clock is ClockKind.LOCKSTEP
     recorder = (
-        Recorder(config.record, drop_when_busy=config.clock is ClockKind.REALTIME, max_bytes=config.record_max_bytes,
-                 live=config.live, gather=True)
+        Recorder(config.record, drop_when_busy=not lockstep, max_bytes=config.record_max_bytes,
+                 live=config.live, gather=True, gather_s=_LOCKSTEP_GATHER_S if lockstep else 0.0)
         if config.record
         else None
     )

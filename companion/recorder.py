@@ -4,7 +4,8 @@ The loop's side only packs a record and writes it to a pipe (a few microseconds,
 ``drop_when_busy``: a full pipe drops the record and counts it). A writer process
 (:mod:`companion._mcap_writer`) decodes, encodes JSON, closes small zstd chunks and flushes at least
 twice a second, so its work never competes with the loop for the GIL, a killed companion loses at
-most the last flush interval, and a full disk stops the recording (reported once) but not the loop.
+most the last flush interval (and, with ``gather_s``, what it had not handed over yet), and a full
+disk stops the recording (reported once) but not the loop.
 """
 
 from __future__ import annotations
@@ -169,6 +170,12 @@ class Recorder:
         Without ``drop_when_busy``: keep records until :meth:`commit` (a loop calls it once per
         tick), :meth:`flush` or :meth:`close` and hand them over in one blocking write, instead of
         one write per record. With ``drop_when_busy`` records are always gathered.
+    gather_s
+        With ``gather``: :meth:`commit` hands the records over only once this long [s] has passed
+        since the last hand-over (or 64 KiB have gathered), so that the writer wakes once per
+        ``gather_s`` rather than once per tick (a lockstep flight ticks 30 times faster than real
+        time: a wake-up per tick cost the writer about a fifth of its CPU). What a killed process
+        can lose grows by as much. 0: every commit hands over.
     """
 
     def __init__(
@@ -181,9 +188,12 @@ class Recorder:
         max_bytes: int = 0,
         live: str | None = None,
         gather: bool = False,
+        gather_s: float = 0.0,
     ) -> None:
         self.path = path
         self._gather = gather
+        self._gather_s = gather_s if gather and not drop_when_busy else 0.0
+        self._handed_over = time.monotonic()
         self.stats = RecorderStats()
         self._drop = drop_when_busy
         self._batch = bytearray()  # drop_when_busy: records gathered until commit(), one write each
@@ -236,9 +246,9 @@ class Recorder:
             self._batch += rec
             self._batch_records += 1
             if len(self._batch) >= _BATCH_MAX:
-                self.commit()
+                self._hand_over()
         elif len(rec) > _PIPE_BUF:
-            self.commit()
+            self._hand_over()
             os.set_blocking(self._fd, True)  # rare (metadata): a big record must not be split
             try:
                 self._guarded(self._write_all, rec, 1)
@@ -246,7 +256,7 @@ class Recorder:
                 os.set_blocking(self._fd, False)
         else:
             if len(self._batch) + len(rec) > _PIPE_BUF:
-                self.commit()
+                self._hand_over()
             self._batch += rec
             self._batch_records += 1
         dt = time.perf_counter_ns() - t0
@@ -258,9 +268,20 @@ class Recorder:
         """Hand the gathered records to the writer in one write (one wake-up of the writer per tick).
 
         The loop calls this once per tick. With ``drop_when_busy`` a full pipe drops the batch
-        (counted); without, it blocks until the writer has taken it all. Records not yet committed
-        are handed over by :meth:`flush` and :meth:`close`, or once they reach 64 KiB.
+        (counted); without, it blocks until the writer has taken it all, and with ``gather_s`` it
+        hands over only once ``gather_s`` has passed since the last time. Records not yet handed
+        over are by :meth:`flush` and :meth:`close`, or once they reach 64 KiB.
         """
+        if not self._batch:
+            return
+        if self._gather_s > 0.0:
+            now = time.monotonic()
+            if now - self._handed_over < self._gather_s:
+                return
+            self._handed_over = now
+        self._hand_over()
+
+    def _hand_over(self) -> None:
         if not self._batch:
             return
         batch, n = bytes(self._batch), self._batch_records
@@ -317,7 +338,7 @@ class Recorder:
     def flush(self) -> None:
         """Ask the writer to close the current chunk and flush now."""
         self._put(KIND_FLUSH, b"")
-        self.commit()
+        self._hand_over()
 
     @property
     def failed(self) -> bool:

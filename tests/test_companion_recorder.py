@@ -130,3 +130,28 @@ def test_parent_killed_alone_writer_finishes_the_file(tmp_path):
             pass
         time.sleep(0.1)
     assert summary is not None and summary.statistics.message_count == 500
+
+
+def test_gathered_records_are_handed_over_every_gather_s_and_all_at_close(tmp_path):
+    path = str(tmp_path / "g.mcap")
+    rec = Recorder(path, gather=True, gather_s=3600.0)
+    writes = []
+    real = rec._write_all
+    rec._write_all = lambda data: (writes.append(len(data)), real(data))  # type: ignore[method-assign]
+    for i in range(100):
+        rec.control({"tick": i, "t_s": i * 0.02, "mode": "ENGAGED", "aileron_pwm": 1500, "stepped": True}, i, i)
+        rec.commit()
+    assert writes == []  # within gather_s: held
+    rec._handed_over -= 3600.0
+    rec.commit()
+    assert len(writes) == 1  # one write for the 100 records
+    for i in range(100, 150):
+        rec.control({"tick": i, "t_s": i * 0.02, "mode": "ENGAGED", "aileron_pwm": 1500, "stepped": True}, i, i)
+        rec.commit()
+    rec.flush()  # a flush hands over whatever the time
+    assert len(writes) == 2
+    rec.control({"tick": 150, "t_s": 3.0, "mode": "ENGAGED", "aileron_pwm": 1500, "stepped": True}, 150, 150)
+    rec.close()  # and so does close
+    with open(path, "rb") as f:
+        ticks = [json.loads(m.data)["tick"] for _s, c, m in make_reader(f).iter_messages() if c.topic == topics.CONTROL]
+    assert ticks == list(range(151)) and rec.stats.dropped == 0
