@@ -84,6 +84,21 @@ def _shape(kind: ReferenceKind, tau: NDArray[np.float64]) -> NDArray[np.float64]
     return u / COMPLEX_PEAK
 
 
+_SCALAR_SHAPES = frozenset({ReferenceKind.STEP, ReferenceKind.RAMP})
+
+
+def _scalar_rad(kind: ReferenceKind, t_s: float, amplitude_rad: float, start_s: float, bank_limit_rad: float) -> float:
+    """:func:`reference_rad` at one time for the shapes made of plain arithmetic (step, ramp): the
+    array path's operations in Python floats, so the same bits (tests/test_references.py checks it;
+    a flight asks for one value per tick, and numpy's calls on one number cost ten times the sums)."""
+    tau = t_s - start_s
+    if not tau >= 0.0:  # before the start, or a NaN time
+        return 0.0
+    shape = 1.0 if kind is ReferenceKind.STEP else min(tau / RAMP_DURATION_S, 1.0)
+    # np.clip's ties and NaN are the built-ins': the value itself on a tie (-0.0 stays), a NaN stays
+    return min(max(amplitude_rad * shape, -bank_limit_rad), bank_limit_rad)
+
+
 def reference_rad(
     kind: ReferenceKind | str,
     t_s: float | ArrayLike,
@@ -123,6 +138,8 @@ def reference_rad(
         raise ValueError(f"unknown reference {kind!r}; known: {known}") from None
     if not bank_limit_rad >= 0.0:
         raise ValueError(f"bank_limit_rad must be >= 0, got {bank_limit_rad}")
+    if type(t_s) is float and k in _SCALAR_SHAPES:
+        return _scalar_rad(k, t_s, float(amplitude_rad), float(start_s), float(bank_limit_rad))
     t = np.asarray(t_s, dtype=float)
     tau = t - float(start_s)
     active = tau >= 0.0

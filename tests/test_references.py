@@ -72,3 +72,19 @@ def test_unknown_kind_and_bad_limit() -> None:
         reference_rad("chirp", 2.0, A)
     with pytest.raises(ValueError, match="bank_limit"):
         reference_rad("step", 2.0, A, bank_limit_rad=-1.0)
+
+
+@pytest.mark.parametrize("kind", [ReferenceKind.STEP, ReferenceKind.RAMP])
+def test_one_time_gives_the_bits_of_the_array_path(kind: ReferenceKind) -> None:
+    # oracle: the numpy path (an array of one time); a scalar time of these shapes is computed in floats
+    times = [-1.0, 0.0, -0.0, 0.999, 1.0, 1.0 + 1e-12, 2.5, 50.9999, 51.0, 51.0 + 1e-9, 120.0, math.inf, -math.inf,
+             math.nan]
+    for amp in (0.5235987755982988, -0.4, 0.0, -0.0, 2.0, math.inf, math.nan):
+        for bank in (math.radians(45.0), 0.0, 0.3, math.inf):
+            for start in (1.0, 0.0, 2.5):
+                for t in times:
+                    got = reference_rad(kind, t, amp, start_s=start, bank_limit_rad=bank)
+                    with np.errstate(invalid="ignore"):  # inf * 0 before the start: NaN, masked out
+                        want = reference_rad(kind, np.array([t]), amp, start_s=start, bank_limit_rad=bank)[0]
+                    assert type(got) is float
+                    assert np.array([got]).tobytes() == np.array([want]).tobytes(), (t, amp, bank, start, got, want)
