@@ -115,7 +115,7 @@ class ModelCheck:
         s = (self._ctl.step(r_rad, y, r_ahead_rad) if r_ahead_rad is not None and self._ctl.lead_s > 0.0
              else self._ctl.step(r_rad, y))
         x = self._a @ self._x + self._b * (s.u_rad - self._u0)
-        self._x = x if np.all(np.isfinite(x)) else np.zeros_like(x)
+        self._x = x if np.isfinite(x).all() else np.zeros_like(x)  # the method: np.all's wrapper costs 3 us a tick
         if not math.isfinite(roll_rad):
             return None
         err = roll_rad - y

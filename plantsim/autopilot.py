@@ -605,9 +605,9 @@ class Autopilot:
 
     def _radio_tick(self) -> None:
         thr = self.params.get_int(RCMAP_THROTTLE)
+        timeout = self.params.get(RC_OVERRIDE_TIME)  # read once, not once per channel
         used = not self.overrides_ignored() and any(
-            self.rc.pwm(ch, self.time_us, self.params.get(RC_OVERRIDE_TIME)) is not None
-            for ch in range(1, 17)
+            self.rc.pwm(ch, self.time_us, timeout) is not None for ch in range(1, 17)
         )
         events = self.failsafe.tick(
             self.time_us,

@@ -48,9 +48,12 @@ def manual_control_pwm(value: int, offset: int, scaler: float, reversed_: bool, 
     return int(lo + (hi - lo) * (v + offset) / scaler)
 
 
+_CHANNEL_FIELDS = tuple(f"chan{i}_raw" for i in range(1, RC_CHANNELS_ALL + 1))
+
+
 def override_values(msg: object) -> list[int]:
     """``chan1_raw .. chan18_raw`` of an RC_CHANNELS_OVERRIDE message, as ints (missing -> 0)."""
-    return [int(getattr(msg, f"chan{i}_raw", 0) or 0) for i in range(1, RC_CHANNELS_ALL + 1)]
+    return [int(getattr(msg, name, 0) or 0) for name in _CHANNEL_FIELDS]
 
 
 class RcOverrides:

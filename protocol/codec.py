@@ -17,6 +17,8 @@ from protocol.mavlink import MAVLinkMessage, dialect
 __all__ = ["Codec", "CodecCounters", "Frame"]
 
 _IDLE_EXPECTED_LENGTH = dialect.HEADER_LEN_V1 + 2  # what pymavlink's parser starts from
+_IDLE_EXPECTED_LENGTH_V2 = dialect.HEADER_LEN_V2 + 2  # what it is left at after a MAVLink 2 frame
+_V2_FRAME_MIN = dialect.HEADER_LEN_V2 + 2  # header and CRC: a frame of an empty payload
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,8 @@ class Codec:
     def feed(self, data: bytes) -> list[Frame]:
         """Parse ``data`` and return every frame found, good or rejected, in order."""
         self.counters.bytes_in += len(data)
+        if self.datagram and self._whole_v2_frame(data):
+            return self._feed_frame(data)
         out: list[Frame] = []
         try:
             msgs = self.mav.parse_buffer(data) or []
@@ -113,6 +117,36 @@ class Codec:
             self.counters.by_reason["partial"] = self.counters.by_reason.get("partial", 0) + 1
             out.append(Frame(tail, None, "partial frame at end of datagram"))
         return out
+
+    def _whole_v2_frame(self, data: bytes) -> bool:
+        """Whether ``data`` is exactly one MAVLink 2 frame by its header (length, signed flag), the
+        parser idle: what nearly every datagram is."""
+        mav = self.mav
+        return (len(data) >= _V2_FRAME_MIN and data[0] == dialect.PROTOCOL_MARKER_V2
+                and not data[2] & ~dialect.MAVLINK_IFLAG_SIGNED
+                and len(data) == data[1] + _V2_FRAME_MIN + (dialect.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] else 0)
+                and mav.buf_index == len(mav.buf) and mav.callback is None)
+
+    def _feed_frame(self, data: bytes) -> list[Frame]:
+        """:meth:`feed` of one whole frame: pymavlink's ``decode`` of it, with what its byte-wise
+        framing (``parse_buffer``) would have done around the decode (its counts and state, a
+        MAVError made a bad-data message), without that framing's two passes per frame."""
+        mav = self.mav
+        mav.total_bytes_received += len(data)
+        mav.have_prefix_error = False
+        mav.expected_length = _IDLE_EXPECTED_LENGTH_V2
+        mbuf = bytearray(data)
+        try:
+            m = mav.decode(mbuf)
+        except dialect.MAVError as reason:
+            m = dialect.MAVLink_bad_data(mbuf, reason.message)
+            mav.total_receive_errors += 1
+        except Exception as exc:  # as parse_buffer would have raised it
+            self._reset_parser()
+            self._count_bad(str(exc))
+            return [Frame(bytes(data), None, f"parser error: {exc}")]
+        mav.total_packets_received += 1
+        return [self._classify(m)]
 
     def _classify(self, m: MAVLinkMessage) -> Frame:
         raw = bytes(m.get_msgbuf()) if m.get_msgbuf() is not None else b""

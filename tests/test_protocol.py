@@ -117,3 +117,56 @@ def test_jsonable_turns_numpy_values_into_plain_json() -> None:
                     "b": np.bool_(True), "f64": np.float64(2.0), "nan": np.float64("nan")})
     assert json.loads(json.dumps(out, allow_nan=False)) == {"f32": 1.5, "i64": 3, "arr": [1.0, None],
                                                            "b": True, "f64": 2.0, "nan": None}
+
+
+def _datagrams() -> list[bytes]:
+    """Whole frames of several kinds, signed and not, and what a link's faults make of them."""
+    import random
+
+    from protocol.signing import signing_timestamp
+
+    plain, signed, other_key = Codec(1, 1), Codec(1, 1), Codec(1, 1)
+    signed.setup_signing(b"k" * 32, link_id=1, timestamp=signing_timestamp(1.7e9), allow_unsigned=True)
+    other_key.setup_signing(b"x" * 32, link_id=1, timestamp=signing_timestamp(1.7e9), allow_unsigned=True)
+    msgs = [d.MAVLink_attitude_message(1234, 0.1, math.nan, 0.3, 0.0, 0.0, 0.0),
+            d.MAVLink_rc_channels_override_message(1, 1, *([1500] + [65535] * 17)),
+            d.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3),
+            d.MAVLink_statustext_message(4, b"hello", 0, 0),
+            d.MAVLink_param_value_message(b"RC1_MIN", 1100.0, 9, 300, 12)]
+    out = [c.encode(m) for m in msgs for c in (plain, signed, other_key)]
+    rng = random.Random(3)
+    for good in list(out):
+        bad = bytearray(good)
+        bad[rng.randrange(len(bad))] ^= 1 << rng.randrange(8)  # one bit flipped anywhere
+        out.append(bytes(bad))
+        out.append(good[:-1])  # one byte short
+        out.append(good + b"\x00")  # one byte long
+    unknown = bytearray(out[0])
+    unknown[7] = 0xEE
+    flags = bytearray(out[0])
+    flags[2] = 0x02
+    return [*out, bytes(unknown), bytes(flags), out[0] + out[1], b"\xfd\x01", b"", b"\xfe\x09" + bytes(15)]
+
+
+@pytest.mark.parametrize("require_signing", [False, True])
+def test_a_whole_frame_datagram_is_decoded_as_the_byte_wise_parser_decodes_it(require_signing):
+    # oracle: the same codec with the one-frame shortcut turned off (every datagram through
+    # pymavlink's parse_buffer); the frames, the counters and the parser's state agree after each
+    from protocol.signing import signing_timestamp
+
+    fast, slow = Codec(255, 191), Codec(255, 191)
+    for c in (fast, slow):
+        c.setup_signing(b"k" * 32, link_id=2, timestamp=signing_timestamp(1.7e9), allow_unsigned=not require_signing)
+    slow._whole_v2_frame = lambda data: False  # type: ignore[method-assign]
+    taken = 0
+    for dg in _datagrams() * 2:  # twice: the second time the signed ones are replays
+        taken += fast._whole_v2_frame(dg)
+        got, want = fast.feed(dg), slow.feed(dg)
+        assert [(f.raw, f.error, encode_message_json(f.msg) if f.msg is not None else None) for f in got] == \
+               [(f.raw, f.error, encode_message_json(f.msg) if f.msg is not None else None) for f in want]
+        assert vars(fast.counters) == vars(slow.counters)
+        for k in ("buf", "buf_index", "expected_length", "have_prefix_error", "total_bytes_received",
+                  "total_packets_received", "total_receive_errors"):
+            assert getattr(fast.mav, k) == getattr(slow.mav, k), k
+        assert fast.mav.signing.stream_timestamps == slow.mav.signing.stream_timestamps
+    assert taken > 40  # the shortcut was taken for most of them
