@@ -1,6 +1,7 @@
 """The companion's MAVLink link: one connection, framed by protocol.Codec.
 
-Network links (udpin/udpout/tcp/tcpin) are opened by pymavlink's ``mavutil``; a serial device (any
+Network links are opened by pymavlink's ``mavutil``, except ``udpin``/``udpout``, which
+:class:`protocol.udp.UdpEndpoint` opens as ``mavutil`` would (without importing it); a serial device (any
 path, ``--baud`` or ``DEVICE,BAUD``, parsed by :mod:`protocol.connection` as the plant does) is
 opened by :class:`protocol.serial_port.SerialPort`, which survives the device going away and
 coming back (:attr:`Link.events` says when). This module reads raw bytes and frames them with the
@@ -19,13 +20,12 @@ from typing import Any
 
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before mavutil is imported)
 from protocol.codec import Codec, Frame
-from protocol.connection import Connection, parse_connection, serial_load
+from protocol.connection import Connection, Scheme, parse_connection, serial_load
 from protocol.errors import ConfigError
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.serial_port import PortEvent, SerialPort
 from protocol.signing import signing_timestamp
-
-from pymavlink import mavutil  # noqa: E402  isort: skip
+from protocol.udp import UdpEndpoint
 
 __all__ = ["Link", "Received", "validate_connect_string", "serial_budget"]
 
@@ -137,15 +137,22 @@ class Link:
             return
         _check_port_free(self.connection)
         try:
-            self.conn = mavutil.mavlink_connection(
-                self.connection.pymavlink(), source_system=source_system, source_component=source_component,
-                autoreconnect=True,
-            )
+            if self.connection.scheme in (Scheme.UDPIN, Scheme.UDPOUT):
+                self.conn = UdpEndpoint(self.connection.host, self.connection.port,
+                                        listen=self.connection.scheme is Scheme.UDPIN)
+                self.datagram = True
+            else:
+                from pymavlink import mavutil  # the other network links (imported when used)
+
+                self.conn = mavutil.mavlink_connection(
+                    self.connection.pymavlink(), source_system=source_system, source_component=source_component,
+                    autoreconnect=True,
+                )
+                self.datagram = isinstance(self.conn, (mavutil.mavudp, mavutil.mavmcast))
         except OSError as exc:
             raise ConfigError("--connect", f"cannot open {connect!r}: {exc.strerror or exc}") from exc
         except Exception as exc:  # pymavlink raises plain exceptions for strings it cannot open
             raise ConfigError("--connect", f"cannot open {connect!r}: {exc}") from exc
-        self.datagram = isinstance(self.conn, (mavutil.mavudp, mavutil.mavmcast))
         if self.datagram:
             # a burst (or a flood) should wait in the kernel rather than be dropped there unseen;
             # the kernel caps this at net.core.rmem_max

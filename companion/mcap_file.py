@@ -116,7 +116,7 @@ def _message_adder(writer: Writer) -> Callable[[int, int, bytes, int], None]:
     cb = getattr(writer, "_Writer__chunk_builder", None)
     chunk_size = getattr(writer, "_Writer__chunk_size", None)
     finalize = getattr(writer, "_Writer__finalize_chunk", None)
-    rw = getattr(cb, "record_writer", None)
+    rw: Any = getattr(cb, "record_writer", None)
     if (stats is None or cb is None or not isinstance(chunk_size, int) or finalize is None
             or not hasattr(rw, "_buffer") or not isinstance(getattr(cb, "message_indices", None), dict)
             or not all(hasattr(cb, a) for a in ("num_messages", "message_start_time", "message_end_time"))

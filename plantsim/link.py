@@ -1,6 +1,7 @@
 """The plant's one connection, read as raw bytes and framed by protocol.Codec.
 
-Network links (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``) are opened by pymavlink; serial devices
+Network links (``udpin:``, ``udpout:``, ``tcp:``, ``tcpin:``) are opened by pymavlink (``udpin:`` and
+``udpout:`` by :class:`protocol.udp.UdpEndpoint`, as pymavlink opens them); serial devices
 (any path: ``/dev/ttyACM0``, a ``/dev/serial/by-id/...`` symlink, a pseudo-terminal anywhere, with
 ``--baud`` or ``DEVICE,BAUD``, parsed by :mod:`protocol.connection`) are opened here with pyserial,
 because the plant must survive the device going away: a read or write error, or a readable device
@@ -25,19 +26,20 @@ import socket
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 # isort: off
 import protocol.mavlink  # noqa: F401  (sets MAVLINK20 before pymavlink.mavutil is first imported)
-from pymavlink import mavutil
 
 # isort: on
 from protocol.codec import Codec, Frame
-from protocol.connection import Connection, parse_connection
+from protocol.connection import Connection, Scheme, parse_connection
 from protocol.errors import ConfigError
 from protocol.ids import AUTOPILOT_COMPID, AUTOPILOT_SYSID
 from protocol.mavlink import MAVLinkMessage
 from protocol.serial_port import REOPEN_EVERY_S, PortEventKind, SerialPort
 from protocol.signing import signing_timestamp
+from protocol.udp import UdpEndpoint
 
 __all__ = [
     "Endpoint",
@@ -118,7 +120,7 @@ class Link:
         True once a stream peer has gone (TCP client EOF) or :meth:`close` was called.
     """
 
-    def __init__(self, conn: mavutil.mavfile, endpoint: Endpoint, codec: Codec) -> None:
+    def __init__(self, conn: Any, endpoint: Endpoint, codec: Codec) -> None:
         self.conn = conn
         self.endpoint = endpoint
         self.codec = codec
@@ -581,12 +583,18 @@ def open_link(
     if ep.listens:
         _check_port_free(ep)
     try:
-        conn = mavutil.mavlink_connection(
-            ep.pymavlink(),
-            source_system=source_system,
-            source_component=source_component,
-            retries=0,
-        )
+        conn: Any
+        if ep.scheme in (Scheme.UDPIN, Scheme.UDPOUT):
+            conn = UdpEndpoint(ep.host, ep.port, listen=ep.scheme is Scheme.UDPIN)
+        else:
+            from pymavlink import mavutil  # the other network links (imported when used)
+
+            conn = mavutil.mavlink_connection(
+                ep.pymavlink(),
+                source_system=source_system,
+                source_component=source_component,
+                retries=0,
+            )
     except OSError as exc:  # refused, unreachable
         raise ConfigError(_OPTION, f"{connect!r}: {exc.strerror or exc}") from None
     except Exception as exc:  # whatever else pymavlink raises for a string it cannot open
@@ -596,7 +604,7 @@ def open_link(
     return Link(conn, ep, Codec(source_system, source_component, datagram=ep.datagram))
 
 
-def grow_receive_buffer(conn: mavutil.mavfile, size: int = 4 << 20) -> None:
+def grow_receive_buffer(conn: Any, size: int = 4 << 20) -> None:
     """Ask for a large UDP receive buffer, so a burst (or a flood) waits in the kernel, not dropped.
 
     The default (about 200 KiB) holds only a couple of hundred small datagrams; the kernel caps the
