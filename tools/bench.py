@@ -225,6 +225,9 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
 PREVIOUS_FLIGHT_CPU_S = {"plant": 2.8, "companion_and_writer": 3.8, "all": 6.6}
 """A 120 s lockstep ff-2dof flight before the recording and the plant were made cheaper (issue 21's
 figures, measured the same way on this 2-core machine); kept for the table beside today's."""
+PREVIOUS_STOP_FLIGHT_CPU_S = {"plant": 1.15, "companion": 1.62, "writer": 0.63, "companion_and_writer": 2.25, "all": 3.41}
+"""The same flight after the first round of issue 21 (batched records, per-type JSON, the plant's poll
+off, a forked writer), measured the same way at load average 0.2; the README's table then."""
 PREVIOUS_CAMPAIGN_RATIO = 0.88
 """Two campaign workers against one, flights per minute, measured then (14.5 s against 12.7 s)."""
 
@@ -247,13 +250,15 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     now, old = out["now"]["cpu_s"], out["plant_polling_0.5ms"]["cpu_s"]
     lines = [f"flight cost bench: {duration:g} s lockstep ff-2dof flights at 50 Hz, recorded; CPU seconds (median of "
              f"{rounds}), per simulated second in brackets; load average {out['load_average_1min']:.1f}",
-             f"  {'process':<22}{'now':>16}{'plant polling':>18}{'before (issue 21)':>20}"]
+             f"  {'process':<22}{'now':>16}{'plant polling':>18}{'first round':>18}{'before (issue 21)':>20}"]
     for k in ("plant", "companion", "writer", "companion_and_writer", "all"):
         if k not in now:
             continue
         prev = PREVIOUS_FLIGHT_CPU_S.get(k)
+        stop = PREVIOUS_STOP_FLIGHT_CPU_S[k]
         lines.append(f"  {k:<22}{now[k]:7.2f} ({now[k] / duration:.4f}){old.get(k, math.nan):9.2f} "
-                     f"({old.get(k, math.nan) / duration:.4f})" + (f"{prev:11.2f} ({prev / 120:.4f})" if prev else ""))
+                     f"({old.get(k, math.nan) / duration:.4f}){stop:9.2f} ({stop / 120:.4f})"
+                     + (f"{prev:11.2f} ({prev / 120:.4f})" if prev else ""))
     lines.append(f"  wall: {out['now']['wall_s']:.1f} s now, {out['plant_polling_0.5ms']['wall_s']:.1f} s with the plant polling")
     print("\n".join(lines), file=sys.stderr)
     out["table"] = lines
