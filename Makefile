@@ -35,6 +35,10 @@ $(PY):
 $(STAMP): $(PY) pyproject.toml $(LOCK) $(LOCK_NO_DEPS)
 	$(PY) -m pip install -q -r $(LOCK) -e '.[$(EXTRAS)]'
 	$(PY) -m pip install -q --no-deps -r $(LOCK_NO_DEPS)
+	@# the project's bytecode, once: where PYTHONDONTWRITEBYTECODE is set, every flight process would
+	@# compile its modules again (about 0.13 CPU s of a flight's plant and companion); stale files are
+	@# recompiled in memory as usual
+	$(PY) -m compileall -q companion plantsim protocol tools
 	touch $(STAMP)
 
 venv: $(STAMP)
