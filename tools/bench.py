@@ -271,7 +271,14 @@ def _campaign_spec(path: str, n: int, duration: float) -> None:
         f.write(f"duration_s = {duration:g}\nnoise_deg = 0.05\n[grid]\ncontroller = [\"pi\", \"pi-ffc\"]\nseed = {seeds}\n")
 
 
-def bench_campaign(n_flights: int = 12, duration: float = 30.0, startup_flights: int = 4) -> dict[str, Any]:
+CAMPAIGN_BENCH_FLIGHTS = 40
+"""Flights of the campaign bench: a campaign's size (the shipped examples fly 80 and 100), so the
+executors' own start (the pool spawns its workers, each starts its launchers: about 2.4 s here)
+is paid once in it, as in a campaign, not in every sixth flight as with 12."""
+
+
+def bench_campaign(n_flights: int = CAMPAIGN_BENCH_FLIGHTS, duration: float = 30.0,
+                   startup_flights: int = 4) -> dict[str, Any]:
     """Flights per minute on one worker, the local pool and a local Dask cluster, side by side, and
     what one flight costs end to end: started as two ``python -m`` processes (as ``tools sitl``
     does; the baseline) against forked by the warm launcher."""
@@ -380,7 +387,8 @@ def main(argv: list[str] | None = None) -> int:
             res[f"realtime_{int(rate)}hz"] = bench_sitl("realtime", rate, dur)
     if "campaign" in only:
         print("bench: campaign flights/min and per-flight start-up ...", file=sys.stderr)
-        res["campaign"] = bench_campaign(6 if a.quick else 12, 10.0 if a.quick else 30.0, 2 if a.quick else 4)
+        res["campaign"] = bench_campaign(6 if a.quick else CAMPAIGN_BENCH_FLIGHTS, 10.0 if a.quick else 30.0,
+                                         2 if a.quick else 4)
     if "live" in only:
         from tools.bench_live import bench_live
 
