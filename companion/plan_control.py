@@ -54,12 +54,19 @@ from .planner import PlannerSettings, model_zoh
 __all__ = ["PlanParams", "PLAN_TERMS", "PlanController", "build_plan_controller"]
 
 PLAN_TERMS = ("u_plan", "y_pred", "e_fb", "u_fb", "i", "gain", "plan_id", "leg_start_s", "leg_from_rad",
-              "fallback", "solve_ms", "late_plans")
+              "fallback", "solve_ms", "late_plans", "failed_plans")
 """The signals each step reports (besides ``saturated`` and ``held``): the planned aileron, the
 predicted roll, the feedback's input and output and its integral part, the gain estimate, the plan
 in force (its id: 0 is the start-up hold, -1 a fallback), when the leg being flown started [s since
 engage] and from which reference [rad], whether the fallback shape is flying (1) or the optimum (0),
-the adopted plan's solve time [ms] and how many answers came too late so far."""
+the adopted plan's solve time [ms], how many answers came too late so far and how many solves
+failed (infeasible, or stopped by the solver's time limit) so far."""
+
+RETRY_FIRST_S = 1.0
+RETRY_MAX_S = 16.0
+"""A failed solve is asked again this long after its answer [s], twice as long after each failure in
+a row up to :data:`RETRY_MAX_S` (a model or reference the LP cannot plan for asks about every 16 s,
+each solve at most the solver's time limit, so the worker mostly rests); the plan in force flies on."""
 
 
 @dataclass(frozen=True)
@@ -216,6 +223,7 @@ class PlanController:
         self._unit = np.repeat(np.asarray(init["unit_u"], float), self._n_sub)  # per tick, per unit step
         self.solve_ms: list[float] = []
         self.late_plans = 0
+        self.failed_plans = 0
         self.log: list[dict[str, float]] = []  # the last plans adopted (for describe and the tests)
         self.reset(0.0)
 
@@ -245,6 +253,8 @@ class PlanController:
         self._jumps: list[tuple[int, float]] = []  # (tick, size) of the jumps since the last request
         self._ready: tuple[dict[str, Any], dict[str, Any]] | None = None
         self._want = False
+        self._fails_in_row = 0
+        self._retry_k: int | None = None  # the tick a failed solve is asked again
         self._fb_z[:] = 0.0
         self._fb_i = 0.0
         self._sxx = self._sxy = 0.0
@@ -319,6 +329,7 @@ class PlanController:
         except OSError:
             return  # the worker is gone: the plan in force flies on
         self._pending = {"id": self._next_id, "ks": ks, "x0": x, "ref": ref, "gain": self._gain}
+        self._retry_k = None  # this request is the retry of a failed one, if one was due
         self._jumps = []
         self._next_id += 1
         self._want = False
@@ -352,6 +363,7 @@ class PlanController:
             return
         self._pending = None
         if ans.get("status") != "optimal":
+            self._failed()
             return
         if self._k > pend["ks"]:
             self._late()
@@ -362,6 +374,14 @@ class PlanController:
             self._ready = (pend, ans)
             return
         self._adopt(pend, ans)
+
+    def _failed(self) -> None:
+        """A solve failed (not optimal: infeasible, a time limit, an error in the worker): the plan
+        in force flies on and the same request is asked again after a back-off."""
+        self.failed_plans += 1
+        self._fails_in_row += 1
+        wait_s = min(RETRY_MAX_S, RETRY_FIRST_S * 2.0 ** (self._fails_in_row - 1))
+        self._retry_k = self._k + max(1, int(math.ceil(wait_s / self.dt_s - 1e-9)))
 
     def _late(self) -> None:
         """An answer missed its start tick: ask further ahead from now on (twice as far, at most
@@ -393,6 +413,7 @@ class PlanController:
         self._plan_gain = pend["gain"]
         self._plan_id = pend["id"]
         self._fallback = False
+        self._fails_in_row = 0
         self._last_solve_ms = 1e3 * float(ans["solve_s"])
         self.log.append({"id": pend["id"], "tick": pend["ks"], "gain": pend["gain"], "settle_s": ans["settle"],
                          "tries": ans["tries"], "undershoot_rad": ans["undershoot"], "solve_ms": self._last_solve_ms})
@@ -427,6 +448,9 @@ class PlanController:
             if ready is not None and ready[0]["ks"] <= k:
                 self._ready = None
                 self._adopt(*ready)
+        if self._retry_k is not None and k >= self._retry_k:
+            self._retry_k = None  # a failed solve's back-off is over: ask again
+            self._want = True
         # 2. the reference against what the plan assumed
         tol = math.radians(0.02)
         assumed = self._assumed(k)
@@ -491,7 +515,9 @@ class PlanController:
             leg = abs(r_rad - self._leg_from)
             if info > max(0.1 * leg, math.radians(0.3)) ** 2 * 1.0:
                 self._gain = min(2.0, max(0.5, float(self._sxy / self._sxx)))
-                if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain:
+                # (not after a failed solve: the estimate moves every tick, its back-off asks again)
+                if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain and \
+                        self._fails_in_row == 0:
                     self._want = True
         self._x_hat = self._ad @ self._x_hat + self._bd * (u - self._u0)
         self._x_p = self._ad @ self._x_p + self._bd * (u_plan - self._u0)
@@ -503,7 +529,7 @@ class PlanController:
                  "gain": self._gain, "plan_id": float(self._plan_id), "leg_start_s": self._leg_k * self.dt_s,
                  "leg_from_rad": self._leg_from, "fallback": 1.0 if self._fallback else 0.0,
                  "solve_ms": self._last_solve_ms, "late_plans": float(self.late_plans),
-                 "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
+                 "failed_plans": float(self.failed_plans), "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
         return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
                                terms=terms, predicted_rad=y_pred)
 
@@ -532,13 +558,14 @@ class PlanController:
         }
 
     def solver_stats(self) -> dict[str, float]:
-        """Solve times of the plans adopted so far [ms] and the answers that came too late."""
+        """Solve times of the plans adopted so far [ms], the answers that came too late and the
+        solves that failed."""
         sm = np.asarray(self.solve_ms, float)
         return {"solves": float(sm.size),
                 "solve_ms_p50": float(np.median(sm)) if sm.size else math.nan,
                 "solve_ms_p99": float(np.percentile(sm, 99)) if sm.size else math.nan,
                 "solve_ms_max": float(np.max(sm)) if sm.size else math.nan,
-                "late_plans": float(self.late_plans)}
+                "late_plans": float(self.late_plans), "failed_plans": float(self.failed_plans)}
 
 
 def build_plan_controller(p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,

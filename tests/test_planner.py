@@ -279,3 +279,35 @@ def test_a_late_answer_asks_further_ahead() -> None:
         assert ctrl.describe()["plan_delay_ticks"] == 25  # what was built
     finally:
         ctrl.close()
+
+
+def test_a_failed_solve_is_asked_again_with_a_back_off() -> None:
+    # 80 deg is past the planner's 75 deg bank limit: no plan can hold it (infeasible), every solve
+    # fails; the reference held, the request is asked again after 1, 2, 4, 8, 16, 16 s ..., the plan
+    # in force (the jump's unit-step shape) flies on meanwhile; back to 30 deg, a plan is adopted
+    ctrl = _controller()  # lockstep: each answer is waited for at its start tick
+    try:
+        for _ in range(50):
+            s = ctrl.step(AMP, 0.0)
+        assert s.terms["plan_id"] >= 1 and s.terms["failed_plans"] == 0.0
+        before = ctrl.solver_stats()["solves"]
+        far = math.radians(80.0)
+        fails, ids, u_plan = [], [], []
+        for _ in range(int(40.0 / DT)):
+            s = ctrl.step(far, 0.0)
+            fails.append(s.terms["failed_plans"])
+            ids.append(s.terms["plan_id"])
+            u_plan.append(s.terms["u_plan"])
+        # 40 s: answers at 0.5 s, then retries 1, 2, 4, 8, 16 s after each answer (+0.5 s each):
+        # six failures, not one (never retried) and not hundreds (spinning)
+        assert fails[-1] == 6.0, fails[-1]
+        assert set(ids) == {-1.0}  # the fallback flew all along
+        assert all(math.isfinite(v) and abs(v) <= LIMIT for v in u_plan)
+        assert ctrl.solver_stats()["failed_plans"] == 6.0
+        assert ctrl.solver_stats()["solves"] == before  # none adopted
+        for _ in range(100):
+            s = ctrl.step(AMP, 0.0)
+        assert s.terms["plan_id"] >= 1 and s.terms["failed_plans"] == 6.0
+        assert ctrl._fails_in_row == 0
+    finally:
+        ctrl.close()
