@@ -167,6 +167,7 @@ class Pilot:
         self._last_stepped_ms: int | None = None
         self._last_pwm: int | None = None
         self._pwm_carry = 0.0  # a controller that asks for it: the rounding left over, sent on the next tick
+        self._missed_seen = 0  # the loop's missed deadlines told to the controller so far
         self._last_record: ControlRecord | None = None
         self._limit_deg = math.degrees(config.aileron_limit_rad)  # recorded each tick: plots draw the limit
         self._stale_ticks = 0
@@ -662,6 +663,8 @@ class Pilot:
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> envelope -> override."""
         res = TickResult()
+        skipped = max(0, int(missed) - self._missed_seen)  # periods the loop skipped since the last tick
+        self._missed_seen = max(self._missed_seen, int(missed))
         if self._answers_unengaged(now_s):
             res.send.append(self._release_msg())
             return res
@@ -677,6 +680,10 @@ class Pilot:
         if stepping is None:
             rec = self._held_record(t_rel)
         else:
+            if skipped and getattr(self.controller, "counts_missed", False):
+                # the periods the loop skipped after an overrun held the last command: a controller
+                # that runs a model in time (plan) advances it by them before this step
+                self.controller.skip(skipped)  # type: ignore[attr-defined]
             r, step = self._control_step(t_rel, held=stepping)
             rec = self._control_record(t_rel, r, step)
             breach = self._judge(self.loop_time_s(now_s), step, rec)

@@ -169,6 +169,8 @@ class PlanController:
     """Wait for each plan at its start tick (lockstep: deterministic); the pilot sets it."""
     reads_ahead = True
     """``step`` takes ``ahead`` (the reference ``s`` seconds ahead) when the pilot has a plan."""
+    counts_missed = True
+    """The pilot calls :meth:`skip` with the periods the loop skipped after an overrun (realtime)."""
     spreads_rounding = True
     """The pilot carries each tick's PWM rounding to the next (the prediction and the integral
     settle a 5 deg step inside 2 % only if the mean aileron can sit between two microseconds)."""
@@ -224,6 +226,7 @@ class PlanController:
         self.solve_ms: list[float] = []
         self.late_plans = 0
         self.failed_plans = 0
+        self.skipped_ticks = 0
         self.log: list[dict[str, float]] = []  # the last plans adopted (for describe and the tests)
         self.reset(0.0)
 
@@ -260,6 +263,7 @@ class PlanController:
         self._sxx = self._sxy = 0.0
         self._gain = 1.0
         self._last_u = self._u0
+        self._last_u_plan = self._u0
         self._y0: float | None = None
         self._r_last: float | None = None
         self._leg_from = 0.0
@@ -525,6 +529,7 @@ class PlanController:
         if self._want and self._pending is None and self._ready is None:
             self._request(r_rad, ahead)
         self._last_u = u
+        self._last_u_plan = u_plan
         terms = {"u_plan": u_plan, "y_pred": y_pred, "e_fb": e, "u_fb": u - u_plan, "i": float(z[0]) if n else 0.0,
                  "gain": self._gain, "plan_id": float(self._plan_id), "leg_start_s": self._leg_k * self.dt_s,
                  "leg_from_rad": self._leg_from, "fallback": 1.0 if self._fallback else 0.0,
@@ -532,6 +537,30 @@ class PlanController:
                  "failed_plans": float(self.failed_plans), "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
         return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
                                terms=terms, predicted_rad=y_pred)
+
+    def skip(self, n: int) -> None:
+        """``n`` periods passed without a step (the loop overran and skipped them): the surface held
+        the last command all along. The estimate advances ``n`` ticks with the last applied aileron,
+        the prediction with the plan's share of it (the feedback's share is the estimate's alone,
+        as on a stepped tick), and the tick count with them, so that the plan in force goes on at
+        the real time. A plan on its way was planned from a state that assumed the plan in force
+        flew meanwhile: it is dropped and asked again from the estimate. The feedback and the gain
+        estimate see no new sample (none came)."""
+        n = int(n)
+        if n <= 0 or self._y0 is None:
+            return
+        n = min(n, int(math.ceil(60.0 / self.dt_s)))  # a minute: past that the model has long rested
+        du = self._last_u - self._u0
+        dp = self._last_u_plan - self._u0
+        for _ in range(n):
+            self._x_hat = self._ad @ self._x_hat + self._bd * du
+            self._x_p = self._ad @ self._x_p + self._bd * dp
+        self._k += n
+        self.skipped_ticks += n
+        if self._pending is not None or self._ready is not None:
+            self._pending = None  # its answer, when it comes, matches no request
+            self._ready = None
+            self._want = True
 
     def _held(self) -> Any:
         terms = {k: math.nan for k in PLAN_TERMS}

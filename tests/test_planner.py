@@ -311,3 +311,35 @@ def test_a_failed_solve_is_asked_again_with_a_back_off() -> None:
         assert ctrl._fails_in_row == 0
     finally:
         ctrl.close()
+
+
+def test_skipped_periods_advance_the_model_with_the_held_aileron() -> None:
+    # the loop overran and skipped 7 periods: the surface held the last command; the controller's
+    # estimate and prediction are then the model run 7 ticks with what was held, and the plan in
+    # force goes on at the real time (its aileron 7 ticks later)
+    ctrl = _controller()
+    ad, bd, c = model_zoh(THESIS_ROLL_NUM, THESIS_ROLL_DEN, DT, PlannerSettings().time_constant_s)
+    try:
+        x = np.zeros(ad.shape[0])
+        for k in range(150):  # a 30 deg step from 0.5 s, the plan adopted, on the exact model
+            s = ctrl.step(AMP if k >= 25 else 0.0, float(c @ x))
+            x = ad @ x + bd * s.u_rad
+        assert s.terms["plan_id"] >= 1
+        u_held, u_plan_held = s.u_rad, s.terms["u_plan"]
+        x_hat, x_p, k0 = ctrl._x_hat.copy(), ctrl._x_p.copy(), ctrl._k
+        seq_later = ctrl._seq_at(k0 + 7)
+        assert seq_later != pytest.approx(ctrl._seq_at(k0), abs=1e-6)  # the plan is still moving
+        ctrl.skip(7)
+        for _ in range(7):
+            x_hat = ad @ x_hat + bd * u_held
+            x_p = ad @ x_p + bd * u_plan_held
+            x = ad @ x + bd * u_held  # the plant held it too
+        assert ctrl._k == k0 + 7 and ctrl.skipped_ticks == 7
+        np.testing.assert_allclose(ctrl._x_hat, x_hat, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ctrl._x_p, x_p, rtol=0, atol=1e-12)
+        s = ctrl.step(AMP, float(c @ x))
+        assert s.predicted_rad == pytest.approx(float(c @ x_p), abs=1e-12)  # engaged at 0 deg, gain 1
+        assert s.terms["u_plan"] == pytest.approx(seq_later, abs=1e-12)
+        assert s.terms["e_fb"] == pytest.approx(float(c @ x_p) - float(c @ x), abs=1e-12)
+    finally:
+        ctrl.close()
