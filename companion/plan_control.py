@@ -324,10 +324,29 @@ class PlanController:
         # the leg's settling is counted from the reference's last change (a step: the leg's start;
         # a ramp: where it got to), as the planner counts it for the changes it sees ahead
         since = (ks - self._r_change_k) * self.dt_s
+        r_before = self._leg_from
+        if self.lead_s > 0.0 and ahead is not None:
+            # with preview the reference may change before the plan starts (the plan's window begins
+            # at ks): the leg the plan starts in is then that change's, as the step at its tick will
+            # find it (a plan asked just before a step would otherwise hold the new reference to a
+            # band from long before it, and buy it with a dip)
+            prev, moving = r_now, self._r_moving
+            for i in range(self._k, ks):
+                s = (i - self._k) * self.dt_s
+                if s > self.lead_s:
+                    break
+                v = float(ahead(s))
+                moved = abs(v - prev) > 1e-7
+                if moved and (abs(v - prev) > math.radians(0.5) or not moving):
+                    r_before = prev
+                if moved:
+                    since = (ks - i) * self.dt_s
+                moving = moved
+                prev = v
         # plain floats only (marshal writes a numpy scalar as bytes)
         req = {"id": self._next_id, "x0": x.tolist(), "ref": ref[1:].tolist(), "u_prev": float(self._seq_at(ks - 1)),
                "y_off": float(self._y0), "gain": float(self._gain), "y_now": float(y_now),
-               "r_before": float(self._leg_from), "since": float(since), "settle": float(self.settle_s)}
+               "r_before": float(r_before), "since": float(since), "settle": float(self.settle_s)}
         try:
             self._pipe.send(req)
         except OSError:
