@@ -5,7 +5,7 @@ the reference over a horizon (a step as it happens, held; or the known plan, wit
 and the actuator (deflection limit, rate limit, lag), :class:`RollPlanner` computes the aileron
 sequence that is optimal for the actuator, sampled at ``dt_s`` (zero-order hold):
 
-    minimise   w_u (U + O)  +  sum_k c_k v_k  +  eps_e sum_k e_k dt  +  eps_d sum_k |u_k - u_(k-1)|
+    minimise   sum_j f_j (w_u (U_j + O_j) + sum_(k in j) (c_k v_k + eps_e e_k dt))  +  eps_d sum_k |u_k - u_(k-1)|
 
 over ``u_0 .. u_(N-1)`` where ``y_k`` is the predicted roll, and subject to
 
@@ -16,9 +16,16 @@ over ``u_0 .. u_(N-1)`` where ``y_k`` is the predicted roll, and subject to
   start, so the rate-limited actuator flies exactly as the linear model says;
   :mod:`tools.design.causal_limit`'s ``rate_model="surface"``);
 - ``|y_k| <= bank limit``;
-- the wrong-way run ``U`` and the overshoot ``O``: the roll stays within the hull of where it is
-  and every reference still ahead, ``min(y_now, r_j, j >= k) - U <= y_k <= max(...) + O``
-  (for a step from rest ``U`` is the undershoot of the limit LP);
+- per leg ``j`` of the reference (:meth:`RollPlanner.legs`: the one being flown, then each change
+  ahead; a ramp is one leg), its wrong-way run ``U_j`` and its overshoot ``O_j``, as the figures
+  judge each leg: the roll goes no further the wrong way than ``U_j`` from where it was when the
+  leg's window began (a later leg: where the roll was when the previous one should have settled,
+  or got to its value; the leg being flown: where the roll is, or its reference if the roll is
+  past it), and from its change to the next no further past its new reference than ``O_j`` (for a
+  step from rest ``U_0`` is the undershoot of the limit LP). Each leg's terms are weighed by
+  ``f_j = 30 deg / |leg|`` (a hold: 1), so that every leg is bounded against its own size and a
+  small leg is not spent for a large one's speed; the maxima are chains of per-sample bounds
+  (``M_k >= M_(k+1)`` inside a leg), so the matrix stays fixed and a solve changes bounds and costs;
 - the settling band's violation ``v_k >= |y_k - r_k| - band`` (``band``: 2 % of the change to
   fly), weighed by ``c_k``, which grows with time: late violations cost most, so the roll enters
   the band as early as the undershoot allows, and a minimum-phase roll loop (no undershoot to
@@ -31,8 +38,8 @@ over ``u_0 .. u_(N-1)`` where ``y_k`` is the predicted roll, and subject to
 The trade between undershoot and settling is ``w_u`` against ``c_k``; the default weights put a
 30 deg step on the thesis plant near its causal limit at about 12 s (docs/design.md section 9).
 
-The matrix is fixed for a model and a horizon: a solve changes bounds only (the state, the
-reference, the gain enter through them), so HiGHS (``highspy``: the solver without scipy's
+The matrix is fixed for a model and a horizon: a solve changes bounds and costs only (the state,
+the reference, the legs, the gain enter through them), so HiGHS (``highspy``: the solver without scipy's
 wrapper, which would add scipy.optimize's ~21 MB to the flight process) re-starts from the last
 basis. The LP is written by hand because python-control has no constrained optimiser and the
 flight process must not import one. No I/O, no clock, no threads: the caller decides when to
@@ -90,6 +97,11 @@ class PlannerSettings:
         The actuator (Table 2.1.2).
     bank_limit_rad : float
         The plan never rolls past this [rad].
+    leg_norm_rad, leg_norm_floor_rad : float
+        Each leg's weights are ``leg_norm_rad / max(|leg|, leg_norm_floor_rad)`` (30 deg: a 30 deg
+        step weighs as before legs were weighed at all).
+    min_leg_rad : float
+        A change of the reference smaller than this is no leg of its own (the one before goes on).
     """
 
     dt_s: float = 0.1
@@ -105,14 +117,17 @@ class PlannerSettings:
     rate_limit_rad_s: float = math.radians(AILERON_RATE_LIMIT_DEG_S)
     time_constant_s: float = AILERON_TIME_CONSTANT_S
     bank_limit_rad: float = math.radians(75.0)
+    leg_norm_rad: float = math.radians(30.0)
+    leg_norm_floor_rad: float = math.radians(1.0)
+    min_leg_rad: float = math.radians(0.2)
 
     def __post_init__(self) -> None:
         for name in ("dt_s", "horizon_s", "band", "undershoot_weight", "band_penalty",
-                     "aileron_limit_rad", "rate_limit_rad_s", "bank_limit_rad"):
+                     "aileron_limit_rad", "rate_limit_rad_s", "bank_limit_rad", "leg_norm_rad", "leg_norm_floor_rad"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
-        for name in ("band_floor_rad", "pre_action_s", "tracking_weight", "smoothness", "time_constant_s"):
+        for name in ("min_leg_rad", "band_floor_rad", "pre_action_s", "tracking_weight", "smoothness", "time_constant_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be >= 0 and finite, got {v!r}")
@@ -218,16 +233,19 @@ class RollPlanner:
         m = self.ad.shape[0]
         nk = s.n_samples
         self.m, self.nk = m, nk
-        # variables: x_0..x_N (m each), y_0..y_N, u_0..u_(N-1), U, O, v_1..v_N, e_1..v_N, d_0..d_(N-1)
+        # variables: x_0..x_N (m each), y_0..y_N, u_0..u_(N-1), v_1..v_N, e_1..v_N, d_0..d_(N-1), then
+        # per sample 0..N the legs' chains: the wrong-way bound M and its reference point Q of two
+        # chains (consecutive legs' windows overlap; a leg takes chain j % 2), the overshoot bound P
         self.ix = 0
         self.iy = m * (nk + 1)
         self.iu = self.iy + nk + 1
-        self.i_und = self.iu + nk
-        self.i_ovr = self.i_und + 1
-        self.iv = self.i_ovr + 1
+        self.iv = self.iu + nk
         self.ie = self.iv + nk
         self.id = self.ie + nk
-        nv = self.id + nk
+        self.im = (self.id + nk, self.id + nk + (nk + 1))
+        self.iq = (self.im[1] + (nk + 1), self.im[1] + 2 * (nk + 1))
+        self.io = self.iq[1] + (nk + 1)
+        nv = self.io + nk + 1
         self.nv = nv
         rows: list[tuple[list[int], list[float]]] = []  # each row: (columns, values)
         lo: list[float] = []
@@ -266,13 +284,38 @@ class RollPlanner:
             lim = s.rate_limit_rad_s * s.dt_s
             for k in range(1, nk):
                 row([self.iu + k, self.iu + k - 1], [1.0, -1.0], -lim, lim)
-        # hull: y_k + U >= lo_k ; y_k - O <= hi_k (k = 1..N; the bounds are set per solve)
-        self.r_hull_lo = len(rows)
+        # each leg's wrong way (all bounds set per solve, free where no leg asks for them), per chain:
+        # y_k - Q_k + M_k >= 0 (a leg up), y_k - Q_k - M_k <= 0 (down), k = 1..N; M_k - M_(k+1) >= 0
+        # and Q_(k+1) - Q_k = 0 inside a leg's window (so M at its first sample is the leg's largest
+        # wrong-way run, from Q: the roll where the window starts, Q_p - y_p = 0)
+        self.r_wu_up, self.r_wu_dn, self.r_mchain, self.r_qchain, self.r_qlink = [], [], [], [], []
+        for c in range(2):
+            self.r_wu_up.append(len(rows))
+            for k in range(1, nk + 1):
+                row([self.iy + k, self.iq[c] + k, self.im[c] + k], [1.0, -1.0, 1.0], -inf, inf)
+            self.r_wu_dn.append(len(rows))
+            for k in range(1, nk + 1):
+                row([self.iy + k, self.iq[c] + k, self.im[c] + k], [1.0, -1.0, -1.0], -inf, inf)
+            self.r_mchain.append(len(rows))
+            for k in range(nk):
+                row([self.im[c] + k, self.im[c] + k + 1], [1.0, -1.0], -inf, inf)
+            self.r_qchain.append(len(rows))
+            for k in range(nk):
+                row([self.iq[c] + k + 1, self.iq[c] + k], [1.0, -1.0], -inf, inf)
+            self.r_qlink.append(len(rows))
+            for k in range(1, nk + 1):
+                row([self.iq[c] + k, self.iy + k], [1.0, -1.0], -inf, inf)
+        # each leg's overshoot past its new reference: y_k - P_k <= b (up), y_k + P_k >= b (down),
+        # P_k - P_(k+1) >= 0 from the leg's change to the next
+        self.r_ov_up = len(rows)
         for k in range(1, nk + 1):
-            row([self.iy + k, self.i_und], [1.0, 1.0], -inf, inf)
-        self.r_hull_hi = len(rows)
+            row([self.iy + k, self.io + k], [1.0, -1.0], -inf, inf)
+        self.r_ov_dn = len(rows)
         for k in range(1, nk + 1):
-            row([self.iy + k, self.i_ovr], [1.0, -1.0], -inf, inf)
+            row([self.iy + k, self.io + k], [1.0, 1.0], -inf, inf)
+        self.r_ochain = len(rows)
+        for k in range(nk):
+            row([self.io + k, self.io + k + 1], [1.0, -1.0], -inf, inf)
         # band: y_k - v_k <= r_k + b ; y_k + v_k >= r_k - b
         self.r_band_hi = len(rows)
         for k in range(1, nk + 1):
@@ -314,7 +357,6 @@ class RollPlanner:
         t_s = np.arange(1, nk + 1) * s.dt_s
         self.t_s = np.concatenate([[0.0], t_s])
         cost = np.zeros(nv)
-        cost[self.i_und] = cost[self.i_ovr] = s.undershoot_weight
         cost[self.iv:self.iv + nk] = s.band_penalty * s.dt_s
         cost[self.ie:self.ie + nk] = s.tracking_weight * s.dt_s
         cost[self.id:self.id + nk] = s.smoothness
@@ -322,7 +364,8 @@ class RollPlanner:
         col_hi = np.full(nv, inf)
         col_lo[self.iu:self.iu + nk] = -s.aileron_limit_rad
         col_hi[self.iu:self.iu + nk] = s.aileron_limit_rad
-        col_lo[self.i_und:] = 0.0  # U, O, v, e, d >= 0
+        col_lo[self.iv:] = 0.0  # v, e, d, M, P >= 0
+        col_lo[self.iq[0]:self.iq[1] + nk + 1] = -inf  # Q: a roll
         lp = highspy.HighsLp()
         lp.num_col_ = nv
         lp.num_row_ = nr
@@ -348,6 +391,8 @@ class RollPlanner:
         self._h = h
         self._inf = inf
         self._kk = np.arange(1, nk + 1, dtype=np.int32)
+        self._cost = cost
+        self._cost_cols = np.arange(self.iv, nv, dtype=np.int32)  # the costs set per solve (legs' weights)
         self._optimal = highspy.HighsModelStatus.kOptimal
         self.solves = 0
 
@@ -388,6 +433,46 @@ class RollPlanner:
         enforce = (t - last_start >= settle_s - 1e-9) & (next_after - t > s.pre_action_s)
         return enforce, leg
 
+    def legs(self, reference: NDArray[np.float64], r_before: float, since_change_s: float = 0.0,
+             settle_s: float = 12.0) -> list[dict[str, float]]:
+        """The legs of a reference window (samples ``1 .. N``), as the figures judge them: leg 0 is
+        the one being flown (from ``r_before``), each later one starts where the reference starts
+        to move (a step, or a ramp: one leg from its start to where it holds again) by more than
+        ``min_leg_rad``. Each: ``c`` its first sample (0 for leg 0), ``e`` the first at its new
+        value, ``end`` its last sample (before the next leg's start), ``p`` where its wrong way is
+        counted from (``pre_action_s`` before its start, not before the previous leg got to its
+        value, nor before it should have settled: ``settle_s`` after its start), ``a`` and ``b``
+        the reference before and after [rad]."""
+        s = self.settings
+        r = reference
+        nk = r.size
+        tol = max(1e-9, 1e-6 * float(np.max(np.abs(r))))
+        moved = np.zeros(nk + 1, bool)  # by sample
+        moved[2:] = np.abs(np.diff(r)) > tol
+        settle = int(round(settle_s / s.dt_s))
+        held = abs(float(r[0]) - float(r_before)) < s.min_leg_rad  # leg 0 a hold: settled since ever
+        start = -10 * nk if held else -int(round(since_change_s / s.dt_s))
+        legs: list[dict[str, float]] = [{"c": 0, "e": 0, "p": 0, "a": float(r_before), "b": float(r[0])}]
+        k = 2
+        while k <= nk:
+            if not moved[k]:
+                k += 1
+                continue
+            c = k
+            while k <= nk and moved[k]:
+                k += 1
+            e = k - 1
+            a, b = float(r[c - 2]), float(r[e - 1])
+            if abs(b - a) < s.min_leg_rad:
+                continue  # too small to be judged as a leg: the one before goes on
+            prev = legs[-1]
+            legs.append({"c": c, "e": e, "p": min(c, max(start + settle, int(prev["e"]), 1)), "a": a, "b": b})
+            start = c
+        for i, leg in enumerate(legs):
+            leg["end"] = (legs[i + 1]["c"] - 1) if i + 1 < len(legs) else nk
+        legs[0]["b"] = float(r[int(legs[0]["end"]) - 1]) if legs[0]["end"] >= 1 else float(r[0])
+        return legs
+
     def solve(self, x0: ArrayLike, reference: ArrayLike, *, u_prev: float = 0.0, y_off: float = 0.0,
               gain: float = 1.0, y_now: float | None = None, r_before: float | None = None,
               since_change_s: float = 0.0, settle_s: float = 12.0) -> Plan:
@@ -407,7 +492,8 @@ class RollPlanner:
         gain : float
             Plant gain relative to the model (1: nominal), > 0.
         y_now : float, optional
-            The roll the plan leaves from [rad] (for the hull); default the model's ``y_off + g C x0``.
+            The roll the plan leaves from [rad] (the wrong way of the leg being flown is counted
+            from it); default the model's ``y_off + g C x0``.
         r_before : float, optional
             The reference before the leg being flown [rad] (its size sets the band); default ``y_now``.
         since_change_s : float
@@ -437,16 +523,10 @@ class RollPlanner:
         # in the model's units: y_model = (roll - y_off) / g
         rm = (r - y_off) / g
         y0m = (y0 - y_off) / g
-        # hull of where the roll is and every reference still ahead (reverse running min / max)
-        ahead_lo = np.minimum.accumulate(rm[::-1])[::-1]
-        ahead_hi = np.maximum.accumulate(rm[::-1])[::-1]
-        hull_lo = np.minimum(ahead_lo, y0m)
-        hull_hi = np.maximum(ahead_hi, y0m)
         band = np.maximum(s.band * leg, s.band_floor_rad) / g
         inf = self._inf
         infs = np.full(nk, inf)
-        self._set_rows(self.r_hull_lo, hull_lo, infs)
-        self._set_rows(self.r_hull_hi, -infs, hull_hi)
+        legs = self._set_legs(r, rb, y0, y_off, g, since_change_s, settle_s)
         self._set_rows(self.r_band_hi, -infs, np.where(enforce, rm + band, inf))
         self._set_rows(self.r_band_lo, np.where(enforce, rm - band, -inf), infs)
         # tracking (to the centre of the band) only where the band holds: before, it would buy
@@ -486,6 +566,87 @@ class RollPlanner:
         y = y_off + g * xv[self.iy:self.iy + nk + 1]
         u = xv[self.iu:self.iu + nk].copy()
         outside = float(np.sum(xv[self.iv:self.iv + nk])) * g * s.dt_s
-        return Plan(u, y, xs, "optimal", dt, int(info.simplex_iteration_count),
-                    g * float(xv[self.i_und]), g * float(xv[self.i_ovr]), g,
-                    {"outside_band_rad_s": outside, "settle_s": settle_s})
+        under = [g * float(xv[self.im[i % 2] + int(lg["p"])]) for i, lg in enumerate(legs)]
+        over = [g * float(xv[self.io + int(lg["c"])]) for lg in legs]
+        return Plan(u, y, xs, "optimal", dt, int(info.simplex_iteration_count), max(under), max(over), g,
+                    {"outside_band_rad_s": outside, "settle_s": settle_s, "legs": float(len(legs)),
+                     "undershoot_leg0_rad": under[0], "overshoot_leg0_rad": over[0]})
+
+    def _set_legs(self, r: NDArray[np.float64], r_before: float, y_now: float, y_off: float, g: float,
+                  since_change_s: float, settle_s: float) -> list[dict[str, float]]:
+        """The bounds and weights of each leg's wrong way and overshoot, and the legs' weights on the
+        band and the tracking (all in the model's units: ``(roll - y_off) / g``)."""
+        s = self.settings
+        nk = self.nk
+        inf = self._inf
+        legs = self.legs(r, r_before, since_change_s, settle_s)
+        wu_lo = [np.full(nk + 1, -inf), np.full(nk + 1, -inf)]  # by sample 0..N (0 unused)
+        wd_hi = [np.full(nk + 1, inf), np.full(nk + 1, inf)]
+        mch = [np.full(nk, -inf), np.full(nk, -inf)]
+        qch = [(np.full(nk, -inf), np.full(nk, inf)) for _ in range(2)]
+        qln = [(np.full(nk + 1, -inf), np.full(nk + 1, inf)) for _ in range(2)]
+        ov_hi = np.full(nk + 1, inf)
+        ov_lo = np.full(nk + 1, -inf)
+        och = np.full(nk, -inf)
+        q0 = [(-inf, inf), (-inf, inf)]
+        cost = self._cost.copy()
+        per_sample = np.ones(nk + 1)  # each sample's weight: its leg's (on the band and the tracking)
+        y0m = (y_now - y_off) / g
+        for i, lg in enumerate(legs):
+            c_, p, end = int(lg["c"]), int(lg["p"]), int(lg["end"])
+            a, b = (lg["a"] - y_off) / g, (lg["b"] - y_off) / g
+            size = abs(lg["b"] - lg["a"])
+            up, hold = b > a, size < s.min_leg_rad
+            # a leg's weights in proportion to its size (each judged against its own); a hold (the
+            # reference where the roll was engaged) as a leg of leg_norm_rad, and only until the next
+            # leg's window: there the roll's moves are that leg's (its pre-action)
+            f = 1.0 if hold else s.leg_norm_rad / max(size, s.leg_norm_floor_rad)
+            w = s.undershoot_weight * f
+            if hold and i + 1 < len(legs):
+                end = max(int(legs[i + 1]["p"]) - 1, 0)
+            per_sample[max(c_, 1):end + 1] = f
+            ch = i % 2
+            # the wrong way, from the window's start: for the leg being flown, from where the roll
+            # is (or the reference, where the roll is already past it: going back to it is no wrong way)
+            if not hold:
+                if i == 0:
+                    q = min(y0m, b) if up else max(y0m, b)
+                    q0[ch] = (q, q)
+                else:
+                    qln[ch][0][p] = qln[ch][1][p] = 0.0
+                lo_k = max(p, 1)
+                if up:
+                    wu_lo[ch][lo_k:end + 1] = 0.0
+                else:
+                    wd_hi[ch][lo_k:end + 1] = 0.0
+                mch[ch][p:end] = 0.0
+                qch[ch][0][p:end] = 0.0
+                qch[ch][1][p:end] = 0.0
+                cost[self.im[ch] + p] += w
+            # the overshoot past the new reference, from the change on (the leg being flown: past
+            # where the roll is, if it is further)
+            hi = max(b, y0m) if i == 0 else b
+            lo = min(b, y0m) if i == 0 else b
+            if up or hold:
+                ov_hi[max(c_, 1):end + 1] = hi
+            if not up or hold:
+                ov_lo[max(c_, 1):end + 1] = lo
+            och[c_:end] = 0.0
+            cost[self.io + c_] += w
+        infs = np.full(nk, inf)
+        for ch in range(2):
+            self._set_rows(self.r_wu_up[ch], wu_lo[ch][1:], infs)
+            self._set_rows(self.r_wu_dn[ch], -infs, wd_hi[ch][1:])
+            self._set_rows(self.r_mchain[ch], mch[ch], infs)
+            self._set_rows(self.r_qchain[ch], qch[ch][0], qch[ch][1])
+            self._set_rows(self.r_qlink[ch], qln[ch][0][1:], qln[ch][1][1:])
+            col = np.array([self.iq[ch]], dtype=np.int32)
+            self._h.changeColsBounds(1, col, np.array([q0[ch][0]]), np.array([q0[ch][1]]))
+        self._set_rows(self.r_ov_up, -infs, ov_hi[1:])
+        self._set_rows(self.r_ov_dn, ov_lo[1:], infs)
+        self._set_rows(self.r_ochain, och, infs)
+        cost[self.iv:self.iv + nk] *= per_sample[1:]
+        cost[self.ie:self.ie + nk] *= per_sample[1:]
+        cc = self._cost_cols
+        self._h.changeColsCost(cc.size, cc, cost[cc])
+        return legs

@@ -343,3 +343,38 @@ def test_skipped_periods_advance_the_model_with_the_held_aileron() -> None:
         assert s.terms["e_fb"] == pytest.approx(float(c @ x_p) - float(c @ x), abs=1e-12)
     finally:
         ctrl.close()
+
+
+def test_planner_legs_split_a_plan_as_the_figures_do(thesis) -> None:
+    t = np.arange(1, thesis.nk + 1) * 0.1
+    # held at 0 (engaged there), 15 deg at 1 s, a ramp from 5 s to 7 s up to 30 deg, -30 deg at 20 s
+    r = np.where(t < 1.0, 0.0, np.where(t < 5.0, math.radians(15.0), np.minimum(
+        math.radians(15.0) + (t - 5.0) / 2.0 * math.radians(15.0), math.radians(30.0))))
+    r = np.where(t >= 20.0, -AMP, r)
+    lg = thesis.legs(r, 0.0, 0.0, 12.0)
+    assert [round(math.degrees(v["b"])) for v in lg] == [0, 15, 30, -30]
+    assert [int(v["c"]) for v in lg] == [0, 10, 51, 200]  # the ramp is one leg from its first move
+    assert int(lg[2]["e"]) == 70 and int(lg[2]["end"]) == 199
+    assert int(lg[1]["p"]) == 1  # after the hold: from where the roll is at the plan's start
+    assert int(lg[2]["p"]) == 51  # the 15 deg leg cannot have settled by then: from the change
+    assert int(lg[3]["p"]) == 51 + 120  # 12 s after the ramp began
+
+
+def test_a_previewed_reversal_keeps_each_leg_to_its_own_size() -> None:
+    # +30 deg at 11 s and -30 deg at 26 s, seen 10 s ahead: the reversal's pre-action must not take
+    # the roll below where the first leg began (the plan once flew it 20 % of that leg the wrong way)
+    from tools.bench_plan import legs
+
+    def ref(s: float) -> float:
+        return 0.0 if s < 11.0 else (AMP if s < 26.0 else -AMP)
+
+    ctrl = _controller(preview_s=10.0)
+    try:
+        t, y, _u, pred = _fly(ctrl, THESIS_ROLL_NUM, THESIS_ROLL_DEN, 45.0, ref)
+    finally:
+        ctrl.close()
+    lg = legs(t, np.array([ref(v) for v in t]), y, 10.0)
+    assert len(lg) == 2
+    assert lg[0]["undershoot_pct"] <= 2.0 and lg[0]["overshoot_pct"] <= 1.0, lg[0]
+    assert lg[1]["settling_s"] <= 12.5 and lg[1]["undershoot_pct"] <= 1.0, lg[1]
+    assert np.max(np.abs(pred - y)) <= 0.01 * AMP
