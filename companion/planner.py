@@ -384,8 +384,10 @@ class RollPlanner:
         # (which would discard it) is off
         h.setOptionValue("presolve", "off")
         h.setOptionValue("solver", "simplex")
-        # a solve that has not ended in this time is not waited for (per run, not cumulative; a
-        # realtime answer this late is stale anyway): "not solved: Time limit reached", the plan kept
+        # a solve that has not ended in this time is not waited for (a realtime answer this late is
+        # stale anyway): "not solved: Time limit reached", the plan kept. HiGHS compares its limit
+        # with its run clock, which adds up over every run of this object: each solve sets it anew
+        # from where that clock stands (a fixed limit failed every solve once 5 s had been spent)
         h.setOptionValue("time_limit", PLAN_TIME_LIMIT_S)
         h.passModel(lp)
         self._h = h
@@ -395,6 +397,7 @@ class RollPlanner:
         self._cost_cols = np.arange(self.iv, nv, dtype=np.int32)  # the costs set per solve (legs' weights)
         self._optimal = highspy.HighsModelStatus.kOptimal
         self.solves = 0
+        self.time_limit_s = PLAN_TIME_LIMIT_S
 
     def _set_rows(self, first: int, lower: NDArray[np.float64], upper: NDArray[np.float64]) -> None:
         idx = np.arange(first, first + lower.size, dtype=np.int32)
@@ -552,6 +555,7 @@ class RollPlanner:
         self._h.changeColsBounds(nk, y_cols, np.full(nk, min(ylo, y0m)), np.full(nk, max(yhi, y0m)))
         ulast = np.array([self.iu + nk - 1], dtype=np.int32)
         self._h.changeColsBounds(1, ulast, np.array([u_end]), np.array([u_end]))
+        self._h.setOptionValue("time_limit", self._h.getRunTime() + self.time_limit_s)
         self._h.run()
         self.solves += 1
         status = self._h.getModelStatus()

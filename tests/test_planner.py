@@ -378,3 +378,16 @@ def test_a_previewed_reversal_keeps_each_leg_to_its_own_size() -> None:
     assert lg[0]["undershoot_pct"] <= 2.0 and lg[0]["overshoot_pct"] <= 1.0, lg[0]
     assert lg[1]["settling_s"] <= 12.5 and lg[1]["undershoot_pct"] <= 1.0, lg[1]
     assert np.max(np.abs(pred - y)) <= 0.01 * AMP
+
+
+def test_the_time_limit_is_per_solve(thesis) -> None:
+    # HiGHS's limit is against its run clock, which adds up over every run of the object: a fixed
+    # 5 s failed every solve of a flight once 5 s of solving had been spent (a 30 s preview flight:
+    # 127 of 143 answers "Time limit reached"); each solve sets it from where the clock stands
+    from companion.planner import PLAN_TIME_LIMIT_S
+
+    for amp in (10.0, 20.0):
+        before = thesis._h.getRunTime()
+        plan = thesis.solve(np.zeros(thesis.m), np.full(thesis.nk, math.radians(amp)), r_before=0.0)
+        assert plan.ok
+        assert thesis._h.getOptionValue("time_limit")[1] == pytest.approx(before + PLAN_TIME_LIMIT_S, abs=1e-6)
