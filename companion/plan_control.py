@@ -258,6 +258,8 @@ class PlanController:
         self._want = False
         self._fails_in_row = 0
         self._retry_k: int | None = None  # the tick a failed solve is asked again
+        self._urgent = False  # a jump of the reference asks at once, back-off or not
+        self._end_last = math.nan  # the reference at the preview's end, last tick
         self._fb_z[:] = 0.0
         self._fb_i = 0.0
         self._sxx = self._sxy = 0.0
@@ -353,6 +355,7 @@ class PlanController:
             return  # the worker is gone: the plan in force flies on
         self._pending = {"id": self._next_id, "ks": ks, "x0": x, "ref": ref, "gain": self._gain}
         self._retry_k = None  # this request is the retry of a failed one, if one was due
+        self._urgent = False
         self._jumps = []
         self._next_id += 1
         self._want = False
@@ -480,6 +483,7 @@ class PlanController:
         jump = r_rad - assumed
         causal = self.lead_s <= 0.0 or ahead is None
         assert self._r_last is not None
+        r_prev = self._r_last
         moved = abs(r_rad - self._r_last) > 1e-7  # a held reference is exactly constant; a slow ramp moves a little each tick
         if moved and (abs(r_rad - self._r_last) > math.radians(0.5) or not self._r_moving):
             # a new leg (its size sets the band, its start the settling time): a jump, or the
@@ -507,10 +511,14 @@ class PlanController:
             if self._pending is not None or self._ready is not None:
                 self._jumps.append((k, jump))  # the plan on its way is for the reference before it
             self._want = True
+            self._urgent = True
         elif not causal:
             end = ahead(self.lead_s) if ahead is not None else r_rad
             if abs(end - self._assumed(k + int(round(self.lead_s / self.dt_s)))) > tol or abs(jump) > math.radians(0.5):
                 self._want = True
+            if abs(r_rad - r_prev) > math.radians(0.5) or abs(end - self._end_last) > math.radians(0.5):
+                self._urgent = True  # a step now or one coming into view (not a failed plan's old jump)
+            self._end_last = end
         # 3. the aileron: plan + feedback on the prediction's error
         lim = self.u_limit_rad
         assert self._y0 is not None
@@ -538,14 +546,15 @@ class PlanController:
             leg = abs(r_rad - self._leg_from)
             if info > max(0.1 * leg, math.radians(0.3)) ** 2 * 1.0:
                 self._gain = min(2.0, max(0.5, float(self._sxy / self._sxx)))
-                # (not after a failed solve: the estimate moves every tick, its back-off asks again)
-                if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain and \
-                        self._fails_in_row == 0:
+                if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain:
                     self._want = True
         self._x_hat = self._ad @ self._x_hat + self._bd * (u - self._u0)
         self._x_p = self._ad @ self._x_p + self._bd * (u_plan - self._u0)
         self._k = k + 1
-        if self._want and self._pending is None and self._ready is None:
+        # after a failed solve only a new leg (a jump of the reference) asks before the back-off is
+        # over: a moving preview or gain estimate would otherwise ask every tick a model the LP
+        # cannot solve
+        if self._want and self._pending is None and self._ready is None and (self._retry_k is None or self._urgent):
             self._request(r_rad, ahead)
         self._last_u = u
         self._last_u_plan = u_plan

@@ -391,3 +391,21 @@ def test_the_time_limit_is_per_solve(thesis) -> None:
         plan = thesis.solve(np.zeros(thesis.m), np.full(thesis.nk, math.radians(amp)), r_before=0.0)
         assert plan.ok
         assert thesis._h.getOptionValue("time_limit")[1] == pytest.approx(before + PLAN_TIME_LIMIT_S, abs=1e-6)
+
+
+def test_a_moving_preview_waits_out_a_failed_solve_s_back_off() -> None:
+    # a reference ramping from 80 to 85 deg, seen 5 s ahead: the preview's end moves every tick (each
+    # a reason to plan again) and no plan can hold it past the 75 deg bank limit; the requests wait
+    # for the back-off (1, 2, 4, 8, 16 s) instead of following every tick
+    ctrl = _controller(preview_s=5.0)
+    try:
+        def ref(s: float) -> float:
+            return math.radians(80.0 + 5.0 * min(1.0, s / 40.0))
+
+        for k in range(int(40.0 / DT)):
+            tk = k * DT
+            s = ctrl.step(ref(tk), 0.0, ref(tk + 5.0), ahead=lambda d, tk=tk: ref(tk + d))
+        assert 4.0 <= s.terms["failed_plans"] <= 7.0, s.terms["failed_plans"]
+        assert math.isfinite(s.u_rad) and abs(s.u_rad) <= LIMIT
+    finally:
+        ctrl.close()
