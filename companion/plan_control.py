@@ -54,12 +54,19 @@ from .planner import PlannerSettings, model_zoh
 __all__ = ["PlanParams", "PLAN_TERMS", "PlanController", "build_plan_controller"]
 
 PLAN_TERMS = ("u_plan", "y_pred", "e_fb", "u_fb", "i", "gain", "plan_id", "leg_start_s", "leg_from_rad",
-              "fallback", "solve_ms", "late_plans")
+              "fallback", "solve_ms", "late_plans", "failed_plans")
 """The signals each step reports (besides ``saturated`` and ``held``): the planned aileron, the
 predicted roll, the feedback's input and output and its integral part, the gain estimate, the plan
 in force (its id: 0 is the start-up hold, -1 a fallback), when the leg being flown started [s since
 engage] and from which reference [rad], whether the fallback shape is flying (1) or the optimum (0),
-the adopted plan's solve time [ms] and how many answers came too late so far."""
+the adopted plan's solve time [ms], how many answers came too late so far and how many solves
+failed (infeasible, or stopped by the solver's time limit) so far."""
+
+RETRY_FIRST_S = 1.0
+RETRY_MAX_S = 16.0
+"""A failed solve is asked again this long after its answer [s], twice as long after each failure in
+a row up to :data:`RETRY_MAX_S` (a model or reference the LP cannot plan for asks about every 16 s,
+each solve at most the solver's time limit, so the worker mostly rests); the plan in force flies on."""
 
 
 @dataclass(frozen=True)
@@ -162,6 +169,8 @@ class PlanController:
     """Wait for each plan at its start tick (lockstep: deterministic); the pilot sets it."""
     reads_ahead = True
     """``step`` takes ``ahead`` (the reference ``s`` seconds ahead) when the pilot has a plan."""
+    counts_missed = True
+    """The pilot calls :meth:`skip` with the periods the loop skipped after an overrun (realtime)."""
     spreads_rounding = True
     """The pilot carries each tick's PWM rounding to the next (the prediction and the integral
     settle a 5 deg step inside 2 % only if the mean aileron can sit between two microseconds)."""
@@ -216,6 +225,8 @@ class PlanController:
         self._unit = np.repeat(np.asarray(init["unit_u"], float), self._n_sub)  # per tick, per unit step
         self.solve_ms: list[float] = []
         self.late_plans = 0
+        self.failed_plans = 0
+        self.skipped_ticks = 0
         self.log: list[dict[str, float]] = []  # the last plans adopted (for describe and the tests)
         self.reset(0.0)
 
@@ -245,11 +256,16 @@ class PlanController:
         self._jumps: list[tuple[int, float]] = []  # (tick, size) of the jumps since the last request
         self._ready: tuple[dict[str, Any], dict[str, Any]] | None = None
         self._want = False
+        self._fails_in_row = 0
+        self._retry_k: int | None = None  # the tick a failed solve is asked again
+        self._urgent = False  # a jump of the reference asks at once, back-off or not
+        self._end_last = math.nan  # the reference at the preview's end, last tick
         self._fb_z[:] = 0.0
         self._fb_i = 0.0
         self._sxx = self._sxy = 0.0
         self._gain = 1.0
         self._last_u = self._u0
+        self._last_u_plan = self._u0
         self._y0: float | None = None
         self._r_last: float | None = None
         self._leg_from = 0.0
@@ -310,15 +326,36 @@ class PlanController:
         # the leg's settling is counted from the reference's last change (a step: the leg's start;
         # a ramp: where it got to), as the planner counts it for the changes it sees ahead
         since = (ks - self._r_change_k) * self.dt_s
+        r_before = self._leg_from
+        if self.lead_s > 0.0 and ahead is not None:
+            # with preview the reference may change before the plan starts (the plan's window begins
+            # at ks): the leg the plan starts in is then that change's, as the step at its tick will
+            # find it (a plan asked just before a step would otherwise hold the new reference to a
+            # band from long before it, and buy it with a dip)
+            prev, moving = r_now, self._r_moving
+            for i in range(self._k, ks):
+                s = (i - self._k) * self.dt_s
+                if s > self.lead_s:
+                    break
+                v = float(ahead(s))
+                moved = abs(v - prev) > 1e-7
+                if moved and (abs(v - prev) > math.radians(0.5) or not moving):
+                    r_before = prev
+                if moved:
+                    since = (ks - i) * self.dt_s
+                moving = moved
+                prev = v
         # plain floats only (marshal writes a numpy scalar as bytes)
         req = {"id": self._next_id, "x0": x.tolist(), "ref": ref[1:].tolist(), "u_prev": float(self._seq_at(ks - 1)),
                "y_off": float(self._y0), "gain": float(self._gain), "y_now": float(y_now),
-               "r_before": float(self._leg_from), "since": float(since), "settle": float(self.settle_s)}
+               "r_before": float(r_before), "since": float(since), "settle": float(self.settle_s)}
         try:
             self._pipe.send(req)
         except OSError:
             return  # the worker is gone: the plan in force flies on
         self._pending = {"id": self._next_id, "ks": ks, "x0": x, "ref": ref, "gain": self._gain}
+        self._retry_k = None  # this request is the retry of a failed one, if one was due
+        self._urgent = False
         self._jumps = []
         self._next_id += 1
         self._want = False
@@ -352,6 +389,7 @@ class PlanController:
             return
         self._pending = None
         if ans.get("status") != "optimal":
+            self._failed()
             return
         if self._k > pend["ks"]:
             self._late()
@@ -362,6 +400,14 @@ class PlanController:
             self._ready = (pend, ans)
             return
         self._adopt(pend, ans)
+
+    def _failed(self) -> None:
+        """A solve failed (not optimal: infeasible, a time limit, an error in the worker): the plan
+        in force flies on and the same request is asked again after a back-off."""
+        self.failed_plans += 1
+        self._fails_in_row += 1
+        wait_s = min(RETRY_MAX_S, RETRY_FIRST_S * 2.0 ** (self._fails_in_row - 1))
+        self._retry_k = self._k + max(1, int(math.ceil(wait_s / self.dt_s - 1e-9)))
 
     def _late(self) -> None:
         """An answer missed its start tick: ask further ahead from now on (twice as far, at most
@@ -393,6 +439,7 @@ class PlanController:
         self._plan_gain = pend["gain"]
         self._plan_id = pend["id"]
         self._fallback = False
+        self._fails_in_row = 0
         self._last_solve_ms = 1e3 * float(ans["solve_s"])
         self.log.append({"id": pend["id"], "tick": pend["ks"], "gain": pend["gain"], "settle_s": ans["settle"],
                          "tries": ans["tries"], "undershoot_rad": ans["undershoot"], "solve_ms": self._last_solve_ms})
@@ -427,12 +474,16 @@ class PlanController:
             if ready is not None and ready[0]["ks"] <= k:
                 self._ready = None
                 self._adopt(*ready)
+        if self._retry_k is not None and k >= self._retry_k:
+            self._retry_k = None  # a failed solve's back-off is over: ask again
+            self._want = True
         # 2. the reference against what the plan assumed
         tol = math.radians(0.02)
         assumed = self._assumed(k)
         jump = r_rad - assumed
         causal = self.lead_s <= 0.0 or ahead is None
         assert self._r_last is not None
+        r_prev = self._r_last
         moved = abs(r_rad - self._r_last) > 1e-7  # a held reference is exactly constant; a slow ramp moves a little each tick
         if moved and (abs(r_rad - self._r_last) > math.radians(0.5) or not self._r_moving):
             # a new leg (its size sets the band, its start the settling time): a jump, or the
@@ -460,10 +511,14 @@ class PlanController:
             if self._pending is not None or self._ready is not None:
                 self._jumps.append((k, jump))  # the plan on its way is for the reference before it
             self._want = True
+            self._urgent = True
         elif not causal:
             end = ahead(self.lead_s) if ahead is not None else r_rad
             if abs(end - self._assumed(k + int(round(self.lead_s / self.dt_s)))) > tol or abs(jump) > math.radians(0.5):
                 self._want = True
+            if abs(r_rad - r_prev) > math.radians(0.5) or abs(end - self._end_last) > math.radians(0.5):
+                self._urgent = True  # a step now or one coming into view (not a failed plan's old jump)
+            self._end_last = end
         # 3. the aileron: plan + feedback on the prediction's error
         lim = self.u_limit_rad
         assert self._y0 is not None
@@ -496,16 +551,44 @@ class PlanController:
         self._x_hat = self._ad @ self._x_hat + self._bd * (u - self._u0)
         self._x_p = self._ad @ self._x_p + self._bd * (u_plan - self._u0)
         self._k = k + 1
-        if self._want and self._pending is None and self._ready is None:
+        # after a failed solve only a new leg (a jump of the reference) asks before the back-off is
+        # over: a moving preview or gain estimate would otherwise ask every tick a model the LP
+        # cannot solve
+        if self._want and self._pending is None and self._ready is None and (self._retry_k is None or self._urgent):
             self._request(r_rad, ahead)
         self._last_u = u
+        self._last_u_plan = u_plan
         terms = {"u_plan": u_plan, "y_pred": y_pred, "e_fb": e, "u_fb": u - u_plan, "i": float(z[0]) if n else 0.0,
                  "gain": self._gain, "plan_id": float(self._plan_id), "leg_start_s": self._leg_k * self.dt_s,
                  "leg_from_rad": self._leg_from, "fallback": 1.0 if self._fallback else 0.0,
                  "solve_ms": self._last_solve_ms, "late_plans": float(self.late_plans),
-                 "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
+                 "failed_plans": float(self.failed_plans), "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
         return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
                                terms=terms, predicted_rad=y_pred)
+
+    def skip(self, n: int) -> None:
+        """``n`` periods passed without a step (the loop overran and skipped them): the surface held
+        the last command all along. The estimate advances ``n`` ticks with the last applied aileron,
+        the prediction with the plan's share of it (the feedback's share is the estimate's alone,
+        as on a stepped tick), and the tick count with them, so that the plan in force goes on at
+        the real time. A plan on its way was planned from a state that assumed the plan in force
+        flew meanwhile: it is dropped and asked again from the estimate. The feedback and the gain
+        estimate see no new sample (none came)."""
+        n = int(n)
+        if n <= 0 or self._y0 is None:
+            return
+        n = min(n, int(math.ceil(60.0 / self.dt_s)))  # a minute: past that the model has long rested
+        du = self._last_u - self._u0
+        dp = self._last_u_plan - self._u0
+        for _ in range(n):
+            self._x_hat = self._ad @ self._x_hat + self._bd * du
+            self._x_p = self._ad @ self._x_p + self._bd * dp
+        self._k += n
+        self.skipped_ticks += n
+        if self._pending is not None or self._ready is not None:
+            self._pending = None  # its answer, when it comes, matches no request
+            self._ready = None
+            self._want = True
 
     def _held(self) -> Any:
         terms = {k: math.nan for k in PLAN_TERMS}
@@ -532,13 +615,14 @@ class PlanController:
         }
 
     def solver_stats(self) -> dict[str, float]:
-        """Solve times of the plans adopted so far [ms] and the answers that came too late."""
+        """Solve times of the plans adopted so far [ms], the answers that came too late and the
+        solves that failed."""
         sm = np.asarray(self.solve_ms, float)
         return {"solves": float(sm.size),
                 "solve_ms_p50": float(np.median(sm)) if sm.size else math.nan,
                 "solve_ms_p99": float(np.percentile(sm, 99)) if sm.size else math.nan,
                 "solve_ms_max": float(np.max(sm)) if sm.size else math.nan,
-                "late_plans": float(self.late_plans)}
+                "late_plans": float(self.late_plans), "failed_plans": float(self.failed_plans)}
 
 
 def build_plan_controller(p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,

@@ -279,3 +279,133 @@ def test_a_late_answer_asks_further_ahead() -> None:
         assert ctrl.describe()["plan_delay_ticks"] == 25  # what was built
     finally:
         ctrl.close()
+
+
+def test_a_failed_solve_is_asked_again_with_a_back_off() -> None:
+    # 80 deg is past the planner's 75 deg bank limit: no plan can hold it (infeasible), every solve
+    # fails; the reference held, the request is asked again after 1, 2, 4, 8, 16, 16 s ..., the plan
+    # in force (the jump's unit-step shape) flies on meanwhile; back to 30 deg, a plan is adopted
+    ctrl = _controller()  # lockstep: each answer is waited for at its start tick
+    try:
+        for _ in range(50):
+            s = ctrl.step(AMP, 0.0)
+        assert s.terms["plan_id"] >= 1 and s.terms["failed_plans"] == 0.0
+        before = ctrl.solver_stats()["solves"]
+        far = math.radians(80.0)
+        fails, ids, u_plan = [], [], []
+        for _ in range(int(40.0 / DT)):
+            s = ctrl.step(far, 0.0)
+            fails.append(s.terms["failed_plans"])
+            ids.append(s.terms["plan_id"])
+            u_plan.append(s.terms["u_plan"])
+        # 40 s: answers at 0.5 s, then retries 1, 2, 4, 8, 16 s after each answer (+0.5 s each):
+        # six failures, not one (never retried) and not hundreds (spinning)
+        assert fails[-1] == 6.0, fails[-1]
+        assert set(ids) == {-1.0}  # the fallback flew all along
+        assert all(math.isfinite(v) and abs(v) <= LIMIT for v in u_plan)
+        assert ctrl.solver_stats()["failed_plans"] == 6.0
+        assert ctrl.solver_stats()["solves"] == before  # none adopted
+        for _ in range(100):
+            s = ctrl.step(AMP, 0.0)
+        assert s.terms["plan_id"] >= 1 and s.terms["failed_plans"] == 6.0
+        assert ctrl._fails_in_row == 0
+    finally:
+        ctrl.close()
+
+
+def test_skipped_periods_advance_the_model_with_the_held_aileron() -> None:
+    # the loop overran and skipped 7 periods: the surface held the last command; the controller's
+    # estimate and prediction are then the model run 7 ticks with what was held, and the plan in
+    # force goes on at the real time (its aileron 7 ticks later)
+    ctrl = _controller()
+    ad, bd, c = model_zoh(THESIS_ROLL_NUM, THESIS_ROLL_DEN, DT, PlannerSettings().time_constant_s)
+    try:
+        x = np.zeros(ad.shape[0])
+        for k in range(150):  # a 30 deg step from 0.5 s, the plan adopted, on the exact model
+            s = ctrl.step(AMP if k >= 25 else 0.0, float(c @ x))
+            x = ad @ x + bd * s.u_rad
+        assert s.terms["plan_id"] >= 1
+        u_held, u_plan_held = s.u_rad, s.terms["u_plan"]
+        x_hat, x_p, k0 = ctrl._x_hat.copy(), ctrl._x_p.copy(), ctrl._k
+        seq_later = ctrl._seq_at(k0 + 7)
+        assert seq_later != pytest.approx(ctrl._seq_at(k0), abs=1e-6)  # the plan is still moving
+        ctrl.skip(7)
+        for _ in range(7):
+            x_hat = ad @ x_hat + bd * u_held
+            x_p = ad @ x_p + bd * u_plan_held
+            x = ad @ x + bd * u_held  # the plant held it too
+        assert ctrl._k == k0 + 7 and ctrl.skipped_ticks == 7
+        np.testing.assert_allclose(ctrl._x_hat, x_hat, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ctrl._x_p, x_p, rtol=0, atol=1e-12)
+        s = ctrl.step(AMP, float(c @ x))
+        assert s.predicted_rad == pytest.approx(float(c @ x_p), abs=1e-12)  # engaged at 0 deg, gain 1
+        assert s.terms["u_plan"] == pytest.approx(seq_later, abs=1e-12)
+        assert s.terms["e_fb"] == pytest.approx(float(c @ x_p) - float(c @ x), abs=1e-12)
+    finally:
+        ctrl.close()
+
+
+def test_planner_legs_split_a_plan_as_the_figures_do(thesis) -> None:
+    t = np.arange(1, thesis.nk + 1) * 0.1
+    # held at 0 (engaged there), 15 deg at 1 s, a ramp from 5 s to 7 s up to 30 deg, -30 deg at 20 s
+    r = np.where(t < 1.0, 0.0, np.where(t < 5.0, math.radians(15.0), np.minimum(
+        math.radians(15.0) + (t - 5.0) / 2.0 * math.radians(15.0), math.radians(30.0))))
+    r = np.where(t >= 20.0, -AMP, r)
+    lg = thesis.legs(r, 0.0, 0.0, 12.0)
+    assert [round(math.degrees(v["b"])) for v in lg] == [0, 15, 30, -30]
+    assert [int(v["c"]) for v in lg] == [0, 10, 51, 200]  # the ramp is one leg from its first move
+    assert int(lg[2]["e"]) == 70 and int(lg[2]["end"]) == 199
+    assert int(lg[1]["p"]) == 1  # after the hold: from where the roll is at the plan's start
+    assert int(lg[2]["p"]) == 51  # the 15 deg leg cannot have settled by then: from the change
+    assert int(lg[3]["p"]) == 51 + 120  # 12 s after the ramp began
+
+
+def test_a_previewed_reversal_keeps_each_leg_to_its_own_size() -> None:
+    # +30 deg at 11 s and -30 deg at 26 s, seen 10 s ahead: the reversal's pre-action must not take
+    # the roll below where the first leg began (the plan once flew it 20 % of that leg the wrong way)
+    from tools.bench_plan import legs
+
+    def ref(s: float) -> float:
+        return 0.0 if s < 11.0 else (AMP if s < 26.0 else -AMP)
+
+    ctrl = _controller(preview_s=10.0)
+    try:
+        t, y, _u, pred = _fly(ctrl, THESIS_ROLL_NUM, THESIS_ROLL_DEN, 45.0, ref)
+    finally:
+        ctrl.close()
+    lg = legs(t, np.array([ref(v) for v in t]), y, 10.0)
+    assert len(lg) == 2
+    assert lg[0]["undershoot_pct"] <= 2.0 and lg[0]["overshoot_pct"] <= 1.0, lg[0]
+    assert lg[1]["settling_s"] <= 12.5 and lg[1]["undershoot_pct"] <= 1.0, lg[1]
+    assert np.max(np.abs(pred - y)) <= 0.01 * AMP
+
+
+def test_the_time_limit_is_per_solve(thesis) -> None:
+    # HiGHS's limit is against its run clock, which adds up over every run of the object: a fixed
+    # 5 s failed every solve of a flight once 5 s of solving had been spent (a 30 s preview flight:
+    # 127 of 143 answers "Time limit reached"); each solve sets it from where the clock stands
+    from companion.planner import PLAN_TIME_LIMIT_S
+
+    for amp in (10.0, 20.0):
+        before = thesis._h.getRunTime()
+        plan = thesis.solve(np.zeros(thesis.m), np.full(thesis.nk, math.radians(amp)), r_before=0.0)
+        assert plan.ok
+        assert thesis._h.getOptionValue("time_limit")[1] == pytest.approx(before + PLAN_TIME_LIMIT_S, abs=1e-6)
+
+
+def test_a_moving_preview_waits_out_a_failed_solve_s_back_off() -> None:
+    # a reference ramping from 80 to 85 deg, seen 5 s ahead: the preview's end moves every tick (each
+    # a reason to plan again) and no plan can hold it past the 75 deg bank limit; the requests wait
+    # for the back-off (1, 2, 4, 8, 16 s) instead of following every tick
+    ctrl = _controller(preview_s=5.0)
+    try:
+        def ref(s: float) -> float:
+            return math.radians(80.0 + 5.0 * min(1.0, s / 40.0))
+
+        for k in range(int(40.0 / DT)):
+            tk = k * DT
+            s = ctrl.step(ref(tk), 0.0, ref(tk + 5.0), ahead=lambda d, tk=tk: ref(tk + d))
+        assert 4.0 <= s.terms["failed_plans"] <= 7.0, s.terms["failed_plans"]
+        assert math.isfinite(s.u_rad) and abs(s.u_rad) <= LIMIT
+    finally:
+        ctrl.close()
