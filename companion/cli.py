@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import signal
@@ -539,6 +540,10 @@ def main(argv: list[str] | None = None) -> int:
         if config.excitation is not None:
             log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
                 "from 1 s after engaging, about the trim aileron")
+    # what start-up built (modules, the dialect, the design) is never scanned again: a full
+    # collection over it costs about 8 ms, a missed 250 Hz deadline when one falls in flight
+    gc.collect()
+    gc.freeze()
     try:
         result = run(config, stop=stop, log=log, link=link, controller=controller)
     except ConfigError as exc:  # the live server could not start (the port is taken, no foxglove-sdk)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import signal
 import sys
@@ -546,6 +547,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             print(line, file=sys.stderr, flush=True)
 
+    # what start-up built (modules, the dialect, the design) is never scanned again: a full
+    # collection over it costs about 8 ms, a missed 250 Hz deadline when one falls in flight
+    gc.collect()
+    gc.freeze()
     try:
         summary = run(
             config,
