@@ -800,10 +800,7 @@ class Pilot:
             # step's settling band, so a loop with integral action cycles between two PWM values; the
             # rounding left over is sent on the next tick instead (first-order error feedback): the
             # mean PWM is the command, and the tick-to-tick alternation is far above the roll's band
-            want = rc.rc_map.pwm_float_from_norm(u_norm) + self._pwm_carry
-            pwm = min(max(int(round(want)), rc.rc_map.min_pwm), rc.rc_map.max_pwm)
-            self._pwm_carry = want - pwm if abs(want - pwm) < 1.0 else 0.0
-            self._last_pwm = pwm
+            self._last_pwm, self._pwm_carry = rc.rc_map.pwm_carrying(u_norm, self._pwm_carry)
         else:
             self._last_pwm = rc.rc_map.pwm_from_norm(u_norm)
         self._predicted = None

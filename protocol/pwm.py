@@ -44,6 +44,14 @@ class RcChannelMap:
             return self.trim_pwm + u * (self.max_pwm - self.trim_pwm)
         return self.trim_pwm + u * (self.trim_pwm - self.min_pwm)
 
+    def pwm_carrying(self, u: float, carry: float) -> tuple[int, float]:
+        """PWM [us] for ``u`` with the rounding left over from the last tick (``carry``) added, and
+        the rounding left over now (first-order error feedback: the mean PWM is the command). The
+        carry is dropped at the travel's ends, where it could not be sent."""
+        want = self.pwm_float_from_norm(u) + carry
+        pwm = min(max(int(round(want)), self.min_pwm), self.max_pwm)
+        return pwm, (want - pwm if abs(want - pwm) < 1.0 else 0.0)
+
     def norm_from_pwm(self, pwm: float) -> float:
         """Normalised deflection in [-1, 1] for a PWM [us] (clipped at MIN and MAX)."""
         if pwm >= self.trim_pwm:

@@ -358,11 +358,14 @@ def replay_offline(
     modes = cols.get("mode")
     release_pwm = ids.RC_RELEASE if ch <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
     eng_i: int | None = None
+    carries = bool(getattr(controller, "spreads_rounding", False))  # the pilot's PWM rounding carry, as flown
+    carry = 0.0
     for i in idx:
         # the engagement this tick belongs to is the last one before it: reset when it changes
         k = max(bisect.bisect_left(eng_times, int(lt[i])) - 1, 0)
         if k != eng_i:
             eng_i = k
+            carry = 0.0  # the pilot drops it at every release, so at every engagement
             if not (engs and engs[k].resumed):
                 controller.reset(engs[k].u0_rad if engs else 0.0)
             if engs:
@@ -379,9 +382,13 @@ def replay_offline(
         if scale_col is not None and np.isfinite(scale_col[i]):  # the airspeed scale the companion applied
             step = scaled_step(step, float(scale_col[i]), limit)
         u = step.u_rad
+        if carries:
+            pwm, carry = rc.pwm_carrying(u / limit, carry)
+        else:
+            pwm = rc.pwm_from_norm(u / limit)
         replayed: dict[str, Any] = {
             "aileron_rad": u,
-            "aileron_pwm": rc.pwm_from_norm(u / limit),
+            "aileron_pwm": pwm,
             "aileron_unsat_rad": step.u_unsat_rad,
             "augmented_rad": step.augmented_rad,
             "error_rad": step.error_rad,
@@ -389,6 +396,7 @@ def replay_offline(
         if modes is not None and str(modes[i]) == "PROTECTED":
             # the envelope released on this tick: the controller stepped, the release went out instead
             replayed["aileron_pwm"] = release_pwm
+            carry = 0.0
             res.protected_ticks += 1
         for name, col in rec_vals.items():
             rv = col[i]

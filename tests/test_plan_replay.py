@@ -1,0 +1,24 @@
+"""A ``plan`` flight replays offline exactly: the pilot's PWM rounding carry is replayed with it.
+
+``plan`` asks the pilot to carry each tick's PWM rounding to the next (``spreads_rounding``); the
+offline replay used to round every tick alone, so a lockstep plan flight (f16-lateral's default)
+diverged by one microsecond two ticks after its first step. Real processes over loopback UDP.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from tools.logs.replay import replay_offline
+from tools.sitl import build_parser, run_sitl
+
+
+@pytest.mark.parametrize("model", ["f16-lateral", "thesis-roll"])
+def test_a_plan_flight_replays_bit_for_bit(tmp_path, model: str) -> None:
+    args = build_parser().parse_args(["--clock", "lockstep", "--model", model, "--controller", "plan",
+                                      "--duration", "8", "--no-plot", "--out", str(tmp_path)])
+    s = run_sitl(args, log=lambda _m: None)
+    assert s["companion_exit"] == 0
+    res = replay_offline(str(tmp_path / "flight.mcap"))
+    assert res.steps == 400 and res.equal, res.first_divergence
+    assert res.attitude_checked == 400 and res.attitude_mismatches == 0
