@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import math
@@ -252,9 +253,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-FILE_MODEL_DEFAULT = ControllerKind.PI_FFC
-"""What a model file flies without --controller: the default kind's feed-forward tables are for
-thesis-roll only, so pi-ffc (designed for the file at start-up; on a minimum-phase model, its PI)."""
+FILE_MODEL_DEFAULT = ControllerKind.PLAN
+"""What a model file without a ``controller`` key flies without --controller: the default kind's
+feed-forward tables are for thesis-roll only; plan needs none and, on the model as written, settles
+a minimum-phase roll loop in 1.3-1.4x the actuator-limited minimum time with no overshoot (pi-ffc:
+5.8x, 24 % overshoot) and the bench's right-half-plane file in 3.96 s (pi-ffc: 44.4 s); ``make
+bench-plan``. A file ``tools identify`` wrote names the kind it validated instead."""
+FILE_MODEL_FALLBACK = ControllerKind.PI_FFC
+"""... and what it flies when plan cannot plan for the model (said on stderr)."""
 F16_DEFAULT = ControllerKind.PLAN
 """What f16-lateral flies without --controller: the default kind's tables are for thesis-roll only,
 and plan, which needs none, settles its steps within 1.3-2.8x the actuator-limited minimum time
@@ -482,7 +488,19 @@ def main(argv: list[str] | None = None) -> int:
         config = config_from_args(args)
 
         # built once, here (a bad parameter fails before the link opens), and flown by run()
-        controller = build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
+        try:
+            controller = build_controller(config.controller_spec(), config.period_s,
+                                          u_limit_rad=config.aileron_limit_rad)
+        except ConfigError as exc:
+            defaulted = (args.controller is None and config.controller is FILE_MODEL_DEFAULT
+                         and is_model_path(args.model) and _file_controller(args.model) is None)
+            if not defaulted:
+                raise
+            print(f"companion: warning: {exc}; flying {FILE_MODEL_FALLBACK.value} for the model file instead",
+                  file=sys.stderr, flush=True)
+            config = dataclasses.replace(config, controller=FILE_MODEL_FALLBACK)
+            controller = build_controller(config.controller_spec(), config.period_s,
+                                          u_limit_rad=config.aileron_limit_rad)
 
         key = load_key(file=config.signing_key_file, env=config.signing_key_env)
         if config.require_signing and key is None:
@@ -531,7 +549,7 @@ def main(argv: list[str] | None = None) -> int:
                     "validated with)")
             else:
                 log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
-                    f"for the model file: {FILE_MODEL_DEFAULT.value}")
+                    f"for the model file: {kind_name(config.controller)}")
         design = entry(config.controller).design
         if isinstance(config.model, RollModel) and config.excitation is None and design is not None:
             _v, text = design(config.model)

@@ -38,8 +38,8 @@ Format (units are part of the format and stated in the file)::
     allow_unstable = false               # optional: accept poles in the right half plane
     airspeed_m_s = 46.3                  # optional: the airspeed the model holds at (identified at);
                                          # the companion scales its loop by this / measured airspeed
-    controller = "pid"                   # optional: the controller kind the model was validated with
-                                         # (tools identify writes it); the companion's default for the file
+    controller = "pid"                   # optional: the companion's default controller kind for the
+                                         # model (tools identify writes the kind it validated)
 
 Validation (:class:`ModelFileError`, a :class:`~protocol.errors.ConfigError` whose option is the
 offending key): unknown keys, missing or malformed fields, inconsistent dimensions, non-finite
@@ -487,7 +487,7 @@ def dump_model(mf: ModelFile, *, comment: str = "") -> str:
     if mf.airspeed_m_s is not None:
         lines.append(f"airspeed_m_s = {_fmt(mf.airspeed_m_s)}  # the airspeed the model holds at")
     if mf.controller is not None:
-        lines.append(f"controller = {_q(mf.controller)}  # the kind the model was validated with: the companion's default")
+        lines.append(f"controller = {_q(mf.controller)}  # the companion's default kind for this model")
     m = mf.model
     if isinstance(m, TransferFunctionModel):
         lines += [

@@ -190,5 +190,23 @@ def test_the_controller_a_model_was_validated_with_is_kept_and_checked(tmp_path)
     with pytest.raises(ConfigError) as e2:
         config_from_args(parse_args(["--model", str(path)]))
     assert e2.value.option == "--model" and "not a controller kind" in str(e2.value)
-    path.write_text(THIRD)
-    assert config_from_args(parse_args(["--model", str(path)])).controller is ControllerKind.PI_FFC
+    path.write_text(THIRD)  # a file that names no kind (written by hand): plan, designed for it
+    assert config_from_args(parse_args(["--model", str(path)])).controller is ControllerKind.PLAN
+
+
+def test_a_file_plan_cannot_plan_for_flies_pi_ffc_and_says_so(tmp_path) -> None:
+    # a roll loop so slow that no plan settles a step within the planner's horizon: the default for
+    # a file without a controller key falls back to pi-ffc with a warning (exit 3: no autopilot here)
+    import subprocess
+    import sys
+
+    from conftest import free_udp_port
+
+    slow = tmp_path / "slow.toml"
+    slow.write_text('name = "slow"\n[transfer_function]\nnum = [0.002]\nden = [1.0, 0.05, 0.0]\n')
+    cp = subprocess.run([sys.executable, "-m", "companion.cli", "--model", str(slow), "--clock", "lockstep",
+                         "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--connect-timeout", "1"],
+                        capture_output=True, text=True, timeout=120)
+    assert cp.returncode == 3, cp.stderr
+    assert "the planner cannot plan for slow" in cp.stderr and "flying pi-ffc for the model file instead" in cp.stderr
+    assert "companion: pi-ffc on slow" in cp.stderr

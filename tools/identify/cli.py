@@ -58,8 +58,9 @@ how the model is chosen (--choose loop, the default):
   settling wins. Where that PI is slow (worst case beyond 10 s: a slow roll subsidence caps a PI's
   crossover), the same is done for pid (the PID rule); the PID is chosen only if it holds EVERY plausible
   model at least 2x faster with <= 20 % overshoot. The file says which kind it was validated with
-  (controller = "pi-ffc" or "pid"): the companion flies that kind for it unless --controller says
-  otherwise. What was chosen, why, and the table are printed and written into the file's comment.
+  (controller = "pi-ffc" or "pid"; pi-ffc, not validated, with --choose fit or --order): the companion
+  flies that kind for it unless --controller says otherwise. What was chosen, why, and the table are
+  printed and written into the file's comment.
   A short (< 20 s) or small excitation, or plausible models whose controllers fail on each other, give a
   warning on stderr (and in the JSON).
 
@@ -207,7 +208,8 @@ MIN_EXCITATION_S = 20.0
 def _identify(args: argparse.Namespace, data: FlightData,
               progress: Any) -> tuple[Identification, float, list[str], list[str], str | None]:
     """Fit the candidates and choose one; (identification, actuator lag, explanation, warnings, the
-    controller kind the choice validated: None when the model was not chosen by its loop)."""
+    controller kind for the file: the one the choice validated, pi-ffc when the model was not chosen
+    by its loop)."""
     from .choose import LOOP_DELAY_S, Candidate, choose
 
     warnings: list[str] = []
@@ -233,7 +235,8 @@ def _identify(args: argparse.Namespace, data: FlightData,
         trends = [bool(args.trend)]
         ident = identify(data.u_deg, data.y_deg, data.dt_s, tau_s=tau, order=args.order, band_rad_s=BAND_RAD_S,
                          seed=args.seed, progress=progress, allow_unstable=args.allow_unstable, trend=trends[-1])
-        return ident, lag, [], warnings, None
+        # not chosen by its loop: the kind identified models flew before the choice (the PI rule's)
+        return ident, lag, [], warnings, "pi-ffc"
     runs: list[tuple[float, bool, Identification]] = []
     orders = AUTO_ORDERS
     for tau in taus:
