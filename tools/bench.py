@@ -366,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     only = set(a.only or ["codec", "controller", "recorder", "flight", "sitl", "campaign", "live"])
     res: dict[str, Any] = {}
-    dur = 5.0 if a.quick else 20.0
+    dur = 5.0 if a.quick else 60.0  # real-time flights: the deadlines are judged over 60 s
     if "codec" in only:
         print("bench: codec ...", file=sys.stderr)
         res["codec"] = bench_codec()
