@@ -37,6 +37,11 @@ def test_spec_takes_model_files_and_jsbsim_names(tmp_path) -> None:
         with pytest.raises(SpecError, match=why) as ei:
             parse_spec({"grid": {"model": [bad]}})
         assert ei.value.key == "grid.model[0]"
+    bad_kind = tmp_path / "bad-kind.toml"
+    bad_kind.write_text('controller = "nosuch"\n' + THIRD)
+    with pytest.raises(SpecError, match="not a controller kind") as ei:
+        parse_spec({"grid": {"model": [str(bad_kind)]}})
+    assert ei.value.key == "grid.model[0]"
 
 
 def test_campaign_over_jsbsim_aircraft_and_a_model_file_replays_bit_for_bit(tmp_path) -> None:

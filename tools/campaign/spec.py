@@ -123,6 +123,10 @@ def _model(key: str, v: Any) -> str:
         raise SpecError(key, f"must be a model name or file, got {v!r}")
     try:
         plant_model(v)
+        if is_model_path(v):
+            from companion.cli import _file_controller
+
+            _file_controller(v)  # its controller key names a kind
     except ConfigError as exc:
         raise SpecError(key, str(exc).split(": ", 1)[-1]) from None
     return v
