@@ -26,7 +26,7 @@ from scipy.linalg import expm
 from companion.control_step import RollController
 from companion.design.models import RollModel, roll_model
 
-__all__ = ["ModelCheck", "expected_settling_s", "discrete_model"]
+__all__ = ["ModelCheck", "expected_settling_s", "step_response", "discrete_model"]
 
 ERROR_FLOOR_RAD = math.radians(3.0)
 ERROR_FRACTION = 0.25  # of |reference|
@@ -57,10 +57,12 @@ def discrete_model(model: Any, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.
     return E[:n, :n], E[:n, n].copy(), b
 
 
-def expected_settling_s(make: Callable[[], RollController], model: Any, dt_s: float, *,
-                        amplitude_rad: float = math.radians(20.0), horizon_s: float = 60.0) -> float:
-    """Settling time (5 % band) of the designed loop (a fresh controller from ``make``) on ``model``
-    for a step of ``amplitude_rad``; inf when it does not settle within ``horizon_s``."""
+def step_response(make: Callable[[], RollController], model: Any, dt_s: float, *,
+                  amplitude_rad: float = math.radians(20.0), horizon_s: float = 60.0) -> tuple[float, float]:
+    """Settling time (5 % band) and peak (a fraction of the step) of the designed loop (a fresh
+    controller from ``make``) on ``model`` for a step of ``amplitude_rad``; the settling time is inf
+    when it does not settle within ``horizon_s`` (or the state blows up). The simulation stops once
+    the roll has been inside the band for :data:`SETTLED_FOR_S`."""
     a, b, c = discrete_model(model, dt_s)
     ctl = make()
     ctl.reset(0.0)
@@ -68,17 +70,26 @@ def expected_settling_s(make: Callable[[], RollController], model: Any, dt_s: fl
     n = int(horizon_s / dt_s)
     calm = int(SETTLED_FOR_S / dt_s)  # this long inside the band: settled (the rest is not simulated)
     last_out = -1
+    peak = 0.0
     for k in range(n):
         y = float(c @ x)
+        peak = max(peak, y / amplitude_rad)
         if abs(y / amplitude_rad - 1.0) > SETTLE_BAND:
             last_out = k
         elif k - last_out >= calm:
-            return float((last_out + 1) * dt_s)
+            return float((last_out + 1) * dt_s), peak
         s = ctl.step(amplitude_rad, y, amplitude_rad) if ctl.lead_s > 0.0 else ctl.step(amplitude_rad, y)
         x = a @ x + b * s.u_rad
         if not np.all(np.isfinite(x)):
-            return math.inf
-    return math.inf
+            return math.inf, math.inf
+    return math.inf, peak
+
+
+def expected_settling_s(make: Callable[[], RollController], model: Any, dt_s: float, *,
+                        amplitude_rad: float = math.radians(20.0), horizon_s: float = 60.0) -> float:
+    """Settling time (5 % band) of the designed loop (a fresh controller from ``make``) on ``model``
+    for a step of ``amplitude_rad``; inf when it does not settle within ``horizon_s``."""
+    return step_response(make, model, dt_s, amplitude_rad=amplitude_rad, horizon_s=horizon_s)[0]
 
 
 class ModelCheck:

@@ -53,7 +53,6 @@ HORIZON_S = 60.0
 LOOP_DELAY_S = 0.03  # one 50 Hz control step and the zero-order hold's half step
 PLAUSIBLE_POINTS = 5.0  # held-out VAF within this many points of the best
 PLAUSIBLE_MIN_VAF = 80.0
-SETTLED_FOR_S = 5.0  # as companion.model_check's: this long inside the band is settled
 PI_SLOW_S = 10.0
 """The PI's worst-case settling [s] beyond which the PID is considered (the 12 s a 20 deg bank should
 take at most, less a margin for what the linear simulation leaves out)."""
@@ -176,25 +175,14 @@ def saturated_step(kind: str, params: dict[str, float], design: tuple[tuple[floa
     simulation leaves out is the aileron's limit, where a high-gain design turns bang-bang."""
     from companion.controller import ControllerSpec, build_controller
     from companion.design.models import RollModel
-    from companion.model_check import discrete_model
+    from companion.model_check import step_response
 
-    ctl = build_controller(ControllerSpec(kind, RollModel("design", *design), params), dt_s, u_limit_rad=u_limit_rad)
-    a, b, c = discrete_model(RollModel("plant", *plant), dt_s)
-    ctl.reset(0.0)
-    x = np.zeros(a.shape[0])
-    calm = int(SETTLED_FOR_S / dt_s)
-    last_out, peak = -1, 0.0
-    for k in range(int(horizon_s / dt_s)):
-        y = float(c @ x) / amplitude_rad
-        if not math.isfinite(y) or abs(y) > 10.0:
-            return LoopFigures(False, math.inf, math.inf, math.nan)
-        peak = max(peak, y)
-        if abs(y - 1.0) > SETTLE_BAND:
-            last_out = k
-        elif k - last_out >= calm:
-            return LoopFigures(True, (last_out + 1) * dt_s, max(0.0, peak - 1.0), y)
-        x = a @ x + b * ctl.step(amplitude_rad, y * amplitude_rad).u_rad
-    return LoopFigures(True, math.inf, max(0.0, peak - 1.0), float(c @ x) / amplitude_rad)
+    spec = ControllerSpec(kind, RollModel("design", *design), params)
+    settle, peak = step_response(lambda: build_controller(spec, dt_s, u_limit_rad=u_limit_rad),
+                                 RollModel("plant", *plant), dt_s, amplitude_rad=amplitude_rad, horizon_s=horizon_s)
+    if not math.isfinite(peak):
+        return LoopFigures(False, math.inf, math.inf, math.nan)
+    return LoopFigures(True, settle, max(0.0, peak - 1.0), math.nan)
 
 
 def _worst(table_row: list[LoopFigures | None], plausible: list[int], max_overshoot: float) -> float:
@@ -207,6 +195,7 @@ def choose(cands: list[Candidate], u_limit_rad: float = math.radians(20.0)) -> C
     """Choose among ``cands`` (see the module docstring); ``u_limit_rad`` is the aileron's limit the
     PID is checked at."""
     from companion.design.pi_rule import design_pi_ffc, design_pid
+    from companion.model_check import SETTLED_FOR_S
 
     top = max(c.vaf_validation_pct for c in cands)
     plausible = [i for i, c in enumerate(cands)
