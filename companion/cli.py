@@ -292,7 +292,7 @@ def _file_controller(path: str) -> str | None:
             controller_kind(asked)
         except ConfigError:
             raise ConfigError("--model", f"{path}: controller = {asked!r} is not a controller kind; known: "
-                              + ", ".join(k for k in kind_names())) from None
+                              + ", ".join(kind_names())) from None
     return asked
 
 
@@ -486,6 +486,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         config = config_from_args(args)
+        # the kind a model file names (None: none named, or no file), for the fallback and the log
+        file_kind = _file_controller(args.model) if is_model_path(args.model) else None
 
         # built once, here (a bad parameter fails before the link opens), and flown by run()
         try:
@@ -493,7 +495,7 @@ def main(argv: list[str] | None = None) -> int:
                                           u_limit_rad=config.aileron_limit_rad)
         except ConfigError as exc:
             defaulted = (args.controller is None and config.controller is FILE_MODEL_DEFAULT
-                         and is_model_path(args.model) and _file_controller(args.model) is None)
+                         and is_model_path(args.model) and file_kind is None)
             if not defaulted:
                 raise
             print(f"companion: warning: {exc}; flying {FILE_MODEL_FALLBACK.value} for the model file instead",
@@ -543,8 +545,7 @@ def main(argv: list[str] | None = None) -> int:
         log(f"companion: {kind_name(config.controller)} on {model_name}, {config.clock.value} "
             f"{config.rate_hz:g} Hz, {config.connect}")
         if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
-            asked = _file_controller(args.model)
-            if asked is not None:
+            if file_kind is not None:
                 log(f"companion: {kind_name(config.controller)}: the model file's controller (the kind its model was "
                     "validated with)")
             else:
