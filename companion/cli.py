@@ -546,8 +546,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{config.rate_hz:g} Hz, {config.connect}")
         if isinstance(config.model, RollModel) and args.controller is None and config.excitation is None:
             if file_kind is not None:
-                log(f"companion: {kind_name(config.controller)}: the model file's controller (the kind its model was "
-                    "validated with)")
+                log(f"companion: {kind_name(config.controller)}: the model file's controller key (tools identify "
+                    "writes the kind it validated)")
             else:
                 log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
                     f"for the model file: {kind_name(config.controller)}")

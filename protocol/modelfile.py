@@ -167,7 +167,7 @@ class ModelFile:
     description: str = ""
     allow_unstable: bool = False
     airspeed_m_s: float | None = None  # the reference airspeed: the model holds at it
-    controller: str | None = None  # the kind the model was validated with: the companion's default for it
+    controller: str | None = None  # the companion's default kind for the model (identify: the kind it validated)
     source: str = field(default="", compare=False)
 
     def roll_tf(self) -> tuple[tuple[float, ...], tuple[float, ...]]:

@@ -58,7 +58,6 @@ class UdpEndpoint:
             else:
                 host = self.destination_addr[0]
                 if host != self._resolved:  # a host name resolved once, not per datagram
-                    self._resolved = host
                     self.destination_addr = (socket.gethostbyname(host), self.destination_addr[1])
                     self._resolved = self.destination_addr[0]
                 self.port.sendto(buf, self.destination_addr)
