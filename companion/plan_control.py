@@ -108,6 +108,18 @@ PREVIEW_SETTLE_S = 15.0
 """The plan reaches this far past the preview [s] (a change seen at the preview's end settles in it)."""
 
 
+_MOVED_RAD = 1e-7  # a held reference is exactly constant; a slow ramp moves a little each tick
+_JUMP_RAD = math.radians(0.5)
+
+
+def _leg_change(prev: float, now: float, moving: bool) -> tuple[bool, bool]:
+    """(the reference moved from ``prev`` to ``now``, a new leg starts there): a jump, or the reference
+    moving again after it held (``moving``: it moved on the tick before; a ramp is one leg from
+    where it began)."""
+    moved = abs(now - prev) > _MOVED_RAD
+    return moved, moved and (abs(now - prev) > _JUMP_RAD or not moving)
+
+
 def _popen_worker() -> subprocess.Popen[bytes]:
     env = dict(os.environ)
     return subprocess.Popen([sys.executable, "-m", "companion._plan_worker"], stdin=subprocess.PIPE,
@@ -338,8 +350,8 @@ class PlanController:
                 if s > self.lead_s:
                     break
                 v = float(ahead(s))
-                moved = abs(v - prev) > 1e-7
-                if moved and (abs(v - prev) > math.radians(0.5) or not moving):
+                moved, new_leg = _leg_change(prev, v, moving)
+                if new_leg:
                     r_before = prev
                 if moved:
                     since = (ks - i) * self.dt_s
@@ -484,8 +496,8 @@ class PlanController:
         causal = self.lead_s <= 0.0 or ahead is None
         assert self._r_last is not None
         r_prev = self._r_last
-        moved = abs(r_rad - self._r_last) > 1e-7  # a held reference is exactly constant; a slow ramp moves a little each tick
-        if moved and (abs(r_rad - self._r_last) > math.radians(0.5) or not self._r_moving):
+        moved, new_leg = _leg_change(self._r_last, r_rad, self._r_moving)
+        if new_leg:
             # a new leg (its size sets the band, its start the settling time): a jump, or the
             # reference moving again after it held (a ramp is one leg from where it began)
             self._leg_from = self._r_last
@@ -516,7 +528,7 @@ class PlanController:
             end = ahead(self.lead_s) if ahead is not None else r_rad
             if abs(end - self._assumed(k + int(round(self.lead_s / self.dt_s)))) > tol or abs(jump) > math.radians(0.5):
                 self._want = True
-            if abs(r_rad - r_prev) > math.radians(0.5) or abs(end - self._end_last) > math.radians(0.5):
+            if abs(r_rad - r_prev) > _JUMP_RAD or abs(end - self._end_last) > _JUMP_RAD:
                 self._urgent = True  # a step now or one coming into view (not a failed plan's old jump)
             self._end_last = end
         # 3. the aileron: plan + feedback on the prediction's error
