@@ -257,7 +257,7 @@ FILE_MODEL_DEFAULT = ControllerKind.PLAN
 """What a model file without a ``controller`` key flies without --controller: the default kind's
 feed-forward tables are for thesis-roll only; plan needs none and, on the model as written, settles
 a minimum-phase roll loop in 1.3-1.4x the actuator-limited minimum time with no overshoot (pi-ffc:
-5.8x, 24 % overshoot) and the bench's right-half-plane file in 3.96 s (pi-ffc: 44.4 s); ``make
+5.8x, 24 % overshoot) and the bench's right-half-plane file in 3.96 s (pi-ffc: 43.9 s); ``make
 bench-plan``. A file ``tools identify`` wrote names the kind it validated instead."""
 FILE_MODEL_FALLBACK = ControllerKind.PI_FFC
 """... and what it flies when plan cannot plan for the model (said on stderr)."""
