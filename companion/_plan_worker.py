@@ -15,6 +15,7 @@ cannot settle by the asked time is solved again with 1.25 x the time (at most fo
 
 from __future__ import annotations
 
+import gc
 import marshal
 import math
 import struct
@@ -204,10 +205,10 @@ def _solve(planner: Any, req: dict[str, Any]) -> dict[str, Any]:
             "undershoot": plan.undershoot_rad, "overshoot": plan.overshoot_rad}
 
 
-def main(argv: list[str] | None = None) -> int:
+def _start(fin: IO[bytes], fout: IO[bytes]) -> Any:
+    """The planner the first message asks for, its answer written; or the exit code (an int) if none."""
     from companion.planner import PlannerSettings, RollPlanner
 
-    fin, fout = sys.stdin.buffer, sys.stdout.buffer
     init = read_msg(fin)
     if init is None:
         return 1
@@ -220,6 +221,23 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # reported to the flight process, which refuses to build
         write_msg(fout, {"ok": False, "error": f"{type(exc).__name__}: {exc}"})
         return 2
+    return planner
+
+
+def main(argv: list[str] | None = None) -> int:
+    # start-up (scipy's and highspy's modules, the planner's rows, the first solves) leaves some 76k
+    # tracked objects and about 700 unreachable ones: the collector's passes over them cost 30-50 ms
+    # of the worker's ~0.85 CPU s. It runs again once the first answer is out, on what the requests
+    # allocate (what start-up left is frozen: never walked again)
+    fin, fout = sys.stdin.buffer, sys.stdout.buffer
+    gc.disable()
+    try:
+        planner = _start(fin, fout)
+    finally:
+        gc.freeze()
+        gc.enable()
+    if isinstance(planner, int):
+        return planner
     while True:
         req = read_msg(fin)
         if req is None:
