@@ -7,7 +7,8 @@ stdout when it is there, flying the previous plan and its feedback in the meanti
 strings, each after a 4-byte little-endian length.
 
 The first message builds the planner (``num``, ``den``, ``settings``) and chooses the settling
-time every leg is planned for (:func:`choose_settle_s`); the answer carries it and the plan of a
+time every leg is planned for (:func:`choose_settle_s`, which solves no LP at a settling time
+Middleton's bound rules out); the answer carries it and the plan of a
 unit step from rest (the shape the flight flies for the first ticks after a reference jump, while
 the solve for the jump runs). Then each request is one :meth:`RollPlanner.solve`; a plan that
 cannot settle by the asked time is solved again with 1.25 x the time (at most four times).
@@ -215,7 +216,9 @@ def _start(fin: IO[bytes], fout: IO[bytes]) -> Any:
     try:
         settings = PlannerSettings(**init["settings"])
         planner = RollPlanner(init["num"], init["den"], settings)
-        settle, unit = choose_settle_s(planner, init["amplitude"], init["budget"])
+        # skip: the same settling time after a few solves instead of twenty on thesis-roll (0.3 of the
+        # worker's 0.85 CPU s), its plan equal to the full search's within the LP's tolerances
+        settle, unit = choose_settle_s(planner, init["amplitude"], init["budget"], skip=True)
         write_msg(fout, {"ok": True, "settle": settle, "unit_u": (unit.u / init["amplitude"]).tolist(),
                          "unit_y": (unit.y / init["amplitude"]).tolist(), "m": planner.m})
     except Exception as exc:  # reported to the flight process, which refuses to build
