@@ -215,7 +215,7 @@ def _start(fin: IO[bytes], fout: IO[bytes]) -> Any:
         return 1
     try:
         settings = PlannerSettings(**init["settings"])
-        planner = RollPlanner(init["num"], init["den"], settings)
+        planner = RollPlanner(init["num"], init["den"], settings, sampled=init.get("sampled"))
         # skip: the same settling time after a few solves instead of twenty on thesis-roll (0.3 of the
         # worker's 0.85 CPU s), its plan equal to the full search's within the LP's tolerances
         settle, unit = choose_settle_s(planner, init["amplitude"], init["budget"], skip=True)

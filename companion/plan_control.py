@@ -223,8 +223,11 @@ class PlanController:
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._pipe = _Pipe(self._proc.stdin, self._proc.stdout)
         s_dict = {k: float(getattr(settings, k)) for k in settings.__dataclass_fields__}
+        # the planner's sampled model, made here where scipy is loaded anyway (the same matrices to the
+        # bit as the solver process would make: marshal keeps every float's bits)
+        sampled = [np.asarray(v, float).tolist() for v in model_zoh(num, den, settings.dt_s, settings.time_constant_s)]
         self._pipe.send({"num": [float(v) for v in num], "den": [float(v) for v in den], "settings": s_dict,
-                         "amplitude": math.radians(30.0), "budget": float(p.undershoot_budget)})
+                         "sampled": sampled, "amplitude": math.radians(30.0), "budget": float(p.undershoot_budget)})
         try:
             init = self._pipe.poll(60.0)
         except EOFError:

@@ -55,8 +55,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from protocol.sampling import zoh_siso
-
 __all__ = ["PlannerSettings", "Plan", "RollPlanner", "model_zoh", "equilibrium"]
 
 AILERON_LIMIT_DEG = 21.5
@@ -184,6 +182,9 @@ def model_zoh(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float
     zero-order hold at ``dt_s``. States: the plant's in controllable canonical form, then the
     surface deflection (last) when there is a lag (:func:`protocol.sampling.zoh_siso`, so that the
     flight process needs no python-control)."""
+    # imported here: scipy.linalg (80 ms) is not for a planner given its matrices
+    from protocol.sampling import zoh_siso
+
     num_a = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
     den_a = np.trim_zeros(np.atleast_1d(np.asarray(den, float)), "f")
     if num_a.size == 0 or den_a.size <= num_a.size:
@@ -221,13 +222,20 @@ class RollPlanner:
         The model, aileron -> roll (either both in degrees or both in radians: the ratio is the
         same), highest power first; strictly proper.
     settings : PlannerSettings
+    sampled : (Ad, Bd, C), optional
+        :func:`model_zoh` of the model at the settings' period and lag, where the caller has it
+        (the flight process sends its own to the solver process, which then never imports scipy).
     """
 
-    def __init__(self, num: ArrayLike, den: ArrayLike, settings: PlannerSettings | None = None) -> None:
+    def __init__(self, num: ArrayLike, den: ArrayLike, settings: PlannerSettings | None = None, *,
+                 sampled: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None) -> None:
         import highspy  # the LP solver; imported here so that the module's import stays light
 
         self.settings = s = settings or PlannerSettings()
-        self.ad, self.bd, self.c = model_zoh(num, den, s.dt_s, s.time_constant_s)
+        if sampled is None:
+            self.ad, self.bd, self.c = model_zoh(num, den, s.dt_s, s.time_constant_s)
+        else:
+            self.ad, self.bd, self.c = (np.array(v, dtype=float) for v in sampled)
         self.x_unit, self.u_unit = equilibrium(self.ad, self.bd, self.c)
         self.has_lag = s.time_constant_s > 0.0
         m = self.ad.shape[0]

@@ -162,3 +162,26 @@ def test_no_floor_where_no_wrong_way_is_counted() -> None:
     # a right-half-plane zero cancelled by a pole is no zero of the roll's transfer function
     cancelled = RollPlanner([1.0, -0.5], [1.0, 0.5, -0.5], p.settings)  # (s - 0.5) / ((s - 0.5)(s + 1))
     assert unstable_zeros(cancelled) == []
+
+
+def test_the_solver_process_builds_from_the_flight_s_matrices_without_scipy() -> None:
+    # the flight process sends its model_zoh of the planner's model (scipy is loaded there anyway):
+    # the planner built from them is the one built from num/den, to the bit, and the solver
+    # process's imports never reach scipy (80 ms of its start)
+    import subprocess
+    import sys
+
+    from companion.planner import PlannerSettings, RollPlanner, model_zoh
+
+    num, den = (-1.0, 0.5), (1.0, 2.0, 1.0, 0.0)
+    s = PlannerSettings(dt_s=0.1, horizon_s=25.0)
+    a = RollPlanner(num, den, s)
+    b = RollPlanner(num, den, s, sampled=[np.asarray(v).tolist() for v in model_zoh(num, den, s.dt_s, s.time_constant_s)])
+    for x, y in ((a.ad, b.ad), (a.bd, b.bd), (a.c, b.c)):
+        assert x.tobytes() == y.tobytes()
+    code = ("import sys, companion._plan_worker, companion.planner as p; "
+            "p.RollPlanner((1.0,), (1.0, 1.0, 0.0), sampled=([[1.0]], [0.1], [1.0])); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
