@@ -1,6 +1,9 @@
 """Shared vocabulary of the companion and the plant: ids, modes, units, PWM mapping, framing, MCAP topics.
 
-Nothing in this package does I/O; the processes' ``link`` modules own sockets and serial ports.
+Its vocabulary does no I/O (ids, units, PWM, framing, the model file's and the recording's layouts);
+two modules hold the transports both processes open the same way, used through the processes'
+``link`` modules, which own them: :mod:`protocol.udp` (the ``udpin:``/``udpout:`` sockets) and
+:mod:`protocol.serial_port` (a serial device, reopened when it comes back).
 """
 
 from protocol import ids, pwm, topics, units
