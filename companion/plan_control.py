@@ -24,8 +24,13 @@ Three parts, each small:
   measured roll change on the model's (driven by the applied aileron); when it moves by more
   than ``gain_replan`` from the plan's, the plan is solved again with it, from the estimate.
 
+- the time: a step is a tick of ``dt_s``; in realtime each step also reads the monotonic clock,
+  and where the loop's period has drifted from ``dt_s`` by a whole tick the model waits a step
+  or catches up, so that the plan is flown at the aircraft's time (:meth:`PlanController._slip`).
+  Lockstep steps are ticks of vehicle time: no clock.
+
 Only numpy and scipy.linalg are imported here (the solver lives in the worker). No I/O besides
-the worker's pipes, no clock.
+the worker's pipes, no clock but that one.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ import select
 import struct
 import subprocess
 import sys
+import time
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -107,6 +113,9 @@ class PlanParams:
 PREVIEW_SETTLE_S = 15.0
 """The plan reaches this far past the preview [s] (a change seen at the preview's end settles in it)."""
 
+
+PAUSE_S = 0.25
+"""Realtime: a step this much later than the schedule is after a pause of the stepping (not engaged)."""
 
 _MOVED_RAD = 1e-7  # a held reference is exactly constant; a slow ramp moves a little each tick
 _JUMP_RAD = math.radians(0.5)
@@ -186,10 +195,15 @@ class PlanController:
     spreads_rounding = True
     """The pilot carries each tick's PWM rounding to the next (the prediction and the integral
     settle a 5 deg step inside 2 % only if the mean aileron can sit between two microseconds)."""
+    clock: Callable[[], float] | None
+    """Realtime (not :attr:`synchronous`): the clock each step reads [s], so that the model's ticks
+    keep to the aircraft's time when the loop's period drifts from ``dt_s`` (:meth:`_slip`); None:
+    none (each step is one tick). ``time.monotonic`` as built."""
 
     def __init__(self, p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,
                  bank_limit_rad: float = math.radians(75.0), model_name: str = "") -> None:
         self.spec: Any = None
+        self.clock = time.monotonic
         self.dt_s = float(dt_s)
         self.u_limit_rad = float(u_limit_rad)
         self.terms: tuple[str, ...] = PLAN_TERMS
@@ -239,6 +253,7 @@ class PlanController:
         self.late_plans = 0
         self.failed_plans = 0
         self.skipped_ticks = 0
+        self.slipped_ticks = 0  # ticks the clock made the model wait (-) or catch up (+), so far
         self.log: list[dict[str, float]] = []  # the last plans adopted (for describe and the tests)
         self.reset(0.0)
 
@@ -284,6 +299,10 @@ class PlanController:
         self._leg_k = 0
         self._r_moving = False
         self._r_change_k = 0
+        self._clock_last: float | None = None  # the clock at the last step (realtime)
+        self._clock_skipped = 0  # periods skip() was told of since then
+        self._slip_ticks = 0.0  # the clock's ticks since the first step less the model's
+        self._last_step: Any = None
         if y0_rad is not None and math.isfinite(float(y0_rad)):
             self._start(float(y0_rad))
         # answers to requests of a previous engagement are dropped when they come
@@ -459,6 +478,49 @@ class PlanController:
         self._fb_z[:] = 0.0  # the plan starts from the estimate that holds what the feedback did
         self._fb_i = 0.0
 
+    # -- the model's time against the clock (realtime) -----------------------------------------
+    def _timed(self) -> bool:
+        """Whether the steps are timed by the clock (realtime: not :attr:`synchronous`)."""
+        return self.clock is not None and not self.synchronous
+
+    def _slip(self) -> int:
+        """Realtime: how many ticks the model is behind the clock (> 0: advance it that many before
+        this step) or ahead of it (-1: it waits, this step repeats the last command).
+
+        The model advances ``dt_s`` a step; the loop's period may not be that (a schedule that
+        shifts its phase to a link's jittered arrivals ran at 52 Hz for 50), and the aircraft holds
+        each command for the period it really had: a plan flown faster or slower than planned, and
+        a prediction that drifts from the roll. So each step reads the clock and counts the ticks
+        it has gained or lost since the first; at a whole tick, the model catches up (the last
+        command held, as :meth:`skip` does) or waits (the last command again). An interval longer
+        than one period (and those :meth:`skip` was told of) by :data:`PAUSE_S` or more is a pause
+        of the stepping (not engaged), not the schedule's drift: it counts as on time."""
+        if not self._timed():
+            return 0
+        assert self.clock is not None
+        now = float(self.clock())
+        last, self._clock_last = self._clock_last, now
+        sched = 1 + self._clock_skipped
+        self._clock_skipped = 0
+        if last is None:
+            return 0
+        over = (now - last) / self.dt_s - sched
+        if -1.5 < over < PAUSE_S / self.dt_s:
+            self._slip_ticks += over
+        if self._slip_ticks <= -1.0:
+            return -1
+        return max(0, int(math.floor(self._slip_ticks)))
+
+    def _advance_held(self, n: int) -> None:
+        """The estimate and the prediction ``n`` ticks on with the last applied aileron (the surface
+        held it), the tick count with them."""
+        du = self._last_u - self._u0
+        dp = self._last_u_plan - self._u0
+        for _ in range(n):
+            self._x_hat = self._ad @ self._x_hat + self._bd * du
+            self._x_p = self._ad @ self._x_p + self._bd * dp
+        self._k += n
+
     # -- one tick ------------------------------------------------------------------------------
     def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None,
              ahead: Callable[[float], float] | None = None) -> Any:
@@ -469,6 +531,18 @@ class PlanController:
             return self._held()
         if self._y0 is None:
             self._start(float(y_rad))
+        slip = self._slip()
+        if slip < 0 and self._last_step is not None:
+            # the model is a tick ahead of the clock: it waits, and the surface holds the last command
+            self._slip_ticks += 1.0
+            self.slipped_ticks -= 1
+            return self._last_step
+        if slip > 0:
+            # behind: the ticks the loop's longer periods added up to, flown with the last command; a
+            # plan on its way stays (its start state differs by the plan's change over them)
+            self._advance_held(slip)
+            self._slip_ticks -= slip
+            self.slipped_ticks += slip
         if self._drop_ids:
             self._drop_ids = False
             self._pending = None
@@ -575,8 +649,9 @@ class PlanController:
                  "leg_from_rad": self._leg_from, "fallback": 1.0 if self._fallback else 0.0,
                  "solve_ms": self._last_solve_ms, "late_plans": float(self.late_plans),
                  "failed_plans": float(self.failed_plans), "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
-        return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
-                               terms=terms, predicted_rad=y_pred)
+        self._last_step = ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad,
+                                      augmented_rad=math.nan, terms=terms, predicted_rad=y_pred)
+        return self._last_step
 
     def skip(self, n: int) -> None:
         """``n`` periods passed without a step (the loop overran and skipped them): the surface held
@@ -589,13 +664,9 @@ class PlanController:
         n = int(n)
         if n <= 0 or self._y0 is None:
             return
+        self._clock_skipped += n
         n = min(n, int(math.ceil(60.0 / self.dt_s)))  # a minute: past that the model has long rested
-        du = self._last_u - self._u0
-        dp = self._last_u_plan - self._u0
-        for _ in range(n):
-            self._x_hat = self._ad @ self._x_hat + self._bd * du
-            self._x_p = self._ad @ self._x_p + self._bd * dp
-        self._k += n
+        self._advance_held(n)
         self.skipped_ticks += n
         if self._pending is not None or self._ready is not None:
             self._pending = None  # its answer, when it comes, matches no request
