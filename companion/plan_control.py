@@ -114,6 +114,11 @@ PREVIEW_SETTLE_S = 15.0
 """The plan reaches this far past the preview [s] (a change seen at the preview's end settles in it)."""
 
 
+LAG_MAX_S = 0.2
+"""Realtime: the longest delay of the measured roll behind the model's [s] that the feedback and the
+gain estimate align to (a link's delay each way and the sample's wait; see :meth:`PlanController._lagged`)."""
+LAG_SWITCH = 0.9
+"""A delay is taken over only when its fit leaves at most this fraction of the one in use's residual."""
 PAUSE_S = 0.25
 """Realtime: a step this much later than the schedule is after a pause of the stepping (not engaged)."""
 
@@ -232,6 +237,12 @@ class PlanController:
         settings = PlannerSettings(dt_s=self.plan_dt_s, horizon_s=horizon_s, aileron_limit_rad=self.u_limit_rad,
                                    bank_limit_rad=bank_limit_rad)
         self._nk = settings.n_samples
+        # realtime: the delays of the measured roll (in ticks) the gain's fit is kept for, and the
+        # history of the prediction and of the model's output (by tick, a held sample's age on top)
+        self._n_lag = 1 + max(1, int(math.ceil(LAG_MAX_S / self.dt_s - 1e-9)))
+        self._h_n = 2 * self._n_lag
+        self._h_pred = np.zeros(self._h_n)
+        self._h_phi = np.zeros(self._h_n)
         self._proc = _popen_worker()
         self._finalizer = weakref.finalize(self, _stop_worker, self._proc)
         assert self._proc.stdin is not None and self._proc.stdout is not None
@@ -289,7 +300,12 @@ class PlanController:
         self._end_last = math.nan  # the reference at the preview's end, last tick
         self._fb_z[:] = 0.0
         self._fb_i = 0.0
-        self._sxx = self._sxy = 0.0
+        self._sxx = np.zeros(self._n_lag)  # by delay of the model's output: sum of its squares, of it x the roll
+        self._sxy = np.zeros(self._n_lag)
+        self._syy = 0.0
+        self._lag = 0  # the delay in use [ticks]
+        self._age = 0  # steps the same sample was stepped on since it came (realtime's held sample)
+        self._y_in: float | None = None
         self._gain = 1.0
         self._last_u = self._u0
         self._last_u_plan = self._u0
@@ -313,6 +329,8 @@ class PlanController:
         self._r_last = y0
         self._leg_from = y0
         self._ref = np.array([y0])
+        self._h_pred[:] = y0  # at rest before
+        self._h_phi[:] = 0.0
 
     @property
     def state(self) -> np.ndarray:
@@ -511,15 +529,60 @@ class PlanController:
             return -1
         return max(0, int(math.floor(self._slip_ticks)))
 
+    def _lagged(self, k: int, y_pred: float, phi: float, y_rad: float) -> float:
+        """The prediction the measured roll is compared with: this tick's (``y_pred``; lockstep), or
+        in realtime the one of the tick the roll was measured at, ``_lag`` ticks back (the link's
+        delay each way and the sample's wait, estimated by :meth:`_fit`) and one more for each
+        step the pilot held the sample (a sample lost or late: the same roll, older by a tick). A
+        roll rising at 60 deg/s is 3.6 deg behind a prediction 60 ms ahead of it: compared with
+        that, the feedback fought a delay and the gain fit saw a smaller gain. Records this tick's
+        prediction and model output (``phi``) in the history."""
+        i = k % self._h_n
+        self._h_pred[i] = y_pred
+        self._h_phi[i] = phi
+        if not self._timed():
+            return y_pred
+        self._age = self._age + 1 if y_rad == self._y_in else 0
+        self._y_in = y_rad
+        back = min(self._lag + self._age, self._h_n - 1)
+        return float(self._h_pred[(k - back) % self._h_n])
+
+    def _fit(self, k: int, psi: float) -> None:
+        """One fresh sample ``psi`` (the roll less the engagement's) into the gain's least squares
+        on the model's output (forgetting over 20 s), for each delay of it (realtime; lockstep: none),
+        and the delay in use moved to the best fit when it fits clearly better."""
+        lam = math.exp(-self.dt_s / 20.0)
+        if not self._timed():  # lockstep: the roll is measured at the tick, delay 0
+            phi = float(self._h_phi[k % self._h_n])
+            self._sxx[0] = lam * float(self._sxx[0]) + phi * phi
+            self._sxy[0] = lam * float(self._sxy[0]) + phi * psi
+            return
+        n = self._n_lag
+        phis = self._h_phi[(k - np.arange(n)) % self._h_n]
+        self._sxx = lam * self._sxx + phis * phis
+        self._sxy = lam * self._sxy + phis * psi
+        self._syy = lam * self._syy + psi * psi
+        ok = self._sxx > 0.0
+        if not ok.any():
+            return
+        res = np.where(ok, self._syy - np.divide(self._sxy ** 2, self._sxx, out=np.zeros(n), where=ok), np.inf)
+        best = int(np.argmin(res))
+        if res[best] < LAG_SWITCH * res[self._lag]:
+            self._lag = best
+
     def _advance_held(self, n: int) -> None:
         """The estimate and the prediction ``n`` ticks on with the last applied aileron (the surface
         held it), the tick count with them."""
         du = self._last_u - self._u0
         dp = self._last_u_plan - self._u0
+        assert self._y0 is not None
         for _ in range(n):
             self._x_hat = self._ad @ self._x_hat + self._bd * du
             self._x_p = self._ad @ self._x_p + self._bd * dp
-        self._k += n
+            self._k += 1
+            i = self._k % self._h_n  # the ticks' history as a step would have written it
+            self._h_pred[i] = self._y0 + self._plan_gain * float(self._c @ self._x_p)
+            self._h_phi[i] = float(self._c @ self._x_hat)
 
     # -- one tick ------------------------------------------------------------------------------
     def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None,
@@ -609,7 +672,8 @@ class PlanController:
         lim = self.u_limit_rad
         assert self._y0 is not None
         u_plan = self._u0 + self._clip_dev(self._seq_at(k))
-        y_pred = self._y0 + self._plan_gain * float(self._c @ self._x_p)
+        phi = float(self._c @ self._x_hat)
+        y_pred = self._lagged(k, self._y0 + self._plan_gain * float(self._c @ self._x_p), phi, y_rad)
         e = y_pred - y_rad
         z = self._fb_z
         n = self._fb_n
@@ -620,18 +684,15 @@ class PlanController:
         z[n + 1] = u - u_plan
         z[:n] = self._fb_m @ z
         # 4. the estimate (driven by the applied aileron), the gain, the prediction
-        phi = float(self._c @ self._x_hat)
-        psi = y_rad - self._y0
-        if self._p.gain_replan > 0.0:
-            lam = math.exp(-self.dt_s / 20.0)
-            self._sxx = lam * self._sxx + phi * phi
-            self._sxy = lam * self._sxy + phi * psi
-            info = self._sxx * self.dt_s  # rad^2 s
+        if self._p.gain_replan > 0.0 and self._age == 0:  # a held sample says nothing new
+            self._fit(k, y_rad - self._y0)
+            d = self._lag
+            info = float(self._sxx[d]) * self.dt_s  # rad^2 s
             # enough of the model's own motion to judge: a second of a tenth of the leg (the dip
             # of a step on thesis-roll gives it in about 2 s)
             leg = abs(r_rad - self._leg_from)
             if info > max(0.1 * leg, math.radians(0.3)) ** 2 * 1.0:
-                self._gain = min(2.0, max(0.5, float(self._sxy / self._sxx)))
+                self._gain = min(2.0, max(0.5, float(self._sxy[d] / self._sxx[d])))
                 if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain:
                     self._want = True
         self._x_hat = self._ad @ self._x_hat + self._bd * (u - self._u0)
