@@ -265,6 +265,7 @@ class PlanController:
         self.failed_plans = 0
         self.skipped_ticks = 0
         self.slipped_ticks = 0  # ticks the clock made the model wait (-) or catch up (+), so far
+        self.resumed = 0  # pauses of the stepping the model was run through (realtime), so far
         self.log: list[dict[str, float]] = []  # the last plans adopted (for describe and the tests)
         self.reset(0.0)
 
@@ -501,9 +502,10 @@ class PlanController:
         """Whether the steps are timed by the clock (realtime: not :attr:`synchronous`)."""
         return self.clock is not None and not self.synchronous
 
-    def _slip(self) -> int:
+    def _slip(self) -> tuple[int, int]:
         """Realtime: how many ticks the model is behind the clock (> 0: advance it that many before
-        this step) or ahead of it (-1: it waits, this step repeats the last command).
+        this step) or ahead of it (-1: it waits, this step repeats the last command); and the
+        ticks of a pause of the stepping that ended with this step (0: none; :meth:`_resume`).
 
         The model advances ``dt_s`` a step; the loop's period may not be that (a schedule that
         shifts its phase to a link's jittered arrivals ran at 52 Hz for 50), and the aircraft holds
@@ -514,20 +516,64 @@ class PlanController:
         than one period (and those :meth:`skip` was told of) by :data:`PAUSE_S` or more is a pause
         of the stepping (not engaged), not the schedule's drift: it counts as on time."""
         if not self._timed():
-            return 0
+            return 0, 0
         assert self.clock is not None
         now = float(self.clock())
         last, self._clock_last = self._clock_last, now
         sched = 1 + self._clock_skipped
         self._clock_skipped = 0
         if last is None:
-            return 0
+            return 0, 0
         over = (now - last) / self.dt_s - sched
+        pause = 0
         if -1.5 < over < PAUSE_S / self.dt_s:
             self._slip_ticks += over
+        elif over >= PAUSE_S / self.dt_s:
+            pause = int(round(over))
         if self._slip_ticks <= -1.0:
-            return -1
-        return max(0, int(math.floor(self._slip_ticks)))
+            return -1, pause
+        return max(0, int(math.floor(self._slip_ticks))), pause
+
+    def _resume(self, n: int, r_rad: float, y_rad: float) -> None:
+        """Realtime: the stepping paused for ``n`` ticks and goes on without a reset (the pilot
+        released the surface in a link failsafe and engaged again by itself: the controller resumes
+        as it stopped, as the reference does). In lockstep the aircraft stood still meanwhile; here
+        it flew on, with the surface back where the receiver holds it, as at the engagement
+        (``u0``), or, where the release was lost on the link, at the last command. The estimate is
+        run through the pause with whichever of the two puts the model's roll nearer the one
+        measured now (``y_rad``); the prediction starts again from the estimate with the feedback at
+        rest, the plan in force becomes the hold of that aileron, and the plan from the estimate is
+        asked at once (for the leg's settling as it was counted: one counted from now again left
+        a pause late in a 30 deg step still settling 10 s later)."""
+        assert self._y0 is not None
+        n = max(1, min(n, int(math.ceil(60.0 / self.dt_s))))
+        back = min(self._lag, n - 1)  # the roll now was measured that many ticks back
+        best, u_held = math.inf, self._u0
+        for u in (self._u0, self._last_u):
+            x = self._x_hat.copy()
+            for _j in range(n - back):
+                x = self._ad @ x + self._bd * (u - self._u0)
+            y = self._y0 + self._plan_gain * float(self._c @ x)
+            if abs(y - y_rad) < best:
+                best, u_held = abs(y - y_rad), u
+        self._last_u = self._last_u_plan = u_held
+        self._x_p = self._x_hat.copy()
+        self._advance_held(n)
+        self._seq = np.array([u_held - self._u0])
+        self._seq_k0 = self._k
+        self._ref = np.array([r_rad])
+        self._ref_k0 = self._k
+        self._plan_id = 0
+        self._fallback = False
+        self._fb_z[:] = 0.0
+        self._fb_i = 0.0
+        self._pending = None  # its answer, when it comes, matches no request
+        self._ready = None
+        self._jumps = []
+        self._want = True
+        self._urgent = True
+        self._age = 0
+        self.resumed += 1
 
     def _lagged(self, k: int, y_pred: float, phi: float, y_rad: float) -> float:
         """The prediction the measured roll is compared with: this tick's (``y_pred``; lockstep), or
@@ -594,8 +640,10 @@ class PlanController:
             return self._held()
         if self._y0 is None:
             self._start(float(y_rad))
-        slip = self._slip()
-        if slip < 0 and self._last_step is not None:
+        slip, pause = self._slip()
+        if pause:
+            self._resume(pause, r_rad, y_rad)
+        elif slip < 0 and self._last_step is not None:
             # the model is a tick ahead of the clock: it waits, and the surface holds the last command
             self._slip_ticks += 1.0
             self.slipped_ticks -= 1
