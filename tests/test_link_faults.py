@@ -2,7 +2,7 @@
 
 Unit level: seeded fates, a corrupted frame rejected by the CRC check, duplicates and overtaking
 frames seen as such by the companion's sequence statistics (companion.link_quality). End to end,
-real processes on loopback UDP: a real-time step flown through 10 % loss each way with 20 +- 10 ms
+real processes on loopback UDP: a real-time step flown (ff-2dof and plan) through 10 % loss each way with 20 +- 10 ms
 of delay, 2 % corruption counted exactly on both sides in lockstep, 70 % loss flown on or released by
 the stale-data rule within the bank limit, and lockstep that does not freeze on lost frames.
 
@@ -138,16 +138,20 @@ def _indexed(rec) -> bool:
     return s is not None and len(s.chunk_indexes) > 0
 
 
-def test_realtime_step_through_ten_percent_loss_and_jitter(tmp_path):
+@pytest.mark.parametrize("controller", ["ff-2dof", "plan"])
+def test_realtime_step_through_ten_percent_loss_and_jitter(tmp_path, controller: str):
+    # plan runs a model in time: it keeps its ticks to the clock (the schedule, phase-locked to a
+    # jittered stream, runs faster than its rate), compares the roll with the prediction of the
+    # tick it was measured at, and runs its estimate through a link failsafe's release
     rc, s, rec, plant_log, comp = _fly(
         tmp_path, ["--clock", "realtime", "--link-loss", "0.1", "--link-delay-ms", "20", "--link-jitter-ms", "10"],
-        ["--clock", "realtime", "--duration", "25"])
+        ["--clock", "realtime", "--duration", "25", "--controller", controller])
     failsafes = [line for line in comp.lines if "failsafe" in line]
     assert rc == 0 and s["reason"].startswith("duration reached"), s["reason"]
     att = _attitudes(rec)
     t_end = att[-1][0]
     tail = [r for t, r in att if t >= t_end - 3000]
-    print(f"\n10 % loss, 20 +- 10 ms: roll over the last 3 s {min(tail):.2f}..{max(tail):.2f} deg; "
+    print(f"\n{controller}, 10 % loss, 20 +- 10 ms: roll over the last 3 s {min(tail):.2f}..{max(tail):.2f} deg; "
           f"companion: {s['link_quality']['senders']['1/1']}; plant: {plant_log.splitlines()[-1]}; "
           f"failsafes: {failsafes}")
     assert all(abs(r - 30.0) <= 1.0 for r in tail)  # the 30 deg step, flown to within 1 deg
