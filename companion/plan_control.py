@@ -1,6 +1,6 @@
 """The ``plan`` run-time controller: the aileron planned for the reference actually flown, re-planned on events.
 
-Three parts, each small:
+Its parts, each small:
 
 - the plan (:mod:`companion.planner`): the constrained optimum of the aileron over the next
   ``horizon_s`` for the reference as it is known (a step as it happens, held; with ``preview_s``
@@ -14,20 +14,24 @@ Three parts, each small:
   ``k + d``. In lockstep (``synchronous``) the flight waits at ``k + d`` for the answer, so a
   lockstep flight is the realtime one with every solve on time, and deterministic.
 - the prediction ``y_pred``: the model driven by the plan's aileron from the plan's start state,
-  ``y_off + g C x``, with the roll's dip where the model has a right-half-plane zero. The envelope
-  judges the roll against it (:mod:`companion.envelope`).
+  ``y_off + g C x``, with the roll's dip where the model has a right-half-plane zero; in realtime
+  the one of the tick the roll was measured at (the link's delay, fitted, and a held sample's age
+  behind this tick's: :meth:`PlanController._lagged`). The envelope judges the roll against it
+  (:mod:`companion.envelope`).
 - the feedback: ``pi-ffc``'s loop (its parameters for the model) on ``y_pred - y``, with
   conditional anti-windup on its share of the applied aileron; reset when a new plan starts,
   since the plan then already contains what the feedback had done (its start state is the
   estimate driven by the whole applied aileron).
 - the gain ``g``: the plant's gain relative to the model, estimated by least squares of the
-  measured roll change on the model's (driven by the applied aileron); when it moves by more
-  than ``gain_replan`` from the plan's, the plan is solved again with it, from the estimate.
-
+  measured roll change on the model's (driven by the applied aileron; in realtime on the model's
+  at the measurement's delay, fresh samples only); when it moves by more than ``gain_replan``
+  from the plan's, the plan is solved again with it, from the estimate.
 - the time: a step is a tick of ``dt_s``; in realtime each step also reads the monotonic clock,
   and where the loop's period has drifted from ``dt_s`` by a whole tick the model waits a step
-  or catches up, so that the plan is flown at the aircraft's time (:meth:`PlanController._slip`).
-  Lockstep steps are ticks of vehicle time: no clock.
+  or catches up, so that the plan is flown at the aircraft's time (:meth:`PlanController._slip`);
+  after a pause of the stepping (a link failsafe, engaged again without a reset) the estimate is
+  run through it (:meth:`PlanController._resume`). Lockstep steps are ticks of vehicle time: no
+  clock, and every realtime addition here is off.
 
 Only numpy and scipy.linalg are imported here (the solver lives in the worker). No I/O besides
 the worker's pipes, no clock but that one.
