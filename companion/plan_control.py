@@ -1,6 +1,6 @@
 """The ``plan`` run-time controller: the aileron planned for the reference actually flown, re-planned on events.
 
-Three parts, each small:
+Its parts, each small:
 
 - the plan (:mod:`companion.planner`): the constrained optimum of the aileron over the next
   ``horizon_s`` for the reference as it is known (a step as it happens, held; with ``preview_s``
@@ -14,18 +14,27 @@ Three parts, each small:
   ``k + d``. In lockstep (``synchronous``) the flight waits at ``k + d`` for the answer, so a
   lockstep flight is the realtime one with every solve on time, and deterministic.
 - the prediction ``y_pred``: the model driven by the plan's aileron from the plan's start state,
-  ``y_off + g C x``, with the roll's dip where the model has a right-half-plane zero. The envelope
-  judges the roll against it (:mod:`companion.envelope`).
+  ``y_off + g C x``, with the roll's dip where the model has a right-half-plane zero; in realtime
+  the one of the tick the roll was measured at (the link's delay, fitted, and a held sample's age
+  behind this tick's: :meth:`PlanController._lagged`). The envelope judges the roll against it
+  (:mod:`companion.envelope`).
 - the feedback: ``pi-ffc``'s loop (its parameters for the model) on ``y_pred - y``, with
   conditional anti-windup on its share of the applied aileron; reset when a new plan starts,
   since the plan then already contains what the feedback had done (its start state is the
   estimate driven by the whole applied aileron).
 - the gain ``g``: the plant's gain relative to the model, estimated by least squares of the
-  measured roll change on the model's (driven by the applied aileron); when it moves by more
-  than ``gain_replan`` from the plan's, the plan is solved again with it, from the estimate.
+  measured roll change on the model's (driven by the applied aileron; in realtime on the model's
+  at the measurement's delay, fresh samples only); when it moves by more than ``gain_replan``
+  from the plan's, the plan is solved again with it, from the estimate.
+- the time: a step is a tick of ``dt_s``; in realtime each step also reads the monotonic clock,
+  and where the loop's period has drifted from ``dt_s`` by a whole tick the model waits a step
+  or catches up, so that the plan is flown at the aircraft's time (:meth:`PlanController._slip`);
+  after a pause of the stepping (a link failsafe, engaged again without a reset) the estimate is
+  run through it (:meth:`PlanController._resume`). Lockstep steps are ticks of vehicle time: no
+  clock, and every realtime addition here is off.
 
 Only numpy and scipy.linalg are imported here (the solver lives in the worker). No I/O besides
-the worker's pipes, no clock.
+the worker's pipes, no clock but that one.
 """
 
 from __future__ import annotations
@@ -37,6 +46,7 @@ import select
 import struct
 import subprocess
 import sys
+import time
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -107,6 +117,14 @@ class PlanParams:
 PREVIEW_SETTLE_S = 15.0
 """The plan reaches this far past the preview [s] (a change seen at the preview's end settles in it)."""
 
+
+LAG_MAX_S = 0.2
+"""Realtime: the longest delay of the measured roll behind the model's [s] that the feedback and the
+gain estimate align to (a link's delay each way and the sample's wait; see :meth:`PlanController._lagged`)."""
+LAG_SWITCH = 0.9
+"""A delay is taken over only when its fit leaves at most this fraction of the one in use's residual."""
+PAUSE_S = 0.25
+"""Realtime: a step this much later than the schedule is after a pause of the stepping (not engaged)."""
 
 _MOVED_RAD = 1e-7  # a held reference is exactly constant; a slow ramp moves a little each tick
 _JUMP_RAD = math.radians(0.5)
@@ -186,10 +204,15 @@ class PlanController:
     spreads_rounding = True
     """The pilot carries each tick's PWM rounding to the next (the prediction and the integral
     settle a 5 deg step inside 2 % only if the mean aileron can sit between two microseconds)."""
+    clock: Callable[[], float] | None
+    """Realtime (not :attr:`synchronous`): the clock each step reads [s], so that the model's ticks
+    keep to the aircraft's time when the loop's period drifts from ``dt_s`` (:meth:`_slip`); None:
+    none (each step is one tick). ``time.monotonic`` as built."""
 
     def __init__(self, p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,
                  bank_limit_rad: float = math.radians(75.0), model_name: str = "") -> None:
         self.spec: Any = None
+        self.clock = time.monotonic
         self.dt_s = float(dt_s)
         self.u_limit_rad = float(u_limit_rad)
         self.terms: tuple[str, ...] = PLAN_TERMS
@@ -218,6 +241,12 @@ class PlanController:
         settings = PlannerSettings(dt_s=self.plan_dt_s, horizon_s=horizon_s, aileron_limit_rad=self.u_limit_rad,
                                    bank_limit_rad=bank_limit_rad)
         self._nk = settings.n_samples
+        # realtime: the delays of the measured roll (in ticks) the gain's fit is kept for, and the
+        # history of the prediction and of the model's output (by tick, a held sample's age on top)
+        self._n_lag = 1 + max(1, int(math.ceil(LAG_MAX_S / self.dt_s - 1e-9)))
+        self._h_n = 2 * self._n_lag
+        self._h_pred = np.zeros(self._h_n)
+        self._h_phi = np.zeros(self._h_n)
         self._proc = _popen_worker()
         self._finalizer = weakref.finalize(self, _stop_worker, self._proc)
         assert self._proc.stdin is not None and self._proc.stdout is not None
@@ -242,6 +271,8 @@ class PlanController:
         self.late_plans = 0
         self.failed_plans = 0
         self.skipped_ticks = 0
+        self.slipped_ticks = 0  # ticks the clock made the model wait (-) or catch up (+), so far
+        self.resumed = 0  # pauses of the stepping the model was run through (realtime), so far
         self.log: list[dict[str, float]] = []  # the last plans adopted (for describe and the tests)
         self.reset(0.0)
 
@@ -277,7 +308,12 @@ class PlanController:
         self._end_last = math.nan  # the reference at the preview's end, last tick
         self._fb_z[:] = 0.0
         self._fb_i = 0.0
-        self._sxx = self._sxy = 0.0
+        self._sxx = np.zeros(self._n_lag)  # by delay of the model's output: sum of its squares, of it x the roll
+        self._sxy = np.zeros(self._n_lag)
+        self._syy = 0.0
+        self._lag = 0  # the delay in use [ticks]
+        self._age = 0  # steps the same sample was stepped on since it came (realtime's held sample)
+        self._y_in: float | None = None
         self._gain = 1.0
         self._last_u = self._u0
         self._last_u_plan = self._u0
@@ -287,6 +323,10 @@ class PlanController:
         self._leg_k = 0
         self._r_moving = False
         self._r_change_k = 0
+        self._clock_last: float | None = None  # the clock at the last step (realtime)
+        self._clock_skipped = 0  # periods skip() was told of since then
+        self._slip_ticks = 0.0  # the clock's ticks since the first step less the model's
+        self._last_step: Any = None
         if y0_rad is not None and math.isfinite(float(y0_rad)):
             self._start(float(y0_rad))
         # answers to requests of a previous engagement are dropped when they come
@@ -297,6 +337,8 @@ class PlanController:
         self._r_last = y0
         self._leg_from = y0
         self._ref = np.array([y0])
+        self._h_pred[:] = y0  # at rest before
+        self._h_phi[:] = 0.0
 
     @property
     def state(self) -> np.ndarray:
@@ -462,6 +504,139 @@ class PlanController:
         self._fb_z[:] = 0.0  # the plan starts from the estimate that holds what the feedback did
         self._fb_i = 0.0
 
+    # -- the model's time against the clock (realtime) -----------------------------------------
+    def _timed(self) -> bool:
+        """Whether the steps are timed by the clock (realtime: not :attr:`synchronous`)."""
+        return self.clock is not None and not self.synchronous
+
+    def _slip(self) -> tuple[int, int]:
+        """Realtime: how many ticks the model is behind the clock (> 0: advance it that many before
+        this step) or ahead of it (-1: it waits, this step repeats the last command); and the
+        ticks of a pause of the stepping that ended with this step (0: none; :meth:`_resume`).
+
+        The model advances ``dt_s`` a step; the loop's period may not be that (a schedule that
+        shifts its phase to a link's jittered arrivals ran at 52 Hz for 50), and the aircraft holds
+        each command for the period it really had: a plan flown faster or slower than planned, and
+        a prediction that drifts from the roll. So each step reads the clock and counts the ticks
+        it has gained or lost since the first; at a whole tick, the model catches up (the last
+        command held, as :meth:`skip` does) or waits (the last command again). An interval longer
+        than one period (and those :meth:`skip` was told of) by :data:`PAUSE_S` or more is a pause
+        of the stepping (not engaged), not the schedule's drift: it counts as on time."""
+        if not self._timed():
+            return 0, 0
+        assert self.clock is not None
+        now = float(self.clock())
+        last, self._clock_last = self._clock_last, now
+        sched = 1 + self._clock_skipped
+        self._clock_skipped = 0
+        if last is None:
+            return 0, 0
+        over = (now - last) / self.dt_s - sched
+        pause = 0
+        if -1.5 < over < PAUSE_S / self.dt_s:
+            self._slip_ticks += over
+        elif over >= PAUSE_S / self.dt_s:
+            pause = int(round(over))
+        if self._slip_ticks <= -1.0:
+            return -1, pause
+        return max(0, int(math.floor(self._slip_ticks))), pause
+
+    def _resume(self, n: int, r_rad: float, y_rad: float) -> None:
+        """Realtime: the stepping paused for ``n`` ticks and goes on without a reset (the pilot
+        released the surface in a link failsafe and engaged again by itself: the controller resumes
+        as it stopped, as the reference does). In lockstep the aircraft stood still meanwhile; here
+        it flew on, with the surface back where the receiver holds it, as at the engagement
+        (``u0``), or, where the release was lost on the link, at the last command. The estimate is
+        run through the pause with whichever of the two puts the model's roll nearer the one
+        measured now (``y_rad``); the prediction starts again from the estimate with the feedback at
+        rest, the plan in force becomes the hold of that aileron, and the plan from the estimate is
+        asked at once (for the leg's settling as it was counted: one counted from now again left
+        a pause late in a 30 deg step still settling 10 s later)."""
+        assert self._y0 is not None
+        n = max(1, min(n, int(math.ceil(60.0 / self.dt_s))))
+        back = min(self._lag, n - 1)  # the roll now was measured that many ticks back
+        best, u_held = math.inf, self._u0
+        for u in (self._u0, self._last_u):
+            x = self._x_hat.copy()
+            for _j in range(n - back):
+                x = self._ad @ x + self._bd * (u - self._u0)
+            y = self._y0 + self._plan_gain * float(self._c @ x)
+            if abs(y - y_rad) < best:
+                best, u_held = abs(y - y_rad), u
+        self._last_u = self._last_u_plan = u_held
+        self._x_p = self._x_hat.copy()
+        self._advance_held(n)
+        self._seq = np.array([u_held - self._u0])
+        self._seq_k0 = self._k
+        self._ref = np.array([r_rad])
+        self._ref_k0 = self._k
+        self._plan_id = 0
+        self._fallback = False
+        self._fb_z[:] = 0.0
+        self._fb_i = 0.0
+        self._pending = None  # its answer, when it comes, matches no request
+        self._ready = None
+        self._jumps = []
+        self._want = True
+        self._urgent = True
+        self._age = 0
+        self.resumed += 1
+
+    def _lagged(self, k: int, y_pred: float, phi: float, y_rad: float) -> float:
+        """The prediction the measured roll is compared with: this tick's (``y_pred``; lockstep), or
+        in realtime the one of the tick the roll was measured at, ``_lag`` ticks back (the link's
+        delay each way and the sample's wait, estimated by :meth:`_fit`) and one more for each
+        step the pilot held the sample (a sample lost or late: the same roll, older by a tick). A
+        roll rising at 60 deg/s is 3.6 deg behind a prediction 60 ms ahead of it: compared with
+        that, the feedback fought a delay and the gain fit saw a smaller gain. Records this tick's
+        prediction and model output (``phi``) in the history."""
+        i = k % self._h_n
+        self._h_pred[i] = y_pred
+        self._h_phi[i] = phi
+        if not self._timed():
+            return y_pred
+        self._age = self._age + 1 if y_rad == self._y_in else 0
+        self._y_in = y_rad
+        back = min(self._lag + self._age, self._h_n - 1)
+        return float(self._h_pred[(k - back) % self._h_n])
+
+    def _fit(self, k: int, psi: float) -> None:
+        """One fresh sample ``psi`` (the roll less the engagement's) into the gain's least squares
+        on the model's output (forgetting over 20 s), for each delay of it (realtime; lockstep: none),
+        and the delay in use moved to the best fit when it fits clearly better."""
+        lam = math.exp(-self.dt_s / 20.0)
+        if not self._timed():  # lockstep: the roll is measured at the tick, delay 0
+            phi = float(self._h_phi[k % self._h_n])
+            self._sxx[0] = lam * float(self._sxx[0]) + phi * phi
+            self._sxy[0] = lam * float(self._sxy[0]) + phi * psi
+            return
+        n = self._n_lag
+        phis = self._h_phi[(k - np.arange(n)) % self._h_n]
+        self._sxx = lam * self._sxx + phis * phis
+        self._sxy = lam * self._sxy + phis * psi
+        self._syy = lam * self._syy + psi * psi
+        ok = self._sxx > 0.0
+        if not ok.any():
+            return
+        res = np.where(ok, self._syy - np.divide(self._sxy ** 2, self._sxx, out=np.zeros(n), where=ok), np.inf)
+        best = int(np.argmin(res))
+        if res[best] < LAG_SWITCH * res[self._lag]:
+            self._lag = best
+
+    def _advance_held(self, n: int) -> None:
+        """The estimate and the prediction ``n`` ticks on with the last applied aileron (the surface
+        held it), the tick count with them."""
+        du = self._last_u - self._u0
+        dp = self._last_u_plan - self._u0
+        assert self._y0 is not None
+        for _ in range(n):
+            self._x_hat = self._ad @ self._x_hat + self._bd * du
+            self._x_p = self._ad @ self._x_p + self._bd * dp
+            self._k += 1
+            i = self._k % self._h_n  # the ticks' history as a step would have written it
+            self._h_pred[i] = self._y0 + self._plan_gain * float(self._c @ self._x_p)
+            self._h_phi[i] = float(self._c @ self._x_hat)
+
     # -- one tick ------------------------------------------------------------------------------
     def step(self, r_rad: float, y_rad: float, r_ahead_rad: float | None = None,
              ahead: Callable[[float], float] | None = None) -> Any:
@@ -472,6 +647,20 @@ class PlanController:
             return self._held()
         if self._y0 is None:
             self._start(float(y_rad))
+        slip, pause = self._slip()
+        if pause:
+            self._resume(pause, r_rad, y_rad)
+        elif slip < 0 and self._last_step is not None:
+            # the model is a tick ahead of the clock: it waits, and the surface holds the last command
+            self._slip_ticks += 1.0
+            self.slipped_ticks -= 1
+            return self._last_step
+        if slip > 0:
+            # behind: the ticks the loop's longer periods added up to, flown with the last command; a
+            # plan on its way stays (its start state differs by the plan's change over them)
+            self._advance_held(slip)
+            self._slip_ticks -= slip
+            self.slipped_ticks += slip
         if self._drop_ids:
             self._drop_ids = False
             self._pending = None
@@ -538,7 +727,8 @@ class PlanController:
         lim = self.u_limit_rad
         assert self._y0 is not None
         u_plan = self._u0 + self._clip_dev(self._seq_at(k))
-        y_pred = self._y0 + self._plan_gain * float(self._c @ self._x_p)
+        phi = float(self._c @ self._x_hat)
+        y_pred = self._lagged(k, self._y0 + self._plan_gain * float(self._c @ self._x_p), phi, y_rad)
         e = y_pred - y_rad
         z = self._fb_z
         n = self._fb_n
@@ -549,18 +739,15 @@ class PlanController:
         z[n + 1] = u - u_plan
         z[:n] = self._fb_m @ z
         # 4. the estimate (driven by the applied aileron), the gain, the prediction
-        phi = float(self._c @ self._x_hat)
-        psi = y_rad - self._y0
-        if self._p.gain_replan > 0.0:
-            lam = math.exp(-self.dt_s / 20.0)
-            self._sxx = lam * self._sxx + phi * phi
-            self._sxy = lam * self._sxy + phi * psi
-            info = self._sxx * self.dt_s  # rad^2 s
+        if self._p.gain_replan > 0.0 and self._age == 0:  # a held sample says nothing new
+            self._fit(k, y_rad - self._y0)
+            d = self._lag
+            info = float(self._sxx[d]) * self.dt_s  # rad^2 s
             # enough of the model's own motion to judge: a second of a tenth of the leg (the dip
             # of a step on thesis-roll gives it in about 2 s)
             leg = abs(r_rad - self._leg_from)
             if info > max(0.1 * leg, math.radians(0.3)) ** 2 * 1.0:
-                self._gain = min(2.0, max(0.5, float(self._sxy / self._sxx)))
+                self._gain = min(2.0, max(0.5, float(self._sxy[d] / self._sxx[d])))
                 if abs(self._gain - self._plan_gain) > self._p.gain_replan * self._plan_gain:
                     self._want = True
         self._x_hat = self._ad @ self._x_hat + self._bd * (u - self._u0)
@@ -578,8 +765,9 @@ class PlanController:
                  "leg_from_rad": self._leg_from, "fallback": 1.0 if self._fallback else 0.0,
                  "solve_ms": self._last_solve_ms, "late_plans": float(self.late_plans),
                  "failed_plans": float(self.failed_plans), "saturated": 1.0 if u != u_unsat else 0.0, "held": 0.0}
-        return ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad, augmented_rad=math.nan,
-                               terms=terms, predicted_rad=y_pred)
+        self._last_step = ControlStep(u_rad=u, u_unsat_rad=u_unsat, error_rad=r_rad - y_rad,
+                                      augmented_rad=math.nan, terms=terms, predicted_rad=y_pred)
+        return self._last_step
 
     def skip(self, n: int) -> None:
         """``n`` periods passed without a step (the loop overran and skipped them): the surface held
@@ -592,13 +780,9 @@ class PlanController:
         n = int(n)
         if n <= 0 or self._y0 is None:
             return
+        self._clock_skipped += n
         n = min(n, int(math.ceil(60.0 / self.dt_s)))  # a minute: past that the model has long rested
-        du = self._last_u - self._u0
-        dp = self._last_u_plan - self._u0
-        for _ in range(n):
-            self._x_hat = self._ad @ self._x_hat + self._bd * du
-            self._x_p = self._ad @ self._x_p + self._bd * dp
-        self._k += n
+        self._advance_held(n)
         self.skipped_ticks += n
         if self._pending is not None or self._ready is not None:
             self._pending = None  # its answer, when it comes, matches no request
