@@ -224,7 +224,12 @@ class _Runner:
         if res.record is not None:
             a = self.pilot.attitude
             lat = sent_mono - a.received_mono_ns if (a is not None and a.received_mono_ns) else None
-            if res.record.get("stepped") and lat is not None:
+            # a step on a new sample; one on the held sample (none came since the last tick) has no
+            # sense-to-send latency of its own, and its sample's age is no news for the phase lock,
+            # which would otherwise read it as a sample that waited long and pull every deadline earlier
+            # (behind a jittered, lossy link the loop ran at 52 Hz for 50)
+            fresh = bool(res.record.get("stepped")) and res.record.get("stale_ticks", 0) == 0
+            if fresh and lat is not None:
                 self.timing.latency.add(lat)
             res.record["latency_ns"] = lat
             if period_error_ns is not None:
@@ -236,7 +241,7 @@ class _Runner:
                 self.rec.commit()
                 self.timing.record_cost.add(time.perf_counter_ns() - t0)
             a = self.pilot.attitude
-            if res.record.get("stepped") and a is not None and a.received_mono_ns:
+            if fresh and a is not None and a.received_mono_ns:
                 return tick_start_mono_ns - a.received_mono_ns
             return None
         return False

@@ -140,21 +140,29 @@ def _indexed(rec) -> bool:
 
 @pytest.mark.parametrize("controller", ["ff-2dof", "plan"])
 def test_realtime_step_through_ten_percent_loss_and_jitter(tmp_path, controller: str):
-    # plan runs a model in time: it keeps its ticks to the clock (the schedule, phase-locked to a
-    # jittered stream, runs faster than its rate), compares the roll with the prediction of the
-    # tick it was measured at, and runs its estimate through a link failsafe's release
+    # the loop keeps its 50 Hz (a tick on the held sample once told the phase lock that sample's age
+    # as news, and behind this link the loop ran at 52 Hz); plan runs a model in time: it also keeps
+    # its ticks to the clock, compares the roll with the prediction of the tick it was measured at,
+    # and runs its estimate through a link failsafe's release
     rc, s, rec, plant_log, comp = _fly(
         tmp_path, ["--clock", "realtime", "--link-loss", "0.1", "--link-delay-ms", "20", "--link-jitter-ms", "10"],
-        ["--clock", "realtime", "--duration", "25", "--controller", controller])
+        # two of the plant's 1 Hz heartbeats lost in a row (1 % a second at 10 % loss) and a delay is
+        # a true 3 s heartbeat failsafe, a release and a re-engagement: this test is about the control
+        # through the loss, so the heartbeat rule gets 10 s
+        ["--clock", "realtime", "--duration", "25", "--controller", controller, "--heartbeat-timeout", "10"])
     failsafes = [line for line in comp.lines if "failsafe" in line]
     assert rc == 0 and s["reason"].startswith("duration reached"), s["reason"]
     att = _attitudes(rec)
     t_end = att[-1][0]
     tail = [r for t, r in att if t >= t_end - 3000]
-    print(f"\n{controller}, 10 % loss, 20 +- 10 ms: roll over the last 3 s {min(tail):.2f}..{max(tail):.2f} deg; "
+    with open(rec, "rb") as f:
+        t_s = [json.loads(m.data)["t_s"] for _s, _c, m in make_reader(f).iter_messages(topics=["companion/control"])]
+    rate_hz = (len(t_s) - 1) / (t_s[-1] - t_s[0])
+    print(f"\n{controller}, 10 % loss, 20 +- 10 ms: {rate_hz:.2f} Hz; roll over the last 3 s {min(tail):.2f}..{max(tail):.2f} deg; "
           f"companion: {s['link_quality']['senders']['1/1']}; plant: {plant_log.splitlines()[-1]}; "
           f"failsafes: {failsafes}")
     assert all(abs(r - 30.0) <= 1.0 for r in tail)  # the 30 deg step, flown to within 1 deg
+    assert abs(rate_hz - 50.0) <= 0.5, rate_hz
     q = s["link_quality"]["senders"]["1/1"]
     assert 7.0 <= q["lost_pct"] <= 13.0 and q["late"] > 0  # within a few points of the 10 % lost
     assert s["pilot"]["stale_events"] <= 1  # (one 0.5 s gap in the samples is a loaded machine's, not the link's)
