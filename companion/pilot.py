@@ -101,6 +101,9 @@ class Pilot:
         Optional prebuilt controller (default: built from ``config`` at ``config.period_s``).
     """
 
+    _t_rel_last: float  # the last tick's time since the engagement [s]
+    _tick_now_s: float  # the last tick's scheduler time [s]
+
     def __init__(self, config: CompanionConfig, controller: RollController | None = None) -> None:
         self.config = config
         self.state = EngagementState()
@@ -117,6 +120,11 @@ class Pilot:
             # lockstep: a planning controller waits for each plan at its start tick (deterministic;
             # the plant waits for us anyway), as a realtime flight does when every solve is on time
             controller.synchronous = True
+        if config.clock is ClockKind.REALTIME and hasattr(controller, "clock"):
+            # realtime: a controller that runs a model in time (plan) reads each tick's scheduler
+            # time, so that its model keeps to the aircraft's when the loop's period drifts
+            controller.clock = lambda: self._tick_now_s
+        self._tick_now_s = 0.0
         self.reference_kind = ReferenceKind(config.reference)
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID
@@ -663,6 +671,7 @@ class Pilot:
     def tick(self, now_s: float, *, period_error_ns: int | None = None, missed: int = 0) -> TickResult:
         """One control step if engaged: newest ATTITUDE -> controller -> envelope -> override."""
         res = TickResult()
+        self._tick_now_s = now_s
         skipped = max(0, int(missed) - self._missed_seen)  # periods the loop skipped since the last tick
         self._missed_seen = max(self._missed_seen, int(missed))
         if self._answers_unengaged(now_s):

@@ -26,7 +26,7 @@ Its parts, each small:
   measured roll change on the model's (driven by the applied aileron; in realtime on the model's
   at the measurement's delay, fresh samples only); when it moves by more than ``gain_replan``
   from the plan's, the plan is solved again with it, from the estimate.
-- the time: a step is a tick of ``dt_s``; in realtime each step also reads the monotonic clock,
+- the time: a step is a tick of ``dt_s``; in realtime each step also reads the tick's time (the scheduler's),
   and where the loop's period has drifted from ``dt_s`` by a whole tick the model waits a step
   or catches up, so that the plan is flown at the aircraft's time (:meth:`PlanController._slip`);
   after a pause of the stepping (a link failsafe, engaged again without a reset) the estimate is
@@ -34,7 +34,7 @@ Its parts, each small:
   clock, and every realtime addition here is off.
 
 Only numpy and scipy.linalg are imported here (the solver lives in the worker). No I/O besides
-the worker's pipes, no clock but that one.
+the worker's pipes, no clock of its own: the time is the scheduler's, handed in.
 """
 
 from __future__ import annotations
@@ -46,7 +46,6 @@ import select
 import struct
 import subprocess
 import sys
-import time
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -207,12 +206,13 @@ class PlanController:
     clock: Callable[[], float] | None
     """Realtime (not :attr:`synchronous`): the clock each step reads [s], so that the model's ticks
     keep to the aircraft's time when the loop's period drifts from ``dt_s`` (:meth:`_slip`); None:
-    none (each step is one tick). ``time.monotonic`` as built."""
+    none (each step is one tick), as built: the pilot gives a realtime flight's controller the
+    scheduler's time of each tick (the one clock the companion reads, :mod:`companion.loop`)."""
 
     def __init__(self, p: PlanParams, num: Any, den: Any, dt_s: float, u_limit_rad: float,
                  bank_limit_rad: float = math.radians(75.0), model_name: str = "") -> None:
         self.spec: Any = None
-        self.clock = time.monotonic
+        self.clock = None
         self.dt_s = float(dt_s)
         self.u_limit_rad = float(u_limit_rad)
         self.terms: tuple[str, ...] = PLAN_TERMS
