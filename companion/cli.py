@@ -45,8 +45,8 @@ __all__ = ["build_parser", "config_from_args", "main"]
 
 def _controller_help() -> str:
     # One paragraph per registry entry: adding a kind adds its help.
-    lines = [f"controller (default {DEFAULT_KIND.value}; on f16-lateral {F16_DEFAULT.value}; for a model file "
-             f"its controller = \"KIND\" (what tools identify validated it with) or {FILE_MODEL_DEFAULT.value}, designed for it):"]
+    lines = [f"controller (default {DEFAULT_KIND.value} on thesis-roll and f16-lateral; for a model file its controller "
+             f"= \"KIND\" (what tools identify validated it with), else {FILE_MODEL_DEFAULT.value}; designed for the model):"]
     for name, e in ENTRIES.items():
         text = textwrap.wrap(e.summary, 84)
         lines.append(f"  {name:<14} {text[0]}")
@@ -125,8 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "lockstep: one tick per new ATTITUDE, pairs with 'plantsim --clock lockstep'")
     g.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate (default 50 Hz; also requested from the autopilot for ATTITUDE)")
     g.add_argument("--controller", choices=kind_names(), default=None,
-                   help=f"see above (default {DEFAULT_KIND.value}; on f16-lateral {F16_DEFAULT.value}; for a --model file "
-                        f"its controller = \"KIND\" or {FILE_MODEL_DEFAULT.value}, designed for it)")
+                   help=f"see above (default {DEFAULT_KIND.value}; for a --model file its controller = \"KIND\", else "
+                        f"{FILE_MODEL_DEFAULT.value}; designed for the model)")
     g.add_argument("--no-phase-lock", action="store_true",
                    help="realtime: keep the schedule's phase fixed; by default it is moved (at the commanded "
                         "rate) so that each tick starts about 1 ms after the autopilot's ATTITUDE arrives, "
@@ -254,17 +254,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 FILE_MODEL_DEFAULT = ControllerKind.PLAN
-"""What a model file without a ``controller`` key flies without --controller: the default kind's
-feed-forward tables are for thesis-roll only; plan needs none and, on the model as written, settles
+"""What a model file without a ``controller`` key flies without --controller: plan, the default, which
+needs no table (ff-2dof's feed-forward is for thesis-roll only); on the model as written it settles
 a minimum-phase roll loop in 1.3-1.4x the actuator-limited minimum time with no overshoot (pi-ffc:
 5.8x, 24 % overshoot) and the bench's right-half-plane file in 3.96 s (pi-ffc: 43.9 s); ``make
 bench-plan``. A file ``tools identify`` wrote names the kind it validated instead."""
 FILE_MODEL_FALLBACK = ControllerKind.PI_FFC
 """... and what it flies when plan cannot plan for the model (said on stderr)."""
-F16_DEFAULT = ControllerKind.PLAN
-"""What f16-lateral flies without --controller: the default kind's tables are for thesis-roll only,
-and plan, which needs none, settles its steps within 1.3-2.8x the actuator-limited minimum time
-(``make bench-plan``)."""
+F16_DEFAULT = DEFAULT_KIND
+"""What f16-lateral flies without --controller: plan, the default, settles its steps within 1.3-2.8x
+the actuator-limited minimum time (``make bench-plan``)."""
 
 
 def _controller(value: str | None, model: str) -> str:
@@ -549,8 +548,7 @@ def main(argv: list[str] | None = None) -> int:
                 log(f"companion: {kind_name(config.controller)}: the model file's controller key (tools identify "
                     "writes the kind it validated)")
             else:
-                log(f"companion: {DEFAULT_KIND.value} (the default) has feed-forward tables for thesis-roll only; "
-                    f"for the model file: {kind_name(config.controller)}")
+                log(f"companion: {kind_name(config.controller)}: the default (the model file names no controller)")
         design = entry(config.controller).design
         if isinstance(config.model, RollModel) and config.excitation is None and design is not None:
             _v, text = design(config.model)

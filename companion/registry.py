@@ -123,7 +123,7 @@ def kind_name(kind: str) -> str:
     return kind.value if isinstance(kind, ControllerKind) else str(kind)
 
 
-DEFAULT_KIND = ControllerKind.FF_2DOF
+DEFAULT_KIND = ControllerKind.PLAN
 """What the companion flies when no ``--controller`` is given."""
 
 

@@ -54,7 +54,7 @@ def test_kinds_and_defaults() -> None:
     # every kind but ff-2dof and plan (a feed-forward and a model besides their feedback: tests/test_ff2dof.py,
     # tests/test_planner.py) is its closed form
     assert registry.LINEAR_KINDS == tuple(k for k in ControllerKind if k not in (ControllerKind.FF_2DOF, ControllerKind.PLAN))
-    assert registry.DEFAULT_KIND is ControllerKind.FF_2DOF
+    assert registry.DEFAULT_KIND is ControllerKind.PLAN
     assert default_params("pi") == {"kp": 0.223, "ki": 0.0143}
     assert default_params(ControllerKind.PI_FFC_THESIS) == {
         "kp": 0.223, "ki": 0.0143, "a1": 5.0, "a2": 1.0, "b1": 6.0, "b2": 10.0, "L": 100.0}

@@ -1,4 +1,4 @@
-"""End to end: the default controller (ff-2dof) against the limit on the wire, robust, and with a planned manoeuvre.
+"""End to end: ff-2dof (the default before plan) against the limit on the wire, robust, and with a planned manoeuvre.
 
 Real processes (plantsim and the companion over loopback UDP, lockstep), the MCAP read back. The
 oracle is the causal limit (tools.design.causal_limit, tested against Middleton's bound) and
@@ -29,7 +29,7 @@ LIMIT_DEG = 21.5
 
 def _sitl(out: Path, duration: float, *extra: str) -> dict:
     cmd = [sys.executable, "-m", "tools", "sitl", "--duration", f"{duration:g}", "--amplitude", f"{STEP_DEG:g}",
-           "--no-plot", "--json", "--out", str(out), "--timeout", "240", *extra]
+           "--no-plot", "--json", "--out", str(out), "--timeout", "240", "--controller", "ff-2dof", *extra]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     return json.loads(p.stdout)
@@ -37,10 +37,10 @@ def _sitl(out: Path, duration: float, *extra: str) -> dict:
 
 @pytest.fixture(scope="module")
 def nominal(tmp_path_factory) -> dict:
-    return _sitl(tmp_path_factory.mktemp("ff2dof"), 40.0)  # the default controller
+    return _sitl(tmp_path_factory.mktemp("ff2dof"), 40.0)
 
 
-def test_default_is_ff_2dof_and_meets_the_wire_targets(nominal) -> None:
+def test_ff_2dof_meets_the_wire_targets(nominal) -> None:
     assert nominal["controller"] == "ff-2dof"
     m = nominal["step"]["true_roll"]
     assert m["settling_time_s"] <= 15.0

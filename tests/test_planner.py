@@ -259,11 +259,11 @@ def test_a_ramp_is_one_leg_from_where_it_began() -> None:
 
 
 def test_f16_lateral_flies_plan_without_controller() -> None:
-    # ff-2dof, the default, has tables for thesis-roll only (it refuses f16-lateral); plan needs none
+    # plan, the default, needs no table (ff-2dof has one for thesis-roll only and refuses f16-lateral)
     from companion.cli import config_from_args, parse_args
 
     assert config_from_args(parse_args(["--model", "f16-lateral"])).controller is ControllerKind.PLAN
-    assert config_from_args(parse_args([])).controller is ControllerKind.FF_2DOF
+    assert config_from_args(parse_args([])).controller is ControllerKind.PLAN
     assert config_from_args(parse_args(["--model", "f16-lateral", "--controller", "pi"])).controller is ControllerKind.PI
 
 

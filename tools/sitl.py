@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     from companion.registry import DEFAULT_KIND, ControllerKind, kind_names
 
     p.add_argument("--controller", default=None, choices=kind_names(),
-                   help=f"see 'companion --help' (default {DEFAULT_KIND.value}; on f16-lateral {ControllerKind.PLAN.value}; for a model file its controller key, else plan, as the companion)")
+                   help=f"see 'companion --help' (default {DEFAULT_KIND.value}; for a model file its controller key, else {ControllerKind.PLAN.value}, as the companion)")
     p.add_argument("--model", default=Model.THESIS_ROLL.value, metavar="MODEL",
                    help=f"what the plant flies and the controller is designed for: {', '.join(m.value for m in Model)} "
                    "(default thesis-roll), a PATH.toml model file, or jsbsim:NAME[@KCAS,FT] (a JSBSim aircraft; "
