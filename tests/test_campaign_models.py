@@ -30,8 +30,8 @@ def test_spec_takes_model_files_and_jsbsim_names(tmp_path) -> None:
     runs = spec.runs()
     assert [r["model"] for r in runs] == ["jsbsim:c172p", "jsbsim:pa28@100,3000", str(f), "f16-lateral", str(g)]
     # no controller in the spec: a model file's run flies what the companion flies on the file (its
-    # controller key, else plan)
-    assert runs[2]["controller"] == "plan" and runs[0]["controller"] == runs[3]["controller"] == "ff-2dof"
+    # controller key, else plan), the others the companion's default (plan)
+    assert runs[2]["controller"] == "plan" and runs[0]["controller"] == runs[3]["controller"] == "plan"
     assert runs[4]["controller"] == "pid"
     for bad, why in (("missing.toml", "cannot read"), ("jsbsim:c172p@fast", "@KCAS,FT"), ("nope", "unknown model")):
         with pytest.raises(SpecError, match=why) as ei:
