@@ -236,10 +236,13 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     """CPU per simulated second per process of a recorded lockstep flight, today's plant beside the
     plant busy-polling its link as it did by default before (``--lockstep-poll-ms 0.5``), the two
     interleaved so that the machine's load weighs on both alike; the median of ``rounds`` each."""
-    runs: dict[str, list[dict[str, Any]]] = {"now": [], "plant_polling_0.5ms": []}
+    runs: dict[str, list[dict[str, Any]]] = {"now": [], "plant_polling_0.5ms": [], "plan_default": []}
     for _ in range(rounds):
         runs["now"].append(bench_flight_cpu(duration))
         runs["plant_polling_0.5ms"].append(bench_flight_cpu(duration, plant_args=("--lockstep-poll-ms", "0.5")))
+        # the default controller's flight: plan, whose solver process is a child the companion reaps
+        # (its CPU is in the companion's figure)
+        runs["plan_default"].append(bench_flight_cpu(duration, controller="plan"))
     out: dict[str, Any] = {"duration_s": duration, "rounds": rounds, "load_average_1min": os.getloadavg()[0]}
     for name, rs in runs.items():
         keys = set.intersection(*(set(r["cpu_s"]) for r in rs))
@@ -260,6 +263,9 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
                      f"({old.get(k, math.nan) / duration:.4f}){stop:9.2f} ({stop / 120:.4f})"
                      + (f"{prev:11.2f} ({prev / 120:.4f})" if prev else ""))
     lines.append(f"  wall: {out['now']['wall_s']:.1f} s now, {out['plant_polling_0.5ms']['wall_s']:.1f} s with the plant polling")
+    pl = out["plan_default"]["cpu_s"]
+    lines.append(f"  the same flight with plan (the default controller): all {pl['all']:.2f} (plant {pl['plant']:.2f}, "
+                 f"companion with its solver process {pl.get('companion', math.nan):.2f}, writer {pl.get('writer', math.nan):.2f})")
     print("\n".join(lines), file=sys.stderr)
     out["table"] = lines
     return out
