@@ -354,21 +354,26 @@ def main(argv: list[str] | None = None) -> int:
                 amp = leg["to"] - leg["from"]
                 ratio = math.nan
                 what = ""
-                if leg["from_rest"] and not leg["ramp"] and math.isfinite(leg["settling_s"]):
+                # every settled leg against the single-step optimum for its size (and the case's
+                # preview): from rest that is its own limit; a leg that began while the roll still
+                # moved is compared with the same optimum, as the issue's "each leg within 1.5x of the
+                # single-step optimum for its size" asks (a leg cut short by the next change has no
+                # settling time to judge it at)
+                if not leg["ramp"] and math.isfinite(leg["settling_s"]):
                     if nmp:
                         key = ("lim", case.model, round(abs(amp), 2), round(leg["settling_s"], 1), case.preview_s)
                         if key not in lp_cache:
                             lp_cache[key] = _limit(num, den, amp, round(leg["settling_s"], 1), case.preview_s)
                         lim = lp_cache[key]
                         ratio = leg["undershoot_pct"] / lim if lim > 0 else math.nan
-                        what = f"limit {_fmt(lim, '{:.3g}')} %"
+                        what = f"limit {_fmt(lim, '{:.3g}')} %" + ("" if leg["from_rest"] else ", single step; not from rest")
                     else:
                         key = ("min", case.model, round(abs(amp), 2), 0.0, 0.0)
                         if key not in lp_cache:
                             lp_cache[key] = _min_time(num, den, amp)
                         tmin = lp_cache[key]
                         ratio = leg["settling_s"] / tmin if tmin > 0 else math.nan
-                        what = f"min time {_fmt(tmin)} s"
+                        what = f"min time {_fmt(tmin)} s" + ("" if leg["from_rest"] else ", single step; not from rest")
                 rows.append({**leg, "ratio": ratio, "against": what})
                 print(f"    leg {leg['from']:+.0f} -> {leg['to']:+.0f} deg at {leg['t0']:.1f} s: settles "
                       f"{_fmt(leg['settling_s'])} s, undershoot {_fmt(leg['undershoot_pct'])} %, overshoot "
