@@ -409,3 +409,47 @@ def test_a_moving_preview_waits_out_a_failed_solve_s_back_off() -> None:
         assert math.isfinite(s.u_rad) and abs(s.u_rad) <= LIMIT
     finally:
         ctrl.close()
+
+
+@pytest.mark.parametrize(("period_s", "slipped"), [(0.019, -10), (0.021, 10), (0.020, 0)])
+def test_a_realtime_loop_off_its_rate_is_flown_at_the_clock_s_time(period_s: float, slipped: int) -> None:
+    # realtime: the pilot hands in each tick's scheduler time; a loop 5 % fast (19 ms periods) has
+    # the model wait a tick about every 20 (the command repeated), a slow one catch up as often, so
+    # that after 200 ticks the model has flown the clock's time: 190 and 210 ticks of 20 ms
+    ctrl = _controller()
+    ctrl.synchronous = False
+    now = [100.0]
+    ctrl.clock = lambda: now[0]
+    try:
+        for _ in range(200):
+            now[0] += period_s
+            ctrl.step(0.0, 0.0)
+        assert abs(ctrl.slipped_ticks - slipped) <= 1, ctrl.slipped_ticks
+        ctrl.clock = None  # no time handed in (lockstep, a caller of its own): each step one tick
+        before = ctrl.slipped_ticks
+        for _ in range(50):
+            now[0] += 0.019
+            ctrl.step(0.0, 0.0)
+        assert ctrl.slipped_ticks == before
+    finally:
+        ctrl.close()
+
+
+def test_the_pilot_hands_a_realtime_plan_its_tick_s_time_and_lockstep_none() -> None:
+    from companion.config import CompanionConfig
+    from companion.pilot import Pilot
+    from protocol.clock import ClockKind
+
+    for clock, timed in ((ClockKind.REALTIME, True), (ClockKind.LOCKSTEP, False)):
+        ctrl = _controller()
+        ctrl.synchronous = False
+        try:
+            pilot = Pilot(CompanionConfig(clock=clock, controller="plan"), ctrl)
+            pilot.tick(12.5)  # not engaged: no step, but the tick's time is the scheduler's
+            assert (ctrl.clock is not None) is timed
+            if timed:
+                assert ctrl.clock() == 12.5
+            else:
+                assert ctrl.synchronous  # lockstep: each plan waited for at its tick, no clock
+        finally:
+            ctrl.close()
