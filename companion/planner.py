@@ -404,6 +404,8 @@ class RollPlanner:
         self._cost = cost
         self._cost_cols = np.arange(self.iv, nv, dtype=np.int32)  # the costs set per solve (legs' weights)
         self._optimal = highspy.HighsModelStatus.kOptimal
+        self._notset = highspy.HighsModelStatus.kNotset
+        self.retried = 0  # solves run again with presolve after HiGHS stopped without a status
         self.solves = 0
         self.time_limit_s = PLAN_TIME_LIMIT_S
 
@@ -567,6 +569,18 @@ class RollPlanner:
         self._h.run()
         self.solves += 1
         status = self._h.getModelStatus()
+        if status == self._notset:
+            # HiGHS's dual simplex can stop at its first iteration without a status on this LP from
+            # no useful basis (a cold solve: the first one, or after a failed one), where a solve
+            # with presolve finds the optimum (and the other way round at other settling times):
+            # the same solve once more with presolve switched, so that a cold solve's failure is
+            # not taken for a settling time no plan can meet
+            self._h.setOptionValue("presolve", "on")
+            self._h.setOptionValue("time_limit", self._h.getRunTime() + self.time_limit_s)
+            self._h.run()
+            self._h.setOptionValue("presolve", "off")
+            self.retried += 1
+            status = self._h.getModelStatus()
         info = self._h.getInfo()
         dt = time.perf_counter() - t0
         if status != self._optimal:

@@ -453,3 +453,21 @@ def test_the_pilot_hands_a_realtime_plan_its_tick_s_time_and_lockstep_none() -> 
                 assert ctrl.synchronous  # lockstep: each plan waited for at its tick, no clock
         finally:
             ctrl.close()
+
+
+@pytest.mark.parametrize(("num", "den", "settle_s", "settles"), [((-0.5, 2.0), (1.0, 3.0, 2.0, 0.0), 3.0, False),
+                                                                 ((-0.5, 2.0), (1.0, 3.0, 2.0, 0.0), 4.0, True),
+                                                                 ((20.0,), (1.0, 8.0, 0.0), 5.0, True)])
+def test_a_cold_solve_the_dual_simplex_stops_without_a_status_is_solved(num, den, settle_s: float, settles: bool) -> None:
+    # a fresh planner's first solve (no basis, no presolve) of these LPs: HiGHS 1.x's dual simplex
+    # stopped at its first iteration with "Not Set" (the right-half-plane file at 3 and 4 s, the
+    # minimum-phase one at 5 s), which read as "no plan settles by then"; the solve is run again with
+    # presolve and finds the optimum, as the same LP solved from an earlier solve's basis does
+    s = PlannerSettings(dt_s=0.1, horizon_s=25.0, aileron_limit_rad=LIMIT, bank_limit_rad=math.radians(75.0))
+    p = RollPlanner(num, den, s)
+    plan = p.solve(np.zeros(p.m), np.full(p.nk, AMP), r_before=0.0, settle_s=settle_s)
+    print(f"\n{num}/{den} at {settle_s:g} s: {plan.status}, solved again with presolve {p.retried} time(s)")
+    assert plan.ok, plan.status
+    # (3 s is below the least settling time the actuator allows this model, 3.34 s: the optimum is
+    # outside its band there, as it should be)
+    assert (plan.meta["outside_band_rad_s"] <= 1e-6 * AMP) is settles
