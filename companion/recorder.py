@@ -74,6 +74,15 @@ class RecorderStats:
     topics: dict[str, int] = field(default_factory=dict)
 
 
+def _single_threaded() -> bool:
+    """Whether this process has one thread, counted by the OS where it can (a library's own threads,
+    a Rust or C pool that ``threading`` never sees, make a fork unsafe too), else by ``threading``."""
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:
+        return threading.active_count() == 1
+
+
 class _ForkedWriter:
     """The writer as a fork of this process, with the part of ``subprocess.Popen`` the recorder uses."""
 
@@ -202,7 +211,7 @@ class Recorder:
         self._failed = False
         writer_argv = [path, str(chunk_size), str(flush_interval_s), str(int(max_bytes)), live or ""]
         self._proc: _ForkedWriter | subprocess.Popen[bytes]
-        if WRITER_START == "fork" and threading.active_count() == 1:
+        if WRITER_START == "fork" and _single_threaded():
             self._proc = _ForkedWriter(writer_argv)
         else:
             self._proc = subprocess.Popen(

@@ -155,3 +155,20 @@ def test_gathered_records_are_handed_over_every_gather_s_and_all_at_close(tmp_pa
     with open(path, "rb") as f:
         ticks = [json.loads(m.data)["tick"] for _s, c, m in make_reader(f).iter_messages() if c.topic == topics.CONTROL]
     assert ticks == list(range(151)) and rec.stats.dropped == 0
+
+
+def test_the_writer_is_forked_only_from_a_process_of_one_thread() -> None:
+    # a thread threading never sees (a library's own pool: here a raw _thread one) makes a fork
+    # unsafe as a threading.Thread does; the OS's count sees both (Python 3.12 warns on such a fork)
+    import subprocess
+    import sys
+
+    code = ("import _thread, threading, time\n"
+            "from companion.recorder import _single_threaded\n"
+            "alone = _single_threaded()\n"
+            "_thread.start_new_thread(time.sleep, (5,))\n"
+            "time.sleep(0.1)\n"
+            "print(alone, _single_threaded(), threading.active_count())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "False", "1"]
