@@ -51,6 +51,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -565,10 +566,8 @@ class RollPlanner:
         self._h.changeColsBounds(nk, y_cols, np.full(nk, min(ylo, y0m)), np.full(nk, max(yhi, y0m)))
         ulast = np.array([self.iu + nk - 1], dtype=np.int32)
         self._h.changeColsBounds(1, ulast, np.array([u_end]), np.array([u_end]))
-        self._h.setOptionValue("time_limit", self._h.getRunTime() + self.time_limit_s)
-        self._h.run()
+        status = self._run()
         self.solves += 1
-        status = self._h.getModelStatus()
         if status == self._notset:
             # HiGHS's dual simplex can stop at its first iteration without a status on this LP from
             # no useful basis (a cold solve: the first one, or after a failed one), where a solve
@@ -576,11 +575,9 @@ class RollPlanner:
             # the same solve once more with presolve switched, so that a cold solve's failure is
             # not taken for a settling time no plan can meet
             self._h.setOptionValue("presolve", "on")
-            self._h.setOptionValue("time_limit", self._h.getRunTime() + self.time_limit_s)
-            self._h.run()
+            status = self._run()
             self._h.setOptionValue("presolve", "off")
             self.retried += 1
-            status = self._h.getModelStatus()
         info = self._h.getInfo()
         dt = time.perf_counter() - t0
         if status != self._optimal:
@@ -597,6 +594,13 @@ class RollPlanner:
         return Plan(u, y, xs, "optimal", dt, int(info.simplex_iteration_count), max(under), max(over), g,
                     {"outside_band_rad_s": outside, "settle_s": settle_s, "legs": float(len(legs)),
                      "undershoot_leg0_rad": under[0], "overshoot_leg0_rad": over[0]})
+
+    def _run(self) -> Any:  # highspy.HighsModelStatus (highspy is imported in __init__ only)
+        """One HiGHS run within :attr:`time_limit_s` of its own (HiGHS's run clock adds up over the
+        planner's life, so the limit is set from it each time); the model status."""
+        self._h.setOptionValue("time_limit", self._h.getRunTime() + self.time_limit_s)
+        self._h.run()
+        return self._h.getModelStatus()
 
     def _set_legs(self, r: NDArray[np.float64], r_before: float, y_now: float, y_off: float, g: float,
                   since_change_s: float, settle_s: float) -> list[dict[str, float]]:
