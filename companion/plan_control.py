@@ -605,15 +605,12 @@ class PlanController:
         on the model's output (forgetting over 20 s), for each delay of it (realtime; lockstep: none),
         and the delay in use moved to the best fit when it fits clearly better."""
         lam = math.exp(-self.dt_s / 20.0)
-        if not self._timed():  # lockstep: the roll is measured at the tick, delay 0
-            phi = float(self._h_phi[k % self._h_n])
-            self._sxx[0] = lam * float(self._sxx[0]) + phi * phi
-            self._sxy[0] = lam * float(self._sxy[0]) + phi * psi
-            return
-        n = self._n_lag
+        n = self._n_lag if self._timed() else 1  # lockstep: the roll is measured at the tick, delay 0
         phis = self._h_phi[(k - np.arange(n)) % self._h_n]
-        self._sxx = lam * self._sxx + phis * phis
-        self._sxy = lam * self._sxy + phis * psi
+        self._sxx[:n] = lam * self._sxx[:n] + phis * phis
+        self._sxy[:n] = lam * self._sxy[:n] + phis * psi
+        if n == 1:
+            return
         self._syy = lam * self._syy + psi * psi
         ok = self._sxx > 0.0
         if not ok.any():
