@@ -373,7 +373,7 @@ SIMPLEX_TIME_LIMIT_S = 20.0
 largest LPs here take about 2.5 s)."""
 
 
-def lp_sampling(den: ArrayLike, settling_time_s: float) -> tuple[float, float]:
+def lp_sampling(den: ArrayLike, settling_time_s: float, *, minimum_phase: bool = False) -> tuple[float, float]:
     """``(dt_s, horizon_s)`` of the LP for a settling time on a plant with denominator ``den``.
 
     0.1 s and 70 s (the shipped table's) for a slow step; finer for a fast one (0.05 s from 0.5 s,
@@ -381,6 +381,14 @@ def lp_sampling(den: ArrayLike, settling_time_s: float) -> tuple[float, float]:
     integrator to come to rest (five time constants, within 10-70 s; at most 30 s at 0.02 s, to
     keep the LP small). A horizon too short for a slow mode makes a fast settling time look
     infeasible: the plant must be at rest by the end.
+
+    ``minimum_phase`` (no zero forces an undershoot: the LP only tells whether the step can settle by
+    then): at most 30 s at 0.05 s too. The aileron holds the bank against the slow mode and brings it
+    to rest well before five of its time constants: on f16-lateral (its spiral mode at 0.067 rad/s,
+    74 s for five) the same steps settle and the same do not at 1.10, 1.12 and 1.14 s with 30 s as
+    with 70 s, five times as fast (0.7 s a solve against 3-5 s). A horizon too short could only
+    make a settling time look infeasible, so the least time it gives is never shorter than the
+    70 s one's.
     """
     poles = np.roots(np.trim_zeros(np.asarray(den, float), "f"))
     slow = [abs(p.real) for p in poles if abs(p) > 1e-9 and abs(p.real) > 1e-9]
@@ -388,7 +396,7 @@ def lp_sampling(den: ArrayLike, settling_time_s: float) -> tuple[float, float]:
     ts = float(settling_time_s)
     horizon = float(np.clip(ts + tail, 10.0, 70.0))
     dt = 0.1 if ts >= 5.0 else (0.05 if ts >= 0.5 else 0.02)
-    if dt < 0.05:
+    if dt < 0.05 or (minimum_phase and dt < 0.1):
         horizon = min(horizon, 30.0)
     return dt, horizon
 
@@ -396,7 +404,7 @@ def lp_sampling(den: ArrayLike, settling_time_s: float) -> tuple[float, float]:
 def problem_at(base: LimitProblem, settling_time_s: float) -> LimitProblem:
     """``base`` with the sampling of :func:`lp_sampling` for ``settling_time_s`` (its preview
     rounded to whole samples)."""
-    dt, horizon = lp_sampling(base.den, settling_time_s)
+    dt, horizon = lp_sampling(base.den, settling_time_s, minimum_phase=not has_rhp_zero(base.num))
     return dataclasses.replace(base, dt_s=dt, horizon_s=horizon, preview_s=round(base.preview_s / dt) * dt)
 
 
