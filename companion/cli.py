@@ -38,7 +38,7 @@ from protocol.clock import ClockKind
 from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
 from protocol.mavlink import dialect
-from protocol.modelfile import is_model_path, parse_model_text
+from protocol.modelfile import ModelFile, is_model_path, parse_model_text
 from protocol.signing import load_key
 
 __all__ = ["build_parser", "config_from_args", "main"]
@@ -266,26 +266,38 @@ F16_DEFAULT = DEFAULT_KIND
 the actuator-limited minimum time (``make bench-plan``)."""
 
 
-def _controller(value: str | None, model: str) -> str:
+def _controller(value: str | None, model: str, mf: ModelFile | None = None) -> str:
     """The kind flown: ``--controller``, else the model file's ``controller`` (the kind ``tools identify``
-    validated the model with), else the default for the model."""
+    validated the model with), else the default for the model (``mf``: the file, read already)."""
     if value is not None:
         return controller_kind(value)
     if is_model_path(model):
-        asked = _file_controller(model)
+        asked = _file_controller(model, mf)
         return controller_kind(asked) if asked is not None else FILE_MODEL_DEFAULT
     return F16_DEFAULT if model == Model.F16_LATERAL.value else DEFAULT_KIND
 
 
-def _file_controller(path: str) -> str | None:
-    """A model file's ``controller`` (checked against the registry), None without one or unreadable
-    (the model's own reading says why)."""
+def _read_model_file(path: str) -> ModelFile:
+    """A ``--model`` file, read and checked (ConfigError naming the option, the file and what is wrong)."""
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read()
-    except OSError:
-        return None
-    asked = parse_model_text(text, source=path).controller
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError("--model", f"cannot read model file {path!r}: {getattr(exc, 'strerror', None) or exc}") from None
+    return parse_model_text(text, source=path)
+
+
+def _file_controller(path: str, mf: ModelFile | None = None) -> str | None:
+    """A model file's ``controller`` (checked against the registry), None without one or unreadable
+    (the model's own reading says why); ``mf``: the file, read already."""
+    if mf is None:
+        try:
+            with open(path, encoding="utf-8") as f:
+                text = f.read()
+        except (OSError, UnicodeDecodeError):
+            return None
+        mf = parse_model_text(text, source=path)
+    asked = mf.controller
     if asked is not None:
         try:
             controller_kind(asked)
@@ -295,29 +307,17 @@ def _file_controller(path: str) -> str | None:
     return asked
 
 
-def _model(value: str) -> Model | RollModel:
+def _model(value: str, mf: ModelFile | None = None) -> Model | RollModel:
     if not is_model_path(value):
         try:
             return Model(value)
         except ValueError:
             known = ", ".join(m.value for m in Model)
             raise ConfigError("--model", f"unknown model {value!r}; known: {known}, or a PATH.toml model file") from None
-    try:
-        with open(value, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as exc:
-        raise ConfigError("--model", f"cannot read model file {value!r}: {exc.strerror}") from None
-    mf = parse_model_text(text, source=value)
+    if mf is None:
+        mf = _read_model_file(value)
     num, den = mf.roll_tf()
     return RollModel(f"{mf.name} ({value})", num, den)
-
-
-def _model_airspeed(value: str) -> float | None:
-    """A model file's reference airspeed (``airspeed_m_s``), None for a built-in or a file without one."""
-    if not is_model_path(value):
-        return None
-    with open(value, encoding="utf-8") as f:  # read (and checked) by _model just before
-        return parse_model_text(f.read(), source=value).airspeed_m_s
 
 
 def _excitation(args: argparse.Namespace) -> Excitation | None:
@@ -347,7 +347,12 @@ def _load_plan(path: str | None, bank_limit_rad: float) -> ReferencePlan | None:
     return parse_plan(text, bank_limit_rad=bank_limit_rad, source=path)
 
 
-def config_from_args(args: argparse.Namespace) -> CompanionConfig:
+def config_from_args(args: argparse.Namespace, model_file: ModelFile | None = None) -> CompanionConfig:
+    """The configuration ``args`` ask for (``model_file``: the ``--model`` file, read already; read here
+    once if it is a file and not given)."""
+    mf = model_file
+    if mf is None and is_model_path(args.model):
+        mf = _read_model_file(args.model)
     return CompanionConfig(
         connect=args.connect,
         baud=args.baud,
@@ -356,10 +361,10 @@ def config_from_args(args: argparse.Namespace) -> CompanionConfig:
         target_sysid=args.target_sysid,
         rate_hz=args.rate,
         clock=ClockKind(args.clock),
-        controller=_controller(args.controller, args.model),
-        model=_model(args.model),
-        model_source=args.model if is_model_path(args.model) else None,
-        reference_airspeed_m_s=_model_airspeed(args.model),
+        controller=_controller(args.controller, args.model, mf),
+        model=_model(args.model, mf),
+        model_source=args.model if mf is not None else None,
+        reference_airspeed_m_s=mf.airspeed_m_s if mf is not None else None,
         params=parse_params(args.param),
         reference=args.reference,
         reference_plan=_load_plan(args.reference_file, math.radians(args.bank_limit)),
@@ -484,9 +489,10 @@ def main(argv: list[str] | None = None) -> int:
         print(example_config(build_parser()), end="")
         return 0
     try:
-        config = config_from_args(args)
+        mf = _read_model_file(args.model) if is_model_path(args.model) else None
+        config = config_from_args(args, mf)
         # the kind a model file names (None: none named, or no file), for the fallback and the log
-        file_kind = _file_controller(args.model) if is_model_path(args.model) else None
+        file_kind = _file_controller(args.model, mf) if mf is not None else None
 
         # built once, here (a bad parameter fails before the link opens), and flown by run()
         try:
