@@ -7,11 +7,13 @@ stdout when it is there, flying the previous plan and its feedback in the meanti
 strings, each after a 4-byte little-endian length.
 
 The first message builds the planner (``num``, ``den``, ``settings``) and chooses the settling
-time every leg is planned for (:func:`choose_settle_s`, which solves no LP at a settling time
-Middleton's bound rules out); the answer carries it and the plan of a
+time a step of ``amplitude`` (30 deg) is planned for (:func:`choose_settle_s`, which solves no LP
+at a settling time Middleton's bound rules out); the answer carries it and the plan of a
 unit step from rest (the shape the flight flies for the first ticks after a reference jump, while
-the solve for the jump runs). Then each request is one :meth:`RollPlanner.solve`; a plan that
-cannot settle by the asked time is solved again with 1.25 x the time (at most four times).
+the solve for the jump runs: the plan of a step of ``first``, the step the flight expects, scaled). Then each request is one :meth:`RollPlanner.solve`, planned for the
+settling time of its leg's size (:class:`SettleTable`: a smaller step has more of the actuator to
+itself and may settle sooner, a larger one may need longer; each size searched once); a plan that
+cannot settle by that time is solved again with 1.25 x the time (at most four times).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["read_msg", "write_msg", "choose_settle_s", "undershoot_floor", "unstable_zeros", "main"]
+__all__ = ["read_msg", "write_msg", "choose_settle_s", "undershoot_floor", "unstable_zeros", "SettleTable", "main"]
 
 SETTLE_GRID_S = (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0,
                  11.0, 12.0, 13.0, 14.0, 15.0, 17.0, 20.0)
@@ -142,6 +144,12 @@ def undershoot_floor(planner: Any, amplitude_rad: float, settle_s: float,
     return floor
 
 
+def _passes(plan: Any, amplitude_rad: float, budget_rad: float) -> bool:
+    """A plan of a step from rest that settles (inside its band to ``1e-6 |A|`` rad s) within the budget."""
+    return bool(plan.ok and plan.meta["outside_band_rad_s"] <= 1e-6 * abs(amplitude_rad)
+                and plan.undershoot_rad <= budget_rad)
+
+
 def choose_settle_s(planner: Any, amplitude_rad: float, undershoot_budget: float,
                     *, skip: bool = False) -> tuple[float, Any]:
     """The shortest settling time of :data:`SETTLE_GRID_S` at which a step of ``amplitude_rad`` from rest
@@ -175,7 +183,7 @@ def choose_settle_s(planner: Any, amplitude_rad: float, undershoot_budget: float
         if not plan.ok:
             continue
         best = (ts, plan)
-        if plan.meta["outside_band_rad_s"] <= 1e-6 * abs(amplitude_rad) and plan.undershoot_rad <= budget:
+        if _passes(plan, amplitude_rad, budget):
             return ts, plan
     if best is None:
         # none passed, and none of the longer ones solved: the longest that does (as without skip)
@@ -187,8 +195,81 @@ def choose_settle_s(planner: Any, amplitude_rad: float, undershoot_budget: float
     return best
 
 
-def _solve(planner: Any, req: dict[str, Any]) -> dict[str, Any]:
+SIZE_BUCKET = 1.05
+"""Leg sizes within this ratio of each other share one settling time (:class:`SettleTable`)."""
+
+
+class SettleTable:
+    """The settling time each leg is planned for, by the leg's size: a leg smaller than the first
+    message's step (30 deg) gets :func:`choose_settle_s`'s for a step of its size from rest,
+    searched once per size (sizes within :data:`SIZE_BUCKET` share it); a larger one the first
+    step's (and :func:`_solve`'s re-solves at 1.25 x where it cannot settle by then).
+
+    One settling time for every leg left a small step's authority unused: the right-half-plane
+    file's 5 deg step settled in 3.8 s where its budget allows 2.5 s. A larger step is not searched:
+    its own search's time (thesis-roll at 60 deg: 15 s for the budget's 8 %) flew at 1.37x the
+    limit, the 30 deg step's 12 s at 1.22x (``make bench-plan``). The chosen time never falls as
+    the step grows (a smaller step can fly the larger one's plan scaled down: its band is no
+    narrower, its aileron within the same limits), so a size between two searched ones is searched
+    only between their times, and one between two equal times is not searched at all.
+    """
+
+    def __init__(self, planner: Any, budget: float, amplitude_rad: float, settle_s: float) -> None:
+        self.planner = planner
+        self.budget = float(budget)
+        self.zeros = unstable_zeros(planner)
+        self.first = self._key(amplitude_rad)
+        self.times: dict[int, float] = {self.first: float(settle_s)}
+        self.searches = 0  # sizes searched after the first
+        grid = [ts for ts in SETTLE_GRID_S if ts <= 0.8 * planner.settings.horizon_s]
+        self.grid = grid or [float(settle_s)]
+
+    @staticmethod
+    def _key(size_rad: float) -> int:
+        return int(round(math.log(abs(size_rad)) / math.log(SIZE_BUCKET)))
+
+    def settle_for(self, size_rad: float, default_s: float) -> float:
+        """The settling time for a leg of ``size_rad`` (``default_s`` for a hold: no leg to settle)."""
+        size = abs(float(size_rad))
+        if not (math.isfinite(size) and size >= self.planner.settings.min_leg_rad):
+            return default_s
+        key = min(self._key(size), self.first)  # a larger step: the first one's
+        if key in self.times:
+            return self.times[key]
+        lo = max((v for k, v in self.times.items() if k < key), default=0.0)
+        hi = min((v for k, v in self.times.items() if k > key), default=math.inf)
+        ts = hi if lo >= hi else self._search(size, lo, hi)
+        self.times[key] = ts
+        return ts
+
+    def _search(self, size: float, lo: float, hi: float) -> float:
+        """The shortest grid time in ``[lo, hi)`` at which a step of ``size`` from rest passes; ``hi``
+        (which a larger step passed at) if none does."""
+        self.searches += 1
+        p = self.planner
+        budget = self.budget * size
+        x0 = np.zeros(p.m)
+        ref = np.full(p.nk, size)
+        cands = [ts for ts in self.grid if lo <= ts < hi]
+        for ts in cands:
+            if self.zeros and SKIP_MARGIN * undershoot_floor(p, size, ts, self.zeros) > budget:
+                continue
+            if _passes(p.solve(x0, ref, r_before=0.0, settle_s=ts), size, budget):
+                return ts
+        return hi
+
+
+def _leg_size(planner: Any, req: dict[str, Any]) -> float:
+    """The size of the leg a request's plan starts in [rad] (as :meth:`RollPlanner.legs` counts it)."""
+    leg = planner.legs(np.asarray(req["ref"], float), float(req["r_before"]), float(req["since"]),
+                       float(req["settle"]))[0]
+    return abs(float(leg["b"]) - float(leg["a"]))
+
+
+def _solve(planner: Any, req: dict[str, Any], table: SettleTable | None = None) -> dict[str, Any]:
     settle = float(req["settle"])
+    if table is not None:
+        settle = table.settle_for(_leg_size(planner, req), settle)
     tries = 0
     total_s = 0.0
     while True:
@@ -206,8 +287,9 @@ def _solve(planner: Any, req: dict[str, Any]) -> dict[str, Any]:
             "undershoot": plan.undershoot_rad, "overshoot": plan.overshoot_rad}
 
 
-def _start(fin: IO[bytes], fout: IO[bytes]) -> Any:
-    """The planner the first message asks for, its answer written; or the exit code (an int) if none."""
+def _start(fin: IO[bytes], fout: IO[bytes]) -> SettleTable | int:
+    """The planner the first message asks for (in its settling times' table), its answer written; or
+    the exit code if none."""
     from companion.planner import PlannerSettings, RollPlanner
 
     init = read_msg(fin)
@@ -218,13 +300,23 @@ def _start(fin: IO[bytes], fout: IO[bytes]) -> Any:
         planner = RollPlanner(init["num"], init["den"], settings, sampled=init.get("sampled"))
         # skip: the same settling time after a few solves instead of twenty on thesis-roll (0.3 of the
         # worker's 0.85 CPU s), its plan equal to the full search's within the LP's tolerances
-        settle, unit = choose_settle_s(planner, init["amplitude"], init["budget"], skip=True)
-        write_msg(fout, {"ok": True, "settle": settle, "unit_u": (unit.u / init["amplitude"]).tolist(),
-                         "unit_y": (unit.y / init["amplitude"]).tolist(), "m": planner.m})
+        amp = float(init["amplitude"])
+        settle, unit = choose_settle_s(planner, amp, init["budget"], skip=True)
+        table = SettleTable(planner, init["budget"], amp, settle)
+        first = float(init.get("first", amp))
+        if table._key(first) < table.first:
+            # the step expected is smaller: the shape its first ticks fly is its own plan's
+            first_s = table.settle_for(first, settle)
+            unit = planner.solve(np.zeros(planner.m), np.full(planner.nk, first), r_before=0.0, settle_s=first_s)
+            if not unit.ok:
+                raise ValueError(f"no plan of a {math.degrees(first):g} deg step: {unit.status}")
+            amp = first
+        write_msg(fout, {"ok": True, "settle": settle, "unit_u": (unit.u / amp).tolist(),
+                         "unit_y": (unit.y / amp).tolist(), "m": planner.m})
     except Exception as exc:  # reported to the flight process, which refuses to build
         write_msg(fout, {"ok": False, "error": f"{type(exc).__name__}: {exc}"})
         return 2
-    return planner
+    return table
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -235,18 +327,18 @@ def main(argv: list[str] | None = None) -> int:
     fin, fout = sys.stdin.buffer, sys.stdout.buffer
     gc.disable()
     try:
-        planner = _start(fin, fout)
+        table = _start(fin, fout)
     finally:
         gc.freeze()
         gc.enable()
-    if isinstance(planner, int):
-        return planner
+    if isinstance(table, int):
+        return table
     while True:
         req = read_msg(fin)
         if req is None:
             return 0
         try:
-            write_msg(fout, _solve(planner, req))
+            write_msg(fout, _solve(table.planner, req, table))
         except Exception as exc:  # one bad request: the flight keeps its plan
             write_msg(fout, {"id": req.get("id", -1), "status": f"error: {type(exc).__name__}: {exc}"})
 

@@ -11,7 +11,7 @@ from companion.controller import ControllerSpec
 from companion.design.models import Model, RollModel
 from companion.envelope import EnvelopeLimits
 from companion.references import ReferencePlan
-from companion.registry import DEFAULT_KIND, controller_kind, entry, kind_name
+from companion.registry import DEFAULT_KIND, ControllerKind, controller_kind, entry, kind_name
 from protocol import ids
 from protocol.clock import ClockKind
 from protocol.connection import parse_connection
@@ -197,6 +197,9 @@ class CompanionConfig:
         params = dict(self.params)
         if entry(self.controller).preview and self.effective_preview_s > 0.0:
             params["preview_s"] = self.effective_preview_s
+        if (self.controller == ControllerKind.PLAN and self.reference == "step" and self.reference_plan is None
+                and self.excitation is None and "amplitude_deg" not in params):
+            params["amplitude_deg"] = round(abs(math.degrees(self.amplitude_rad)), 9)  # the step it will fly
         return ControllerSpec(kind=self.controller, model=self.model, params=params)
 
     def as_json_dict(self) -> dict[str, Any]:

@@ -93,11 +93,17 @@ class PlanParams:
     horizon_s : float
         Plan length [s] (at least ``preview_s`` + :data:`PREVIEW_SETTLE_S`).
     undershoot_budget : float
-        The undershoot [fraction of the step] the planner may spend for speed: the settling time
-        planned for is the shortest at which a 30 deg step from rest undershoots no more than this
-        (a minimum-phase roll loop: the fastest the actuator allows).
+        The undershoot [fraction of the step] the planner may spend for speed: each leg is planned
+        for the shortest settling time at which a step of its size from rest undershoots no more
+        than this (a minimum-phase roll loop: the fastest the actuator allows;
+        :class:`companion._plan_worker.SettleTable`).
     gain_replan : float
         Re-plan when the gain estimate moved by this fraction from the plan's (0: never estimate).
+    amplitude_deg : float
+        The step expected [deg] (the companion sets it to ``--amplitude`` for a step reference): a
+        jump of the reference flies the planner's own plan of a step this size from rest, scaled,
+        until the jump's own plan arrives (``plan_delay_s``). Below 30 deg its settling time is
+        searched at start, so that those first ticks fly the shape its plan goes on with.
     """
 
     kp: float = 0.5
@@ -108,6 +114,7 @@ class PlanParams:
     horizon_s: float = 25.0
     undershoot_budget: float = 0.08
     gain_replan: float = 0.05
+    amplitude_deg: float = 30.0
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
@@ -256,7 +263,8 @@ class PlanController:
         # bit as the solver process would make: marshal keeps every float's bits)
         sampled = [np.asarray(v, float).tolist() for v in model_zoh(num, den, settings.dt_s, settings.time_constant_s)]
         self._pipe.send({"num": [float(v) for v in num], "den": [float(v) for v in den], "settings": s_dict,
-                         "sampled": sampled, "amplitude": math.radians(30.0), "budget": float(p.undershoot_budget)})
+                         "sampled": sampled, "amplitude": math.radians(30.0), "first": math.radians(p.amplitude_deg),
+                         "budget": float(p.undershoot_budget)})
         try:
             init = self._pipe.poll(60.0)
         except EOFError:

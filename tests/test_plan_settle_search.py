@@ -21,7 +21,14 @@ import numpy as np
 import pytest
 from lp_tolerance import HIGHS_FEASIBILITY_TOL
 
-from companion._plan_worker import SETTLE_GRID_S, choose_settle_s, undershoot_floor, unstable_zeros
+from companion._plan_worker import (
+    SETTLE_GRID_S,
+    SettleTable,
+    _solve,
+    choose_settle_s,
+    undershoot_floor,
+    unstable_zeros,
+)
 from companion.design.models import roll_model
 from companion.plan_control import PREVIEW_SETTLE_S, PlanParams
 from companion.planner import PlannerSettings, RollPlanner
@@ -130,6 +137,55 @@ def test_skip_picks_the_same_settling_time_after_fewer_solves(model: str, deg: f
     for ts, plan in seen:
         if plan.ok and plan.meta["outside_band_rad_s"] <= 1e-6 * amp:
             assert undershoot_floor(old, amp, ts, zs) <= plan.undershoot_rad, ts
+
+
+TABLE_CASES = [("nmp-file", (5.0, 60.0, 10.0, 2.0)), ("thesis-roll", (5.0, 60.0, 10.0, 2.0)),
+               ("f16-lateral", (5.0, 60.0, 2.0))]
+
+
+@pytest.mark.parametrize(("model", "sizes"), TABLE_CASES, ids=[m for m, _ in TABLE_CASES])
+def test_each_leg_size_gets_the_settling_time_of_its_own_step(model: str, sizes: tuple[float, ...]) -> None:
+    # the table (begun, as the worker begins it, with the 30 deg step's time) against a search of its
+    # own for each smaller size on a fresh planner: the same time, after no more solves (fewer where
+    # the sizes already searched bound it); a larger size: the 30 deg step's, after no solve
+    p = _planner(model)
+    ts30, _ = choose_settle_s(p, math.radians(30.0), BUDGET, skip=True)
+    table = SettleTable(p, BUDGET, math.radians(30.0), ts30)
+    got = {30.0: ts30}
+    for deg in sizes:
+        fresh = _planner(model)
+        want, _ = choose_settle_s(fresh, math.radians(deg), BUDGET, skip=True) if deg < 30.0 else (ts30, None)
+        before = p.solves
+        got[deg] = table.settle_for(math.radians(deg), 99.0)
+        print(f"\n{model} {deg:g} deg: {got[deg]:g} s after {p.solves - before} solves "
+              f"({fresh.solves} in a search of its own)")
+        assert got[deg] == want
+        assert p.solves - before <= (fresh.solves if deg < 30.0 else 0)
+        # asked again: no solve
+        before = p.solves
+        assert table.settle_for(-math.radians(deg), 99.0) == got[deg]
+        assert p.solves == before
+    times = [got[d] for d in sorted(got)]
+    assert times == sorted(times)  # never sooner for a larger step
+    assert table.settle_for(0.5 * p.settings.min_leg_rad, 99.0) == 99.0  # a hold: the default
+
+
+def test_the_right_half_plane_file_settles_a_small_step_sooner_than_a_large_one() -> None:
+    # a 5 deg step has six times the actuator a 30 deg step has, relative to its size: planned for the
+    # 30 deg step's time it settled in 3.8 s, where its own budget allows 2.5 s
+    p = _planner("nmp-file")
+    ts30, _ = choose_settle_s(p, math.radians(30.0), BUDGET, skip=True)
+    table = SettleTable(p, BUDGET, math.radians(30.0), ts30)
+    amp = math.radians(5.0)
+    req = {"id": 1, "x0": [0.0] * p.m, "ref": [amp] * p.nk, "u_prev": 0.0, "y_off": 0.0, "gain": 1.0,
+           "y_now": 0.0, "r_before": 0.0, "since": 0.0, "settle": ts30}
+    ans = _solve(p, req, table)
+    old = _solve(p, req)
+    print(f"\n5 deg: planned for {ans['settle']:g} s (the 30 deg step's {ts30:g} s), undershoot "
+          f"{100 * ans['undershoot'] / amp:.3f} % ({100 * old['undershoot'] / amp:.3f} %)")
+    assert ans["status"] == "optimal" and ans["tries"] == 1
+    assert ans["settle"] < ts30 and ans["settle"] == table.settle_for(amp, 0.0)
+    assert ans["undershoot"] <= BUDGET * amp
 
 
 def test_the_floor_is_the_lps_own_bound_where_the_actuator_has_no_limits() -> None:

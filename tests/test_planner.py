@@ -267,6 +267,43 @@ def test_f16_lateral_flies_plan_without_controller() -> None:
     assert config_from_args(parse_args(["--model", "f16-lateral", "--controller", "pi"])).controller is ControllerKind.PI
 
 
+def test_the_step_to_fly_is_the_one_its_first_ticks_are_shaped_for() -> None:
+    # a step reference tells plan its size (the shape flown until the jump's own plan arrives, and the
+    # settling time searched for it); a reference file, another shape or an explicit --param does not
+    from companion.cli import config_from_args, parse_args
+
+    def params(*argv: str) -> dict[str, float]:
+        return dict(config_from_args(parse_args(list(argv))).controller_spec().params)
+
+    assert params("--amplitude", "5")["amplitude_deg"] == 5.0
+    assert params("--amplitude", "-12")["amplitude_deg"] == 12.0
+    assert params()["amplitude_deg"] == 30.0
+    assert "amplitude_deg" not in params("--reference", "sine")
+    assert "amplitude_deg" not in params("--controller", "ff-2dof")
+    assert params("--amplitude", "5", "--param", "amplitude_deg=20")["amplitude_deg"] == 20.0
+
+
+def test_a_five_deg_step_flies_its_own_shape_from_the_first_tick() -> None:
+    # the right-half-plane file at 5 deg: the worker searches the 5 deg step's settling time (2.5 s,
+    # where the 30 deg step's is 4 s) and hands over that plan's shape, so that the 0.5 s before the
+    # jump's own plan fly what that plan goes on with
+    num, den = (-0.5, 2.0), (1.0, 3.0, 2.0, 0.0)
+    amp = math.radians(5.0)
+    shapes = {}
+    for deg in (30.0, 5.0):
+        ctrl = build_plan_controller(PlanParams(amplitude_deg=deg), num, den, 0.02, math.radians(21.5))
+        try:
+            shapes[deg] = (ctrl.settle_s, ctrl._unit.copy())
+        finally:
+            ctrl.close()
+    assert shapes[5.0][0] == shapes[30.0][0]  # the 30 deg step's settling time, as described
+    p = RollPlanner(num, den, PlannerSettings(horizon_s=25.0))
+    own = p.solve(np.zeros(p.m), np.full(p.nk, amp), r_before=0.0, settle_s=2.5)
+    first = np.repeat(own.u / amp, 5)[:25]
+    assert np.max(np.abs(shapes[5.0][1][:25] - first)) < 1e-3  # per unit step: within the LP's flat optimum
+    assert np.max(np.abs(shapes[30.0][1][:25] - first)) > 0.1  # the 30 deg shape is not it
+
+
 def test_a_late_answer_asks_further_ahead() -> None:
     ctrl = _controller()  # 0.5 s ahead at 50 Hz: 25 ticks
     try:

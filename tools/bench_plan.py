@@ -183,6 +183,28 @@ def _limit(num: Any, den: Any, amp_deg: float, ts: float, preview_s: float) -> f
     return sol.undershoot_pct if sol.status == "optimal" else math.nan
 
 
+def _least_time(num: Any, den: Any, amp_deg: float, undershoot_pct: float, preview_s: float, ts_max: float) -> float:
+    """The shortest 2 % settling time [s] at which the limit LP's undershoot is no more than
+    ``undershoot_pct`` (bisection to 0.02 s; the limit falls as the settling time grows): where the
+    limit curve is steep, the distance to it along the time axis (a right-half-plane zero at 4 rad/s:
+    7.5x less undershoot for 0.5 s more, so 0.04 s of a measured settling time is 1.15x)."""
+    if not (math.isfinite(undershoot_pct) and math.isfinite(ts_max) and ts_max > 0.2):
+        return math.nan
+    hi = ts_max
+    lim = _limit(num, den, amp_deg, hi, preview_s)
+    if not (math.isfinite(lim) and lim <= undershoot_pct):
+        return hi  # no sooner than flown
+    lo = 0.2
+    while hi - lo > 0.02:
+        mid = 0.5 * (lo + hi)
+        v = _limit(num, den, amp_deg, mid, preview_s)
+        if math.isfinite(v) and v <= undershoot_pct:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def _min_time(num: Any, den: Any, amp_deg: float) -> float:
     """The shortest 2 % settling time the actuator allows a step (LP feasibility, bisection to 0.05 s)."""
     from tools.design.causal_limit import LimitProblem, solve_limit
@@ -352,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
             rows = []
             for leg in f.legs:
                 amp = leg["to"] - leg["from"]
-                ratio = math.nan
+                ratio = ratio_time = math.nan
                 what = ""
                 # every settled leg against the single-step optimum for its size (and the case's
                 # preview): from rest that is its own limit; a leg that began while the roll still
@@ -366,7 +388,16 @@ def main(argv: list[str] | None = None) -> int:
                             lp_cache[key] = _limit(num, den, amp, round(leg["settling_s"], 1), case.preview_s)
                         lim = lp_cache[key]
                         ratio = leg["undershoot_pct"] / lim if lim > 0 else math.nan
-                        what = f"limit {_fmt(lim, '{:.3g}')} %" + ("" if leg["from_rest"] else ", single step; not from rest")
+                        what = f"limit {_fmt(lim, '{:.3g}')} %"
+                        if case.model.startswith("@"):  # a model file: its limit also along the time axis
+                            tkey = ("time", case.model, round(abs(amp), 2), round(leg["undershoot_pct"], 4), case.preview_s)
+                            if tkey not in lp_cache:
+                                lp_cache[tkey] = _least_time(num, den, amp, leg["undershoot_pct"], case.preview_s,
+                                                             round(leg["settling_s"], 2))
+                            t_least = lp_cache[tkey]
+                            ratio_time = leg["settling_s"] / t_least if t_least > 0 else math.nan
+                            what += f"; in time {_fmt(ratio_time)} x: that undershoot at {_fmt(t_least)} s"
+                        what += "" if leg["from_rest"] else ", single step; not from rest"
                     else:
                         key = ("min", case.model, round(abs(amp), 2), 0.0, 0.0)
                         if key not in lp_cache:
@@ -374,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
                         tmin = lp_cache[key]
                         ratio = leg["settling_s"] / tmin if tmin > 0 else math.nan
                         what = f"min time {_fmt(tmin)} s" + ("" if leg["from_rest"] else ", single step; not from rest")
-                rows.append({**leg, "ratio": ratio, "against": what})
+                rows.append({**leg, "ratio": ratio, "ratio_time": ratio_time, "against": what})
                 print(f"    leg {leg['from']:+.0f} -> {leg['to']:+.0f} deg at {leg['t0']:.1f} s: settles "
                       f"{_fmt(leg['settling_s'])} s, undershoot {_fmt(leg['undershoot_pct'])} %, overshoot "
                       f"{_fmt(leg['overshoot_pct'])} %" + (f", {ratio:.2f} x ({what})" if math.isfinite(ratio) else ""))
