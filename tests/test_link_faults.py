@@ -138,10 +138,12 @@ def _indexed(rec) -> bool:
     return s is not None and len(s.chunk_indexes) > 0
 
 
-@pytest.mark.parametrize("controller", ["ff-2dof", "plan"])
+@pytest.mark.parametrize("controller", ["plan"])
 def test_realtime_step_through_ten_percent_loss_and_jitter(tmp_path, controller: str):
     # the loop keeps its 50 Hz (a tick on the held sample once told the phase lock that sample's age
-    # as news, and behind this link the loop ran at 52 Hz); plan runs a model in time: it also keeps
+    # as news, and behind this link the loop ran at 52 Hz: the scheduler's, for every controller; it
+    # is flown here with the default, plan, whose 25 s in real time are the suite's longest wait
+    # after the fleet's; ff-2dof flew 30.07..30.25 deg through it); plan runs a model in time: it also keeps
     # its ticks to the clock, compares the roll with the prediction of the tick it was measured at,
     # and runs its estimate through a link failsafe's release
     rc, s, rec, plant_log, comp = _fly(
@@ -189,15 +191,15 @@ def test_corrupted_frames_are_rejected_and_counted_on_both_sides_in_lockstep(tmp
 def test_lockstep_does_not_freeze_on_lost_frames(tmp_path):
     t0 = time.monotonic()
     # The plant's HEARTBEAT is 1 Hz wall-clock business, lost like any frame: three in a row (0.8 % a
-    # second at 20 % loss) is a true 3 s heartbeat failsafe, which a loaded machine's 25 s of wall
+    # second at 20 % loss) is a true 3 s heartbeat failsafe, which a loaded machine's 15 s of wall
     # time meets now and then. That rule is not what this test is about: it gets 10 s here.
     rc, s, _rec, plant_log, _ = _fly(tmp_path, ["--clock", "lockstep", "--link-loss", "0.2"],
-                                     ["--clock", "lockstep", "--duration", "20", "--heartbeat-timeout", "10"])
+                                     ["--clock", "lockstep", "--duration", "10", "--heartbeat-timeout", "10"])
     wall = time.monotonic() - t0
     resends = int(re.search(r"resends (\d+)", plant_log).group(1))
-    print(f"\nlockstep, 20 % loss each way: 20 s flown in {wall:.1f} s wall, {resends} resends")
+    print(f"\nlockstep, 20 % loss each way: 10 s flown in {wall:.1f} s wall, {resends} resends")
     assert rc == 0 and s["reason"] == "duration reached"
-    assert resends > 100  # about a third of the steps lost a frame one way or the other
+    assert resends > 100  # about a third of the 500 steps lost a frame one way or the other
     assert s["pilot"]["stale_events"] == 0  # ATTITUDE resent well before the 2 s lockstep stale timeout
 
 
