@@ -193,19 +193,26 @@ class CompanionConfig:
         return DEFAULT_PLAN_PREVIEW_S if self.reference_plan is not None and entry(self.controller).preview else 0.0
 
     def controller_spec(self) -> ControllerSpec:
-        """The controller this configuration flies (kind, model, ``--param`` overrides), validated."""
+        """The controller this configuration flies (kind, model, :meth:`controller_params`), validated."""
+        return ControllerSpec(kind=self.controller, model=self.model, params=self.controller_params())
+
+    def controller_params(self) -> dict[str, float]:
+        """The controller's parameters: the ``--param`` overrides and what the flight tells it (the
+        look-ahead; for plan, a step reference's size). Recorded with the flight (``controller_params``
+        in ``companion.config``), so that a replay builds the same controller."""
         params = dict(self.params)
         if entry(self.controller).preview and self.effective_preview_s > 0.0:
             params["preview_s"] = self.effective_preview_s
         if (self.controller == ControllerKind.PLAN and self.reference == "step" and self.reference_plan is None
                 and self.excitation is None and "amplitude_deg" not in params):
             params["amplitude_deg"] = round(abs(math.degrees(self.amplitude_rad)), 9)  # the step it will fly
-        return ControllerSpec(kind=self.controller, model=self.model, params=params)
+        return params
 
     def as_json_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["clock"] = self.clock.value
         d["controller"] = kind_name(self.controller)
+        d["controller_params"] = self.controller_params()
         d["model"] = self.model_source or (self.model.value if isinstance(self.model, Model) else self.model.name)
         # a model file's roll transfer function itself, so the flight replays without the file
         d["model_tf"] = ({"name": self.model.name, "num": list(self.model.num), "den": list(self.model.den)}

@@ -22,3 +22,16 @@ def test_a_plan_flight_replays_bit_for_bit(tmp_path, model: str) -> None:
     res = replay_offline(str(tmp_path / "flight.mcap"))
     assert res.steps == 400 and res.equal, res.first_divergence
     assert res.attitude_checked == 400 and res.attitude_mismatches == 0
+
+
+def test_the_step_size_the_flight_tells_plan_is_recorded_and_replayed(tmp_path) -> None:
+    # the step's size (the shape of its first ticks) is no --param override: the flight records the
+    # parameters it built the controller with, and the replay builds the same
+    args = build_parser().parse_args(["--clock", "lockstep", "--duration", "8", "--no-plot", "--amplitude", "10",
+                                      "--out", str(tmp_path)])
+    s = run_sitl(args, log=lambda _m: None)
+    assert s["companion_exit"] == 0
+    res = replay_offline(str(tmp_path / "flight.mcap"))
+    assert res.params["amplitude_deg"] == 10.0
+    assert res.steps == 400 and res.equal, res.first_divergence
+

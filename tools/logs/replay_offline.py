@@ -291,7 +291,8 @@ def replay_offline(
         raise LogInputError(f"cannot rebuild controller {cfg['controller']!r}: the companion's controllers are "
                             f"not available in this build ({exc})") from exc
 
-    params = dict(cfg["params"])
+    # the parameters the flight built its controller with (older recordings: the --param overrides)
+    params = dict(cfg.get("controller_params", cfg["params"]))
     params.update(overrides)
     try:
         kind = ControllerKind(cfg["controller"])
