@@ -494,7 +494,21 @@ def main(argv: list[str] | None = None) -> int:
         # the kind a model file names (None: none named, or no file), for the fallback and the log
         file_kind = _file_controller(args.model, mf) if mf is not None else None
 
-        # built once, here (a bad parameter fails before the link opens), and flown by run()
+        key = load_key(file=config.signing_key_file, env=config.signing_key_env)
+        if config.require_signing and key is None:
+            raise ConfigError("--require-signing", "needs a key: --signing-key-file or --signing-key-env")
+        link = Link(config.connect, config.sysid, config.compid, config.baud, flow_control=config.flow_control)
+        if key is not None:
+            link.setup_signing(key, require_signed_input=config.require_signing)
+            del key
+    except ConfigError as exc:
+        print(f"companion: error: {exc}", file=sys.stderr)
+        return 2
+    # built once, here, and flown by run(): a bad parameter fails before a frame is sent or read. The
+    # link is open already, so the autopilot's first frames wait in its buffer meanwhile, instead of
+    # the autopilot (or a test's plant) waiting for it to open while a planner's solver process starts
+    # (plan: about 0.5 s)
+    try:
         try:
             controller = build_controller(config.controller_spec(), config.period_s,
                                           u_limit_rad=config.aileron_limit_rad)
@@ -508,15 +522,8 @@ def main(argv: list[str] | None = None) -> int:
             config = dataclasses.replace(config, controller=FILE_MODEL_FALLBACK)
             controller = build_controller(config.controller_spec(), config.period_s,
                                           u_limit_rad=config.aileron_limit_rad)
-
-        key = load_key(file=config.signing_key_file, env=config.signing_key_env)
-        if config.require_signing and key is None:
-            raise ConfigError("--require-signing", "needs a key: --signing-key-file or --signing-key-env")
-        link = Link(config.connect, config.sysid, config.compid, config.baud, flow_control=config.flow_control)
-        if key is not None:
-            link.setup_signing(key, require_signed_input=config.require_signing)
-            del key
     except ConfigError as exc:
+        link.close()
         print(f"companion: error: {exc}", file=sys.stderr)
         return 2
     if config.record:
