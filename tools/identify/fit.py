@@ -29,10 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.signal import lfilter, ss2tf
+from scipy.signal import lfilter
 
 from protocol.sampling import zoh
-from tools.design.batch import _expm as expm_stack
 from tools.errors import ToolError
 
 __all__ = [
@@ -71,13 +70,15 @@ def vaf_pct(y: NDArray[np.float64], yhat: NDArray[np.float64]) -> float:
 
 def _den_from_params(theta: NDArray[np.float64], n: int, free_real: bool = False) -> NDArray[np.float64]:
     # free_real: the odd order's real pole is s + c with c of either sign (an unstable mode allowed)
+    # np.convolve, not np.polymul: the same products bit for bit (leading coefficient 1, nothing to
+    # trim) in a twelfth of the time, without polymul's poly1d objects and trim_zeros
     den = np.array([1.0])
     k = 0
     for _ in range(n // 2):
-        den = np.polymul(den, [1.0, math.exp(theta[k]), math.exp(theta[k + 1])])
+        den = np.convolve(den, [1.0, math.exp(theta[k]), math.exp(theta[k + 1])])
         k += 2
     if n % 2:
-        den = np.polymul(den, [1.0, theta[k] if free_real else math.exp(theta[k])])
+        den = np.convolve(den, [1.0, theta[k] if free_real else math.exp(theta[k])])
     return den
 
 
@@ -99,9 +100,32 @@ def _params_from_poles(poles: NDArray[np.complex128], n: int, free_real: bool = 
     return np.array(th[: n])
 
 
+_TAYLOR = np.array([1.0 / math.factorial(j) for j in range(19)] + [0.0]).reshape(5, 4)
+
+
+def _expm(m: NDArray[np.float64]) -> NDArray[np.float64]:
+    # exp(m) of one small matrix. scipy's expm takes ~12 ms on some of _basis's sparse companion-form
+    # blocks (scipy 1.17; ~12 us on most), so this is scaling and squaring with the degree-18 Taylor
+    # polynomial of the design package's batched _expm (|m / 2^k| <= 1/2: truncation ~1e-23 relative),
+    # evaluated by Paterson-Stockmeyer (seven products: blocks in powers up to m^3, Horner in m^4)
+    # rather than term by term, whose 51 array operations were a quarter of a residual's time
+    norm = float(np.max(np.abs(m).sum(axis=0)))
+    k = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    x = m / 2.0**k
+    x2 = x @ x
+    blocks = np.tensordot(_TAYLOR, np.stack((np.eye(len(m)), x, x2, x2 @ x)), axes=1)
+    x4 = x2 @ x2
+    out = blocks[4]
+    for q in (3, 2, 1, 0):
+        out = out @ x4 + blocks[q]
+    for _ in range(k):
+        out = out @ out
+    return out
+
+
 def _basis(den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64], dt_s: float, nz: int) -> NDArray[np.float64]:
     # responses of s^i / (D(s) (tau s + 1)), i = 0..nz, to u held over each sample
-    full = np.polymul(den, [tau_s, 1.0]) if tau_s > 0 else np.asarray(den, dtype=float)
+    full = np.convolve(den, [tau_s, 1.0]) if tau_s > 0 else np.asarray(den, dtype=float)
     lead = float(full[0])
     full = full / lead
     N = len(full) - 1
@@ -110,15 +134,30 @@ def _basis(den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64], dt_s:
     A[1:, :-1] = np.eye(N - 1)
     B = np.zeros((N, 1))
     B[0, 0] = 1.0
-    # output i of the controllable canonical form: x_{N-i} is s^i / full(s)
-    C = np.zeros((nz + 1, N))
+    # ZOH: exp([[A, B], [0, 0]] dt)
+    ad, bd = zoh(A, B, dt_s, exp=_expm)
+    # The discrete transfer functions by hand, not with scipy's ss2tf: ss2tf finds each output's
+    # numerator as poly(Ad - Bd C_i) - poly(Ad), an eigenvalue problem per output besides the
+    # denominator's, and that was most of the fit's time (tens of thousands of residuals an
+    # identification). Here the denominator a is Ad's characteristic polynomial (np.poly, as ss2tf
+    # computes it) and each numerator comes from the Markov parameters h_0 = 0 (no feedthrough),
+    # h_k = C_i Ad^(k-1) Bd: a(z) H(z) is a polynomial of degree N (Cayley-Hamilton), so b_i is the
+    # first N + 1 terms of the convolution of a with h. That also avoids ss2tf's difference of two
+    # nearly equal polynomials, whose rounding reaches 1e-6 of the response at order 4 behind the lag
+    # and 1e-4 at order 5 (tests/test_identify_basis.py), 10 to 400 times what remains here.
+    a = np.poly(ad)
+    # output i of the controllable canonical form: x_{N-i} is s^i / full(s), so its Markov parameters
+    # are row N-1-i of the Krylov matrix [Bd, Ad Bd, ..., Ad^(N-1) Bd]
+    krylov = np.empty((N, N))
+    v = bd[:, 0]
+    for k in range(N):
+        krylov[:, k] = v
+        v = ad @ v
+    cols = []
     for i in range(nz + 1):
-        C[i, N - 1 - i] = 1.0
-    # ZOH: exp([[A, B], [0, 0]] dt). scipy's expm takes ~12 ms on this sparse companion-form block
-    # (scipy 1.17; 16 us on a dense matrix), so the design package's Taylor scaling-and-squaring is used
-    ad, bd = zoh(A, B, dt_s, exp=expm_stack)
-    nums, dend = ss2tf(ad, bd, C, np.zeros((nz + 1, 1)))
-    return np.column_stack([lfilter(nums[i], dend, u) for i in range(nz + 1)]) / lead
+        h = np.concatenate(([0.0], krylov[N - 1 - i]))
+        cols.append(lfilter(np.convolve(a, h)[: N + 1], a, u))
+    return np.column_stack(cols) / lead
 
 
 def simulate(num: NDArray[np.float64], den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64],
