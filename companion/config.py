@@ -203,9 +203,10 @@ class CompanionConfig:
         params = dict(self.params)
         if entry(self.controller).preview and self.effective_preview_s > 0.0:
             params["preview_s"] = self.effective_preview_s
-        if (self.controller == ControllerKind.PLAN and self.reference == "step" and self.reference_plan is None
-                and self.excitation is None and "amplitude_deg" not in params):
-            params["amplitude_deg"] = round(abs(math.degrees(self.amplitude_rad)), 9)  # the step it will fly
+        if self.controller == ControllerKind.PLAN:
+            if self.reference == "step" and self.reference_plan is None and self.excitation is None:
+                params.setdefault("amplitude_deg", round(abs(math.degrees(self.amplitude_rad)), 9))  # its step
+            params.setdefault("bank_limit_deg", round(math.degrees(self.bank_limit_rad), 9))  # none settles past it
         return params
 
     def as_json_dict(self) -> dict[str, Any]:

@@ -99,6 +99,9 @@ class PlanParams:
         :class:`companion._plan_worker.SettleTable`).
     gain_replan : float
         Re-plan when the gain estimate moved by this fraction from the plan's (0: never estimate).
+    bank_limit_deg : float
+        The companion's bank limit [deg] (it sets it from ``--bank-limit``, the reference's own clip;
+        0: none): no leg settles past it (:class:`companion.planner.PlannerSettings`' ``ceiling_rad``).
     amplitude_deg : float
         The step expected [deg] (the companion sets it to ``--amplitude`` for a step reference): a
         jump of the reference flies the planner's own plan of a step this size from rest, scaled,
@@ -114,6 +117,7 @@ class PlanParams:
     horizon_s: float = 25.0
     undershoot_budget: float = 0.08
     gain_replan: float = 0.05
+    bank_limit_deg: float = 0.0
     amplitude_deg: float = 30.0
 
     def as_dict(self) -> dict[str, float]:
@@ -246,7 +250,8 @@ class PlanController:
         # the horizon holds the preview and then a leg's settling (a change seen at the preview's end)
         horizon_s = max(p.horizon_s, p.preview_s + PREVIEW_SETTLE_S)
         settings = PlannerSettings(dt_s=self.plan_dt_s, horizon_s=horizon_s, aileron_limit_rad=self.u_limit_rad,
-                                   bank_limit_rad=bank_limit_rad)
+                                   bank_limit_rad=bank_limit_rad,
+                                   ceiling_rad=math.radians(p.bank_limit_deg) if p.bank_limit_deg > 0.0 else math.inf)
         self._nk = settings.n_samples
         # realtime: the delays of the measured roll (in ticks) the gain's fit is kept for, and the
         # history of the prediction and of the model's output (by tick, a held sample's age on top)

@@ -101,6 +101,10 @@ class PlannerSettings:
         step weighs as before legs were weighed at all).
     min_leg_rad : float
         A change of the reference smaller than this is no leg of its own (the one before goes on).
+    ceiling_rad : float
+        The settling band never reaches past this roll [rad] (the companion's bank limit, which
+        clips the reference): a leg to a reference at the limit settles on its inner side (softly,
+        as the band: ``band_penalty``), where the plan would otherwise spend up to its band past it.
     """
 
     dt_s: float = 0.1
@@ -119,8 +123,11 @@ class PlannerSettings:
     leg_norm_rad: float = math.radians(30.0)
     leg_norm_floor_rad: float = math.radians(1.0)
     min_leg_rad: float = math.radians(0.2)
+    ceiling_rad: float = math.inf
 
     def __post_init__(self) -> None:
+        if not self.ceiling_rad > 0.0:
+            raise ValueError(f"ceiling_rad must be positive, got {self.ceiling_rad!r}")
         for name in ("dt_s", "horizon_s", "band", "undershoot_weight", "band_penalty",
                      "aileron_limit_rad", "rate_limit_rad_s", "bank_limit_rad", "leg_norm_rad", "leg_norm_floor_rad"):
             v = getattr(self, name)
@@ -541,8 +548,12 @@ class RollPlanner:
         inf = self._inf
         infs = np.full(nk, inf)
         legs = self._set_legs(r, rb, y0, y_off, g, since_change_s, settle_s)
-        self._set_rows(self.r_band_hi, -infs, np.where(enforce, rm + band, inf))
-        self._set_rows(self.r_band_lo, np.where(enforce, rm - band, -inf), infs)
+        hi_band, lo_band = rm + band, rm - band
+        if math.isfinite(s.ceiling_rad):  # the band's side past the bank limit cut off (the roll's units)
+            hi_band = np.maximum(np.minimum(hi_band, (s.ceiling_rad - y_off) / g), rm)
+            lo_band = np.minimum(np.maximum(lo_band, (-s.ceiling_rad - y_off) / g), rm)
+        self._set_rows(self.r_band_hi, -infs, np.where(enforce, hi_band, inf))
+        self._set_rows(self.r_band_lo, np.where(enforce, lo_band, -inf), infs)
         # tracking (to the centre of the band) only where the band holds: before, it would buy
         # speed with undershoot
         self._set_rows(self.r_trk_hi, -infs, np.where(enforce, rm, inf))

@@ -317,7 +317,8 @@ def _plan_defaults(model: RollModel) -> PlanParams:
 def _plan_check(p: PlanParams) -> None:
     _unit_interval(p, "beta")
     for n, lo, hi in (("preview_s", 0.0, 120.0), ("plan_delay_s", 0.0, 2.0), ("horizon_s", 5.0, 120.0),
-                      ("undershoot_budget", 0.0, 1.0), ("gain_replan", 0.0, 1.0), ("amplitude_deg", 0.2, 180.0)):
+                      ("undershoot_budget", 0.0, 1.0), ("gain_replan", 0.0, 1.0), ("amplitude_deg", 0.2, 180.0),
+                      ("bank_limit_deg", 0.0, 90.0)):
         v = getattr(p, n)
         if not lo <= v <= hi:
             raise ConfigError(n, f"must be within {lo:g}..{hi:g}, got {v:g}")

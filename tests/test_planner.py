@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 import pytest
+from lp_tolerance import HIGHS_FEASIBILITY_TOL
 
 from companion._plan_worker import choose_settle_s
 from companion.design.models import (
@@ -281,6 +282,30 @@ def test_the_step_to_fly_is_the_one_its_first_ticks_are_shaped_for() -> None:
     assert "amplitude_deg" not in params("--reference", "sine")
     assert "amplitude_deg" not in params("--controller", "ff-2dof")
     assert params("--amplitude", "5", "--param", "amplitude_deg=20")["amplitude_deg"] == 20.0
+    assert params()["bank_limit_deg"] == 45.0
+    assert params("--bank-limit", "60", "--max-bank", "75")["bank_limit_deg"] == 60.0
+    assert "bank_limit_deg" not in params("--controller", "pi-ffc")
+
+
+def test_a_leg_to_the_bank_limit_settles_inside_it() -> None:
+    # a 45 deg step on a plant 0.8 x the model's gain (as the gain estimate plans it) with the bank
+    # limit at 45 deg: its band's outer side is cut off at the limit, so the plan settles from inside
+    # (it rose 0.32 deg past it with the whole band: 45.32 deg flown, 45.09 with the cut)
+    # (the flight's re-plan once the gain was known, 2.4 s into the nominal plan, as here)
+    amp = math.radians(45.0)
+    peaks = {}
+    for ceiling in (math.inf, amp):
+        p = RollPlanner(THESIS_ROLL_NUM, THESIS_ROLL_DEN, PlannerSettings(horizon_s=25.0, ceiling_rad=ceiling))
+        first = p.solve(np.zeros(p.m), np.full(p.nk, amp), r_before=0.0, settle_s=12.0)
+        plan = p.solve(first.x[24], np.full(p.nk, amp), u_prev=float(first.u[23]), gain=0.8, r_before=0.0,
+                       since_change_s=2.4, settle_s=12.0)
+        assert first.ok and plan.ok
+        settled = p.t_s >= 12.0 - 2.4
+        peaks[ceiling] = float(np.max(plan.y[settled]))
+    print(f"\nsettled peak: {math.degrees(peaks[math.inf]):.3f} deg with the whole band, "
+          f"{math.degrees(peaks[amp]):.3f} deg with the limit")
+    assert peaks[amp] <= amp + HIGHS_FEASIBILITY_TOL
+    assert peaks[math.inf] > amp + math.radians(0.02)  # what the cut is for (45.04 deg here)
 
 
 def test_a_five_deg_step_flies_its_own_shape_from_the_first_tick() -> None:
