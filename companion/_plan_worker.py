@@ -10,10 +10,11 @@ The first message builds the planner (``num``, ``den``, ``settings``) and choose
 time a step of ``amplitude`` (30 deg) is planned for (:func:`choose_settle_s`, which solves no LP
 at a settling time Middleton's bound rules out); the answer carries it and the plan of a
 unit step from rest (the shape the flight flies for the first ticks after a reference jump, while
-the solve for the jump runs: the plan of a step of ``first``, the step the flight expects, scaled). Then each request is one :meth:`RollPlanner.solve`, planned for the
-settling time of its leg's size (:class:`SettleTable`: a smaller step has more of the actuator to
-itself and may settle sooner, a larger one may need longer; each size searched once); a plan that
-cannot settle by that time is solved again with 1.25 x the time (at most four times).
+the solve for the jump runs: the plan of a step of ``first``, the step the flight expects, scaled).
+Then each request is one :meth:`RollPlanner.solve`, planned for the settling time of its leg's size
+(:class:`SettleTable`: a step smaller than 30 deg has more of the actuator to itself and may settle
+sooner; each size searched once); a plan that cannot settle by that time is solved again with
+1.25 x the time (at most four times).
 """
 
 from __future__ import annotations
