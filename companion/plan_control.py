@@ -101,7 +101,8 @@ class PlanParams:
         Re-plan when the gain estimate moved by this fraction from the plan's (0: never estimate).
     bank_limit_deg : float
         The companion's bank limit [deg] (it sets it from ``--bank-limit``, the reference's own clip;
-        0: none): no leg settles past it (:class:`companion.planner.PlannerSettings`' ``ceiling_rad``).
+        0: none): no leg is planned to or settles past it, less :data:`CEILING_MARGIN_RAD`
+        (:class:`companion.planner.PlannerSettings`' ``ceiling_rad``).
     amplitude_deg : float
         The step expected [deg] (the companion sets it to ``--amplitude`` for a step reference): a
         jump of the reference flies the planner's own plan of a step this size from rest, scaled,
@@ -123,6 +124,12 @@ class PlanParams:
     def as_dict(self) -> dict[str, float]:
         return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
 
+
+CEILING_MARGIN_RAD = math.radians(0.1)
+"""No leg is planned past ``bank_limit_deg`` less this [rad]: the plan bounds its 0.1 s samples, and
+between them, with the PWM's rounding, a leg settled at the limit's own samples rose up to 0.09 deg
+past it (thesis-roll x0.8, a 45 deg step at the 45 deg limit). A reference at the limit is flown
+to 0.1 deg inside it."""
 
 PREVIEW_SETTLE_S = 15.0
 """The plan reaches this far past the preview [s] (a change seen at the preview's end settles in it)."""
@@ -251,7 +258,8 @@ class PlanController:
         horizon_s = max(p.horizon_s, p.preview_s + PREVIEW_SETTLE_S)
         settings = PlannerSettings(dt_s=self.plan_dt_s, horizon_s=horizon_s, aileron_limit_rad=self.u_limit_rad,
                                    bank_limit_rad=bank_limit_rad,
-                                   ceiling_rad=math.radians(p.bank_limit_deg) if p.bank_limit_deg > 0.0 else math.inf)
+                                   ceiling_rad=(math.radians(p.bank_limit_deg) - CEILING_MARGIN_RAD
+                                                if p.bank_limit_deg > 0.0 else math.inf))
         self._nk = settings.n_samples
         # realtime: the delays of the measured roll (in ticks) the gain's fit is kept for, and the
         # history of the prediction and of the model's output (by tick, a held sample's age on top)

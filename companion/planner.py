@@ -102,9 +102,10 @@ class PlannerSettings:
     min_leg_rad : float
         A change of the reference smaller than this is no leg of its own (the one before goes on).
     ceiling_rad : float
-        The settling band never reaches past this roll [rad] (the companion's bank limit, which
-        clips the reference): a leg to a reference at the limit settles on its inner side (softly,
-        as the band: ``band_penalty``), where the plan would otherwise spend up to its band past it.
+        No leg is planned to a roll past this [rad], nor settles past it: the reference is clipped
+        to it, and the band's outer side is cut off there (softly, as the band: ``band_penalty``),
+        where a leg to a reference at it would otherwise spend up to its band past it. The
+        companion sets it a little inside its bank limit (:data:`companion.plan_control.CEILING_MARGIN_RAD`).
     """
 
     dt_s: float = 0.1
@@ -535,6 +536,8 @@ class RollPlanner:
         if r.size < nk:
             r = np.concatenate([r, np.full(nk - r.size, r[-1] if r.size else 0.0)])
         r = r[:nk]
+        if math.isfinite(s.ceiling_rad):  # a reference past the ceiling is flown to it
+            r = np.clip(r, -s.ceiling_rad, s.ceiling_rad)
         g = float(gain)
         if not (math.isfinite(g) and g > 0.0):
             raise ValueError(f"gain must be positive and finite, got {gain!r}")

@@ -26,7 +26,7 @@ from companion.design.models import (
     THESIS_ROLL_NUM,
     roll_model,
 )
-from companion.plan_control import PlanParams, build_plan_controller
+from companion.plan_control import CEILING_MARGIN_RAD, PlanParams, build_plan_controller
 from companion.planner import PlannerSettings, RollPlanner, equilibrium, model_zoh
 from companion.registry import ControllerKind, parameters
 from tools.design.causal_limit import LimitProblem, solve_limit
@@ -289,8 +289,9 @@ def test_the_step_to_fly_is_the_one_its_first_ticks_are_shaped_for() -> None:
 
 def test_a_leg_to_the_bank_limit_settles_inside_it() -> None:
     # a 45 deg step on a plant 0.8 x the model's gain (as the gain estimate plans it) with the bank
-    # limit at 45 deg: its band's outer side is cut off at the limit, so the plan settles from inside
-    # (it rose 0.32 deg past it with the whole band: 45.32 deg flown, 45.09 with the cut)
+    # limit at 45 deg: its band's outer side is cut off at the ceiling, so the plan settles from inside
+    # (flown with the whole band it rose to 45.32 deg; with the cut at the limit itself to 45.09, the
+    # roll between the plan's samples; the companion's ceiling is 0.1 deg inside: 44.98)
     # (the flight's re-plan once the gain was known, 2.4 s into the nominal plan, as here)
     amp = math.radians(45.0)
     peaks = {}
@@ -306,6 +307,12 @@ def test_a_leg_to_the_bank_limit_settles_inside_it() -> None:
           f"{math.degrees(peaks[amp]):.3f} deg with the limit")
     assert peaks[amp] <= amp + HIGHS_FEASIBILITY_TOL
     assert peaks[math.inf] > amp + math.radians(0.02)  # what the cut is for (45.04 deg here)
+    # a ceiling inside the reference: the reference is flown to it
+    ceiling = amp - CEILING_MARGIN_RAD
+    p = RollPlanner(THESIS_ROLL_NUM, THESIS_ROLL_DEN, PlannerSettings(horizon_s=25.0, ceiling_rad=ceiling))
+    plan = p.solve(np.zeros(p.m), np.full(p.nk, amp), r_before=0.0, settle_s=12.0)
+    assert plan.ok and float(np.max(plan.y)) <= ceiling + HIGHS_FEASIBILITY_TOL
+    assert plan.y[-1] == pytest.approx(ceiling, abs=HIGHS_FEASIBILITY_TOL)
 
 
 def test_a_five_deg_step_flies_its_own_shape_from_the_first_tick() -> None:
