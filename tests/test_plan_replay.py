@@ -35,3 +35,18 @@ def test_the_step_size_the_flight_tells_plan_is_recorded_and_replayed(tmp_path) 
     assert res.params["amplitude_deg"] == 10.0
     assert res.steps == 400 and res.equal, res.first_divergence
 
+
+@pytest.mark.parametrize("controller", ["plan", "ff-2dof"])
+def test_a_flight_with_preview_replays_bit_for_bit(tmp_path, controller: str) -> None:
+    # the replay hands the controller the reference ahead of each tick, from the recorded plan, at the
+    # tick's recorded time since the engagement, as the pilot did
+    plan = tmp_path / "plan.csv"
+    plan.write_text("time_s,roll_deg\n0,0\n3,0\n3,15\n6,15\n6,5\n")
+    args = build_parser().parse_args(["--clock", "lockstep", "--duration", "8", "--no-plot", "--controller", controller,
+                                      "--reference-file", str(plan), "--preview", "5", "--out", str(tmp_path / "run")])
+    s = run_sitl(args, log=lambda _m: None)
+    assert s["companion_exit"] == 0
+    res = replay_offline(str(tmp_path / "run" / "flight.mcap"))
+    assert res.params["preview_s"] == 5.0
+    assert res.steps == 400 and res.equal, res.first_divergence
+

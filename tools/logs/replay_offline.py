@@ -15,6 +15,7 @@ from __future__ import annotations
 import bisect
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -241,6 +242,22 @@ def _attitude_index(flight: Flight, sysid: int | None) -> dict[int, float]:
     return {int(tb): float(r) for use, tb, r in zip(ok, att["time_boot_ms"], att["roll"], strict=True) if use}
 
 
+def _reference_fn(cfg: dict[str, Any]) -> Callable[[float], float]:
+    """The flight's reference at a time since the engagement [rad], from its recorded configuration
+    (its plan, or its shape), as :meth:`companion.pilot.Pilot._reference` computes it."""
+    from companion.references import ReferencePlan, reference_rad
+
+    rp = cfg.get("reference_plan")
+    if isinstance(rp, dict):
+        try:
+            return ReferencePlan(tuple(float(v) for v in rp["time_s"]), tuple(float(v) for v in rp["roll_rad"])).at
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LogInputError(f"companion.config's reference_plan is malformed ({exc})") from exc
+    kind, amp = str(cfg.get("reference", "step")), float(cfg["amplitude_rad"])
+    start, bank = float(cfg.get("reference_start_s", 1.0)), float(cfg["bank_limit_rad"])
+    return lambda t: float(reference_rad(kind, t, amp, start_s=start, bank_limit_rad=bank))
+
+
 def replay_offline(
     path: str,
     overrides: dict[str, float] | None = None,
@@ -360,6 +377,9 @@ def replay_offline(
     release_pwm = ids.RC_RELEASE if ch <= ids.RC_CHANNELS_LOW else ids.RC_RELEASE_HIGH
     eng_i: int | None = None
     carries = bool(getattr(controller, "spreads_rounding", False))  # the pilot's PWM rounding carry, as flown
+    lead = float(getattr(controller, "lead_s", 0.0) or 0.0)
+    reads_ahead = bool(getattr(controller, "reads_ahead", False))
+    ref_at = _reference_fn(cfg) if lead > 0.0 else None
     carry = 0.0
     for i in idx:
         # the engagement this tick belongs to is the last one before it: reset when it changes
@@ -379,7 +399,15 @@ def replay_offline(
                 res.attitude_checked += 1
                 if a != y:
                     res.attitude_mismatches += 1
-        step = controller.step(r, y)
+        if ref_at is not None:  # a previewing controller read the reference ahead of each tick, as here
+            t_rel = float(t_s[i])  # the tick's time since the engagement, as the pilot took it
+            if reads_ahead:
+                step = controller.step(r, y, ref_at(t_rel + lead),  # type: ignore[call-arg]
+                                       ahead=lambda s, t=t_rel: ref_at(t + s))
+            else:
+                step = controller.step(r, y, ref_at(t_rel + lead))
+        else:
+            step = controller.step(r, y)
         if scale_col is not None and np.isfinite(scale_col[i]):  # the airspeed scale the companion applied
             step = scaled_step(step, float(scale_col[i]), limit)
         u = step.u_rad
