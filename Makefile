@@ -49,7 +49,8 @@ sitl: $(STAMP)
 
 # `make test` runs the static checks first (ruff, then mypy as configured in pyproject.toml).
 # Two pytest workers: most tests wait on real processes talking over loopback, so two in parallel
-# roughly halve the wall time on a 2-core machine (922 tests: 6 min against 10 serially).
+# roughly halve the wall time on a 2-core machine (922 tests: 6 min against 10 serially; 1643 tests: 6.5-9 min,
+# the machine's speed varying by half from hour to hour).
 PYTEST_WORKERS ?= 2
 test: check
 	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --durations=10
