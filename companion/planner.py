@@ -552,9 +552,9 @@ class RollPlanner:
         infs = np.full(nk, inf)
         legs = self._set_legs(r, rb, y0, y_off, g, since_change_s, settle_s)
         hi_band, lo_band = rm + band, rm - band
-        if math.isfinite(s.ceiling_rad):  # the band's side past the bank limit cut off (the roll's units)
-            hi_band = np.maximum(np.minimum(hi_band, (s.ceiling_rad - y_off) / g), rm)
-            lo_band = np.minimum(np.maximum(lo_band, (-s.ceiling_rad - y_off) / g), rm)
+        if math.isfinite(s.ceiling_rad):  # the band's side past the ceiling cut off (r is inside it, clipped above)
+            hi_band = np.minimum(hi_band, (s.ceiling_rad - y_off) / g)
+            lo_band = np.maximum(lo_band, (-s.ceiling_rad - y_off) / g)
         self._set_rows(self.r_band_hi, -infs, np.where(enforce, hi_band, inf))
         self._set_rows(self.r_band_lo, np.where(enforce, lo_band, -inf), infs)
         # tracking (to the centre of the band) only where the band holds: before, it would buy
