@@ -221,7 +221,6 @@ class SettleTable:
         self.zeros = unstable_zeros(planner)
         self.first = self._key(amplitude_rad)
         self.times: dict[int, float] = {self.first: float(settle_s)}
-        self.searches = 0  # sizes searched after the first
         grid = [ts for ts in SETTLE_GRID_S if ts <= 0.8 * planner.settings.horizon_s]
         self.grid = grid or [float(settle_s)]
 
@@ -246,7 +245,6 @@ class SettleTable:
     def _search(self, size: float, lo: float, hi: float) -> float:
         """The shortest grid time in ``[lo, hi)`` at which a step of ``size`` from rest passes; ``hi``
         (which a larger step passed at) if none does."""
-        self.searches += 1
         p = self.planner
         budget = self.budget * size
         x0 = np.zeros(p.m)
