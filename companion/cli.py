@@ -277,14 +277,18 @@ def _controller(value: str | None, model: str, mf: ModelFile | None = None) -> s
     return F16_DEFAULT if model == Model.F16_LATERAL.value else DEFAULT_KIND
 
 
-def _read_model_file(path: str) -> ModelFile:
-    """A ``--model`` file, read and checked (ConfigError naming the option, the file and what is wrong)."""
+def _model_text(path: str) -> str:
+    """A ``--model`` file's text (ConfigError naming the option and the file if it cannot be read)."""
     try:
         with open(path, encoding="utf-8") as f:
-            text = f.read()
+            return f.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError("--model", f"cannot read model file {path!r}: {getattr(exc, 'strerror', None) or exc}") from None
-    return parse_model_text(text, source=path)
+
+
+def _read_model_file(path: str) -> ModelFile:
+    """A ``--model`` file, read and checked (ConfigError naming the option, the file and what is wrong)."""
+    return parse_model_text(_model_text(path), source=path)
 
 
 def _file_controller(path: str, mf: ModelFile | None = None) -> str | None:
@@ -292,9 +296,8 @@ def _file_controller(path: str, mf: ModelFile | None = None) -> str | None:
     (the model's own reading says why); ``mf``: the file, read already."""
     if mf is None:
         try:
-            with open(path, encoding="utf-8") as f:
-                text = f.read()
-        except (OSError, UnicodeDecodeError):
+            text = _model_text(path)
+        except ConfigError:
             return None
         mf = parse_model_text(text, source=path)
     asked = mf.controller
