@@ -185,24 +185,16 @@ def _limit(num: Any, den: Any, amp_deg: float, ts: float, preview_s: float) -> f
 
 def _least_time(num: Any, den: Any, amp_deg: float, undershoot_pct: float, preview_s: float, ts_max: float) -> float:
     """The shortest 2 % settling time [s] at which the limit LP's undershoot is no more than
-    ``undershoot_pct`` (bisection to 0.02 s; the limit falls as the settling time grows): where the
-    limit curve is steep, the distance to it along the time axis (a right-half-plane zero at 4 rad/s:
-    7.5x less undershoot for 0.5 s more, so 0.04 s of a measured settling time is 1.15x)."""
+    ``undershoot_pct`` (:func:`tools.design.causal_limit.least_settling_time`, to 0.02 s, from the
+    flown time): where the limit curve is steep, the distance to it along the time axis (a
+    right-half-plane zero at 4 rad/s: 7.5x less undershoot for 0.5 s more, so 0.04 s of a measured
+    settling time is 1.15x)."""
+    from tools.design.causal_limit import least_settling_time
+
     if not (math.isfinite(undershoot_pct) and math.isfinite(ts_max) and ts_max > 0.2):
         return math.nan
-    hi = ts_max
-    lim = _limit(num, den, amp_deg, hi, preview_s)
-    if not (math.isfinite(lim) and lim <= undershoot_pct):
-        return hi  # no sooner than flown
-    lo = 0.2
-    while hi - lo > 0.02:
-        mid = 0.5 * (lo + hi)
-        v = _limit(num, den, amp_deg, mid, preview_s)
-        if math.isfinite(v) and v <= undershoot_pct:
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    return least_settling_time(lambda ts: _limit(num, den, amp_deg, ts, preview_s), undershoot_pct,
+                               hint_s=ts_max, resolution=0.0)
 
 
 def _min_time(num: Any, den: Any, amp_deg: float) -> float:
