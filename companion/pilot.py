@@ -34,7 +34,7 @@ from companion.excitation import ExcitationController
 from companion.handshake import Handshake, RcConfig, Refusal
 from companion.model_check import ModelCheck, expected_settling_s
 from companion.output import command_message, release_message
-from companion.references import ReferenceKind, reference_rad
+from companion.references import ReferenceKind, reference_function
 from companion.state import OWNS_CHANNEL, EngagementState, Event, Mode
 from protocol import ids
 from protocol.clock import ClockKind
@@ -126,6 +126,8 @@ class Pilot:
             controller.clock = lambda: self._tick_now_s
         self._tick_now_s = 0.0
         self.reference_kind = ReferenceKind(config.reference)
+        self._reference_at = reference_function(self.reference_kind, config.amplitude_rad, config.reference_start_s,
+                                                config.bank_limit_rad, config.reference_plan)
         self.target_system: int | None = config.target_sysid
         self.target_component: int = ids.AUTOPILOT_COMPID
         self.custom_mode: int | None = None
@@ -652,13 +654,7 @@ class Pilot:
 
     def _reference(self, t_rel_s: float) -> float:
         """The reference at a time since engage: the plan's, or the shape's [rad]."""
-        plan = self.config.reference_plan
-        if plan is not None:
-            return plan.at(t_rel_s)
-        return float(reference_rad(  # a scalar time gives a scalar
-            self.reference_kind, t_rel_s, self.config.amplitude_rad,
-            start_s=self.config.reference_start_s, bank_limit_rad=self.config.bank_limit_rad,
-        ))
+        return self._reference_at(t_rel_s)
 
     def _standby_flies_on(self, now_s: float) -> bool:
         """Lockstep, not engaged: whether simulated time must move on without us. Not before the

@@ -27,6 +27,7 @@ from __future__ import annotations
 import bisect
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,7 @@ __all__ = [
     "ReferenceKind",
     "reference_rad",
     "ReferencePlan",
+    "reference_function",
     "parse_plan",
     "PLAN_HEADER",
     "RAMP_DURATION_S",
@@ -185,6 +187,17 @@ class ReferencePlan:
     def end_s(self) -> float:
         """Time of the last row [s]."""
         return self.time_s[-1]
+
+
+def reference_function(kind: ReferenceKind | str, amplitude_rad: float, start_s: float = 1.0,
+                       bank_limit_rad: float = math.radians(45.0),
+                       plan: ReferencePlan | None = None) -> Callable[[float], float]:
+    """The reference at a time since engage [rad] a flight flies: the plan's (``--reference-file``),
+    else the shape's (:func:`reference_rad`); the companion's each tick, and a replay's."""
+    if plan is not None:
+        return plan.at
+    k = ReferenceKind(kind)
+    return lambda t_s: float(reference_rad(k, t_s, amplitude_rad, start_s=start_s, bank_limit_rad=bank_limit_rad))
 
 
 def parse_plan(text: str, *, bank_limit_rad: float = math.radians(45.0), option: str = "--reference-file",

@@ -244,18 +244,18 @@ def _attitude_index(flight: Flight, sysid: int | None) -> dict[int, float]:
 
 def _reference_fn(cfg: dict[str, Any]) -> Callable[[float], float]:
     """The flight's reference at a time since the engagement [rad], from its recorded configuration
-    (its plan, or its shape), as :meth:`companion.pilot.Pilot._reference` computes it."""
-    from companion.references import ReferencePlan, reference_rad
+    (its plan, or its shape), by the function the pilot flew it with."""
+    from companion.references import ReferencePlan, reference_function
 
     rp = cfg.get("reference_plan")
+    plan = None
     if isinstance(rp, dict):
         try:
-            return ReferencePlan(tuple(float(v) for v in rp["time_s"]), tuple(float(v) for v in rp["roll_rad"])).at
+            plan = ReferencePlan(tuple(float(v) for v in rp["time_s"]), tuple(float(v) for v in rp["roll_rad"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise LogInputError(f"companion.config's reference_plan is malformed ({exc})") from exc
-    kind, amp = str(cfg.get("reference", "step")), float(cfg["amplitude_rad"])
-    start, bank = float(cfg.get("reference_start_s", 1.0)), float(cfg["bank_limit_rad"])
-    return lambda t: float(reference_rad(kind, t, amp, start_s=start, bank_limit_rad=bank))
+    return reference_function(str(cfg.get("reference", "step")), float(cfg["amplitude_rad"]),
+                              float(cfg.get("reference_start_s", 1.0)), float(cfg["bank_limit_rad"]), plan)
 
 
 def replay_offline(
