@@ -32,6 +32,7 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from protocol.sampling import zoh
+from tools.design.batch import _expm
 from tools.errors import ToolError
 
 __all__ = [
@@ -98,29 +99,6 @@ def _params_from_poles(poles: NDArray[np.complex128], n: int, free_real: bool = 
         else:
             th.append(math.log(max(-real.pop(), 1e-6)) if real else 0.0)
     return np.array(th[: n])
-
-
-_TAYLOR = np.array([1.0 / math.factorial(j) for j in range(19)] + [0.0]).reshape(5, 4)
-
-
-def _expm(m: NDArray[np.float64]) -> NDArray[np.float64]:
-    # exp(m) of one small matrix. scipy's expm takes ~12 ms on some of _basis's sparse companion-form
-    # blocks (scipy 1.17; ~12 us on most), so this is scaling and squaring with the degree-18 Taylor
-    # polynomial of the design package's batched _expm (|m / 2^k| <= 1/2: truncation ~1e-23 relative),
-    # evaluated by Paterson-Stockmeyer (seven products: blocks in powers up to m^3, Horner in m^4)
-    # rather than term by term, whose 51 array operations were a quarter of a residual's time
-    norm = float(np.max(np.abs(m).sum(axis=0)))
-    k = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
-    x = m / 2.0**k
-    x2 = x @ x
-    blocks = np.tensordot(_TAYLOR, np.stack((np.eye(len(m)), x, x2, x2 @ x)), axes=1)
-    x4 = x2 @ x2
-    out = blocks[4]
-    for q in (3, 2, 1, 0):
-        out = out @ x4 + blocks[q]
-    for _ in range(k):
-        out = out @ out
-    return out
 
 
 def _basis(den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64], dt_s: float, nz: int) -> NDArray[np.float64]:
