@@ -41,7 +41,10 @@ class _PipeWriter:
         if kind in (KIND_RX, KIND_TX):
             lt, _ = STAMP.unpack_from(payload)
             raw = payload[STAMP.size:]
-            frames = self.out.frame("rx" if kind == KIND_RX else "tx", raw, lt)
+            direction = "rx" if kind == KIND_RX else "tx"
+            if self.out.frame_fast(direction, raw, lt):
+                return
+            frames = self.out.frame(direction, raw, lt)
             if frames is not None and not any(fr.msg is not None for fr in frames):
                 # the loop sends only frames it decoded; the bytes are kept, and why this parse refused them
                 self.out.rejected("undecodable frame", raw, lt)

@@ -24,6 +24,7 @@ from mcap.writer import CompressionType, Writer
 
 from protocol import recording, topics
 from protocol.codec import Codec, Frame
+from protocol.mavlink import dialect
 from protocol.schema import jsonable
 
 __all__ = ["RecordingFile", "Tee", "FLIGHT_CHUNK_SIZE", "BULK_CHUNK_SIZE", "COMPRESSION"]
@@ -36,6 +37,18 @@ BULK_CHUNK_SIZE = 1024 * 1024
 COMPRESSION = CompressionType.ZSTD
 
 
+def _numeric_template(name: str, names: list[str], sig: tuple[type, ...]) -> str:
+    """The ``%`` format of a message of plain ints and finite floats ``sig`` (in ``names``' order),
+    then its header's source system, component, sequence and signed flag, as
+    :func:`protocol.schema.encode_message_json` writes it."""
+    head = '{"mavpackettype":' + encode_basestring_ascii(name)
+    return (head + "".join(',' + encode_basestring_ascii(f) + ':' + ("%r" if t is float else "%d")
+                           for f, t in zip(names, sig, strict=True)) + _HEADER_TAIL)
+
+
+_HEADER_TAIL = ',"_header":{"srcSystem":%d,"srcComponent":%d,"seq":%d,"signed":%s}}'
+
+
 def _message_encoder(msg: Any) -> Callable[[Any], bytes]:
     """A function writing messages of ``msg``'s type as :func:`protocol.schema.encode_message_json`
     does, byte for byte, without building the dict: the keys are laid out once per type. A message
@@ -46,13 +59,13 @@ def _message_encoder(msg: Any) -> Callable[[Any], bytes]:
     names = list(msg.fieldnames)
     fields = [(',' + encode_basestring_ascii(f) + ':', f, t == "char")
               for f, t in zip(names, msg.fieldtypes, strict=False)]
-    tail = ',"_header":{"srcSystem":%d,"srcComponent":%d,"seq":%d,"signed":%s}}'
+    tail = _HEADER_TAIL
     isfinite = math.isfinite
     get_all = operator.attrgetter(*names) if len(names) > 1 else (lambda m: (getattr(m, names[0]),))
     sample = get_all(msg) if names else ()
     sig = tuple(type(v) for v in sample)
     numeric = bool(names) and all(t in (int, float) for t in sig)
-    template = head + "".join(key + ("%r" if t is float else "%d") for (key, _, _), t in zip(fields, sig, strict=True)) + tail
+    template = _numeric_template(msg.get_type(), names, sig) if numeric else ""
     float_at = [i for i, t in enumerate(sig) if t is float]
 
     def slow(m: Any) -> bytes:
@@ -87,6 +100,55 @@ def _message_encoder(msg: Any) -> Callable[[Any], bytes]:
 
     return fast
 
+
+class _Layout:
+    """How :meth:`RecordingFile.frame_fast` decodes and writes one message type: its payload's struct,
+    the order of its fields, its CRC extra, its ``%`` format, and where its timestamp is."""
+
+    __slots__ = ("name", "unpack", "size", "order", "crc_extra", "template", "float_at", "time_at", "time_scale",
+                 "channels")
+
+    def __init__(self, cls: Any) -> None:
+        self.name: str = cls.msgname
+        self.unpack = cls.unpacker.unpack
+        self.size: int = cls.unpacker.size
+        self.crc_extra = bytes((cls.crc_extra,))
+        names = list(cls.fieldnames)
+        self.order = operator.itemgetter(*cls.orders)
+        codes = [c for c in cls.unpacker.format if c.isalpha()]  # one code per field: the layout has no arrays
+        sig = tuple(float if codes[i] in "fd" else int for i in cls.orders)
+        self.template = _numeric_template(self.name, names, sig)
+        self.float_at = [i for i, t in enumerate(sig) if t is float]
+        # protocol.recording.vehicle_time_ns: time_boot_ms where the message has it, else time_usec
+        self.time_at, self.time_scale = next(((names.index(f), k) for f, k in (("time_boot_ms", 1_000_000),
+                                                                               ("time_usec", 1_000)) if f in names),
+                                             (-1, 0))
+        self.channels: dict[str, tuple[str, int]] = {}  # direction -> (topic, channel id)
+
+    @staticmethod
+    def of(cls: Any) -> _Layout | None:
+        """The layout of ``cls``, or None where the fast path does not apply: arrays or text
+        (pymavlink's decode regroups and trims them), or a type never recorded."""
+        if (cls is None or cls.id in recording.NEVER_RECORDED_IDS or any(n != 1 for n in cls.lengths)
+                or any(t == "char" for t in cls.fieldtypes) or len(cls.orders) != len(cls.fieldnames)
+                or len([c for c in cls.unpacker.format if c.isalpha()]) != len(cls.fieldnames)
+                or len(cls.fieldnames) < 2):
+            return None
+        return _Layout(cls)
+
+
+try:  # the MAVLink frame checksum (CRC-16/MCRF4XX) of bytes from a running value, as pymavlink's decode
+    # computes it (with fastcrc's, where installed, as pymavlink does) but without its object per frame
+    from fastcrc.crc16 import mcrf4xx as _crc
+except ImportError:  # pymavlink's pure-Python fallback
+    def _crc(data: bytes, value: int) -> int:
+        c = dialect.x25crc()
+        c.crc = value
+        c.accumulate(data)
+        return int(c.crc)
+
+
+_isfinite = math.isfinite
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 
@@ -227,6 +289,7 @@ class RecordingFile:
         self._json_channels: dict[str, int] = {}
         self.tee = tee
         self._decoder = Codec(0, 0, datagram=True)  # one frame per call: a datagram
+        self._layouts: dict[int, _Layout | None] = {}
         self.stats: dict[str, Any] = {"written": 0, "flushes": 0, "redacted": 0, "topics": {}}
 
     # -- registration ---------------------------------------------------------------------------
@@ -292,6 +355,45 @@ class RecordingFile:
                 enc = self._encoders[name] = _message_encoder(msg)
             self._add(known[0], known[1], enc(msg), log_time_ns, pub)
         return frames
+
+    def frame_fast(self, direction: str, raw: bytes, log_time_ns: int) -> bool:
+        """:meth:`frame` for a frame that is one unsigned MAVLink 2 message of a type with numeric
+        fields only (what a flight records nearly always), decoded with its type's struct instead
+        of through a pymavlink message object: the same records, byte for byte (the tests check it
+        against :meth:`frame`). It checks the length and the CRC as pymavlink's decode does.
+        False, having written nothing, for anything else: the caller then calls :meth:`frame`.
+
+        Written by hand because the decode and its message object were a third of the recording
+        writer's CPU per frame; the JSON and the times are those :meth:`frame` writes.
+        """
+        n = len(raw)
+        if n < 12 or raw[0] != 0xFD or raw[2] != 0 or raw[1] != n - 12:
+            return False
+        msgid = raw[7] | raw[8] << 8 | raw[9] << 16
+        lay = self._layouts.get(msgid, False)
+        if lay is False:
+            lay = self._layouts[msgid] = _Layout.of(dialect.mavlink_map.get(msgid))
+        if lay is None or (raw[n - 2] | raw[n - 1] << 8) != _crc(lay.crc_extra, _crc(raw[1 : n - 2], 0xFFFF)):
+            return False
+        payload = raw[10 : n - 2]
+        if len(payload) < lay.size:
+            payload += bytes(lay.size - len(payload))  # MAVLink 2 trims a payload's trailing zeros
+        vals = lay.order(lay.unpack(payload[: lay.size]))
+        if not _isfinite(sum([vals[i] for i in lay.float_at])):
+            return False  # a NaN or an infinity: the message object's encoder writes it as null
+        t = vals[lay.time_at] * lay.time_scale if lay.time_at >= 0 else 0
+        pub = t or log_time_ns
+        rt = recording.raw_topic(direction)
+        self._add(rt, self._channel(rt, None, topics.MAVLINK_ENCODING), raw, log_time_ns, pub)
+        known = lay.channels.get(direction)
+        if known is None:  # registered after the raw topic's channel, as frame() does
+            mt = recording.message_topic(direction, lay.name)
+            known = lay.channels[direction] = (mt, self._channel(mt, recording.message_schema(lay.name),
+                                                                 topics.JSON_ENCODING))
+        # the writer's parser holds no signing key, so a message it decodes is never marked signed
+        body = (lay.template % (*vals, raw[5], raw[6], raw[4], "false")).encode()
+        self._add(known[0], known[1], body, log_time_ns, pub)
+        return True
 
     def _one_frame(self, raw: bytes) -> list[Frame] | None:
         """``raw`` decoded directly when it is exactly one well-formed frame (what a flight records:

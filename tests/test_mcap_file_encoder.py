@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import random
+import struct
 
 import pytest
 
@@ -179,3 +180,64 @@ def test_the_fast_message_adder_writes_the_file_mcap_writes(tmp_path):
             w.finish()
         files.append(path.read_bytes())
     assert files[0] == files[1]
+
+
+def _record_frames(path, raws: list[bytes], fast: bool, errors: list[int]) -> int:
+    """``raws`` recorded as the writer process records them: :meth:`RecordingFile.frame_fast` first
+    when ``fast``, else (and where it declines) :meth:`RecordingFile.frame`; how many took the fast path."""
+    from companion.mcap_file import RecordingFile
+
+    taken = 0
+    with RecordingFile(str(path), library="test") as f:
+        for i, raw in enumerate(raws):
+            direction = "tx" if i % 5 == 4 else "rx"
+            try:  # a random time_usec past 2**64 ns: the writer counts the error and goes on
+                if fast and f.frame_fast(direction, raw, 1000 + i):
+                    taken += 1
+                    continue
+                frames = f.frame(direction, raw, 1000 + i)
+                if frames is not None and not any(fr.msg is not None for fr in frames):
+                    f.rejected("undecodable frame", raw, 1000 + i)
+            except struct.error:
+                errors.append(i)
+    return taken
+
+
+def test_the_fast_frame_path_writes_the_file_the_parser_path_writes(tmp_path):
+    """Oracle: the same frames through :meth:`RecordingFile.frame` alone (pymavlink's decode and the
+    message object's encoder). Every message type of the dialect with random values (MAVLink 2
+    trims their payloads' trailing zeros), awkward floats, and the malformed, signed, MAVLink 1 and
+    unknown frames of ``_wire_samples``, interleaved: the two files are the same bytes."""
+    a = Codec(7, 191)  # a source system unlike its component
+    raws: list[bytes] = []
+    for cls in _CLASSES:
+        for m in _messages(cls, 4):
+            raws += [a.encode(m)] * 2  # a sequence number that moves
+    zeros = a.encode(dialect.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))  # all trimmed: no time
+    raws += [zeros, *_wire_samples()]
+    raws += [r for r in raws[:200]]  # each type's channel again, after every other type's
+    fast, ref = tmp_path / "fast.mcap", tmp_path / "ref.mcap"
+    errors_fast: list[int] = []
+    errors_ref: list[int] = []
+    taken = _record_frames(fast, raws, True, errors_fast)
+    assert _record_frames(ref, raws, False, errors_ref) == 0
+    assert errors_fast == errors_ref
+    assert fast.read_bytes() == ref.read_bytes()
+    assert taken > len(raws) // 3  # the numeric types' frames (most of a flight's) did take it
+
+
+def test_the_fast_frame_path_checks_the_length_and_the_crc():
+    import tempfile
+
+    from companion.mcap_file import RecordingFile
+
+    a = Codec(1, 1)
+    good = a.encode(dialect.MAVLink_attitude_message(1234, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+    bad_crc = bytearray(good)
+    bad_crc[12] ^= 0x01  # a payload byte
+    short = good[:-1]
+    with tempfile.TemporaryDirectory() as tmp, RecordingFile(tmp + "/x.mcap", library="test") as f:
+        assert f.frame_fast("rx", good, 1)
+        assert not f.frame_fast("rx", bytes(bad_crc), 2)
+        assert not f.frame_fast("rx", short, 3)
+        assert f.stats["written"] == 2  # the good frame's raw and JSON records, nothing of the others
