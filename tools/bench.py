@@ -228,6 +228,11 @@ figures, measured the same way on this 2-core machine); kept for the table besid
 PREVIOUS_STOP_FLIGHT_CPU_S = {"plant": 1.15, "companion": 1.62, "writer": 0.63, "companion_and_writer": 2.25, "all": 3.41}
 """The same flight after the first round of issue 21 (batched records, per-type JSON, the plant's poll
 off, a forked writer), measured the same way at load average 0.2; the README's table then."""
+PREVIOUS_ROUND_FLIGHT_CPU_S = {"plant": 0.89, "companion": 1.21, "writer": 0.50, "companion_and_writer": 1.71, "all": 2.60,
+                               "plan_all": 3.21}
+"""The same flight after the second round (one BLAS thread, no mavutil, a forked writer fed every 50 ms,
+cached bytecode), measured the same way at load average 0.7 before the third (the writer's struct
+decoding, no scipy in the flight processes, the plant's tick, a forked planner)."""
 PREVIOUS_CAMPAIGN_RATIO = 0.88
 """Two campaign workers against one, flights per minute, measured then (14.5 s against 12.7 s)."""
 
@@ -236,9 +241,11 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     """CPU per simulated second per process of a recorded lockstep flight, today's plant beside the
     plant busy-polling its link as it did by default before (``--lockstep-poll-ms 0.5``), the two
     interleaved so that the machine's load weighs on both alike; the median of ``rounds`` each."""
-    runs: dict[str, list[dict[str, Any]]] = {"now": [], "plant_polling_0.5ms": [], "plan_default": []}
+    runs: dict[str, list[dict[str, Any]]] = {"now": [], "plant_polling_0.5ms": [], "plan_default": [],
+                                             "start_up_1s": []}
     for _ in range(rounds):
         runs["now"].append(bench_flight_cpu(duration))
+        runs["start_up_1s"].append(bench_flight_cpu(1.0))  # what does not scale with the flight's length
         runs["plant_polling_0.5ms"].append(bench_flight_cpu(duration, plant_args=("--lockstep-poll-ms", "0.5")))
         # the default controller's flight: plan, whose solver process is a child the companion reaps
         # (its CPU is in the companion's figure)
@@ -253,19 +260,28 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     now, old = out["now"]["cpu_s"], out["plant_polling_0.5ms"]["cpu_s"]
     lines = [f"flight cost bench: {duration:g} s lockstep ff-2dof flights at 50 Hz, recorded; CPU seconds (median of "
              f"{rounds}), per simulated second in brackets; load average {out['load_average_1min']:.1f}",
-             f"  {'process':<22}{'now':>16}{'plant polling':>18}{'first round':>18}{'before (issue 21)':>20}"]
+             f"  {'process':<22}{'now':>16}{'plant polling':>18}{'start-up':>10}{'last round':>18}{'first round':>18}"
+             f"{'before (issue 21)':>20}"]
+    st = out["start_up_1s"]["cpu_s"]
     for k in ("plant", "companion", "writer", "companion_and_writer", "all"):
         if k not in now:
             continue
         prev = PREVIOUS_FLIGHT_CPU_S.get(k)
         stop = PREVIOUS_STOP_FLIGHT_CPU_S[k]
+        last = PREVIOUS_ROUND_FLIGHT_CPU_S[k]
         lines.append(f"  {k:<22}{now[k]:7.2f} ({now[k] / duration:.4f}){old.get(k, math.nan):9.2f} "
-                     f"({old.get(k, math.nan) / duration:.4f}){stop:9.2f} ({stop / 120:.4f})"
-                     + (f"{prev:11.2f} ({prev / 120:.4f})" if prev else ""))
+                     f"({old.get(k, math.nan) / duration:.4f}){st.get(k, math.nan):10.2f}{last:9.2f} ({last / 120:.4f})"
+                     f"{stop:9.2f} ({stop / 120:.4f})" + (f"{prev:11.2f} ({prev / 120:.4f})" if prev else ""))
+    ticks = duration * 50.0
+    per_tick = {k: (now[k] - st[k]) / (ticks - 50.0) * 1e6 for k in ("plant", "companion", "writer") if k in now and k in st}
+    lines.append("  start-up: a 1 s flight's CPU; per 20 ms tick beyond it: "
+                 + ", ".join(f"{k} {v:.0f} us" for k, v in per_tick.items()))
     lines.append(f"  wall: {out['now']['wall_s']:.1f} s now, {out['plant_polling_0.5ms']['wall_s']:.1f} s with the plant polling")
     pl = out["plan_default"]["cpu_s"]
     lines.append(f"  the same flight with plan (the default controller): all {pl['all']:.2f} (plant {pl['plant']:.2f}, "
-                 f"companion with its solver process {pl.get('companion', math.nan):.2f}, writer {pl.get('writer', math.nan):.2f})")
+                 f"companion with its solver process {pl.get('companion', math.nan):.2f}, writer {pl.get('writer', math.nan):.2f}); "
+                 f"last round {PREVIOUS_ROUND_FLIGHT_CPU_S['plan_all']:.2f}")
+    out["per_tick_us"] = per_tick
     print("\n".join(lines), file=sys.stderr)
     out["table"] = lines
     return out
