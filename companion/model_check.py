@@ -21,10 +21,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm
 
 from companion.control_step import RollController
 from companion.design.models import RollModel, roll_model
+from protocol.sampling import zoh
 
 __all__ = ["ModelCheck", "expected_settling_s", "step_response", "discrete_model"]
 
@@ -37,8 +37,8 @@ SETTLED_FOR_S = 5.0
 
 def discrete_model(model: Any, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(A, B, C)`` of the model's roll transfer function sampled at ``dt_s`` (zero-order hold): its
-    controllable canonical form, sampled with one matrix exponential (numpy and scipy.linalg only:
-    the flight process loads no scipy.signal). ValueError for a model that is not strictly proper."""
+    controllable canonical form, sampled by :func:`protocol.sampling.zoh` (numpy only: the flight
+    process loads no scipy). ValueError for a model that is not strictly proper."""
     m: RollModel = roll_model(model)
     den = np.trim_zeros(np.asarray(m.den, float), "f")
     num = np.trim_zeros(np.asarray(m.num, float), "f")
@@ -50,11 +50,8 @@ def discrete_model(model: Any, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.
     A = np.zeros((n, n))
     A[0, :] = -a
     A[1:, :-1] = np.eye(n - 1)
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n] = A * dt_s
-    M[0, n] = dt_s
-    E = expm(M)
-    return E[:n, :n], E[:n, n].copy(), b
+    ad, bd = zoh(A, np.eye(n, 1), dt_s)
+    return ad, bd[:, 0], b
 
 
 def step_response(make: Callable[[], RollController], model: Any, dt_s: float, *,

@@ -2,25 +2,22 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
+
+from protocol.expm import expm
 
 __all__ = ["zoh", "zoh_siso"]
 
 
-def zoh(a: ArrayLike, b: ArrayLike, dt_s: float, *,
-        exp: Callable[[NDArray[np.float64]], NDArray[np.float64]] = expm,
-        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def zoh(a: ArrayLike, b: ArrayLike, dt_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``(Ad, Bd)`` of ``x' = A x + B u`` with ``u`` held over each period ``dt_s`` [s].
 
     ``[Ad Bd; 0 I] = exp([A B; 0 0] dt_s)``: exact at the samples for a piecewise-constant
-    input; with scipy's ``expm`` (the default) evaluated as ``scipy.signal.cont2discrete`` does
-    (the same numbers, bit for bit). ``a`` has shape (..., n, n) and ``b`` (..., n, m): a stack
-    of systems is sampled at once by an ``exp`` that takes stacks (the design tools' batched
-    Taylor exponential, ``tools.design.batch``).
+    input, the exponential by :func:`protocol.expm.expm` (numpy only; within 1e-14 of the
+    largest entry of ``scipy.signal.cont2discrete``'s on the flights' systems). ``a`` has shape
+    (..., n, n) and ``b`` (..., n, m): a stack of systems is sampled at once (the design tools'
+    batches).
     """
     a_ = np.asarray(a, dtype=float)
     b_ = np.asarray(b, dtype=float)
@@ -28,7 +25,7 @@ def zoh(a: ArrayLike, b: ArrayLike, dt_s: float, *,
     em = np.zeros((*b_.shape[:-2], n + m, n + m))
     em[..., :n, :n] = a_
     em[..., :n, n:] = b_
-    e = exp(dt_s * em)
+    e = expm(dt_s * em)
     return e[..., :n, :n].copy(), e[..., :n, n:].copy()
 
 

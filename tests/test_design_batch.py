@@ -100,14 +100,3 @@ def test_margins_on_a_grid_match_python_control() -> None:
 def test_margins_without_crossings() -> None:
     m = batch.margins([[0.1]], [[1.0, 1.0]], W)  # |L| < 1 everywhere, no phase crossover
     assert m.phase_margin_deg[0] == np.inf and m.gain_margin[0] == np.inf and m.delay_margin_s[0] == np.inf
-
-
-def test_stacked_expm_matches_scipy() -> None:
-    import scipy.linalg as sla
-
-    from tools.design.batch import _expm
-
-    m = RNG.normal(size=(200, 6, 6)) * 0.4
-    m[:5] *= 30.0  # some need many squarings
-    want = np.stack([sla.expm(x) for x in m])
-    np.testing.assert_allclose(_expm(m), want, rtol=1e-10, atol=1e-12 * np.abs(want).max())

@@ -164,8 +164,10 @@ def test_closed_form_equals_the_python_control_design_functions(kind):
         np.testing.assert_allclose(outputs[name], num, rtol=1e-12, atol=1e-15, err_msg=name)
 
 
-def test_tf2ss_and_discretise_are_scipy_signal_bit_for_bit():
-    # oracle: scipy.signal.tf2ss and cont2discrete (the formulas written out, evaluated the same way)
+def test_tf2ss_and_discretise_are_scipy_signal():
+    # oracle: scipy.signal.tf2ss and cont2discrete. tf2ss and Tustin are their formulas written out
+    # and evaluated the same way: bit for bit. ZOH's exponential is protocol.expm's, not scipy's:
+    # to its tolerance against scipy's, 1e-14 of the largest entry (tests/test_expm.py)
     cf = pi_ffc_closed_form(0.5, 0.034, roll_tf("thesis-roll"), 0.5)
     nums = np.vstack([np.concatenate([np.zeros(len(cf["den"]) - len(cf[k])), cf[k]]) for k in ("u", "w", "e_aug")])
     mine = tf2ss(nums, cf["den"])
@@ -176,7 +178,10 @@ def test_tf2ss_and_discretise_are_scipy_signal_bit_for_bit():
         got = discretise(mine, DT, method)
         want = sig.cont2discrete(theirs, DT, method=method.value)[:4]
         for m, t in zip(got, want, strict=True):
-            np.testing.assert_array_equal(m, t)
+            if method is DiscretisationMethod.TUSTIN:
+                np.testing.assert_array_equal(m, t)
+            else:
+                assert np.abs(m - t).max() <= 1e-14 * np.abs(t).max()
 
 
 def test_zoh_plant_equals_python_control_zoh():

@@ -14,7 +14,6 @@ from scipy.signal import lfilter, ss2tf
 
 from companion.excitation import Excitation
 from protocol.sampling import zoh
-from tools.design.batch import _expm as expm_stack
 from tools.identify.fit import _basis
 
 DT = 0.02
@@ -58,7 +57,7 @@ def _sampled(den, tau_s: float) -> tuple[np.ndarray, np.ndarray, float]:
     a[1:, :-1] = np.eye(n - 1)
     b = np.zeros((n, 1))
     b[0, 0] = 1.0
-    ad, bd = zoh(a, b, DT, exp=expm_stack)
+    ad, bd = zoh(a, b, DT)
     return ad, bd, lead
 
 

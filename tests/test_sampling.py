@@ -1,4 +1,9 @@
-"""The one zero-order-hold sampler against scipy.signal.cont2discrete, to the bit."""
+"""The one zero-order-hold sampler against scipy.signal.cont2discrete.
+
+Not to the bit since the exponential is :mod:`protocol.expm`'s (numpy only) rather than scipy's:
+to 1e-14 of the largest entry, the exponential's tolerance against scipy's (tests/test_expm.py;
+measured here 8e-16 at 0.5 s, 1e-16 at 20 ms).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,8 @@ from scipy.signal import cont2discrete
 
 from protocol.sampling import zoh
 
+RTOL = 1e-14  # of the largest entry: protocol.expm against scipy.linalg.expm
+
 
 @pytest.mark.parametrize("dt_s", [0.02, 0.001, 0.5])
 def test_zoh_is_cont2discrete_s(dt_s):
@@ -16,8 +23,9 @@ def test_zoh_is_cont2discrete_s(dt_s):
     b = rng.standard_normal((4, 2))
     ad, bd, _c, _d, _dt = cont2discrete((a, b, np.eye(4), np.zeros((4, 2))), dt_s, method="zoh")
     got_ad, got_bd = zoh(a, b, dt_s)
-    np.testing.assert_array_equal(got_ad, ad)
-    np.testing.assert_array_equal(got_bd, bd)
+    scale = max(np.abs(ad).max(), np.abs(bd).max())
+    assert np.abs(got_ad - ad).max() <= RTOL * scale
+    assert np.abs(got_bd - bd).max() <= RTOL * scale
 
 
 def test_an_integrator_holds_the_input_for_the_period():
@@ -27,13 +35,12 @@ def test_an_integrator_holds_the_input_for_the_period():
 
 
 def test_a_stack_is_each_system_sampled():
-    # the design tools' batched exponential on a stack equals scipy's on each system (to rounding)
-    from tools.design.batch import _expm
-
+    # a stack is sampled at once, each system as alone (at 20 ms none of these is squared, in the
+    # stack or alone): to rounding
     rng = np.random.default_rng(3)
     a = rng.standard_normal((5, 3, 3)) - 2.0 * np.eye(3)
     b = rng.standard_normal((5, 3, 1))
-    ad, bd = zoh(a, b, 0.02, exp=_expm)
+    ad, bd = zoh(a, b, 0.02)
     for k in range(5):
         one_ad, one_bd = zoh(a[k], b[k], 0.02)
         np.testing.assert_allclose(ad[k], one_ad, rtol=1e-13, atol=1e-15)

@@ -132,8 +132,9 @@ def discretise(sys_c: StateSpaceArrays, dt_s: float, method: DiscretisationMetho
 
     Tustin: ``Ad = (I - A T/2)^-1 (I + A T/2)``, ``Bd = (I - A T/2)^-1 B T``,
     ``Cd = C (I - A T/2)^-1``, ``Dd = D + C Bd / 2``; ZOH: ``[Ad Bd; 0 I] = expm([A B; 0 0] T)``,
-    ``Cd = C``, ``Dd = D``. Both are ``scipy.signal.cont2discrete``'s formulas, evaluated
-    the same way (the tests compare them bit for bit).
+    ``Cd = C``, ``Dd = D``. Both are ``scipy.signal.cont2discrete``'s formulas: Tustin
+    evaluated the same way (the tests compare it bit for bit), ZOH with
+    :func:`protocol.sampling.zoh`'s exponential (numpy's, within 1e-14 of scipy's).
     """
     a, b, c, d = (np.asarray(m, dtype=float) for m in sys_c)
     n = a.shape[0]

@@ -9,7 +9,6 @@ check each against python-control on single systems.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,33 +144,6 @@ def _companion_ss(num: NDArray[np.float64], den: NDArray[np.float64]) -> tuple[N
     return a, b, c, d
 
 
-_TAYLOR = np.array([1.0 / math.factorial(j) for j in range(19)] + [0.0]).reshape(5, 4)
-"""The degree-18 Taylor coefficients of exp, in five blocks of four (Paterson-Stockmeyer in powers of m^4)."""
-
-
-def _expm(m: NDArray[np.float64]) -> NDArray[np.float64]:
-    # Matrix exponential of a matrix or a stack: scaling and squaring with a degree-18 Taylor
-    # polynomial, all matrices at once (scipy's expm loops over the stack in Python: ~1 ms a matrix;
-    # on some small sparse companion-form blocks it takes ~12 ms, scipy 1.17). One scaling for the
-    # whole stack, from the largest 1-norm: |M / 2^k| <= 1/2 bounds the truncation error by
-    # 0.5^19 / 19! ~ 1e-23 relative. The polynomial by Paterson-Stockmeyer: blocks in the powers up
-    # to m^3, Horner in m^4, seven products instead of the seventeen (and 51 array operations) of
-    # term after term, which were a quarter of tools identify's fit
-    norm = float(np.max(np.abs(m).sum(axis=-2))) if m.size else 0.0
-    k = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
-    x = m / 2.0**k
-    x2 = x @ x
-    eye = np.broadcast_to(np.eye(m.shape[-1]), m.shape)
-    blocks = np.tensordot(_TAYLOR, np.stack((eye, x, x2, x2 @ x)), axes=1)
-    x4 = x2 @ x2
-    out = blocks[4]
-    for q in (3, 2, 1, 0):
-        out = out @ x4 + blocks[q]
-    for _ in range(k):
-        out = out @ out
-    return out
-
-
 def step_responses(num: ArrayLike, den: ArrayLike, dt_s: float, n_samples: int,
                    chunk: int = 2048) -> NDArray[np.float64]:
     """Unit-step responses of a stack of SISO systems on the grid ``k dt_s``, k = 0..n_samples-1.
@@ -213,7 +185,7 @@ def step_responses(num: ArrayLike, den: ArrayLike, dt_s: float, n_samples: int,
         if n == 0:
             out[lo:hi] = d[:, None]
             continue
-        ad_t, bd_t = zoh(a, b[:, :, None], dt_s, exp=_expm)
+        ad_t, bd_t = zoh(a, b[:, :, None], dt_s)
         ad = np.ascontiguousarray(np.swapaxes(ad_t, 1, 2))  # x @ Ad^T, row-vector form
         bd = bd_t[:, :, 0]
         x = np.zeros((hi - lo, 1, n))

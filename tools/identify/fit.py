@@ -32,7 +32,6 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from protocol.sampling import zoh
-from tools.design.batch import _expm
 from tools.errors import ToolError
 
 __all__ = [
@@ -113,7 +112,7 @@ def _basis(den: NDArray[np.float64], tau_s: float, u: NDArray[np.float64], dt_s:
     B = np.zeros((N, 1))
     B[0, 0] = 1.0
     # ZOH: exp([[A, B], [0, 0]] dt)
-    ad, bd = zoh(A, B, dt_s, exp=_expm)
+    ad, bd = zoh(A, B, dt_s)
     # The discrete transfer functions by hand, not with scipy's ss2tf: ss2tf finds each output's
     # numerator as poly(Ad - Bd C_i) - poly(Ad), an eigenvalue problem per output besides the
     # denominator's, and that was most of the fit's time (tens of thousands of residuals an
