@@ -7,13 +7,14 @@ the loop period, and given the anti-windup gain and the bumpless-reset direction
 run-time step needs. The two-degree-of-freedom controllers (inputs ``[r, y]``) are realised
 here too (:func:`realise_two_dof`).
 
-A flight builds its controller with this module, so it needs numpy and scipy.linalg only:
-the controllable canonical form and the discretisations are written out (they are the
-formulas of scipy.signal's ``tf2ss`` and ``cont2discrete``, which would import
-scipy.signal's whole filter-design stack into the flight process). python-control is not
-imported here: its adapters (a realisation as a ``control.StateSpace``, a plant sampled with
-a zero-order hold) are in :mod:`tools.design.realise`, and the tests check both against the
-libraries.
+A flight builds its controller with this module, so it needs numpy only: the controllable
+canonical form and the discretisations are written out (they are the formulas of scipy.signal's
+``tf2ss`` and ``cont2discrete``, which would import scipy.signal's whole filter-design stack into
+the flight process), and so are the balancing and the Riccati equation of the anti-windup gain
+(:mod:`companion.design._linalg`, for scipy.linalg's ~0.11 CPU s of import in each flight process).
+python-control is not imported here: its adapters (a realisation as a ``control.StateSpace``, a
+plant sampled with a zero-order hold) are in :mod:`tools.design.realise`, and the tests check
+both against the libraries.
 """
 
 from __future__ import annotations
@@ -23,11 +24,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from protocol.sampling import zoh
 
+from ._linalg import balance_scaling, solve_discrete_are
 from ._poly import pad_to, strip_common_origin_roots, trim
 
 __all__ = [
@@ -116,11 +117,12 @@ def continuous_arrays(outputs: Mapping[str, ArrayLike], den: ArrayLike) -> State
         gain = np.array([[float(trim(n)[0]) / d[0]] for n in nums])
         return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((len(names), 0)), gain
     # Several numerators over one denominator (python-control 0.10 cannot realise a
-    # multi-output transfer function without slycot). A diagonal similarity
-    # (matrix_balance) then evens out the companion matrix's scaling before it is discretised.
+    # multi-output transfer function without slycot). A diagonal similarity (LAPACK's balancing,
+    # as scipy.linalg.matrix_balance) then evens out the companion matrix's scaling before it is
+    # discretised.
     num2 = np.vstack([pad_to(trim(n), d.size) for n in nums])
     a, b, c, dd = tf2ss(num2, d)
-    _, (scale, _perm) = sla.matrix_balance(a, permute=False, separate=True)
+    scale = balance_scaling(a)
     a = (a * scale) / scale[:, None] + 0.0  # T^-1 A T with T = diag(scale); + 0.0 drops -0.0
     b = b / scale[:, None] + 0.0
     c = c * scale[None, :] + 0.0
@@ -143,9 +145,9 @@ def discretise(sys_c: StateSpaceArrays, dt_s: float, method: DiscretisationMetho
     if method is DiscretisationMethod.TUSTIN:
         alpha = 0.5
         ima = np.eye(n) - alpha * dt_s * a
-        ad = sla.solve(ima, np.eye(n) + (1.0 - alpha) * dt_s * a)
-        bd = sla.solve(ima, dt_s * b)
-        cd = sla.solve(ima.transpose(), c.transpose()).transpose()
+        ad = np.linalg.solve(ima, np.eye(n) + (1.0 - alpha) * dt_s * a)
+        bd = np.linalg.solve(ima, dt_s * b)
+        cd = np.linalg.solve(ima.transpose(), c.transpose()).transpose()
         dd = d + alpha * np.dot(c, bd)
         return ad, bd, cd, dd
     if method is DiscretisationMethod.ZOH:
@@ -217,7 +219,7 @@ def antiwindup_gain(a: NDArray[np.float64], b: NDArray[np.float64], c_u: NDArray
     rho = du * du if du != 0.0 else float((c_u @ c_u.T)[0, 0]) + 1e-12
     r = np.array([[du * du + rho]])
     s = b * du
-    p = sla.solve_discrete_are(a.T, c_u.T, b @ b.T, r, s=s)
+    p = solve_discrete_are(a.T, c_u.T, b @ b.T, r, s)
     h = (a @ p @ c_u.T + s) / float((c_u @ p @ c_u.T + r)[0, 0])
     return np.asarray(h, dtype=float)
 
