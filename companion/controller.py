@@ -7,7 +7,7 @@ the entry's closed form at the loop period (Tustin, once), and :class:`DiscreteC
 steps that realisation as ``x+ = M [x; e; sat(u)]`` (or ``M [x; r; y; sat(u)]`` when the kind
 has a reference pre-filter) into preallocated buffers, reporting the terms the entry named.
 The step knows nothing of kinds. No I/O, no clock: the caller supplies ``r`` and ``y`` once
-per period. Numpy and scipy.linalg only: python-control is not imported.
+per period. Numpy only: neither scipy nor python-control is imported.
 
 Non-finite input: the caller treats NaN as a missing sample, but ``step`` guards anyway.
 If ``r`` or ``y`` is not finite, or the update would make the state non-finite, the state
@@ -24,7 +24,6 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-import scipy
 from numpy.typing import NDArray
 
 from protocol.errors import ConfigError
@@ -344,8 +343,7 @@ class DiscreteController:
             "continuous": {"A": a_c.tolist(), "B": b_c.tolist(), "C": c_c[rows].tolist(), "D": d_c[rows].tolist()},
             "versions": {
                 "python": platform.python_version(),
-                "numpy": np.__version__,
-                "scipy": scipy.__version__,
+                "numpy": np.__version__,  # the one library the realisation computes with
             },
         }
         if isinstance(r, TwoInputRealisation):

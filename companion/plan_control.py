@@ -33,7 +33,7 @@ Its parts, each small:
   run through it (:meth:`PlanController._resume`). Lockstep steps are ticks of vehicle time: no
   clock, and every realtime addition here is off.
 
-Only numpy and scipy.linalg are imported here (the solver lives in the worker). No I/O besides
+Only numpy is imported here (the solver lives in the worker). No I/O besides
 the worker's pipes, no clock of its own: the time is the scheduler's, handed in.
 """
 
@@ -272,8 +272,8 @@ class PlanController:
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._pipe = _Pipe(self._proc.stdin, self._proc.stdout)
         s_dict = {k: float(getattr(settings, k)) for k in settings.__dataclass_fields__}
-        # the planner's sampled model, made here where scipy is loaded anyway (the same matrices to the
-        # bit as the solver process would make: marshal keeps every float's bits)
+        # the planner's sampled model, made here and sent, so that the solver process plans on the
+        # matrices this process predicts with, to the bit (marshal keeps every float's bits)
         sampled = [np.asarray(v, float).tolist() for v in model_zoh(num, den, settings.dt_s, settings.time_constant_s)]
         self._pipe.send({"num": [float(v) for v in num], "den": [float(v) for v in den], "settings": s_dict,
                          "sampled": sampled, "amplitude": math.radians(30.0), "first": math.radians(p.amplitude_deg),

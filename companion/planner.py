@@ -56,6 +56,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.sampling import zoh_siso
+
 __all__ = ["PlannerSettings", "Plan", "RollPlanner", "model_zoh", "equilibrium"]
 
 AILERON_LIMIT_DEG = 21.5
@@ -191,9 +193,6 @@ def model_zoh(num: ArrayLike, den: ArrayLike, dt_s: float, lag_s: float
     zero-order hold at ``dt_s``. States: the plant's in controllable canonical form, then the
     surface deflection (last) when there is a lag (:func:`protocol.sampling.zoh_siso`, so that the
     flight process needs no python-control)."""
-    # imported here: scipy.linalg (80 ms) is not for a planner given its matrices
-    from protocol.sampling import zoh_siso
-
     num_a = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
     den_a = np.trim_zeros(np.atleast_1d(np.asarray(den, float)), "f")
     if num_a.size == 0 or den_a.size <= num_a.size:
@@ -233,7 +232,7 @@ class RollPlanner:
     settings : PlannerSettings
     sampled : (Ad, Bd, C), optional
         :func:`model_zoh` of the model at the settings' period and lag, where the caller has it
-        (the flight process sends its own to the solver process, which then never imports scipy).
+        (the flight process sends its own to the solver process: both plan on the same matrices).
     """
 
     def __init__(self, num: ArrayLike, den: ArrayLike, settings: PlannerSettings | None = None, *,

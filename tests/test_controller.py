@@ -91,7 +91,8 @@ def test_describe_is_json_and_complete() -> None:
     assert d["params"]["L"] == 100.0
     n = len(d["A"])
     assert n == 6 and len(d["B"]) == n and len(d["C"]) == 2 and len(d["D"]) == 2
-    assert set(d["versions"]) >= {"numpy", "scipy"} and "control" not in d["versions"]
+    # the libraries the matrices were computed with: numpy alone (the realisation imports no scipy)
+    assert set(d["versions"]) == {"python", "numpy"}
 
 
 # --- the discrete loop against the continuous one ------------------------------------

@@ -2,10 +2,14 @@
 
 A real lockstep flight (companion and plantsim as two processes over UDP) is run through a
 wrapper that calls each program's ``main`` and then reports what is in ``sys.modules``:
-neither process may have loaded python-control or matplotlib (nor scipy.signal, which the
-controller's realisation replaces by its formulas; nor HiGHS, which ``plan`` runs in a solver process
-of its own). The second half checks that those formulas
-give the discrete controllers that python-control and scipy.signal build, to 1e-9.
+neither process may have loaded python-control or matplotlib, nor scipy at all (the realisation
+writes out scipy.signal's formulas; the matrix exponential, the balancing and the Riccati equation
+are numpy's, in protocol.expm and companion.design._linalg: scipy.linalg's import alone cost each
+flight process about 0.11 CPU s), nor HiGHS, which ``plan`` runs in a solver process of its own. Every
+kind the registry lists is also built as the CLI builds it, in one process with both CLIs
+imported, with its model check, and that process must not have loaded scipy either. The second
+half checks that those formulas give the discrete controllers that python-control and
+scipy.signal build, to 1e-9.
 """
 
 from __future__ import annotations
@@ -25,23 +29,25 @@ from procs import Proc
 from companion.controller import ControllerKind, ControllerSpec, build_controller, closed_form
 from companion.design.models import F16_ROLL_DEN, F16_ROLL_NUM, Model
 from companion.design.realise import DiscretisationMethod, discretise, tf2ss
-from companion.registry import LINEAR_KINDS
+from companion.registry import ENTRIES, LINEAR_KINDS
 from tools.design.compensators import pi_ffc_closed_form
 from tools.design.ffc import ffc_closed_form, ffc_split
 from tools.design.models import f16_roll_tf, roll_tf
 from tools.design.realise import realisation_ss, zoh_plant
 from tools.design.twodof import two_dof_closed_form
 
+FORBIDDEN = ("control", "matplotlib", "foxglove", "websockets", "highspy", "scipy")
+"""Top-level packages neither flight process may load."""
+
 # Runs a program's main(argv), then writes one JSON line of sys.modules facts to stdout.
-_WRAPPER = """\
+_WRAPPER = f"FORBIDDEN = {FORBIDDEN!r}\n" + """\
 import json, sys
 from importlib import import_module
 main = import_module(sys.argv[1]).main
 rc = main(sys.argv[2:])
 mods = sorted(sys.modules)
 print(json.dumps({"rc": rc, "n_modules": len(mods),
-                  "forbidden": [m for m in mods if m.split(".")[0] in ("control", "matplotlib", "foxglove", "websockets", "highspy")
-                                or m.startswith(("scipy.signal", "scipy.optimize"))]}))
+                  "forbidden": [m for m in mods if m.split(".")[0] in FORBIDDEN]}))
 """
 
 
@@ -56,7 +62,7 @@ def _facts(proc: Proc) -> dict:
 
 
 @pytest.mark.parametrize("controller", ["ff-2dof", "pi-ffc-2dof", "pi-ffc-thesis", "plan"])
-def test_a_lockstep_flight_imports_neither_control_nor_matplotlib_nor_the_live_view(tmp_path, controller):
+def test_a_lockstep_flight_imports_neither_control_nor_matplotlib_nor_scipy_nor_the_live_view(tmp_path, controller):
     port = free_udp_port()
     rec = tmp_path / "f.mcap"
     comp = _wrapped("companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
@@ -74,6 +80,46 @@ def test_a_lockstep_flight_imports_neither_control_nor_matplotlib_nor_the_live_v
     assert c["rc"] == 0 and c["forbidden"] == [], c
     assert p["forbidden"] == [], p
     assert rec.stat().st_size > 0
+
+
+# Imports both CLIs, then builds every registry kind for each built-in model it flies as the
+# companion's CLI does (its parsed config, build_controller), with the model check the pilot builds
+# beside it (plan's own is left to the lockstep flights above: each shadow starts a solver process),
+# and the plant's simulation of each model; then reports the forbidden modules loaded.
+_BUILD_ALL = f"FORBIDDEN = {FORBIDDEN!r}\n" + """\
+import json, sys
+import companion.cli, plantsim.cli
+from companion.cli import config_from_args, parse_args
+from companion.controller import build_controller
+from companion.model_check import ModelCheck, expected_settling_s
+from companion.registry import ENTRIES
+from plantsim.dynamics import Simulation, SimulationConfig
+from protocol.modelfile import BUILTIN_MODEL_NAMES
+built = []
+for kind, e in ENTRIES.items():
+    for model in e.models or BUILTIN_MODEL_NAMES:
+        config = config_from_args(parse_args(["--controller", kind, "--model", model]))
+        make = lambda: build_controller(config.controller_spec(), config.period_s, u_limit_rad=config.aileron_limit_rad)
+        c = make()
+        c.step(0.1, 0.0)
+        if kind != "plan":
+            ModelCheck(make, config.model, config.period_s)
+            expected_settling_s(make, config.model, config.period_s)
+        built.append(f"{kind}@{model}")
+        del c
+for model in BUILTIN_MODEL_NAMES:
+    Simulation(SimulationConfig(model=model), seed=1).step(0.01, 0.0, 0.02)
+print(json.dumps({"built": built, "forbidden": sorted(m for m in sys.modules if m.split(".")[0] in FORBIDDEN)}))
+"""
+
+
+def test_every_kind_built_as_the_cli_builds_it_imports_no_scipy():
+    proc = Proc([sys.executable, "-c", _BUILD_ALL])
+    assert proc.wait(120) == 0, "\n".join(proc.lines[-20:])
+    facts = _facts(proc)
+    assert facts["forbidden"] == [], facts
+    kinds = {b.split("@")[0] for b in facts["built"]}
+    assert kinds == set(ENTRIES) and {"ff-2dof", "plan"} <= kinds, facts["built"]
 
 
 # --- the flight's realisation against python-control and scipy.signal -------------------------
