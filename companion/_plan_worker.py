@@ -1,4 +1,4 @@
-"""The planner's solver process: ``python -m companion._plan_worker``, one per flight, spoken to over its pipes.
+"""The planner's solver process: :func:`main` in a fork of the flight process (else ``python -m companion._plan_worker``), one per flight, spoken to over its pipes.
 
 The flight process never imports the LP solver (HiGHS holds the GIL while it solves, and it and
 its model cost memory): it writes a request to this process's stdin and reads the plan from its
@@ -319,10 +319,11 @@ def _start(fin: IO[bytes], fout: IO[bytes]) -> SettleTable | int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # start-up (scipy's and highspy's modules, the planner's rows, the first solves) leaves some 76k
-    # tracked objects and about 700 unreachable ones: the collector's passes over them cost 30-50 ms
-    # of the worker's ~0.85 CPU s. It runs again once the first answer is out, on what the requests
-    # allocate (what start-up left is frozen: never walked again)
+    # start-up (its modules, the planner's rows, the first solves) left some 76k tracked objects and
+    # about 700 unreachable ones when the worker was exec'd and imported scipy: the collector's passes
+    # over them cost 30-50 ms of its ~0.85 CPU s then. It runs again once the first answer is out, on
+    # what the requests allocate (what start-up left is frozen: never walked again; a forked worker
+    # has frozen the flight process's objects before this)
     fin, fout = sys.stdin.buffer, sys.stdout.buffer
     gc.disable()
     try:

@@ -55,6 +55,8 @@ import numpy as np
 
 from protocol.errors import ConfigError
 
+from . import _plan_worker
+from ._fork import ForkedChild, single_threaded
 from .control_step import ControlStep
 from .design.closed_forms import pi_ffc_polys
 from .design.realise import realise
@@ -155,13 +157,22 @@ def _leg_change(prev: float, now: float, moving: bool) -> tuple[bool, bool]:
     return moved, moved and (abs(now - prev) > _JUMP_RAD or not moving)
 
 
-def _popen_worker() -> subprocess.Popen[bytes]:
-    env = dict(os.environ)
+WORKER_START = "fork"
+"""How the solver process starts: ``"fork"``, a fork of this process running
+:func:`companion._plan_worker.main` (its interpreter and numpy are this one's: about 0.1 CPU s less
+than ``"exec"``), or ``"exec"``, a fresh ``python -m companion._plan_worker``. Fork only while this
+process is single-threaded, else exec (:class:`companion._fork.ForkedChild`, as the recorder's
+writer)."""
+
+
+def _start_worker() -> ForkedChild | subprocess.Popen[bytes]:
+    if WORKER_START == "fork" and single_threaded():
+        return ForkedChild(_plan_worker.main, "companion._plan_worker")
     return subprocess.Popen([sys.executable, "-m", "companion._plan_worker"], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, env=env, close_fds=True)
+                            stdout=subprocess.PIPE, env=dict(os.environ), close_fds=True)
 
 
-def _stop_worker(proc: subprocess.Popen[bytes]) -> None:
+def _stop_worker(proc: ForkedChild | subprocess.Popen[bytes]) -> None:
     try:
         if proc.stdin is not None:
             proc.stdin.close()
@@ -267,7 +278,7 @@ class PlanController:
         self._h_n = 2 * self._n_lag
         self._h_pred = np.zeros(self._h_n)
         self._h_phi = np.zeros(self._h_n)
-        self._proc = _popen_worker()
+        self._proc = _start_worker()
         self._finalizer = weakref.finalize(self, _stop_worker, self._proc)
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._pipe = _Pipe(self._proc.stdin, self._proc.stdout)

@@ -12,21 +12,18 @@ from __future__ import annotations
 
 import errno
 import fcntl
-import gc
 import json
 import marshal
 import os
-import select
-import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import IO, Any
+from typing import Any
 
 from companion import _mcap_writer
+from companion._fork import ForkedChild, single_threaded
 from companion._mcap_writer import (
     HEADER,
     KIND_FLUSH,
@@ -49,7 +46,8 @@ WRITER_START = "fork"
 code already (milliseconds; its CPU for a 30 s lockstep flight 0.2 s against 0.4 s exec'd), or
 ``"exec"``, a fresh ``python -m companion._mcap_writer`` (about 0.2 s of CPU for interpreter start
 and imports). Fork is used only while this process is single-threaded (otherwise exec); the forked
-writer freezes the objects it inherited (``gc.freeze``), so its collections leave them alone."""
+writer freezes the objects it inherited (``gc.freeze``), so its collections leave them alone
+(:class:`companion._fork.ForkedChild`, which the plan controller's solver process is started with too)."""
 
 _PIPE_BUF = 4096  # writes up to this size are atomic on a pipe
 _F_SETPIPE_SZ = 1031  # Linux fcntl: grow the pipe so bursts fit
@@ -72,86 +70,6 @@ class RecorderStats:
     write_ns_max: int = 0  # worst single record in the writer process
     writer_cpu_s: float | None = None  # the writer process's CPU time (user + system) [s], at close
     topics: dict[str, int] = field(default_factory=dict)
-
-
-def _single_threaded() -> bool:
-    """Whether this process has one thread, counted by the OS where it can (a library's own threads,
-    a Rust or C pool that ``threading`` never sees, make a fork unsafe too), else by ``threading``."""
-    try:
-        return len(os.listdir("/proc/self/task")) == 1
-    except OSError:
-        return threading.active_count() == 1
-
-
-class _ForkedWriter:
-    """The writer as a fork of this process, with the part of ``subprocess.Popen`` the recorder uses."""
-
-    def __init__(self, argv: list[str]) -> None:
-        in_r, in_w = os.pipe()
-        out_r, out_w = os.pipe()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:  # the writer: stdin/stdout are the pipes, nothing else of the companion's kept open
-            code = 1
-            try:
-                gc.freeze()  # the parent's objects: never scanned here, so their pages stay shared
-                signal.signal(signal.SIGTERM, signal.SIG_DFL)
-                os.dup2(in_r, 0)
-                os.dup2(out_w, 1)
-                os.closerange(3, 1 << 16)
-                # the writer speaks through sys.stdin/sys.stdout: make them the pipes whatever the
-                # parent had put there (a test runner's capture, a wrapped stream)
-                sys.stdin = open(0, encoding="utf-8", closefd=False)
-                sys.stdout = open(1, "w", encoding="utf-8", closefd=False)
-                code = _mcap_writer.main(argv)
-            finally:
-                try:
-                    sys.stdout.flush()
-                finally:
-                    os._exit(code)
-        os.close(in_r)
-        os.close(out_w)
-        self.pid = pid
-        self.returncode: int | None = None
-        self.stdin: IO[bytes] | None = os.fdopen(in_w, "wb")
-        self.stdout: IO[bytes] = os.fdopen(out_r, "rb")
-
-    def wait(self, timeout: float | None = None) -> int:
-        t_end = None if timeout is None else time.monotonic() + timeout
-        while self.returncode is None:
-            done, status = os.waitpid(self.pid, 0 if t_end is None else os.WNOHANG)
-            if done:
-                self.returncode = os.waitstatus_to_exitcode(status)
-            elif t_end is not None and time.monotonic() > t_end:
-                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout or 0.0)
-            else:
-                time.sleep(0.002)
-        return self.returncode
-
-    def communicate(self, timeout: float | None = None) -> tuple[bytes, None]:
-        t_end = None if timeout is None else time.monotonic() + timeout
-        out = bytearray()
-        fd = self.stdout.fileno()
-        while True:
-            left = None if t_end is None else max(0.0, t_end - time.monotonic())
-            r, _, _ = select.select([fd], [], [], left)
-            if not r:
-                raise subprocess.TimeoutExpired(["companion._mcap_writer"], timeout or 0.0)
-            chunk = os.read(fd, 65536)
-            if not chunk:
-                break
-            out += chunk
-        self.stdout.close()
-        self.wait(None if t_end is None else max(0.1, t_end - time.monotonic()))
-        return bytes(out), None
-
-    def kill(self) -> None:
-        if self.returncode is None:
-            try:
-                os.kill(self.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
 
 
 class Recorder:
@@ -210,9 +128,9 @@ class Recorder:
         self._closed = False
         self._failed = False
         writer_argv = [path, str(chunk_size), str(flush_interval_s), str(int(max_bytes)), live or ""]
-        self._proc: _ForkedWriter | subprocess.Popen[bytes]
-        if WRITER_START == "fork" and _single_threaded():
-            self._proc = _ForkedWriter(writer_argv)
+        self._proc: ForkedChild | subprocess.Popen[bytes]
+        if WRITER_START == "fork" and single_threaded():
+            self._proc = ForkedChild(lambda: _mcap_writer.main(writer_argv), "companion._mcap_writer")
         else:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "companion._mcap_writer", *writer_argv],

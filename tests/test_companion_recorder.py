@@ -164,11 +164,11 @@ def test_the_writer_is_forked_only_from_a_process_of_one_thread() -> None:
     import sys
 
     code = ("import _thread, threading, time\n"
-            "from companion.recorder import _single_threaded\n"
-            "alone = _single_threaded()\n"
+            "from companion._fork import single_threaded\n"
+            "alone = single_threaded()\n"
             "_thread.start_new_thread(time.sleep, (5,))\n"
             "time.sleep(0.1)\n"
-            "print(alone, _single_threaded(), threading.active_count())\n")
+            "print(alone, single_threaded(), threading.active_count())\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["True", "False", "1"]

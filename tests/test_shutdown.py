@@ -23,13 +23,23 @@ def _children(pid: int) -> list[int]:
         return [int(x) for x in f.read().split()]
 
 
-def _writer(pid: int) -> list[int]:
-    """The recorder's writer among the companion's children (a plan controller's solver process,
-    ``companion._plan_worker``, is another)."""
-    def cmdline(c: int) -> bytes:
-        with open(f"/proc/{c}/cmdline", "rb") as f:
-            return f.read()
-    return [c for c in _children(pid) if b"companion._plan_worker" not in cmdline(c)]
+def _writer(pid: int, rec: Path) -> list[int]:
+    """The recorder's writer among the companion's children: the one with the recording open (a plan
+    controller's solver process is another child, and both may be forks, with the companion's
+    command line)."""
+    def has_open(c: int) -> bool:
+        try:
+            fds = os.listdir(f"/proc/{c}/fd")
+        except OSError:
+            return False
+        for fd in fds:
+            try:
+                if os.readlink(f"/proc/{c}/fd/{fd}") == os.path.realpath(rec):
+                    return True
+            except OSError:
+                continue
+        return False
+    return [c for c in _children(pid) if has_open(c)]
 
 
 def _read(path: Path) -> dict[str, int]:
@@ -62,7 +72,7 @@ def test_signal_mid_flight_leaves_an_indexed_complete_file(tmp_path, udp_port, t
 
         time.sleep(1.0 if clock == "lockstep" else 3.0)
         assert comp.p.poll() is None, "the flight ended before the signal"
-        writer = _writer(comp.p.pid)
+        writer = _writer(comp.p.pid, rec)
         assert len(writer) == 1
         if target == "companion":
             os.kill(comp.p.pid, sig)

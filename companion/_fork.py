@@ -1,0 +1,133 @@
+"""A helper process as a fork of this one: a module's ``main`` over two pipes, with the part of ``subprocess.Popen`` its users need.
+
+The companion's helper processes (the recorder's writer, the plan controller's solver) read their
+stdin and write their stdout. Started as ``python -m MODULE`` each costs an interpreter and its
+imports (numpy's alone 0.06 CPU s); a fork of the flight process has them already. A fork is safe
+only while this process has one thread (:func:`single_threaded`); the callers exec otherwise.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from typing import IO
+
+__all__ = ["single_threaded", "ForkedChild"]
+
+
+def single_threaded() -> bool:
+    """Whether this process has one thread, counted by the OS where it can (a library's own threads,
+    a Rust or C pool that ``threading`` never sees, make a fork unsafe too), else by ``threading``."""
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:
+        return threading.active_count() == 1
+
+
+class ForkedChild:
+    """``main()`` run in a fork of this process, its stdin and stdout two pipes to this one.
+
+    In the child: the parent's objects are frozen (``gc.freeze``: never scanned there, so their
+    pages stay shared), SIGINT, SIGTERM and SIGHUP are as a fresh interpreter has them, every
+    descriptor but the two pipes and stderr is closed, ``sys.stdin`` and ``sys.stdout`` are the
+    pipes, and it leaves with ``os._exit`` (main's return value; 1 and the traceback on stderr
+    after an exception), never through this process's exit handlers.
+
+    Parameters
+    ----------
+    main : callable
+        The child's work; returns its exit status.
+    name : str
+        What :class:`subprocess.TimeoutExpired` names (the module exec'ing would run).
+    """
+
+    def __init__(self, main: Callable[[], int], name: str) -> None:
+        self.name = name
+        in_r, in_w = os.pipe()
+        out_r, out_w = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the child: stdin/stdout are the pipes, nothing else of the parent's kept open
+            code = 1
+            try:
+                gc.freeze()
+                signal.signal(signal.SIGINT, signal.default_int_handler)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                signal.signal(signal.SIGHUP, signal.SIG_DFL)
+                os.dup2(in_r, 0)
+                os.dup2(out_w, 1)
+                os.closerange(3, 1 << 16)
+                # the child speaks through sys.stdin/sys.stdout: make them the pipes whatever the
+                # parent had put there (a test runner's capture, a wrapped stream)
+                sys.stdin = open(0, encoding="utf-8", closefd=False)
+                sys.stdout = open(1, "w", encoding="utf-8", closefd=False)
+                code = main()
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            except BaseException:
+                traceback.print_exc()
+            finally:
+                try:
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                finally:
+                    os._exit(code)
+        os.close(in_r)
+        os.close(out_w)
+        self.pid = pid
+        self.returncode: int | None = None
+        self.stdin: IO[bytes] | None = os.fdopen(in_w, "wb")
+        self.stdout: IO[bytes] = os.fdopen(out_r, "rb")
+
+    def poll(self) -> int | None:
+        """The exit status if the child has ended (reaped here), else None."""
+        if self.returncode is None:
+            done, status = os.waitpid(self.pid, os.WNOHANG)
+            if done:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        t_end = None if timeout is None else time.monotonic() + timeout
+        while self.returncode is None:
+            if t_end is None:
+                _, status = os.waitpid(self.pid, 0)
+                self.returncode = os.waitstatus_to_exitcode(status)
+            elif self.poll() is None:
+                if time.monotonic() > t_end:
+                    raise subprocess.TimeoutExpired([self.name], timeout or 0.0)
+                time.sleep(0.002)
+        return self.returncode
+
+    def communicate(self, timeout: float | None = None) -> tuple[bytes, None]:
+        t_end = None if timeout is None else time.monotonic() + timeout
+        out = bytearray()
+        fd = self.stdout.fileno()
+        while True:
+            left = None if t_end is None else max(0.0, t_end - time.monotonic())
+            r, _, _ = select.select([fd], [], [], left)
+            if not r:
+                raise subprocess.TimeoutExpired([self.name], timeout or 0.0)
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            out += chunk
+        self.stdout.close()
+        self.wait(None if t_end is None else max(0.1, t_end - time.monotonic()))
+        return bytes(out), None
+
+    def kill(self) -> None:
+        if self.returncode is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
