@@ -19,8 +19,8 @@ Two degrees of freedom, each small and inspectable:
   loop it closes is ``K G`` with ``K = C / (1 + C Gp)``: PM 56 deg, GM 6.1 dB, delay margin
   0.88 s with the defaults; the feed-forward cannot change it.
 
-The aileron is ``u = clip(u_ff + u_fb)``. Only numpy and scipy.linalg (one matrix exponential
-at build time) are used: the tables are shipped data (``ff2dof_tables.json``, read by
+The aileron is ``u = clip(u_ff + u_fb)``. Only numpy (one matrix exponential at build time,
+:mod:`protocol.expm`) is used: the tables are shipped data (``ff2dof_tables.json``, read by
 :mod:`companion._ff2dof_tables`), so the flight process needs neither python-control nor an
 LP solver. No I/O, no clock.
 """
