@@ -213,6 +213,7 @@ _TEXT_LEN = 50  # STATUSTEXT.text
 _REJECT_REPORT_S = 1.0  # at most one "bad frames" STATUSTEXT per second (wall clock)
 _TEXT_BURST = 5  # other STATUSTEXTs: a bucket of 5, refilled at 5 per second
 _TEXT_RATE_PER_S = 5.0
+_NORMS_KEPT = 256  # PWM -> normalised input mappings kept per parameter revision
 
 
 class ModeError(PlantError, ValueError):
@@ -314,6 +315,7 @@ class HandleResult:
 
 
 _NO_REPLY = HandleResult([])
+_OVERRIDE_ACCEPTED = HandleResult([], override_accepted=True)
 
 
 def _wrap_pi(angle_rad: float) -> float:
@@ -326,6 +328,57 @@ def _int_param(x: float, lo: int, hi: int) -> int:
     if not math.isfinite(x) or x != round(x) or not lo <= x <= hi:
         raise ValueError(f"{x!r} is not an integer in [{lo}, {hi}]")
     return int(x)
+
+
+class _Settings:
+    """What the autopilot reads of its parameters at every tick, taken at one revision of the store.
+
+    Derived again whenever the store's revision moves (:meth:`Autopilot._settings`), so a value
+    stored by PARAM_SET (or :meth:`ParameterStore.set`) is in use from the very next read, as when
+    each read went to the store.
+    """
+
+    __slots__ = (
+        "params",
+        "revision",
+        "roll_channel",
+        "yaw_channel",
+        "pitch_channel",
+        "throttle_channel",
+        "overrides_ignored",
+        "receiver_ignored",
+        "override_time_s",
+        "roll_limit_deg",
+        "gcs_sysid",
+        "gcs_sysid_hi",
+        "_norms",
+    )
+
+    def __init__(self, params: ParameterStore, gcs_param: str, gcs_hi_param: str | None) -> None:
+        self.params = params
+        self.revision = params.revision
+        self.roll_channel = params.get_int(RCMAP_ROLL)
+        self.yaw_channel = params.get_int(RCMAP_YAW)
+        self.pitch_channel = params.get_int(RCMAP_PITCH)
+        self.throttle_channel = params.get_int(RCMAP_THROTTLE)
+        options = params.get_int(RC_OPTIONS)
+        self.overrides_ignored = bool(options & RC_OPTION_IGNORE_OVERRIDES)
+        self.receiver_ignored = bool(options & RC_OPTION_IGNORE_RECEIVER)
+        self.override_time_s = params.get(RC_OVERRIDE_TIME)
+        self.roll_limit_deg = params.get(LIM_ROLL_CD) / 100.0
+        self.gcs_sysid = params.get_int(gcs_param)
+        self.gcs_sysid_hi = None if gcs_hi_param is None else params.get_int(gcs_hi_param)
+        self._norms: dict[tuple[int, int], float] = {}
+
+    def norm(self, channel: int, pwm: int) -> float:
+        """``RCn`` calibration's normalised input for ``pwm`` (the same PWM is mapped once)."""
+        key = (channel, pwm)
+        u = self._norms.get(key)
+        if u is None:
+            if len(self._norms) >= _NORMS_KEPT:
+                self._norms.clear()
+            u = self._norms[key] = self.params.rc_map(channel).norm_from_pwm(pwm)
+        return u
 
 
 class Autopilot:
@@ -359,6 +412,7 @@ class Autopilot:
             {sysid_param: self.config.system_id, **dict(self.config.params)}, self.firmware
         )
         self.sysid = self.params.get_int(sysid_param)
+        self._derived = _Settings(self.params, self._gcs_param, self._gcs_hi_param)
         self.failsafe = RadioFailsafe(
             self.firmware,
             receiver=self.config.rc_receiver,
@@ -448,27 +502,34 @@ class Autopilot:
         late gets the latest state, not a burst of stale ones. ``target_us`` should be on the grid.
         """
         g = self._grid
+        fs = self.failsafe
         while self.time_us < target_us:
             t = self.time_us
-            if t >= self.failsafe.next_tick_us:
+            if t >= fs.next_tick_us:
                 self._radio_tick()
             ail, rud = self._commands = self._surface_commands()  # may run the roll loop: first
+            # the next grid point (rounding up) at which a command can change: the radio tick, the
+            # roll loop, an override expiring
             nxt = target_us
-            candidates = [self.failsafe.next_tick_us]
+            c = -(-fs.next_tick_us // g) * g
+            if t < c < nxt:
+                nxt = c
             if self.mode in _LOOP_MODES:
-                candidates.append(self._next_loop_us)
-            timeout = self.params.get(RC_OVERRIDE_TIME)
-            for ch in (self._roll_channel(), self._yaw_channel()):
-                e = self.rc.expiry_us(ch, timeout)
-                if e is not None:
-                    candidates.append(e)
-            for c in candidates:
-                c = -(-c // g) * g  # onto the grid, rounding up
+                c = -(-self._next_loop_us // g) * g
                 if t < c < nxt:
                     nxt = c
+            s = self._settings()
+            timeout = s.override_time_s
+            if timeout > 0.0:  # else no override expires
+                for ch in (s.roll_channel, s.yaw_channel):
+                    e = self.rc.expiry_us(ch, timeout)
+                    if e is not None:
+                        c = -(-e // g) * g
+                        if t < c < nxt:
+                            nxt = c
             self.sim.step(ail, rud, (nxt - t) * 1e-6)
             self.time_us = nxt
-        if self.time_us >= self.failsafe.next_tick_us:
+        if self.time_us >= fs.next_tick_us:
             self._radio_tick()
             self._commands = self._surface_commands()
         out = self._take_pending()
@@ -536,25 +597,32 @@ class Autopilot:
         return [self.build(i, wall_s) for i in ids]
 
     # ============================================================================ surfaces ========
+    def _settings(self) -> _Settings:
+        """The parameters as the ticks read them, derived again after any change to the store."""
+        s = self._derived
+        if s.revision != self.params.revision or s.params is not self.params:
+            s = self._derived = _Settings(self.params, self._gcs_param, self._gcs_hi_param)
+        return s
+
     def _roll_channel(self) -> int:
-        return self.params.get_int(RCMAP_ROLL)
+        return self._settings().roll_channel
 
     def _yaw_channel(self) -> int:
-        return self.params.get_int(RCMAP_YAW)
+        return self._settings().yaw_channel
 
     def overrides_ignored(self) -> bool:
         """RC_OPTIONS bit 1: MAVLink overrides are stored but not used."""
-        return bool(self.params.get_int(RC_OPTIONS) & RC_OPTION_IGNORE_OVERRIDES)
+        return self._settings().overrides_ignored
 
     def override_pwm(self, channel: int) -> int | None:
         """The override in force on ``channel`` and used (RC_OPTIONS, RC_OVERRIDE_TIME), or None."""
-        if self.overrides_ignored():
+        s = self._settings()
+        if s.overrides_ignored:
             return None
-        return self.rc.pwm(channel, self.time_us, self.params.get(RC_OVERRIDE_TIME))
+        return self.rc.pwm(channel, self.time_us, s.override_time_s)
 
     def _receiver_has_frames(self) -> bool:
-        ignore = bool(self.params.get_int(RC_OPTIONS) & RC_OPTION_IGNORE_RECEIVER)
-        return not ignore and self.failsafe.receiver_delivers(self.time_us)
+        return not self._settings().receiver_ignored and self.failsafe.receiver_delivers(self.time_us)
 
     def receiver_pwm(self, channel: int) -> int:
         """What the receiver delivers on ``channel`` now: its last scheduled value, else its trim."""
@@ -580,22 +648,23 @@ class Autopilot:
         Trim (0) when nothing overrides it (the receiver's sticks are centred) and whenever RC
         failsafe is active (``control_failsafe`` sets the inputs to trim).
         """
+        return self._rc_norm(self._settings(), channel)
+
+    def _rc_norm(self, s: _Settings, channel: int) -> float:
         if self.failsafe.active:
             return 0.0
-        pwm = self.override_pwm(channel)
+        pwm = None if s.overrides_ignored else self.rc.pwm(channel, self.time_us, s.override_time_s)
         if pwm is None:
             if not self.config.rc_schedule or not self._receiver_has_frames():
                 return 0.0
             pwm = self.receiver_pwm(channel)
-        return self.params.rc_map(channel).norm_from_pwm(pwm)
+        return s.norm(channel, pwm)
 
     def is_gcs(self, sysid: int) -> bool:
         """``sysid`` is a ground station of this vehicle (SYSID_MYGCS, or the 4.7 range)."""
-        lo = self.params.get_int(self._gcs_param)
-        if self._gcs_hi_param is None:
-            return sysid == lo
-        hi = self.params.get_int(self._gcs_hi_param)
-        if hi <= lo:
+        s = self._settings()
+        lo, hi = s.gcs_sysid, s.gcs_sysid_hi
+        if hi is None or hi <= lo:
             return sysid == lo
         return lo <= sysid <= hi
 
@@ -604,11 +673,9 @@ class Autopilot:
         return self.failsafe.state
 
     def _radio_tick(self) -> None:
-        thr = self.params.get_int(RCMAP_THROTTLE)
-        timeout = self.params.get(RC_OVERRIDE_TIME)  # read once, not once per channel
-        used = not self.overrides_ignored() and any(
-            self.rc.pwm(ch, self.time_us, timeout) is not None for ch in range(1, 17)
-        )
+        s = self._settings()
+        thr = s.throttle_channel
+        used = not s.overrides_ignored and self.rc.any_in_force(self.time_us, s.override_time_s)
         events = self.failsafe.tick(
             self.time_us,
             self.mode,
@@ -632,8 +699,9 @@ class Autopilot:
         return out
 
     def _surface_commands(self) -> tuple[float, float]:
-        rudder = self.rc_norm(self._yaw_channel()) * RUDDER.limit_rad
-        stick = self.rc_norm(self._roll_channel())
+        s = self._settings()
+        rudder = self._rc_norm(s, s.yaw_channel) * RUDDER.limit_rad
+        stick = self._rc_norm(s, s.roll_channel)
         if self.mode in _LOOP_MODES:
             if self.time_us >= self._next_loop_us:
                 obs = self.sim.observation
@@ -647,7 +715,7 @@ class Autopilot:
         return stick * self.sim.aileron_full_scale_rad, rudder
 
     def _bank_demand_rad(self, stick: float) -> float:
-        limit_deg = self.params.get(LIM_ROLL_CD) / 100.0
+        limit_deg = self._settings().roll_limit_deg
         if self.mode in _STICK_MODES:
             return math.radians(stick * limit_deg)
         return math.radians(limit_deg / 3.0)  # mode_circle without a position: roll_limit / 3
@@ -762,18 +830,19 @@ class Autopilot:
         self.counters.overrides_accepted += 1
         if self.mode == PlaneMode.MANUAL:
             self._commands = self._surface_commands()
-        return HandleResult([], override_accepted=True)
+        return _OVERRIDE_ACCEPTED
 
     def _on_manual_control(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
         # GCS_MAVLINK::handle_manual_control: from our GCS, and target must be our id (0 is not)
         if not self.is_gcs(msg.get_srcSystem()) or int(msg.target) != self.sysid:
             self.counters.overrides_ignored += 1
             return _NO_REPLY
+        s = self._settings()
         channels = {
-            "y": self._roll_channel(),
-            "x": self.params.get_int(RCMAP_PITCH),
-            "z": self.params.get_int(RCMAP_THROTTLE),
-            "r": self._yaw_channel(),
+            "y": s.roll_channel,
+            "x": s.pitch_channel,
+            "z": s.throttle_channel,
+            "r": s.yaw_channel,
         }
         for axis, (offset, scaler, rev) in MANUAL_CONTROL_AXES.items():
             ch = channels[axis]
@@ -785,7 +854,7 @@ class Autopilot:
         self.counters.manual_control_accepted += 1
         if self.mode == PlaneMode.MANUAL:
             self._commands = self._surface_commands()
-        return HandleResult([], override_accepted=True)
+        return _OVERRIDE_ACCEPTED
 
     def _on_command_long(self, msg: MAVLinkMessage, wall_s: float) -> HandleResult:
         p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
@@ -969,10 +1038,11 @@ class Autopilot:
         """SERVO1-4 PWM [us]: actual aileron, elevator and throttle inputs, actual rudder."""
         ail, rud = self.sim.surfaces_rad
         p = self.params
+        s = self._settings()
         return (
             p.servo_map(1).pwm_from_norm(ail / self.sim.aileron_full_scale_rad),
-            p.servo_map(2).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_PITCH))),
-            p.servo_map(3).pwm_from_norm(self.rc_norm(p.get_int(RCMAP_THROTTLE))),
+            p.servo_map(2).pwm_from_norm(self.rc_norm(s.pitch_channel)),
+            p.servo_map(3).pwm_from_norm(self.rc_norm(s.throttle_channel)),
             p.servo_map(4).pwm_from_norm(rud / RUDDER.limit_rad),
         )
 

@@ -49,6 +49,12 @@ class ParameterStore:
         Values to start from instead of the defaults (validated like :meth:`set`).
     firmware
         Which ArduPilot version's parameter names to serve.
+
+    Attributes
+    ----------
+    revision
+        Counts the values stored by :meth:`set` (a refused set leaves it as it was), so that a
+        reader keeping values derived from the parameters knows when to derive them again.
     """
 
     def __init__(
@@ -63,6 +69,7 @@ class ParameterStore:
         self._index = {p.name: i for i, p in enumerate(self._table)}
         self._rc: dict[int, RcChannelMap] = {}
         self._servo: dict[int, RcChannelMap] = {}
+        self.revision = 0
         for name, value in (initial or {}).items():
             self.set(name, value)
 
@@ -117,6 +124,7 @@ class ParameterStore:
                 )
             (self._rc if prefix == "RC" else self._servo).pop(ch, None)
         self._values[name] = v
+        self.revision += 1
         return v
 
     def get_int(self, name: str) -> int:

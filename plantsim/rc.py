@@ -106,6 +106,18 @@ class RcOverrides:
             return v
         return None
 
+    def any_in_force(self, now_us: int, timeout_s: float) -> bool:
+        """Some channel has an override in force at ``now_us``: ``pwm`` is not None for one of 1-16."""
+        if timeout_s == 0.0:
+            return False
+        if timeout_s < 0.0:
+            return any(self._value[1:])
+        limit = timeout_s * 1e6
+        for v, t in zip(self._value[1:], self._time_us[1:], strict=True):
+            if v != 0 and now_us - t < limit:
+                return True
+        return False
+
     def expiry_us(self, channel: int, timeout_s: float) -> int | None:
         """When the override on ``channel`` stops being in force [us], or None if it never will."""
         if not 1 <= channel <= RC_PARAM_CHANNELS or self._value[channel] == 0 or timeout_s <= 0.0:

@@ -7,14 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from plantsim.actuator import AILERON
+from plantsim.actuator import AILERON, RUDDER
 from plantsim.autopilot import MODE_TRANSITIONS, Autopilot, AutopilotConfig, ModeError
 from plantsim.dynamics import SimulationConfig
+from plantsim.failsafe import ReceiverWindow, StickChange
 from plantsim.pacing import LockstepPacer, RealtimePacer
 from protocol.codec import Codec, CodecCounters, Frame
+from protocol.errors import ConfigError
 from protocol.ids import PlaneMode
 from protocol.mavlink import MAVLinkMessage, dialect
-from protocol.params import PARAMS, ParamType
+from protocol.params import PARAMS, ParamType, gcs_sysid_params
 
 GCS = 255
 IGN = 65535
@@ -311,6 +313,136 @@ def test_param_set_unknown(ap: Autopilot) -> None:
     replies = send(ap, param_set("NO_SUCH_PARAM", 1.0))
     assert of_type(replies, "PARAM_VALUE") == []
     assert "unknown parameter" in of_type(replies, "STATUSTEXT")[0].text
+
+
+# -- parameters as the ticks read them ------------------------------------------------------------
+# The autopilot derives what its ticks read (channel maps, RC_OPTIONS bits, RC_OVERRIDE_TIME, the
+# ground station ids, LIM_ROLL_CD) once per change of the store. The oracle is each read made
+# straight from the store at the moment of reading, as the ticks did before: every answer must be
+# the same after every change, however it was made.
+def _read_override_pwm(ap: Autopilot, ch: int) -> int | None:
+    p = ap.params
+    if int(p.get("RC_OPTIONS")) & 2:
+        return None
+    return ap.rc.pwm(ch, ap.time_us, p.get("RC_OVERRIDE_TIME"))
+
+
+def _read_receiver_has_frames(ap: Autopilot) -> bool:
+    return not int(ap.params.get("RC_OPTIONS")) & 1 and ap.failsafe.receiver_delivers(ap.time_us)
+
+
+def _read_rc_norm(ap: Autopilot, ch: int) -> float:
+    if ap.failsafe.active:
+        return 0.0
+    pwm = _read_override_pwm(ap, ch)
+    if pwm is None:
+        if not ap.config.rc_schedule or not _read_receiver_has_frames(ap):
+            return 0.0
+        pwm = ap.receiver_pwm(ch)
+    return ap.params.rc_map(ch).norm_from_pwm(pwm)
+
+
+def _read_is_gcs(ap: Autopilot, sysid: int) -> bool:
+    lo_name, hi_name = gcs_sysid_params(ap.firmware)
+    lo = int(ap.params.get(lo_name))
+    if hi_name is None or int(ap.params.get(hi_name)) <= lo:
+        return sysid == lo
+    return lo <= sysid <= int(ap.params.get(hi_name))
+
+
+def _assert_reads_agree(ap: Autopilot) -> None:
+    p = ap.params
+    for ch in range(1, 17):
+        assert ap.override_pwm(ch) == _read_override_pwm(ap, ch), ch
+        assert ap.rc_norm(ch) == _read_rc_norm(ap, ch), ch
+        assert ap.rc_norm(ch) == _read_rc_norm(ap, ch), ch  # the second mapping of a PWM too
+    for sysid in (0, 1, 42, 200, 254, 255):
+        assert ap.is_gcs(sysid) == _read_is_gcs(ap, sysid), sysid
+    assert ap.overrides_ignored() == bool(int(p.get("RC_OPTIONS")) & 2)
+    assert ap._receiver_has_frames() == _read_receiver_has_frames(ap)
+    assert ap._bank_demand_rad(0.5) == (
+        math.radians(0.5 * p.get("LIM_ROLL_CD") / 100.0)
+        if ap.mode in (PlaneMode.FBWA, PlaneMode.FBWB)
+        else math.radians(p.get("LIM_ROLL_CD") / 100.0 / 3.0)
+    )
+    roll, yaw = int(p.get("RCMAP_ROLL")), int(p.get("RCMAP_YAW"))
+    if ap.mode == PlaneMode.MANUAL:
+        assert ap._surface_commands() == (
+            _read_rc_norm(ap, roll) * ap.sim.aileron_full_scale_rad,
+            _read_rc_norm(ap, yaw) * RUDDER.limit_rad,
+        )
+
+
+_CHANGED = {
+    "RCMAP_ROLL": list(range(1, 17)),
+    "RCMAP_YAW": list(range(1, 17)),
+    "RCMAP_PITCH": [1, 2, 5],
+    "RCMAP_THROTTLE": [1, 3, 6],
+    "RC_OPTIONS": [0, 1, 2, 3, 6],
+    "RC_OVERRIDE_TIME": [-1.0, 0.0, 0.01, 0.05, 0.5, 3.0],
+    "LIM_ROLL_CD": [0, 1500, 4500, 9000],
+    "RC1_TRIM": [1200, 1500, 1800],
+    "RC1_MAX": [1850, 2000],
+    "RC1_MIN": [1000, 1300, 1700],  # some refused (MIN < TRIM < MAX)
+    "RC2_REVERSED": [0, 1],
+    "RC4_REVERSED": [0, 1],
+    "THR_FAILSAFE": [0, 1],
+}
+
+
+@pytest.mark.parametrize("firmware", ["4.6", "4.7"])
+def test_parameters_are_read_as_from_the_store_after_every_change(firmware: str) -> None:
+    gcs_lo, gcs_hi = gcs_sysid_params(firmware)
+    changed = dict(_CHANGED, **{gcs_lo: [1, 42, 200, 255]})
+    if gcs_hi is not None:
+        changed[gcs_hi] = [0, 42, 254, 255]
+    names = sorted(changed)
+    rng = np.random.default_rng(21)
+    ap = Autopilot(
+        AutopilotConfig(
+            seed=0,
+            firmware=firmware,
+            rc_schedule=(StickChange(1, 1700, 0.3), StickChange(4, 1300, 0.6)),
+            rc_lost=(ReceiverWindow(1.0, 1.5),),
+        )
+    )
+    ap.start(0.0)
+    _assert_reads_agree(ap)
+    for _ in range(600):
+        op = rng.random()
+        if op < 0.35:
+            name = names[int(rng.integers(len(names)))]
+            values = changed[name]
+            value = float(values[int(rng.integers(len(values)))])
+            if rng.random() < 0.8:
+                send(ap, param_set(name, value))  # PARAM_SET (a refused one changes nothing)
+            else:
+                try:
+                    ap.params.set(name, value)  # or the store set directly
+                except ConfigError:
+                    pass
+        elif op < 0.7:
+            chans = [int(v) for v in rng.choice([IGN, 0, 900, 1100, 1499, 1500, 1700, 2100], 8)]
+            send(ap, rc(*chans), src=int(rng.choice([GCS, 42, 200, 1])))
+        elif op < 0.8:
+            mode = [0, 5, 6][int(rng.integers(3))]
+            send(ap, cmd(176, 1, mode))
+        else:
+            ap.advance_to(ap.time_us + 1000 * int(rng.integers(1, 200)), 0.0)
+        _assert_reads_agree(ap)
+
+
+def test_a_param_set_takes_effect_for_the_next_frame_of_its_batch() -> None:
+    pacer, _ = lockstep()
+    ap = pacer.autopilot
+    pacer.on_frames([wire(param_set("RC_OPTIONS", 2)), wire(rc(1900))], 0.001)  # ignored at once
+    assert pacer.steps == 1 and ap.surface_commands_rad[0] == 0.0 and ap.sim.surfaces_rad[0] == 0.0
+    pacer.on_frames([wire(rc(1900)), wire(param_set("RC_OPTIONS", 0))], 0.002)
+    assert pacer.steps == 2  # the step flew the trim, the set then lets the stored 1900 in
+    assert ap.sim.surfaces_rad[0] == 0.0 and ap.surface_commands_rad[0] == AILERON.limit_rad
+    pacer.on_frames([wire(rc(1700)), wire(param_set("RCMAP_ROLL", 2)), wire(rc(IGN, 1300))], 0.003)
+    assert ap.surface_commands_rad[0] == pytest.approx(-0.5 * AILERON.limit_rad)  # RC2's 1300
+    assert ap.sim.surfaces_rad[0] > 0.0  # the step flew RC1's 1700
 
 
 # -- commands -------------------------------------------------------------------------------------
