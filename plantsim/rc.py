@@ -17,6 +17,7 @@ realtime runs with the wall clock). There is no radio: a channel without an over
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 
 from protocol.ids import RC_CHANNELS_ALL, RC_CHANNELS_LOW, RC_IGNORE, RC_RELEASE, RC_RELEASE_HIGH
@@ -49,11 +50,15 @@ def manual_control_pwm(value: int, offset: int, scaler: float, reversed_: bool, 
 
 
 _CHANNEL_FIELDS = tuple(f"chan{i}_raw" for i in range(1, RC_CHANNELS_ALL + 1))
+_channel_fields = operator.attrgetter(*_CHANNEL_FIELDS)
 
 
 def override_values(msg: object) -> list[int]:
     """``chan1_raw .. chan18_raw`` of an RC_CHANNELS_OVERRIDE message, as ints (missing -> 0)."""
-    return [int(getattr(msg, name, 0) or 0) for name in _CHANNEL_FIELDS]
+    try:
+        return list(map(int, _channel_fields(msg)))  # a decoded message: 18 ints, none missing
+    except (AttributeError, TypeError, ValueError):
+        return [int(getattr(msg, name, 0) or 0) for name in _CHANNEL_FIELDS]
 
 
 class RcOverrides:
@@ -65,19 +70,16 @@ class RcOverrides:
 
     def apply(self, values: Sequence[int], now_us: int) -> None:
         """Apply the 18 channel values of one RC_CHANNELS_OVERRIDE received at ``now_us``."""
-        for i, v in enumerate(values[:RC_CHANNELS_ALL]):
-            ch = i + 1
-            if ch <= RC_CHANNELS_LOW:
-                if v == RC_IGNORE:
-                    continue
-                value = v  # 0 releases
-            else:
-                if v in (RC_RELEASE, RC_IGNORE):
-                    continue
-                value = RC_RELEASE if v == RC_RELEASE_HIGH else v
-            if ch <= RC_PARAM_CHANNELS:
-                self._value[ch] = value
-                self._time_us[ch] = now_us
+        value, time_us = self._value, self._time_us
+        for ch, v in enumerate(values[:RC_CHANNELS_LOW], 1):
+            if v != RC_IGNORE:
+                value[ch] = v  # 0 releases
+                time_us[ch] = now_us
+        # 17 and 18 follow the same rules and then have no channel: not looked at
+        for ch, v in enumerate(values[RC_CHANNELS_LOW:RC_PARAM_CHANNELS], RC_CHANNELS_LOW + 1):
+            if v != RC_RELEASE and v != RC_IGNORE:
+                value[ch] = RC_RELEASE if v == RC_RELEASE_HIGH else v
+                time_us[ch] = now_us
 
     def set(self, channel: int, value: int, now_us: int) -> None:
         """Set one channel's override (0 releases it), restarting its timer (RC_Channel::set_override)."""
