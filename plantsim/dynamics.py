@@ -69,6 +69,7 @@ DISTURBANCE_POLE = 4.0  # N(s) = 0.5/(s + 4), section 4.6 [1/s]
 DISTURBANCE_GAIN = 0.5
 _DEG_PER_RAD = 180.0 / math.pi
 _MAX_CACHED_STEPS = 4096  # longest run of internal steps whose fast-path matrices are kept
+_MAX_PLANS = 256  # step lengths whose split into internal steps is kept
 
 
 @dataclass(frozen=True)
@@ -243,10 +244,16 @@ class Simulation:
             (aileron, RUDDER) if self.config.actuators else (IDEAL, IDEAL)
         )
         self._n = n
+        lim = self.specs[0].limit_rad
+        self._aileron_full_scale_rad = lim if math.isfinite(lim) else AILERON.limit_rad
         self._step_cache: dict[float, _StepData] = {}
+        self._plans: dict[float, tuple[int, _StepData]] = {}  # dt_s -> (internal steps, their data)
         self._rng_noise: np.random.Generator | None = None
         self._rng_dist: np.random.Generator | None = None
         self._w = np.zeros(n + 4)  # state x, surfaces, then the held commands
+        # views of it, valid for good (it is only ever written in place): [x; delta], and delta
+        self._z = self._w[: n + 2]
+        self._surfaces = self._w[n : n + 2]
         self._att = np.hstack((self._att_x, self._att_u))
         self._t = 0.0
         self._d_deg = 0.0
@@ -267,8 +274,7 @@ class Simulation:
     @property
     def aileron_full_scale_rad(self) -> float:
         """Aileron deflection at full stick / full PWM travel [rad]: the actuator's limit."""
-        lim = self.specs[0].limit_rad
-        return lim if math.isfinite(lim) else AILERON.limit_rad
+        return self._aileron_full_scale_rad
 
     @property
     def surfaces_rad(self) -> tuple[float, float]:
@@ -313,12 +319,18 @@ class Simulation:
             )
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
             raise StepError(f"dt_s must be finite and > 0, got {dt_s}")
-        n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
-        h = dt_s / n_steps
-        data = self._step_cache.get(h)
-        if data is None:
-            data = _StepData(self.model, self._b_rad, self.specs, h)
-            self._step_cache[h] = data
+        plan = self._plans.get(dt_s)
+        if plan is None:
+            n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
+            h = dt_s / n_steps
+            data = self._step_cache.get(h)
+            if data is None:
+                data = _StepData(self.model, self._b_rad, self.specs, h)
+                self._step_cache[h] = data
+            if len(self._plans) >= _MAX_PLANS:
+                self._plans.clear()
+            plan = self._plans[dt_s] = (n_steps, data)
+        n_steps, data = plan
         spec_a, spec_r = self.specs
         ca = spec_a.clip(aileron_cmd_rad)
         cr = spec_r.clip(rudder_cmd_rad)
@@ -335,7 +347,7 @@ class Simulation:
                 abs((da - ca) * (1.0 - lag_a.decay)) <= lag_a.max_step_rad
                 and abs((dr - cr) * (1.0 - lag_r.decay)) <= lag_r.max_step_rad
             ):
-                w[: n + 2] = data.jump(remaining) @ w
+                self._z[:] = data.jump(remaining) @ w
                 remaining = 0
             else:
                 da_end, da_mean = actuator_step(lag_a, da, ca)
@@ -365,25 +377,18 @@ class Simulation:
         self._d_deg = phi * self._d_deg + math.sqrt(var) * float(self._rng_dist.standard_normal())
 
     def _observe(self) -> Observation:
-        n = self._n
-        roll, rollspeed, yaw, yawspeed = (self._att @ self._w[: n + 2]).tolist()
-        aileron, rudder = self._w[n : n + 2].tolist()
+        roll, rollspeed, yaw, yawspeed = (self._att @ self._z).tolist()
+        aileron, rudder = self._surfaces.tolist()
         d_rad = rad_from_deg(self._d_deg)
         roll_true = roll + d_rad
         noise = 0.0
         if self.config.roll_noise_rad > 0.0:
             assert self._rng_noise is not None
             noise = self.config.roll_noise_rad * float(self._rng_noise.standard_normal())
+        # positional, in the order of the fields (time, roll, measured roll, roll rate, yaw, yaw
+        # rate, aileron, rudder, disturbance): a frozen dataclass is quicker made so
         return Observation(
-            time_s=self._t,
-            roll_rad=roll_true,
-            roll_measured_rad=roll_true + noise,
-            rollspeed_rad_s=rollspeed,
-            yaw_rad=yaw,
-            yawspeed_rad_s=yawspeed,
-            aileron_rad=aileron,
-            rudder_rad=rudder,
-            disturbance_rad=d_rad,
+            self._t, roll_true, roll_true + noise, rollspeed, yaw, yawspeed, aileron, rudder, d_rad
         )
 
     def __repr__(self) -> str:

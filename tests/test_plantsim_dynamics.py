@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from plantsim.actuator import AILERON, RUDDER, actuator_step, lag_coefficients
-from plantsim.dynamics import Simulation, SimulationConfig
+from plantsim.dynamics import Observation, Simulation, SimulationConfig, _StepData
 from plantsim.errors import StepError
 from plantsim.models import ModelKind, lti_model
 from protocol.errors import ConfigError
+from protocol.units import rad_from_deg
 
 DT = 0.02
 
@@ -113,6 +114,110 @@ def test_fast_path_equals_one_internal_step_at_a_time() -> None:
     np.testing.assert_allclose(a.state, b.state, rtol=1e-9, atol=1e-12)
     assert oa.roll_rad == pytest.approx(ob.roll_rad, rel=1e-9, abs=1e-12)
     assert a.internal_steps == b.internal_steps == 60 * 20
+
+
+class _StepAsBefore(Simulation):
+    """:meth:`Simulation.step` as it was written before its per-step costs were cut (a step's split
+    looked up at every step, the state sliced afresh, the observation made by keyword): the oracle
+    that today's step computes the very same floats."""
+
+    def step(self, aileron_cmd_rad: float, rudder_cmd_rad: float = 0.0, dt_s: float = 0.02) -> Observation:
+        n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
+        h = dt_s / n_steps
+        data = self._step_cache.get(h)
+        if data is None:
+            data = _StepData(self.model, self._b_rad, self.specs, h)
+            self._step_cache[h] = data
+        spec_a, spec_r = self.specs
+        ca = spec_a.clip(aileron_cmd_rad)
+        cr = spec_r.clip(rudder_cmd_rad)
+        lag_a, lag_r = data.lags
+        w = self._w
+        n = self._n
+        w[n + 2] = ca
+        w[n + 3] = cr
+        remaining = n_steps
+        while remaining:
+            da = float(w[n])
+            dr = float(w[n + 1])
+            if (
+                abs((da - ca) * (1.0 - lag_a.decay)) <= lag_a.max_step_rad
+                and abs((dr - cr) * (1.0 - lag_r.decay)) <= lag_r.max_step_rad
+            ):
+                w[: n + 2] = data.jump(remaining) @ w
+                remaining = 0
+            else:
+                da_end, da_mean = actuator_step(lag_a, da, ca)
+                dr_end, dr_mean = actuator_step(lag_r, dr, cr)
+                w[:n] = data.ad @ w[:n] + data.bd @ np.array((da_mean, dr_mean))
+                w[n] = da_end
+                w[n + 1] = dr_end
+                remaining -= 1
+        self.internal_steps += n_steps
+        self._t += dt_s
+        if self.config.disturbance:
+            self._step_disturbance(dt_s)
+        self.observation = self._observe_as_before()
+        return self.observation
+
+    def _observe_as_before(self) -> Observation:
+        n = self._n
+        roll, rollspeed, yaw, yawspeed = (self._att @ self._w[: n + 2]).tolist()
+        aileron, rudder = self._w[n : n + 2].tolist()
+        d_rad = rad_from_deg(self._d_deg)
+        roll_true = roll + d_rad
+        noise = 0.0
+        if self.config.roll_noise_rad > 0.0:
+            assert self._rng_noise is not None
+            noise = self.config.roll_noise_rad * float(self._rng_noise.standard_normal())
+        return Observation(
+            time_s=self._t,
+            roll_rad=roll_true,
+            roll_measured_rad=roll_true + noise,
+            rollspeed_rad_s=rollspeed,
+            yaw_rad=yaw,
+            yawspeed_rad_s=yawspeed,
+            aileron_rad=aileron,
+            rudder_rad=rudder,
+            disturbance_rad=d_rad,
+        )
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        SimulationConfig(),
+        SimulationConfig(model="f16-lateral", gain_scale=1.3),
+        SimulationConfig(model="f16-lateral", roll_noise_rad=0.01, disturbance=True),
+        SimulationConfig(actuators=False, disturbance=True),
+        SimulationConfig(max_internal_step_s=0.0007),
+    ],
+    ids=["thesis-roll", "f16-lateral", "f16-noise-disturbance", "no-actuators", "short-internal-step"],
+)
+def test_step_computes_the_same_floats_as_before(config: SimulationConfig) -> None:
+    rng = np.random.default_rng(8)
+    new, old = Simulation(config, seed=3), _StepAsBefore(config, seed=3)
+    dts = [0.02, 0.0125, 0.001, 0.0005, 0.003, 0.047]
+    ca = cr = 0.0
+    for k in range(900):
+        if rng.random() < 0.3:  # held commands for a while: the linear fast path
+            ca, cr = (float(v) for v in rng.uniform(-0.5, 0.5, 2))  # many rate limited or clipped
+        # mostly the usual steps, now and then a new length
+        dt = dts[int(rng.integers(len(dts)))] if k % 10 else float(rng.uniform(1e-4, 0.05))
+        assert new.step(ca, cr, dt) == old.step(ca, cr, dt), k
+        assert np.array_equal(new.state, old.state) and new.surfaces_rad == old.surfaces_rad
+    assert new.internal_steps == old.internal_steps and new.time_s == old.time_s
+
+
+def test_step_lengths_beyond_those_kept_compute_the_same_floats() -> None:
+    rng = np.random.default_rng(9)
+    new, old = Simulation(seed=0), _StepAsBefore(seed=0)
+    for k in range(300):  # 300 lengths, more than the 256 whose split is kept, each twice
+        dt = float(rng.uniform(1e-4, 2e-3))
+        for j in range(2):
+            ca = 0.3 * math.sin(0.1 * k + j)
+            assert new.step(ca, -ca, dt) == old.step(ca, -ca, dt), k
+    assert np.array_equal(new.state, old.state)
 
 
 def test_internal_step_is_at_most_1ms() -> None:
