@@ -93,6 +93,14 @@ class FailsafeState(IntEnum):
     GCS = 3
 
 
+# what every 50 Hz tick compares with, looked up once here rather than on the enum classes each time
+_NONE, _SHORT = FailsafeState.NONE, FailsafeState.SHORT
+_LONG, _GCS = FailsafeState.LONG, FailsafeState.GCS
+_LONG_OR_GCS = (_LONG, _GCS)
+_SHORT_DISABLED = FsShortAction.DISABLED
+_GCS_HEARTBEAT_ACTIONS = (GcsFailsafe.HEARTBEAT, GcsFailsafe.HB_RSSI)
+
+
 @dataclass(frozen=True)
 class FailsafeEvent:
     """Something the failsafe chain did at ``time_us``: a text to send and maybe a mode to enter.
@@ -203,7 +211,8 @@ class RadioFailsafe:
     # ------------------------------------------------------------------------- inputs ----------
     def receiver_delivers(self, time_us: int) -> bool:
         """The receiver has a frame at ``time_us``."""
-        return self.receiver and not any(w.covers(time_us) for w in self.receiver_lost)
+        lost = self.receiver_lost
+        return self.receiver and not (lost and any(w.covers(time_us) for w in lost))
 
     def note_override(self) -> None:
         """A new RC override (RC_CHANNELS_OVERRIDE or MANUAL_CONTROL) was stored."""
@@ -236,7 +245,8 @@ class RadioFailsafe:
         """
         out: list[FailsafeEvent] = []
         self.next_tick_us = time_us + RADIO_TICK_US
-        if self.gcs and not any(w.covers(time_us) for w in self.gcs_lost):
+        lost = self.gcs_lost
+        if self.gcs and not (lost and any(w.covers(time_us) for w in lost)):
             self.gcs_last_seen_us = time_us
         new_input = self.receiver_delivers(time_us) or (self._new_override and overrides_used)
         self._new_override = False
@@ -270,12 +280,12 @@ class RadioFailsafe:
     def _check_short(self, t: int, mode: PlaneMode, params: _Params) -> list[FailsafeEvent]:
         action = int(params.get(FS_SHORT_ACTN))
         out: list[FailsafeEvent] = []
-        if action != FsShortAction.DISABLED and self.state == FailsafeState.NONE:
+        if action != _SHORT_DISABLED and self.state == _NONE:
             due = self.rc_failsafe
             if due and self.firmware is not Firmware.V4_6:
                 due = t - self.last_valid_rc_us > params.get(FS_SHORT_TIMEOUT) * 1e6
             if due:
-                self.state = FailsafeState.SHORT
+                self.state = _SHORT
                 self.short_timer_us = t
                 self.saved_mode = mode
                 new = short_action_mode(action, mode)
@@ -285,10 +295,8 @@ class RadioFailsafe:
                 else:
                     text = "RC Short Failsafe On"
                 out.append(FailsafeEvent("short_on", t, text, mode=new))
-        if self.state == FailsafeState.SHORT and (
-            not self.rc_failsafe or action == FsShortAction.DISABLED
-        ):
-            self.state = FailsafeState.NONE
+        if self.state == _SHORT and (not self.rc_failsafe or action == _SHORT_DISABLED):
+            self.state = _NONE
             restore = self.mode_by_failsafe
             self.mode_by_failsafe = False
             out.append(
@@ -307,19 +315,19 @@ class RadioFailsafe:
         gcs_fs = int(params.get(FS_GCS_ENABL))
         gcs_age = None if self.gcs_last_seen_us is None else t - self.gcs_last_seen_us
         out: list[FailsafeEvent] = []
-        if self.state not in (FailsafeState.LONG, FailsafeState.GCS):
+        if self.state not in _LONG_OR_GCS:
             since = self.last_valid_rc_us
-            if self.firmware is Firmware.V4_6 and self.state == FailsafeState.SHORT:
+            if self.firmware is Firmware.V4_6 and self.state == _SHORT:
                 since = self.short_timer_us
             kind = None
             if self.rc_failsafe and t - since > long_s * 1e6:
-                kind, state, who = "long_on", FailsafeState.LONG, "RC Long"
+                kind, state, who = "long_on", _LONG, "RC Long"
             elif (
-                gcs_fs in (GcsFailsafe.HEARTBEAT, GcsFailsafe.HB_RSSI)
+                gcs_fs in _GCS_HEARTBEAT_ACTIONS
                 and gcs_age is not None
                 and gcs_age > long_s * 1e6
             ):
-                kind, state, who = "gcs_on", FailsafeState.GCS, "GCS"
+                kind, state, who = "gcs_on", _GCS, "GCS"
             if kind is not None:
                 self.state = state
                 new = long_action_mode(int(params.get(FS_LONG_ACTN)), mode)
@@ -337,14 +345,14 @@ class RadioFailsafe:
         else:
             clear_s = (
                 params.get(FS_SHORT_TIMEOUT)
-                if int(params.get(FS_SHORT_ACTN)) != FsShortAction.DISABLED
+                if int(params.get(FS_SHORT_ACTN)) != _SHORT_DISABLED
                 else long_s
             )
-            if self.state == FailsafeState.GCS and gcs_age is not None and gcs_age < clear_s * 1e6:
-                self.state = FailsafeState.NONE
+            if self.state == _GCS and gcs_age is not None and gcs_age < clear_s * 1e6:
+                self.state = _NONE
                 out.append(FailsafeEvent("gcs_off", t, "GCS Failsafe Cleared"))
-            elif self.state == FailsafeState.LONG and not self.rc_failsafe:
-                self.state = FailsafeState.NONE
+            elif self.state == _LONG and not self.rc_failsafe:
+                self.state = _NONE
                 out.append(FailsafeEvent("long_off", t, "RC Long Failsafe Cleared"))
         return out
 

@@ -19,7 +19,8 @@ import pytest
 
 import protocol.mavlink  # noqa: F401  (MAVLINK20 before pymavlink)
 from plantsim.autopilot import Autopilot, AutopilotConfig
-from plantsim.failsafe import FailsafeState, ReceiverWindow
+from plantsim.failsafe import FailsafeState, RadioFailsafe, ReceiverWindow
+from plantsim.parameters import ParameterStore
 from protocol.codec import Codec
 from protocol.ids import PlaneMode
 from protocol.mavlink import MAVLinkMessage, dialect
@@ -63,6 +64,23 @@ def plane(firmware: str = "4.7", **kw: object) -> Autopilot:
 
 def when(events: list, needle: str) -> float:
     return next(t for t, text in events if needle in text)
+
+
+@pytest.mark.parametrize("receiver", [True, False])
+@pytest.mark.parametrize(
+    "windows",
+    [(), (ReceiverWindow(0.5, 1.0),), (ReceiverWindow(0.2, 0.3), ReceiverWindow(0.9, None))],
+)
+def test_receiver_and_simulated_gcs_follow_their_windows(receiver: bool, windows: tuple) -> None:
+    # oracle: a source is there when present and no window [start, end) covers the time
+    fs = RadioFailsafe("4.7", receiver=receiver, receiver_lost=windows, gcs=receiver, gcs_lost=windows)
+    for t_us in range(0, 1_500_000, 10_000):
+        there = receiver and not any(w.start_s <= t_us * 1e-6 and (w.end_s is None or t_us * 1e-6 < w.end_s)
+                                     for w in windows)
+        assert fs.receiver_delivers(t_us) is there, t_us
+        before = fs.gcs_last_seen_us
+        fs.tick(t_us, PlaneMode.MANUAL, 1500, False, False, ParameterStore())
+        assert fs.gcs_last_seen_us == (t_us if there else before), t_us
 
 
 @pytest.mark.parametrize(
