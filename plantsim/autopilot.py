@@ -139,10 +139,10 @@ SUPPORTED_MODES = (
     PlaneMode.CIRCLE,
     PlaneMode.RTL,
 )
-#: Modes flown by the roll loop (all but MANUAL).
-_LOOP_MODES = (PlaneMode.FBWA, PlaneMode.FBWB, PlaneMode.CIRCLE, PlaneMode.RTL)
+#: Modes flown by the roll loop (all but MANUAL). Sets: a mode is looked up in them at every tick.
+_LOOP_MODES = frozenset((PlaneMode.FBWA, PlaneMode.FBWB, PlaneMode.CIRCLE, PlaneMode.RTL))
 #: Modes whose bank demand is the roll stick (the others fly LIM_ROLL_CD / 3).
-_STICK_MODES = (PlaneMode.FBWA, PlaneMode.FBWB)
+_STICK_MODES = frozenset((PlaneMode.FBWA, PlaneMode.FBWB))
 
 
 def _transitions() -> dict[tuple[PlaneMode, PlaneMode], str]:
@@ -780,13 +780,13 @@ class Autopilot:
         (``counters.values_rejected``) and answered as ArduPilot would.
         """
         self.counters.messages += 1
-        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if peer == (self.sysid, self.compid):
             return _NO_REPLY  # our own frames looped back
         if not self._for_us(msg):
             self.counters.not_for_us += 1
             return _NO_REPLY
         first: list[MAVLinkMessage] = []
-        peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if peer not in self._peers:
             self._peers.add(peer)  # say who we are at once, not up to 1 s later
             self.counters.heartbeats_to_new_peers += 1

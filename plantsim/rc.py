@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import operator
+from array import array
 from collections.abc import Sequence
 
 from protocol.ids import RC_CHANNELS_ALL, RC_CHANNELS_LOW, RC_IGNORE, RC_RELEASE, RC_RELEASE_HIGH
@@ -56,8 +57,9 @@ _channel_fields = operator.attrgetter(*_CHANNEL_FIELDS)
 def override_values(msg: object) -> list[int]:
     """``chan1_raw .. chan18_raw`` of an RC_CHANNELS_OVERRIDE message, as ints (missing -> 0)."""
     try:
-        return list(map(int, _channel_fields(msg)))  # a decoded message: 18 ints, none missing
-    except (AttributeError, TypeError, ValueError):
+        # a decoded message: 18 uint16 fields, none missing (taken as ints in one pass)
+        return array("H", _channel_fields(msg)).tolist()
+    except (AttributeError, TypeError, ValueError, OverflowError):
         return [int(getattr(msg, name, 0) or 0) for name in _CHANNEL_FIELDS]
 
 

@@ -93,6 +93,8 @@ def test_override_values_of_a_decoded_message() -> None:
         {**dict.fromkeys(_FIELDS, 1500.7), "chan3_raw": 0.0},
         {**dict.fromkeys(_FIELDS, 1500), "chan2_raw": "1700", "chan4_raw": ""},
         {**dict.fromkeys(_FIELDS, 1500), "chan5_raw": True},
+        {**dict.fromkeys(_FIELDS, 1500), "chan1_raw": -5, "chan2_raw": 70000, "chan3_raw": 2**70},
+        {**dict.fromkeys(_FIELDS, np.uint16(1500)), "chan6_raw": np.int64(0)},
     ],
 )
 def test_override_values_of_odd_objects(fields: dict[str, object]) -> None:
