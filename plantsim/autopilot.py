@@ -562,14 +562,14 @@ class Autopilot:
         """Wall time [s] of the next :meth:`wall_due` business, None if there is none."""
         if self._wall0 is None:
             return None
-        times = []
         hb = self.wall_streams.next_due_us()
-        if hb is not None:
-            times.append(self._wall0 + hb * 1e-6)
+        due = None if hb is None else self._wall0 + hb * 1e-6
         if self._pending_rejects:
             last = self._last_reject_report
-            times.append(self._wall0 if last is None else last + _REJECT_REPORT_S)
-        return min(times) if times else None
+            report = self._wall0 if last is None else last + _REJECT_REPORT_S
+            if due is None or report < due:
+                due = report
+        return due
 
     def next_stream_due_us(self) -> int | None:
         """Simulated time [us] when the next timed stream falls due, rounded up onto the grid."""

@@ -176,8 +176,12 @@ class Link:
         """Encode and write each message (one write, so one datagram, per frame)."""
         if self.closed:
             return
+        write = self.conn.write
         for buf in _frames(self.codec, msgs):
-            self.write_raw(buf)
+            try:
+                write(buf)  # as write_raw, without a call per frame
+            except OSError:
+                pass
 
     def write_raw(self, buf: bytes) -> None:
         """Write one encoded frame (one datagram on UDP)."""

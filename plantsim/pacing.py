@@ -122,13 +122,11 @@ class LockstepPacer:
 
     def next_deadline(self) -> float | None:
         """Wall time [s] by which :meth:`poll` wants to be called, None if only input matters."""
-        times = []
-        wd = self.autopilot.next_wall_deadline()
-        if wd is not None:
-            times.append(wd)
+        wd = self.autopilot.next_wall_deadline()  # asked before every wait: no lists
         if self._armed and self._last_attitude_wall is not None:
-            times.append(self._last_attitude_wall + self.resend_after_s)
-        return min(times) if times else None
+            resend = self._last_attitude_wall + self.resend_after_s
+            return resend if wd is None or resend < wd else wd
+        return wd
 
     def _attitude(self, wall_s: float) -> list[MAVLinkMessage]:
         if not self.autopilot.attitude_enabled:

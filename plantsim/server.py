@@ -344,7 +344,8 @@ def run(
         else:
             pacer = RealtimePacer(ap, max_time_us=max_us)
         spin = 0.0 if lockstep else config.spin_s
-        serial = isinstance(raw_link, SerialLink)
+        serial_link = raw_link if isinstance(raw_link, SerialLink) else None  # looked at every loop
+        serial = serial_link is not None
         attitude_iv = ap.sim_streams.interval_us(ID_ATTITUDE)
         wall0 = clock()
         link.send(pacer.start(wall0))
@@ -370,12 +371,12 @@ def run(
             else:
                 readable = link.wait(wait - spin if wait > spin else 0.0)
             now = clock()
-            if isinstance(raw_link, SerialLink):
-                for line in raw_link.notices:
+            if serial_link is not None:
+                for line in serial_link.notices:
                     notice(line)
-                raw_link.notices.clear()
-                if raw_link.reopened:  # the device is back: say who we are at once
-                    raw_link.reopened = False
+                serial_link.notices.clear()
+                if serial_link.reopened:  # the device is back: say who we are at once
+                    serial_link.reopened = False
                     link.send([ap.heartbeat()])
             if readable:
                 frames = link.read()

@@ -697,6 +697,27 @@ def test_lockstep_resends_unchanged_after_silence() -> None:
     assert att_times(pacer.on_frames([wire(rc(1600))], 1.1)) == [40]
 
 
+def test_lockstep_next_deadline_is_the_earliest_wall_clock_business() -> None:
+    # oracle: the resend 0.5 s after the last ATTITUDE, HEARTBEAT at 1 Hz from the start, a bad
+    # frames report at once and then at most once a second
+    pacer, _ = lockstep()  # started at wall 0: HEARTBEAT sent, the next at 1.0
+    bad = Frame(b"\xfd\x01", None, "bad crc")
+    pacer.on_frames([wire(rc(1600))], 0.0)
+    assert pacer.next_deadline() == 0.5  # resend
+    pacer.on_frames([bad], 0.3)
+    assert pacer.next_deadline() == 0.0  # the first report: due at once
+    assert of_type(pacer.poll(0.3), "STATUSTEXT")
+    assert pacer.next_deadline() == 0.5
+    pacer.on_frames([bad], 0.35)
+    assert pacer.next_deadline() == 0.5  # the next report not before 1.3
+    assert att_times(pacer.poll(0.5)) == [20]
+    assert pacer.next_deadline() == 1.0  # HEARTBEAT and the resend at once: the same time
+    assert of_type(pacer.poll(1.0), "HEARTBEAT")
+    assert pacer.next_deadline() == pytest.approx(1.3)  # report, before the resend (1.5)
+    assert of_type(pacer.poll(1.3), "STATUSTEXT")
+    assert pacer.next_deadline() == 1.5
+
+
 def test_lockstep_attitude_disabled_stops_stepping_until_enabled() -> None:
     pacer, _ = lockstep()
     out = pacer.on_frames([wire(cmd(511, 30, -1)), wire(rc(1600))], 0.0)
