@@ -635,10 +635,11 @@ class Autopilot:
     def channel_pwm(self, channel: int) -> int:
         """What RC ``channel`` reads now: its override, else the receiver (its trim unless
         ``rc_schedule`` moved it), else 0."""
-        pwm = self.override_pwm(channel)
+        s = self._settings()  # override_pwm and _receiver_has_frames, read once
+        pwm = None if s.overrides_ignored else self.rc.pwm(channel, self.time_us, s.override_time_s)
         if pwm is not None:
             return pwm
-        if self._receiver_has_frames():
+        if not s.receiver_ignored and self.failsafe.receiver_delivers(self.time_us):
             return self.receiver_pwm(channel)
         return 0
 

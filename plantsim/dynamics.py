@@ -254,6 +254,7 @@ class Simulation:
         # views of it, valid for good (it is only ever written in place): [x; delta], and delta
         self._z = self._w[: n + 2]
         self._surfaces = self._w[n : n + 2]
+        self._surfaces_now = (0.0, 0.0)  # the same as floats, as the last observation read them
         self._att = np.hstack((self._att_x, self._att_u))
         self._t = 0.0
         self._d_deg = 0.0
@@ -340,21 +341,20 @@ class Simulation:
         w[n + 2] = ca
         w[n + 3] = cr
         remaining = n_steps
+        da, dr = self._surfaces_now  # w[n], w[n + 1] as floats
         while remaining:
-            da = float(w[n])
-            dr = float(w[n + 1])
             if (
                 abs((da - ca) * (1.0 - lag_a.decay)) <= lag_a.max_step_rad
                 and abs((dr - cr) * (1.0 - lag_r.decay)) <= lag_r.max_step_rad
             ):
                 self._z[:] = data.jump(remaining) @ w
-                remaining = 0
+                remaining = 0  # the new surfaces are read back by _observe
             else:
                 da_end, da_mean = actuator_step(lag_a, da, ca)
                 dr_end, dr_mean = actuator_step(lag_r, dr, cr)
                 w[:n] = data.ad @ w[:n] + data.bd @ np.array((da_mean, dr_mean))
-                w[n] = da_end
-                w[n + 1] = dr_end
+                w[n] = da = da_end
+                w[n + 1] = dr = dr_end
                 remaining -= 1
         self.internal_steps += n_steps
         self._t += dt_s
@@ -379,6 +379,7 @@ class Simulation:
     def _observe(self) -> Observation:
         roll, rollspeed, yaw, yawspeed = (self._att @ self._z).tolist()
         aileron, rudder = self._surfaces.tolist()
+        self._surfaces_now = (aileron, rudder)
         d_rad = rad_from_deg(self._d_deg)
         roll_true = roll + d_rad
         noise = 0.0

@@ -331,6 +331,13 @@ def _read_receiver_has_frames(ap: Autopilot) -> bool:
     return not int(ap.params.get("RC_OPTIONS")) & 1 and ap.failsafe.receiver_delivers(ap.time_us)
 
 
+def _read_channel_pwm(ap: Autopilot, ch: int) -> int:
+    pwm = _read_override_pwm(ap, ch)
+    if pwm is not None:
+        return pwm
+    return ap.receiver_pwm(ch) if _read_receiver_has_frames(ap) else 0
+
+
 def _read_rc_norm(ap: Autopilot, ch: int) -> float:
     if ap.failsafe.active:
         return 0.0
@@ -354,6 +361,7 @@ def _assert_reads_agree(ap: Autopilot) -> None:
     p = ap.params
     for ch in range(1, 17):
         assert ap.override_pwm(ch) == _read_override_pwm(ap, ch), ch
+        assert ap.channel_pwm(ch) == _read_channel_pwm(ap, ch), ch
         assert ap.rc_norm(ch) == _read_rc_norm(ap, ch), ch
         assert ap.rc_norm(ch) == _read_rc_norm(ap, ch), ch  # the second mapping of a PWM too
     for sysid in (0, 1, 42, 200, 254, 255):
