@@ -115,9 +115,9 @@ class RcOverrides:
         if timeout_s == 0.0:
             return False
         if timeout_s < 0.0:
-            return any(self._value[1:])
+            return any(self._value)
         limit = timeout_s * 1e6
-        for v, t in zip(self._value[1:], self._time_us[1:], strict=True):
+        for v, t in zip(self._value, self._time_us, strict=True):  # [0] is no channel: always 0
             if v != 0 and now_us - t < limit:
                 return True
         return False
