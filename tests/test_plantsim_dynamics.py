@@ -7,13 +7,13 @@ import math
 import control as ct
 import numpy as np
 import pytest
+from step_as_before import StepAsBefore
 
 from plantsim.actuator import AILERON, RUDDER, actuator_step, lag_coefficients
-from plantsim.dynamics import Observation, Simulation, SimulationConfig, _StepData
+from plantsim.dynamics import Simulation, SimulationConfig
 from plantsim.errors import StepError
 from plantsim.models import ModelKind, lti_model
 from protocol.errors import ConfigError
-from protocol.units import rad_from_deg
 
 DT = 0.02
 
@@ -116,73 +116,6 @@ def test_fast_path_equals_one_internal_step_at_a_time() -> None:
     assert a.internal_steps == b.internal_steps == 60 * 20
 
 
-class _StepAsBefore(Simulation):
-    """:meth:`Simulation.step` as it was written before its per-step costs were cut (a step's split
-    looked up at every step, the state sliced afresh, the observation made by keyword): the oracle
-    that today's step computes the very same floats."""
-
-    def step(self, aileron_cmd_rad: float, rudder_cmd_rad: float = 0.0, dt_s: float = 0.02) -> Observation:
-        n_steps = max(1, math.ceil(dt_s / self.config.max_internal_step_s - 1e-9))
-        h = dt_s / n_steps
-        data = self._step_cache.get(h)
-        if data is None:
-            data = _StepData(self.model, self._b_rad, self.specs, h)
-            self._step_cache[h] = data
-        spec_a, spec_r = self.specs
-        ca = spec_a.clip(aileron_cmd_rad)
-        cr = spec_r.clip(rudder_cmd_rad)
-        lag_a, lag_r = data.lags
-        w = self._w
-        n = self._n
-        w[n + 2] = ca
-        w[n + 3] = cr
-        remaining = n_steps
-        while remaining:
-            da = float(w[n])
-            dr = float(w[n + 1])
-            if (
-                abs((da - ca) * (1.0 - lag_a.decay)) <= lag_a.max_step_rad
-                and abs((dr - cr) * (1.0 - lag_r.decay)) <= lag_r.max_step_rad
-            ):
-                w[: n + 2] = data.jump(remaining) @ w
-                remaining = 0
-            else:
-                da_end, da_mean = actuator_step(lag_a, da, ca)
-                dr_end, dr_mean = actuator_step(lag_r, dr, cr)
-                w[:n] = data.ad @ w[:n] + data.bd @ np.array((da_mean, dr_mean))
-                w[n] = da_end
-                w[n + 1] = dr_end
-                remaining -= 1
-        self.internal_steps += n_steps
-        self._t += dt_s
-        if self.config.disturbance:
-            self._step_disturbance(dt_s)
-        self.observation = self._observe_as_before()
-        return self.observation
-
-    def _observe_as_before(self) -> Observation:
-        n = self._n
-        roll, rollspeed, yaw, yawspeed = (self._att @ self._w[: n + 2]).tolist()
-        aileron, rudder = self._w[n : n + 2].tolist()
-        d_rad = rad_from_deg(self._d_deg)
-        roll_true = roll + d_rad
-        noise = 0.0
-        if self.config.roll_noise_rad > 0.0:
-            assert self._rng_noise is not None
-            noise = self.config.roll_noise_rad * float(self._rng_noise.standard_normal())
-        return Observation(
-            time_s=self._t,
-            roll_rad=roll_true,
-            roll_measured_rad=roll_true + noise,
-            rollspeed_rad_s=rollspeed,
-            yaw_rad=yaw,
-            yawspeed_rad_s=yawspeed,
-            aileron_rad=aileron,
-            rudder_rad=rudder,
-            disturbance_rad=d_rad,
-        )
-
-
 @pytest.mark.parametrize(
     "config",
     [
@@ -196,7 +129,7 @@ class _StepAsBefore(Simulation):
 )
 def test_step_computes_the_same_floats_as_before(config: SimulationConfig) -> None:
     rng = np.random.default_rng(8)
-    new, old = Simulation(config, seed=3), _StepAsBefore(config, seed=3)
+    new, old = Simulation(config, seed=3), StepAsBefore(config, seed=3)
     dts = [0.02, 0.0125, 0.001, 0.0005, 0.003, 0.047]
     ca = cr = 0.0
     for k in range(900):
@@ -211,7 +144,7 @@ def test_step_computes_the_same_floats_as_before(config: SimulationConfig) -> No
 
 def test_step_lengths_beyond_those_kept_compute_the_same_floats() -> None:
     rng = np.random.default_rng(9)
-    new, old = Simulation(seed=0), _StepAsBefore(seed=0)
+    new, old = Simulation(seed=0), StepAsBefore(seed=0)
     for k in range(300):  # 300 lengths, more than the 256 whose split is kept, each twice
         dt = float(rng.uniform(1e-4, 2e-3))
         for j in range(2):
