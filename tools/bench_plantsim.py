@@ -9,6 +9,12 @@ seconds per wall second (wall time from the first ATTITUDE to the one at 60 s). 
 ``python -m tools.bench_plantsim realtime``: plantsim ``--clock realtime`` for ``--duration`` seconds;
 the receiver blocks in ``recvfrom`` and timestamps each ATTITUDE with ``time.perf_counter``; reports the
 arrival period p50/p99/max and the deviation from 20 ms. Receiver wake-up latency is included.
+
+``python -m tools.bench_plantsim tick``: the plant's own CPU per lockstep tick, in this process and
+without sockets: the autopilot and its lockstep pacer fed one encoded RC_CHANNELS_OVERRIDE per tick
+(and a HEARTBEAT a second) through the plant's codec, what they send encoded back; ``--ticks`` of
+them, the median of ``--rounds``. What the system calls cost is left out (about 28 us of a 20 ms
+tick on the project's 2-core machine), and so are start-up and the wait loop.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from protocol.mavlink import dialect
 
 from pymavlink import mavutil  # isort: skip
 
-__all__ = ["bench_lockstep", "bench_realtime", "main"]
+__all__ = ["bench_lockstep", "bench_realtime", "bench_tick", "main"]
 
 _ENV = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
 
@@ -188,12 +194,54 @@ def bench_realtime(duration_s: float = 30.0) -> dict[str, Any]:
     }
 
 
+def bench_tick(ticks: int = 6000, period_s: float = 0.02, rounds: int = 5) -> dict[str, Any]:
+    """CPU [us] per lockstep tick of the plant's autopilot, pacer and codec in this process; the
+    median of ``rounds`` flights of ``ticks`` ticks (one override each, answering the ATTITUDE)."""
+    from plantsim.autopilot import Autopilot, AutopilotConfig
+    from plantsim.pacing import LockstepPacer
+
+    period_us = int(round(period_s * 1e6))
+    peer = dialect.MAVLink(None, srcSystem=255, srcComponent=190)
+    heartbeat = bytes(dialect.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(peer))
+    per_tick_us = []
+    for _ in range(max(1, rounds)):
+        ap = Autopilot(AutopilotConfig(seed=0, grid_us=period_us, lockstep=True))
+        pacer = LockstepPacer(ap, period_us)
+        codec = Codec(1, 1)
+        for m in pacer.start(0.0):
+            codec.encode(m)
+        roll = 0.0
+        cpu = 0.0
+        for k in range(ticks):
+            pwm = int(1500 + 400 * max(-1.0, min(1.0, -2.0 * roll)))
+            override = dialect.MAVLink_rc_channels_override_message(1, 1, pwm, *([65535] * 7))
+            data = bytes(override.pack(peer))  # the companion's work: not counted
+            t0 = time.process_time()
+            frames = codec.feed(data)
+            if k % int(round(1.0 / period_s)) == 0:
+                frames += codec.feed(heartbeat)
+            out = pacer.on_frames(frames, k * period_s)
+            for m in out:
+                codec.encode(m)
+            cpu += time.process_time() - t0
+            roll = next((m.roll for m in out if m.get_type() == "ATTITUDE"), roll)
+        per_tick_us.append(cpu / ticks * 1e6)
+    return {
+        "mode": "tick",
+        "period_s": period_s,
+        "ticks": ticks,
+        "sim_s": ap.time_s,
+        "cpu_us_per_tick": round(float(np.median(per_tick_us)), 1),
+        "rounds_us_per_tick": [round(v, 1) for v in per_tick_us],
+    }
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m tools.bench_plantsim {lockstep,realtime,both} [options]``; prints JSON."""
+    """``python -m tools.bench_plantsim {lockstep,realtime,both,tick} [options]``; prints JSON."""
     p = argparse.ArgumentParser(
         prog="python -m tools.bench_plantsim", description=__doc__.splitlines()[0]
     )
-    p.add_argument("what", choices=["lockstep", "realtime", "both"], nargs="?", default="both")
+    p.add_argument("what", choices=["lockstep", "realtime", "both", "tick"], nargs="?", default="both")
     p.add_argument(
         "--sim-time", type=float, default=60.0, help="lockstep simulated seconds (default 60)"
     )
@@ -205,6 +253,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--duration", type=float, default=30.0, help="realtime seconds to measure (default 30)"
     )
     p.add_argument("--repeat", type=int, default=1, help="lockstep repetitions (default 1)")
+    p.add_argument("--ticks", type=int, default=6000, help="tick: ticks per round (default 6000)")
+    p.add_argument("--rounds", type=int, default=5, help="tick: rounds, the median reported (default 5)")
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     if not (math.isfinite(args.sim_time) and args.sim_time > 0):
         p.error("--sim-time must be > 0")
@@ -214,6 +264,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             results.append(bench_lockstep(args.sim_time, args.period, args.client))
     if args.what in ("realtime", "both"):
         results.append(bench_realtime(args.duration))
+    if args.what == "tick":
+        if args.ticks < 1:
+            p.error("--ticks must be >= 1")
+        results.append(bench_tick(args.ticks, args.period, args.rounds))
     for r in results:
         print(json.dumps(r))
     return 0
