@@ -7,6 +7,7 @@ import math
 import control as ct
 import numpy as np
 import pytest
+from step_as_before import StepAsBefore
 
 from plantsim.actuator import AILERON, RUDDER, actuator_step, lag_coefficients
 from plantsim.dynamics import Simulation, SimulationConfig
@@ -113,6 +114,43 @@ def test_fast_path_equals_one_internal_step_at_a_time() -> None:
     np.testing.assert_allclose(a.state, b.state, rtol=1e-9, atol=1e-12)
     assert oa.roll_rad == pytest.approx(ob.roll_rad, rel=1e-9, abs=1e-12)
     assert a.internal_steps == b.internal_steps == 60 * 20
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        SimulationConfig(),
+        SimulationConfig(model="f16-lateral", gain_scale=1.3),
+        SimulationConfig(model="f16-lateral", roll_noise_rad=0.01, disturbance=True),
+        SimulationConfig(actuators=False, disturbance=True),
+        SimulationConfig(max_internal_step_s=0.0007),
+    ],
+    ids=["thesis-roll", "f16-lateral", "f16-noise-disturbance", "no-actuators", "short-internal-step"],
+)
+def test_step_computes_the_same_floats_as_before(config: SimulationConfig) -> None:
+    rng = np.random.default_rng(8)
+    new, old = Simulation(config, seed=3), StepAsBefore(config, seed=3)
+    dts = [0.02, 0.0125, 0.001, 0.0005, 0.003, 0.047]
+    ca = cr = 0.0
+    for k in range(900):
+        if rng.random() < 0.3:  # held commands for a while: the linear fast path
+            ca, cr = (float(v) for v in rng.uniform(-0.5, 0.5, 2))  # many rate limited or clipped
+        # mostly the usual steps, now and then a new length
+        dt = dts[int(rng.integers(len(dts)))] if k % 10 else float(rng.uniform(1e-4, 0.05))
+        assert new.step(ca, cr, dt) == old.step(ca, cr, dt), k
+        assert np.array_equal(new.state, old.state) and new.surfaces_rad == old.surfaces_rad
+    assert new.internal_steps == old.internal_steps and new.time_s == old.time_s
+
+
+def test_step_lengths_beyond_those_kept_compute_the_same_floats() -> None:
+    rng = np.random.default_rng(9)
+    new, old = Simulation(seed=0), StepAsBefore(seed=0)
+    for k in range(300):  # 300 lengths, more than the 256 whose split is kept, each twice
+        dt = float(rng.uniform(1e-4, 2e-3))
+        for j in range(2):
+            ca = 0.3 * math.sin(0.1 * k + j)
+            assert new.step(ca, -ca, dt) == old.step(ca, -ca, dt), k
+    assert np.array_equal(new.state, old.state)
 
 
 def test_internal_step_is_at_most_1ms() -> None:
