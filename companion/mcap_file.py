@@ -137,17 +137,23 @@ class _Layout:
         return _Layout(cls)
 
 
-try:  # the MAVLink frame checksum (CRC-16/MCRF4XX) of bytes from a running value, as pymavlink's decode
-    # computes it (with fastcrc's, where installed, as pymavlink does) but without its object per frame
-    from fastcrc.crc16 import mcrf4xx as _crc
-except ImportError:  # pymavlink's pure-Python fallback
-    def _crc(data: bytes, value: int) -> int:
-        c = dialect.x25crc()
-        c.crc = value
-        c.accumulate(data)
-        return int(c.crc)
+def _crc_slow(data: bytes, value: int) -> int:
+    """pymavlink's pure-Python CRC, where fastcrc is not installed."""
+    c = dialect.x25crc()
+    c.crc = value
+    c.accumulate(data)
+    return int(c.crc)
 
 
+# the MAVLink frame checksum (CRC-16/MCRF4XX) of bytes from a running value, as pymavlink's decode
+# computes it (with fastcrc's, where installed, as pymavlink does) but without its object per frame
+_crc: Callable[[bytes, int], int] = _crc_slow
+try:
+    from fastcrc.crc16 import mcrf4xx as _crc_fast
+
+    _crc = _crc_fast
+except ImportError:  # pragma: no cover - fastcrc is a dependency
+    pass
 _isfinite = math.isfinite
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
@@ -370,8 +376,9 @@ class RecordingFile:
         if n < 12 or raw[0] != 0xFD or raw[2] != 0 or raw[1] != n - 12:
             return False
         msgid = raw[7] | raw[8] << 8 | raw[9] << 16
-        lay = self._layouts.get(msgid, False)
-        if lay is False:
+        if msgid in self._layouts:
+            lay = self._layouts[msgid]
+        else:
             lay = self._layouts[msgid] = _Layout.of(dialect.mavlink_map.get(msgid))
         if lay is None or (raw[n - 2] | raw[n - 1] << 8) != _crc(lay.crc_extra, _crc(raw[1 : n - 2], 0xFFFF)):
             return False
