@@ -509,24 +509,26 @@ class Autopilot:
                 self._radio_tick()
             ail, rud = self._commands = self._surface_commands()  # may run the roll loop: first
             # the next grid point (rounding up) at which a command can change: the radio tick, the
-            # roll loop, an override expiring
+            # roll loop, an override expiring; none can come before target_us when no grid point
+            # lies between (a lockstep step is one grid interval)
             nxt = target_us
-            c = -(-fs.next_tick_us // g) * g
-            if t < c < nxt:
-                nxt = c
-            if self.mode in _LOOP_MODES:
-                c = -(-self._next_loop_us // g) * g
+            if (t // g + 1) * g < target_us:
+                c = -(-fs.next_tick_us // g) * g
                 if t < c < nxt:
                     nxt = c
-            s = self._settings()
-            timeout = s.override_time_s
-            if timeout > 0.0:  # else no override expires
-                for ch in (s.roll_channel, s.yaw_channel):
-                    e = self.rc.expiry_us(ch, timeout)
-                    if e is not None:
-                        c = -(-e // g) * g
-                        if t < c < nxt:
-                            nxt = c
+                if self.mode in _LOOP_MODES:
+                    c = -(-self._next_loop_us // g) * g
+                    if t < c < nxt:
+                        nxt = c
+                s = self._settings()
+                timeout = s.override_time_s
+                if timeout > 0.0:  # else no override expires
+                    for ch in (s.roll_channel, s.yaw_channel):
+                        e = self.rc.expiry_us(ch, timeout)
+                        if e is not None:
+                            c = -(-e // g) * g
+                            if t < c < nxt:
+                                nxt = c
             self.sim.step(ail, rud, (nxt - t) * 1e-6)
             self.time_us = nxt
         if self.time_us >= fs.next_tick_us:

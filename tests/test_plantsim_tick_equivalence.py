@@ -1,23 +1,26 @@
-"""Lockstep flights with the plant's per-tick shortcuts against the same flights without them.
+"""Flights with the plant's per-tick shortcuts against the same flights without them.
 
 Without them: the autopilot derives what it reads of its parameters afresh at every read (as when
-every read went to the store) and flies the step as it was written before (``step_as_before``).
-Both flights are flown here, side by side, through a script of overrides, PARAM_SETs, modes,
-MANUAL_CONTROL, interval changes, failsafes, bad frames and a lost override; every frame either
-plant sends (its bytes, in order, per call) and every observation must be the same.
+every read went to the store), looks for the next grid point as it did (every candidate, however
+short the advance) and flies the step as it was written before (``step_as_before``). Both flights
+are flown here, side by side, through a script of overrides, PARAM_SETs, modes, MANUAL_CONTROL,
+interval changes, failsafes, bad frames and a lost override, in lockstep, in realtime and advanced
+off the grid; every frame either plant sends (its bytes, in order, per call) and every observation
+must be the same.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from step_as_before import StepAsBefore
 
 from plantsim.autopilot import Autopilot, AutopilotConfig, _Settings
 from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow, StickChange
-from plantsim.pacing import LockstepPacer
+from plantsim.pacing import LockstepPacer, RealtimePacer
 from protocol.codec import Codec, Frame
 from protocol.ids import PlaneMode
 from protocol.mavlink import MAVLinkMessage, dialect
@@ -36,6 +39,34 @@ class _AsBefore(Autopilot):
     def _settings(self) -> _Settings:
         self._derived = _Settings(self.params, self._gcs_param, self._gcs_hi_param)
         return self._derived
+
+    def advance_to(self, target_us: int, wall_s: float) -> list[MAVLinkMessage]:
+        g = self._grid
+        while self.time_us < target_us:
+            t = self.time_us
+            if t >= self.failsafe.next_tick_us:
+                self._radio_tick()
+            ail, rud = self._commands = self._surface_commands()
+            nxt = target_us
+            candidates = [self.failsafe.next_tick_us]
+            if self.mode in (PlaneMode.FBWA, PlaneMode.FBWB, PlaneMode.CIRCLE, PlaneMode.RTL):
+                candidates.append(self._next_loop_us)
+            timeout = self.params.get("RC_OVERRIDE_TIME")
+            for ch in (int(self.params.get("RCMAP_ROLL")), int(self.params.get("RCMAP_YAW"))):
+                e = self.rc.expiry_us(ch, timeout)
+                if e is not None:
+                    candidates.append(e)
+            for c in candidates:
+                c = -(-c // g) * g
+                if t < c < nxt:
+                    nxt = c
+            self.sim.step(ail, rud, (nxt - t) * 1e-6)
+            self.time_us = nxt
+        if self.time_us >= self.failsafe.next_tick_us:
+            self._radio_tick()
+            self._commands = self._surface_commands()
+        out = self._take_pending()
+        return out + self._due_streams(wall_s)
 
 
 def _wire(msg: MAVLinkMessage, src: int = 255) -> Frame:
@@ -139,3 +170,47 @@ def test_a_lockstep_flight_sends_what_it_sent_without_the_shortcuts(
     assert len(now) == len(before) and now == before
     assert sum(b.startswith(b"\xfd") for b in now) > 720  # frames, not only tags and states
     assert b"Failsafe" in b"".join(now)  # the script reached the failsafe chain
+
+
+def _fly_realtime(ap: Autopilot, off_grid: bool) -> list[bytes]:
+    """Random wall times (and overrides, timeouts, modes): realtime on its 1 ms grid, or advanced to
+    targets off the grid, which the pacers never ask for but advance_to takes."""
+    rng = np.random.default_rng(3)
+    pacer = RealtimePacer(ap, max_time_us=6_000_000)
+    codec = Codec(1, 1)
+    out: list[bytes] = []
+
+    def sent(msgs: list[MAVLinkMessage]) -> None:
+        out.extend(codec.encode(m) for m in msgs)
+        out.append(repr((ap.time_us, ap.observation, ap.surface_commands_rad, ap.mode)).encode())
+
+    wall = 50.0
+    sent(pacer.start(wall))
+    while ap.time_us < 6_000_000:
+        wall += float(rng.uniform(0.0001, 0.009))
+        frames = []
+        if rng.random() < 0.3:
+            frames.append(_wire(_rc(int(rng.integers(1000, 2000)), IGN, IGN, int(rng.integers(1000, 2000)))))
+            if rng.random() < 0.08:
+                frames.append(_wire(_set("RC_OVERRIDE_TIME", float(rng.choice([0.0105, 0.5, 3.0, -1.0])))))
+            if rng.random() < 0.04:
+                frames.append(_wire(_cmd(176, 1, float(rng.choice([0, 5, 6, 1])))))
+        if off_grid:
+            target = ap.time_us + int(rng.integers(1, 7000))  # anywhere, not on the 1 ms grid
+            sent(ap.advance_to(target, wall))
+            for f in frames:
+                assert f.msg is not None
+                sent(ap.handle(f.msg, wall).replies)
+        else:
+            sent(pacer.on_frames(frames, wall) if frames else pacer.poll(wall))
+    return out
+
+
+@pytest.mark.parametrize("off_grid", [False, True], ids=["realtime", "off-grid"])
+@pytest.mark.parametrize("model", ["thesis-roll", "f16-lateral"])
+def test_a_realtime_flight_sends_what_it_sent_without_the_shortcuts(model: str, off_grid: bool) -> None:
+    config = AutopilotConfig(sim=SimulationConfig(model=model), seed=3,
+                             rc_schedule=(StickChange(1, 1800, 1.0),))
+    now = _fly_realtime(Autopilot(config), off_grid)
+    before = _fly_realtime(_AsBefore(config), off_grid)
+    assert len(now) == len(before) and now == before
