@@ -220,6 +220,7 @@ class _Runner:
             return False
         t_send_wall = self.send(res.send)
         sent_mono = time.monotonic_ns()
+        self.pilot.answered(sent_mono)
         self.timing.tick_cost.add(sent_mono - tick_start_mono_ns)
         if res.record is not None:
             a = self.pilot.attitude

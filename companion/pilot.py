@@ -42,7 +42,7 @@ from protocol.errors import ProtocolError
 from protocol.mavlink import MAVLinkMessage, dialect
 from protocol.recording import MODE_EVENT, ControlRecord, mode_change
 
-__all__ = ["Pilot", "TickResult", "Attitude", "PilotCounters"]
+__all__ = ["Pilot", "TickResult", "Attitude", "PilotCounters", "copy_is_news"]
 
 _HELLO_PERIOD_S = 1.0  # until the autopilot is heard: one parameter read a second announces us
 _RECHECK_S = 5.0  # refused: re-read the offending parameters this often
@@ -62,11 +62,28 @@ class Attitude:
     received_mono_ns: int
 
 
+def copy_is_news(answered_ns: int | None, answered_rx_ns: int, copy_rx_ns: int) -> bool:
+    """Whether a copy of the ATTITUDE in hand (lockstep: the plant sends it again after silence)
+    says that our answer to it was lost, so that the answer is sent again.
+
+    ``answered_ns`` is when our last answer went out (None: none yet), ``answered_rx_ns`` when the
+    ATTITUDE (or copy) it answered had come, ``copy_rx_ns`` when this copy came (one monotonic
+    clock). It is news only if the answer went out in the first half of the time from what it
+    answered to this copy. Copies that waited to be read, or were on their way, while we answered
+    late crossed the answer: answering them again would reach the plant after its next ATTITUDE,
+    and the plant, which cannot tell two equal overrides apart, would step on it, past a sample we
+    never saw. A late answer that was lost is answered again about as late after the copies go on
+    coming; a plant that takes longer than that to read an answer is what this cannot tell.
+    """
+    return answered_ns is None or 2 * answered_ns < answered_rx_ns + copy_rx_ns
+
+
 @dataclass
 class PilotCounters:
     attitude_rx: int = 0  # valid ATTITUDE frames received (from any system, engaged or not)
     attitude_invalid: int = 0  # wild values: non-finite or out-of-range roll or rate (treated as missing)
     attitude_repeats: int = 0  # same time_boot_ms again (lockstep re-send)
+    attitude_crossed: int = 0  # of them, copies that crossed our late answer: not answered again
     attitude_late: int = 0  # older than the sample already held (overtaken on the link): ignored
     heartbeats_rx: int = 0
     foreign_rx: int = 0  # messages from systems other than our autopilot
@@ -161,6 +178,8 @@ class Pilot:
         self._bound_mark: tuple[float, float] | None = None  # (scheduler, vehicle) time of the last update
         self._protected_stepped_ms: int | None = None
         self._repeat_unanswered = False  # lockstep: the plant sent an ATTITUDE again (our answer was lost)
+        self._answered_mono_ns: int | None = None  # when the last tick's answer went out (the loop says)
+        self._answered_rx_ns = 0  # when the ATTITUDE (or copy) that answer answered had come
         self._next_hello_s = -math.inf
         self.refused: list[Refusal] = []
         self._refused_texts: tuple[str, ...] = ()
@@ -357,7 +376,10 @@ class Pilot:
             self._wild_reported = False
             if self.attitude is not None and msg.time_boot_ms == self.attitude.time_boot_ms:
                 self.counters.attitude_repeats += 1
-                self._repeat_unanswered = True
+                if copy_is_news(self._answered_mono_ns, self._answered_rx_ns, mono_ns):
+                    self._repeat_unanswered = True
+                else:
+                    self.counters.attitude_crossed += 1
             if self.attitude is not None and 0 < self.attitude.time_boot_ms - int(msg.time_boot_ms) <= _LATE_MS:
                 # overtaken on the link (delay jitter): the newer sample already in hand stays; a
                 # jump back by more is a restarted autopilot clock, taken as it comes
@@ -680,8 +702,11 @@ class Pilot:
             res.send += self.stop()
             self.finished = True
             return res
-        self.counters.ticks += 1
         stepping = self._stepping()
+        if stepping is None and not self._repeat_unanswered:
+            return res  # lockstep: a copy of the sample answered (it crossed the answer), or an older one
+        self._repeat_unanswered = False
+        self.counters.ticks += 1
         if stepping is None:
             rec = self._held_record(t_rel)
         else:
@@ -703,6 +728,11 @@ class Pilot:
         res.send.append(self._override(self._last_pwm))
         res.record = rec
         return res
+
+    def answered(self, mono_ns: int) -> None:
+        """The loop sent this tick's answer at ``mono_ns`` (monotonic clock, as ``on_message``'s)."""
+        self._answered_mono_ns = mono_ns
+        self._answered_rx_ns = self.attitude.received_mono_ns if self.attitude is not None else 0
 
     def _answers_unengaged(self, now_s: float) -> bool:
         """Lockstep, protected or standing by: whether this tick answers the new ATTITUDE with a release.

@@ -14,6 +14,7 @@ from plantsim.dynamics import SimulationConfig
 from plantsim.failsafe import ReceiverWindow, StickChange
 from plantsim.link import DEFAULT_CONNECT, LinkFaults
 from plantsim.models import ModelKind, plant_model
+from plantsim.pacing import DEFAULT_RESEND_AFTER_S
 from plantsim.server import ServerConfig, run
 from protocol.clock import ClockKind
 from protocol.connection import DEFAULT_BAUD, MAX_BAUD, MIN_BAUD
@@ -43,8 +44,9 @@ clocks:
   lockstep   the plant sends ATTITUDE for t=0, then waits: the first RC_CHANNELS_OVERRIDE it
              accepts after each ATTITUDE advances exactly one --period and the ATTITUDE for the
              new state goes out (time_boot_ms + period), with the other streams that fell due in
-             simulated time. After 0.5 s of wall-clock silence the latest ATTITUDE is sent again,
-             unchanged. HEARTBEAT stays on the wall clock; override timeout on simulated time.
+             simulated time. After --resend-after (0.5 s) of wall-clock silence the latest
+             ATTITUDE is sent again, unchanged, and again after as long; it grants no second step.
+             HEARTBEAT stays on the wall clock; override timeout on simulated time.
 
 failsafes (simulated time; ArduPlane's radio.cpp/system.cpp):
   no receiver frame and no new override for 1 s, or the throttle channel at or below THR_FS_VALUE
@@ -367,6 +369,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="lockstep step [s] in [0.001, 1], rounded to the microsecond (default: %(default)s)",
     )
     p.add_argument(
+        "--resend-after",
+        type=_positive_float("--resend-after"),
+        default=DEFAULT_RESEND_AFTER_S,
+        metavar="S",
+        help="lockstep: wall-clock silence [s] after which the latest ATTITUDE is sent again, for a "
+        "lost frame either way; a companion whose answers can take longer (a slow solver, a loaded "
+        "machine) still steps on every sample, only later (default: %(default)s)",
+    )
+    p.add_argument(
         "--seed",
         type=_seed,
         default=None,
@@ -484,6 +495,7 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
         require_signing=args.require_signing,
         link_faults=link_faults_from_args(args),
         lockstep_poll_s=args.lockstep_poll_ms / 1000.0,
+        resend_after_s=args.resend_after,
         **autopilot_options(args),
     )
 

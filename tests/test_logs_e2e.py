@@ -352,7 +352,7 @@ def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
     assert "duration reached" in engs[1]["ended_by"] and engs[1]["completed"]
     steps = [s for s in rep["segments"] if "amplitude_deg" in s["step"]]
     assert steps and all(s["engagement"] == 0 for s in steps)
-    assert steps[0]["step"]["true_roll"]["verdict"] in ("released early", "tracked")
+    assert steps[0]["step"]["true_roll"]["verdict"] in ("released early", "tracked"), (steps[0], err[-3000:])
     assert {s["engagement"] for s in rep["segments"]} == {0, 1}
     _, series = analyze.analyze_flight(str(path))
     assert int(np.isnan(series["t_s"]).sum()) == 1 and series["_engaged_at"] == [engs[1]["t_start_s"]]
