@@ -381,12 +381,12 @@ def bench_campaign(n_flights: int = CAMPAIGN_BENCH_FLIGHTS, duration: float = 30
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools bench", description=__doc__)
     p.add_argument("--quick", action="store_true", help="shorter runs (for a smoke check)")
-    p.add_argument("--only", choices=["codec", "controller", "recorder", "flight", "sitl", "campaign", "live"],
+    p.add_argument("--only", choices=["codec", "controller", "recorder", "flight", "baseline", "sitl", "campaign", "live"],
                    action="append",
                    help="run only these (repeatable)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    only = set(a.only or ["codec", "controller", "recorder", "flight", "sitl", "campaign", "live"])
+    only = set(a.only or ["codec", "controller", "recorder", "flight", "baseline", "sitl", "campaign", "live"])
     res: dict[str, Any] = {}
     dur = 5.0 if a.quick else 60.0  # real-time flights: the deadlines are judged over 60 s
     if "codec" in only:
@@ -401,6 +401,12 @@ def main(argv: list[str] | None = None) -> int:
     if "flight" in only:
         print("bench: CPU per process of recorded lockstep flights ...", file=sys.stderr)
         res["flight_cpu"] = bench_flight_costs(30.0 if a.quick else 120.0, 1 if a.quick else 2)
+    if "baseline" in only:
+        from tools.bench_baseline import ISSUE_21_REV, compare, table
+
+        print(f"bench: the flight's CPU against {ISSUE_21_REV}'s, flown beside it ...", file=sys.stderr)
+        res["baseline"] = compare(ISSUE_21_REV, ("ff-2dof",), 30.0 if a.quick else 120.0, 1 if a.quick else 2)
+        print("\n".join(table(res["baseline"])), file=sys.stderr)
     if "sitl" in only:
         print("bench: lockstep SITL 60 s ...", file=sys.stderr)
         res["lockstep_60s"] = bench_sitl("lockstep", 50.0, 15.0 if a.quick else 60.0)

@@ -1,0 +1,202 @@
+"""``python -m tools.bench_baseline``: a flight's CPU against an earlier commit's, flown beside it.
+
+This 2-core machine's speed drifts by up to 2x within hours, so a figure measured an hour ago is
+no baseline. Here each round flies the same 120 s lockstep flight (companion with its recording
+writer, and the plant, over loopback UDP) from a ``git worktree`` of the earlier commit and from
+this tree, one after the other, and reports their CPU and the ratio. The command lines are the
+CLIs' plainest (``--connect``, ``--clock lockstep``, ``--controller``, ``--duration``, ``--record``;
+the plant's ``--period 0.02 --seed 0``), which every commit since the first lockstep one accepts.
+
+It also measures the floor under any lockstep flight: two bare Python processes exchanging one
+small datagram per tick (select, recvfrom, sendto), the same number of round trips.
+
+Needs the project's git history (a clone has it). Not part of ``make test``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ISSUE_21_REV", "compare", "exchange_cpu", "flight_cpu", "main"]
+
+ISSUE_21_REV = "d3a1863"
+"""The code issue 21 measured (6.6 CPU s for a 120 s ff-2dof flight then): the last commit before
+its first change (eb14004, the writer's batched records). Its plant busy-polled the link in
+lockstep; ff-2dof was the default controller."""
+
+
+def exchange_cpu(n: int = 6000) -> dict[str, float]:
+    """CPU seconds of each of two processes exchanging ``n`` round trips of a 30-40 byte datagram
+    over loopback UDP, each blocking in select, as a lockstep pair does: the floor of a flight."""
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    a.bind(("127.0.0.1", 0))
+    b.bind(("127.0.0.1", 0))
+    addr_a, addr_b = a.getsockname(), b.getsockname()
+    pid = os.fork()
+    if pid == 0:  # the "plant": answers each datagram
+        try:
+            reply = b"a" * 40
+            for _ in range(n):
+                select.select([b], [], [])
+                b.recvfrom(2048)
+                b.sendto(reply, addr_a)
+        finally:
+            os._exit(0)
+    ask = b"q" * 30
+    t0 = time.process_time()
+    for _ in range(n):
+        a.sendto(ask, addr_b)
+        select.select([a], [], [])
+        a.recvfrom(2048)
+    mine = time.process_time() - t0
+    _, _, ru = os.wait4(pid, 0)
+    a.close()
+    b.close()
+    return {"asker": mine, "answerer": ru.ru_utime + ru.ru_stime, "round_trips": float(n)}
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
+               python: str = sys.executable) -> dict[str, float]:
+    """CPU seconds of one recorded lockstep flight of the code in ``tree``, by ``wait4`` on each
+    process (the companion's figure includes its writer and any solver process it reaps)."""
+    port = _free_port()
+    env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(tree))
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = os.path.join(tmp, "flight.mcap")
+        comp = subprocess.Popen(
+            [python, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
+             "--controller", controller, "--duration", f"{duration:g}", "--record", rec],
+            cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(1.0)  # bound before the plant's first datagram (udpout sends at once)
+        plant = subprocess.Popen(
+            [python, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}", "--clock", "lockstep",
+             "--period", "0.02", "--seed", "0", "--quiet"],
+            cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        t0 = time.monotonic()
+        _, status, ru_c = os.wait4(comp.pid, 0)
+        comp.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.monotonic() - t0
+        os.kill(plant.pid, signal.SIGTERM)  # the plant serves until told to stop
+        _, _, ru_p = os.wait4(plant.pid, 0)
+        plant.returncode = 0
+        size = os.path.getsize(rec) if os.path.exists(rec) else 0
+    if comp.returncode != 0 or size == 0:
+        raise RuntimeError(f"{tree}: the {controller} flight failed (companion exit {comp.returncode}, "
+                           f"recording {size} bytes)")
+    c, p = ru_c.ru_utime + ru_c.ru_stime, ru_p.ru_utime + ru_p.ru_stime
+    return {"all": c + p, "companion_and_writer": c, "plant": p, "wall_s": wall, "recording_bytes": float(size)}
+
+
+def _worktree(rev: str, where: str) -> Path:
+    root = Path(__file__).resolve().parent.parent
+    subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", "--quiet", where, rev], check=True)
+    # each flight process would otherwise compile the old tree's modules again where bytecode is
+    # not written (PYTHONDONTWRITEBYTECODE): compiled once, as make installs ours
+    subprocess.run([sys.executable, "-m", "compileall", "-q", "companion", "plantsim", "protocol", "tools"],
+                   cwd=where, check=True, stdout=subprocess.DEVNULL)
+    return Path(where)
+
+
+def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",), duration: float = 120.0,
+            rounds: int = 2, progress: bool = True) -> dict[str, Any]:
+    """Each round: the flight of ``rev`` and this tree's, one after the other, per controller."""
+    here = Path(__file__).resolve().parent.parent
+    subprocess.run([sys.executable, "-m", "compileall", "-q", "companion", "plantsim", "protocol", "tools"],
+                   cwd=here, check=True, stdout=subprocess.DEVNULL)
+    out: dict[str, Any] = {"rev": rev, "duration_s": duration, "rounds": rounds,
+                           "load_average_1min_before": os.getloadavg()[0]}
+    with tempfile.TemporaryDirectory() as tmp:
+        old = _worktree(rev, os.path.join(tmp, "baseline"))
+        try:
+            for ctl in controllers:
+                runs: dict[str, list[dict[str, float]]] = {"baseline": [], "now": []}
+                try:
+                    for k in range(rounds):
+                        for name, tree in (("baseline", old), ("now", here)):
+                            if progress:
+                                print(f"bench-baseline: {ctl} round {k + 1}/{rounds}: {name} ...", file=sys.stderr)
+                            runs[name].append(flight_cpu(tree, ctl, duration))
+                except RuntimeError as exc:  # a controller the earlier commit did not have: said, skipped
+                    out[ctl] = {"error": str(exc)}
+                    print(f"bench-baseline: {exc}; {ctl} skipped", file=sys.stderr)
+                    continue
+                out[ctl] = {name: {key: float(np.median([r[key] for r in rs])) for key in rs[0]} | {"runs": rs}
+                            for name, rs in runs.items()}
+                out[ctl]["ratio_all"] = out[ctl]["baseline"]["all"] / out[ctl]["now"]["all"]
+        finally:
+            subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(old)], check=False)
+    out["exchange"] = exchange_cpu(int(duration * 50))
+    out["load_average_1min_after"] = os.getloadavg()[0]
+    return out
+
+
+def table(res: dict[str, Any]) -> list[str]:
+    n = int(res["exchange"]["round_trips"])
+    lines = [f"{res['duration_s']:g} s lockstep flights at 50 Hz, recorded, CPU seconds (median of {res['rounds']} "
+             f"interleaved rounds); load average {res['load_average_1min_before']:.1f} before, "
+             f"{res['load_average_1min_after']:.1f} after",
+             f"  {'controller':<12}{'process':<22}{res['rev']:>10}{'now':>10}{'ratio':>8}"]
+    for ctl, r in res.items():
+        if not isinstance(r, dict) or ("baseline" not in r and "error" not in r):
+            continue
+        if "error" in r:
+            lines.append(f"  {ctl:<12}not flown: {r['error']}")
+            continue
+        for key in ("plant", "companion_and_writer", "all"):
+            b, w = r["baseline"][key], r["now"][key]
+            lines.append(f"  {ctl:<12}{key:<22}{b:10.2f}{w:10.2f}{b / w:7.2f}x")
+    ex = res["exchange"]
+    lines.append(f"  floor: two bare Python processes exchanging {n} datagrams each way (select, recvfrom, "
+                 f"sendto): {ex['asker']:.2f} and {ex['answerer']:.2f} CPU s")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.bench_baseline", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--rev", default=ISSUE_21_REV,
+                   help=f"the earlier commit (default {ISSUE_21_REV}, the code issue 21 measured)")
+    p.add_argument("--controller", action="append", default=None, metavar="KIND",
+                   help="controller to fly (repeatable; default ff-2dof, the default when issue 21 was filed)")
+    p.add_argument("--duration", type=float, default=120.0, metavar="S", help="simulated seconds (default 120)")
+    p.add_argument("--rounds", type=int, default=2, help="interleaved rounds (default 2); the median is reported")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    a = p.parse_args(argv)
+    if a.rounds < 1 or not a.duration > 0:
+        p.error("--rounds must be >= 1 and --duration > 0")
+    try:
+        res = compare(a.rev, tuple(a.controller or ["ff-2dof"]), a.duration, a.rounds)
+    except subprocess.CalledProcessError as exc:
+        print(f"bench-baseline: error: {exc}", file=sys.stderr)
+        return 1
+    print("\n".join(table(res)))
+    if a.json:
+        import json
+
+        print(json.dumps(res, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
