@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ISSUE_21_REV", "compare", "exchange_cpu", "flight_cpu", "main"]
+__all__ = ["ISSUE_21_REV", "compare", "exchange_cpu", "flight_cpu", "lean_pair_cpu", "main"]
 
 ISSUE_21_REV = "d3a1863"
 """The code issue 21 measured (6.6 CPU s for a 120 s ff-2dof flight then): the last commit before
@@ -66,6 +66,62 @@ def exchange_cpu(n: int = 6000) -> dict[str, float]:
     a.close()
     b.close()
     return {"asker": mine, "answerer": ru.ru_utime + ru.ru_stime, "round_trips": float(n)}
+
+
+def lean_pair_cpu(n: int = 6000) -> dict[str, float]:
+    """CPU seconds of a lockstep pair that does only what a flight must: the answerer decodes an
+    RC_CHANNELS_OVERRIDE, steps the plant's dynamics (``plantsim.dynamics.Simulation``) and sends
+    an ATTITUDE; the asker decodes it, steps the ``ff-2dof`` controller and sends the override, with
+    pymavlink's framing both ways, ``n`` times. No pilot, envelope, model check, autopilot rules,
+    other streams or recording: what this architecture costs in Python before any of them."""
+    import math
+
+    from companion.controller import ControllerKind, ControllerSpec, build_controller
+    from plantsim.dynamics import SimulationConfig, Simulation
+    from protocol.codec import Codec
+    from protocol.mavlink import dialect
+
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    a.bind(("127.0.0.1", 0))
+    b.bind(("127.0.0.1", 0))
+    addr_a, addr_b = a.getsockname(), b.getsockname()
+    sim = Simulation(SimulationConfig(), seed=0)
+    ctl = build_controller(ControllerSpec(kind=ControllerKind.FF_2DOF), 0.02)
+    ctl.reset(0.0)
+    limit = sim.aileron_full_scale_rad
+    pid = os.fork()
+    if pid == 0:  # the plant
+        try:
+            codec = Codec(1, 1)
+            t_ms = 0
+            for _ in range(n):
+                select.select([b], [], [])
+                (f,) = codec.feed(b.recvfrom(2048)[0])
+                pwm = f.msg.chan1_raw  # type: ignore[union-attr]
+                obs = sim.step((pwm - 1500) / 400 * limit, 0.0, 0.02)
+                t_ms += 20
+                b.sendto(codec.encode(dialect.MAVLink_attitude_message(
+                    t_ms, obs.roll_measured_rad, 0.0, 0.0, obs.rollspeed_rad_s, 0.0, 0.0)), addr_a)
+        finally:
+            os._exit(0)
+    codec = Codec(255, 190)
+    ref = math.radians(30.0)
+    t0 = time.process_time()
+    roll = 0.0
+    for _ in range(n):
+        u = ctl.step(ref, roll).u_rad
+        pwm = int(round(1500 + 400 * max(-1.0, min(1.0, u / limit))))
+        a.sendto(codec.encode(dialect.MAVLink_rc_channels_override_message(
+            1, 1, pwm, 65535, 65535, 65535, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)), addr_b)
+        select.select([a], [], [])
+        (f,) = codec.feed(a.recvfrom(2048)[0])
+        roll = float(f.msg.roll)  # type: ignore[union-attr]
+    mine = time.process_time() - t0
+    _, _, ru = os.wait4(pid, 0)
+    a.close()
+    b.close()
+    return {"companion": mine, "plant": ru.ru_utime + ru.ru_stime, "round_trips": float(n), "final_roll_rad": roll}
 
 
 def _free_port() -> int:
@@ -147,6 +203,7 @@ def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",)
         finally:
             subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(old)], check=False)
     out["exchange"] = exchange_cpu(int(duration * 50))
+    out["lean_pair"] = lean_pair_cpu(int(duration * 50))
     out["load_average_1min_after"] = os.getloadavg()[0]
     return out
 
@@ -169,6 +226,11 @@ def table(res: dict[str, Any]) -> list[str]:
     ex = res["exchange"]
     lines.append(f"  floor: two bare Python processes exchanging {n} datagrams each way (select, recvfrom, "
                  f"sendto): {ex['asker']:.2f} and {ex['answerer']:.2f} CPU s")
+    lean = res.get("lean_pair")
+    if lean:
+        lines.append(f"  lean pair: the same exchange framed by pymavlink, the plant's dynamics and ff-2dof's step, "
+                     f"nothing else: plant {lean['plant']:.2f}, companion {lean['companion']:.2f}, "
+                     f"all {lean['plant'] + lean['companion']:.2f} CPU s")
     return lines
 
 
