@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tools.bench_baseline import exchange_cpu, flight_cpu, table
+from tools.bench_baseline import exchange_cpu, flight_cpu, lean_pair_cpu, table
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,3 +30,9 @@ def test_the_table_names_each_process_and_a_controller_not_flown() -> None:
            "plan": {"error": "the plan flight failed"}, "exchange": {"asker": 0.2, "answerer": 0.21, "round_trips": 6000.0}}
     text = "\n".join(table(res))
     assert "ff-2dof     all" in text and "2.00x" in text and "plan        not flown" in text and "6000 datagrams" in text
+
+
+def test_the_lean_pair_flies_its_step() -> None:
+    r = lean_pair_cpu(1000)  # 20 s of ff-2dof on thesis-roll: a 30 deg step, settled
+    assert r["round_trips"] == 1000 and r["companion"] > 0.0
+    assert abs(r["final_roll_rad"] - 0.5236) < 0.01
