@@ -77,7 +77,7 @@ def lean_pair_cpu(n: int = 6000) -> dict[str, float]:
     import math
 
     from companion.controller import ControllerKind, ControllerSpec, build_controller
-    from plantsim.dynamics import SimulationConfig, Simulation
+    from plantsim.dynamics import Simulation, SimulationConfig
     from protocol.codec import Codec
     from protocol.mavlink import dialect
 
