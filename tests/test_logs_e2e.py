@@ -314,8 +314,11 @@ def test_replay_across_a_failsafe_and_re_engagement(tmp_path, udp_port):
         for line in comp.stderr:  # bounded: the companion gives up after --connect-timeout 30 s
             if "-> ENGAGED" in line or time.monotonic() > deadline:
                 break
-        # flying, past the step (1 s after engaging) by the flight's own clock, whatever the load
-        while _flown_s(path) < 2.0 and time.monotonic() < deadline and comp.poll() is None:
+        # flying, past the step (1 s after engaging) and its non-minimum-phase dip, by the flight's
+        # own clock, whatever the load: pi's error peaks 2.3 s after the step, and a window the
+        # failsafe cuts while the dip still deepens reads "diverged" (its last quarter's error is
+        # past every earlier one); a loaded machine used to land the pause there (at 2-3.5 s)
+        while _flown_s(path) < 5.0 and time.monotonic() < deadline and comp.poll() is None:
             time.sleep(0.05)
         plant.send_signal(signal.SIGSTOP)
         time.sleep(2.5)  # > the 2 s lockstep ATTITUDE timeout
