@@ -255,7 +255,7 @@ def add_link_fault_options(p: argparse.ArgumentParser) -> None:
         "link faults",
         "an imperfect link, applied by the plant to every frame in each direction (in and out), "
         "seeded by --seed; delays on the wall clock under either --clock. In lockstep a lost "
-        "ATTITUDE or override is answered by a resend of the ATTITUDE after twice the worst delay "
+        "ATTITUDE or override is answered by a resend of the ATTITUDE after four times the worst delay "
         "plus 30 ms, so the simulation never waits long for a frame that will not come",
     )
     g.add_argument("--link-loss", type=_probability("--link-loss"), default=0.0, metavar="P",

@@ -338,8 +338,11 @@ def run(
             resend = config.resend_after_s
             if faults.loss or faults.corrupt:
                 # a lost ATTITUDE or override must not hold the pair for half a second each time:
-                # resend once the answer is clearly overdue (twice the worst one-way delay, plus margin)
-                resend = min(resend, 2.0 * faults.worst_delay_s + 0.03)
+                # resend once the answer is clearly overdue, plus margin: four times the worst one-way
+                # delay, so that a copy crossing a late answer (the sample's and the copy's way down,
+                # twice the answer's way up) comes before the companion takes it for news of a lost
+                # answer (companion.pilot.copy_is_news); a round trip alone is twice
+                resend = min(resend, 4.0 * faults.worst_delay_s + 0.03)
             pacer = LockstepPacer(ap, config.period_us, resend_after_s=resend, max_time_us=max_us)
         else:
             pacer = RealtimePacer(ap, max_time_us=max_us)
