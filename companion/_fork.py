@@ -16,9 +16,10 @@ import subprocess
 import sys
 import threading
 import time
-import traceback
 from collections.abc import Callable
 from typing import IO
+
+from protocol.process import exit_with
 
 __all__ = ["single_threaded", "ForkedChild"]
 
@@ -38,8 +39,8 @@ class ForkedChild:
     In the child: the parent's objects are frozen (``gc.freeze``: never scanned there, so their
     pages stay shared), SIGINT, SIGTERM and SIGHUP are as a fresh interpreter has them, every
     descriptor but the two pipes and stderr is closed, ``sys.stdin`` and ``sys.stdout`` are the
-    pipes, and it leaves with ``os._exit`` (main's return value; 1 and the traceback on stderr
-    after an exception), never through this process's exit handlers.
+    pipes, and it leaves through :func:`protocol.process.exit_with` (main's return value; 1 and the
+    traceback on stderr after an exception), never through this process's exit handlers.
 
     Parameters
     ----------
@@ -57,8 +58,8 @@ class ForkedChild:
         sys.stderr.flush()
         pid = os.fork()
         if pid == 0:  # the child: stdin/stdout are the pipes, nothing else of the parent's kept open
-            code = 1
-            try:
+
+            def child() -> int:
                 gc.freeze()
                 signal.signal(signal.SIGINT, signal.default_int_handler)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -70,17 +71,9 @@ class ForkedChild:
                 # parent had put there (a test runner's capture, a wrapped stream)
                 sys.stdin = open(0, encoding="utf-8", closefd=False)
                 sys.stdout = open(1, "w", encoding="utf-8", closefd=False)
-                code = main()
-            except SystemExit as exc:
-                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-            except BaseException:
-                traceback.print_exc()
-            finally:
-                try:
-                    sys.stdout.flush()
-                    sys.stderr.flush()
-                finally:
-                    os._exit(code)
+                return main()
+
+            exit_with(child)
         os.close(in_r)
         os.close(out_w)
         self.pid = pid

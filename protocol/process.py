@@ -6,8 +6,43 @@ matrices are a few states wide, so OpenBLAS's worker threads never take part, an
 pool costs about 40 ms of CPU per library that loads OpenBLAS (numpy's and scipy's): 0.25 s of CPU
 for the imports of numpy and scipy.linalg against 0.15 s with one thread (measured on a 2-core
 machine). The campaign's launcher sets the same for its flights (``tools.campaign.flight.flight_env``).
+
+:func:`exit_with` is how a forked helper or flight process ends (the companion's writer and solver,
+the campaign launcher's flights): with its work's status, never back in its parent's code.
 """
 
 import os
+import sys
+import traceback
+from collections.abc import Callable
+from typing import NoReturn
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+__all__ = ["exit_with"]
+
+
+def exit_with(work: Callable[[], int | None]) -> NoReturn:
+    """In a forked child: run ``work`` and leave with its status, never returning into the parent's
+    code nor running its exit handlers (``os._exit``, after flushing stdout and stderr).
+
+    ``sys.exit`` inside ``work`` ends as a fresh interpreter would (its code; a message printed,
+    then 1); an exception prints its traceback and ends with 1.
+    """
+    code = 1
+    try:
+        try:
+            code = int(work() or 0)
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            if not isinstance(exc.code, (int, type(None))):
+                print(exc.code, file=sys.stderr)
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)

@@ -29,7 +29,9 @@ import select
 import signal
 import sys
 import time
-import traceback
+from typing import NoReturn
+
+from protocol.process import exit_with
 
 __all__ = ["main", "PROGRAMS"]
 
@@ -51,10 +53,11 @@ def _die_with_parent() -> None:
         pass
 
 
-def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> None:
-    """In the forked child: stdio to files, run ``entry``'s ``main(argv)``, exit with its status."""
-    code = 1
-    try:
+def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> NoReturn:
+    """In the forked child: stdio to files, run ``entry``'s ``main(argv)``, exit with its status
+    (:func:`protocol.process.exit_with`: the child never returns into the launcher's loop)."""
+
+    def child() -> int | None:
         # a session of its own: Ctrl-C in the campaign's terminal stops the campaign, not a flight
         # halfway (which would end early and look like a short flight); the launcher stops it if needed
         os.setsid()
@@ -73,23 +76,9 @@ def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> None:
             import companion.recorder
 
             companion.recorder.WRITER_START = "fork"  # the recorder's writer: a fork of this warm child too
-        module = sys.modules[entry]
-        try:
-            code = module.main(argv)
-        except SystemExit as exc:  # argparse errors and sys.exit()
-            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-            if not isinstance(exc.code, (int, type(None))):
-                print(exc.code, file=sys.stderr)
-        code = int(code or 0)
-    except BaseException:  # the child must never return into the launcher's loop
-        traceback.print_exc()
-        code = 1
-    finally:
-        try:
-            sys.stdout.flush()
-            sys.stderr.flush()
-        finally:
-            os._exit(code)
+        return sys.modules[entry].main(argv)
+
+    exit_with(child)
 
 
 def _wait(pid: int, timeout_s: float) -> int | None:
