@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -37,35 +38,51 @@ its first change (eb14004, the writer's batched records). Its plant busy-polled 
 lockstep; ff-2dof was the default controller."""
 
 
-def exchange_cpu(n: int = 6000) -> dict[str, float]:
-    """CPU seconds of each of two processes exchanging ``n`` round trips of a 30-40 byte datagram
-    over loopback UDP, each blocking in select, as a lockstep pair does: the floor of a flight."""
+def _pair(answer: Callable[[socket.socket, Any], None], ask: Callable[[socket.socket, Any], float],
+          ) -> tuple[float, float, float]:
+    """Two processes on two loopback UDP sockets: a fork runs ``answer(its socket, the asker's
+    address)``, this one ``ask(its socket, the answerer's address)``; (the asker's CPU seconds, the
+    answerer's, what ``ask`` returned)."""
     a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     a.bind(("127.0.0.1", 0))
     b.bind(("127.0.0.1", 0))
-    addr_a, addr_b = a.getsockname(), b.getsockname()
     pid = os.fork()
-    if pid == 0:  # the "plant": answers each datagram
+    if pid == 0:
         try:
-            reply = b"a" * 40
-            for _ in range(n):
-                select.select([b], [], [])
-                b.recvfrom(2048)
-                b.sendto(reply, addr_a)
+            answer(b, a.getsockname())
         finally:
             os._exit(0)
-    ask = b"q" * 30
     t0 = time.process_time()
-    for _ in range(n):
-        a.sendto(ask, addr_b)
-        select.select([a], [], [])
-        a.recvfrom(2048)
+    result = ask(a, b.getsockname())
     mine = time.process_time() - t0
     _, _, ru = os.wait4(pid, 0)
     a.close()
     b.close()
-    return {"asker": mine, "answerer": ru.ru_utime + ru.ru_stime, "round_trips": float(n)}
+    return mine, ru.ru_utime + ru.ru_stime, result
+
+
+def exchange_cpu(n: int = 6000) -> dict[str, float]:
+    """CPU seconds of each of two processes exchanging ``n`` round trips of a 30-40 byte datagram
+    over loopback UDP, each blocking in select, as a lockstep pair does: the floor of a flight."""
+
+    def answer(sock: socket.socket, peer: Any) -> None:
+        reply = b"a" * 40
+        for _ in range(n):
+            select.select([sock], [], [])
+            sock.recvfrom(2048)
+            sock.sendto(reply, peer)
+
+    def ask(sock: socket.socket, peer: Any) -> float:
+        q = b"q" * 30
+        for _ in range(n):
+            sock.sendto(q, peer)
+            select.select([sock], [], [])
+            sock.recvfrom(2048)
+        return 0.0
+
+    asker, answerer, _ = _pair(answer, ask)
+    return {"asker": asker, "answerer": answerer, "round_trips": float(n)}
 
 
 def lean_pair_cpu(n: int = 6000) -> dict[str, float]:
@@ -81,62 +98,48 @@ def lean_pair_cpu(n: int = 6000) -> dict[str, float]:
     from protocol.codec import Codec
     from protocol.mavlink import dialect
 
-    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    a.bind(("127.0.0.1", 0))
-    b.bind(("127.0.0.1", 0))
-    addr_a, addr_b = a.getsockname(), b.getsockname()
     sim = Simulation(SimulationConfig(), seed=0)
     ctl = build_controller(ControllerSpec(kind=ControllerKind.FF_2DOF), 0.02)
     ctl.reset(0.0)
     limit = sim.aileron_full_scale_rad
-    pid = os.fork()
-    if pid == 0:  # the plant
-        try:
-            codec = Codec(1, 1)
-            t_ms = 0
-            for _ in range(n):
-                select.select([b], [], [])
-                (f,) = codec.feed(b.recvfrom(2048)[0])
-                pwm = f.msg.chan1_raw  # type: ignore[union-attr]
-                obs = sim.step((pwm - 1500) / 400 * limit, 0.0, 0.02)
-                t_ms += 20
-                b.sendto(codec.encode(dialect.MAVLink_attitude_message(
-                    t_ms, obs.roll_measured_rad, 0.0, 0.0, obs.rollspeed_rad_s, 0.0, 0.0)), addr_a)
-        finally:
-            os._exit(0)
-    codec = Codec(255, 190)
-    ref = math.radians(30.0)
-    t0 = time.process_time()
-    roll = 0.0
-    for _ in range(n):
-        u = ctl.step(ref, roll).u_rad
-        pwm = int(round(1500 + 400 * max(-1.0, min(1.0, u / limit))))
-        a.sendto(codec.encode(dialect.MAVLink_rc_channels_override_message(
-            1, 1, pwm, 65535, 65535, 65535, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)), addr_b)
-        select.select([a], [], [])
-        (f,) = codec.feed(a.recvfrom(2048)[0])
-        roll = float(f.msg.roll)  # type: ignore[union-attr]
-    mine = time.process_time() - t0
-    _, _, ru = os.wait4(pid, 0)
-    a.close()
-    b.close()
-    return {"companion": mine, "plant": ru.ru_utime + ru.ru_stime, "round_trips": float(n), "final_roll_rad": roll}
 
+    def plant(sock: socket.socket, peer: Any) -> None:
+        codec = Codec(1, 1)
+        t_ms = 0
+        for _ in range(n):
+            select.select([sock], [], [])
+            (f,) = codec.feed(sock.recvfrom(2048)[0])
+            pwm = f.msg.chan1_raw  # type: ignore[union-attr]
+            obs = sim.step((pwm - 1500) / 400 * limit, 0.0, 0.02)
+            t_ms += 20
+            sock.sendto(codec.encode(dialect.MAVLink_attitude_message(
+                t_ms, obs.roll_measured_rad, 0.0, 0.0, obs.rollspeed_rad_s, 0.0, 0.0)), peer)
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
+    def companion(sock: socket.socket, peer: Any) -> float:
+        codec = Codec(255, 190)
+        ref = math.radians(30.0)
+        roll = 0.0
+        for _ in range(n):
+            u = ctl.step(ref, roll).u_rad
+            pwm = int(round(1500 + 400 * max(-1.0, min(1.0, u / limit))))
+            sock.sendto(codec.encode(dialect.MAVLink_rc_channels_override_message(
+                1, 1, pwm, 65535, 65535, 65535, 65535, 65535, 65535, 65535, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)), peer)
+            select.select([sock], [], [])
+            (f,) = codec.feed(sock.recvfrom(2048)[0])
+            roll = float(f.msg.roll)  # type: ignore[union-attr]
+        return roll
+
+    mine, theirs, roll = _pair(plant, companion)
+    return {"companion": mine, "plant": theirs, "round_trips": float(n), "final_roll_rad": roll}
 
 
 def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
                python: str = sys.executable) -> dict[str, float]:
     """CPU seconds of one recorded lockstep flight of the code in ``tree``, by ``wait4`` on each
     process (the companion's figure includes its writer and any solver process it reaps)."""
-    port = _free_port()
+    from tools.sitl import free_udp_port, wait_udp_bound
+
+    port = free_udp_port()
     env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(tree))
     with tempfile.TemporaryDirectory() as tmp:
         rec = os.path.join(tmp, "flight.mcap")
@@ -144,7 +147,11 @@ def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
             [python, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
              "--controller", controller, "--duration", f"{duration:g}", "--record", rec],
             cwd=tree, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(1.0)  # bound before the plant's first datagram (udpout sends at once)
+        if not wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None):  # before the plant's first datagram
+            if comp.poll() is None:
+                comp.kill()
+            raise RuntimeError(f"{tree}: the {controller} flight failed (companion exit {comp.wait()}, "
+                               "its link never bound)")
         plant = subprocess.Popen(
             [python, "-m", "plantsim.cli", "--connect", f"udpout:127.0.0.1:{port}", "--clock", "lockstep",
              "--period", "0.02", "--seed", "0", "--quiet"],
@@ -164,13 +171,17 @@ def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
     return {"all": c + p, "companion_and_writer": c, "plant": p, "wall_s": wall, "recording_bytes": float(size)}
 
 
+def _compile(tree: Path) -> None:
+    """Each flight process would otherwise compile the tree's modules again where bytecode is not
+    written (PYTHONDONTWRITEBYTECODE): compiled once, as make installs ours."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", "companion", "plantsim", "protocol", "tools"],
+                   cwd=tree, check=True, stdout=subprocess.DEVNULL)
+
+
 def _worktree(rev: str, where: str) -> Path:
     root = Path(__file__).resolve().parent.parent
     subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", "--quiet", where, rev], check=True)
-    # each flight process would otherwise compile the old tree's modules again where bytecode is
-    # not written (PYTHONDONTWRITEBYTECODE): compiled once, as make installs ours
-    subprocess.run([sys.executable, "-m", "compileall", "-q", "companion", "plantsim", "protocol", "tools"],
-                   cwd=where, check=True, stdout=subprocess.DEVNULL)
+    _compile(Path(where))
     return Path(where)
 
 
@@ -178,8 +189,7 @@ def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",)
             rounds: int = 2, progress: bool = True) -> dict[str, Any]:
     """Each round: the flight of ``rev`` and this tree's, one after the other, per controller."""
     here = Path(__file__).resolve().parent.parent
-    subprocess.run([sys.executable, "-m", "compileall", "-q", "companion", "plantsim", "protocol", "tools"],
-                   cwd=here, check=True, stdout=subprocess.DEVNULL)
+    _compile(here)
     out: dict[str, Any] = {"rev": rev, "duration_s": duration, "rounds": rounds,
                            "load_average_1min_before": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory() as tmp:
