@@ -10,7 +10,11 @@ remainder for the next read. Everything rejected is counted and returned, never 
 from __future__ import annotations
 
 import hashlib
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from operator import attrgetter, itemgetter
+from typing import Any
 
 from protocol.mavlink import MAVLinkMessage, dialect
 
@@ -19,6 +23,80 @@ __all__ = ["Codec", "CodecCounters", "Frame"]
 _IDLE_EXPECTED_LENGTH = dialect.HEADER_LEN_V1 + 2  # what pymavlink's parser starts from
 _IDLE_EXPECTED_LENGTH_V2 = dialect.HEADER_LEN_V2 + 2  # what it is left at after a MAVLink 2 frame
 _V2_FRAME_MIN = dialect.HEADER_LEN_V2 + 2  # header and CRC: a frame of an empty payload
+_V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink_header.pack's MAVLink 2 layout
+
+
+def _crc_slow(data: bytes | bytearray, value: int) -> int:
+    """pymavlink's pure-Python CRC, where fastcrc is not installed."""
+    c = dialect.x25crc()
+    c.crc = value
+    c.accumulate(data)
+    return int(c.crc)
+
+
+# the frame checksum (CRC-16/MCRF4XX) of bytes from a running value: fastcrc's, as pymavlink uses it
+_crc: Callable[[bytes | bytearray, int], int] = _crc_slow
+try:
+    from fastcrc.crc16 import mcrf4xx as _crc_fast
+
+    _crc = _crc_fast
+except ImportError:  # pragma: no cover - fastcrc is a dependency
+    pass
+
+
+class _Layout:
+    """What the fast paths need of one numeric message type (no arrays, no strings): its class,
+    struct, CRC extra, and the two field orders (the wire's, sorted by size; the class's)."""
+
+    __slots__ = ("cls", "unpacker", "size", "crc_extra", "to_fields", "from_fields", "msg_id")
+
+    def __init__(self, cls: Any) -> None:
+        self.cls = cls
+        self.unpacker: struct.Struct = cls.unpacker
+        self.size = cls.unpacker.size
+        self.crc_extra = bytes((cls.crc_extra,))
+        self.msg_id = cls.id
+        orders = list(cls.orders)
+        n = len(orders)
+        # wire tuple -> constructor arguments (decode); message -> wire values (pack)
+        wire = list(cls.ordered_fieldnames)
+        self.to_fields: Callable[[tuple[Any, ...]], Any]
+        self.from_fields: Callable[[Any], Any]
+        if n > 1:
+            self.to_fields, self.from_fields = itemgetter(*orders), attrgetter(*wire)
+        else:  # a getter of one item returns it bare, not in a tuple
+            one, name = orders[0], wire[0]
+
+            def to_fields(t: tuple[Any, ...]) -> tuple[Any]:
+                return (t[one],)
+
+            def from_fields(m: Any) -> tuple[Any]:
+                return (getattr(m, name),)
+
+            self.to_fields, self.from_fields = to_fields, from_fields
+
+    @staticmethod
+    def of(cls: Any) -> _Layout | None:
+        """The layout of ``cls``, or None where the fast paths do not apply (arrays, strings, no fields)."""
+        if cls is None or not cls.orders or any(n != 1 for n in cls.lengths) \
+                or any("char" in t for t in cls.fieldtypes) or len(cls.orders) != len(cls.ordered_fieldnames):
+            return None
+        return _Layout(cls)
+
+
+_LAYOUTS: dict[int, _Layout | None] = {}
+
+
+def _layout(msg_id: int) -> _Layout | None:
+    try:
+        return _LAYOUTS[msg_id]
+    except KeyError:
+        lay = _LAYOUTS[msg_id] = _Layout.of(dialect.mavlink_map.get(msg_id))
+        return lay
+
+
+# the fast paths hold only for what they were written against: MAVLink 2 on the wire, CRCs checked
+_FAST = float(dialect.WIRE_PROTOCOL_VERSION) == 2.0 and not getattr(dialect, "MAVLINK_IGNORE_CRC", 0)
 
 
 @dataclass(frozen=True)
@@ -136,6 +214,12 @@ class Codec:
         mav.have_prefix_error = False
         mav.expected_length = _IDLE_EXPECTED_LENGTH_V2
         mbuf = bytearray(data)
+        if _FAST and not data[2] and mav.signing.secret_key is None:
+            m = self._decode_fast(mbuf)
+            if m is not None:  # a good frame of a known type: what _classify would make of it
+                mav.total_packets_received += 1
+                self.counters.frames_ok += 1
+                return [Frame(data if type(data) is bytes else bytes(data), m)]
         try:
             m = mav.decode(mbuf)
         except dialect.MAVError as reason:
@@ -147,6 +231,36 @@ class Codec:
             return [Frame(bytes(data), None, f"parser error: {exc}")]
         mav.total_packets_received += 1
         return [self._classify(m)]
+
+    @staticmethod
+    def _decode_fast(msgbuf: bytearray) -> MAVLinkMessage | None:
+        """pymavlink's ``decode`` of one unsigned MAVLink 2 frame of a numeric message type, the
+        same message object (fields, header, CRC, buffers), with a struct and one C call where it
+        loops over the fields and bytes in Python; None for anything else, a bad CRC included (its
+        ``decode`` then says what is wrong, as it always did).
+
+        Written by hand because pymavlink's decode was the largest single cost of a lockstep tick
+        in both flight processes; the tests check it against pymavlink's for every such type.
+        """
+        n = len(msgbuf)
+        msg_id = msgbuf[7] | msgbuf[8] << 8 | msgbuf[9] << 16
+        lay = _LAYOUTS[msg_id] if msg_id in _LAYOUTS else _layout(msg_id)
+        if lay is None:
+            return None
+        crc = msgbuf[n - 2] | msgbuf[n - 1] << 8
+        if crc != _crc(lay.crc_extra, _crc(msgbuf[1 : n - 2], 0xFFFF)):
+            return None
+        payload = msgbuf[10 : n - 2]
+        size = lay.size
+        if len(payload) < size:
+            payload.extend(bytes(size - len(payload)))  # MAVLink 2 trims a payload's trailing zeros
+        m = lay.cls(*lay.to_fields(lay.unpacker.unpack_from(payload)))
+        m._signed = False
+        m._msgbuf = msgbuf
+        m._payload = msgbuf[6 : n - 2]
+        m._crc = crc
+        m._header = dialect.MAVLink_header(msg_id, 0, msgbuf[3], msgbuf[1], msgbuf[4], msgbuf[5], msgbuf[6])
+        return m
 
     def _classify(self, m: MAVLinkMessage) -> Frame:
         raw = bytes(m.get_msgbuf()) if m.get_msgbuf() is not None else b""
@@ -261,13 +375,31 @@ class Codec:
     # -- send ------------------------------------------------------------------------------------
     def encode(self, msg: MAVLinkMessage) -> bytes:
         """Pack ``msg`` with our ids and the next sequence number (signed if signing is set up)."""
-        buf = msg.pack(self.mav)
+        lay = _layout(msg._header.msgId) if _FAST and not self.mav.signing.sign_outgoing else None
+        buf = self._pack_fast(msg, lay) if lay is not None and type(msg) is lay.cls else msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.mav.total_packets_sent += 1
         self.mav.total_bytes_sent += len(buf)
         self.counters.frames_out += 1
         self.counters.bytes_out += len(buf)
         return bytes(buf)
+
+    def _pack_fast(self, msg: MAVLinkMessage, lay: _Layout) -> bytes:
+        """``msg.pack(mav)`` of an unsigned MAVLink 2 frame of a numeric message type, the same bytes
+        and the same state left on ``msg``, without pymavlink's loop over the payload's trailing
+        zeros and its two CRC objects (a third of a tick's framing; the tests compare the two)."""
+        mav = self.mav
+        payload = lay.unpacker.pack(*lay.from_fields(msg))
+        body = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 trims trailing zeros, keeps one byte
+        mid = lay.msg_id
+        head = _V2_HEADER.pack(253, len(body), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF, mid >> 16)
+        crc = _crc(lay.crc_extra, _crc(head[1:] + body, 0xFFFF))
+        out = head + body + bytes((crc & 0xFF, crc >> 8))
+        msg._payload = body
+        msg._header = dialect.MAVLink_header(mid, 0, 0, len(body), mav.seq, mav.srcSystem, mav.srcComponent)
+        msg._msgbuf = bytearray(out)
+        msg._crc = crc
+        return out
 
     @property
     def seq(self) -> int:
