@@ -140,6 +140,12 @@ def tracking_time_s(expected_settling_s: float, lead_s: float = 0.0) -> float:
     return max(TRACKING_FLOOR_S, TRACKING_SETTLING_FACTOR * expected_settling_s) + lead_s
 
 
+# the checks' names as the usage record keys them (an enum member's .value is a descriptor call)
+_BANK, _ROLL_RATE, _WRONG_WAY, _SATURATION = (Check.BANK.value, Check.ROLL_RATE.value, Check.WRONG_WAY.value,
+                                              Check.SATURATION.value)
+_WRONG_WAY_EXCURSION, _SERVO, _TRACKING = Check.WRONG_WAY_EXCURSION.value, Check.SERVO.value, Check.TRACKING.value
+
+
 def _sign(x: float, deadband: float) -> int:
     return 0 if abs(x) <= deadband else (1 if x > 0 else -1)
 
@@ -264,13 +270,13 @@ class Envelope:
         off_s = t_s - self._off_since if self._off_since is not None else 0.0
         # how far along each check is, 1 = it trips (the live view and the recording plot these)
         self.usage = {
-            Check.BANK.value: abs(roll_rad) / lim.bank_rad,
-            Check.ROLL_RATE.value: abs(rollspeed_rad_s) / lim.roll_rate_rad_s,
-            Check.WRONG_WAY.value: (t_s - self._wrong_since) / lim.wrong_way_s if self._wrong_since is not None else 0.0,
-            Check.SATURATION.value: (t_s - self._sat_since) / lim.saturation_s if self._sat_since is not None else 0.0,
-            Check.WRONG_WAY_EXCURSION.value: ratio / lim.excursion_ratio,
-            Check.SERVO.value: self._mismatch_s / lim.servo_s,
-            Check.TRACKING.value: off_s / self.tracking_s if self.tracking_s > 0 else 0.0,
+            _BANK: abs(roll_rad) / lim.bank_rad,
+            _ROLL_RATE: abs(rollspeed_rad_s) / lim.roll_rate_rad_s,
+            _WRONG_WAY: (t_s - self._wrong_since) / lim.wrong_way_s if self._wrong_since is not None else 0.0,
+            _SATURATION: (t_s - self._sat_since) / lim.saturation_s if self._sat_since is not None else 0.0,
+            _WRONG_WAY_EXCURSION: ratio / lim.excursion_ratio,
+            _SERVO: self._mismatch_s / lim.servo_s,
+            _TRACKING: off_s / self.tracking_s if self.tracking_s > 0 else 0.0,
         }
         if not lim.enabled:
             return None

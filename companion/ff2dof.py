@@ -131,7 +131,6 @@ class FF2DOFController:
         gp_num = float(p.beta) * np.asarray(tables.GP_NUM_PER_BETA, float)
         self._has_gp = bool(np.any(gp_num != 0.0))
         self._gd, self._gb, self._gc = zoh_siso(gp_num if self._has_gp else [0.0], tables.PLANT_DEN, self.dt_s)
-        self._xg = np.zeros(self._gd.shape[0])
         u_tab = np.asarray(tab["u"], float)
         t_tab = float(tables.TABLE_DT_S)
         # tap i: the table's value i ticks after the (previewed) change; the last value holds
@@ -155,8 +154,22 @@ class FF2DOFController:
         self.lead_ticks = int(round(self.lead_s / self.dt_s))
         self._ad, self._bd, self._c = _model_zoh(self.dt_s)
         self._buf = np.zeros(2 * n_taps)
-        self._x = np.zeros(self._ad.shape[0])
-        self._xn = np.zeros_like(self._x)
+        # One product a step: z = [x; xg; u_ff - u0; u - u_ff] -> [x'; xg'; C x'; Gc xg'], the next
+        # step's two outputs computed with the states (a handful of numpy calls on 4-5 element
+        # arrays cost more per tick than the arithmetic, more so with a cache another process
+        # cooled since the last tick)
+        nx, ng = self._ad.shape[0], self._gd.shape[0]
+        self._nz = nz = nx + ng
+        m = np.zeros((nz + 2, nz + 2))
+        m[:nx, :nx] = self._ad
+        m[:nx, nz] = self._bd
+        m[nx:nz, nx:nz] = self._gd
+        m[nx:nz, nz + 1] = self._gb
+        m[nz] = self._c @ m[:nx]
+        m[nz + 1] = self._gc @ m[nx:nz] if self._has_gp else 0.0
+        self._m = m
+        self._z = np.zeros(nz + 2)
+        self._zn = np.zeros(nz + 2)
         self.reset(0.0)
 
     # ------------------------------------------------------------------------------------------
@@ -174,8 +187,8 @@ class FF2DOFController:
         self._pos = 0
         self._quiet = self._n_taps  # ticks since the last non-zero increment
         self._r_old = 0.0  # sum of increments older than the FIR (their response is constant)
-        self._x[:] = 0.0
-        self._xg[:] = 0.0
+        self._z[:] = 0.0
+        self._yx = self._w = 0.0  # C x and Gc xg of the state now
         self._i = 0.0
         self._last_u = self._u0
         self._y0: float | None = None
@@ -187,7 +200,7 @@ class FF2DOFController:
     @property
     def state(self) -> NDArray[np.float64]:
         """A copy of the state: model, compensator, integrator, sum of the FIR's old increments."""
-        return np.concatenate([self._x, self._xg, [self._i, self._r_old]])
+        return np.concatenate([self._z[: self._nz], [self._i, self._r_old]])
 
     def _fir(self, dr: float) -> float:
         """Push one increment, return ``sum_i h_i dr_(k-i)`` + the constant tail."""
@@ -252,11 +265,11 @@ class FF2DOFController:
         dr = ra - self._r_prev
         self._r_prev = ra
         lim = self.u_limit_rad
-        y_ff = self._y0 + float(self._c @ self._x)
-        u_ff_raw = float(self._u0 + self._fir(dr))
+        y_ff = self._y0 + self._yx
+        u_ff_raw = self._u0 + self._fir(dr)
         u_ff = min(max(u_ff_raw, -lim), lim)
         e = y_ff - y_rad
-        w = float(self._gc @ self._xg) if self._has_gp else 0.0
+        w = self._w
         v = e - w
         p = self._kp * v
         u_unsat = u_ff + p + self._i
@@ -265,11 +278,15 @@ class FF2DOFController:
         de = self._ki * self.dt_s * v
         if u == u_unsat or (u_unsat > lim and de < 0.0) or (u_unsat < -lim and de > 0.0):
             self._i += de
-        if self._has_gp:  # the compensator sees the feedback's share as applied (after the limit)
-            self._xg = self._gd @ self._xg + self._gb * (u - u_ff)
-        np.dot(self._ad, self._x, out=self._xn)
-        self._xn += self._bd * (u_ff - self._u0)
-        self._x, self._xn = self._xn, self._x
+        # the model sees the clipped feed-forward; the compensator the feedback's share as applied
+        # (after the limit)
+        z, nz = self._z, self._nz
+        z[nz] = u_ff - self._u0
+        z[nz + 1] = u - u_ff
+        zn = self._zn
+        np.dot(self._m, z, out=zn)
+        self._yx, self._w = zn[nz:].tolist()
+        self._z, self._zn = zn, z
         self._last_u = u
         terms = {"u_ff": u_ff, "y_ff": y_ff, "e_fb": e, "w_fb": w, "p": p, "i": self._i,
                  "ff_clipped": 1.0 if u_ff != u_ff_raw else 0.0,

@@ -96,6 +96,14 @@ class ModelCheck:
                  hold_s: float = HOLD_S) -> None:
         self._make = make
         self._a, self._b, self._c = discrete_model(model, dt_s)
+        # one product a step: [x; u - u0] -> [x'; C x'] (the next prediction with the state)
+        n = self._a.shape[0]
+        self._n = n
+        m = np.zeros((n + 1, n + 1))
+        m[:n, :n] = self._a
+        m[:n, n] = self._b
+        m[n] = self._c @ m[:n]
+        self._m = m
         self.hold_s = hold_s
         self._ctl: RollController | None = None
         self.max_abs_error_rad = 0.0
@@ -105,7 +113,9 @@ class ModelCheck:
     def reset(self, roll0_rad: float, u0_rad: float) -> None:
         self._ctl = self._make()
         self._ctl.reset(u0_rad)
-        self._x = np.zeros(self._a.shape[0])
+        self._z = np.zeros(self._n + 1)
+        self._zn = np.zeros(self._n + 1)
+        self._y = 0.0  # C x
         self._y0, self._u0 = roll0_rad, u0_rad
         self._since: float | None = None
         self._reported = False
@@ -118,12 +128,20 @@ class ModelCheck:
         """One control step at ``t_s``: the prediction for now (:attr:`predicted_rad`) against the
         measured ``roll_rad``; the report's figures the first time the error has held, else None."""
         assert self._ctl is not None
-        y = self._y0 + float(self._c @ self._x)
+        y = self._y0 + self._y
         self.predicted_rad = y
         s = (self._ctl.step(r_rad, y, r_ahead_rad) if r_ahead_rad is not None and self._ctl.lead_s > 0.0
              else self._ctl.step(r_rad, y))
-        x = self._a @ self._x + self._b * (s.u_rad - self._u0)
-        self._x = x if np.isfinite(x).all() else np.zeros_like(x)  # the method: np.all's wrapper costs 3 us a tick
+        z, zn, n = self._z, self._zn, self._n
+        z[n] = s.u_rad - self._u0
+        np.dot(self._m, z, out=zn)
+        vals = zn.tolist()
+        if math.isfinite(sum(vals)):
+            self._y = vals[n]
+            self._z, self._zn = zn, z
+        else:  # a controller that returned garbage: the prediction starts again from rest
+            z[:] = 0.0
+            self._y = 0.0
         if not math.isfinite(roll_rad):
             return None
         err = roll_rad - y

@@ -14,16 +14,24 @@ __all__ = ["Histogram", "PhaseLock"]
 
 _BINS_PER_DECADE = 40
 _DECADES = 11  # 1 ns .. 100 s
+_LAST_BIN = _BINS_PER_DECADE * _DECADES
 
 
 class Histogram:
     """Counts of non-negative durations [ns] in log-spaced bins, with exact count, sum and max."""
 
     def __init__(self) -> None:
-        self.counts = np.zeros(_BINS_PER_DECADE * _DECADES + 1, dtype=np.int64)
+        # a list, not an array: a loop adds three samples a tick, and a numpy element's increment
+        # costs several times a list's
+        self._counts = [0] * (_BINS_PER_DECADE * _DECADES + 1)
         self.n = 0
         self.total = 0
         self.max = 0
+
+    @property
+    def counts(self) -> np.ndarray:
+        """The count in each bin (a copy)."""
+        return np.array(self._counts, dtype=np.int64)
 
     def add(self, value_ns: int) -> None:
         v = abs(int(value_ns))
@@ -31,8 +39,7 @@ class Histogram:
         self.total += v
         if v > self.max:
             self.max = v
-        i = 0 if v < 1 else min(self.counts.size - 1, 1 + int(math.log10(v) * _BINS_PER_DECADE))
-        self.counts[i] += 1
+        self._counts[0 if v < 1 else min(_LAST_BIN, 1 + int(math.log10(v) * _BINS_PER_DECADE))] += 1
 
     def percentile(self, p: float) -> float:
         """The ``p``-th percentile [ns], to the bin's resolution (geometric centre of its bin)."""
