@@ -7,6 +7,11 @@ this tree, one after the other, and reports their CPU and the ratio. The command
 CLIs' plainest (``--connect``, ``--clock lockstep``, ``--controller``, ``--duration``, ``--record``;
 the plant's ``--period 0.02 --seed 0``), which every commit since the first lockstep one accepts.
 
+Each side flies twice a round: left to the scheduler, and with both processes on one CPU
+(:mod:`tools.cpu`, how ``tools sitl``, ``tools bench`` and campaigns fly lockstep now; a lockstep
+pair takes turns, so one CPU is enough, and a hand-over on it costs less than waking the other).
+"as flown" is the earlier commit as its tools flew it (unpinned) against this tree on one CPU.
+
 It also measures the floor under any lockstep flight: two bare Python processes exchanging one
 small datagram per tick (select, recvfrom, sendto), the same number of round trips.
 
@@ -134,14 +139,18 @@ def lean_pair_cpu(n: int = 6000) -> dict[str, float]:
 
 
 def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
-               python: str = sys.executable) -> dict[str, float]:
+               python: str = sys.executable, pin: bool = False) -> dict[str, float]:
     """CPU seconds of one recorded lockstep flight of the code in ``tree``, by ``wait4`` on each
-    process (the companion's figure includes its writer and any solver process it reaps)."""
+    process (the companion's figure includes its writer and any solver process it reaps). ``pin``:
+    both processes on one CPU (:mod:`tools.cpu`, as ``tools sitl`` flies today), whatever the
+    code in ``tree`` would do itself."""
+    from tools.cpu import CpuClaim, claim_cpu
     from tools.sitl import free_udp_port, wait_udp_bound
 
     port = free_udp_port()
     env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(tree))
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, (claim_cpu() if pin else CpuClaim(None, None)) as claim, \
+            claim.pinned():
         rec = os.path.join(tmp, "flight.mcap")
         comp = subprocess.Popen(
             [python, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
@@ -168,7 +177,8 @@ def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
         raise RuntimeError(f"{tree}: the {controller} flight failed (companion exit {comp.returncode}, "
                            f"recording {size} bytes)")
     c, p = ru_c.ru_utime + ru_c.ru_stime, ru_p.ru_utime + ru_p.ru_stime
-    return {"all": c + p, "companion_and_writer": c, "plant": p, "wall_s": wall, "recording_bytes": float(size)}
+    return {"all": c + p, "companion_and_writer": c, "plant": p, "wall_s": wall, "recording_bytes": float(size),
+            "cpu": -1.0 if claim.cpu is None else float(claim.cpu)}
 
 
 def _compile(tree: Path) -> None:
@@ -186,23 +196,28 @@ def _worktree(rev: str, where: str) -> Path:
 
 
 def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",), duration: float = 120.0,
-            rounds: int = 2, progress: bool = True) -> dict[str, Any]:
-    """Each round: the flight of ``rev`` and this tree's, one after the other, per controller."""
+            rounds: int = 2, progress: bool = True, pinned: bool = True) -> dict[str, Any]:
+    """Each round: the flight of ``rev`` and this tree's, one after the other, per controller; with
+    ``pinned`` each also with both processes on one CPU (:mod:`tools.cpu`), as ``tools sitl``, the
+    bench and campaigns fly lockstep today."""
     here = Path(__file__).resolve().parent.parent
     _compile(here)
+    sides = [("baseline", "baseline", False), ("now", "now", False)]
+    if pinned:
+        sides += [("baseline_pinned", "baseline", True), ("now_pinned", "now", True)]
     out: dict[str, Any] = {"rev": rev, "duration_s": duration, "rounds": rounds,
                            "load_average_1min_before": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory() as tmp:
         old = _worktree(rev, os.path.join(tmp, "baseline"))
         try:
             for ctl in controllers:
-                runs: dict[str, list[dict[str, float]]] = {"baseline": [], "now": []}
+                runs: dict[str, list[dict[str, float]]] = {name: [] for name, _t, _p in sides}
                 try:
                     for k in range(rounds):
-                        for name, tree in (("baseline", old), ("now", here)):
+                        for name, tree, pin in ((n, old if t == "baseline" else here, p) for n, t, p in sides):
                             if progress:
                                 print(f"bench-baseline: {ctl} round {k + 1}/{rounds}: {name} ...", file=sys.stderr)
-                            runs[name].append(flight_cpu(tree, ctl, duration))
+                            runs[name].append(flight_cpu(tree, ctl, duration, pin=pin))
                 except RuntimeError as exc:  # a controller the earlier commit did not have: said, skipped
                     out[ctl] = {"error": str(exc)}
                     print(f"bench-baseline: {exc}; {ctl} skipped", file=sys.stderr)
@@ -210,6 +225,8 @@ def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",)
                 out[ctl] = {name: {key: float(np.median([r[key] for r in rs])) for key in rs[0]} | {"runs": rs}
                             for name, rs in runs.items()}
                 out[ctl]["ratio_all"] = out[ctl]["baseline"]["all"] / out[ctl]["now"]["all"]
+                if "now_pinned" in out[ctl]:  # as each was flown: the earlier code unpinned, this one pinned
+                    out[ctl]["ratio_as_flown"] = out[ctl]["baseline"]["all"] / out[ctl]["now_pinned"]["all"]
         finally:
             subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(old)], check=False)
     out["exchange"] = exchange_cpu(int(duration * 50))
@@ -223,16 +240,24 @@ def table(res: dict[str, Any]) -> list[str]:
     lines = [f"{res['duration_s']:g} s lockstep flights at 50 Hz, recorded, CPU seconds (median of {res['rounds']} "
              f"interleaved rounds); load average {res['load_average_1min_before']:.1f} before, "
              f"{res['load_average_1min_after']:.1f} after",
-             f"  {'controller':<12}{'process':<22}{res['rev']:>10}{'now':>10}{'ratio':>8}"]
+             f"  {'':<34}{'unpinned':^28}{'one CPU (tools.cpu)':^28}",
+             f"  {'controller':<12}{'process':<22}{res['rev']:>10}{'now':>10}{'ratio':>8}"
+             f"{res['rev']:>10}{'now':>10}{'ratio':>8}{'as flown':>10}"]
     for ctl, r in res.items():
         if not isinstance(r, dict) or ("baseline" not in r and "error" not in r):
             continue
         if "error" in r:
             lines.append(f"  {ctl:<12}not flown: {r['error']}")
             continue
+        pin = "now_pinned" in r
         for key in ("plant", "companion_and_writer", "all"):
             b, w = r["baseline"][key], r["now"][key]
-            lines.append(f"  {ctl:<12}{key:<22}{b:10.2f}{w:10.2f}{b / w:7.2f}x")
+            row = f"  {ctl:<12}{key:<22}{b:10.2f}{w:10.2f}{b / w:7.2f}x"
+            if pin:
+                bp, wp = r["baseline_pinned"][key], r["now_pinned"][key]
+                row += f"{bp:10.2f}{wp:10.2f}{bp / wp:7.2f}x{b / wp:9.2f}x"
+            lines.append(row)
+    lines.append(f"  as flown: {res['rev']} unpinned (as its tools flew it) against this tree on one CPU")
     ex = res["exchange"]
     lines.append(f"  floor: two bare Python processes exchanging {n} datagrams each way (select, recvfrom, "
                  f"sendto): {ex['asker']:.2f} and {ex['answerer']:.2f} CPU s")
@@ -254,11 +279,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=120.0, metavar="S", help="simulated seconds (default 120)")
     p.add_argument("--rounds", type=int, default=2, help="interleaved rounds (default 2); the median is reported")
     p.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    p.add_argument("--unpinned-only", action="store_true",
+                   help="fly each side unpinned only (default: unpinned and on one CPU, four flights a round)")
     a = p.parse_args(argv)
     if a.rounds < 1 or not a.duration > 0:
         p.error("--rounds must be >= 1 and --duration > 0")
     try:
-        res = compare(a.rev, tuple(a.controller or ["ff-2dof"]), a.duration, a.rounds)
+        res = compare(a.rev, tuple(a.controller or ["ff-2dof"]), a.duration, a.rounds, pinned=not a.unpinned_only)
     except subprocess.CalledProcessError as exc:
         print(f"bench-baseline: error: {exc}", file=sys.stderr)
         return 1

@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--timeout", type=float, default=600.0, metavar="S", help="kill both processes after S wall seconds (default 600)")
+    from tools.cpu import CPU_CHOICES_HELP
+
+    p.add_argument("--cpu", default="auto", metavar="auto|off|N", help=CPU_CHOICES_HELP)
     return p
 
 
@@ -157,6 +160,12 @@ def check_args(args: argparse.Namespace) -> list[str]:
         raise ConfigError("--noise-deg", f"must be a number of degrees >= 0, got {args.noise_deg:g}")
     if args.seed < 0:
         raise ConfigError("--seed", f"must be >= 0, got {args.seed}")
+    from tools.cpu import parse_cpu_option
+
+    try:
+        args.cpu = parse_cpu_option(str(getattr(args, "cpu", "auto")))
+    except ValueError as exc:
+        raise ConfigError("--cpu", str(exc).split(": ", 1)[-1]) from exc
     params = parse_params(args.param)
     notes: list[str] = []
     resolve_models(args, notes)
@@ -303,20 +312,30 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
         f"{args.duration:g} s; UDP 127.0.0.1:{port}; recording {mcap_path}")
     for n in notes:
         log(f"sitl: note: {n}")
+    from tools.cpu import claim_for
+
+    claim = claim_for(args.clock, getattr(args, "cpu", "auto"))
+    if claim.cpu is not None:
+        log(f"sitl: both processes on CPU {claim.cpu} (lockstep: they take turns; --cpu off to leave them to the scheduler)")
     t0 = time.monotonic()
-    comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, stderr=None, env=env, text=True)
-    # the listener (udpin) must be up before the plant's first datagram (its HEARTBEAT) matters
-    wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
-    plant = subprocess.Popen([sys.executable, *plant_cmd], stdout=subprocess.DEVNULL, stderr=None, env=env)
     try:
-        comp_out = _finish(comp, plant, args.timeout, log)
+        with claim.pinned():
+            comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, stderr=None, env=env, text=True)
+        # the listener (udpin) must be up before the plant's first datagram (its HEARTBEAT) matters
+        wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
+        with claim.pinned():
+            plant = subprocess.Popen([sys.executable, *plant_cmd], stdout=subprocess.DEVNULL, stderr=None, env=env)
+        try:
+            comp_out = _finish(comp, plant, args.timeout, log)
+        finally:
+            if plant.poll() is None:
+                plant.send_signal(signal.SIGTERM)
+                try:
+                    plant.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    plant.kill()
     finally:
-        if plant.poll() is None:
-            plant.send_signal(signal.SIGTERM)
-            try:
-                plant.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                plant.kill()
+        claim.close()
     wall = time.monotonic() - t0
     companion_summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {"raw": comp_out}
 
@@ -341,6 +360,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
         "duration_s": args.duration,
         "plant": {"gain_scale": args.gain_scale, "noise_deg": args.noise_deg, "disturbance": args.disturbance},
         "wall_time_s": wall,
+        "cpu": claim.cpu,
         "companion_exit": comp.returncode,
         "mcap": str(mcap_path),
         "notes": notes,

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from tools.campaign.spec import RUN_KEYS, run_id
+from tools.cpu import CpuClaim, claim_cpu
 
 __all__ = ["Launcher", "fly_run", "sitl_namespace", "plant_fault_options", "ROW_COLUMNS", "WALL_CLOCK_COLUMNS", "LAUNCH_MODES",
            "cancel_flights", "die_with_parent"]
@@ -157,11 +158,28 @@ class Launcher:
         return p
 
     @classmethod
+    def _claim(cls) -> CpuClaim:
+        """This thread's CPU (:mod:`tools.cpu`): its pair of launchers, and so every flight they fork,
+        runs on it (a lockstep pair takes turns); claimed with the first launcher, held until the pair closes."""
+        c = getattr(cls._local, "claim", None)
+        if c is None:
+            c = cls._local.claim = claim_cpu()
+        return c
+
+    @classmethod
+    def _release(cls) -> None:
+        c = getattr(cls._local, "claim", None)
+        if c is not None:
+            cls._local.claim = None
+            c.close()
+
+    @classmethod
     def close_pair(cls) -> None:
         p = getattr(cls._local, "pair", None)
         if p is not None:
             for la in p:
                 la.close()
+        cls._release()
 
     @classmethod
     def kill_pair(cls) -> None:
@@ -173,15 +191,17 @@ class Launcher:
                 if proc is not None and proc.poll() is None:
                     proc.kill()
                     proc.wait()
+        cls._release()
 
     def start(self) -> None:
         """Start the launcher process now (else on the first request)."""
         if self._proc is not None and self._proc.poll() is None:
             return
         # a session of its own: the terminal's Ctrl-C is the campaign's to handle (it dies with us)
-        proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=flight_env(),
-                                text=True, bufsize=1, start_new_session=True)
+        with self._claim().pinned():
+            proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=flight_env(),
+                                    text=True, bufsize=1, start_new_session=True)
         assert proc.stdin is not None and proc.stdout is not None  # both are pipes
         ready = proc.stdout.readline()
         try:
@@ -289,9 +309,12 @@ def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
     marks: dict[str, float] = {}
     with open(req["companion_out"], "wb") as out, open(req["companion_log"], "wb") as clog, \
             open(req["plant_log"], "wb") as plog:
-        # sessions of their own, as the launcher's forks: Ctrl-C is the campaign's (see cancel_flights)
-        comp = subprocess.Popen([sys.executable, *req["companion"]], stdout=out, stderr=clog,
-                                stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        # sessions of their own, as the launcher's forks: Ctrl-C is the campaign's (see cancel_flights);
+        # both on this thread's CPU, as the launchers' flights are
+        pinned = Launcher._claim().pinned
+        with pinned():
+            comp = subprocess.Popen([sys.executable, *req["companion"]], stdout=out, stderr=clog,
+                                    stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         _ACTIVE.add(comp.pid)
         plant = None
         try:
@@ -302,8 +325,9 @@ def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
             _ACTIVE.discard(comp.pid)
             raise
         marks["bound"] = time.monotonic() - t0
-        plant = subprocess.Popen([sys.executable, *req["plant"]], stdout=subprocess.DEVNULL, stderr=plog,
-                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        with pinned():
+            plant = subprocess.Popen([sys.executable, *req["plant"]], stdout=subprocess.DEVNULL, stderr=plog,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         _ACTIVE.add(plant.pid)
         marks["plant"] = time.monotonic() - t0
         timed_out = False
