@@ -5,7 +5,7 @@ configuration: a :class:`~plantsim.dynamics.Simulation` of a linear model, or a
 :class:`~plantsim.jsbsim_plant.JsbsimPlant` for a JSBSim aircraft. Both import only
 :mod:`plantsim.dynamics`'s shared types, never each other; this module is the one that knows
 both. (The jsbsim package itself is an optional extra: :class:`JsbsimPlant` imports it when
-one is made, not here.)
+one is made, and this module imports :mod:`plantsim.jsbsim_plant` only for a JSBSim aircraft.)
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import Protocol
 
 from plantsim.dynamics import Observation, Simulation, SimulationConfig
-from plantsim.jsbsim_plant import JsbsimPlant
 from plantsim.models import JsbsimAircraft, RollLoopGains
 
 __all__ = ["Plant", "PlantModel", "make_plant"]
@@ -66,5 +65,8 @@ def make_plant(config: SimulationConfig, *, seed: int | None = None) -> Plant:
     """The plant for ``config``: a :class:`~plantsim.dynamics.Simulation` of a linear model, or
     for a JSBSim aircraft a :class:`~plantsim.jsbsim_plant.JsbsimPlant`."""
     if isinstance(config.model, JsbsimAircraft):
+        # imported here: a linear model's plant process never loads the JSBSim glue (about 13 ms)
+        from plantsim.jsbsim_plant import JsbsimPlant
+
         return JsbsimPlant(config, seed=seed)
     return Simulation(config, seed=seed)
