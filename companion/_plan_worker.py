@@ -28,6 +28,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from protocol.process import leave_pinned_cpu
+
 __all__ = ["read_msg", "write_msg", "choose_settle_s", "undershoot_floor", "unstable_zeros", "SettleTable", "main"]
 
 SETTLE_GRID_S = (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0,
@@ -324,6 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     # over them cost 30-50 ms of its ~0.85 CPU s then. It runs again once the first answer is out, on
     # what the requests allocate (what start-up left is frozen: never walked again; a forked worker
     # has frozen the flight process's objects before this)
+    leave_pinned_cpu()  # it solves ahead while the flight flies on: not on the lockstep pair's one CPU
     fin, fout = sys.stdin.buffer, sys.stdout.buffer
     gc.disable()
     try:

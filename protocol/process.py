@@ -19,7 +19,28 @@ from typing import NoReturn
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-__all__ = ["exit_with"]
+__all__ = ["exit_with", "FREE_CPUS_ENV", "leave_pinned_cpu"]
+
+FREE_CPUS_ENV = "ROLLPILOT_FREE_CPUS"
+"""Set by ``tools.cpu`` when it starts a lockstep pair on one CPU: the CPUs the pair had before, for
+a helper that works beside the pair rather than taking turns with it (plan's solver: see
+:func:`leave_pinned_cpu`)."""
+
+
+def leave_pinned_cpu() -> None:
+    """In a helper process that runs beside its flight (plan's solver, which solves ahead while the
+    flight flies on): back to the CPUs the flight had before ``tools.cpu`` pinned it
+    (:data:`FREE_CPUS_ENV`), so it is not squeezed onto the pair's one CPU. Nothing without that
+    variable, or on a platform without CPU affinity."""
+    spec = os.environ.get(FREE_CPUS_ENV)
+    if not spec or not hasattr(os, "sched_setaffinity"):
+        return
+    try:
+        cpus = {int(c) for c in spec.split(",") if c.strip()}
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+    except (ValueError, OSError):  # a malformed value, a CPU gone: the helper stays where it is
+        pass
 
 
 def exit_with(work: Callable[[], int | None]) -> NoReturn:

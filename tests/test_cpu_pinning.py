@@ -105,3 +105,21 @@ def test_sitl_refuses_a_cpu_it_cannot_use_naming_the_option() -> None:
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
     assert "--cpu" in r.stderr and "not a CPU" in r.stderr
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+def test_a_helper_beside_the_pair_goes_back_to_the_cpus_the_flight_had() -> None:
+    """plan's solver solves ahead while the flight flies on: a pinned flight's env names the CPUs it
+    had, and protocol.process.leave_pinned_cpu moves the helper back onto them."""
+    before = _allowed()
+    with claim_cpu() as claim:
+        env = claim.env()
+        assert env == {"ROLLPILOT_FREE_CPUS": ",".join(map(str, before))}
+        code = ("import os, json; from protocol.process import leave_pinned_cpu; a = sorted(os.sched_getaffinity(0)); "
+                "leave_pinned_cpu(); print(json.dumps([a, sorted(os.sched_getaffinity(0))]))")
+        with claim.pinned():
+            out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                 env={**os.environ, **env}).stdout
+    pinned, after = json.loads(out)
+    assert pinned == [claim.cpu] and after == before
+    assert CpuClaim(None, None).env() == {}

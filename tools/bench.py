@@ -194,7 +194,7 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
                                           "--controller", controller, "--no-plot", "--out", tmp])
         port = free_udp_port()
         comp_cmd, plant_cmd = flight_commands(args, port, os.path.join(tmp, "flight.mcap"))
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **claim.env())
         t0 = time.monotonic()
         comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, env=env, text=True)
         wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)

@@ -44,10 +44,18 @@ lockstep; ff-2dof was the default controller."""
 
 
 def _pair(answer: Callable[[socket.socket, Any], None], ask: Callable[[socket.socket, Any], float],
-          ) -> tuple[float, float, float]:
+          pin: bool = False) -> tuple[float, float, float]:
     """Two processes on two loopback UDP sockets: a fork runs ``answer(its socket, the asker's
     address)``, this one ``ask(its socket, the answerer's address)``; (the asker's CPU seconds, the
-    answerer's, what ``ask`` returned)."""
+    answerer's, what ``ask`` returned). ``pin``: both on one CPU (:mod:`tools.cpu`)."""
+    from tools.cpu import CpuClaim, claim_cpu
+
+    with (claim_cpu() if pin else CpuClaim(None, None)) as claim, claim.pinned():
+        return _pair_here(answer, ask)
+
+
+def _pair_here(answer: Callable[[socket.socket, Any], None], ask: Callable[[socket.socket, Any], float],
+               ) -> tuple[float, float, float]:
     a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     a.bind(("127.0.0.1", 0))
@@ -67,7 +75,7 @@ def _pair(answer: Callable[[socket.socket, Any], None], ask: Callable[[socket.so
     return mine, ru.ru_utime + ru.ru_stime, result
 
 
-def exchange_cpu(n: int = 6000) -> dict[str, float]:
+def exchange_cpu(n: int = 6000, pin: bool = False) -> dict[str, float]:
     """CPU seconds of each of two processes exchanging ``n`` round trips of a 30-40 byte datagram
     over loopback UDP, each blocking in select, as a lockstep pair does: the floor of a flight."""
 
@@ -86,11 +94,11 @@ def exchange_cpu(n: int = 6000) -> dict[str, float]:
             sock.recvfrom(2048)
         return 0.0
 
-    asker, answerer, _ = _pair(answer, ask)
+    asker, answerer, _ = _pair(answer, ask, pin)
     return {"asker": asker, "answerer": answerer, "round_trips": float(n)}
 
 
-def lean_pair_cpu(n: int = 6000) -> dict[str, float]:
+def lean_pair_cpu(n: int = 6000, pin: bool = False) -> dict[str, float]:
     """CPU seconds of a lockstep pair that does only what a flight must: the answerer decodes an
     RC_CHANNELS_OVERRIDE, steps the plant's dynamics (``plantsim.dynamics.Simulation``) and sends
     an ATTITUDE; the asker decodes it, steps the ``ff-2dof`` controller and sends the override, with
@@ -134,7 +142,7 @@ def lean_pair_cpu(n: int = 6000) -> dict[str, float]:
             roll = float(f.msg.roll)  # type: ignore[union-attr]
         return roll
 
-    mine, theirs, roll = _pair(plant, companion)
+    mine, theirs, roll = _pair(plant, companion, pin)
     return {"companion": mine, "plant": theirs, "round_trips": float(n), "final_roll_rad": roll}
 
 
@@ -148,9 +156,9 @@ def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
     from tools.sitl import free_udp_port, wait_udp_bound
 
     port = free_udp_port()
-    env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(tree))
     with tempfile.TemporaryDirectory() as tmp, (claim_cpu() if pin else CpuClaim(None, None)) as claim, \
             claim.pinned():
+        env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(tree), **claim.env())
         rec = os.path.join(tmp, "flight.mcap")
         comp = subprocess.Popen(
             [python, "-m", "companion.cli", "--connect", f"udpin:127.0.0.1:{port}", "--clock", "lockstep",
@@ -231,6 +239,9 @@ def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",)
             subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(old)], check=False)
     out["exchange"] = exchange_cpu(int(duration * 50))
     out["lean_pair"] = lean_pair_cpu(int(duration * 50))
+    if pinned:
+        out["exchange_pinned"] = exchange_cpu(int(duration * 50), pin=True)
+        out["lean_pair_pinned"] = lean_pair_cpu(int(duration * 50), pin=True)
     out["load_average_1min_after"] = os.getloadavg()[0]
     return out
 
@@ -261,11 +272,18 @@ def table(res: dict[str, Any]) -> list[str]:
     ex = res["exchange"]
     lines.append(f"  floor: two bare Python processes exchanging {n} datagrams each way (select, recvfrom, "
                  f"sendto): {ex['asker']:.2f} and {ex['answerer']:.2f} CPU s")
+    exp = res.get("exchange_pinned")
+    if exp:
+        lines.append(f"         on one CPU: {exp['asker']:.2f} and {exp['answerer']:.2f} CPU s")
     lean = res.get("lean_pair")
     if lean:
         lines.append(f"  lean pair: the same exchange framed by pymavlink, the plant's dynamics and ff-2dof's step, "
                      f"nothing else: plant {lean['plant']:.2f}, companion {lean['companion']:.2f}, "
                      f"all {lean['plant'] + lean['companion']:.2f} CPU s")
+    lp = res.get("lean_pair_pinned")
+    if lp:
+        lines.append(f"             on one CPU: plant {lp['plant']:.2f}, companion {lp['companion']:.2f}, "
+                     f"all {lp['plant'] + lp['companion']:.2f} CPU s")
     return lines
 
 

@@ -6,6 +6,9 @@ wakes a CPU that went idle; on a virtual machine that is the dearest part of a t
 CPU they hand over on it, and a 120 s flight costs about a quarter less CPU in all (measured by
 ``python -m tools.bench_baseline``, which flies both ways; docs/design.md, "CPU per flight").
 
+plan's solver process, which solves ahead while its flight flies on, goes back to the CPUs the
+flight had (:meth:`CpuClaim.env`); the recorder's writer stays with the pair.
+
 Which CPU: a flight (or a campaign worker's pair of launchers) claims one with a lock file
 (``flock``, released when the claim is closed or its process dies), so two flights of this
 machine, pytest's workers' or a campaign's, never share a CPU while another is free. With none
@@ -19,6 +22,8 @@ import contextlib
 import os
 import tempfile
 from collections.abc import Iterator
+
+from protocol.process import FREE_CPUS_ENV
 
 __all__ = ["CpuClaim", "claim_cpu", "supported"]
 
@@ -40,6 +45,15 @@ class CpuClaim:
     def __init__(self, cpu: int | None, fd: int | None) -> None:
         self.cpu = cpu
         self._fd = fd
+        self._free = sorted(os.sched_getaffinity(0)) if supported() else []
+
+    def env(self) -> dict[str, str]:
+        """What to add to a pinned flight's environment: the CPUs it had before, for a helper that
+        works beside the pair instead of taking turns with it (plan's solver process:
+        :func:`protocol.process.leave_pinned_cpu`). Empty when nothing is pinned."""
+        if self.cpu is None or len(self._free) < 2:
+            return {}
+        return {FREE_CPUS_ENV: ",".join(map(str, self._free))}
 
     @contextlib.contextmanager
     def pinned(self) -> Iterator[None]:

@@ -315,6 +315,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     from tools.cpu import claim_for
 
     claim = claim_for(args.clock, getattr(args, "cpu", "auto"))
+    env.update(claim.env())
     if claim.cpu is not None:
         log(f"sitl: both processes on CPU {claim.cpu} (lockstep: they take turns; --cpu off to leave them to the scheduler)")
     t0 = time.monotonic()

@@ -198,9 +198,11 @@ class Launcher:
         if self._proc is not None and self._proc.poll() is None:
             return
         # a session of its own: the terminal's Ctrl-C is the campaign's to handle (it dies with us)
-        with self._claim().pinned():
+        claim = self._claim()
+        with claim.pinned():
             proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None, env=flight_env(),
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
+                                    env={**flight_env(), **claim.env()},
                                     text=True, bufsize=1, start_new_session=True)
         assert proc.stdin is not None and proc.stdout is not None  # both are pipes
         ready = proc.stdout.readline()
@@ -304,7 +306,7 @@ def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
     """What the launcher does, with two ``python -m`` processes (``launch="exec"``)."""
     from tools.sitl import wait_udp_bound
 
-    env = flight_env()
+    env = {**flight_env(), **Launcher._claim().env()}
     t0 = time.monotonic()
     marks: dict[str, float] = {}
     with open(req["companion_out"], "wb") as out, open(req["companion_log"], "wb") as clog, \
