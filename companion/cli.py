@@ -574,8 +574,9 @@ def main(argv: list[str] | None = None) -> int:
             log(f"companion: excitation in place of the controller: {config.excitation.describe()}, "
                 "from 1 s after engaging, about the trim aileron")
     # what start-up built (modules, the dialect, the design) is never scanned again: a full
-    # collection over it costs about 8 ms, a missed 250 Hz deadline when one falls in flight
-    gc.collect()
+    # collection over it costs about 8 ms, a missed 250 Hz deadline when one falls in flight. Frozen
+    # as it is, start-up's few hundred unreachable objects with it (their memory is kept): a
+    # collection first would cost 20-25 ms of CPU to free them, a percent of a 120 s lockstep flight
     gc.freeze()
     try:
         result = run(config, stop=stop, log=log, link=link, controller=controller)

@@ -560,8 +560,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(line, file=sys.stderr, flush=True)
 
     # what start-up built (modules, the dialect, the design) is never scanned again: a full
-    # collection over it costs about 8 ms, a missed 250 Hz deadline when one falls in flight
-    gc.collect()
+    # collection over it costs about 8 ms, a missed 250 Hz deadline when one falls in flight. Frozen
+    # as it is, start-up's few hundred unreachable objects with it (their memory is kept): a
+    # collection first would cost 20-25 ms of CPU to free them, a percent of a 120 s lockstep flight
     gc.freeze()
     try:
         summary = run(
