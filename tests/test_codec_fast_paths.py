@@ -98,6 +98,11 @@ def test_decode_gives_pymavlinks_message(cls: type) -> None:
         assert all(_same(a, b) for a, b in zip(_fields(got), _fields(want), strict=True)), (
             f"{cls.msgname}: {_fields(got)} != {_fields(want)}")
         assert _state(got) == _state(want)
+        # every attribute pymavlink's object has, and no other (the header compared above by value)
+        va, vb = dict(vars(got)), dict(vars(want))
+        va.pop("_header"), vb.pop("_header")
+        assert set(va) == set(vb), set(va) ^ set(vb)
+        assert all(_same(va[k], vb[k]) if k in cls.fieldnames else va[k] == vb[k] for k in va), cls.msgname
         assert got.get_srcSystem() == 42 and got.get_seq() == raw[4]
         # and through the codec's front door: one good frame, counted as pymavlink's path counts it
         c = Codec(255, 190)
