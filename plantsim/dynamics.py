@@ -248,8 +248,11 @@ class Simulation:
         self._aileron_full_scale_rad = lim if math.isfinite(lim) else AILERON.limit_rad
         self._step_cache: dict[float, _StepData] = {}
         self._plans: dict[float, tuple[int, _StepData]] = {}  # dt_s -> (internal steps, their data)
-        self._rng_noise: np.random.Generator | None = None
-        self._rng_dist: np.random.Generator | None = None
+        # the noise and disturbance generators, made on first use from the seed the last seeding
+        # reset gave: a flight without noise or disturbance never loads numpy.random (30-40 ms of CPU)
+        self._rngs: tuple[np.random.Generator, np.random.Generator] | None = None
+        self._rng_seed: int | None = None
+        self._rng_decided = False
         self._w = np.zeros(n + 4)  # state x, surfaces, then the held commands
         # views of it, valid for good (it is only ever written in place): [x; delta], and delta
         self._z = self._w[: n + 2]
@@ -289,11 +292,10 @@ class Simulation:
         A ``seed`` reseeds the noise and disturbance generators; ``None`` keeps them running (a fresh
         unpredictable seed on the very first reset), as Gymnasium's ``reset`` does.
         """
-        if seed is not None or self._rng_noise is None:
-            ss = np.random.SeedSequence(seed)
-            noise_ss, dist_ss = ss.spawn(2)
-            self._rng_noise = np.random.default_rng(noise_ss)
-            self._rng_dist = np.random.default_rng(dist_ss)
+        if seed is not None or not self._rng_decided:
+            self._rng_decided = True
+            self._rng_seed = seed
+            self._rngs = None
         self._w[:] = 0.0
         self._t = 0.0
         self._d_deg = 0.0
@@ -364,6 +366,21 @@ class Simulation:
         return self.observation
 
     # -- internals ---------------------------------------------------------------------------------
+    def _generators(self) -> tuple[np.random.Generator, np.random.Generator]:
+        g = self._rngs
+        if g is None:  # the streams are those the seed's sequence spawns, whenever they are first drawn
+            noise_ss, dist_ss = np.random.SeedSequence(self._rng_seed).spawn(2)
+            g = self._rngs = (np.random.default_rng(noise_ss), np.random.default_rng(dist_ss))
+        return g
+
+    @property
+    def _rng_noise(self) -> np.random.Generator:
+        return self._generators()[0]
+
+    @property
+    def _rng_dist(self) -> np.random.Generator:
+        return self._generators()[1]
+
     def _step_disturbance(self, dt_s: float) -> None:
         assert self._rng_dist is not None
         phi = math.exp(-DISTURBANCE_POLE * dt_s)
