@@ -28,6 +28,7 @@ LP solver. No I/O, no clock.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,6 +47,9 @@ AILERON_TIME_CONSTANT_S = 0.0495
 """Table 2.1.2: the aileron actuator's lag [s] (the same constant as companion.design.models)."""
 
 _MAX_INPUT_RAD = 2.0 * math.pi
+_SPARSE_MAX_CHANGES = 24
+"""Reference changes within the FIR's window up to which it sums them alone (back from the window's
+product once they fall to half this)."""
 
 
 FF2DOF_TERMS = ("u_ff", "y_ff", "e_fb", "w_fb", "p", "i", "ff_clipped")
@@ -139,6 +143,13 @@ class FF2DOFController:
         self._h_rev = np.ascontiguousarray(u_tab[idx][::-1])
         self._h_inf = float(u_tab[-1])
         self._n_taps = n_taps
+        # While few reference changes lie within the window (a step, a staircase, a plan's corners)
+        # the FIR is their sum alone, sum_c h_(k-t_c) dr_c + h_inf * (the increments older than the
+        # window): a few terms a tick instead of a product over the window, which is kept only while
+        # the reference moves on most ticks (a ramp, a sine) and rebuilt from the changes when it
+        # starts to. The same sum, to rounding.
+        self._h = u_tab[idx].tolist()
+        self._sparse = True
         # A loop faster than the table holds each table value over several taps. Then the same sum
         # is one term per table value: with C the running sum of the increments (the reference since
         # the reset), sum_i h_i dr_(k-i) + h_inf C_(k-n) = sum_j (u_j - u_(j-1)) C_(k-a_j), a_j the
@@ -187,6 +198,10 @@ class FF2DOFController:
         self._pos = 0
         self._quiet = self._n_taps  # ticks since the last non-zero increment
         self._r_old = 0.0  # sum of increments older than the FIR (their response is constant)
+        self._k = 0  # ticks since the reset
+        self._changes: deque[tuple[int, float]] = deque()  # (tick, increment) of the non-zero ones in the window
+        self._sp_old = 0.0  # sum of the increments that left the window
+        self._dense = False  # the window's buffers are current (kept while the reference moves on most ticks)
         self._z[:] = 0.0
         self._yx = self._w = 0.0  # C x and Gc xg of the state now
         self._i = 0.0
@@ -200,12 +215,72 @@ class FF2DOFController:
     @property
     def state(self) -> NDArray[np.float64]:
         """A copy of the state: model, compensator, integrator, sum of the FIR's old increments."""
-        return np.concatenate([self._z[: self._nz], [self._i, self._r_old]])
+        old = self._sp_old if self._sparse and not self._dense else self._r_old
+        return np.concatenate([self._z[: self._nz], [self._i, old]])
 
     def _fir(self, dr: float) -> float:
         """Push one increment, return ``sum_i h_i dr_(k-i)`` + the constant tail."""
+        if not self._sparse:
+            return self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
+        k = self._k
+        self._k = k + 1
+        ch = self._changes
+        if dr != 0.0:
+            ch.append((k, dr))
+        n = self._n_taps
+        while ch and k - ch[0][0] >= n:
+            self._sp_old += ch.popleft()[1]
+        if len(ch) > (_SPARSE_MAX_CHANGES // 2 if self._dense else _SPARSE_MAX_CHANGES):
+            if self._dense:
+                return self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
+            self._dense = True
+            return self._rebuild_window(k)
+        self._dense = False
+        h = self._h
+        v = self._h_inf * self._sp_old
+        for t, d in ch:
+            v += h[k - t] * d
+        return v
+
+    def _rebuild_window(self, k: int) -> float:
+        """The window's buffers as the dense FIR would hold them at tick ``k`` (from the changes in
+        it and the sum of those before), read at its start; its value now."""
+        n = self._n_taps
+        ch = self._changes
+        self._quiet = k - ch[-1][0] if ch else n
         if self._blocks:
-            return self._fir_blocks(dr)
+            size = n + 1
+            c = self._sp_old  # C_(k-m) for m = n .. 0: the running sum of the increments to k - m
+            win = []
+            i = 0
+            changes = list(ch)
+            for m in range(n, -1, -1):
+                while i < len(changes) and changes[i][0] <= k - m:
+                    c += changes[i][1]
+                    i += 1
+                win.append(c)
+            cb = self._cbuf
+            cb[:size] = win
+            cb[size:] = win
+            self._pos = 0
+            self._c_now = c
+            self._r_old = win[0]
+            if self._quiet >= n:
+                return self._h_inf * self._r_old
+            return float(np.dot(self._blk_d, cb[:size][self._blk_g]))
+        buf = np.zeros(n)
+        for t, d in ch:
+            buf[n - 1 - (k - t)] = d  # oldest first: age n - 1 at 0, this tick's at n - 1
+        self._buf[:n] = buf
+        self._buf[n:] = buf
+        self._pos = 0
+        self._r_old = self._sp_old
+        if self._quiet >= n:
+            return self._h_inf * self._r_old
+        return float(np.dot(self._h_rev, self._buf[:n])) + self._h_inf * self._r_old
+
+    def _fir_window(self, dr: float) -> float:
+        """:meth:`_fir` as a product over the window of the last ``n`` increments, one term per tap."""
         n = self._n_taps
         pos = self._pos
         old = float(self._buf[pos])  # the increment leaving the window (n ticks old); plain floats throughout

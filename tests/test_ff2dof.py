@@ -253,6 +253,7 @@ def test_fir_by_table_values_equals_the_direct_fir(rate_hz):
     direct = build_ff2dof(FF2DOFParams(), 1.0 / rate_hz)
     assert fast._blocks
     direct._blocks = False
+    fast._sparse = direct._sparse = False  # the two window products (the sparse sum: the test below)
     rng = random.Random(int(rate_hz))
     r = 0.0
     n = min(fast._n_taps + 2000, 25000)
@@ -265,3 +266,51 @@ def test_fir_by_table_values_equals_the_direct_fir(rate_hz):
         a, b = fast.step(r, y), direct.step(r, y)
         assert abs(a.u_rad - b.u_rad) <= 1e-12 and abs(a.terms["u_ff"] - b.terms["u_ff"]) <= 1e-12, i
     assert np.allclose(fast.state, direct.state, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 50.0, 1000.0])
+@pytest.mark.parametrize("shape", ["step", "staircase", "ramp_then_steps", "busy_then_quiet", "random"])
+def test_the_sum_over_a_few_changes_equals_the_window_product(rate_hz, shape):
+    """Oracle: the same controller with its window product only (``_sparse`` off: the FIR flown
+    before). Equal to rounding (1e-12 rad) on references that keep the sum of changes (a step, a
+    staircase), that switch it to the window and back (a ramp, then steps; a busy stretch, then a
+    hold longer than the window) and random ones; at 10 Hz the window is one tap per table value."""
+    import random
+
+    dt = 1.0 / rate_hz
+    fast, window = build_ff2dof(FF2DOFParams(), dt), build_ff2dof(FF2DOFParams(), dt)
+    window._sparse = False
+    n_win = fast._n_taps
+    n = min(int(2.2 * n_win) + 200, 40000)
+    rng = random.Random(int(rate_hz) + len(shape))
+    r = 0.0
+    dense_seen = sparse_seen = 0
+    for i in range(n):
+        t = i * dt
+        if shape == "step":
+            r = 0.5 if t >= 1.0 else 0.0
+        elif shape == "staircase":
+            r = 0.1 * int(t // 7.0)
+        elif shape == "ramp_then_steps":
+            r = min(t, 10.0) * 0.03 if t < 10.0 else 0.3 + 0.2 * ((int(t) // 5) % 2)
+        elif shape == "busy_then_quiet":
+            r = 0.4 * math.sin(2.0 * t) if t < 5.0 else 0.1
+        elif rng.random() < 0.004:
+            r = rng.uniform(-0.7, 0.7)
+        y = 0.3 * math.sin(i * 0.001)
+        a, b = fast.step(r, y), window.step(r, y)
+        assert abs(a.u_rad - b.u_rad) <= 1e-12 and abs(a.terms["u_ff"] - b.terms["u_ff"]) <= 1e-12, (shape, i)
+        dense_seen += fast._dense
+        sparse_seen += not fast._dense
+    assert np.allclose(fast.state, window.state, rtol=0, atol=1e-12)
+    if shape in ("step", "staircase"):
+        assert dense_seen == 0
+    if shape in ("ramp_then_steps", "busy_then_quiet"):
+        assert dense_seen > 0
+        if n > n_win + int(10.0 / dt):  # the busy stretch left the window within the test: back to the sum
+            assert sparse_seen > dense_seen // 10 and not fast._dense
+    fast.reset(0.1)
+    window.reset(0.1)
+    for i in range(300):  # after a reset both start again from nothing
+        a, b = fast.step(0.2, 0.0), window.step(0.2, 0.0)
+        assert abs(a.u_rad - b.u_rad) <= 1e-12, i

@@ -78,7 +78,8 @@ def bench_controller(n: int = 20000) -> dict[str, Any]:
 
 def bench_ff2dof_fir(n: int = 5000) -> dict[str, Any]:
     """ff-2dof's step at fast loops while its FIR is busy (a reference change every 0.5 s): the FIR
-    summed per table value (as flown) against the same controller's direct FIR, one term per tap."""
+    summed per table value (as flown) against the same controller's direct FIR, one term per tap;
+    and after one step, its one change summed alone (as flown) against the window's product."""
     from companion.ff2dof import FF2DOFParams, build_ff2dof
 
     out: dict[str, Any] = {}
@@ -87,15 +88,26 @@ def bench_ff2dof_fir(n: int = 5000) -> dict[str, Any]:
         for name, blocks in (("per_table_value", True), ("baseline_per_tap", False)):
             c = build_ff2dof(FF2DOFParams(), 1.0 / rate)
             c._blocks = c._blocks and blocks
+            c._sparse = False  # the window's product on every tick, as a reference that moves often keeps it
             every = int(rate // 2)
             refs = [0.1 * ((i // every) % 5) for i in range(n)]
             t0 = time.perf_counter()
             for r in refs:
                 c.step(r, 0.0)
             per[name] = (time.perf_counter() - t0) / n * 1e6
+        # a step: one change within the window, summed alone (as flown) against the window's product
+        for name, sparse in (("step_sum_of_changes", True), ("step_window_product", False)):
+            c = build_ff2dof(FF2DOFParams(), 1.0 / rate)
+            c._sparse = sparse
+            t0 = time.perf_counter()
+            for i in range(n):
+                c.step(0.5 if i else 0.0, 0.0)
+            per[name] = (time.perf_counter() - t0) / n * 1e6
         out[f"{rate:g}_hz"] = {"taps": build_ff2dof(FF2DOFParams(), 1.0 / rate)._n_taps, "step_us": per["per_table_value"],
                                "baseline_per_tap_step_us": per["baseline_per_tap"],
-                               "ratio_baseline_over_step": per["baseline_per_tap"] / per["per_table_value"]}
+                               "ratio_baseline_over_step": per["baseline_per_tap"] / per["per_table_value"],
+                               "after_a_step_us": per["step_sum_of_changes"],
+                               "after_a_step_window_product_us": per["step_window_product"]}
     return out
 
 
