@@ -159,21 +159,31 @@ class Recorder:
             os.set_blocking(self._fd, False)
 
     # -- called from the loop ------------------------------------------------------------------
-    def _put(self, kind: int, payload: bytes) -> None:
+    def _put(self, kind: int, payload: bytes, tail: bytes = b"") -> None:
+        """One record of ``payload`` followed by ``tail`` (two parts: never joined into a third
+        bytes object on the way to the batch)."""
         t0 = time.perf_counter_ns()
         if self._closed or self._failed:
             self.stats.dropped += 1
             return
-        rec = HEADER.pack(len(payload), kind) + payload
-        if not self._drop and not self._gather:
-            self._guarded(self._write_all, rec, 1)
-        elif not self._drop:
-            # lossless and gathered: handed over whole at commit() (a blocking write, one wake-up
-            # of the writer per tick instead of one per record)
-            self._batch += rec
+        if self._gather and not self._drop:
+            # lossless and gathered (lockstep): appended in place, handed over whole at commit() (a
+            # blocking write, one wake-up of the writer per tick instead of one per record)
+            b = self._batch
+            b += HEADER.pack(len(payload) + len(tail), kind)
+            b += payload
+            b += tail
             self._batch_records += 1
-            if len(self._batch) >= _BATCH_MAX:
+            if len(b) >= _BATCH_MAX:
                 self._hand_over()
+            dt = time.perf_counter_ns() - t0
+            self.stats.enqueue_ns_total += dt
+            if dt > self.stats.enqueue_ns_max:
+                self.stats.enqueue_ns_max = dt
+            return
+        rec = HEADER.pack(len(payload) + len(tail), kind) + payload + tail
+        if not self._drop:
+            self._guarded(self._write_all, rec, 1)
         elif len(rec) > _PIPE_BUF:
             self._hand_over()
             os.set_blocking(self._fd, True)  # rare (metadata): a big record must not be split
@@ -244,16 +254,17 @@ class Recorder:
     def rx(self, frame: Frame, log_time_ns: int) -> None:
         """A received frame: a decoded message, or rejected input with its reason."""
         if frame.ok or (frame.msg is not None and frame.raw[:1] in (b"\xfd", b"\xfe")):
-            self._put(KIND_RX, STAMP.pack(log_time_ns, 0) + frame.raw)
+            self._put(KIND_RX, STAMP.pack(log_time_ns, 0), frame.raw)
         if not frame.ok:
             self._put(KIND_REJECTED, STAMP.pack(log_time_ns, 0) + marshal.dumps((frame.error or "", frame.raw[:512])))
 
     def tx(self, msg: MAVLinkMessage, raw: bytes, log_time_ns: int) -> None:
         """A sent message, as its exact bytes (``msg`` is the same frame decoded)."""
-        self._put(KIND_TX, STAMP.pack(log_time_ns, 0) + raw)
+        self._put(KIND_TX, STAMP.pack(log_time_ns, 0), raw)
 
     def control(self, record: Mapping[str, Any], log_time_ns: int, publish_time_ns: int) -> None:
-        self._put(KIND_JSON, STAMP.pack(log_time_ns, publish_time_ns) + marshal.dumps((topics.CONTROL, dict(record))))
+        rec = record if type(record) is dict else dict(record)  # marshal takes a dict, not a Mapping
+        self._put(KIND_JSON, STAMP.pack(log_time_ns, publish_time_ns), marshal.dumps((topics.CONTROL, rec)))
 
     def event(self, kind: str, text: str, log_time_ns: int, data: dict[str, Any] | None = None) -> None:
         rec = {"kind": kind, "text": text, "data": data or {}}
