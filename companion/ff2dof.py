@@ -49,7 +49,7 @@ AILERON_TIME_CONSTANT_S = 0.0495
 _MAX_INPUT_RAD = 2.0 * math.pi
 _SPARSE_MAX_CHANGES = 24
 """Reference changes within the FIR's window up to which it sums them alone (back from the window's
-product once they fall to half this)."""
+product once the window has emptied)."""
 
 
 FF2DOF_TERMS = ("u_ff", "y_ff", "e_fb", "w_fb", "p", "i", "ff_clipped")
@@ -145,9 +145,9 @@ class FF2DOFController:
         self._n_taps = n_taps
         # While few reference changes lie within the window (a step, a staircase, a plan's corners)
         # the FIR is their sum alone, sum_c h_(k-t_c) dr_c + h_inf * (the increments older than the
-        # window): a few terms a tick instead of a product over the window, which is kept only while
-        # the reference moves on most ticks (a ramp, a sine) and rebuilt from the changes when it
-        # starts to. The same sum, to rounding.
+        # window): a few terms a tick instead of a product over the window. Past 24 changes in it
+        # (a ramp, a sine) the window's buffers are rebuilt from them (one scatter: 0.4 ms once at
+        # 1 kHz) and carry on until the window is empty again. The same sum, to rounding.
         self._h = u_tab[idx].tolist()
         self._sparse = True
         # A loop faster than the table holds each table value over several taps. Then the same sum
@@ -174,10 +174,11 @@ class FF2DOFController:
         m = np.zeros((nz + 2, nz + 2))
         m[:nx, :nx] = self._ad
         m[:nx, nz] = self._bd
-        m[nx:nz, nx:nz] = self._gd
-        m[nx:nz, nz + 1] = self._gb
         m[nz] = self._c @ m[:nx]
-        m[nz + 1] = self._gc @ m[nx:nz] if self._has_gp else 0.0
+        if self._has_gp:  # else the compensator's state stays at rest, as its output at 0
+            m[nx:nz, nx:nz] = self._gd
+            m[nx:nz, nz + 1] = self._gb
+            m[nz + 1] = self._gc @ m[nx:nz]
         self._m = m
         self._z = np.zeros(nz + 2)
         self._zn = np.zeros(nz + 2)
@@ -224,18 +225,23 @@ class FF2DOFController:
             return self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
         k = self._k
         self._k = k + 1
+        n = self._n_taps
+        if self._dense:
+            v = self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
+            if self._quiet >= n:  # the window emptied: the sum again, of no change yet
+                self._dense = False
+                self._sp_old = self._r_old
+            return v
         ch = self._changes
         if dr != 0.0:
             ch.append((k, dr))
-        n = self._n_taps
         while ch and k - ch[0][0] >= n:
             self._sp_old += ch.popleft()[1]
-        if len(ch) > (_SPARSE_MAX_CHANGES // 2 if self._dense else _SPARSE_MAX_CHANGES):
-            if self._dense:
-                return self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
+        if len(ch) > _SPARSE_MAX_CHANGES:
             self._dense = True
-            return self._rebuild_window(k)
-        self._dense = False
+            v = self._rebuild_window(k)
+            ch.clear()  # the window's buffers hold them now (at most this many: never a long list)
+            return v
         h = self._h
         v = self._h_inf * self._sp_old
         for t, d in ch:
@@ -248,31 +254,29 @@ class FF2DOFController:
         n = self._n_taps
         ch = self._changes
         self._quiet = k - ch[-1][0] if ch else n
+        # the window's increments oldest first (age n - 1 at 0, this tick's at n - 1), in one scatter:
+        # a window of 60000 taps rebuilt in Python would hold a 1 kHz tick for milliseconds
+        inc = np.zeros(n)
+        if ch:
+            ticks, dr = zip(*ch, strict=True)
+            inc[n - 1 - (k - np.asarray(ticks))] = dr
         if self._blocks:
             size = n + 1
-            c = self._sp_old  # C_(k-m) for m = n .. 0: the running sum of the increments to k - m
-            win = []
-            i = 0
-            changes = list(ch)
-            for m in range(n, -1, -1):
-                while i < len(changes) and changes[i][0] <= k - m:
-                    c += changes[i][1]
-                    i += 1
-                win.append(c)
+            win = np.empty(size)  # C_(k-n) .. C_k: the running sums of the increments
+            win[0] = self._sp_old
+            np.cumsum(inc, out=win[1:])
+            win[1:] += self._sp_old
             cb = self._cbuf
             cb[:size] = win
             cb[size:] = win
             self._pos = 0
-            self._c_now = c
-            self._r_old = win[0]
+            self._c_now = float(win[-1])
+            self._r_old = float(win[0])
             if self._quiet >= n:
                 return self._h_inf * self._r_old
             return float(np.dot(self._blk_d, cb[:size][self._blk_g]))
-        buf = np.zeros(n)
-        for t, d in ch:
-            buf[n - 1 - (k - t)] = d  # oldest first: age n - 1 at 0, this tick's at n - 1
-        self._buf[:n] = buf
-        self._buf[n:] = buf
+        self._buf[:n] = inc
+        self._buf[n:] = inc
         self._pos = 0
         self._r_old = self._sp_old
         if self._quiet >= n:

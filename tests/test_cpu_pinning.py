@@ -41,14 +41,14 @@ def _child_affinity(claim: CpuClaim) -> set[int]:
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
 def test_two_claims_take_two_cpus_and_a_closed_one_is_free_again() -> None:
     cpus = _allowed()
-    claims = [claim_cpu() for _ in cpus]
+    claims = [claim_cpu(idle_sample_s=0.0) for _ in cpus]
     got = [c.cpu for c in claims]
     assert sorted(got) == cpus, got  # each CPU once, the highest first
     assert got[0] == cpus[-1]
-    extra = claim_cpu()
+    extra = claim_cpu(idle_sample_s=0.0)
     assert extra.cpu is None  # all held: the flight runs unpinned
     claims[0].close()
-    again = claim_cpu()
+    again = claim_cpu(idle_sample_s=0.0)
     assert again.cpu == got[0]
     for c in [*claims[1:], again, extra]:
         c.close()
@@ -75,14 +75,14 @@ def test_a_claim_in_another_process_is_honoured() -> None:
                               text=True)
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
-        with claim_cpu() as c:
+        with claim_cpu(idle_sample_s=0.0) as c:
             assert c.cpu != top
             assert c.cpu is None or c.cpu in _allowed()
     finally:
         assert holder.stdin is not None
         holder.stdin.close()
         holder.wait(10)
-    with claim_cpu() as c:  # its process gone, the lock went with it
+    with claim_cpu(idle_sample_s=0.0) as c:  # its process gone, the lock went with it
         assert c.cpu == top or len(_allowed()) < 2
 
 
@@ -123,3 +123,38 @@ def test_a_helper_beside_the_pair_goes_back_to_the_cpus_the_flight_had() -> None
     pinned, after = json.loads(out)
     assert pinned == [claim.cpu] and after == before
     assert CpuClaim(None, None).env() == {}
+
+
+def test_a_claim_dropped_without_close_lets_its_cpu_go() -> None:
+    import gc
+
+    c = claim_cpu(idle_sample_s=0.0)
+    cpu = c.cpu
+    del c
+    gc.collect()
+    with claim_cpu(idle_sample_s=0.0) as again:
+        assert again.cpu == cpu
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+def test_apply_moves_a_running_process_and_an_empty_claim_moves_it_back() -> None:
+    child = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE)
+    try:
+        with claim_cpu(idle_sample_s=0.0) as c:
+            c.apply(child.pid)
+            assert os.sched_getaffinity(child.pid) == {c.cpu}
+        CpuClaim(None, None).apply(child.pid)
+        assert os.sched_getaffinity(child.pid) == set(_allowed())
+    finally:
+        assert child.stdin is not None
+        child.stdin.close()
+        child.wait(10)
+
+
+def test_the_idlest_free_cpu_is_taken(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Other work than flights keeps its CPU: of the free ones, the one idle longest over the sample."""
+    samples = iter([{0: 100, 1: 100, 2: 100}, {0: 103, 1: 101, 2: 103}])  # 0 and 2 idler than 1
+    monkeypatch.setattr(cpumod, "_idle_ticks", lambda: next(samples))
+    assert cpumod._by_idleness([0, 1, 2], 0.0) == [2, 0, 1]  # ties: the highest numbered first
+    monkeypatch.setattr(cpumod, "_idle_ticks", dict)  # no /proc/stat: the highest numbered first
+    assert cpumod._by_idleness([0, 1, 2], 0.0) == [2, 1, 0]

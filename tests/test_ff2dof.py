@@ -273,8 +273,9 @@ def test_fir_by_table_values_equals_the_direct_fir(rate_hz):
 def test_the_sum_over_a_few_changes_equals_the_window_product(rate_hz, shape):
     """Oracle: the same controller with its window product only (``_sparse`` off: the FIR flown
     before). Equal to rounding (1e-12 rad) on references that keep the sum of changes (a step, a
-    staircase), that switch it to the window and back (a ramp, then steps; a busy stretch, then a
-    hold longer than the window) and random ones; at 10 Hz the window is one tap per table value."""
+    staircase), that switch it to the window (a ramp, then steps) and back once the window empties (a
+    busy stretch, then a hold longer than the window) and random ones; at 10 Hz the window is one
+    tap per table value."""
     import random
 
     dt = 1.0 / rate_hz
@@ -307,8 +308,8 @@ def test_the_sum_over_a_few_changes_equals_the_window_product(rate_hz, shape):
         assert dense_seen == 0
     if shape in ("ramp_then_steps", "busy_then_quiet"):
         assert dense_seen > 0
-        if n > n_win + int(10.0 / dt):  # the busy stretch left the window within the test: back to the sum
-            assert sparse_seen > dense_seen // 10 and not fast._dense
+        if shape == "busy_then_quiet" and n > n_win + int(6.0 / dt):  # the window emptied: the sum again
+            assert not fast._dense and sparse_seen > n - n_win - int(6.0 / dt)
     fast.reset(0.1)
     window.reset(0.1)
     for i in range(300):  # after a reset both start again from nothing

@@ -9,9 +9,11 @@ CPU they hand over on it, and a 120 s flight costs about a quarter less CPU in a
 plan's solver process, which solves ahead while its flight flies on, goes back to the CPUs the
 flight had (:meth:`CpuClaim.env`); the recorder's writer stays with the pair.
 
-Which CPU: a flight (or a campaign worker's pair of launchers) claims one with a lock file
+Which CPU: a flight claims one with a lock file
 (``flock``, released when the claim is closed or its process dies), so two flights of this
-machine, pytest's workers' or a campaign's, never share a CPU while another is free. With none
+machine, pytest's workers' or a campaign's, never share a CPU while another is free; among the
+free ones it takes the idlest over the last 30 ms (``/proc/stat``), so other work on the machine
+keeps its CPU. With none
 free, or one CPU only, or no ``sched_setaffinity`` (not Linux), the flight runs unpinned, as it
 always did. Realtime flights are never pinned: their two processes do run at once.
 """
@@ -21,11 +23,16 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import time
+import weakref
 from collections.abc import Iterator
 
 from protocol.process import FREE_CPUS_ENV
 
-__all__ = ["CpuClaim", "claim_cpu", "supported"]
+__all__ = ["CpuClaim", "claim_cpu", "claim_for", "parse_cpu_option", "supported", "unpinned_env", "IDLE_SAMPLE_S"]
+
+IDLE_SAMPLE_S = 0.03
+"""How long a claim watches the free CPUs' idle time to take the idlest [s]."""
 
 
 def supported() -> bool:
@@ -46,6 +53,8 @@ class CpuClaim:
         self.cpu = cpu
         self._fd = fd
         self._free = sorted(os.sched_getaffinity(0)) if supported() else []
+        # a claim dropped without close() (a thread gone, an exception) still lets its CPU go
+        self._finalizer = weakref.finalize(self, os.close, fd) if fd is not None else None
 
     def env(self) -> dict[str, str]:
         """What to add to a pinned flight's environment: the CPUs it had before, for a helper that
@@ -65,18 +74,29 @@ class CpuClaim:
         before = os.sched_getaffinity(0)
         try:
             os.sched_setaffinity(0, {self.cpu})
+            pinned = True
         except OSError:  # a CPU gone offline, a container's cpuset changed: fly unpinned
-            yield
-            return
+            pinned = False
         try:
             yield
         finally:
-            os.sched_setaffinity(0, before)
+            if pinned:
+                os.sched_setaffinity(0, before)
+
+    def apply(self, pid: int) -> None:
+        """Move process ``pid`` (one of ours: a campaign's launcher) onto the claimed CPU, or back
+        onto this thread's CPUs for an empty claim; what it forks from then on inherits that."""
+        if not supported():
+            return
+        try:
+            os.sched_setaffinity(pid, {self.cpu} if self.cpu is not None else set(self._free))
+        except OSError:  # gone, or the CPU with it: its next flight runs where it is
+            pass
 
     def close(self) -> None:
-        fd, self._fd = self._fd, None
-        if fd is not None:
-            os.close(fd)  # the lock goes with the descriptor
+        self._fd = None
+        if self._finalizer is not None:
+            self._finalizer()  # os.close: the lock goes with the descriptor (once)
 
     def __enter__(self) -> CpuClaim:
         return self
@@ -88,10 +108,47 @@ class CpuClaim:
         return f"CpuClaim(cpu={self.cpu})"
 
 
-def claim_cpu(cpu: int | None = None) -> CpuClaim:
-    """Claim a CPU no other flight of this machine holds (the highest numbered free one: the first
-    is where interrupts and most other work land), or ``cpu`` itself when given (held all the same,
-    so others keep off it; pinned to it even when another flight holds it: the user asked)."""
+def _idle_ticks() -> dict[int, int]:
+    """Each CPU's idle and iowait time so far [clock ticks], from /proc/stat ({} where unreadable)."""
+    out: dict[int, int] = {}
+    try:
+        with open("/proc/stat") as f:
+            for line in f:
+                if line.startswith("cpu") and line[3:4].isdigit():
+                    parts = line.split()
+                    out[int(parts[0][3:])] = int(parts[4]) + int(parts[5])
+    except (OSError, ValueError, IndexError):
+        return {}
+    return out
+
+
+def _by_idleness(cpus: list[int], sample_s: float = IDLE_SAMPLE_S) -> list[int]:
+    """``cpus`` the idlest first over the last ``sample_s`` (other work than flights: a build, a
+    browser), the highest numbered first among equals (the first CPU is where interrupts and most
+    other work land); in that order alone where /proc/stat says nothing."""
+    order = sorted(cpus, reverse=True)
+    if len(order) < 2:
+        return order
+    before = _idle_ticks()
+    if not before:
+        return order
+    time.sleep(sample_s)
+    after = _idle_ticks()
+    return sorted(order, key=lambda c: -(after.get(c, 0) - before.get(c, 0)))  # stable: ties keep the order
+
+
+def unpinned_env() -> dict[str, str]:
+    """The environment entry of :meth:`CpuClaim.env` for processes that will fork pinned flights
+    later (a campaign's launchers): this process's CPUs."""
+    if not supported() or len(os.sched_getaffinity(0)) < 2:
+        return {}
+    return {FREE_CPUS_ENV: ",".join(map(str, sorted(os.sched_getaffinity(0))))}
+
+
+def claim_cpu(cpu: int | None = None, idle_sample_s: float = IDLE_SAMPLE_S) -> CpuClaim:
+    """Claim a CPU no other flight of this machine holds (the idlest of those free, see
+    :func:`_by_idleness`), or ``cpu`` itself when given (held all the same, so others keep off it;
+    pinned to it even when another flight holds it: the user asked)."""
     if not supported():
         return CpuClaim(None, None)
     allowed = sorted(os.sched_getaffinity(0))
@@ -104,7 +161,8 @@ def claim_cpu(cpu: int | None = None) -> CpuClaim:
         os.makedirs(d, mode=0o700, exist_ok=True)
     except OSError:
         return CpuClaim(cpu, None)
-    for c in ([cpu] if cpu is not None else reversed(allowed)):
+    held: dict[int, int] = {}  # every free CPU's lock, taken first; the idlest kept, the rest let go
+    for c in ([cpu] if cpu is not None else allowed):
         try:
             fd = os.open(os.path.join(d, f"cpu{c}.lock"), os.O_CREAT | os.O_RDWR, 0o600)
         except OSError:
@@ -113,11 +171,17 @@ def claim_cpu(cpu: int | None = None) -> CpuClaim:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
-            if cpu is not None:
-                return CpuClaim(cpu, None)
             continue
-        return CpuClaim(c, fd)
-    return CpuClaim(None, None)
+        held[c] = fd
+    if cpu is not None:
+        return CpuClaim(cpu, held.get(cpu))
+    if not held:
+        return CpuClaim(None, None)
+    best = _by_idleness(list(held), idle_sample_s)[0] if idle_sample_s > 0 else max(held)
+    for c, fd in held.items():
+        if c != best:
+            os.close(fd)
+    return CpuClaim(best, held[best])
 
 
 CPU_CHOICES_HELP = ("lockstep flights: the CPU their processes share: auto (default: one no other flight of this "

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from tools.campaign.spec import RUN_KEYS, run_id
-from tools.cpu import CpuClaim, claim_cpu
+from tools.cpu import CpuClaim, claim_cpu, unpinned_env
 
 __all__ = ["Launcher", "fly_run", "sitl_namespace", "plant_fault_options", "ROW_COLUMNS", "WALL_CLOCK_COLUMNS", "LAUNCH_MODES",
            "cancel_flights", "die_with_parent"]
@@ -158,28 +158,11 @@ class Launcher:
         return p
 
     @classmethod
-    def _claim(cls) -> CpuClaim:
-        """This thread's CPU (:mod:`tools.cpu`): its pair of launchers, and so every flight they fork,
-        runs on it (a lockstep pair takes turns); claimed with the first launcher, held until the pair closes."""
-        c = getattr(cls._local, "claim", None)
-        if c is None:
-            c = cls._local.claim = claim_cpu()
-        return c
-
-    @classmethod
-    def _release(cls) -> None:
-        c = getattr(cls._local, "claim", None)
-        if c is not None:
-            cls._local.claim = None
-            c.close()
-
-    @classmethod
     def close_pair(cls) -> None:
         p = getattr(cls._local, "pair", None)
         if p is not None:
             for la in p:
                 la.close()
-        cls._release()
 
     @classmethod
     def kill_pair(cls) -> None:
@@ -191,19 +174,16 @@ class Launcher:
                 if proc is not None and proc.poll() is None:
                     proc.kill()
                     proc.wait()
-        cls._release()
 
     def start(self) -> None:
         """Start the launcher process now (else on the first request)."""
         if self._proc is not None and self._proc.poll() is None:
             return
         # a session of its own: the terminal's Ctrl-C is the campaign's to handle (it dies with us)
-        claim = self._claim()
-        with claim.pinned():
-            proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
-                                    env={**flight_env(), **claim.env()},
-                                    text=True, bufsize=1, start_new_session=True)
+        proc = subprocess.Popen([sys.executable, "-m", "tools.campaign._launcher", self.program],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=None,
+                                env={**flight_env(), **unpinned_env()},
+                                text=True, bufsize=1, start_new_session=True)
         assert proc.stdin is not None and proc.stdout is not None  # both are pipes
         ready = proc.stdout.readline()
         try:
@@ -234,6 +214,12 @@ class Launcher:
             raise RuntimeError(f"{self.program} launcher: {rep['error']}")
         return rep
 
+    def pin(self, claim: CpuClaim) -> None:
+        """The flights this launcher forks from now on run on ``claim``'s CPU (on this process's CPUs
+        for an empty claim); the launcher itself too (it idles while they fly)."""
+        if self._proc is not None:
+            claim.apply(self._proc.pid)
+
     def close(self) -> None:
         p, self._proc = self._proc, None
         if p is not None and p.poll() is None:
@@ -253,6 +239,19 @@ def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
     comp_l, plant_l = Launcher.pair()
     comp_l.start()
     plant_l.start()
+    # this flight's CPU, held while it flies (a lockstep pair takes turns: tools.cpu); the launchers
+    # fork it there. No watching for the idlest: a campaign's workers keep every CPU busy anyway
+    claim = claim_cpu(idle_sample_s=0.0)
+    try:
+        comp_l.pin(claim)
+        plant_l.pin(claim)
+        return _fork_flight_on(req, comp_l, plant_l, wait_udp_bound)
+    finally:
+        claim.close()
+
+
+def _fork_flight_on(req: dict[str, Any], comp_l: Launcher, plant_l: Launcher,
+                    wait_udp_bound: Any) -> dict[str, Any]:
     t0 = time.monotonic()
     marks: dict[str, float] = {}
     comp = comp_l.call(op="spawn", argv=req["companion"][2:], out=req["companion_out"], log=req["companion_log"])["pid"]
@@ -303,17 +302,26 @@ def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
 
 
 def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
-    """What the launcher does, with two ``python -m`` processes (``launch="exec"``)."""
+    """What the launcher does, with two ``python -m`` processes (``launch="exec"``), on this
+    flight's CPU (:mod:`tools.cpu`)."""
+    claim = claim_cpu(idle_sample_s=0.0)
+    try:
+        return _exec_flight_on(req, claim)
+    finally:
+        claim.close()
+
+
+def _exec_flight_on(req: dict[str, Any], claim: CpuClaim) -> dict[str, Any]:
     from tools.sitl import wait_udp_bound
 
-    env = {**flight_env(), **Launcher._claim().env()}
+    env = {**flight_env(), **claim.env()}
     t0 = time.monotonic()
     marks: dict[str, float] = {}
     with open(req["companion_out"], "wb") as out, open(req["companion_log"], "wb") as clog, \
             open(req["plant_log"], "wb") as plog:
         # sessions of their own, as the launcher's forks: Ctrl-C is the campaign's (see cancel_flights);
         # both on this thread's CPU, as the launchers' flights are
-        pinned = Launcher._claim().pinned
+        pinned = claim.pinned
         with pinned():
             comp = subprocess.Popen([sys.executable, *req["companion"]], stdout=out, stderr=clog,
                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
