@@ -311,3 +311,7 @@ def test_launcher_flight_starts_fast(tmp_path):
     Launcher.close_pair()
     assert row["status"] == "ok", row["error"]
     assert 0.0 < row["startup_s"] < wall
+    # its processes' CPU (wait4 in the launchers: the companion with its writer and solver, the plant)
+    assert row["cpu_s"] is not None and 0.0 < row["cpu_s"] < 2 * wall
+    exec_row = fly_run(run, tmp_path, launch="exec")
+    assert exec_row["status"] == "ok" and exec_row["cpu_s"] is None  # exec'd: Popen reaps them, not measured

@@ -257,9 +257,11 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     interleaved so that the machine's load weighs on both alike; the median of ``rounds`` each."""
     runs: dict[str, list[dict[str, Any]]] = {"now": [], "unpinned": [], "plant_polling_0.5ms": [], "plan_default": [],
                                              "start_up_1s": []}
+    forked: list[float] = []
     for _ in range(rounds):
         runs["now"].append(bench_flight_cpu(duration))
         runs["unpinned"].append(bench_flight_cpu(duration, cpu="off"))  # the two processes left to the scheduler
+        forked.append(campaign_flight_cpu(duration))
         runs["start_up_1s"].append(bench_flight_cpu(1.0))  # what does not scale with the flight's length
         runs["plant_polling_0.5ms"].append(bench_flight_cpu(duration, plant_args=("--lockstep-poll-ms", "0.5")))
         # the default controller's flight: plan, whose solver process is a child the companion reaps
@@ -301,10 +303,32 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     lines.append(f"  the same flight with plan (the default controller): all {pl['all']:.2f} (plant {pl['plant']:.2f}, "
                  f"companion with its solver process {pl.get('companion', math.nan):.2f}, writer {pl.get('writer', math.nan):.2f}); "
                  f"last round {PREVIOUS_ROUND_FLIGHT_CPU_S['plan_all']:.2f}")
+    out["campaign_forked_cpu_s"] = float(np.median(forked))
+    lines.append(f"  the same flight forked by a campaign's warm launchers (no interpreter start, no imports): all "
+                 f"{out['campaign_forked_cpu_s']:.2f} (the results' cpu_s column)")
     out["per_tick_us"] = per_tick
     print("\n".join(lines), file=sys.stderr)
     out["table"] = lines
     return out
+
+
+def campaign_flight_cpu(duration: float = 120.0, controller: str = "ff-2dof") -> float:
+    """CPU seconds of one recorded lockstep flight as a campaign flies it: forked by the warm
+    launchers (their start paid once, before), on one CPU; the row's ``cpu_s``."""
+    from tools.campaign.flight import Launcher, fly_run
+    from tools.campaign.spec import parse_spec
+
+    run = parse_spec({"duration_s": duration, "controller": controller}).runs()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            Launcher.pair()[0].start()
+            Launcher.pair()[1].start()
+            row = fly_run(run, tmp, launch="fork", timeout_s=max(120.0, 5.0 * duration))
+        finally:
+            Launcher.close_pair()
+    if row["status"] != "ok" or row.get("cpu_s") is None:
+        raise RuntimeError(f"the campaign flight failed: {row.get('status')}: {row.get('error')}")
+    return float(row["cpu_s"])
 
 
 def _campaign_spec(path: str, n: int, duration: float) -> None:

@@ -81,14 +81,19 @@ def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> NoRetur
     exit_with(child)
 
 
+_CPU_S: dict[int, float] = {}  # pid -> the CPU seconds of a child reaped (its own and its reaped children's)
+
+
 def _wait(pid: int, timeout_s: float) -> int | None:
-    """Exit status of ``pid`` within ``timeout_s`` (negative: killed by that signal), None on timeout."""
+    """Exit status of ``pid`` within ``timeout_s`` (negative: killed by that signal), None on timeout;
+    its CPU seconds go to ``_CPU_S``."""
     t_end = time.monotonic() + timeout_s
     fd = os.pidfd_open(pid) if hasattr(os, "pidfd_open") and timeout_s > 0 else None
     try:
         while True:
-            done, status = os.waitpid(pid, os.WNOHANG)
+            done, status, ru = os.wait4(pid, os.WNOHANG)
             if done:
+                _CPU_S[pid] = ru.ru_utime + ru.ru_stime
                 return os.waitstatus_to_exitcode(status)
             left = t_end - time.monotonic()
             if left <= 0:
@@ -132,9 +137,10 @@ class _Server:
         pid = int(req["pid"])  # a child of ours, not yet reaped (the client keeps the status it got)
         if op == "wait":
             code = _wait(pid, float(req.get("timeout_s", 0.0)))
-            return {"exit": code}
+            return {"exit": code, "cpu_s": _CPU_S.pop(pid, None)}
         if op == "stop":
-            return {"exit": _stop(pid)}
+            code = _stop(pid)
+            return {"exit": code, "cpu_s": _CPU_S.pop(pid, None)}
         raise ValueError(f"unknown op {op!r}")
 
 

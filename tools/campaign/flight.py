@@ -53,12 +53,13 @@ FIGURE_COLUMNS: tuple[str, ...] = (
     "latency_p50_us",  # ATTITUDE receipt to override sent (wall clock)
     "latency_p99_us",
     "flight_wall_s",  # request to both processes gone (wall clock)
+    "cpu_s",  # CPU seconds of the flight's processes: companion (with its writer and solver) and plant
     "startup_s",  # request to the first controller tick (wall clock)
     "mcap",  # relative to the campaign directory
     "error",  # failed runs: what went wrong and the tails of both logs
 )
 ROW_COLUMNS: tuple[str, ...] = ("run_index", "run_id", *RUN_KEYS, "draw", *FIGURE_COLUMNS)
-WALL_CLOCK_COLUMNS = frozenset({"latency_p50_us", "latency_p99_us", "flight_wall_s", "startup_s", "error",
+WALL_CLOCK_COLUMNS = frozenset({"latency_p50_us", "latency_p99_us", "flight_wall_s", "cpu_s", "startup_s", "error",
                                 "held_ticks", "stale_events"})
 """Columns that depend on the wall clock (timing, and the plant's re-sends after silence under load):
 everything else is the same on any executor."""
@@ -257,6 +258,7 @@ def _fork_flight_on(req: dict[str, Any], comp_l: Launcher, plant_l: Launcher,
     comp = comp_l.call(op="spawn", argv=req["companion"][2:], out=req["companion_out"], log=req["companion_log"])["pid"]
     _ACTIVE.add(comp)
     comp_exit: list[int] = []
+    cpu: dict[str, float | None] = {"companion": None, "plant": None}
 
     last_check = [0.0]
 
@@ -264,9 +266,11 @@ def _fork_flight_on(req: dict[str, Any], comp_l: Launcher, plant_l: Launcher,
         now = time.monotonic()
         if not comp_exit and now - last_check[0] >= 0.02:
             last_check[0] = now
-            code = comp_l.call(op="wait", pid=comp, timeout_s=0.0)["exit"]
+            got = comp_l.call(op="wait", pid=comp, timeout_s=0.0)
+            code = got["exit"]
             if code is not None:
                 comp_exit.append(code)
+                cpu["companion"] = got.get("cpu_s")
         return not comp_exit
 
     plant: int | None = None
@@ -280,15 +284,18 @@ def _fork_flight_on(req: dict[str, Any], comp_l: Launcher, plant_l: Launcher,
         timed_out = False
         if not comp_exit:
             left = max(0.0, req["timeout_s"] - (time.monotonic() - t0))
-            code = comp_l.call(op="wait", pid=comp, timeout_s=left)["exit"]
-            if code is None:
+            got = comp_l.call(op="wait", pid=comp, timeout_s=left)
+            if got["exit"] is None:
                 timed_out = True
-                code = comp_l.call(op="stop", pid=comp)["exit"]
-            comp_exit.append(code)
+                got = comp_l.call(op="stop", pid=comp)
+            comp_exit.append(got["exit"])
+            cpu["companion"] = got.get("cpu_s")
         marks["companion_done"] = time.monotonic() - t0
     finally:
         if plant is not None:  # whatever happened to the companion, the plant is stopped
-            plant_exit = plant_l.call(op="stop", pid=plant)["exit"]
+            got = plant_l.call(op="stop", pid=plant)
+            plant_exit = got["exit"]
+            cpu["plant"] = got.get("cpu_s")
         if not comp_exit:  # failed half-way (a launcher died): leave no companion behind either
             try:
                 comp_l.call(op="stop", pid=comp)
@@ -298,7 +305,9 @@ def _fork_flight_on(req: dict[str, Any], comp_l: Launcher, plant_l: Launcher,
         if plant is not None:
             _ACTIVE.discard(plant)
     marks["plant_done"] = time.monotonic() - t0
-    return {"companion_exit": comp_exit[0], "plant_exit": plant_exit, "timed_out": timed_out, "t": marks}
+    both = (cpu["companion"] + cpu["plant"]) if cpu["companion"] is not None and cpu["plant"] is not None else None
+    return {"companion_exit": comp_exit[0], "plant_exit": plant_exit, "timed_out": timed_out, "t": marks,
+            "cpu_s": both}
 
 
 def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
@@ -458,6 +467,7 @@ def fly_run(run: dict[str, Any], out_dir: str | Path, *, index: int = 0, timeout
     except Exception as exc:  # the launcher itself failed: the row says so, the campaign goes on
         rep = {"error": f"{type(exc).__name__}: {exc}"}
     row["flight_wall_s"] = time.monotonic() - t0
+    row["cpu_s"] = rep.get("cpu_s")  # forked flights (the launcher reaps them with wait4); None when exec'd
     row["companion_exit"] = rep.get("companion_exit")
     row["plant_exit"] = rep.get("plant_exit")
     problems: list[str] = []
