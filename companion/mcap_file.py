@@ -429,9 +429,12 @@ class RecordingFile:
             cid = self._json_channels[topic] = self._channel(topic, recording.json_topic_schema(topic),
                                                               topics.JSON_ENCODING)
         try:  # plain values (most ticks): json.dumps writes them as recording.json_body does
-            body = _dumps(_finite(record)).encode()
-        except (ValueError, TypeError):  # a NaN deeper down, a numpy scalar, bytes: the reference's conversions
-            body = recording.json_body(record)
+            body = _dumps(record).encode()  # finite already (the encoder refuses a NaN): no walk over it
+        except (ValueError, TypeError):
+            try:  # its NaNs and infinities as null
+                body = _dumps(_finite(record)).encode()
+            except (ValueError, TypeError):  # a NaN deeper down, a numpy scalar, bytes: the reference's conversions
+                body = recording.json_body(record)
         self._add(topic, cid, body, log_time_ns, publish_time_ns or log_time_ns)
 
     def metadata(self, name: str, data: dict[Any, Any]) -> None:

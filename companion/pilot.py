@@ -859,7 +859,9 @@ class Pilot:
             "mode": self.state.mode.value,
             "reference_rad": r,
             "roll_rad": a.roll_rad,
-            "augmented_rad": step.augmented_rad,
+            # none (NaN, a controller without an augmented output) recorded as null: the same bytes,
+            # and a record the writer encodes without a walk over its values
+            "augmented_rad": step.augmented_rad if math.isfinite(step.augmented_rad) else None,
             "error_rad": step.error_rad,
             "terms": dict(step.terms),
             "aileron_rad": step.u_rad,
