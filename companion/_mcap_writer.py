@@ -21,6 +21,7 @@ import sys
 import time
 
 from companion.mcap_file import RecordingFile, Tee
+from protocol.process import leave_pinned_cpu
 
 __all__ = ["KIND_RX", "KIND_REJECTED", "KIND_TX", "KIND_JSON", "KIND_META", "KIND_FLUSH", "HEADER", "main"]
 
@@ -92,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         os.nice(10)  # below the control loop: woken by its writes, it must not preempt it
     except OSError:
         pass
+    leave_pinned_cpu()  # off a lockstep pair's one CPU: there it would wait for the pair's turns
     if max_bytes > 0:
         # a size cap (an SD card's worth, say): past it writes fail with EFBIG, handled like a full disk
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
