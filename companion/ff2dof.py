@@ -222,12 +222,12 @@ class FF2DOFController:
     def _fir(self, dr: float) -> float:
         """Push one increment, return ``sum_i h_i dr_(k-i)`` + the constant tail."""
         if not self._sparse:
-            return self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
+            return self._fir_dense(dr)
         k = self._k
         self._k = k + 1
         n = self._n_taps
         if self._dense:
-            v = self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
+            v = self._fir_dense(dr)
             if self._quiet >= n:  # the window emptied: the sum again, of no change yet
                 self._dense = False
                 self._sp_old = self._r_old
@@ -247,6 +247,10 @@ class FF2DOFController:
         for t, d in ch:
             v += h[k - t] * d
         return v
+
+    def _fir_dense(self, dr: float) -> float:
+        """:meth:`_fir` as the window's product: one term per table value, or per tap."""
+        return self._fir_blocks(dr) if self._blocks else self._fir_window(dr)
 
     def _rebuild_window(self, k: int) -> float:
         """The window's buffers as the dense FIR would hold them at tick ``k`` (from the changes in

@@ -23,7 +23,7 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from protocol import recording, topics
-from protocol.codec import Codec, Frame
+from protocol.codec import Codec, Frame, frame_crc
 from protocol.mavlink import dialect
 from protocol.schema import jsonable
 
@@ -137,23 +137,6 @@ class _Layout:
         return _Layout(cls)
 
 
-def _crc_slow(data: bytes, value: int) -> int:
-    """pymavlink's pure-Python CRC, where fastcrc is not installed."""
-    c = dialect.x25crc()
-    c.crc = value
-    c.accumulate(data)
-    return int(c.crc)
-
-
-# the MAVLink frame checksum (CRC-16/MCRF4XX) of bytes from a running value, as pymavlink's decode
-# computes it (with fastcrc's, where installed, as pymavlink does) but without its object per frame
-_crc: Callable[[bytes, int], int] = _crc_slow
-try:
-    from fastcrc.crc16 import mcrf4xx as _crc_fast
-
-    _crc = _crc_fast
-except ImportError:  # pragma: no cover - fastcrc is a dependency
-    pass
 _isfinite = math.isfinite
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
@@ -380,7 +363,7 @@ class RecordingFile:
             lay = self._layouts[msgid]
         else:
             lay = self._layouts[msgid] = _Layout.of(dialect.mavlink_map.get(msgid))
-        if lay is None or (raw[n - 2] | raw[n - 1] << 8) != _crc(lay.crc_extra, _crc(raw[1 : n - 2], 0xFFFF)):
+        if lay is None or (raw[n - 2] | raw[n - 1] << 8) != frame_crc(lay.crc_extra, frame_crc(raw[1 : n - 2], 0xFFFF)):
             return False
         payload = raw[10 : n - 2]
         if len(payload) < lay.size:

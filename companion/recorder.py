@@ -176,26 +176,22 @@ class Recorder:
             self._batch_records += 1
             if len(b) >= _BATCH_MAX:
                 self._hand_over()
-            dt = time.perf_counter_ns() - t0
-            self.stats.enqueue_ns_total += dt
-            if dt > self.stats.enqueue_ns_max:
-                self.stats.enqueue_ns_max = dt
-            return
-        rec = HEADER.pack(len(payload) + len(tail), kind) + payload + tail
-        if not self._drop:
-            self._guarded(self._write_all, rec, 1)
-        elif len(rec) > _PIPE_BUF:
-            self._hand_over()
-            os.set_blocking(self._fd, True)  # rare (metadata): a big record must not be split
-            try:
-                self._guarded(self._write_all, rec, 1)
-            finally:
-                os.set_blocking(self._fd, False)
         else:
-            if len(self._batch) + len(rec) > _PIPE_BUF:
+            rec = HEADER.pack(len(payload) + len(tail), kind) + payload + tail
+            if not self._drop:
+                self._guarded(self._write_all, rec, 1)
+            elif len(rec) > _PIPE_BUF:
                 self._hand_over()
-            self._batch += rec
-            self._batch_records += 1
+                os.set_blocking(self._fd, True)  # rare (metadata): a big record must not be split
+                try:
+                    self._guarded(self._write_all, rec, 1)
+                finally:
+                    os.set_blocking(self._fd, False)
+            else:
+                if len(self._batch) + len(rec) > _PIPE_BUF:
+                    self._hand_over()
+                self._batch += rec
+                self._batch_records += 1
         dt = time.perf_counter_ns() - t0
         self.stats.enqueue_ns_total += dt
         if dt > self.stats.enqueue_ns_max:

@@ -251,8 +251,7 @@ class Simulation:
         # the noise and disturbance generators, made on first use from the seed the last seeding
         # reset gave: a flight without noise or disturbance never loads numpy.random (30-40 ms of CPU)
         self._rngs: tuple[np.random.Generator, np.random.Generator] | None = None
-        self._rng_seed: int | None = None
-        self._rng_decided = False
+        self._rng_seed: int | None = None  # None: a fresh unpredictable seed, drawn when they are made
         self._w = np.zeros(n + 4)  # state x, surfaces, then the held commands
         # views of it, valid for good (it is only ever written in place): [x; delta], and delta
         self._z = self._w[: n + 2]
@@ -292,8 +291,7 @@ class Simulation:
         A ``seed`` reseeds the noise and disturbance generators; ``None`` keeps them running (a fresh
         unpredictable seed on the very first reset), as Gymnasium's ``reset`` does.
         """
-        if seed is not None or not self._rng_decided:
-            self._rng_decided = True
+        if seed is not None:  # else running on (or, not made yet, from the seed they had)
             self._rng_seed = seed
             self._rngs = None
         self._w[:] = 0.0

@@ -18,7 +18,7 @@ from typing import Any
 
 from protocol.mavlink import MAVLinkMessage, dialect
 
-__all__ = ["Codec", "CodecCounters", "Frame"]
+__all__ = ["Codec", "CodecCounters", "Frame", "frame_crc"]
 
 _IDLE_EXPECTED_LENGTH = dialect.HEADER_LEN_V1 + 2  # what pymavlink's parser starts from
 _IDLE_EXPECTED_LENGTH_V2 = dialect.HEADER_LEN_V2 + 2  # what it is left at after a MAVLink 2 frame
@@ -34,12 +34,14 @@ def _crc_slow(data: bytes | bytearray, value: int) -> int:
     return int(c.crc)
 
 
-# the frame checksum (CRC-16/MCRF4XX) of bytes from a running value: fastcrc's, as pymavlink uses it
-_crc: Callable[[bytes | bytearray, int], int] = _crc_slow
+# frame_crc(data, value): the MAVLink frame checksum (CRC-16/MCRF4XX) of ``data`` from a running
+# ``value``, as pymavlink's decode computes it (with fastcrc's, where installed, as pymavlink does)
+# but without its object per frame; the recording's writer checks its frames with it too
+frame_crc: Callable[[bytes | bytearray, int], int] = _crc_slow
 try:
     from fastcrc.crc16 import mcrf4xx as _crc_fast
 
-    _crc = _crc_fast
+    frame_crc = _crc_fast
 except ImportError:  # pragma: no cover - fastcrc is a dependency
     pass
 
@@ -248,7 +250,7 @@ class Codec:
         if lay is None:
             return None
         crc = msgbuf[n - 2] | msgbuf[n - 1] << 8
-        if crc != _crc(lay.crc_extra, _crc(msgbuf[1 : n - 2], 0xFFFF)):
+        if crc != frame_crc(lay.crc_extra, frame_crc(msgbuf[1 : n - 2], 0xFFFF)):
             return None
         payload = msgbuf[10 : n - 2]
         size = lay.size
@@ -393,7 +395,7 @@ class Codec:
         body = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 trims trailing zeros, keeps one byte
         mid = lay.msg_id
         head = _V2_HEADER.pack(253, len(body), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF, mid >> 16)
-        crc = _crc(lay.crc_extra, _crc(head[1:] + body, 0xFFFF))
+        crc = frame_crc(lay.crc_extra, frame_crc(head[1:] + body, 0xFFFF))
         out = head + body + bytes((crc & 0xFF, crc >> 8))
         msg._payload = body
         msg._header = dialect.MAVLink_header(mid, 0, 0, len(body), mav.seq, mav.srcSystem, mav.srcComponent)

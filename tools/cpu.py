@@ -62,9 +62,7 @@ class CpuClaim:
         """What to add to a pinned flight's environment: the CPUs it had before, for a helper that
         works beside the pair instead of taking turns with it (plan's solver process:
         :func:`protocol.process.leave_pinned_cpu`). Empty when nothing is pinned."""
-        if self.cpu is None or len(self._free) < 2:
-            return {}
-        return {FREE_CPUS_ENV: ",".join(map(str, self._free))}
+        return _free_env(self._free) if self.cpu is not None else {}
 
     @contextlib.contextmanager
     def pinned(self) -> Iterator[None]:
@@ -142,9 +140,12 @@ def _by_idleness(cpus: list[int], sample_s: float = IDLE_SAMPLE_S) -> list[int]:
 def unpinned_env() -> dict[str, str]:
     """The environment entry of :meth:`CpuClaim.env` for processes that will fork pinned flights
     later (a campaign's launchers): this process's CPUs."""
-    if not supported() or len(os.sched_getaffinity(0)) < 2:
-        return {}
-    return {FREE_CPUS_ENV: ",".join(map(str, sorted(os.sched_getaffinity(0))))}
+    return _free_env(sorted(os.sched_getaffinity(0))) if supported() else {}
+
+
+def _free_env(cpus: list[int]) -> dict[str, str]:
+    """``ROLLPILOT_FREE_CPUS`` for ``cpus``; nothing for one CPU (nowhere else to go)."""
+    return {FREE_CPUS_ENV: ",".join(map(str, cpus))} if len(cpus) > 1 else {}
 
 
 def claim_cpu(cpu: int | None = None, idle_sample_s: float = IDLE_SAMPLE_S) -> CpuClaim:

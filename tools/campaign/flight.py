@@ -235,8 +235,6 @@ class Launcher:
 
 def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
     """The companion forked by its launcher, the plant by its own once the companion listens."""
-    from tools.sitl import wait_udp_bound
-
     comp_l, plant_l = Launcher.pair()
     comp_l.start()
     plant_l.start()
@@ -246,13 +244,14 @@ def _fork_flight(req: dict[str, Any]) -> dict[str, Any]:
     try:
         comp_l.pin(claim)
         plant_l.pin(claim)
-        return _fork_flight_on(req, comp_l, plant_l, wait_udp_bound)
+        return _fork_flight_on(req, comp_l, plant_l)
     finally:
         claim.close()
 
 
-def _fork_flight_on(req: dict[str, Any], comp_l: Launcher, plant_l: Launcher,
-                    wait_udp_bound: Any) -> dict[str, Any]:
+def _fork_flight_on(req: dict[str, Any], comp_l: Launcher, plant_l: Launcher) -> dict[str, Any]:
+    from tools.sitl import wait_udp_bound
+
     t0 = time.monotonic()
     marks: dict[str, float] = {}
     comp = comp_l.call(op="spawn", argv=req["companion"][2:], out=req["companion_out"], log=req["companion_log"])["pid"]
