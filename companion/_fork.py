@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import IO
 
 from protocol.process import exit_with
@@ -48,29 +48,50 @@ class ForkedChild:
         The child's work; returns its exit status.
     name : str
         What :class:`subprocess.TimeoutExpired` names (the module exec'ing would run).
+    stdin, stdout : int
+        ``subprocess.PIPE`` (the default: a pipe to this process, :attr:`stdin` / :attr:`stdout`)
+        or ``subprocess.DEVNULL``.
+    env : mapping, optional
+        The child's ``os.environ`` in full (as ``Popen``'s ``env``); this process's when None.
+    line_buffered : bool
+        The child's ``sys.stdout`` and ``sys.stderr`` flushed at every line, as ``PYTHONUNBUFFERED``
+        makes them in an exec'd interpreter (a log read while the child runs).
+
+    After the child is reaped, :attr:`cpu_s` holds its CPU seconds (user and system, with those of
+    the children it reaped itself), from ``wait4``.
     """
 
-    def __init__(self, main: Callable[[], int], name: str) -> None:
+    def __init__(self, main: Callable[[], int | None], name: str, *, stdin: int = subprocess.PIPE,
+                 stdout: int = subprocess.PIPE, env: Mapping[str, str] | None = None,
+                 line_buffered: bool = False) -> None:
+        for what, how in (("stdin", stdin), ("stdout", stdout)):
+            if how not in (subprocess.PIPE, subprocess.DEVNULL):
+                raise ValueError(f"{what}: subprocess.PIPE or subprocess.DEVNULL, not {how!r}")
         self.name = name
-        in_r, in_w = os.pipe()
-        out_r, out_w = os.pipe()
+        in_r, in_w = os.pipe() if stdin == subprocess.PIPE else (os.open(os.devnull, os.O_RDONLY), -1)
+        out_r, out_w = os.pipe() if stdout == subprocess.PIPE else (-1, os.open(os.devnull, os.O_WRONLY))
         sys.stdout.flush()
         sys.stderr.flush()
         pid = os.fork()
         if pid == 0:  # the child: stdin/stdout are the pipes, nothing else of the parent's kept open
 
-            def child() -> int:
+            def child() -> int | None:
                 gc.freeze()
                 signal.signal(signal.SIGINT, signal.default_int_handler)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 signal.signal(signal.SIGHUP, signal.SIG_DFL)
+                if env is not None:
+                    os.environ.clear()
+                    os.environ.update(env)
                 os.dup2(in_r, 0)
                 os.dup2(out_w, 1)
                 os.closerange(3, 1 << 16)
                 # the child speaks through sys.stdin/sys.stdout: make them the pipes whatever the
                 # parent had put there (a test runner's capture, a wrapped stream)
                 sys.stdin = open(0, encoding="utf-8", closefd=False)
-                sys.stdout = open(1, "w", encoding="utf-8", closefd=False)
+                sys.stdout = open(1, "w", encoding="utf-8", closefd=False, buffering=1 if line_buffered else -1)
+                if line_buffered:
+                    sys.stderr = open(2, "w", encoding="utf-8", errors="backslashreplace", closefd=False, buffering=1)
                 return main()
 
             exit_with(child)
@@ -78,23 +99,27 @@ class ForkedChild:
         os.close(out_w)
         self.pid = pid
         self.returncode: int | None = None
-        self.stdin: IO[bytes] | None = os.fdopen(in_w, "wb")
-        self.stdout: IO[bytes] = os.fdopen(out_r, "rb")
+        self.cpu_s: float | None = None
+        self.stdin: IO[bytes] | None = os.fdopen(in_w, "wb") if in_w >= 0 else None
+        self.stdout: IO[bytes] | None = os.fdopen(out_r, "rb") if out_r >= 0 else None
+
+    def _reap(self, flags: int) -> None:
+        done, status, ru = os.wait4(self.pid, flags)
+        if done:
+            self.returncode = os.waitstatus_to_exitcode(status)
+            self.cpu_s = ru.ru_utime + ru.ru_stime
 
     def poll(self) -> int | None:
         """The exit status if the child has ended (reaped here), else None."""
         if self.returncode is None:
-            done, status = os.waitpid(self.pid, os.WNOHANG)
-            if done:
-                self.returncode = os.waitstatus_to_exitcode(status)
+            self._reap(os.WNOHANG)
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:
         t_end = None if timeout is None else time.monotonic() + timeout
         while self.returncode is None:
             if t_end is None:
-                _, status = os.waitpid(self.pid, 0)
-                self.returncode = os.waitstatus_to_exitcode(status)
+                self._reap(0)
             elif self.poll() is None:
                 if time.monotonic() > t_end:
                     raise subprocess.TimeoutExpired([self.name], timeout or 0.0)
@@ -104,6 +129,7 @@ class ForkedChild:
     def communicate(self, timeout: float | None = None) -> tuple[bytes, None]:
         t_end = None if timeout is None else time.monotonic() + timeout
         out = bytearray()
+        assert self.stdout is not None, "communicate() reads the child's stdout: start it with stdout=PIPE"
         fd = self.stdout.fileno()
         while True:
             left = None if t_end is None else max(0.0, t_end - time.monotonic())
@@ -118,9 +144,13 @@ class ForkedChild:
         self.wait(None if t_end is None else max(0.1, t_end - time.monotonic()))
         return bytes(out), None
 
-    def kill(self) -> None:
+    def send_signal(self, sig: int) -> None:
+        """``sig`` to the child, unless it has been reaped already (its pid may be another's by now)."""
         if self.returncode is None:
             try:
-                os.kill(self.pid, signal.SIGKILL)
+                os.kill(self.pid, sig)
             except ProcessLookupError:
                 pass
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)

@@ -110,7 +110,89 @@ def build_parser() -> argparse.ArgumentParser:
     from tools.cpu import CPU_CHOICES_HELP
 
     p.add_argument("--cpu", default="auto", metavar="auto|off|N", help=CPU_CHOICES_HELP)
+    p.add_argument("--start", default="fork", choices=START_CHOICES,
+                   help="how the companion and the plant start: fork (default), each a fork of this process, "
+                   "which has imported their code already to check the options (about 0.4 CPU s and 0.3 s of "
+                   "wall time less a flight); exec, fresh interpreters running 'python -m companion.cli' and "
+                   "'python -m plantsim.cli' with the same options, as by hand. Either way they are two "
+                   "processes that meet only on the UDP port. Fork falls back to exec where this process "
+                   "has threads or the platform no fork")
     return p
+
+
+START_CHOICES = ("fork", "exec")
+
+
+class FlightProcess:
+    """One flight process started with ``subprocess.Popen`` (exec), reaped with ``wait4``: the part
+    of ``Popen`` :func:`run_sitl` uses, and :attr:`cpu_s`, its CPU seconds (with its reaped
+    children's: the companion's writer and solver), as :class:`companion._fork.ForkedChild` has."""
+
+    def __init__(self, popen: subprocess.Popen[bytes]) -> None:
+        self.popen = popen
+        self.pid = popen.pid
+        self.stdout = popen.stdout
+        self.returncode: int | None = None
+        self.cpu_s: float | None = None
+
+    def _reap(self, flags: int) -> None:
+        try:
+            done, status, ru = os.wait4(self.pid, flags)
+        except ChildProcessError:  # reaped elsewhere: Popen's own figure, no CPU
+            self.returncode = self.popen.poll()
+            return
+        if done:
+            self.returncode = self.popen.returncode = os.waitstatus_to_exitcode(status)
+            self.cpu_s = ru.ru_utime + ru.ru_stime
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            self._reap(os.WNOHANG)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        t_end = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if t_end is None:
+                self._reap(0)
+            elif time.monotonic() > t_end:
+                raise subprocess.TimeoutExpired(self.popen.args, timeout or 0.0)
+            else:
+                time.sleep(0.002)
+        assert self.returncode is not None
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.returncode is None:
+            self.popen.send_signal(sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+def start_program(cmd: list[str], env: dict[str, str], *, stdout: int, start: str = "fork") -> Any:
+    """``python cmd`` (``cmd`` is ``["-m", MODULE, *argv]``, as :func:`flight_commands` gives) as a
+    process: with ``start="fork"`` a fork of this process running ``MODULE.main(argv)`` (its imports
+    already made here), else, or where this process has threads (a fork is unsafe then), an exec'd
+    interpreter. ``stdout`` is ``subprocess.PIPE`` (bytes) or ``subprocess.DEVNULL``; stdin is
+    ``/dev/null`` and stderr this process's. The result has ``poll``, ``wait``, ``send_signal``,
+    ``kill``, ``pid``, ``stdout``, ``returncode`` and, once reaped, ``cpu_s``."""
+    from companion._fork import ForkedChild, single_threaded
+
+    if cmd[:1] != ["-m"] or len(cmd) < 2:
+        raise ValueError(f"cmd: ['-m', MODULE, *argv], not {cmd!r}")
+    if start == "fork" and hasattr(os, "fork") and single_threaded():
+        import importlib
+
+        module = importlib.import_module(cmd[1])
+        argv = cmd[2:]
+
+        def main() -> int | None:
+            sys.argv = [module.__file__ or cmd[1], *argv]  # the program's name in its messages, as with -m
+            return module.main(argv)
+
+        return ForkedChild(main, cmd[1], stdin=subprocess.DEVNULL, stdout=stdout, env=env, line_buffered=True)
+    return FlightProcess(subprocess.Popen([sys.executable, *cmd], stdin=subprocess.DEVNULL, stdout=stdout, env=env))
 
 
 class SitlError(ToolError, RuntimeError):
@@ -273,14 +355,14 @@ def run_dir(args: argparse.Namespace) -> Path:
     return out_dir
 
 
-def _finish(comp: subprocess.Popen[str], plant: subprocess.Popen[bytes], timeout_s: float,
-            log: Callable[[str], None]) -> str:
-    """Wait for the companion (its stdout), stopping it at ``timeout_s`` or as soon as the plant fails."""
+def _finish(comp: Any, plant: Any, timeout_s: float, log: Callable[[str], None]) -> str:
+    """Wait for the companion (its stdout), stopping it at ``timeout_s`` or as soon as the plant fails
+    (both started by :func:`start_program`)."""
     import threading
 
-    chunks: list[str] = []
+    chunks: list[bytes] = []
     assert comp.stdout is not None
-    reader = threading.Thread(target=lambda: chunks.append(comp.stdout.read()), daemon=True)  # type: ignore[union-attr]
+    reader = threading.Thread(target=lambda: chunks.append(comp.stdout.read()), daemon=True)
     reader.start()
     deadline = time.monotonic() + timeout_s
     while comp.poll() is None:
@@ -297,7 +379,7 @@ def _finish(comp: subprocess.Popen[str], plant: subprocess.Popen[bytes], timeout
             break
         time.sleep(0.05)
     reader.join(timeout=20)
-    return "".join(chunks)
+    return b"".join(chunks).decode("utf-8", "replace")
 
 
 def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
@@ -318,16 +400,26 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     env.update(claim.env())
     if claim.cpu is not None:
         log(f"sitl: both processes on CPU {claim.cpu} (lockstep: they take turns; --cpu off to leave them to the scheduler)")
+    start = getattr(args, "start", "fork")
     t0 = time.monotonic()
     try:
         with claim.pinned():
-            comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, stderr=None, env=env, text=True)
+            comp = start_program(comp_cmd, env, stdout=subprocess.PIPE, start=start)
         # the listener (udpin) must be up before the plant's first datagram (its HEARTBEAT) matters
         wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
         with claim.pinned():
-            plant = subprocess.Popen([sys.executable, *plant_cmd], stdout=subprocess.DEVNULL, stderr=None, env=env)
+            plant = start_program(plant_cmd, env, stdout=subprocess.DEVNULL, start=start)
+        started = "exec" if isinstance(comp, FlightProcess) else "fork"
         try:
             comp_out = _finish(comp, plant, args.timeout, log)
+        except BaseException:  # Ctrl-C, or SIGTERM (main): the companion closes its recording, then the plant stops
+            if comp.poll() is None:
+                comp.send_signal(signal.SIGTERM)
+                try:
+                    comp.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    comp.kill()
+            raise
         finally:
             if plant.poll() is None:
                 plant.send_signal(signal.SIGTERM)
@@ -335,6 +427,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
                     plant.wait(timeout=10)
                 except subprocess.TimeoutExpired:
                     plant.kill()
+                    plant.wait(timeout=10)
     finally:
         claim.close()
     wall = time.monotonic() - t0
@@ -362,6 +455,8 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
         "plant": {"gain_scale": args.gain_scale, "noise_deg": args.noise_deg, "disturbance": args.disturbance},
         "wall_time_s": wall,
         "cpu": claim.cpu,
+        "start": started,
+        "cpu_s": _cpu_figures(comp, plant, companion_summary),
         "companion_exit": comp.returncode,
         "mcap": str(mcap_path),
         "notes": notes,
@@ -390,6 +485,20 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
         summary["plot"] = str(png)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     return summary
+
+
+def _cpu_figures(comp: Any, plant: Any, companion_summary: dict[str, Any]) -> dict[str, float] | None:
+    """CPU seconds of the flight's processes (``wait4``): the plant, the companion with its children
+    (the recorder's writer, whose own figure it reports, and plan's solver), and all; None if one of
+    the two was not reaped here."""
+    if comp.cpu_s is None or plant.cpu_s is None:
+        return None
+    out = {"plant": plant.cpu_s, "companion_and_writer": comp.cpu_s}
+    writer = (companion_summary.get("recorder") or {}).get("writer_cpu_s")
+    if isinstance(writer, (int, float)):
+        out["writer"] = float(writer)
+    out["all"] = plant.cpu_s + comp.cpu_s
+    return out
 
 
 def _fmt_step(name: str, m: dict[str, Any]) -> str:
@@ -455,6 +564,13 @@ def format_summary(s: dict[str, Any]) -> str:
     if rec:
         lines.append(f"recording: {rec.get('written', 0)} messages, {rec.get('dropped', 0)} dropped, "
                      f"enqueue max {rec.get('enqueue_ns_max', 0) / 1e3:.1f} us, writer worst {rec.get('write_ns_max', 0) / 1e3:.0f} us")
+    cpu = s.get("cpu_s")
+    if cpu:
+        writer = f", its writer {cpu['writer']:.2f}" if "writer" in cpu else ""
+        how = "forked" if s.get("start") == "fork" else "exec'd"
+        lines.append(f"CPU: {cpu['all']:.2f} s in all: plant {cpu['plant']:.2f} s, companion {cpu['companion_and_writer']:.2f} s"
+                     f"{writer} ({how}"
+                     + (f", on CPU {s['cpu']})" if s.get("cpu") is not None else ")"))
     lines.append(f"files: {s['mcap']}" + (f", {s['plot']}" if s.get("plot") else ""))
     return "\n".join(lines)
 
@@ -473,11 +589,18 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2
+    def _terminated(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt  # as Ctrl-C: the flight's processes are stopped, its recording closed
+
+    signal.signal(signal.SIGTERM, _terminated)
     try:
         summary = run_sitl(args, log=lambda m: print(m, file=sys.stderr, flush=True), notes=notes)
     except SitlError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return exc.status
+    except KeyboardInterrupt:
+        print(f"sitl: interrupted; what was flown is in {Path(args.out) / 'flight.mcap'}", file=sys.stderr)
+        return 130
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

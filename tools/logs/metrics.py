@@ -13,6 +13,7 @@ import numpy as np
 from protocol import topics
 from protocol.recording import MODE_EVENT
 from tools.logs.columns import Flight, Topic
+from tools.logs.stepinfo import step_info
 
 __all__ = [
     "Verdict",
@@ -153,7 +154,7 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
     comes). ``verdict_detail`` says why in a sentence.
 
     The shape figures (:data:`SHAPE_KEYS`: rise, settling, overshoot, undershoot, settling min/max,
-    peak) come from python-control's ``step_info`` on the normalised response ``y / amplitude``
+    peak) come from python-control's ``step_info`` (as :func:`tools.logs.stepinfo.step_info` computes it) on the normalised response ``y / amplitude``
     against its OWN final value, as MATLAB's ``stepinfo`` does. They are given only when the
     verdict is in :data:`FIGURES_VALID`; otherwise they are None and what ``step_info`` would say
     is kept apart under ``as_if_settled`` (not valid: the window's end is no final value).
@@ -190,10 +191,8 @@ def step_metrics(t_s: np.ndarray, y: np.ndarray, amplitude: float, *, settling_t
                            "window_s": float(t[-1]), "final_value": yfinal, "steady_state_error": 1.0 - yfinal}
     info: dict[str, float] = dict.fromkeys(SHAPE_KEYS, float("nan"))
     if abs(yfinal) >= 1e-9:
-        import control as ct  # imported here: python-control takes ~2 s to import, most log commands never need it
-
-        try:
-            raw = ct.step_info(yn, T=t, yfinal=yfinal, SettlingTimeThreshold=band)
+        try:  # python-control's step_info, without its 2 s import (tools.logs.stepinfo)
+            raw = step_info(yn, t, yfinal, settling_threshold=band)
         except (IndexError, ValueError):
             # step_info indexes the first crossing of 10 % / 90 % of the final value and fails when a
             # short, runaway response never crosses them: no shape figures, the verdict still stands

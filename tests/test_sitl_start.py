@@ -1,0 +1,113 @@
+"""`tools sitl --start fork|exec`: the flight's two processes as forks of the tool, or as fresh interpreters.
+
+A forked flight must be the same flight: the same ATTITUDE roll, sample for sample, the same
+control records, the same recording layout; the summary says how it started and what each
+process cost (wait4). Interrupted, a forked flight leaves no process behind and a readable file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from protocol import topics
+from protocol.recording import message_topic
+from tools.logs.columns import read_columns
+
+ATTITUDE = message_topic("rx", "ATTITUDE")
+
+
+def _fly(out: Path, start: str, *extra: str) -> dict:
+    cmd = [sys.executable, "-m", "tools", "sitl", "--controller", "pi-ffc", "--duration", "20", "--no-plot",
+           "--json", "--out", str(out), "--start", start, "--noise-deg", "0.05", "--seed", "3", *extra]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout)
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory) -> dict[str, dict]:
+    return {s: _fly(tmp_path_factory.mktemp(s), s) for s in ("fork", "exec")}
+
+
+def test_forked_and_execd_flights_are_the_same_flight(both: dict[str, dict]) -> None:
+    rolls, ctl = {}, {}
+    for start, s in both.items():
+        assert s["start"] == start
+        f = read_columns(s["mcap"], decode=[topics.CONTROL, ATTITUDE])
+        att, c = f.topic(ATTITUDE), f.topic(topics.CONTROL)
+        assert att is not None and c is not None
+        rolls[start] = np.asarray(att["roll"])
+        ctl[start] = {k: np.asarray(c[k]) for k in ("reference_rad", "roll_rad", "aileron_rad", "augmented_rad")}
+    assert rolls["fork"].size > 1000
+    np.testing.assert_array_equal(rolls["fork"], rolls["exec"])  # lockstep, one seed: the same samples
+    for k in ctl["fork"]:
+        np.testing.assert_array_equal(ctl["fork"][k], ctl["exec"][k])
+    assert both["fork"]["step"]["true_roll"] == both["exec"]["step"]["true_roll"]
+    rec = {s: both[s]["companion"]["recorder"] for s in both}
+    # the same topics (the handshake's retries before engagement go by the wall clock: their counts may differ)
+    assert set(rec["fork"]["topics"]) == set(rec["exec"]["topics"]) and rec["fork"]["dropped"] == 0
+
+
+def test_the_summary_gives_each_process_s_cpu(both: dict[str, dict]) -> None:
+    for s in both.values():
+        cpu = s["cpu_s"]
+        assert cpu is not None and set(cpu) >= {"plant", "companion_and_writer", "writer", "all"}
+        assert 0 < cpu["writer"] < cpu["companion_and_writer"]  # the writer is a child the companion reaps
+        assert cpu["plant"] > 0 and abs(cpu["all"] - cpu["plant"] - cpu["companion_and_writer"]) < 1e-9
+
+
+def test_the_text_summary_says_how_it_started(tmp_path: Path) -> None:
+    p = subprocess.run([sys.executable, "-m", "tools", "sitl", "--controller", "pi", "--duration", "3", "--no-plot",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-3000:]
+    line = next(ln for ln in p.stdout.splitlines() if ln.startswith("CPU: "))
+    assert "forked" in line and "plant" in line and "companion" in line
+
+
+def _session_members(sid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                fields = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[3]) == sid and fields[0] != "Z":
+                out.append(int(d))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_forked_flight_leaves_nothing_behind(tmp_path: Path, sig: int) -> None:
+    # real time, so that the flight is still flying when the signal comes; Ctrl-C reaches the whole
+    # process group, as a terminal sends it; SIGTERM the tool alone, as a supervisor might
+    p = subprocess.Popen([sys.executable, "-m", "tools", "sitl", "--clock", "realtime", "--controller", "pi",
+                          "--duration", "60", "--no-plot", "--out", str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    mcap = tmp_path / "flight.mcap"
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end and (not mcap.exists() or mcap.stat().st_size < 20_000):
+        time.sleep(0.1)
+    assert len(_session_members(p.pid)) >= 3, "the tool, the companion (its writer) and the plant"
+    if sig == signal.SIGINT:
+        os.killpg(p.pid, sig)
+    else:
+        p.send_signal(sig)
+    p.communicate(timeout=60)
+    t_end = time.monotonic() + 20
+    while _session_members(p.pid) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    assert _session_members(p.pid) == []
+    f = read_columns(str(mcap), decode=[topics.CONTROL])
+    c = f.topic(topics.CONTROL)
+    assert c is not None and len(c["t_s"]) > 50  # what was flown is in the file
