@@ -188,18 +188,27 @@ def bench_sitl(clock: str, rate: float, duration: float, controller: str = "pi-f
 
 
 def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: str = "ff-2dof",
-                     clock: str = "lockstep", plant_args: tuple[str, ...] = (), cpu: str = "auto") -> dict[str, Any]:
+                     clock: str = "lockstep", plant_args: tuple[str, ...] = (), cpu: str = "auto",
+                     start: str = "fork") -> dict[str, Any]:
     """CPU seconds of one recorded flight, per process: plant, companion (its flight process) and writer.
 
-    The two processes are started as ``tools sitl`` starts them (a lockstep pair on one CPU unless
-    ``cpu`` is ``"off"``: :mod:`tools.cpu`) and reaped with ``wait4``, whose figure for the
-    companion includes its writer (a child it waits for); the writer reports its own time at
-    close, and the companion's flight process is the difference.
+    The two processes are started as ``tools sitl`` starts them (:func:`tools.sitl.start_program`:
+    forks of this process unless ``start`` is ``"exec"``; a lockstep pair on one CPU unless ``cpu``
+    is ``"off"``: :mod:`tools.cpu`) and reaped with ``wait4``, whose figure for the companion
+    includes its writer (a child it waits for); the writer reports its own time at close, and the
+    companion's flight process is the difference.
     """
     import subprocess
 
     from tools.cpu import claim_for
-    from tools.sitl import build_parser, flight_commands, free_udp_port, wait_udp_bound
+    from tools.sitl import (
+        FlightProcess,
+        build_parser,
+        flight_commands,
+        free_udp_port,
+        start_program,
+        wait_udp_bound,
+    )
 
     with tempfile.TemporaryDirectory() as tmp, claim_for(clock, cpu) as claim, claim.pinned():
         args = build_parser().parse_args(["--clock", clock, "--rate", f"{rate:g}", "--duration", f"{duration:g}",
@@ -208,24 +217,23 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
         comp_cmd, plant_cmd = flight_commands(args, port, os.path.join(tmp, "flight.mcap"))
         env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **claim.env())
         t0 = time.monotonic()
-        comp = subprocess.Popen([sys.executable, *comp_cmd], stdout=subprocess.PIPE, env=env, text=True)
+        comp = start_program(comp_cmd, env, stdout=subprocess.PIPE, start=start)
         wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
-        plant = subprocess.Popen([sys.executable, *plant_cmd, *plant_args], stdout=subprocess.DEVNULL, env=env)
+        plant = start_program([*plant_cmd, *plant_args], env, stdout=subprocess.DEVNULL, start=start)
         assert comp.stdout is not None
-        comp_out = comp.stdout.read()
-        _, _, ru_c = os.wait4(comp.pid, 0)
-        comp.returncode = 0
+        comp_out = comp.stdout.read().decode("utf-8", "replace")
+        comp.wait()
         wall = time.monotonic() - t0
-        os.kill(plant.pid, signal.SIGTERM)  # the plant serves until told to stop, as tools sitl does (not reaped yet)
-        _, _, ru_p = os.wait4(plant.pid, 0)
-        plant.returncode = 0
+        plant.send_signal(signal.SIGTERM)  # the plant serves until told to stop, as tools sitl does
+        plant.wait()
     summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {}
     rec = summary.get("recorder") or {}
-    both = ru_c.ru_utime + ru_c.ru_stime
+    both = float(comp.cpu_s)
     writer = rec.get("writer_cpu_s")
-    plant_s = ru_p.ru_utime + ru_p.ru_stime
+    plant_s = float(plant.cpu_s)
     out: dict[str, Any] = {"clock": clock, "rate_hz": rate, "duration_s": duration, "controller": controller,
-                           "wall_s": wall, "cpu_s": {"plant": plant_s, "companion_and_writer": both}, "cpu": claim.cpu}
+                           "wall_s": wall, "cpu_s": {"plant": plant_s, "companion_and_writer": both}, "cpu": claim.cpu,
+                           "start": "exec" if isinstance(comp, FlightProcess) else "fork"}
     if writer is not None:
         out["cpu_s"].update({"companion": both - writer, "writer": writer})
     out["cpu_s"]["all"] = plant_s + both
@@ -255,11 +263,13 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     """CPU per simulated second per process of a recorded lockstep flight, today's plant beside the
     plant busy-polling its link as it did by default before (``--lockstep-poll-ms 0.5``), the two
     interleaved so that the machine's load weighs on both alike; the median of ``rounds`` each."""
-    runs: dict[str, list[dict[str, Any]]] = {"now": [], "unpinned": [], "plant_polling_0.5ms": [], "plan_default": [],
-                                             "start_up_1s": []}
+    runs: dict[str, list[dict[str, Any]]] = {"now": [], "exec": [], "unpinned": [], "plant_polling_0.5ms": [],
+                                             "plan_default": [], "start_up_1s": [], "start_up_1s_exec": []}
     forked: list[float] = []
     for _ in range(rounds):
         runs["now"].append(bench_flight_cpu(duration))
+        runs["exec"].append(bench_flight_cpu(duration, start="exec"))  # two fresh interpreters, as before
+        runs["start_up_1s_exec"].append(bench_flight_cpu(1.0, start="exec"))
         runs["unpinned"].append(bench_flight_cpu(duration, cpu="off"))  # the two processes left to the scheduler
         forked.append(campaign_flight_cpu(duration))
         runs["start_up_1s"].append(bench_flight_cpu(1.0))  # what does not scale with the flight's length
@@ -275,28 +285,31 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
                      "wall_s": float(np.median([r["wall_s"] for r in rs])),
                      "recorded_messages": [r["recorded_messages"] for r in rs], "dropped": [r["dropped"] for r in rs]}
     now, old, free = out["now"]["cpu_s"], out["plant_polling_0.5ms"]["cpu_s"], out["unpinned"]["cpu_s"]
+    ex = out["exec"]["cpu_s"]
+    xd, xdp = "exec'd", "(exec'd)"
     lines = [f"flight cost bench: {duration:g} s lockstep ff-2dof flights at 50 Hz, recorded; CPU seconds (median of "
              f"{rounds}), per simulated second in brackets; load average {out['load_average_1min']:.1f}",
-             f"  {'process':<22}{'now':>16}{'unpinned':>18}{'plant polling':>18}{'start-up':>10}{'last round':>18}"
-             f"{'first round':>18}{'before (issue 21)':>20}"]
-    st = out["start_up_1s"]["cpu_s"]
+             f"  {'process':<22}{'now':>16}{xd:>18}{'unpinned':>18}{'plant polling':>18}"
+             f"{'start-up':>10}{xdp:>10}{'last round':>18}{'first round':>18}{'before (issue 21)':>20}"]
+    st, st_ex = out["start_up_1s"]["cpu_s"], out["start_up_1s_exec"]["cpu_s"]
     for k in ("plant", "companion", "writer", "companion_and_writer", "all"):
         if k not in now:
             continue
         prev = PREVIOUS_FLIGHT_CPU_S.get(k)
         stop = PREVIOUS_STOP_FLIGHT_CPU_S[k]
         last = PREVIOUS_ROUND_FLIGHT_CPU_S[k]
-        lines.append(f"  {k:<22}{now[k]:7.2f} ({now[k] / duration:.4f}){free.get(k, math.nan):9.2f} "
-                     f"({free.get(k, math.nan) / duration:.4f}){old.get(k, math.nan):9.2f} "
-                     f"({old.get(k, math.nan) / duration:.4f}){st.get(k, math.nan):10.2f}{last:9.2f} ({last / 120:.4f})"
+        cols = "".join(f"{d.get(k, math.nan):9.2f} ({d.get(k, math.nan) / duration:.4f})" for d in (ex, free, old))
+        lines.append(f"  {k:<22}{now[k]:7.2f} ({now[k] / duration:.4f}){cols}"
+                     f"{st.get(k, math.nan):10.2f}{st_ex.get(k, math.nan):10.2f}{last:9.2f} ({last / 120:.4f})"
                      f"{stop:9.2f} ({stop / 120:.4f})" + (f"{prev:11.2f} ({prev / 120:.4f})" if prev else ""))
     ticks = duration * 50.0
     per_tick = {k: (now[k] - st[k]) / (ticks - 50.0) * 1e6 for k in ("plant", "companion", "writer") if k in now and k in st}
     lines.append("  start-up: a 1 s flight's CPU; per 20 ms tick beyond it: "
                  + ", ".join(f"{k} {v:.0f} us" for k, v in per_tick.items()))
     cpus = sorted({r["cpu"] for r in runs["now"] if r.get("cpu") is not None})
-    lines.append(f"  now: both processes on one CPU ({', '.join(map(str, cpus)) or 'none was free: unpinned'}; tools.cpu, "
-                 "as tools sitl and campaigns fly lockstep); unpinned: left to the scheduler (--cpu off)")
+    lines.append(f"  now: as tools sitl flies: both processes forks of the tool, on one CPU ({', '.join(map(str, cpus)) or 'none was free: unpinned'}; "
+                 "tools.cpu, as campaigns fly lockstep too); exec'd: fresh interpreters on one CPU (--start exec, "
+                 "as before); unpinned: forks left to the scheduler (--cpu off); start-up: a 1 s flight")
     lines.append(f"  wall: {out['now']['wall_s']:.1f} s now, {out['unpinned']['wall_s']:.1f} s unpinned, "
                  f"{out['plant_polling_0.5ms']['wall_s']:.1f} s with the plant polling")
     pl = out["plan_default"]["cpu_s"]

@@ -189,6 +189,26 @@ def flight_cpu(tree: Path, controller: str = "ff-2dof", duration: float = 120.0,
             "cpu": -1.0 if claim.cpu is None else float(claim.cpu)}
 
 
+def sitl_cpu(controller: str = "ff-2dof", duration: float = 120.0) -> dict[str, float]:
+    """CPU seconds of one recorded lockstep flight as ``python -m tools sitl`` flies it from this tree
+    today (its processes forks of the tool, on one CPU), by ``wait4`` on each (the summary's
+    ``cpu_s``); the tool's own process (options, summary) apart."""
+    import json
+
+    here = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as tmp:
+        p = subprocess.run([sys.executable, "-m", "tools", "sitl", "--controller", controller, "--duration", f"{duration:g}",
+                            "--no-plot", "--json", "--out", os.path.join(tmp, "run")],
+                           cwd=here, capture_output=True, text=True, timeout=600)
+    if p.returncode != 0 or not p.stdout.strip().startswith("{"):
+        raise RuntimeError(f"tools sitl: the {controller} flight failed (exit {p.returncode}): {p.stderr[-500:]}")
+    s = json.loads(p.stdout)
+    cpu = s.get("cpu_s") or {}
+    return {"all": cpu["all"], "companion_and_writer": cpu["companion_and_writer"], "plant": cpu["plant"],
+            "wall_s": s["wall_time_s"], "forked": float(s.get("start") == "fork"),
+            "cpu": -1.0 if s.get("cpu") is None else float(s["cpu"])}
+
+
 def _compile(tree: Path) -> None:
     """Each flight process would otherwise compile the tree's modules again where bytecode is not
     written (PYTHONDONTWRITEBYTECODE): compiled once, as make installs ours."""
@@ -226,6 +246,10 @@ def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",)
                             if progress:
                                 print(f"bench-baseline: {ctl} round {k + 1}/{rounds}: {name} ...", file=sys.stderr)
                             runs[name].append(flight_cpu(tree, ctl, duration, pin=pin))
+                        if pinned:  # this tree as its tools sitl flies it: forks of the tool, on one CPU
+                            if progress:
+                                print(f"bench-baseline: {ctl} round {k + 1}/{rounds}: now_sitl ...", file=sys.stderr)
+                            runs.setdefault("now_sitl", []).append(sitl_cpu(ctl, duration))
                 except RuntimeError as exc:  # a controller the earlier commit did not have: said, skipped
                     out[ctl] = {"error": str(exc)}
                     print(f"bench-baseline: {exc}; {ctl} skipped", file=sys.stderr)
@@ -233,8 +257,8 @@ def compare(rev: str = ISSUE_21_REV, controllers: tuple[str, ...] = ("ff-2dof",)
                 out[ctl] = {name: {key: float(np.median([r[key] for r in rs])) for key in rs[0]} | {"runs": rs}
                             for name, rs in runs.items()}
                 out[ctl]["ratio_all"] = out[ctl]["baseline"]["all"] / out[ctl]["now"]["all"]
-                if "now_pinned" in out[ctl]:  # as each was flown: the earlier code unpinned, this one pinned
-                    out[ctl]["ratio_as_flown"] = out[ctl]["baseline"]["all"] / out[ctl]["now_pinned"]["all"]
+                if "now_sitl" in out[ctl]:  # as each is flown by its tools sitl: then exec'd unpinned, now forked on one CPU
+                    out[ctl]["ratio_as_flown"] = out[ctl]["baseline"]["all"] / out[ctl]["now_sitl"]["all"]
         finally:
             subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(old)], check=False)
     out["exchange"] = exchange_cpu(int(duration * 50))
@@ -253,7 +277,7 @@ def table(res: dict[str, Any]) -> list[str]:
              f"{res['load_average_1min_after']:.1f} after",
              f"  {'':<34}{'unpinned':^28}{'one CPU (tools.cpu)':^28}",
              f"  {'controller':<12}{'process':<22}{res['rev']:>10}{'now':>10}{'ratio':>8}"
-             f"{res['rev']:>10}{'now':>10}{'ratio':>8}{'as flown':>10}"]
+             f"{res['rev']:>10}{'now':>10}{'ratio':>8}{'vs one CPU':>10}"]
     for ctl, r in res.items():
         if not isinstance(r, dict) or ("baseline" not in r and "error" not in r):
             continue
@@ -268,7 +292,14 @@ def table(res: dict[str, Any]) -> list[str]:
                 bp, wp = r["baseline_pinned"][key], r["now_pinned"][key]
                 row += f"{bp:10.2f}{wp:10.2f}{bp / wp:7.2f}x{b / wp:9.2f}x"
             lines.append(row)
-    lines.append(f"  as flown: {res['rev']} unpinned (as its tools flew it) against this tree on one CPU")
+    for ctl, r in res.items():
+        if isinstance(r, dict) and "now_sitl" in r:
+            ns = r["now_sitl"]
+            lines.append(f"  {ctl:<12}{'as tools sitl flies':<22}{'':>20}{ns['all']:>46.2f}{r['ratio_as_flown']:9.2f}x"
+                         f"   (plant {ns['plant']:.2f}, companion and writer {ns['companion_and_writer']:.2f})")
+    lines.append(f"  vs one CPU: {res['rev']} unpinned against this tree exec'd on one CPU")
+    lines.append(f"  as flown: {res['rev']} unpinned, exec'd (as its tools sitl flew it), against this tree as its "
+                 "tools sitl flies it: forks of the tool, on one CPU")
     ex = res["exchange"]
     lines.append(f"  floor: two bare Python processes exchanging {n} datagrams each way (select, recvfrom, "
                  f"sendto): {ex['asker']:.2f} and {ex['answerer']:.2f} CPU s")
