@@ -19,7 +19,8 @@ import time
 from collections.abc import Callable, Mapping
 from typing import IO
 
-from protocol.process import exit_with
+from protocol.process import die_with_parent as _die_with_parent
+from protocol.process import exit_with, name_process
 
 __all__ = ["single_threaded", "ForkedChild"]
 
@@ -56,6 +57,12 @@ class ForkedChild:
     line_buffered : bool
         The child's ``sys.stdout`` and ``sys.stderr`` flushed at every line, as ``PYTHONUNBUFFERED``
         makes them in an exec'd interpreter (a log read while the child runs).
+    die_with_parent : bool
+        SIGTERM to the child when this process ends (Linux, :func:`protocol.process.die_with_parent`):
+        for a flight's processes, which must not fly on for a tool killed outright.
+    process_name : str, optional
+        The child's name as ``ps -o comm`` and ``top`` show it (:func:`protocol.process.name_process`):
+        a fork keeps this process's command line.
 
     After the child is reaped, :attr:`cpu_s` holds its CPU seconds (user and system, with those of
     the children it reaped itself), from ``wait4``.
@@ -63,7 +70,8 @@ class ForkedChild:
 
     def __init__(self, main: Callable[[], int | None], name: str, *, stdin: int = subprocess.PIPE,
                  stdout: int = subprocess.PIPE, env: Mapping[str, str] | None = None,
-                 line_buffered: bool = False) -> None:
+                 line_buffered: bool = False, die_with_parent: bool = False,
+                 process_name: str | None = None) -> None:
         for what, how in (("stdin", stdin), ("stdout", stdout)):
             if how not in (subprocess.PIPE, subprocess.DEVNULL):
                 raise ValueError(f"{what}: subprocess.PIPE or subprocess.DEVNULL, not {how!r}")
@@ -72,14 +80,19 @@ class ForkedChild:
         out_r, out_w = os.pipe() if stdout == subprocess.PIPE else (-1, os.open(os.devnull, os.O_WRONLY))
         sys.stdout.flush()
         sys.stderr.flush()
+        parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # the child: stdin/stdout are the pipes, nothing else of the parent's kept open
 
             def child() -> int | None:
                 gc.freeze()
+                if process_name:
+                    name_process(process_name)
                 signal.signal(signal.SIGINT, signal.default_int_handler)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 signal.signal(signal.SIGHUP, signal.SIG_DFL)
+                if die_with_parent:  # after SIGTERM is the default again: it would raise in the parent's handler
+                    _die_with_parent(signal.SIGTERM, parent)
                 if env is not None:
                     os.environ.clear()
                     os.environ.update(env)

@@ -12,6 +12,7 @@ the campaign launcher's flights): with its work's status, never back in its pare
 """
 
 import os
+import signal
 import sys
 import traceback
 from collections.abc import Callable
@@ -19,12 +20,42 @@ from typing import NoReturn
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-__all__ = ["exit_with", "FREE_CPUS_ENV", "leave_pinned_cpu"]
+__all__ = ["exit_with", "FREE_CPUS_ENV", "leave_pinned_cpu", "die_with_parent", "name_process"]
 
 FREE_CPUS_ENV = "ROLLPILOT_FREE_CPUS"
 """Set by ``tools.cpu`` when it starts a lockstep pair on one CPU: the CPUs the pair had before, for
 a helper that works beside the pair rather than taking turns with it (plan's solver: see
 :func:`leave_pinned_cpu`)."""
+
+
+def die_with_parent(sig: int = signal.SIGTERM, parent: int | None = None) -> None:
+    """Linux: ``sig`` (SIGTERM) to this process when the thread that started it ends
+    (``PR_SET_PDEATHSIG``): a flight's plant, which serves until told to stop, or a forked companion
+    never outlives a tool killed outright (the companion then closes its recording as on any
+    SIGTERM). Nothing elsewhere. With ``parent`` (its pid, known to a fork), a parent already gone
+    before the signal was armed is told the same way."""
+    try:
+        import ctypes
+
+        if parent is None:
+            parent = os.getppid()
+        ctypes.CDLL(None, use_errno=True).prctl(1, sig)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # it died before the signal was armed
+            os.kill(os.getpid(), sig)
+    except (OSError, AttributeError):
+        pass
+
+
+def name_process(name: str) -> None:
+    """Linux: this process's name as ``ps -o comm``, ``top`` and ``pkill`` (without ``-f``) show it
+    (``PR_SET_NAME``, 15 bytes at most): a fork keeps its parent's command line, and this says which
+    program it runs. Nothing elsewhere."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(15, name.encode()[:15] + b"\0")  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
 
 
 def leave_pinned_cpu() -> None:

@@ -87,10 +87,11 @@ def _session_members(sid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_an_interrupted_forked_flight_leaves_nothing_behind(tmp_path: Path, sig: int) -> None:
     # real time, so that the flight is still flying when the signal comes; Ctrl-C reaches the whole
-    # process group, as a terminal sends it; SIGTERM the tool alone, as a supervisor might
+    # process group, as a terminal sends it; SIGTERM the tool alone, as a supervisor might; SIGKILL
+    # the tool alone: its forks are told (PR_SET_PDEATHSIG) and the companion closes its recording
     p = subprocess.Popen([sys.executable, "-m", "tools", "sitl", "--clock", "realtime", "--controller", "pi",
                           "--duration", "60", "--no-plot", "--out", str(tmp_path)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -98,7 +99,10 @@ def test_an_interrupted_forked_flight_leaves_nothing_behind(tmp_path: Path, sig:
     t_end = time.monotonic() + 60
     while time.monotonic() < t_end and (not mcap.exists() or mcap.stat().st_size < 20_000):
         time.sleep(0.1)
-    assert len(_session_members(p.pid)) >= 3, "the tool, the companion (its writer) and the plant"
+    members = _session_members(p.pid)
+    assert len(members) >= 3, "the tool, the companion (its writer) and the plant"
+    names = {Path(f"/proc/{m}/comm").read_text().strip() for m in members}
+    assert {"companion", "plantsim"} <= names, names  # forks keep the tool's command line, not its name
     if sig == signal.SIGINT:
         os.killpg(p.pid, sig)
     else:

@@ -175,7 +175,8 @@ def start_program(cmd: list[str], env: dict[str, str], *, stdout: int, start: st
     process: with ``start="fork"`` a fork of this process running ``MODULE.main(argv)`` (its imports
     already made here), else, or where this process has threads (a fork is unsafe then), an exec'd
     interpreter. ``stdout`` is ``subprocess.PIPE`` (bytes) or ``subprocess.DEVNULL``; stdin is
-    ``/dev/null`` and stderr this process's. The result has ``poll``, ``wait``, ``send_signal``,
+    ``/dev/null`` and stderr this process's; a fork is named after its program (``ps -o comm``:
+    ``companion``, ``plantsim``) and is sent SIGTERM if this process dies. The result has ``poll``, ``wait``, ``send_signal``,
     ``kill``, ``pid``, ``stdout``, ``returncode`` and, once reaped, ``cpu_s``."""
     from companion._fork import ForkedChild, single_threaded
 
@@ -191,7 +192,8 @@ def start_program(cmd: list[str], env: dict[str, str], *, stdout: int, start: st
             sys.argv = [module.__file__ or cmd[1], *argv]  # the program's name in its messages, as with -m
             return module.main(argv)
 
-        return ForkedChild(main, cmd[1], stdin=subprocess.DEVNULL, stdout=stdout, env=env, line_buffered=True)
+        return ForkedChild(main, cmd[1], stdin=subprocess.DEVNULL, stdout=stdout, env=env, line_buffered=True,
+                           die_with_parent=True, process_name=cmd[1].split(".")[0])
     return FlightProcess(subprocess.Popen([sys.executable, *cmd], stdin=subprocess.DEVNULL, stdout=stdout, env=env))
 
 

@@ -31,7 +31,7 @@ import sys
 import time
 from typing import NoReturn
 
-from protocol.process import exit_with
+from protocol.process import die_with_parent, exit_with
 
 __all__ = ["main", "PROGRAMS"]
 
@@ -43,16 +43,6 @@ PROGRAMS: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 
 
-def _die_with_parent() -> None:
-    """Linux: SIGTERM this process when the launcher dies (a plant in lockstep would wait forever)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
 def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> NoReturn:
     """In the forked child: stdio to files, run ``entry``'s ``main(argv)``, exit with its status
     (:func:`protocol.process.exit_with`: the child never returns into the launcher's loop)."""
@@ -61,7 +51,7 @@ def _child(entry: str, argv: list[str], out_path: str, log_path: str) -> NoRetur
         # a session of its own: Ctrl-C in the campaign's terminal stops the campaign, not a flight
         # halfway (which would end early and look like a short flight); the launcher stops it if needed
         os.setsid()
-        _die_with_parent()
+        die_with_parent()  # a plant in lockstep would wait forever for a launcher that died
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         null = os.open(os.devnull, os.O_RDONLY)
@@ -153,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     import importlib
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the process group: the parent decides
-    _die_with_parent()  # a worker that is terminated takes its launchers (and so their flights) with it
+    die_with_parent()  # a worker that is terminated takes its launchers (and so their flights) with it
     entry, preload = PROGRAMS[argv[0]]
     t0 = time.monotonic()
     for name in preload:

@@ -24,7 +24,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from tools.campaign.flight import Launcher, cancel_flights, die_with_parent, fly_run
+from protocol.process import die_with_parent
+from tools.campaign.flight import Launcher, cancel_flights, fly_run
 
 __all__ = ["run_serial", "run_pool", "run_dask", "connect_dask", "flight_task", "default_workers", "DASK_RETRIES",
            "Interrupt"]

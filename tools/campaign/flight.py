@@ -26,7 +26,7 @@ from tools.campaign.spec import RUN_KEYS, run_id
 from tools.cpu import CpuClaim, claim_cpu, unpinned_env
 
 __all__ = ["Launcher", "fly_run", "sitl_namespace", "plant_fault_options", "ROW_COLUMNS", "WALL_CLOCK_COLUMNS", "LAUNCH_MODES",
-           "cancel_flights", "die_with_parent"]
+           "cancel_flights"]
 
 LAUNCH_MODES = ("fork", "exec")
 
@@ -79,18 +79,6 @@ def cancel_flights() -> None:
             os.kill(pid, signal.SIGTERM)
         except (ProcessLookupError, PermissionError):
             _ACTIVE.discard(pid)
-
-
-def die_with_parent() -> None:
-    """Linux: SIGTERM this process when the one that started it dies (PR_SET_PDEATHSIG)."""
-    import signal
-
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
 
 
 def sitl_namespace(run: dict[str, Any], timeout_s: float) -> argparse.Namespace:
