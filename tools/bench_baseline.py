@@ -277,7 +277,7 @@ def table(res: dict[str, Any]) -> list[str]:
              f"{res['load_average_1min_after']:.1f} after",
              f"  {'':<34}{'unpinned':^28}{'one CPU (tools.cpu)':^28}",
              f"  {'controller':<12}{'process':<22}{res['rev']:>10}{'now':>10}{'ratio':>8}"
-             f"{res['rev']:>10}{'now':>10}{'ratio':>8}{'vs one CPU':>10}"]
+             f"{res['rev']:>10}{'now':>10}{'ratio':>8}{'vs one CPU':>12}"]
     for ctl, r in res.items():
         if not isinstance(r, dict) or ("baseline" not in r and "error" not in r):
             continue
