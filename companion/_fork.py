@@ -22,7 +22,7 @@ from typing import IO
 from protocol.process import die_with_parent as _die_with_parent
 from protocol.process import exit_with, name_process
 
-__all__ = ["single_threaded", "ForkedChild"]
+__all__ = ["single_threaded", "Reaped", "ForkedChild"]
 
 
 def single_threaded() -> bool:
@@ -34,7 +34,65 @@ def single_threaded() -> bool:
         return threading.active_count() == 1
 
 
-class ForkedChild:
+class Reaped:
+    """A child process of this one reaped with ``wait4``: the part of ``subprocess.Popen`` the
+    callers use (``poll``, ``wait``, ``send_signal``, ``kill``, ``pid``, ``returncode``), and
+    :attr:`cpu_s`, its CPU seconds once reaped (user and system, with those of the children it
+    reaped itself). :class:`ForkedChild` and ``tools.sitl.FlightProcess`` (an exec'd one) are two."""
+
+    pid: int
+    name: str
+    returncode: int | None = None
+    cpu_s: float | None = None
+
+    def _reaped(self) -> None:
+        """Told once the child has been reaped (``returncode`` set)."""
+
+    def _reap(self, flags: int) -> None:
+        try:
+            done, status, ru = os.wait4(self.pid, flags)
+        except ChildProcessError:  # reaped already, its status lost (an interrupt between the reap and the note)
+            self.returncode = -1 if self.returncode is None else self.returncode
+            self._reaped()
+            return
+        if done:
+            self.cpu_s = ru.ru_utime + ru.ru_stime
+            self.returncode = os.waitstatus_to_exitcode(status)
+            self._reaped()
+
+    def poll(self) -> int | None:
+        """The exit status if the child has ended (reaped here), else None."""
+        if self.returncode is None:
+            self._reap(os.WNOHANG)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        t_end = None if timeout is None else time.monotonic() + timeout
+        while self.returncode is None:
+            if t_end is None:
+                self._reap(0)
+            elif self.poll() is None:
+                if time.monotonic() > t_end:
+                    raise subprocess.TimeoutExpired([self.name], timeout or 0.0)
+                time.sleep(0.002)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        """``sig`` to the child, unless it has been reaped already (its pid may be another's by now)."""
+        if self.returncode is None:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+_STOPS = {signal.SIGINT, signal.SIGTERM}
+
+
+class ForkedChild(Reaped):
     """``main()`` run in a fork of this process, its stdin and stdout two pipes to this one.
 
     In the child: the parent's objects are frozen (``gc.freeze``: never scanned there, so their
@@ -64,8 +122,7 @@ class ForkedChild:
         The child's name as ``ps -o comm`` and ``top`` show it (:func:`protocol.process.name_process`):
         a fork keeps this process's command line.
 
-    After the child is reaped, :attr:`cpu_s` holds its CPU seconds (user and system, with those of
-    the children it reaped itself), from ``wait4``.
+    After the child is reaped, :attr:`cpu_s` holds its CPU seconds (:class:`Reaped`).
     """
 
     def __init__(self, main: Callable[[], int | None], name: str, *, stdin: int = subprocess.PIPE,
@@ -81,7 +138,16 @@ class ForkedChild:
         sys.stdout.flush()
         sys.stderr.flush()
         parent = os.getpid()
-        pid = os.fork()
+        # Ctrl-C or SIGTERM held while forking: a handler run in the middle of the fork (in an
+        # after-fork hook) has its exception dropped, and the stop would be lost; the parent takes
+        # it straight after, the child once its handlers are its own
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
+        pid = -1
+        try:
+            pid = os.fork()
+        finally:
+            if pid != 0:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         if pid == 0:  # the child: stdin/stdout are the pipes, nothing else of the parent's kept open
 
             def child() -> int | None:
@@ -91,6 +157,7 @@ class ForkedChild:
                 signal.signal(signal.SIGINT, signal.default_int_handler)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 signal.signal(signal.SIGHUP, signal.SIG_DFL)
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
                 if die_with_parent:  # after SIGTERM is the default again: it would raise in the parent's handler
                     _die_with_parent(signal.SIGTERM, parent)
                 if env is not None:
@@ -111,33 +178,8 @@ class ForkedChild:
         os.close(in_r)
         os.close(out_w)
         self.pid = pid
-        self.returncode: int | None = None
-        self.cpu_s: float | None = None
         self.stdin: IO[bytes] | None = os.fdopen(in_w, "wb") if in_w >= 0 else None
         self.stdout: IO[bytes] | None = os.fdopen(out_r, "rb") if out_r >= 0 else None
-
-    def _reap(self, flags: int) -> None:
-        done, status, ru = os.wait4(self.pid, flags)
-        if done:
-            self.returncode = os.waitstatus_to_exitcode(status)
-            self.cpu_s = ru.ru_utime + ru.ru_stime
-
-    def poll(self) -> int | None:
-        """The exit status if the child has ended (reaped here), else None."""
-        if self.returncode is None:
-            self._reap(os.WNOHANG)
-        return self.returncode
-
-    def wait(self, timeout: float | None = None) -> int:
-        t_end = None if timeout is None else time.monotonic() + timeout
-        while self.returncode is None:
-            if t_end is None:
-                self._reap(0)
-            elif self.poll() is None:
-                if time.monotonic() > t_end:
-                    raise subprocess.TimeoutExpired([self.name], timeout or 0.0)
-                time.sleep(0.002)
-        return self.returncode
 
     def communicate(self, timeout: float | None = None) -> tuple[bytes, None]:
         t_end = None if timeout is None else time.monotonic() + timeout
@@ -156,14 +198,3 @@ class ForkedChild:
         self.stdout.close()
         self.wait(None if t_end is None else max(0.1, t_end - time.monotonic()))
         return bytes(out), None
-
-    def send_signal(self, sig: int) -> None:
-        """``sig`` to the child, unless it has been reaped already (its pid may be another's by now)."""
-        if self.returncode is None:
-            try:
-                os.kill(self.pid, sig)
-            except ProcessLookupError:
-                pass
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)

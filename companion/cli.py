@@ -39,6 +39,7 @@ from protocol.connection import DEFAULT_BAUD
 from protocol.errors import ConfigError
 from protocol.mavlink import dialect
 from protocol.modelfile import ModelFile, is_model_path, parse_model_text
+from protocol.process import die_with_parent_if_asked
 from protocol.signing import load_key
 
 __all__ = ["build_parser", "config_from_args", "main"]
@@ -483,6 +484,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    die_with_parent_if_asked()  # started by tools sitl: never fly on for a tool that died
     try:
         args = parse_args(argv)
     except ConfigError as exc:

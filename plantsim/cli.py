@@ -20,6 +20,7 @@ from protocol.clock import ClockKind
 from protocol.connection import DEFAULT_BAUD, MAX_BAUD, MIN_BAUD
 from protocol.errors import ConfigError
 from protocol.params import DEFAULT_FIRMWARE, Firmware
+from protocol.process import die_with_parent_if_asked
 from protocol.signing import load_key
 
 __all__ = ["build_parser", "config_from_args", "main", "add_link_fault_options", "link_faults_from_args"]
@@ -533,6 +534,7 @@ def _list_aircraft(resurvey: bool) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run plantsim with ``argv`` (default ``sys.argv[1:]``); return the exit status."""
+    die_with_parent_if_asked()  # started by tools sitl: never serve on for a tool that died
     parser = build_parser()
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     if args.list_aircraft:

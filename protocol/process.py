@@ -20,7 +20,8 @@ from typing import NoReturn
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-__all__ = ["exit_with", "FREE_CPUS_ENV", "leave_pinned_cpu", "die_with_parent", "name_process"]
+__all__ = ["exit_with", "FREE_CPUS_ENV", "DIE_WITH_PARENT_ENV", "leave_pinned_cpu", "die_with_parent",
+           "die_with_parent_if_asked", "name_process"]
 
 FREE_CPUS_ENV = "ROLLPILOT_FREE_CPUS"
 """Set by ``tools.cpu`` when it starts a lockstep pair on one CPU: the CPUs the pair had before, for
@@ -31,8 +32,8 @@ a helper that works beside the pair rather than taking turns with it (plan's sol
 def die_with_parent(sig: int = signal.SIGTERM, parent: int | None = None) -> None:
     """Linux: ``sig`` (SIGTERM) to this process when the thread that started it ends
     (``PR_SET_PDEATHSIG``): a flight's plant, which serves until told to stop, or a forked companion
-    never outlives a tool killed outright (the companion then closes its recording as on any
-    SIGTERM). Nothing elsewhere. With ``parent`` (its pid, known to a fork), a parent already gone
+    never outlives a tool killed outright (a companion that is flying then closes its recording,
+    as on any SIGTERM). Nothing elsewhere. With ``parent`` (its pid, known to a fork), a parent already gone
     before the signal was armed is told the same way."""
     try:
         import ctypes
@@ -44,6 +45,23 @@ def die_with_parent(sig: int = signal.SIGTERM, parent: int | None = None) -> Non
             os.kill(os.getpid(), sig)
     except (OSError, AttributeError):
         pass
+
+
+DIE_WITH_PARENT_ENV = "ROLLPILOT_DIE_WITH_PARENT"
+"""Set by ``tools sitl`` for the flight processes it starts, to its own pid: each CLI then arms
+:func:`die_with_parent` (:func:`die_with_parent_if_asked`), exec'd or forked alike."""
+
+
+def die_with_parent_if_asked() -> None:
+    """:func:`die_with_parent` when :data:`DIE_WITH_PARENT_ENV` names this process's parent (a
+    process started by hand, or by another program, is left alone)."""
+    value = os.environ.get(DIE_WITH_PARENT_ENV, "")
+    try:
+        parent = int(value)
+    except ValueError:
+        return
+    if parent > 1:
+        die_with_parent(parent=parent)
 
 
 def name_process(name: str) -> None:

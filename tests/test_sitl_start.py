@@ -87,13 +87,14 @@ def _session_members(sid: int) -> list[int]:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
-def test_an_interrupted_forked_flight_leaves_nothing_behind(tmp_path: Path, sig: int) -> None:
+@pytest.mark.parametrize("start,sig", [("fork", signal.SIGINT), ("fork", signal.SIGTERM), ("fork", signal.SIGKILL),
+                                       ("exec", signal.SIGKILL)])
+def test_an_interrupted_flight_leaves_nothing_behind(tmp_path: Path, start: str, sig: int) -> None:
     # real time, so that the flight is still flying when the signal comes; Ctrl-C reaches the whole
     # process group, as a terminal sends it; SIGTERM the tool alone, as a supervisor might; SIGKILL
     # the tool alone: its forks are told (PR_SET_PDEATHSIG) and the companion closes its recording
     p = subprocess.Popen([sys.executable, "-m", "tools", "sitl", "--clock", "realtime", "--controller", "pi",
-                          "--duration", "60", "--no-plot", "--out", str(tmp_path)],
+                          "--duration", "60", "--no-plot", "--out", str(tmp_path), "--start", start],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     mcap = tmp_path / "flight.mcap"
     t_end = time.monotonic() + 60
@@ -101,8 +102,14 @@ def test_an_interrupted_forked_flight_leaves_nothing_behind(tmp_path: Path, sig:
         time.sleep(0.1)
     members = _session_members(p.pid)
     assert len(members) >= 3, "the tool, the companion (its writer) and the plant"
-    names = {Path(f"/proc/{m}/comm").read_text().strip() for m in members}
-    assert {"companion", "plantsim"} <= names, names  # forks keep the tool's command line, not its name
+    names = set()
+    for m in members:
+        try:
+            names.add(Path(f"/proc/{m}/comm").read_text().strip())
+        except OSError:  # gone since the listing
+            pass
+    if start == "fork":
+        assert {"companion", "plantsim"} <= names, names  # forks keep the tool's command line, not its name
     if sig == signal.SIGINT:
         os.killpg(p.pid, sig)
     else:
@@ -115,3 +122,22 @@ def test_an_interrupted_forked_flight_leaves_nothing_behind(tmp_path: Path, sig:
     f = read_columns(str(mcap), decode=[topics.CONTROL])
     c = f.topic(topics.CONTROL)
     assert c is not None and len(c["t_s"]) > 50  # what was flown is in the file
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_stop_while_the_flight_starts_leaves_nothing_behind(tmp_path: Path) -> None:
+    # SIGTERM as soon as the companion exists: before it binds its port, or flies, whichever comes
+    p = subprocess.Popen([sys.executable, "-m", "tools", "sitl", "--controller", "pi", "--duration", "60", "--no-plot",
+                          "--out", str(tmp_path), "--clock", "realtime"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end and len(_session_members(p.pid)) < 2:
+        time.sleep(0.005)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "sitl: interrupted" in err
+    t_end = time.monotonic() + 20
+    while _session_members(p.pid) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    assert _session_members(p.pid) == []

@@ -9,7 +9,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import sys
 import tempfile
 import time
@@ -200,6 +199,7 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
     """
     import subprocess
 
+    from protocol.process import DIE_WITH_PARENT_ENV
     from tools.cpu import claim_for
     from tools.sitl import (
         FlightProcess,
@@ -207,6 +207,7 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
         flight_commands,
         free_udp_port,
         start_program,
+        stop_process,
         wait_udp_bound,
     )
 
@@ -215,17 +216,26 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
                                           "--controller", controller, "--no-plot", "--out", tmp])
         port = free_udp_port()
         comp_cmd, plant_cmd = flight_commands(args, port, os.path.join(tmp, "flight.mcap"))
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **claim.env())
+        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **claim.env(),
+                   **{DIE_WITH_PARENT_ENV: str(os.getpid())})
         t0 = time.monotonic()
         comp = start_program(comp_cmd, env, stdout=subprocess.PIPE, start=start)
-        wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
-        plant = start_program([*plant_cmd, *plant_args], env, stdout=subprocess.DEVNULL, start=start)
-        assert comp.stdout is not None
-        comp_out = comp.stdout.read().decode("utf-8", "replace")
-        comp.wait()
-        wall = time.monotonic() - t0
-        plant.send_signal(signal.SIGTERM)  # the plant serves until told to stop, as tools sitl does
-        plant.wait()
+        plant = None
+        try:
+            wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
+            plant = start_program([*plant_cmd, *plant_args], env, stdout=subprocess.DEVNULL, start=start)
+            assert comp.stdout is not None
+            comp_out = comp.stdout.read().decode("utf-8", "replace")
+            comp.wait()
+            wall = time.monotonic() - t0
+        except BaseException:  # Ctrl-C: no flight left behind
+            stop_process(comp, 20.0)
+            raise
+        finally:
+            if plant is not None:
+                stop_process(plant, 10.0)  # the plant serves until told to stop, as tools sitl does
+    if comp.cpu_s is None or plant is None or plant.cpu_s is None:
+        raise RuntimeError(f"the {controller} flight's processes were not reaped here (companion exit {comp.returncode})")
     summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {}
     rec = summary.get("recorder") or {}
     both = float(comp.cpu_s)

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from companion._fork import Reaped
 from tools.errors import ToolError
 
 __all__ = ["main", "SitlError", "check_args", "default_controller", "run_sitl", "format_summary", "free_udp_port", "flight_commands",
@@ -123,51 +124,30 @@ def build_parser() -> argparse.ArgumentParser:
 START_CHOICES = ("fork", "exec")
 
 
-class FlightProcess:
-    """One flight process started with ``subprocess.Popen`` (exec), reaped with ``wait4``: the part
-    of ``Popen`` :func:`run_sitl` uses, and :attr:`cpu_s`, its CPU seconds (with its reaped
-    children's: the companion's writer and solver), as :class:`companion._fork.ForkedChild` has."""
+class FlightProcess(Reaped):
+    """One flight process started with ``subprocess.Popen`` (exec), reaped with ``wait4``
+    (:class:`companion._fork.Reaped`, as a forked one is): :attr:`cpu_s` its CPU seconds, with its
+    reaped children's (the companion's writer and solver)."""
 
     def __init__(self, popen: subprocess.Popen[bytes]) -> None:
         self.popen = popen
         self.pid = popen.pid
+        self.name = " ".join(map(str, popen.args)) if isinstance(popen.args, list) else str(popen.args)
         self.stdout = popen.stdout
-        self.returncode: int | None = None
-        self.cpu_s: float | None = None
 
-    def _reap(self, flags: int) -> None:
+    def _reaped(self) -> None:
+        self.popen.returncode = self.returncode  # Popen must not wait for a pid that is gone
+
+
+def stop_process(proc: Any, timeout_s: float) -> None:
+    """SIGTERM to ``proc`` if it is still running, SIGKILL after ``timeout_s``; reaped either way."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
         try:
-            done, status, ru = os.wait4(self.pid, flags)
-        except ChildProcessError:  # reaped elsewhere: Popen's own figure, no CPU
-            self.returncode = self.popen.poll()
-            return
-        if done:
-            self.returncode = self.popen.returncode = os.waitstatus_to_exitcode(status)
-            self.cpu_s = ru.ru_utime + ru.ru_stime
-
-    def poll(self) -> int | None:
-        if self.returncode is None:
-            self._reap(os.WNOHANG)
-        return self.returncode
-
-    def wait(self, timeout: float | None = None) -> int:
-        t_end = None if timeout is None else time.monotonic() + timeout
-        while self.poll() is None:
-            if t_end is None:
-                self._reap(0)
-            elif time.monotonic() > t_end:
-                raise subprocess.TimeoutExpired(self.popen.args, timeout or 0.0)
-            else:
-                time.sleep(0.002)
-        assert self.returncode is not None
-        return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.returncode is None:
-            self.popen.send_signal(sig)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
 
 
 def start_program(cmd: list[str], env: dict[str, str], *, stdout: int, start: str = "fork") -> Any:
@@ -182,10 +162,11 @@ def start_program(cmd: list[str], env: dict[str, str], *, stdout: int, start: st
 
     if cmd[:1] != ["-m"] or len(cmd) < 2:
         raise ValueError(f"cmd: ['-m', MODULE, *argv], not {cmd!r}")
-    if start == "fork" and hasattr(os, "fork") and single_threaded():
+    if start == "fork" and hasattr(os, "fork"):
         import importlib
 
-        module = importlib.import_module(cmd[1])
+        module = importlib.import_module(cmd[1])  # before the check: an import could start a thread
+    if start == "fork" and hasattr(os, "fork") and single_threaded():
         argv = cmd[2:]
 
         def main() -> int | None:
@@ -369,14 +350,12 @@ def _finish(comp: Any, plant: Any, timeout_s: float, log: Callable[[str], None])
     deadline = time.monotonic() + timeout_s
     while comp.poll() is None:
         if plant.poll() not in (None, 0):  # the plant refused or crashed: nothing will ever fly
-            comp.send_signal(signal.SIGTERM)
-            comp.wait(timeout=20)
+            stop_process(comp, 20.0)
             reader.join(timeout=5)
             raise SitlError(f"the plant exited with status {plant.returncode} (its error is above); "
                             "the companion was stopped", status=2 if plant.returncode == 2 else 1)
         if time.monotonic() > deadline:
-            comp.send_signal(signal.SIGTERM)
-            comp.wait(timeout=20)
+            stop_process(comp, 20.0)
             log("sitl: timed out; companion stopped")
             break
         time.sleep(0.05)
@@ -389,7 +368,10 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     out_dir = run_dir(args)
     mcap_path = out_dir / "flight.mcap"
     port = free_udp_port()
-    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    from protocol.process import DIE_WITH_PARENT_ENV
+
+    # both die with this process, exec'd or forked: a plant serves until told to stop
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **{DIE_WITH_PARENT_ENV: str(os.getpid())})
     comp_cmd, plant_cmd = flight_commands(args, port, mcap_path)
     notes = list(notes or [])
     log(f"sitl: {args.controller} on {args.model}, {args.clock}, {args.reference} {args.amplitude:g} deg, "
@@ -407,29 +389,20 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     try:
         with claim.pinned():
             comp = start_program(comp_cmd, env, stdout=subprocess.PIPE, start=start)
-        # the listener (udpin) must be up before the plant's first datagram (its HEARTBEAT) matters
-        wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
-        with claim.pinned():
-            plant = start_program(plant_cmd, env, stdout=subprocess.DEVNULL, start=start)
         started = "exec" if isinstance(comp, FlightProcess) else "fork"
+        plant = None
         try:
+            # the listener (udpin) must be up before the plant's first datagram (its HEARTBEAT) matters
+            wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
+            with claim.pinned():
+                plant = start_program(plant_cmd, env, stdout=subprocess.DEVNULL, start=start)
             comp_out = _finish(comp, plant, args.timeout, log)
-        except BaseException:  # Ctrl-C, or SIGTERM (main): the companion closes its recording, then the plant stops
-            if comp.poll() is None:
-                comp.send_signal(signal.SIGTERM)
-                try:
-                    comp.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    comp.kill()
+        except BaseException:  # Ctrl-C, or SIGTERM (main), at any stage: the companion stops (closing its recording once it flies)
+            stop_process(comp, 20.0)
             raise
         finally:
-            if plant.poll() is None:
-                plant.send_signal(signal.SIGTERM)
-                try:
-                    plant.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    plant.kill()
-                    plant.wait(timeout=10)
+            if plant is not None:  # the plant serves until told to stop
+                stop_process(plant, 10.0)
     finally:
         claim.close()
     wall = time.monotonic() - t0
@@ -591,7 +564,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2
+    stopped_by: list[int] = []
+
     def _terminated(signum: int, _frame: object) -> None:
+        stopped_by.append(signum)
         raise KeyboardInterrupt  # as Ctrl-C: the flight's processes are stopped, its recording closed
 
     signal.signal(signal.SIGTERM, _terminated)
@@ -601,8 +577,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return exc.status
     except KeyboardInterrupt:
-        print(f"sitl: interrupted; what was flown is in {Path(args.out) / 'flight.mcap'}", file=sys.stderr)
-        return 130
+        mcap = Path(args.out) / "flight.mcap"
+        print(f"sitl: interrupted; what was flown is in {mcap}" if mcap.exists()
+              else "sitl: interrupted before the companion recorded anything", file=sys.stderr)
+        return 128 + (stopped_by[0] if stopped_by else signal.SIGINT)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

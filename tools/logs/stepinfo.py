@@ -31,7 +31,8 @@ def step_info(yout: ArrayLike, t: ArrayLike, yfinal: float, settling_threshold: 
 
     Raises ``IndexError`` where the response never reaches one of the rise limits, as
     python-control does; ``ValueError`` for a ``t`` of another length, or a zero or non-finite
-    ``yfinal`` (for which python-control takes the last sample instead: say it here).
+    ``yfinal`` (python-control then takes the last sample for a zero one, and gives NaN figures for
+    a non-finite one: the caller decides what to pass).
     """
     y = np.array(yout, dtype=float).reshape(-1)
     T = np.squeeze(np.asarray(t))
