@@ -121,7 +121,9 @@ def test_an_interrupted_flight_leaves_nothing_behind(tmp_path: Path, start: str,
     assert _session_members(p.pid) == []
     f = read_columns(str(mcap), decode=[topics.CONTROL])
     c = f.topic(topics.CONTROL)
-    assert c is not None and len(c["t_s"]) > 50  # what was flown is in the file
+    # what was flown is in the file, readable: at least the first chunk the test waited for (20 kB,
+    # about 1 s of a real-time flight at 50 Hz), however soon the signal came after it
+    assert c is not None and len(c["t_s"]) >= 25
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
