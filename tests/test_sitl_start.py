@@ -143,3 +143,22 @@ def test_a_stop_while_the_flight_starts_leaves_nothing_behind(tmp_path: Path) ->
     while _session_members(p.pid) and time.monotonic() < t_end:
         time.sleep(0.1)
     assert _session_members(p.pid) == []
+
+
+def test_main_in_a_process_that_goes_on_leaves_its_signal_handler_as_it_was(tmp_path: Path) -> None:
+    import threading
+
+    from tools import sitl
+
+    before = signal.getsignal(signal.SIGTERM)
+    argv = ["--controller", "pi", "--duration", "2", "--no-plot", "--json"]
+    assert sitl.main([*argv, "--out", str(tmp_path / "main")]) == 0
+    assert signal.getsignal(signal.SIGTERM) is before
+    # from a thread (no handler may be set there; the process has threads, so the flight is exec'd)
+    res: list[int] = []
+    th = threading.Thread(target=lambda: res.append(sitl.main([*argv, "--out", str(tmp_path / "thread")])))
+    th.start()
+    th.join(180)
+    assert res == [0]
+    s = json.loads((tmp_path / "thread" / "summary.json").read_text())
+    assert s["start"] == "exec" and s["cpu_s"]["all"] > 0

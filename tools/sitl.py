@@ -570,7 +570,11 @@ def main(argv: list[str] | None = None) -> int:
         stopped_by.append(signum)
         raise KeyboardInterrupt  # as Ctrl-C: the flight's processes are stopped, its recording closed
 
-    signal.signal(signal.SIGTERM, _terminated)
+    import threading
+
+    # only the main thread may set a handler; the caller's own is back afterwards (main called in
+    # a process that goes on: a test, a notebook)
+    previous = signal.signal(signal.SIGTERM, _terminated) if threading.current_thread() is threading.main_thread() else None
     try:
         summary = run_sitl(args, log=lambda m: print(m, file=sys.stderr, flush=True), notes=notes)
     except SitlError as exc:
@@ -581,6 +585,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl: interrupted; what was flown is in {mcap}" if mcap.exists()
               else "sitl: interrupted before the companion recorded anything", file=sys.stderr)
         return 128 + (stopped_by[0] if stopped_by else signal.SIGINT)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:
