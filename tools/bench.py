@@ -369,8 +369,8 @@ is paid once in it, as in a campaign, not in every sixth flight as with 12."""
 def bench_campaign(n_flights: int = CAMPAIGN_BENCH_FLIGHTS, duration: float = 30.0,
                    startup_flights: int = 4) -> dict[str, Any]:
     """Flights per minute on one worker, the local pool and a local Dask cluster, side by side, and
-    what one flight costs end to end: started as two ``python -m`` processes (as ``tools sitl``
-    does; the baseline) against forked by the warm launcher."""
+    what one flight costs end to end: started as two ``python -m`` processes (the campaign's exec
+    mode, as ``tools sitl --start exec``; the baseline) against forked by the warm launcher."""
     from tools.campaign.cli import run_campaign
     from tools.campaign.executors import default_workers
     from tools.campaign.flight import Launcher, fly_run
@@ -437,7 +437,7 @@ def bench_campaign(n_flights: int = CAMPAIGN_BENCH_FLIGHTS, duration: float = 30
         lines.append(f"  {pool['workers']} against 1: {out['ratio_pool_over_one_worker']:.2f}x the flights per "
                      f"minute (before: {PREVIOUS_CAMPAIGN_RATIO:.2f}x)")
     for mode, p in per.items():
-        label = "python -m (as tools sitl)" if mode == "exec" else "forked by the launcher"
+        label = "python -m, exec'd      " if mode == "exec" else "forked by the launcher"
         lines.append(f"  one {duration:g} s flight, {label:<26}: {p['flight_wall_s_median']:.2f} s end to end "
                      f"(min {p['flight_wall_s_min']:.2f}), start-up to first tick {p['startup_s_median']:.2f} s")
     print("\n".join(lines), file=sys.stderr)
