@@ -437,7 +437,7 @@ def bench_campaign(n_flights: int = CAMPAIGN_BENCH_FLIGHTS, duration: float = 30
         lines.append(f"  {pool['workers']} against 1: {out['ratio_pool_over_one_worker']:.2f}x the flights per "
                      f"minute (before: {PREVIOUS_CAMPAIGN_RATIO:.2f}x)")
     for mode, p in per.items():
-        label = "python -m, exec'd      " if mode == "exec" else "forked by the launcher"
+        label = "python -m, exec'd" if mode == "exec" else "forked by the launcher"
         lines.append(f"  one {duration:g} s flight, {label:<26}: {p['flight_wall_s_median']:.2f} s end to end "
                      f"(min {p['flight_wall_s_min']:.2f}), start-up to first tick {p['startup_s_median']:.2f} s")
     print("\n".join(lines), file=sys.stderr)
