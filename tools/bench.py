@@ -191,59 +191,30 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
                      start: str = "fork") -> dict[str, Any]:
     """CPU seconds of one recorded flight, per process: plant, companion (its flight process) and writer.
 
-    The two processes are started as ``tools sitl`` starts them (:func:`tools.sitl.start_program`:
-    forks of this process unless ``start`` is ``"exec"``; a lockstep pair on one CPU unless ``cpu``
-    is ``"off"``: :mod:`tools.cpu`) and reaped with ``wait4``, whose figure for the companion
-    includes its writer (a child it waits for); the writer reports its own time at close, and the
-    companion's flight process is the difference.
+    Flown by ``tools sitl``'s own :func:`tools.sitl.run_sitl` (forks of this process unless
+    ``start`` is ``"exec"``; a lockstep pair on one CPU unless ``cpu`` is ``"off"``:
+    :mod:`tools.cpu`; ``plant_args`` added to the plant's options), whose summary gives each
+    process's CPU from ``wait4``: the companion's includes its writer (a child it waits for); the
+    writer reports its own time at close, and the companion's flight process is the difference.
     """
-    import subprocess
+    from tools.sitl import build_parser, run_sitl
 
-    from protocol.process import DIE_WITH_PARENT_ENV
-    from tools.cpu import claim_for
-    from tools.sitl import (
-        FlightProcess,
-        build_parser,
-        flight_commands,
-        free_udp_port,
-        start_program,
-        stop_process,
-        wait_udp_bound,
-    )
-
-    with tempfile.TemporaryDirectory() as tmp, claim_for(clock, cpu) as claim, claim.pinned():
+    with tempfile.TemporaryDirectory() as tmp:
         args = build_parser().parse_args(["--clock", clock, "--rate", f"{rate:g}", "--duration", f"{duration:g}",
-                                          "--controller", controller, "--no-plot", "--out", tmp])
-        port = free_udp_port()
-        comp_cmd, plant_cmd = flight_commands(args, port, os.path.join(tmp, "flight.mcap"))
-        env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **claim.env(),
-                   **{DIE_WITH_PARENT_ENV: str(os.getpid())})
-        t0 = time.monotonic()
-        comp = start_program(comp_cmd, env, stdout=subprocess.PIPE, start=start)
-        plant = None
-        try:
-            wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
-            plant = start_program([*plant_cmd, *plant_args], env, stdout=subprocess.DEVNULL, start=start)
-            assert comp.stdout is not None
-            comp_out = comp.stdout.read().decode("utf-8", "replace")
-            comp.wait()
-            wall = time.monotonic() - t0
-        except BaseException:  # Ctrl-C: no flight left behind
-            stop_process(comp, 20.0)
-            raise
-        finally:
-            if plant is not None:
-                stop_process(plant, 10.0)  # the plant serves until told to stop, as tools sitl does
-    if comp.cpu_s is None or plant is None or plant.cpu_s is None:
-        raise RuntimeError(f"the {controller} flight's processes were not reaped here (companion exit {comp.returncode})")
-    summary = json.loads(comp_out) if comp_out.strip().startswith("{") else {}
+                                          "--controller", controller, "--no-plot", "--out", tmp, "--cpu", cpu,
+                                          "--start", start])
+        args.plant_extra = list(plant_args)
+        s = run_sitl(args, log=lambda _m: None)
+    if s["cpu_s"] is None:
+        raise RuntimeError(f"the {controller} flight's processes were not reaped here (companion exit {s['companion_exit']})")
+    summary = s["companion"]
     rec = summary.get("recorder") or {}
-    both = float(comp.cpu_s)
+    both, plant_s = float(s["cpu_s"]["companion_and_writer"]), float(s["cpu_s"]["plant"])
     writer = rec.get("writer_cpu_s")
-    plant_s = float(plant.cpu_s)
+    wall, claim_cpu, started = s["wall_time_s"], s["cpu"], s["start"]
     out: dict[str, Any] = {"clock": clock, "rate_hz": rate, "duration_s": duration, "controller": controller,
-                           "wall_s": wall, "cpu_s": {"plant": plant_s, "companion_and_writer": both}, "cpu": claim.cpu,
-                           "start": "exec" if isinstance(comp, FlightProcess) else "fork"}
+                           "wall_s": wall, "cpu_s": {"plant": plant_s, "companion_and_writer": both}, "cpu": claim_cpu,
+                           "start": started}
     if writer is not None:
         out["cpu_s"].update({"companion": both - writer, "writer": writer})
     out["cpu_s"]["all"] = plant_s + both
