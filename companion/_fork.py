@@ -19,7 +19,6 @@ import time
 from collections.abc import Callable, Mapping
 from typing import IO
 
-from protocol.process import die_with_parent as _die_with_parent
 from protocol.process import exit_with, name_process
 
 __all__ = ["single_threaded", "Reaped", "ForkedChild"]
@@ -115,9 +114,6 @@ class ForkedChild(Reaped):
     line_buffered : bool
         The child's ``sys.stdout`` and ``sys.stderr`` flushed at every line, as ``PYTHONUNBUFFERED``
         makes them in an exec'd interpreter (a log read while the child runs).
-    die_with_parent : bool
-        SIGTERM to the child when this process ends (Linux, :func:`protocol.process.die_with_parent`):
-        for a flight's processes, which must not fly on for a tool killed outright.
     process_name : str, optional
         The child's name as ``ps -o comm`` and ``top`` show it (:func:`protocol.process.name_process`):
         a fork keeps this process's command line.
@@ -127,8 +123,7 @@ class ForkedChild(Reaped):
 
     def __init__(self, main: Callable[[], int | None], name: str, *, stdin: int = subprocess.PIPE,
                  stdout: int = subprocess.PIPE, env: Mapping[str, str] | None = None,
-                 line_buffered: bool = False, die_with_parent: bool = False,
-                 process_name: str | None = None) -> None:
+                 line_buffered: bool = False, process_name: str | None = None) -> None:
         for what, how in (("stdin", stdin), ("stdout", stdout)):
             if how not in (subprocess.PIPE, subprocess.DEVNULL):
                 raise ValueError(f"{what}: subprocess.PIPE or subprocess.DEVNULL, not {how!r}")
@@ -137,7 +132,6 @@ class ForkedChild(Reaped):
         out_r, out_w = os.pipe() if stdout == subprocess.PIPE else (-1, os.open(os.devnull, os.O_WRONLY))
         sys.stdout.flush()
         sys.stderr.flush()
-        parent = os.getpid()
         # Ctrl-C or SIGTERM held while forking: a handler run in the middle of the fork (in an
         # after-fork hook) has its exception dropped, and the stop would be lost; the parent takes
         # it straight after, the child once its handlers are its own
@@ -158,8 +152,6 @@ class ForkedChild(Reaped):
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 signal.signal(signal.SIGHUP, signal.SIG_DFL)
                 signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-                if die_with_parent:  # after SIGTERM is the default again: it would raise in the parent's handler
-                    _die_with_parent(signal.SIGTERM, parent)
                 if env is not None:
                     os.environ.clear()
                     os.environ.update(env)

@@ -55,12 +55,11 @@ DIE_WITH_PARENT_ENV = "ROLLPILOT_DIE_WITH_PARENT"
 def die_with_parent_if_asked() -> None:
     """:func:`die_with_parent` when :data:`DIE_WITH_PARENT_ENV` names this process's parent (a
     process started by hand, or by another program, is left alone)."""
-    value = os.environ.get(DIE_WITH_PARENT_ENV, "")
     try:
-        parent = int(value)
+        parent = int(os.environ.get(DIE_WITH_PARENT_ENV, ""))
     except ValueError:
         return
-    if parent > 1:
+    if parent > 1 and parent == os.getppid():  # not a grandchild's inherited variable
         die_with_parent(parent=parent)
 
 

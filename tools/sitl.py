@@ -155,18 +155,23 @@ def start_program(cmd: list[str], env: dict[str, str], *, stdout: int, start: st
     process: with ``start="fork"`` a fork of this process running ``MODULE.main(argv)`` (its imports
     already made here), else, or where this process has threads (a fork is unsafe then), an exec'd
     interpreter. ``stdout`` is ``subprocess.PIPE`` (bytes) or ``subprocess.DEVNULL``; stdin is
-    ``/dev/null`` and stderr this process's; a fork is named after its program (``ps -o comm``:
-    ``companion``, ``plantsim``) and is sent SIGTERM if this process dies. The result has ``poll``, ``wait``, ``send_signal``,
-    ``kill``, ``pid``, ``stdout``, ``returncode`` and, once reaped, ``cpu_s``."""
+    ``/dev/null`` and stderr this process's. Either way the process dies with this one (its CLI
+    arms that from :data:`protocol.process.DIE_WITH_PARENT_ENV`, set here: a plant serves until
+    told to stop), and a fork is named after its program (``ps -o comm``: ``companion``,
+    ``plantsim``). The result has ``poll``, ``wait``, ``send_signal``, ``kill``, ``pid``,
+    ``stdout``, ``returncode`` and, once reaped, ``cpu_s``."""
+    import importlib
+
     from companion._fork import ForkedChild, single_threaded
+    from protocol.process import DIE_WITH_PARENT_ENV
 
     if cmd[:1] != ["-m"] or len(cmd) < 2:
         raise ValueError(f"cmd: ['-m', MODULE, *argv], not {cmd!r}")
-    if start == "fork" and hasattr(os, "fork"):
-        import importlib
-
+    env = {**env, DIE_WITH_PARENT_ENV: str(os.getpid())}
+    fork = start == "fork" and hasattr(os, "fork")
+    if fork:
         module = importlib.import_module(cmd[1])  # before the check: an import could start a thread
-    if start == "fork" and hasattr(os, "fork") and single_threaded():
+    if fork and single_threaded():
         argv = cmd[2:]
 
         def main() -> int | None:
@@ -174,7 +179,7 @@ def start_program(cmd: list[str], env: dict[str, str], *, stdout: int, start: st
             return module.main(argv)
 
         return ForkedChild(main, cmd[1], stdin=subprocess.DEVNULL, stdout=stdout, env=env, line_buffered=True,
-                           die_with_parent=True, process_name=cmd[1].split(".")[0])
+                           process_name=cmd[1].split(".")[0])
     return FlightProcess(subprocess.Popen([sys.executable, *cmd], stdin=subprocess.DEVNULL, stdout=stdout, env=env))
 
 
@@ -368,10 +373,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
     out_dir = run_dir(args)
     mcap_path = out_dir / "flight.mcap"
     port = free_udp_port()
-    from protocol.process import DIE_WITH_PARENT_ENV
-
-    # both die with this process, exec'd or forked: a plant serves until told to stop
-    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1", **{DIE_WITH_PARENT_ENV: str(os.getpid())})
+    env = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
     comp_cmd, plant_cmd = flight_commands(args, port, mcap_path)
     notes = list(notes or [])
     log(f"sitl: {args.controller} on {args.model}, {args.clock}, {args.reference} {args.amplitude:g} deg, "
