@@ -21,7 +21,6 @@ import sys
 import time
 
 from companion.mcap_file import RecordingFile, Tee
-from protocol.process import leave_pinned_cpu
 
 __all__ = ["KIND_RX", "KIND_REJECTED", "KIND_TX", "KIND_JSON", "KIND_META", "KIND_FLUSH", "HEADER", "main"]
 
@@ -93,7 +92,9 @@ def main(argv: list[str] | None = None) -> int:
         os.nice(10)  # below the control loop: woken by its writes, it must not preempt it
     except OSError:
         pass
-    leave_pinned_cpu()  # off a lockstep pair's one CPU: there it would wait for the pair's turns
+    # on a lockstep pair's one CPU (tools.cpu) it stays there, at nice 10: it catches up in a few
+    # long reads while the pair takes turns, and the flight costs a fifth less CPU in all than with
+    # the writer beside it on another CPU (docs/design.md, "CPU per flight")
     if max_bytes > 0:
         # a size cap (an SD card's worth, say): past it writes fail with EFBIG, handled like a full disk
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -174,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         fw.stats["live"] = live.summary()
     ru = resource.getrusage(resource.RUSAGE_SELF)
     fw.stats["cpu_s"] = ru.ru_utime + ru.ru_stime  # this process's own CPU, for the flight's cost figures
+    if hasattr(os, "sched_getaffinity"):
+        fw.stats["cpus"] = sorted(os.sched_getaffinity(0))
     try:
         out.write(json.dumps(fw.stats) + "\n")
         out.flush()

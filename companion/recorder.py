@@ -69,6 +69,7 @@ class RecorderStats:
     enqueue_ns_total: int = 0
     write_ns_max: int = 0  # worst single record in the writer process
     writer_cpu_s: float | None = None  # the writer process's CPU time (user + system) [s], at close
+    writer_cpus: list[int] | None = None  # the CPUs the writer process may run on, at close (Linux)
     topics: dict[str, int] = field(default_factory=dict)
 
 
@@ -311,6 +312,8 @@ class Recorder:
                     setattr(self.stats, k, st.get(k, getattr(self.stats, k)))
                 if st.get("cpu_s") is not None:
                     self.stats.writer_cpu_s = float(st["cpu_s"])
+                if isinstance(st.get("cpus"), list):
+                    self.stats.writer_cpus = [int(c) for c in st["cpus"]]
                 if st.get("error"):
                     self.stats.error = st["error"]
                 break

@@ -65,6 +65,15 @@ def test_the_summary_gives_each_process_s_cpu(both: dict[str, dict]) -> None:
         assert cpu["plant"] > 0 and abs(cpu["all"] - cpu["plant"] - cpu["companion_and_writer"]) < 1e-9
 
 
+def test_a_pinned_flight_s_writer_stays_on_the_pair_s_cpu(both: dict[str, dict]) -> None:
+    """The recorder's writer works on the lockstep pair's one CPU (a fifth less CPU per flight than
+    beside it on another one), forked or exec'd; an unpinned flight's writer is left where it was."""
+    for s in both.values():
+        cpus = s["companion"]["recorder"]["writer_cpus"]
+        if sys.platform.startswith("linux"):
+            assert cpus == ([s["cpu"]] if s["cpu"] is not None else sorted(os.sched_getaffinity(0)))
+
+
 def test_the_text_summary_says_how_it_started(tmp_path: Path) -> None:
     p = subprocess.run([sys.executable, "-m", "tools", "sitl", "--controller", "pi", "--duration", "3", "--no-plot",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)

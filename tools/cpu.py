@@ -6,10 +6,13 @@ wakes a CPU that went idle; on a virtual machine that is the dearest part of a t
 CPU they hand over on it, and a 120 s flight costs about a quarter less CPU in all (measured by
 ``python -m tools.bench_baseline``, which flies both ways; docs/design.md, "CPU per flight").
 
-The helpers that work beside the pair rather than taking turns with it go back to the CPUs the
+The helper that works beside the pair rather than taking turns with it goes back to the CPUs the
 flight had (:meth:`CpuClaim.env`): plan's solver process, which solves ahead while its flight
-flies on, and the recorder's writer (at nice 10 on the pair's CPU it waited for their turns, and
-the companion for it once the pipe was full: 37-58 ms stalls of a ``plan`` flight).
+flies on. The recorder's writer stays on the pair's CPU at nice 10: it catches up in a few long
+reads while the pair takes turns (and in their waits), and the flight costs a fifth less CPU in all
+than with the writer working at the same time on another CPU of this machine, whose two CPUs slow
+each other down when both are busy; a lone flight's wall time grows by about a tenth, a campaign's
+pool flies more flights a minute (docs/design.md, "CPU per flight").
 
 Which CPU: a flight claims one with a lock file
 (``flock``, released when the claim is closed or its process dies), so two flights of this
