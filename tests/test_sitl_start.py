@@ -171,3 +171,33 @@ def test_main_in_a_process_that_goes_on_leaves_its_signal_handler_as_it_was(tmp_
     assert res == [0]
     s = json.loads((tmp_path / "thread" / "summary.json").read_text())
     assert s["start"] == "exec" and s["cpu_s"]["all"] > 0
+
+
+def test_a_companion_that_refuses_its_options_exits_2_and_no_plant_starts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                           capfd: pytest.CaptureFixture[str]) -> None:
+    """The companion exits before it listens (its options refused): the tool says so and exits with
+    the companion's 2, and never starts a plant that would wait for a peer that is not there."""
+    from tools import sitl
+
+    real_commands, real_start = sitl.flight_commands, sitl.start_program
+    started: list[list[str]] = []
+
+    def refused(args, port, mcap_path):  # a real companion, given an option it does not have
+        comp, plant = real_commands(args, port, mcap_path)
+        return [*comp, "--no-such-option"], plant
+
+    def start(cmd, env, **kw):
+        started.append(cmd)
+        return real_start(cmd, env, **kw)
+
+    monkeypatch.setattr(sitl, "flight_commands", refused)
+    monkeypatch.setattr(sitl, "start_program", start)
+    for how in ("fork", "exec"):
+        started.clear()
+        code = sitl.main(["--controller", "pi", "--duration", "2", "--no-plot", "--start", how,
+                          "--out", str(tmp_path / how)])
+        err = capfd.readouterr().err
+        assert code == 2, err
+        assert "the companion exited with status 2 before the flight started" in err
+        assert "--no-such-option" in err  # the companion's own error, above the tool's
+        assert len(started) == 1 and "companion" in " ".join(started[0])  # no plant

@@ -368,6 +368,18 @@ def _finish(comp: Any, plant: Any, timeout_s: float, log: Callable[[str], None])
     return b"".join(chunks).decode("utf-8", "replace")
 
 
+def _never_listened(comp: Any) -> None:
+    """The companion exited before it listened on the flight's port (it refused its options: its
+    error is above), or did not listen within the wait: no plant is started, and the tool exits
+    with the companion's 2 for a refusal."""
+    code = comp.poll()
+    if code is None:
+        stop_process(comp, 20.0)
+        raise SitlError("the companion did not listen on the flight's UDP port within 30 s; it was stopped")
+    raise SitlError(f"the companion exited with status {code} before the flight started (its error is above)",
+                    status=2 if code == 2 else 1)
+
+
 def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes: list[str] | None = None) -> dict[str, Any]:
     default_controller(args)
     out_dir = run_dir(args)
@@ -395,7 +407,8 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
         plant = None
         try:
             # the listener (udpin) must be up before the plant's first datagram (its HEARTBEAT) matters
-            wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None)
+            if not wait_udp_bound(port, 30.0, alive=lambda: comp.poll() is None):
+                _never_listened(comp)
             with claim.pinned():
                 plant = start_program(plant_cmd, env, stdout=subprocess.DEVNULL, start=start)
             comp_out = _finish(comp, plant, args.timeout, log)
