@@ -145,3 +145,28 @@ def test_resume_refuses_another_campaigns_directory(tmp_path):
                        capture_output=True, text=True, env=ENV, timeout=60)
     assert r.returncode == 2 and "--resume" in r.stderr and "not runs of" in r.stderr, r.stderr
     assert not (out / "runs").exists()  # nothing flown
+
+
+def test_a_campaign_killed_outright_leaves_no_exec_d_flight_behind(tmp_path):
+    """--launch exec starts each flight as two python -m processes of their own sessions (no Ctrl-C
+    reaches them): SIGKILL to the campaign alone, nothing of its is left flying."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC)
+    out = tmp_path / "out"
+    mark = uuid.uuid4().hex
+    p = subprocess.Popen([sys.executable, "-m", "tools", "campaign", str(spec), "--out", str(out), "--workers", "1",
+                          "--launch", "exec", "--no-plots"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True, env=dict(ENV, ROLLPILOT_TEST_MARK=mark), start_new_session=True)
+    try:
+        _wait_flying(out, p)
+        end = time.monotonic() + 20
+        while not (any("companion" in c for c in _ours(mark)) and any("plantsim" in c for c in _ours(mark))):
+            assert time.monotonic() < end, _ours(mark)  # the plant starts once the companion listens
+            time.sleep(0.05)
+        os.kill(p.pid, signal.SIGKILL)  # the campaign's process only, not its group
+        p.wait(30)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    _no_process_left(mark)

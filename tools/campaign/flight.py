@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from protocol.process import DIE_WITH_PARENT_ENV
 from tools.campaign.spec import RUN_KEYS, run_id
 from tools.cpu import CpuClaim, claim_cpu, unpinned_env
 
@@ -310,7 +311,9 @@ def _exec_flight(req: dict[str, Any]) -> dict[str, Any]:
 def _exec_flight_on(req: dict[str, Any], claim: CpuClaim) -> dict[str, Any]:
     from tools.sitl import wait_udp_bound
 
-    env = {**flight_env(), **claim.env()}
+    # both die with this process (protocol.process.die_with_parent_if_asked): a worker or campaign
+    # killed outright leaves no plant waiting for ever for its lockstep peer
+    env = {**flight_env(), **claim.env(), DIE_WITH_PARENT_ENV: str(os.getpid())}
     t0 = time.monotonic()
     marks: dict[str, float] = {}
     with open(req["companion_out"], "wb") as out, open(req["companion_log"], "wb") as clog, \
