@@ -552,8 +552,12 @@ def format_summary(s: dict[str, Any]) -> str:
     comp = s.get("companion", {})
     rec = comp.get("recorder") or {}
     if rec:
+        # lockstep records losslessly: once the writer (on the pair's CPU) is behind, a full pipe
+        # holds the companion, and the plant with it, until the writer has caught up
+        waits = " (lockstep: a full pipe waits for the writer)" if s.get("clock") == "lockstep" else ""
         lines.append(f"recording: {rec.get('written', 0)} messages, {rec.get('dropped', 0)} dropped, "
-                     f"enqueue max {rec.get('enqueue_ns_max', 0) / 1e3:.1f} us, writer worst {rec.get('write_ns_max', 0) / 1e3:.0f} us")
+                     f"enqueue max {rec.get('enqueue_ns_max', 0) / 1e3:.1f} us{waits}, "
+                     f"writer worst {rec.get('write_ns_max', 0) / 1e3:.0f} us")
     cpu = s.get("cpu_s")
     if cpu:
         writer = f", its writer {cpu['writer']:.2f}" if "writer" in cpu else ""
