@@ -370,11 +370,10 @@ def _finish(comp: Any, plant: Any, timeout_s: float, log: Callable[[str], None])
 
 def _never_listened(comp: Any) -> None:
     """The companion exited before it listened on the flight's port (it refused its options: its
-    error is above), or did not listen within the wait: no plant is started, and the tool exits
-    with the companion's 2 for a refusal."""
+    error is above), or did not listen within the wait (the caller then stops it): no plant is
+    started, and the tool exits with the companion's 2 for a refusal."""
     code = comp.poll()
     if code is None:
-        stop_process(comp, 20.0)
         raise SitlError("the companion did not listen on the flight's UDP port within 30 s; it was stopped")
     raise SitlError(f"the companion exited with status {code} before the flight started (its error is above)",
                     status=2 if code == 2 else 1)
