@@ -21,8 +21,15 @@ import sys
 import time
 
 from companion.mcap_file import RecordingFile, Tee
+from protocol.process import leave_pinned_cpu
 
-__all__ = ["KIND_RX", "KIND_REJECTED", "KIND_TX", "KIND_JSON", "KIND_META", "KIND_FLUSH", "HEADER", "main"]
+__all__ = ["KIND_RX", "KIND_REJECTED", "KIND_TX", "KIND_JSON", "KIND_META", "KIND_FLUSH", "HEADER", "WRITER_BESIDE_ENV",
+           "main"]
+
+WRITER_BESIDE_ENV = "ROLLPILOT_WRITER_BESIDE"
+"""Set (non-empty): the writer of a pinned lockstep flight goes back to the CPUs the flight had, beside
+the pair, as it did before it stayed on the pair's CPU; ``python -m tools bench --only flight``
+flies it so to compare the two."""
 
 HEADER = struct.Struct("<IB")
 STAMP = struct.Struct("<qq")  # log_time_ns, publish_time_ns (0: none)
@@ -95,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     # on a lockstep pair's one CPU (tools.cpu) it stays there, at nice 10: it catches up in a few
     # long reads while the pair takes turns, and the flight costs a fifth less CPU in all than with
     # the writer beside it on another CPU (docs/design.md, "CPU per flight")
+    if os.environ.get(WRITER_BESIDE_ENV):
+        leave_pinned_cpu()
     if max_bytes > 0:
         # a size cap (an SD card's worth, say): past it writes fail with EFBIG, handled like a full disk
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)

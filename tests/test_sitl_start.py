@@ -74,6 +74,18 @@ def test_a_pinned_flight_s_writer_stays_on_the_pair_s_cpu(both: dict[str, dict])
             assert cpus == ([s["cpu"]] if s["cpu"] is not None else sorted(os.sched_getaffinity(0)))
 
 
+def test_the_writer_goes_beside_the_pair_when_asked(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """ROLLPILOT_WRITER_BESIDE (the flight bench's comparison): the writer back on the CPUs the
+    flight had, as it was before it stayed on the pair's."""
+    if not sys.platform.startswith("linux") or len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two CPUs and Linux's affinity")
+    monkeypatch.setenv("ROLLPILOT_WRITER_BESIDE", "1")
+    s = _fly(tmp_path / "beside", "fork")
+    if s["cpu"] is None:
+        pytest.skip("no CPU was free to pin the flight to")
+    assert s["companion"]["recorder"]["writer_cpus"] == sorted(os.sched_getaffinity(0))
+
+
 def test_the_text_summary_says_how_it_started(tmp_path: Path) -> None:
     p = subprocess.run([sys.executable, "-m", "tools", "sitl", "--controller", "pi", "--duration", "3", "--no-plot",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)

@@ -188,12 +188,13 @@ def bench_sitl(clock: str, rate: float, duration: float, controller: str = "pi-f
 
 def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: str = "ff-2dof",
                      clock: str = "lockstep", plant_args: tuple[str, ...] = (), cpu: str = "auto",
-                     start: str = "fork") -> dict[str, Any]:
+                     start: str = "fork", env: dict[str, str] | None = None) -> dict[str, Any]:
     """CPU seconds of one recorded flight, per process: plant, companion (its flight process) and writer.
 
     Flown by ``tools sitl``'s own :func:`tools.sitl.run_sitl` (forks of this process unless
     ``start`` is ``"exec"``; a lockstep pair on one CPU unless ``cpu`` is ``"off"``:
-    :mod:`tools.cpu`; ``plant_args`` added to the plant's options), whose summary gives each
+    :mod:`tools.cpu`; ``plant_args`` added to the plant's options; ``env`` added to the flight's
+    environment), whose summary gives each
     process's CPU from ``wait4``: the companion's includes its writer (a child it waits for); the
     writer reports its own time at close, and the companion's flight process is the difference.
     """
@@ -204,7 +205,16 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
                                           "--controller", controller, "--no-plot", "--out", tmp, "--cpu", cpu,
                                           "--start", start])
         args.plant_extra = list(plant_args)
-        s = run_sitl(args, log=lambda _m: None)
+        before = {k: os.environ.get(k) for k in (env or {})}
+        os.environ.update(env or {})  # a fork inherits this process's environment, an exec'd process run_sitl's copy of it
+        try:
+            s = run_sitl(args, log=lambda _m: None)
+        finally:
+            for k, v in before.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
     if s["cpu_s"] is None:
         raise RuntimeError(f"the {controller} flight's processes were not reaped here (companion exit {s['companion_exit']})")
     summary = s["companion"]
@@ -244,8 +254,11 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
     """CPU per simulated second per process of a recorded lockstep flight, today's plant beside the
     plant busy-polling its link as it did by default before (``--lockstep-poll-ms 0.5``), the two
     interleaved so that the machine's load weighs on both alike; the median of ``rounds`` each."""
+    from companion._mcap_writer import WRITER_BESIDE_ENV
+
     runs: dict[str, list[dict[str, Any]]] = {"now": [], "exec": [], "unpinned": [], "plant_polling_0.5ms": [],
-                                             "plan_default": [], "start_up_1s": [], "start_up_1s_exec": []}
+                                             "plan_default": [], "start_up_1s": [], "start_up_1s_exec": [],
+                                             "writer_beside": []}
     forked: list[float] = []
     for _ in range(rounds):
         runs["now"].append(bench_flight_cpu(duration))
@@ -255,6 +268,8 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
         forked.append(campaign_flight_cpu(duration))
         runs["start_up_1s"].append(bench_flight_cpu(1.0))  # what does not scale with the flight's length
         runs["plant_polling_0.5ms"].append(bench_flight_cpu(duration, plant_args=("--lockstep-poll-ms", "0.5")))
+        # the recorder's writer on the other CPU, beside the pair, as it was before it stayed on theirs
+        runs["writer_beside"].append(bench_flight_cpu(duration, env={WRITER_BESIDE_ENV: "1"}))
         # the default controller's flight: plan, whose solver process is a child the companion reaps
         # (its CPU is in the companion's figure)
         runs["plan_default"].append(bench_flight_cpu(duration, controller="plan"))
@@ -293,6 +308,10 @@ def bench_flight_costs(duration: float = 120.0, rounds: int = 2) -> dict[str, An
                  "as before); unpinned: forks left to the scheduler (--cpu off); start-up: a 1 s flight")
     lines.append(f"  wall: {out['now']['wall_s']:.1f} s now, {out['unpinned']['wall_s']:.1f} s unpinned, "
                  f"{out['plant_polling_0.5ms']['wall_s']:.1f} s with the plant polling")
+    wb = out["writer_beside"]
+    lines.append(f"  the writer beside the pair, on another CPU (as before): all {wb['cpu_s']['all']:.2f} (plant "
+                 f"{wb['cpu_s']['plant']:.2f}, companion {wb['cpu_s'].get('companion', math.nan):.2f}, writer "
+                 f"{wb['cpu_s'].get('writer', math.nan):.2f}), {wb['wall_s']:.1f} s of wall time")
     pl = out["plan_default"]["cpu_s"]
     lines.append(f"  the same flight with plan (the default controller): all {pl['all']:.2f} (plant {pl['plant']:.2f}, "
                  f"companion with its solver process {pl.get('companion', math.nan):.2f}, writer {pl.get('writer', math.nan):.2f}); "
