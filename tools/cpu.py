@@ -11,7 +11,7 @@ flight had (:meth:`CpuClaim.env`): plan's solver process, which solves ahead whi
 flies on. The recorder's writer stays on the pair's CPU at nice 10: it catches up in a few long
 reads while the pair takes turns (and in their waits), and the flight costs a fifth less CPU in all
 than with the writer working at the same time on another CPU of this machine, whose two CPUs slow
-each other down when both are busy; a lone flight's wall time grows by about a tenth, a campaign's
+each other down when both are busy; a lone flight's wall time grows by about a fifth, a campaign's
 pool flies more flights a minute (docs/design.md, "CPU per flight").
 
 Which CPU: a flight claims one with a lock file
