@@ -82,6 +82,11 @@ def _no_process_left(mark: str) -> None:
     while left and time.monotonic() < end:
         time.sleep(0.1)
         left = _ours(mark)
+    for line in left:  # a failing run leaves nothing flying on the machine either
+        try:
+            os.kill(int(line.split(":", 1)[0]), signal.SIGKILL)
+        except (OSError, ValueError):
+            pass
     assert not left, "left behind:\n" + "\n".join(left)
 
 
