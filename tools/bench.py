@@ -205,16 +205,8 @@ def bench_flight_cpu(duration: float = 120.0, rate: float = 50.0, controller: st
                                           "--controller", controller, "--no-plot", "--out", tmp, "--cpu", cpu,
                                           "--start", start])
         args.plant_extra = list(plant_args)
-        before = {k: os.environ.get(k) for k in (env or {})}
-        os.environ.update(env or {})  # a fork inherits this process's environment, an exec'd process run_sitl's copy of it
-        try:
-            s = run_sitl(args, log=lambda _m: None)
-        finally:
-            for k, v in before.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        args.env_extra = dict(env or {})
+        s = run_sitl(args, log=lambda _m: None)
     if s["cpu_s"] is None:
         raise RuntimeError(f"the {controller} flight's processes were not reaped here (companion exit {s['companion_exit']})")
     summary = s["companion"]

@@ -395,6 +395,7 @@ def run_sitl(args: argparse.Namespace, log: Callable[[str], None] = print, notes
 
     claim = claim_for(args.clock, getattr(args, "cpu", "auto"))
     env.update(claim.env())
+    env.update(getattr(args, "env_extra", {}))  # a bench's variables for both processes (tools.bench)
     if claim.cpu is not None:
         log(f"sitl: both processes on CPU {claim.cpu} (lockstep: they take turns; --cpu off to leave them to the scheduler)")
     start = getattr(args, "start", "fork")
