@@ -29,27 +29,34 @@ a helper that works beside the pair rather than taking turns with it (plan's sol
 :func:`leave_pinned_cpu`)."""
 
 
+def _prctl(option: int, arg: int | bytes) -> bool:
+    """Linux's ``prctl(option, arg)`` through libc (ctypes: the standard library has no binding);
+    False where there is none (not Linux, no libc)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(option, arg)
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
 def die_with_parent(sig: int = signal.SIGTERM, parent: int | None = None) -> None:
     """Linux: ``sig`` (SIGTERM) to this process when the thread that started it ends
     (``PR_SET_PDEATHSIG``): a flight's plant, which serves until told to stop, or a forked companion
     never outlives a tool killed outright (a companion that is flying then closes its recording,
     as on any SIGTERM). Nothing elsewhere. With ``parent`` (its pid, known to a fork), a parent already gone
     before the signal was armed is told the same way."""
-    try:
-        import ctypes
-
-        if parent is None:
-            parent = os.getppid()
-        ctypes.CDLL(None, use_errno=True).prctl(1, sig)  # PR_SET_PDEATHSIG
-        if os.getppid() != parent:  # it died before the signal was armed
-            os.kill(os.getpid(), sig)
-    except (OSError, AttributeError):
-        pass
+    if parent is None:
+        parent = os.getppid()
+    if _prctl(1, sig) and os.getppid() != parent:  # PR_SET_PDEATHSIG; the parent died before it was armed
+        os.kill(os.getpid(), sig)
 
 
 DIE_WITH_PARENT_ENV = "ROLLPILOT_DIE_WITH_PARENT"
-"""Set by ``tools sitl`` for the flight processes it starts, to its own pid: each CLI then arms
-:func:`die_with_parent` (:func:`die_with_parent_if_asked`), exec'd or forked alike."""
+"""Set by ``tools sitl`` and a campaign's exec'd flights for the processes they start, to their own
+pid: each CLI then arms :func:`die_with_parent` (:func:`die_with_parent_if_asked`), exec'd or
+forked alike."""
 
 
 def die_with_parent_if_asked() -> None:
@@ -67,12 +74,7 @@ def name_process(name: str) -> None:
     """Linux: this process's name as ``ps -o comm``, ``top`` and ``pkill`` (without ``-f``) show it
     (``PR_SET_NAME``, 15 bytes at most): a fork keeps its parent's command line, and this says which
     program it runs. Nothing elsewhere."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(15, name.encode()[:15] + b"\0")  # PR_SET_NAME
-    except (OSError, AttributeError):
-        pass
+    _prctl(15, name.encode()[:15] + b"\0")  # PR_SET_NAME
 
 
 def leave_pinned_cpu() -> None:
